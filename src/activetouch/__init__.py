@@ -1,0 +1,50 @@
+"""activetouch: active tactile pose estimation with the TIQF filter.
+
+A robot touches a known object a few times; :func:`register_to_model` estimates the
+object's pose from the contact points, and the next-best-touch planner chooses each
+next touch so that it teaches the most.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .errors import (
+    ActiveTouchError,
+    BackendError,
+    CovarianceWarning,
+    DataError,
+    InputError,
+    MeshError,
+    NumericalError,
+    ObservabilityError,
+)
+from .model import ObjectModel
+from .pose import Pose
+from .raycast import RayHits
+from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
+
+try:
+    __version__ = version("activetouch")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "ActiveTouchError",
+    "BackendError",
+    "CovarianceWarning",
+    "DataError",
+    "InputError",
+    "MeshError",
+    "NumericalError",
+    "ObjectModel",
+    "ObservabilityError",
+    "Pose",
+    "RayHits",
+    "RegistrationResult",
+    "TIQFOptions",
+    "TouchFilter",
+    "__version__",
+    "register",
+    "register_to_model",
+]

@@ -1,0 +1,88 @@
+"""Boundary checks shared by the public functions.
+
+Messages name the argument, what was received and what was expected, so that a
+user can fix the call without reading the source.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+
+def _describe(value: Any) -> str:
+    arr = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    return f"an array of shape {arr.shape} and dtype {arr.dtype}"
+
+
+def as_float_array(value: Any, name: str) -> FloatArray:
+    """Convert ``value`` to a float64 array or raise :class:`InputError`."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be numeric; received {type(value).__name__}: {exc}") from None
+    return arr
+
+
+def check_finite(arr: FloatArray, name: str) -> None:
+    """Raise :class:`InputError` if ``arr`` holds NaN or infinity."""
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))
+        first = tuple(int(i) for i in bad[0])
+        raise InputError(
+            f"{name} contains {len(bad)} non-finite value(s) (NaN or inf), first at index "
+            f"{first}: {arr[first]!r}; expected finite numbers"
+        )
+
+
+def as_points(value: Any, name: str, *, min_points: int = 0) -> FloatArray:
+    """Validate an ``(n, 3)`` array of finite points with at least ``min_points`` rows."""
+    arr = as_float_array(value, name)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must have shape (n, 3); received {_describe(arr)}")
+    check_finite(arr, name)
+    if arr.shape[0] < min_points:
+        raise InputError(f"{name} must hold at least {min_points} points; received {arr.shape[0]}")
+    return arr
+
+
+def as_vector(value: Any, name: str, size: int) -> FloatArray:
+    """Validate a finite vector of shape ``(size,)``."""
+    arr = as_float_array(value, name)
+    if arr.shape != (size,):
+        raise InputError(f"{name} must have shape ({size},); received {_describe(arr)}")
+    check_finite(arr, name)
+    return arr
+
+
+def as_positive(value: Any, name: str) -> float:
+    """Validate a finite, strictly positive scalar."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a positive number; received {value!r}") from None
+    if not np.isfinite(number) or number <= 0:
+        raise InputError(f"{name} must be a finite positive number; received {value!r}")
+    return number
+
+
+def as_positive_int(value: Any, name: str, *, minimum: int = 1) -> int:
+    """Validate an integer of at least ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name} must be an integer >= {minimum}; received {value!r}")
+    if value < minimum:
+        raise InputError(f"{name} must be an integer >= {minimum}; received {value!r}")
+    return int(value)
+
+
+def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
+    """Validate that ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise InputError(f"{name} must be one of {', '.join(map(repr, choices))}; received {value!r}")
+    return str(value)

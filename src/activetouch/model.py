@@ -1,0 +1,344 @@
+"""Object models: a triangle mesh with a surface sample, a k-d tree and a ray caster."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from . import raycast, shapes
+from ._validation import as_float_array, as_points, as_positive, as_positive_int
+from .data import bunny_path
+from .errors import InputError, MeshError
+from .pose import Pose
+from .raycast import RayHits
+
+__all__ = ["ObjectModel"]
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+BUNNY_NAMES = ("bunny", "stanford-bunny")
+
+
+class ObjectModel:
+    """A rigid object known by its triangle mesh, in its own frame (metres).
+
+    Parameters
+    ----------
+    vertices : array-like, shape (v, 3)
+        Vertex positions, metres.
+    faces : array-like of int, shape (f, 3)
+        Triangles as vertex indices.
+    name : str
+        A label used in results and reports.
+    n_samples : int
+        Size of the dense surface sample used for correspondences (area-weighted,
+        seeded); ALGORITHM.md asks for at least 10,000.
+    sample_seed : int
+        Seed of that sample.
+    ray_backend : {"auto", "embree", "triangle"}
+        Ray caster; ``"auto"`` picks Embree where ``embreex`` is installed and
+        reports the choice in :attr:`ray_backend`.
+
+    Notes
+    -----
+    The k-d tree, the trimesh object and the ray intersector are built on first
+    use and dropped when pickling, so sending a model to a worker process costs
+    only its arrays.
+    """
+
+    def __init__(
+        self,
+        vertices: Any,
+        faces: Any,
+        *,
+        name: str = "object",
+        n_samples: int = 20_000,
+        sample_seed: int = 0,
+        ray_backend: str = "auto",
+    ) -> None:
+        self.vertices = _check_vertices(vertices)
+        self.faces = _check_faces(faces, self.vertices.shape[0])
+        self.name = str(name)
+        self.n_samples = as_positive_int(n_samples, "n_samples", minimum=100)
+        self.sample_seed = int(sample_seed)
+        self.ray_backend = raycast.resolve_backend(ray_backend)
+        triangles = self.vertices[self.faces]
+        cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+        doubled = np.linalg.norm(cross, axis=1)
+        if not np.any(doubled > 0):
+            raise MeshError(f"mesh {self.name!r} has no face of non-zero area")
+        self.area = float(doubled.sum() / 2)
+        self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)
+        self.surface_normals = cross[face] / doubled[face, None]
+        self._reset_caches()
+
+    def _reset_caches(self) -> None:
+        self._tree: cKDTree | None = None
+        self._mesh: Any = None
+        self._intersector: Any = None
+        self._triangles: FloatArray | None = None
+        self._normals: FloatArray | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for key in ("_tree", "_mesh", "_intersector", "_triangles", "_normals"):
+            state[key] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def __repr__(self) -> str:
+        return (
+            f"ObjectModel(name={self.name!r}, vertices={len(self.vertices)}, faces={len(self.faces)}, "
+            f"extents={np.round(self.extents, 4).tolist()} m, ray_backend={self.ray_backend!r})"
+        )
+
+    # construction -------------------------------------------------------------------
+
+    @classmethod
+    def from_trimesh(cls, mesh: Any, **kwargs: Any) -> ObjectModel:
+        """Model from a ``trimesh.Trimesh``."""
+        faces = getattr(mesh, "faces", None)
+        if faces is None or len(faces) == 0:
+            raise MeshError(f"the mesh has no faces ({type(mesh).__name__}); a triangle mesh is needed")
+        return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), **kwargs)
+
+    @classmethod
+    def from_file(cls, path: str | Path, *, scale_to: float | None = None, **kwargs: Any) -> ObjectModel:
+        """Load a mesh file trimesh reads (PLY, OBJ, STL, OFF, GLB, ...).
+
+        Parameters
+        ----------
+        path : str or Path
+            The mesh file.
+        scale_to : float, optional
+            Rescale uniformly so that the longest side of the bounding box is
+            this many metres (for CAD files in other units).
+        **kwargs
+            Passed to :class:`ObjectModel`.
+        """
+        import trimesh
+
+        file = Path(path)
+        if not file.is_file():
+            raise MeshError(f"mesh file {str(file)!r} does not exist")
+        try:
+            mesh = trimesh.load(file, force="mesh", process=True)
+        except Exception as exc:  # trimesh raises many types for bad files
+            raise MeshError(f"cannot read mesh file {str(file)!r}: {type(exc).__name__}: {exc}") from None
+        faces = getattr(mesh, "faces", None)
+        if faces is None or len(faces) == 0:
+            raise MeshError(f"mesh file {str(file)!r} holds no triangles (read as {type(mesh).__name__})")
+        kwargs.setdefault("name", file.stem)
+        vertices = np.asarray(getattr(mesh, "vertices", ()), dtype=np.float64)
+        if scale_to is not None:
+            vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
+        return cls(vertices, np.asarray(faces), **kwargs)
+
+    @classmethod
+    def load(cls, source: str | Path, *, scale_to: float | None = None, **kwargs: Any) -> ObjectModel:
+        """Load a model by name or path.
+
+        Parameters
+        ----------
+        source : str or Path
+            ``"bunny"`` (the Stanford bunny, see :func:`activetouch.data.bunny_path`),
+            a built-in procedural object (:data:`activetouch.shapes.BUILTIN`), or a
+            mesh file.
+        scale_to : float, optional
+            Longest side of the bounding box after rescaling, metres.
+        """
+        key = str(source)
+        if key in BUNNY_NAMES:
+            kwargs.setdefault("name", "bunny")
+            return cls.from_file(bunny_path(), scale_to=scale_to, **kwargs)
+        if key in shapes.BUILTIN:
+            vertices, faces = shapes.BUILTIN[key]()
+            if scale_to is not None:
+                vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
+            kwargs.setdefault("name", key)
+            return cls(vertices, faces, **kwargs)
+        if not Path(key).exists():
+            names = ", ".join((*BUNNY_NAMES[:1], *shapes.BUILTIN))
+            raise MeshError(f"{key!r} is neither a known object ({names}) nor an existing mesh file")
+        return cls.from_file(key, scale_to=scale_to, **kwargs)
+
+    # geometry -----------------------------------------------------------------------
+
+    @property
+    def bounds(self) -> FloatArray:
+        """Axis-aligned bounding box in the object frame, shape (2, 3): min, max."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @property
+    def extents(self) -> FloatArray:
+        """Side lengths of the bounding box, metres, shape (3,)."""
+        b = self.bounds
+        return b[1] - b[0]
+
+    @property
+    def mesh(self) -> Any:
+        """The ``trimesh.Trimesh`` (built on first use)."""
+        if self._mesh is None:
+            import trimesh
+
+            self._mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+        return self._mesh
+
+    @property
+    def tree(self) -> cKDTree:
+        """k-d tree over :attr:`surface_points` (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.surface_points)
+        return self._tree
+
+    def closest_points(self, points: FloatArray, method: str = "sample") -> tuple[FloatArray, FloatArray]:
+        """Closest model points to object-frame query points.
+
+        Parameters
+        ----------
+        points : ndarray, shape (n, 3)
+            Query points in the object frame, metres.
+        method : {"sample", "plane", "exact"}
+            ``"sample"``: nearest point of the dense surface sample (k-d tree);
+            ``"plane"``: that point's tangent plane, the query projected onto it
+            (removes the sample's quantisation at the cost of a dot product);
+            ``"exact"``: the closest point on the triangles (slower).
+
+        Returns
+        -------
+        closest : ndarray, shape (n, 3)
+        distances : ndarray, shape (n,)
+        """
+        if method == "sample":
+            distances, index = self.tree.query(points)
+            return self.surface_points[index], np.asarray(distances, dtype=np.float64)
+        if method == "plane":
+            _, index = self.tree.query(points)
+            normal = self.surface_normals[index]
+            offset = np.einsum("ij,ij->i", points - self.surface_points[index], normal)
+            return points - offset[:, None] * normal, np.abs(offset)
+        if method == "exact":
+            import trimesh
+
+            closest, distances, _ = trimesh.proximity.closest_point(self.mesh, points)
+            return np.asarray(closest), np.asarray(distances)
+        raise InputError(f"method must be 'sample', 'plane' or 'exact'; received {method!r}")
+
+    def distance_to_surface(
+        self, points: Any, pose: Pose | None = None, method: str = "sample"
+    ) -> FloatArray:
+        """Distance (m) of world points ``(n, 3)`` to the model posed at ``pose``."""
+        pts = as_points(points, "points")
+        local = pts if pose is None else pose.inverse_apply(pts)
+        return self.closest_points(local, method=method)[1]
+
+    # rays ---------------------------------------------------------------------------
+
+    def _ray_data(self) -> tuple[Any, FloatArray, FloatArray]:
+        if self._intersector is None:
+            self._intersector = raycast.make_intersector(self.mesh, self.ray_backend)
+            tri = self.vertices[self.faces]
+            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            length = np.linalg.norm(normals, axis=1, keepdims=True)
+            self._normals = normals / np.where(length > 0, length, 1.0)
+            self._triangles = tri
+        assert self._triangles is not None and self._normals is not None
+        return self._intersector, self._triangles, self._normals
+
+    def intersect(self, origins: Any, directions: Any, pose: Pose | None = None) -> RayHits:
+        """First hits of rays on the model, optionally posed.
+
+        Parameters
+        ----------
+        origins : array-like, shape (n, 3)
+            Ray origins, metres (world frame if ``pose`` is given).
+        directions : array-like, shape (n, 3)
+            Ray directions; normalised here.
+        pose : Pose, optional
+            Pose of the object; the rays are moved into the object frame, so the
+            acceleration structure is built once per model.
+
+        Returns
+        -------
+        RayHits
+            In ray order, in the frame of the rays.
+        """
+        o = as_points(origins, "origins")
+        d = as_points(directions, "directions")
+        if o.shape != d.shape:
+            raise InputError(
+                f"origins and directions must have the same shape; received {o.shape} and {d.shape}"
+            )
+        length = np.linalg.norm(d, axis=1)
+        if np.any(length < 1e-12):
+            raise InputError(f"directions must be non-zero; row {int(np.argmin(length))} is zero")
+        return self._intersect(o, d / length[:, None], pose)
+
+    def _intersect(self, origins: FloatArray, directions: FloatArray, pose: Pose | None) -> RayHits:
+        """:meth:`intersect` on validated arrays with unit directions."""
+        intersector, triangles, normals = self._ray_data()
+        if pose is None:
+            return raycast.first_hits(intersector, triangles, normals, origins, directions)
+        rot = pose.rotation
+        local = raycast.first_hits(
+            intersector, triangles, normals, (origins - pose.translation) @ rot, directions @ rot
+        )
+        return RayHits(
+            local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances
+        )
+
+
+def _check_vertices(vertices: Any) -> FloatArray:
+    v = as_float_array(vertices, "vertices")
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (v, 3); received shape {v.shape}")
+    if v.shape[0] < 3:
+        raise MeshError(f"a mesh needs at least 3 vertices; received {v.shape[0]}")
+    if not np.all(np.isfinite(v)):
+        raise MeshError(f"vertices contain {int(np.sum(~np.isfinite(v)))} non-finite value(s) (NaN or inf)")
+    return v
+
+
+def _check_faces(faces: Any, n_vertices: int) -> NDArray[np.int64]:
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[0] == 0:
+        raise MeshError(f"faces must have shape (f, 3) with f >= 1; received shape {f.shape}")
+    if f.shape[1] != 3:
+        raise MeshError(
+            f"faces must be triangles, shape (f, 3); received polygons with {f.shape[1]} vertices "
+            "(triangulate the mesh first)"
+        )
+    if not np.issubdtype(f.dtype, np.integer):
+        raise MeshError(f"faces must hold integer vertex indices; received dtype {f.dtype}")
+    if f.min() < 0 or f.max() >= n_vertices:
+        raise MeshError(f"faces index vertices 0..{n_vertices - 1}; received indices {f.min()}..{f.max()}")
+    return f.astype(np.int64)
+
+
+def _rescale(vertices: FloatArray, longest_side: float) -> FloatArray:
+    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0)))
+    if extent <= 0:
+        raise MeshError("cannot rescale a mesh whose bounding box has zero size")
+    return vertices * (longest_side / extent)
+
+
+def _sample_surface(
+    triangles: FloatArray, doubled_area: FloatArray, count: int, seed: int
+) -> tuple[FloatArray, NDArray[np.intp]]:
+    """Uniform seeded sample of the surface: faces by area, points by barycentre."""
+    rng = np.random.default_rng(seed)
+    face = rng.choice(len(triangles), size=count, p=doubled_area / doubled_area.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    tri = triangles[face]
+    points = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    return points, face

@@ -1,0 +1,83 @@
+"""Rigid poses: ``s = R o + t`` maps object-frame points to world points."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import as_float_array, as_vector, check_finite
+from .errors import InputError
+from .quaternion import check_quaternion, matrix_from_quaternion, quaternion_from_matrix
+
+__all__ = ["Pose"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform from the object frame to the world frame.
+
+    Attributes
+    ----------
+    quaternion : ndarray, shape (4,)
+        Unit quaternion ``(w, x, y, z)`` of the rotation.
+    translation : ndarray, shape (3,)
+        Translation in metres.
+    """
+
+    quaternion: FloatArray
+    translation: FloatArray
+
+    def __post_init__(self) -> None:
+        q = check_quaternion(self.quaternion, "Pose.quaternion")
+        if q.shape != (4,):
+            raise InputError(f"Pose.quaternion must have shape (4,); received {q.shape}")
+        object.__setattr__(self, "quaternion", q)
+        object.__setattr__(self, "translation", as_vector(self.translation, "Pose.translation", 3))
+
+    @classmethod
+    def identity(cls) -> Pose:
+        """The identity pose."""
+        return cls(np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+
+    @classmethod
+    def from_matrix(cls, matrix: Any) -> Pose:
+        """Pose from a 4x4 homogeneous matrix whose upper-left block is a rotation."""
+        m = as_float_array(matrix, "matrix")
+        if m.shape != (4, 4):
+            raise InputError(f"a pose matrix must have shape (4, 4); received shape {m.shape}")
+        check_finite(m, "matrix")
+        rot = m[:3, :3]
+        if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+            raise InputError(
+                "the upper-left 3x3 block of a pose matrix must be a rotation "
+                f"(orthonormal, det +1); received det {np.linalg.det(rot):.6g}"
+            )
+        if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0]):
+            raise InputError(f"the last row of a pose matrix must be [0, 0, 0, 1]; received {m[3]}")
+        return cls(quaternion_from_matrix(rot), m[:3, 3].copy())
+
+    @property
+    def rotation(self) -> FloatArray:
+        """Rotation matrix, shape (3, 3)."""
+        return matrix_from_quaternion(self.quaternion)
+
+    @property
+    def matrix(self) -> FloatArray:
+        """Homogeneous matrix, shape (4, 4)."""
+        m = np.eye(4)
+        m[:3, :3] = self.rotation
+        m[:3, 3] = self.translation
+        return m
+
+    def apply(self, points: FloatArray) -> FloatArray:
+        """Map object-frame points ``(..., 3)`` to the world frame."""
+        return points @ self.rotation.T + self.translation
+
+    def inverse_apply(self, points: FloatArray) -> FloatArray:
+        """Map world points ``(..., 3)`` to the object frame, ``R^T (s - t)``."""
+        return (points - self.translation) @ self.rotation

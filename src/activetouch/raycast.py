@@ -1,0 +1,123 @@
+"""Ray casting against a triangle mesh, with two interchangeable backends.
+
+``"embree"`` uses Intel Embree through trimesh and ``embreex`` (x86_64 wheels);
+``"triangle"`` uses trimesh's pure NumPy intersector with an R-tree. Both only
+choose the first triangle a ray hits; the hit location and distance are then
+computed here in float64 from that triangle's plane, so the two backends return
+the same numbers wherever they pick the same triangle.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import BackendError, InputError
+
+__all__ = ["BACKENDS", "RayHits", "available_backends", "resolve_backend"]
+
+FloatArray = NDArray[np.float64]
+BACKENDS = ("embree", "triangle")
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """First hits of a batch of rays, in ray order.
+
+    Attributes
+    ----------
+    hit : ndarray of bool, shape (n,)
+        Whether each ray hits the mesh.
+    locations : ndarray, shape (n, 3)
+        First hit points (metres); NaN rows for misses.
+    triangles : ndarray of int, shape (n,)
+        Index of the triangle hit; -1 for misses.
+    distances : ndarray, shape (n,)
+        Distance from the ray origin to the hit along the unit direction; inf for misses.
+    """
+
+    hit: NDArray[np.bool_]
+    locations: FloatArray
+    triangles: NDArray[np.int64]
+    distances: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.hit.shape[0])
+
+
+def available_backends() -> tuple[str, ...]:
+    """Backends that can run on this machine."""
+    found = ["triangle"] if importlib.util.find_spec("rtree") is not None else []
+    if importlib.util.find_spec("embreex") is not None:
+        found.insert(0, "embree")
+    return tuple(found)
+
+
+def resolve_backend(requested: str) -> str:
+    """Turn ``"auto"`` into a concrete backend, or check a requested one is installed.
+
+    ``"auto"`` prefers Embree where ``embreex`` is installed; the choice is exposed
+    as :attr:`ObjectModel.ray_backend`, so it is never made silently.
+    """
+    if requested not in ("auto", *BACKENDS):
+        raise InputError(f"ray_backend must be 'auto', 'embree' or 'triangle'; received {requested!r}")
+    available = available_backends()
+    if requested == "auto":
+        if not available:
+            raise BackendError(
+                "no ray-casting backend is installed: "
+                "run 'pip install embreex' (x86_64) or 'pip install rtree'"
+            )
+        return available[0]
+    if requested not in available:
+        package = "embreex" if requested == "embree" else "rtree"
+        raise BackendError(
+            f"ray_backend={requested!r} needs the package {package!r}: run 'pip install {package}'"
+        )
+    return requested
+
+
+def make_intersector(mesh: Any, backend: str) -> Any:
+    """A trimesh ray intersector of the given backend for ``mesh``."""
+    if backend == "embree":
+        from trimesh.ray.ray_pyembree import RayMeshIntersector as EmbreeIntersector
+
+        return EmbreeIntersector(mesh)
+    from trimesh.ray.ray_triangle import RayMeshIntersector as TriangleIntersector
+
+    return TriangleIntersector(mesh)
+
+
+def first_hits(
+    intersector: Any, triangles: FloatArray, normals: FloatArray, origins: FloatArray, directions: FloatArray
+) -> RayHits:
+    """First hits of unit-direction rays, locations recomputed in float64.
+
+    Parameters
+    ----------
+    intersector : trimesh ray intersector
+    triangles : ndarray, shape (m, 3, 3)
+        Triangle vertices of the mesh.
+    normals : ndarray, shape (m, 3)
+        Unit face normals.
+    origins, directions : ndarray, shape (n, 3)
+        Ray origins and unit directions, in the mesh's frame.
+    """
+    n = origins.shape[0]
+    if n == 0:
+        return RayHits(np.zeros(0, bool), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0))
+    tri = np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)
+    hit = tri >= 0
+    distances = np.full(n, np.inf)
+    locations = np.full((n, 3), np.nan)
+    if np.any(hit):
+        nrm = normals[tri[hit]]
+        denom = np.einsum("ij,ij->i", nrm, directions[hit])
+        dist = np.einsum("ij,ij->i", nrm, triangles[tri[hit], 0] - origins[hit]) / denom
+        distances[hit] = dist
+        locations[hit] = origins[hit] + dist[:, None] * directions[hit]
+    return RayHits(hit, locations, tri, distances)

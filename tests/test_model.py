@@ -1,0 +1,184 @@
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+import activetouch as at
+from activetouch import raycast
+from activetouch.quaternion import quaternion_from_rotation
+
+
+def _box_model(**kwargs: object) -> at.ObjectModel:
+    box = trimesh.creation.box(extents=(0.2, 0.1, 0.05))
+    return at.ObjectModel(box.vertices, box.faces, name="box", **kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("suffix", ["ply", "obj", "stl", "off", "glb"])
+def test_loads_every_format_trimesh_reads(tmp_path: Path, potato: at.ObjectModel, suffix: str) -> None:
+    path = tmp_path / f"potato.{suffix}"
+    trimesh.Trimesh(potato.vertices, potato.faces).export(path)
+    model = at.ObjectModel.from_file(path)
+    assert model.name == "potato"
+    assert np.allclose(model.extents, potato.extents, atol=1e-6)
+    assert model.area == pytest.approx(potato.area, rel=1e-5)
+
+
+def test_scale_to_sets_the_longest_side(tmp_path: Path) -> None:
+    path = tmp_path / "big.stl"
+    trimesh.creation.box(extents=(40.0, 20.0, 10.0)).export(path)
+    model = at.ObjectModel.load(path, scale_to=0.15)
+    assert np.allclose(model.extents, [0.15, 0.075, 0.0375])
+
+
+def test_bunny_by_name(bunny: at.ObjectModel) -> None:
+    assert bunny.name == "bunny"
+    assert np.allclose(bunny.extents, [0.156, 0.154, 0.121], atol=2e-3)
+    assert len(bunny.faces) == 69_451
+
+
+def test_surface_sample_is_seeded_and_on_the_surface(potato: at.ObjectModel) -> None:
+    again = at.ObjectModel(potato.vertices, potato.faces)
+    other = at.ObjectModel(potato.vertices, potato.faces, sample_seed=1)
+    assert np.array_equal(again.surface_points, potato.surface_points)
+    assert not np.array_equal(other.surface_points, potato.surface_points)
+    _, exact, _ = trimesh.proximity.closest_point(potato.mesh, potato.surface_points[:500])
+    assert np.max(exact) < 1e-9
+
+
+def test_closest_points_methods_agree(potato: at.ObjectModel, rng: np.random.Generator) -> None:
+    queries = potato.surface_points[:300] + rng.normal(scale=0.003, size=(300, 3))
+    _, exact = potato.closest_points(queries, method="exact")
+    _, plane = potato.closest_points(queries, method="plane")
+    _, sample = potato.closest_points(queries, method="sample")
+    spacing = np.sqrt(potato.area / potato.n_samples)
+    assert np.all(sample >= exact - 1e-12)
+    assert np.max(sample - exact) < 2 * spacing
+    assert np.median(np.abs(plane - exact)) < 0.1 * np.median(sample - exact)
+
+
+def test_box_hits_are_exact_and_in_ray_order() -> None:
+    model = _box_model()
+    origins = np.array([[0.0, 0.0, 1.0], [0.5, 0.5, 1.0], [0.05, 0.02, -1.0], [1.0, 0.01, 0.0]])
+    directions = np.array([[0, 0, -1.0], [0, 0, -1.0], [0, 0, 2.0], [-1.0, 0, 0]])
+    hits = model.intersect(origins, directions)
+    assert hits.hit.tolist() == [True, False, True, True]
+    assert np.allclose(hits.locations[0], [0, 0, 0.025])
+    assert np.allclose(hits.distances[[0, 2, 3]], [0.975, 0.975, 0.9])
+    assert np.allclose(hits.locations[2], [0.05, 0.02, -0.025])
+    assert np.allclose(hits.locations[3], [0.1, 0.01, 0.0])
+    assert np.isnan(hits.locations[1]).all() and hits.triangles[1] == -1 and np.isinf(hits.distances[1])
+
+
+def test_posed_rays_equal_a_transformed_mesh(potato: at.ObjectModel, rng: np.random.Generator) -> None:
+    pose = at.Pose(quaternion_from_rotation(Rotation.random(random_state=3)), np.array([0.3, -0.2, 0.1]))
+    moved = at.ObjectModel(pose.apply(potato.vertices), potato.faces)
+    origins = pose.translation + rng.normal(size=(300, 3)) * 0.2
+    directions = pose.translation - origins + rng.normal(scale=0.03, size=(300, 3))
+    a = potato.intersect(origins, directions, pose=pose)
+    b = moved.intersect(origins, directions)
+    assert np.array_equal(a.hit, b.hit) and a.hit.mean() > 0.3
+    assert np.allclose(a.locations[a.hit], b.locations[b.hit], atol=1e-6)
+
+
+@pytest.mark.skipif("embree" not in raycast.available_backends(), reason="embreex not installed here")
+@pytest.mark.parametrize("name", ["potato", "crystal"])
+def test_both_backends_give_the_same_hits(name: str, rng: np.random.Generator) -> None:
+    # The pure-NumPy backend takes ~10 s for 2000 rays on the bunny: the small objects suffice.
+    triangle = at.ObjectModel.load(name, ray_backend="triangle", n_samples=1000)
+    embree = at.ObjectModel.load(name, ray_backend="embree", n_samples=1000)
+    centre = triangle.vertices.mean(axis=0)
+    origins = centre + Rotation.random(2000, random_state=5).apply([0.3, 0, 0])
+    directions = centre + rng.normal(scale=0.03, size=(2000, 3)) - origins
+    a = triangle.intersect(origins, directions)
+    b = embree.intersect(origins, directions)
+    assert 0.3 < a.hit.mean() < 0.95
+    # Embree works in float32: a ray grazing an edge may pick the neighbour face.
+    assert np.mean(a.hit == b.hit) > 0.998
+    both = a.hit & b.hit
+    close = np.linalg.norm(a.locations[both] - b.locations[both], axis=1) < 1e-6
+    assert close.mean() > 0.995
+
+
+def test_requested_backend_that_is_missing_names_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(raycast, "available_backends", lambda: ("triangle",))
+    with pytest.raises(at.BackendError, match="pip install embreex"):
+        _box_model(ray_backend="embree")
+    assert _box_model(ray_backend="auto").ray_backend == "triangle"
+    with pytest.raises(at.InputError, match="ray_backend must be"):
+        _box_model(ray_backend="optix")
+
+
+def test_pickles_without_acceleration_structures(bunny: at.ObjectModel) -> None:
+    bunny.intersect(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]))
+    bunny.closest_points(np.zeros((1, 3)))
+    blob = pickle.dumps(bunny)
+    arrays = (
+        bunny.vertices.nbytes
+        + bunny.faces.nbytes
+        + bunny.surface_points.nbytes
+        + bunny.surface_normals.nbytes
+    )
+    assert len(blob) < arrays + 100_000
+    clone = pickle.loads(blob)
+    assert clone._tree is None and clone._intersector is None
+    origins, directions = np.array([[-0.02, 0.1, 0.5]]), np.array([[0.0, 0.0, -1.0]])
+    assert np.array_equal(
+        clone.intersect(origins, directions).locations, bunny.intersect(origins, directions).locations
+    )
+
+
+@pytest.mark.parametrize(
+    ("vertices", "faces", "match"),
+    [
+        (np.zeros((0, 3)), np.zeros((0, 3), int), "at least 3 vertices"),
+        (np.eye(3), np.zeros((0, 3), int), r"faces must have shape \(f, 3\) with f >= 1"),
+        (np.eye(4)[:, :3], [[0, 1, 2, 3]], "triangles.*4 vertices"),
+        (np.eye(3), [[0, 1, 5]], "index vertices 0..2"),
+        (np.eye(3), [[0.0, 1.0, 2.0]], "integer"),
+        (np.eye(3) * np.nan, [[0, 1, 2]], "non-finite"),
+        (np.zeros((3, 3)), [[0, 1, 2]], "non-zero area"),
+    ],
+)
+def test_bad_meshes(vertices: object, faces: object, match: str) -> None:
+    with pytest.raises(at.MeshError, match=match):
+        at.ObjectModel(vertices, faces)
+
+
+def test_bad_files(tmp_path: Path) -> None:
+    with pytest.raises(at.MeshError, match="does not exist"):
+        at.ObjectModel.from_file(tmp_path / "missing.ply")
+    garbage = tmp_path / "garbage.stl"
+    garbage.write_bytes(b"\x00\x01 not a mesh")
+    with pytest.raises(at.MeshError, match=r"garbage\.stl"):
+        at.ObjectModel.from_file(garbage)
+    cloud = tmp_path / "cloud.ply"
+    trimesh.PointCloud(np.random.default_rng(0).normal(size=(10, 3))).export(cloud)
+    with pytest.raises(at.MeshError, match="no triangles"):
+        at.ObjectModel.from_file(cloud)
+    with pytest.raises(at.MeshError, match="neither a known object"):
+        at.ObjectModel.load("teapot-that-is-not-there")
+
+
+def test_bad_rays(potato: at.ObjectModel) -> None:
+    with pytest.raises(at.InputError, match="same shape"):
+        potato.intersect(np.zeros((2, 3)), np.ones((3, 3)))
+    with pytest.raises(at.InputError, match="non-zero"):
+        potato.intersect(np.zeros((1, 3)), np.zeros((1, 3)))
+
+
+def test_builtin_objects_are_asymmetric(potato: at.ObjectModel, crystal: at.ObjectModel) -> None:
+    for model in (potato, crystal):
+        centred = model.surface_points - model.surface_points.mean(axis=0)
+        eig = np.linalg.eigvalsh(centred.T @ centred)
+        assert np.min(np.diff(eig)) > 0.05 * eig.max()
+        # Not symmetric under the 180-degree flips about its principal axes.
+        _, vec = np.linalg.eigh(centred.T @ centred)
+        for axis in vec.T:
+            flip = Rotation.from_rotvec(np.pi * axis).apply(centred)
+            gap = model.closest_points(flip + model.surface_points.mean(axis=0))[1]
+            assert np.mean(gap) > 0.003
