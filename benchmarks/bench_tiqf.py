@@ -33,7 +33,9 @@ def _deg(p: np.ndarray, q: np.ndarray) -> float:
     return float(np.degrees(Q.geodesic_angle(p, q)))
 
 
-def _case(model: at.ObjectModel, rng: np.random.Generator, n: int, noise: float) -> tuple[at.Pose, Any, Any, at.Pose]:
+def _case(
+    model: at.ObjectModel, rng: np.random.Generator, n: int, noise: float
+) -> tuple[at.Pose, Any, Any, at.Pose]:
     q = Q.quaternion_from_rotation(Rotation.random(random_state=int(rng.integers(2**31))))
     true = at.Pose(q, rng.uniform(-0.2, 0.2, 3))
     local = model.surface_points[rng.choice(len(model.surface_points), n, replace=False)]
@@ -57,9 +59,9 @@ def known(model: at.ObjectModel, trials: int, noise: float) -> list[dict[str, An
             ),
             "tiqf consecutive": lambda o, s: at.register(o, s).quaternion,
             "tiqf all pairs": lambda o, s: at.register(o, s, pairing="all").quaternion,
-            "tiqf consecutive, carried, rho=1": lambda o, s: at.register(
-                o, s, covariance="carried", rho=1.0
-            ).quaternion,
+            "tiqf consecutive, carried, rho=1": lambda o, s: (
+                at.register(o, s, covariance="carried", rho=1.0).quaternion
+            ),
         }
         for name, method in methods.items():
             errors, times = [], []
@@ -69,14 +71,21 @@ def known(model: at.ObjectModel, trials: int, noise: float) -> list[dict[str, An
                 errors.append(_deg(q, true.quaternion))
                 times.append(dt)
             rows.append(
-                {"points": n, "method": name, "median_s": float(np.median(times)), "median_deg": float(np.median(errors))}
+                {
+                    "points": n,
+                    "method": name,
+                    "median_s": float(np.median(times)),
+                    "median_deg": float(np.median(errors)),
+                }
             )
     return rows
 
 
 def _trimesh_icp(model: at.ObjectModel, scene: np.ndarray, initial: at.Pose) -> np.ndarray:
     local = initial.inverse_apply(scene)
-    matrix, _, _ = trimesh.registration.icp(local, model.mesh, max_iterations=100, reflection=False, scale=False)
+    matrix, _, _ = trimesh.registration.icp(
+        local, model.mesh, max_iterations=100, reflection=False, scale=False
+    )
     # matrix maps the initially-posed contacts onto the model: pose = initial ∘ matrix⁻¹.
     estimate = initial.matrix @ np.linalg.inv(matrix)
     return Q.quaternion_from_matrix(estimate[:3, :3])
@@ -169,8 +178,10 @@ def _table(rows: list[dict[str, Any]], baseline_key: str | None = None) -> str:
     for row in rows:
         group = row[baseline_key] if baseline_key else None
         base.setdefault(group, row["median_s"]) if baseline_key else None
-        cells = [f"{v * 1e3:.3f} ms" if k == "median_s" else (f"{v:.3g}" if isinstance(v, float) else str(v))
-                 for k, v in row.items()]
+        cells = [
+            f"{v * 1e3:.3f} ms" if k == "median_s" else (f"{v:.3g}" if isinstance(v, float) else str(v))
+            for k, v in row.items()
+        ]
         if baseline_key:
             cells.append(f"{row['median_s'] / base[group]:.2f}")
         lines.append("| " + " | ".join(cells) + " |")

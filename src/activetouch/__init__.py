@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
+from ._accel import PerformanceWarning, acceleration
 from .errors import (
     ActiveTouchError,
     BackendError,
@@ -39,12 +40,14 @@ __all__ = [
     "NumericalError",
     "ObjectModel",
     "ObservabilityError",
+    "PerformanceWarning",
     "Pose",
     "RayHits",
     "RegistrationResult",
     "TIQFOptions",
     "TouchFilter",
     "__version__",
+    "acceleration",
     "register",
     "register_to_model",
 ]

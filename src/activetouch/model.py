@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from . import raycast, shapes
+from . import _accel, raycast, shapes
 from ._validation import as_float_array, as_points, as_positive, as_positive_int
 from .data import bunny_path
 from .errors import InputError, MeshError
@@ -80,6 +80,7 @@ class ObjectModel:
 
     def _reset_caches(self) -> None:
         self._tree: cKDTree | None = None
+        self._point_tree: _accel.PointTree | None = None
         self._mesh: Any = None
         self._intersector: Any = None
         self._triangles: FloatArray | None = None
@@ -87,7 +88,7 @@ class ObjectModel:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_tree", "_mesh", "_intersector", "_triangles", "_normals"):
+        for key in ("_tree", "_point_tree", "_mesh", "_intersector", "_triangles", "_normals"):
             state[key] = None
         return state
 
@@ -198,6 +199,13 @@ class ObjectModel:
         if self._tree is None:
             self._tree = cKDTree(self.surface_points)
         return self._tree
+
+    @property
+    def point_tree(self) -> _accel.PointTree:
+        """Flat k-d tree over :attr:`surface_points` for the compiled search (built on first use)."""
+        if self._point_tree is None:
+            self._point_tree = _accel.build_tree(self.surface_points, self.surface_normals)
+        return self._point_tree
 
     def closest_points(self, points: FloatArray, method: str = "sample") -> tuple[FloatArray, FloatArray]:
         """Closest model points to object-frame query points.

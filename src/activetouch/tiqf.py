@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _filter
+from . import _accel, _filter
 from ._validation import (
     as_float_array,
     as_points,
@@ -292,7 +292,11 @@ def _check_covariance_inflation(cov: FloatArray, options: TIQFOptions, iteration
             f"TIQF covariance inflated to {tangent:.3g} orthogonal to the state after {iterations} "
             f"iterations (prior {options.prior_covariance:g}): the normalisation divided by a shrinking "
             f"state norm. rho={options.rho:g} m^2 is too small"
-            + (" for covariance='carried'; use covariance='iterated'" if options.covariance == "carried" else "")
+            + (
+                " for covariance='carried'; use covariance='iterated'"
+                if options.covariance == "carried"
+                else ""
+            )
             + " or increase rho; the estimate's covariance is not meaningful",
             CovarianceWarning,
             stacklevel=4,
@@ -381,6 +385,10 @@ def register_to_model(
     if not isinstance(initial_pose, Pose):
         raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
     prior = None if prior_covariance is None else _check_covariance(prior_covariance)
+    if opts.form == "information" and opts.correspondence in ("sample", "plane"):
+        if _accel.HAVE_NUMBA:
+            return _register_compiled(model, scene, initial_pose, opts, prior)
+        _accel.warn_fallback()
 
     def correspond(x: FloatArray, t: FloatArray) -> FloatArray:
         local = (scene - t) @ matrix_from_quaternion(x)
@@ -390,6 +398,39 @@ def register_to_model(
     local = (scene - t) @ matrix_from_quaternion(x)
     residual = float(np.mean(model.closest_points(local, method=opts.correspondence)[1]))
     return RegistrationResult(x, t, cov, iterations, converged, residual, matched)
+
+
+def _register_compiled(
+    model: ObjectModel, scene: FloatArray, initial: Pose, opts: TIQFOptions, prior: FloatArray | None
+) -> RegistrationResult:
+    """:func:`register_to_model` through the compiled loop (same algorithm as :func:`_run`)."""
+    i, j = pair_indices(scene.shape[0], opts)
+    tree = model.point_tree
+    x, t, cov, matched, dist, iterations, converged, norm = _accel.tiqf_loop(
+        scene,
+        i.astype(np.int64),
+        j.astype(np.int64),
+        initial.quaternion,
+        initial.translation,
+        opts.prior_covariance * np.eye(4) if prior is None else prior,
+        opts.rho,
+        opts.covariance == "carried",
+        opts.max_iterations,
+        opts.rotation_tol,
+        opts.translation_tol,
+        opts.correspondence == "plane",
+        tree.lo,
+        tree.hi,
+        tree.left,
+        tree.right,
+        tree.start,
+        tree.stop,
+        tree.points,
+        tree.normals,
+    )
+    _check_state(np.asarray(norm), cov, opts, iterations)
+    _check_covariance_inflation(cov, opts, iterations)
+    return RegistrationResult(x, t, cov, iterations, converged, float(np.mean(dist)), matched)
 
 
 def _initial_quaternion(value: Any) -> FloatArray:

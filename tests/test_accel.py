@@ -1,0 +1,68 @@
+"""The compiled registration loop against the NumPy one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import activetouch as at
+from activetouch import _accel, tiqf
+
+from .test_tiqf import _paper_case
+
+pytestmark = pytest.mark.skipif(
+    not _accel.HAVE_NUMBA, reason="numba not installed: no compiled path to compare"
+)
+
+
+def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -> None:
+    tree = bunny.point_tree
+    queries = bunny.surface_points[rng.choice(len(bunny.surface_points), 500)]
+    queries = queries + rng.normal(scale=0.02, size=queries.shape)
+    queries[:50] = rng.uniform(-1, 1, size=(50, 3))  # far outside the object
+    args = (tree.lo, tree.hi, tree.left, tree.right, tree.start, tree.stop, tree.points)
+    index, dist2 = _accel.nearest(queries, *args, np.full(500, -1))
+    expected, nearest = bunny.tree.query(queries)
+    assert np.allclose(np.sqrt(dist2), expected, rtol=0, atol=1e-15)
+    assert np.array_equal(tree.order[index], nearest)
+    # A guess (here: a wrong one) changes nothing but the search time.
+    index2, _ = _accel.nearest(queries, *args, np.zeros(500, dtype=np.int64))
+    assert np.array_equal(index2, index)
+
+
+def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
+    for _ in range(50):
+        a = rng.normal(size=(4, 4))
+        a = a @ a.T + 1e-3 * np.eye(4)
+        assert np.allclose(_accel._inv4(a) @ a, np.eye(4), atol=1e-9)
+
+
+@pytest.mark.filterwarnings("ignore::activetouch.CovarianceWarning")
+@pytest.mark.parametrize("correspondence", ["plane", "sample"])
+@pytest.mark.parametrize("covariance", ["iterated", "carried"])
+def test_compiled_loop_equals_numpy_loop(
+    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch, correspondence: str, covariance: str
+) -> None:
+    rng = np.random.default_rng(99)
+    cases = [_paper_case(potato, rng, 20, noise=0.001) for _ in range(8)]
+    options = at.TIQFOptions(correspondence=correspondence, covariance=covariance, rho=0.01)
+    compiled = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
+    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
+    monkeypatch.setattr(_accel, "_warned", True)
+    plain = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
+    for a, b in zip(compiled, plain, strict=True):
+        assert a.iterations == b.iterations and a.converged == b.converged
+        assert np.allclose(a.quaternion, b.quaternion, atol=1e-9)
+        assert np.allclose(a.translation, b.translation, atol=1e-9)
+        assert np.allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-9)
+        assert np.allclose(a.model_points, b.model_points, atol=1e-9)
+        assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
+
+
+def test_fallback_says_so_once(potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
+    monkeypatch.setattr(_accel, "_warned", False)
+    _, contacts, initial = _paper_case(potato, np.random.default_rng(1), 10)
+    with pytest.warns(_accel.PerformanceWarning, match="pip install numba"):
+        tiqf.register_to_model(potato, contacts, initial)
+    assert _accel.acceleration() == "numpy"
