@@ -10,6 +10,7 @@ from __future__ import annotations
 from importlib.metadata import PackageNotFoundError, version
 
 from ._accel import PerformanceWarning, acceleration
+from .divergence import register_criterion
 from .errors import (
     ActiveTouchError,
     BackendError,
@@ -19,8 +20,10 @@ from .errors import (
     MeshError,
     NumericalError,
     ObservabilityError,
+    PlanningError,
 )
 from .model import ObjectModel
+from .planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
 from .pose import Pose
 from .raycast import RayHits
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
@@ -33,21 +36,28 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = [
     "ActiveTouchError",
     "BackendError",
+    "Candidates",
     "CovarianceWarning",
     "DataError",
     "InputError",
     "MeshError",
+    "NextBestTouch",
     "NumericalError",
     "ObjectModel",
     "ObservabilityError",
     "PerformanceWarning",
+    "PlanningError",
     "Pose",
+    "Proposal",
+    "RandomTouch",
     "RayHits",
     "RegistrationResult",
     "TIQFOptions",
     "TouchFilter",
     "__version__",
     "acceleration",
+    "make_planner",
     "register",
+    "register_criterion",
     "register_to_model",
 ]

@@ -101,6 +101,37 @@ def update_information(
     return _normalise(post[..., 0], symmetrize(post[..., 1:]))
 
 
+def update_shared_prior(
+    x: FloatArray, cov: FloatArray, h: FloatArray, rho: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`update_information` of one prior against a batch of measurement sets.
+
+    The look-ahead case: every candidate touch updates the same prior. The noise,
+    its inverse and the prior information are computed once, then one batched
+    solve gives all posteriors; the result equals :func:`update_information` per
+    candidate.
+
+    Parameters
+    ----------
+    x : ndarray, shape (4,)
+    cov : ndarray, shape (4, 4)
+    h : ndarray, shape (B, m, 4, 4)
+    rho : float
+
+    Returns
+    -------
+    x : ndarray, shape (B, 4)
+    cov : ndarray, shape (B, 4, 4)
+    norm : ndarray, shape (B,)
+    """
+    noise = measurement_noise(x, cov, rho)
+    prior = np.linalg.solve(cov, np.concatenate([x[:, None], np.eye(4)], axis=1))
+    post_info = symmetrize(prior[:, 1:]) + information(h, noise)
+    rhs = np.broadcast_to(np.concatenate([prior[:, :1], np.eye(4)], axis=1), (*post_info.shape[:-1], 5))
+    post = np.linalg.solve(post_info, rhs)
+    return _normalise(post[..., 0], symmetrize(post[..., 1:]))
+
+
 def update_covariance(
     x: FloatArray, cov: FloatArray, h: FloatArray, rho: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -16,6 +16,7 @@ __all__ = [
     "MeshError",
     "NumericalError",
     "ObservabilityError",
+    "PlanningError",
 ]
 
 
@@ -41,6 +42,10 @@ class DataError(ActiveTouchError):
 
 class BackendError(ActiveTouchError, ImportError):
     """An optional dependency needed for the requested feature is not installed."""
+
+
+class PlanningError(ActiveTouchError):
+    """No valid touch can be proposed (no candidate ray hits the object)."""
 
 
 class NumericalError(ActiveTouchError, ArithmeticError):

@@ -74,6 +74,7 @@ class ObjectModel:
         if not np.any(doubled > 0):
             raise MeshError(f"mesh {self.name!r} has no face of non-zero area")
         self.area = float(doubled.sum() / 2)
+        self._bounds = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
         self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)
         self.surface_normals = cross[face] / doubled[face, None]
         self._reset_caches()
@@ -176,13 +177,12 @@ class ObjectModel:
     @property
     def bounds(self) -> FloatArray:
         """Axis-aligned bounding box in the object frame, shape (2, 3): min, max."""
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        return self._bounds.copy()
 
     @property
     def extents(self) -> FloatArray:
         """Side lengths of the bounding box, metres, shape (3,)."""
-        b = self.bounds
-        return b[1] - b[0]
+        return self._bounds[1] - self._bounds[0]
 
     @property
     def mesh(self) -> Any:

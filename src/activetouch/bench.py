@@ -1,0 +1,150 @@
+"""Decision-latency benchmark of the next-best-touch planner (``activetouch bench``).
+
+For each candidate count, one decision is timed ``repetitions`` times: the batched
+planner (with its phases) and, in the same run, the same decision with the
+look-ahead and scoring done by a plain Python loop over candidates.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import _accel, _filter
+from .divergence import get_criterion
+from .model import ObjectModel
+from .planner import PHASES, NextBestTouch
+from .pose import Pose
+from .quaternion import (
+    align_sign,
+    pseudo_measurement_matrix,
+    quaternion_from_rotation,
+    rotation_from_quaternion,
+)
+from .tiqf import RegistrationResult, register_to_model
+
+__all__ = ["decision_latency", "loop_decision"]
+
+
+def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[RegistrationResult, np.ndarray]:
+    """A registration mid-episode: noisy contacts from a perturbed start."""
+    rng = np.random.default_rng(seed)
+    q = quaternion_from_rotation(Rotation.random(random_state=seed))
+    true = Pose(q, np.zeros(3))
+    local = model.surface_points[rng.choice(len(model.surface_points), contacts, replace=False)]
+    points = true.apply(local) + rng.normal(scale=0.005, size=local.shape)
+    error = Rotation.from_rotvec(rng.normal(scale=0.2, size=3))
+    start = Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(q)), rng.normal(scale=0.02, size=3)
+    )
+    return register_to_model(model, points, start), points
+
+
+def loop_decision(
+    planner: NextBestTouch, estimate: RegistrationResult, contacts: np.ndarray, rng: np.random.Generator
+) -> int:
+    """The planner's decision with look-ahead and scoring in a Python loop over candidates."""
+    cands = planner.candidates(estimate.pose, rng)
+    score = get_criterion(planner.criterion, alpha=planner.alpha)
+    last = len(contacts) - 1
+    best, best_score = 0, -math.inf
+    for k in range(len(cands)):
+        h = pseudo_measurement_matrix(
+            cands.contacts[k] - contacts[last], cands.model_points[k] - estimate.model_points[last]
+        )[None]
+        x, cov, _ = _filter.update_information(
+            estimate.quaternion, estimate.covariance, h, planner.options.rho
+        )
+        value = float(
+            score(align_sign(x, estimate.quaternion), cov, estimate.quaternion, estimate.covariance)
+        )
+        if value > best_score:
+            best, best_score = k, value
+    return best
+
+
+def decision_latency(
+    model: ObjectModel,
+    candidate_counts: list[int],
+    *,
+    criterion: str = "kl",
+    repetitions: int = 30,
+    contacts: int = 10,
+    seed: int = 0,
+    loop_budget_s: float = 20.0,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """Median decision time per candidate count, per phase, and of the plain loop.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    candidate_counts : list of int
+    criterion : str
+    repetitions : int
+        Timed decisions per count for the batched planner.
+    contacts : int
+        Contacts already registered when the decision is made.
+    seed : int
+    loop_budget_s : float
+        The plain loop is repeated ``repetitions`` times or as often as fits this
+        many seconds per count, at least 3 times (it is slow by design).
+    progress : callable, optional
+        Called with a short text after each count.
+
+    Returns
+    -------
+    dict
+        JSON-ready: the machine, the model, and per count ``median_s``,
+        ``<phase>_median_s`` for each phase, ``loop_median_s``, ``loop_repetitions``
+        and ``speedup`` (loop over batched).
+    """
+    estimate, points = _situation(model, contacts, seed)
+    results: dict[str, Any] = {}
+    for count in candidate_counts:
+        planner = NextBestTouch(model, criterion, count)
+        rng = np.random.default_rng(seed)
+        planner.propose(estimate, points, rng)  # warm caches (ray intersector, trees)
+        totals: list[float] = []
+        phases: dict[str, list[float]] = {name: [] for name in PHASES}
+        for _ in range(repetitions):
+            start = time.perf_counter()
+            proposal = planner.propose(estimate, points, rng)
+            totals.append(time.perf_counter() - start)
+            for name in PHASES:
+                phases[name].append(proposal.timings[name])
+        loops: list[float] = []
+        while len(loops) < repetitions and (len(loops) < 3 or sum(loops) < loop_budget_s):
+            start = time.perf_counter()
+            loop_decision(planner, estimate, points, rng)
+            loops.append(time.perf_counter() - start)
+        median = float(np.median(totals))
+        entry: dict[str, Any] = {"median_s": median}
+        entry.update({f"{name}_median_s": float(np.median(phases[name])) for name in PHASES})
+        entry.update(
+            {
+                "loop_median_s": float(np.median(loops)),
+                "loop_repetitions": len(loops),
+                "speedup": float(np.median(loops)) / median,
+                "rays_drawn": proposal.candidates.drawn,
+            }
+        )
+        results[str(count)] = entry
+        if progress is not None:
+            progress(f"{count} candidates: {median * 1e3:.2f} ms")
+    return {
+        "object": model.name,
+        "faces": len(model.faces),
+        "criterion": criterion,
+        "repetitions": repetitions,
+        "contacts": contacts,
+        "ray_backend": model.ray_backend,
+        "acceleration": _accel.acceleration(),
+        "machine": {"processor": platform.machine(), "python": platform.python_version()},
+        "results": results,
+    }

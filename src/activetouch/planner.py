@@ -1,0 +1,456 @@
+"""Next-best touch: candidate rays, batched one-step look-ahead, information gain.
+
+Candidates are rays on the faces of the object's bounding box at the estimated
+pose (ALGORITHM.md §3): a face is drawn with probability proportional to its area,
+a uniform point on it is the ray origin, the inward face normal its direction.
+Each ray's predicted contact is its first hit on the mesh at the estimated pose;
+one TIQF update with the pairs that contact adds gives a hypothetical posterior
+for every candidate at once, and the criterion ranks them by how far that
+posterior moves from the prior.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _filter
+from ._validation import as_float_array, as_points, as_positive_int, check_finite
+from .divergence import CRITERIA, get_criterion
+from .errors import InputError, NumericalError, PlanningError
+from .model import ObjectModel
+from .pose import Pose
+from .quaternion import align_sign, matrix_from_quaternion, pseudo_measurement_matrix
+from .tiqf import RegistrationResult, TIQFOptions, pair_indices
+
+__all__ = ["Candidates", "NextBestTouch", "Proposal", "RandomTouch", "box_rays", "make_planner"]
+
+FloatArray = NDArray[np.float64]
+PHASES = ("sampling", "raycast", "lookahead", "scoring")
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Valid candidate touches, in draw order (world frame, metres).
+
+    Attributes
+    ----------
+    origins, directions : ndarray, shape (B, 3)
+        Ray origins and unit directions.
+    contacts : ndarray, shape (B, 3)
+        Predicted contacts: first hits on the mesh at the estimated pose.
+    model_points : ndarray, shape (B, 3)
+        The same points in the object frame, ``R̂^T (ŝ - t̂)``.
+    drawn : int
+        Rays drawn to find these (misses and excluded rays included).
+    """
+
+    origins: FloatArray
+    directions: FloatArray
+    contacts: FloatArray
+    model_points: FloatArray
+    drawn: int
+
+    def __len__(self) -> int:
+        return int(self.origins.shape[0])
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """The chosen touch and everything that was weighed to choose it.
+
+    Attributes
+    ----------
+    origin, direction : ndarray, shape (3,)
+        The ray to execute, world frame; ``direction`` is a unit vector.
+    predicted_contact : ndarray, shape (3,)
+        Where the ray should touch if the estimate is right.
+    score : float
+        The criterion's value for this ray (0 for the random policy).
+    index : int
+        Index of the chosen ray in ``candidates``.
+    criterion : str
+        The criterion's name, or ``"random"``.
+    candidates : Candidates
+        Every valid candidate.
+    scores : ndarray, shape (B,)
+        Criterion value of every candidate.
+    timings : dict of str to float
+        Seconds spent in each phase: sampling, raycast, lookahead, scoring.
+    """
+
+    origin: FloatArray
+    direction: FloatArray
+    predicted_contact: FloatArray
+    score: float
+    index: int
+    criterion: str
+    candidates: Candidates = field(repr=False)
+    scores: FloatArray = field(repr=False)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def box_rays(
+    bounds: FloatArray, margin: float, pose: Pose, count: int, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """Rays on the faces of a posed, enlarged bounding box, pointing inwards.
+
+    Parameters
+    ----------
+    bounds : ndarray, shape (2, 3)
+        Object-frame box, min and max corners (metres).
+    margin : float
+        Added on every side (metres).
+    pose : Pose
+        Pose of the box in the world.
+    count : int
+        Number of rays.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    origins, directions : ndarray, shape (count, 3)
+        World frame; directions are unit inward face normals.
+    """
+    lo, hi = bounds[0] - margin, bounds[1] + margin
+    size = hi - lo
+    # Faces in the order -x, +x, -y, +y, -z, +z; face k is normal to axis k // 2.
+    areas = np.repeat([size[1] * size[2], size[0] * size[2], size[0] * size[1]], 2)
+    face = rng.choice(6, size=count, p=areas / areas.sum())
+    local = lo + rng.random((count, 3)) * size
+    axis = face // 2
+    positive = face % 2 == 1
+    rows = np.arange(count)
+    local[rows, axis] = np.where(positive, hi[axis], lo[axis])
+    normal = np.zeros((count, 3))
+    normal[rows, axis] = np.where(positive, -1.0, 1.0)
+    rot = pose.rotation
+    return local @ rot.T + pose.translation, normal @ rot.T
+
+
+class NextBestTouch:
+    """Chooses the touch whose predicted contact changes the pose belief the most.
+
+    Parameters
+    ----------
+    model : ObjectModel
+        The object.
+    criterion : str
+        A name in :data:`activetouch.divergence.CRITERIA` (``"kl"``, ``"renyi"``,
+        ``"fisher"``, ``"bhattacharyya"``, ``"wasserstein"``, or one added with
+        :func:`~activetouch.divergence.register_criterion`).
+    n_candidates : int
+        Valid candidate rays to evaluate per decision.
+    alpha : float
+        Order of the Rényi divergence.
+    margin : float
+        Bounding-box margin, metres.
+    tangent : bool
+        Score on the 3-D tangent space orthogonal to the prior mean instead of
+        the 4-D quaternion (removes the unmeasured direction along the state).
+    lookahead_iterations : int
+        0 (default): one update from the current posterior with the pairs the
+        predicted contact adds. ``K > 0``: K full TIQF iterations on the augmented
+        contacts, correspondences included, from the current estimate.
+    forbidden_directions : sequence of (axis, half_angle)
+        Rays whose direction lies within ``half_angle`` (radians) of a unit
+        ``axis`` are not considered; ``[((0, 0, 1), pi / 2)]`` forbids every ray
+        that travels upwards, i.e. approaches from below a table.
+    workspace : (lo, hi), optional
+        World-frame box the ray origins must lie in (the robot's reach).
+    max_draws : int, optional
+        Rays drawn at most per decision before giving up; default
+        ``50 * n_candidates``.
+    options : TIQFOptions, optional
+        Filter options (rho, pairing) for the look-ahead; as in the registration.
+    """
+
+    def __init__(
+        self,
+        model: ObjectModel,
+        criterion: str = "kl",
+        n_candidates: int = 100,
+        *,
+        alpha: float = 0.3,
+        margin: float = 0.005,
+        tangent: bool = False,
+        lookahead_iterations: int = 0,
+        forbidden_directions: Sequence[tuple[Any, float]] = (),
+        workspace: tuple[Any, Any] | None = None,
+        max_draws: int | None = None,
+        options: TIQFOptions | None = None,
+    ) -> None:
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        self.model = model
+        self.criterion = str(criterion)
+        self._score_fn = None if self.criterion == "random" else get_criterion(self.criterion, alpha=alpha)
+        self.n_candidates = as_positive_int(n_candidates, "n_candidates")
+        self.alpha = alpha
+        self.margin = float(margin)
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise InputError(f"margin must be a non-negative number of metres; received {margin!r}")
+        self.tangent = bool(tangent)
+        self.lookahead_iterations = as_positive_int(lookahead_iterations, "lookahead_iterations", minimum=0)
+        self.forbidden = [_check_cone(axis, angle) for axis, angle in forbidden_directions]
+        self.workspace = None if workspace is None else _check_workspace(workspace)
+        self.max_draws = (
+            50 * self.n_candidates if max_draws is None else as_positive_int(max_draws, "max_draws")
+        )
+        self.options = options if options is not None else TIQFOptions()
+
+    # candidates ------------------------------------------------------------------------
+
+    def _allowed(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.bool_]:
+        keep = np.ones(len(origins), dtype=bool)
+        for axis, cos_limit in self.forbidden:
+            keep &= directions @ axis <= cos_limit
+        if self.workspace is not None:
+            lo, hi = self.workspace
+            keep &= np.all((origins >= lo) & (origins <= hi), axis=1)
+        return keep
+
+    def candidates(
+        self, pose: Pose, rng: np.random.Generator, timings: dict[str, float] | None = None
+    ) -> Candidates:
+        """Draw rays until ``n_candidates`` hit the mesh at ``pose`` and obey the constraints."""
+        clock = timings if timings is not None else {}
+        clock.setdefault("sampling", 0.0)
+        clock.setdefault("raycast", 0.0)
+        wanted = self.n_candidates
+        parts: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        found = drawn = 0
+        hit_rate = 0.5
+        while found < wanted:
+            if drawn >= self.max_draws:
+                raise PlanningError(
+                    f"only {found} of {wanted} candidate rays hit {self.model.name!r} at the estimated pose "
+                    f"after {drawn} draws; relax forbidden_directions/workspace, increase max_draws, or "
+                    "check that the estimated pose places the object inside the workspace"
+                )
+            batch = min(max(math.ceil(1.1 * (wanted - found) / hit_rate), 16), self.max_draws - drawn)
+            start = time.perf_counter()
+            origins, directions = box_rays(self.model._bounds, self.margin, pose, batch, rng)
+            keep = self._allowed(origins, directions)
+            origins, directions = origins[keep], directions[keep]
+            middle = time.perf_counter()
+            hits = self.model._intersect(origins, directions, pose)
+            clock["sampling"] += middle - start
+            clock["raycast"] += time.perf_counter() - middle
+            drawn += batch
+            hit_rate = max(0.05, float(np.count_nonzero(hits.hit)) / batch)
+            parts.append((origins[hits.hit], directions[hits.hit], hits.locations[hits.hit]))
+            found += int(np.count_nonzero(hits.hit))
+        o = np.concatenate([p[0] for p in parts])[:wanted]
+        d = np.concatenate([p[1] for p in parts])[:wanted]
+        s = np.concatenate([p[2] for p in parts])[:wanted]
+        return Candidates(o, d, s, pose.inverse_apply(s), drawn)
+
+    # look-ahead -----------------------------------------------------------------------
+
+    def lookahead(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> tuple[FloatArray, FloatArray]:
+        """Hypothetical posteriors ``(B, 4)``, ``(B, 4, 4)``, one per candidate, batched."""
+        if self.lookahead_iterations == 0:
+            return self._single_update(estimate, contacts, candidates)
+        return self._iterated(estimate, contacts, candidates)
+
+    def _single_update(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> tuple[FloatArray, FloatArray]:
+        # The pairs the new point adds: with consecutive pairing (the paper), the pair
+        # (last contact, new contact); with the other pairings, every (i, new) pair.
+        partners = (
+            [len(contacts) - 1] if self.options.pairing == "consecutive" else list(range(len(contacts)))
+        )
+        ds = candidates.contacts[:, None, :] - contacts[partners][None, :, :]
+        do = candidates.model_points[:, None, :] - estimate.model_points[partners][None, :, :]
+        h = pseudo_measurement_matrix(ds, do)
+        post_x, post_cov, norm = _filter.update_shared_prior(
+            estimate.quaternion, estimate.covariance, h, self.options.rho
+        )
+        _check_norms(norm)
+        return align_sign(post_x, estimate.quaternion), post_cov
+
+    def _iterated(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> tuple[FloatArray, FloatArray]:
+        opts = self.options
+        count, n = len(candidates), len(contacts) + 1
+        scene = np.concatenate(
+            [np.broadcast_to(contacts, (count, n - 1, 3)), candidates.contacts[:, None]], axis=1
+        )
+        i, j = pair_indices(n, opts)
+        ds = scene[:, j] - scene[:, i]
+        prior = opts.prior_covariance * np.broadcast_to(np.eye(4), (count, 4, 4))
+        x = np.broadcast_to(estimate.quaternion, (count, 4)).copy()
+        t = np.broadcast_to(estimate.translation, (count, 3)).copy()
+        cov = prior
+        scene_mean = scene.mean(axis=1)
+        for _ in range(self.lookahead_iterations):
+            rot = matrix_from_quaternion(x)
+            local = np.einsum("bnk,bkj->bnj", scene - t[:, None], rot)
+            method = "exact" if opts.correspondence == "exact" else opts.correspondence
+            matched = self.model.closest_points(local.reshape(-1, 3), method=method)[0].reshape(count, n, 3)
+            h = pseudo_measurement_matrix(ds, matched[:, j] - matched[:, i])
+            base = cov if opts.covariance == "carried" else prior
+            x_new, cov, norm = _filter.update_information(x, base, h, opts.rho)
+            _check_norms(norm)
+            x = align_sign(x_new, x)
+            t = scene_mean - np.einsum("bij,bj->bi", matrix_from_quaternion(x), matched.mean(axis=1))
+        return align_sign(x, estimate.quaternion), cov
+
+    # scoring --------------------------------------------------------------------------
+
+    def score(
+        self, prior_mean: FloatArray, prior_cov: FloatArray, post_mean: FloatArray, post_cov: FloatArray
+    ) -> FloatArray:
+        """Criterion value ``D(posterior ‖ prior)`` per candidate, shape (B,)."""
+        assert self._score_fn is not None
+        post_mean = align_sign(post_mean, prior_mean)
+        if self.tangent:
+            basis = _tangent_basis(prior_mean)
+            post_mean, prior_mean = post_mean @ basis, prior_mean @ basis
+            post_cov = np.swapaxes(basis, 0, 1) @ post_cov @ basis
+            prior_cov = basis.T @ prior_cov @ basis
+        count = post_mean.shape[0]
+        # The prior goes in unbatched: the criteria compute its terms once.
+        scores = np.broadcast_to(self._score_fn(post_mean, post_cov, prior_mean, prior_cov), (count,))
+        if not np.all(np.isfinite(scores)):
+            bad = int(np.count_nonzero(~np.isfinite(scores)))
+            raise NumericalError(
+                f"criterion {self.criterion!r} gave {bad} non-finite score(s) of {count}; "
+                "the covariances are singular to working precision (try tangent=True)"
+            )
+        return np.asarray(scores, dtype=np.float64)
+
+    # decision -------------------------------------------------------------------------
+
+    def propose(self, estimate: RegistrationResult, contacts: Any, rng: np.random.Generator) -> Proposal:
+        """Choose the next touch.
+
+        Parameters
+        ----------
+        estimate : RegistrationResult
+            The current registration of ``contacts``.
+        contacts : array-like, shape (n, 3)
+            The contacts that registration used, in acquisition order.
+        rng : numpy.random.Generator
+            Source of the candidate rays (and of the pick, for the random policy).
+
+        Returns
+        -------
+        Proposal
+        """
+        points = self._check(estimate, contacts, rng)
+        timings: dict[str, float] = {}
+        cands = self.candidates(estimate.pose, rng, timings)
+        if self._score_fn is None:
+            index = int(rng.integers(len(cands)))
+            scores = np.zeros(len(cands))
+            timings["lookahead"] = timings["scoring"] = 0.0
+        else:
+            start = time.perf_counter()
+            post_mean, post_cov = self.lookahead(estimate, points, cands)
+            middle = time.perf_counter()
+            scores = self.score(estimate.quaternion, estimate.covariance, post_mean, post_cov)
+            index = int(np.argmax(scores))
+            timings["lookahead"] = middle - start
+            timings["scoring"] = time.perf_counter() - middle
+        return Proposal(
+            origin=cands.origins[index],
+            direction=cands.directions[index],
+            predicted_contact=cands.contacts[index],
+            score=float(scores[index]),
+            index=index,
+            criterion=self.criterion,
+            candidates=cands,
+            scores=scores,
+            timings=timings,
+        )
+
+    def _check(self, estimate: RegistrationResult, contacts: Any, rng: np.random.Generator) -> FloatArray:
+        if not isinstance(estimate, RegistrationResult):
+            raise InputError(
+                f"estimate must be an activetouch.RegistrationResult; received {type(estimate).__name__}"
+            )
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(
+                "rng must be a numpy.random.Generator (np.random.default_rng(seed)); "
+                f"received {type(rng).__name__}"
+            )
+        points = as_points(contacts, "contacts", min_points=1)
+        if points.shape != estimate.model_points.shape:
+            raise InputError(
+                f"contacts must be the {len(estimate.model_points)} points the estimate registered; "
+                f"received {len(points)}"
+            )
+        return points
+
+
+class RandomTouch(NextBestTouch):
+    """The baseline: a uniformly random valid candidate, with the same interface."""
+
+    def __init__(self, model: ObjectModel, n_candidates: int = 100, **kwargs: Any) -> None:
+        super().__init__(model, "random", n_candidates, **kwargs)
+
+
+def make_planner(model: ObjectModel, policy: str, n_candidates: int = 100, **kwargs: Any) -> NextBestTouch:
+    """A planner for a policy name: a criterion, or ``"random"``."""
+    if policy == "random":
+        return RandomTouch(model, n_candidates, **kwargs)
+    if policy not in CRITERIA:
+        raise InputError(f"unknown policy {policy!r}; known: {', '.join(sorted(CRITERIA))}, random")
+    return NextBestTouch(model, policy, n_candidates, **kwargs)
+
+
+def _tangent_basis(x: FloatArray) -> FloatArray:
+    """Orthonormal basis (4, 3) of the space orthogonal to unit quaternion ``x``."""
+    u, _, _ = np.linalg.svd(np.eye(4) - np.outer(x, x))
+    return u[:, :3]
+
+
+def _check_norms(norm: FloatArray) -> None:
+    if np.any(~np.isfinite(norm)) or np.any(norm < _filter.MIN_STATE_NORM):
+        raise NumericalError(
+            "the look-ahead update collapsed for some candidates (state norm below "
+            f"{_filter.MIN_STATE_NORM:g}): increase rho"
+        )
+
+
+def _check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
+    vector = as_float_array(axis, "forbidden direction axis")
+    if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
+        raise InputError(f"a forbidden direction axis must be a non-zero 3-vector; received {axis!r}")
+    try:
+        half = float(angle)
+    except (TypeError, ValueError):
+        raise InputError(f"a forbidden direction's half angle must be radians; received {angle!r}") from None
+    if not 0 <= half <= math.pi:
+        raise InputError(f"a forbidden direction's half angle must be in [0, pi] radians; received {angle!r}")
+    # A direction d is forbidden when angle(d, axis) < half, i.e. d·axis > cos(half).
+    return vector / np.linalg.norm(vector), math.cos(half)
+
+
+def _check_workspace(workspace: tuple[Any, Any]) -> tuple[FloatArray, FloatArray]:
+    try:
+        lo, hi = workspace
+    except (TypeError, ValueError):
+        raise InputError("workspace must be a pair (lo, hi) of 3-vectors in metres") from None
+    lo_arr, hi_arr = as_float_array(lo, "workspace lo"), as_float_array(hi, "workspace hi")
+    if lo_arr.shape != (3,) or hi_arr.shape != (3,):
+        raise InputError(
+            f"workspace corners must have shape (3,); received {lo_arr.shape} and {hi_arr.shape}"
+        )
+    check_finite(lo_arr, "workspace lo")
+    check_finite(hi_arr, "workspace hi")
+    if np.any(lo_arr >= hi_arr):
+        raise InputError(f"workspace lo must be below hi on every axis; received {lo_arr} and {hi_arr}")
+    return lo_arr, hi_arr

@@ -1,0 +1,174 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import activetouch as at
+from activetouch import _filter, divergence
+from activetouch.planner import NextBestTouch, RandomTouch, box_rays, make_planner
+
+from .test_tiqf import _paper_case
+
+CRITERIA = ["kl", "renyi", "fisher", "bhattacharyya", "wasserstein"]
+
+
+@pytest.fixture(scope="module")
+def situation(potato: at.ObjectModel) -> tuple[at.RegistrationResult, np.ndarray]:
+    rng = np.random.default_rng(3)
+    _, contacts, initial = _paper_case(potato, rng, 6, noise=0.002)
+    return at.register_to_model(potato, contacts, initial), contacts
+
+
+def test_box_rays_start_on_the_faces_and_point_inwards(rng: np.random.Generator) -> None:
+    bounds = np.array([[-0.1, -0.05, -0.02], [0.1, 0.05, 0.02]])
+    pose = at.Pose(np.array([0.9, 0.1, -0.3, 0.2]), np.array([0.5, 0.2, -0.1]))
+    origins, directions = box_rays(bounds, 0.005, pose, 60_000, rng)
+    local_o, local_d = pose.inverse_apply(origins), directions @ pose.rotation
+    lo, hi = bounds[0] - 0.005, bounds[1] + 0.005
+    assert np.allclose(np.linalg.norm(directions, axis=1), 1)
+    axis = np.argmax(np.abs(local_d), axis=1)
+    on_lo = np.isclose(local_o[np.arange(len(axis)), axis], lo[axis])
+    on_hi = np.isclose(local_o[np.arange(len(axis)), axis], hi[axis])
+    assert np.all(on_lo ^ on_hi)
+    # Inward: from the low face the ray travels +axis, from the high face -axis.
+    assert np.all(np.sign(local_d[np.arange(len(axis)), axis]) == np.where(on_lo, 1, -1))
+    assert np.all((local_o >= lo - 1e-12) & (local_o <= hi + 1e-12))
+    size = hi - lo
+    area = np.array([size[1] * size[2], size[0] * size[2], size[0] * size[1]])
+    freq = np.bincount(axis, minlength=3) / len(axis)
+    expected = area / area.sum()
+    assert np.allclose(freq, expected, atol=4 * np.sqrt(expected * (1 - expected) / len(axis)))
+
+
+def test_candidates_hit_the_mesh_at_the_estimate(potato: at.ObjectModel, situation: tuple) -> None:
+    estimate, _ = situation
+    planner = NextBestTouch(potato, n_candidates=300)
+    a = planner.candidates(estimate.pose, np.random.default_rng(0))
+    b = planner.candidates(estimate.pose, np.random.default_rng(0))
+    assert len(a) == 300 and a.drawn >= 300
+    assert np.array_equal(a.origins, b.origins)
+    hits = potato.intersect(a.origins, a.directions, pose=estimate.pose)
+    assert hits.hit.all()
+    assert np.allclose(hits.locations, a.contacts, atol=1e-9)
+    assert np.allclose(potato.distance_to_surface(a.contacts, estimate.pose, method="exact"), 0, atol=1e-9)
+    assert np.allclose(estimate.pose.apply(a.model_points), a.contacts)
+
+
+@pytest.mark.parametrize("criterion", CRITERIA)
+@pytest.mark.parametrize("pairing", ["consecutive", "all"])
+def test_batched_lookahead_equals_a_loop_of_plain_updates(
+    potato: at.ObjectModel, situation: tuple, criterion: str, pairing: str
+) -> None:
+    estimate, contacts = situation
+    options = at.TIQFOptions(pairing=pairing)
+    planner = NextBestTouch(potato, criterion, n_candidates=60, options=options)
+    proposal = planner.propose(estimate, contacts, np.random.default_rng(1))
+    cands = proposal.candidates
+    partners = [len(contacts) - 1] if pairing == "consecutive" else list(range(len(contacts)))
+    scores = []
+    fn = divergence.get_criterion(criterion)
+    for k in range(len(cands)):
+        h = at.quaternion.pseudo_measurement_matrix(
+            cands.contacts[k] - contacts[partners], cands.model_points[k] - estimate.model_points[partners]
+        )
+        x, cov, _ = _filter.update_covariance(estimate.quaternion, estimate.covariance, h, options.rho)
+        x_info, cov_info, _ = _filter.update_information(
+            estimate.quaternion, estimate.covariance, h, options.rho
+        )
+        assert np.allclose(x, x_info, atol=1e-9) and np.allclose(cov, cov_info, atol=1e-9 * np.abs(cov).max())
+        x = at.quaternion.align_sign(x, estimate.quaternion)
+        scores.append(float(fn(x, cov, estimate.quaternion, estimate.covariance)))
+    assert np.allclose(proposal.scores, scores, rtol=1e-9, atol=1e-12)
+    assert proposal.index == int(np.argmax(scores))
+    assert proposal.score == pytest.approx(max(scores))
+    assert np.array_equal(proposal.origin, cands.origins[proposal.index])
+    assert set(proposal.timings) == {"sampling", "raycast", "lookahead", "scoring"}
+
+
+def test_iterated_lookahead_equals_per_candidate_registration(
+    potato: at.ObjectModel, situation: tuple
+) -> None:
+    estimate, contacts = situation
+    planner = NextBestTouch(potato, "kl", n_candidates=12, lookahead_iterations=3)
+    cands = planner.candidates(estimate.pose, np.random.default_rng(2))
+    means, covs = planner.lookahead(estimate, contacts, cands)
+    for k in range(len(cands)):
+        augmented = np.vstack([contacts, cands.contacts[k]])
+        ref = at.register_to_model(
+            potato, augmented, estimate.pose, max_iterations=3, rotation_tol=1e-300, translation_tol=1e-300
+        )
+        assert ref.iterations == 3
+        assert np.allclose(at.quaternion.align_sign(ref.quaternion, means[k]), means[k], atol=1e-9)
+        assert np.allclose(ref.covariance, covs[k], rtol=1e-7, atol=1e-9)
+
+
+def test_random_policy_is_uniform_and_seeded(potato: at.ObjectModel, situation: tuple) -> None:
+    estimate, contacts = situation
+    planner = RandomTouch(potato, n_candidates=5)
+    picks = [planner.propose(estimate, contacts, np.random.default_rng(s)).index for s in range(2000)]
+    counts = np.bincount(picks, minlength=5)
+    assert counts.min() > 330 and counts.max() < 470
+    again = planner.propose(estimate, contacts, np.random.default_rng(7))
+    first = planner.propose(estimate, contacts, np.random.default_rng(7))
+    assert again.index == first.index and np.array_equal(again.origin, first.origin)
+    assert again.criterion == "random" and np.all(again.scores == 0)
+
+
+def test_scores_finite_when_nearly_converged(bunny: at.ObjectModel) -> None:
+    rng = np.random.default_rng(0)
+    true = at.Pose.identity()
+    contacts = bunny.surface_points[rng.choice(len(bunny.surface_points), 60, replace=False)]
+    estimate = at.register_to_model(bunny, contacts, true)
+    for criterion in CRITERIA:
+        for tangent in (False, True):
+            proposal = NextBestTouch(bunny, criterion, 200, tangent=tangent).propose(estimate, contacts, rng)
+            assert np.all(np.isfinite(proposal.scores)) and np.ptp(proposal.scores) > 0, (criterion, tangent)
+
+
+def test_scores_finite_on_a_symmetric_object(rng: np.random.Generator) -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    model = at.ObjectModel(sphere.vertices, sphere.faces, name="sphere")
+    contacts = model.surface_points[rng.choice(len(model.surface_points), 8, replace=False)]
+    estimate = at.register_to_model(model, contacts, at.Pose.identity())
+    for criterion in CRITERIA:
+        proposal = NextBestTouch(model, criterion, 100).propose(estimate, contacts, rng)
+        assert np.all(np.isfinite(proposal.scores)), criterion
+
+
+def test_constraints(potato: at.ObjectModel, situation: tuple) -> None:
+    estimate, contacts = situation
+    upward = [((0.0, 0.0, 1.0), np.pi / 2)]
+    planner = NextBestTouch(potato, n_candidates=100, forbidden_directions=upward)
+    cands = planner.candidates(estimate.pose, np.random.default_rng(0))
+    assert np.all(cands.directions[:, 2] <= 1e-12)
+    centre = estimate.translation
+    box = (centre - np.array([1, 1, 0.0]), centre + np.array([1, 1, 1.0]))
+    cands = NextBestTouch(potato, n_candidates=50, workspace=box).candidates(
+        estimate.pose, np.random.default_rng(0)
+    )
+    assert np.all(cands.origins[:, 2] >= centre[2])
+    everything = [((1.0, 0, 0), np.pi)]
+    with pytest.raises(at.PlanningError, match="only 0 of 10 candidate rays hit"):
+        NextBestTouch(potato, n_candidates=10, forbidden_directions=everything).propose(
+            estimate, contacts, np.random.default_rng(0)
+        )
+
+
+def test_bad_planner_input(potato: at.ObjectModel, situation: tuple) -> None:
+    estimate, contacts = situation
+    with pytest.raises(at.InputError, match="unknown criterion 'entropy'"):
+        NextBestTouch(potato, "entropy")
+    with pytest.raises(at.InputError, match="unknown policy"):
+        make_planner(potato, "greedy")
+    planner = NextBestTouch(potato, n_candidates=10)
+    with pytest.raises(at.InputError, match=r"numpy\.random\.Generator"):
+        planner.propose(estimate, contacts, 42)  # type: ignore[arg-type]
+    with pytest.raises(at.InputError, match="must be the 6 points the estimate registered"):
+        planner.propose(estimate, contacts[:4], np.random.default_rng(0))
+    with pytest.raises(at.InputError, match="n_candidates must be an integer >= 1"):
+        NextBestTouch(potato, n_candidates=0)
+    with pytest.raises(at.InputError, match="workspace lo must be below hi"):
+        NextBestTouch(potato, workspace=(np.ones(3), np.zeros(3)))
+    with pytest.raises(at.InputError, match="half angle"):
+        NextBestTouch(potato, forbidden_directions=[((0, 0, 1), 4.0)])
