@@ -82,6 +82,7 @@ class ObjectModel:
     def _reset_caches(self) -> None:
         self._tree: cKDTree | None = None
         self._point_tree: _accel.PointTree | None = None
+        self._vertex_tree: Any = None
         self._mesh: Any = None
         self._intersector: Any = None
         self._triangles: FloatArray | None = None
@@ -89,7 +90,15 @@ class ObjectModel:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_tree", "_point_tree", "_mesh", "_intersector", "_triangles", "_normals"):
+        for key in (
+            "_tree",
+            "_point_tree",
+            "_vertex_tree",
+            "_mesh",
+            "_intersector",
+            "_triangles",
+            "_normals",
+        ):
             state[key] = None
         return state
 
@@ -185,6 +194,11 @@ class ObjectModel:
         return self._bounds[1] - self._bounds[0]
 
     @property
+    def face_normals(self) -> FloatArray:
+        """Unit normals of the faces, object frame, shape (f, 3)."""
+        return self._ray_data()[2]
+
+    @property
     def mesh(self) -> Any:
         """The ``trimesh.Trimesh`` (built on first use)."""
         if self._mesh is None:
@@ -199,6 +213,23 @@ class ObjectModel:
         if self._tree is None:
             self._tree = cKDTree(self.surface_points)
         return self._tree
+
+    def nearest_vertex_distance(self, points: FloatArray) -> FloatArray:
+        """Distance (m) from object-frame points ``(n, 3)`` to the nearest mesh vertex.
+
+        Exact; through the compiled k-d tree where numba is installed (several
+        times faster than SciPy's for points far from the object), else SciPy's.
+        """
+        if not _accel.HAVE_NUMBA:
+            if self._vertex_tree is None:
+                self._vertex_tree = cKDTree(self.vertices)
+            return np.asarray(self._vertex_tree.query(points)[0], dtype=np.float64)
+        if self._vertex_tree is None:
+            self._vertex_tree = _accel.build_tree(self.vertices, np.zeros_like(self.vertices))
+        t = self._vertex_tree
+        guess = np.full(len(points), -1, dtype=np.int64)
+        _, dist2 = _accel.nearest(points, t.lo, t.hi, t.left, t.right, t.start, t.stop, t.points, guess)
+        return np.sqrt(dist2)
 
     @property
     def point_tree(self) -> _accel.PointTree:

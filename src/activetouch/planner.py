@@ -167,6 +167,12 @@ class NextBestTouch:
     max_draws : int, optional
         Rays drawn at most per decision before giving up; default
         ``50 * n_candidates``.
+    max_incidence_deg : float, optional
+        Discard candidates that meet the estimated surface more obliquely than
+        this (angle between the ray and the surface normal). The information gain
+        favours rays grazing the silhouette, which miss the real object as soon
+        as the estimate is a little off; a limit such as 70 keeps them out.
+        ``None`` (the paper): no limit.
     options : TIQFOptions, optional
         Filter options (rho, pairing) for the look-ahead; as in the registration.
     """
@@ -184,6 +190,7 @@ class NextBestTouch:
         forbidden_directions: Sequence[tuple[Any, float]] = (),
         workspace: tuple[Any, Any] | None = None,
         max_draws: int | None = None,
+        max_incidence_deg: float | None = None,
         options: TIQFOptions | None = None,
     ) -> None:
         if not isinstance(model, ObjectModel):
@@ -204,6 +211,16 @@ class NextBestTouch:
             50 * self.n_candidates if max_draws is None else as_positive_int(max_draws, "max_draws")
         )
         self.options = options if options is not None else TIQFOptions()
+        if max_incidence_deg is None:
+            self._min_cos = -1.0
+        else:
+            limit = float(max_incidence_deg)
+            if not 0 < limit <= 90:
+                raise InputError(
+                    f"max_incidence_deg must be in (0, 90] degrees; received {max_incidence_deg!r}"
+                )
+            self._min_cos = math.cos(math.radians(limit))
+        self.max_incidence_deg = max_incidence_deg
 
     # candidates ------------------------------------------------------------------------
 
@@ -241,12 +258,16 @@ class NextBestTouch:
             origins, directions = origins[keep], directions[keep]
             middle = time.perf_counter()
             hits = self.model._intersect(origins, directions, pose)
+            valid = hits.hit
+            if self._min_cos > -1.0:
+                normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
+                valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
             clock["sampling"] += middle - start
             clock["raycast"] += time.perf_counter() - middle
             drawn += batch
-            hit_rate = max(0.05, float(np.count_nonzero(hits.hit)) / batch)
-            parts.append((origins[hits.hit], directions[hits.hit], hits.locations[hits.hit]))
-            found += int(np.count_nonzero(hits.hit))
+            hit_rate = max(0.05, float(np.count_nonzero(valid)) / batch)
+            parts.append((origins[valid], directions[valid], hits.locations[valid]))
+            found += int(np.count_nonzero(valid))
         o = np.concatenate([p[0] for p in parts])[:wanted]
         d = np.concatenate([p[1] for p in parts])[:wanted]
         s = np.concatenate([p[2] for p in parts])[:wanted]

@@ -1,0 +1,598 @@
+"""The paper's simulation protocol: episodes, paired seeds, sweeps, resumable results.
+
+An episode (ALGORITHM.md §4): a true pose, an initial estimate off by a random
+rotation (XYZ Euler angles uniform in ±``init_rotation_deg``) and translation
+(uniform in ±``init_translation_m`` per axis), three random touches, then the
+policy's touches up to ``touches``. After every touch from the third on, all
+contacts are registered from the initial estimate and the errors are recorded.
+A ray that misses the object adds no contact, is counted in ``missed_rays`` and
+the policy plans again.
+
+Seeds are paired: run ``r`` of every policy shares the true pose, the initial
+error and the first three touches (rays and noise); only what the policy chooses
+differs. An episode's rows depend only on the configuration, the policy and the
+run, so serial, multi-process and Dask sweeps write identical files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import sys
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import metrics
+from .errors import ActiveTouchError, InputError, ObservabilityError
+from .model import ObjectModel
+from .planner import RandomTouch, make_planner
+from .pose import Pose
+from .quaternion import quaternion_from_rotation, rotation_from_quaternion
+from .sensor import SimulatedSensor
+from .tiqf import RegistrationResult, TIQFOptions, register_to_model
+
+__all__ = ["COLUMNS", "DEFAULT_POLICIES", "ExperimentConfig", "run_episode", "run_experiment"]
+
+DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
+COLUMNS = (
+    "object",
+    "policy",
+    "run",
+    "seed",
+    "touch",
+    "position_error_m",
+    "rotation_error_deg",
+    "add_m",
+    "adi_m",
+    "decision_time_s",
+    "missed_rays",
+    "fallback",
+    "residual_m",
+    "iterations",
+    "converged",
+)
+HARD_MISS_LIMIT = 1000
+RESULTS = "results.csv"
+LEDGER = "episodes.jsonl"
+CONFIG = "config.json"
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything that determines a sweep's results (not how it is executed).
+
+    Attributes
+    ----------
+    object : str
+        ``"bunny"``, a built-in object, or a mesh path.
+    scale_to : float or None
+        Longest side of the mesh after rescaling, metres.
+    policies : tuple of str
+        Criteria and/or ``"random"``.
+    runs, touches, candidates : int
+        Runs per policy, touches per episode, valid candidates per decision.
+    noise : float
+        Contact noise standard deviation, metres.
+    init_rotation_deg, init_translation_m : float
+        Bounds of the initial pose error.
+    seed : int
+        Base seed of every random stream.
+    random_touches : int
+        Random touches before the policy takes over (TIQF needs 3 points).
+    alpha : float
+        Rényi order.
+    max_misses : int
+        Planned rays that may miss in a row before that touch is taken by the
+        random policy instead (recorded in the ``fallback`` column); the
+        criteria favour rays grazing the estimated silhouette, which keep missing
+        the real object while the estimate is far off.
+    metric_points : int
+        ADD and ADI average over this many vertices (a fixed seeded subset; the
+        nearest-point search of ADI still uses every vertex); 0 for all.
+    max_incidence_deg : float or None
+        Passed to the planner (see :class:`~activetouch.planner.NextBestTouch`).
+    options : dict
+        TIQF options (:class:`~activetouch.tiqf.TIQFOptions` fields).
+    """
+
+    object: str = "bunny"
+    scale_to: float | None = None
+    policies: tuple[str, ...] = DEFAULT_POLICIES
+    runs: int = 6
+    touches: int = 30
+    candidates: int = 100
+    noise: float = 0.005
+    init_rotation_deg: float = 30.0
+    init_translation_m: float = 0.05
+    seed: int = 0
+    random_touches: int = 3
+    alpha: float = 0.3
+    max_misses: int = 10
+    metric_points: int = 5000
+    max_incidence_deg: float | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.policies:
+            raise InputError("policies must name at least one policy")
+        if len(set(self.policies)) != len(self.policies):
+            raise InputError(f"policies must not repeat; received {', '.join(self.policies)}")
+        checks = (
+            ("runs", 1),
+            ("touches", 3),
+            ("candidates", 1),
+            ("random_touches", 3),
+            ("max_misses", 1),
+            ("metric_points", 0),
+        )
+        for name, minimum in checks:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise InputError(f"{name} must be an integer >= {minimum}; received {value!r}")
+        if self.random_touches > self.touches:
+            raise InputError(
+                f"touches ({self.touches}) must be at least random_touches ({self.random_touches})"
+            )
+        for name in ("noise", "init_rotation_deg", "init_translation_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise InputError(f"{name} must be a non-negative number; received {value!r}")
+        TIQFOptions.build(**self.options)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (tuples as lists)."""
+        data = asdict(self)
+        data["policies"] = list(self.policies)
+        return data
+
+
+# --- one episode ---------------------------------------------------------------------------
+
+
+def _stream(config: ExperimentConfig, run: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(run, *key)))
+
+
+def _policy_key(policy: str) -> int:
+    return zlib.crc32(policy.encode())
+
+
+def episode_poses(config: ExperimentConfig, run: int) -> tuple[Pose, Pose]:
+    """The true pose and the initial estimate of run ``run`` (shared by all policies)."""
+    rng = _stream(config, run, 0)
+    truth_rot = Rotation.random(random_state=int(rng.integers(2**31)))
+    truth = Pose(quaternion_from_rotation(truth_rot), rng.uniform(-0.2, 0.2, 3))
+    error = Rotation.from_euler("xyz", rng.uniform(-1, 1, 3) * config.init_rotation_deg, degrees=True)
+    initial = Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+        truth.translation + rng.uniform(-1, 1, 3) * config.init_translation_m,
+    )
+    return truth, initial
+
+
+def metric_points(model: ObjectModel, count: int) -> np.ndarray:
+    """The vertices ADD and ADI average over: a fixed seeded subset of ``count`` (0: all)."""
+    if count == 0 or count >= len(model.vertices):
+        return model.vertices
+    index = np.sort(np.random.default_rng(0).choice(len(model.vertices), count, replace=False))
+    return model.vertices[index]
+
+
+def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: int) -> list[dict[str, Any]]:
+    """Simulate one episode and return its rows (one per touch from the third on)."""
+    options = TIQFOptions.build(**config.options)
+    truth, initial = episode_poses(config, run)
+    kwargs: dict[str, Any] = {"options": options, "max_incidence_deg": config.max_incidence_deg}
+    planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
+    fallback_planner = RandomTouch(model, config.candidates, **kwargs)
+    first = RandomTouch(model, 1, **kwargs)
+    points = metric_points(model, config.metric_points)
+    shared_rng = _stream(config, run, 1)
+    policy_rng = _stream(config, run, 2, _policy_key(policy))
+    sensor = SimulatedSensor(model, truth, config.noise, shared_rng)
+    contacts: list[np.ndarray] = []
+    rows: list[dict[str, Any]] = []
+    estimate: RegistrationResult | None = None
+    misses = 0
+    fallback = False
+
+    def record(decision_time: float) -> None:
+        assert estimate is not None
+        pose = estimate.pose
+        rows.append(
+            {
+                "object": model.name,
+                "policy": policy,
+                "run": run,
+                "seed": config.seed,
+                "touch": len(contacts),
+                "position_error_m": metrics.position_error(pose, truth),
+                "rotation_error_deg": metrics.rotation_error_deg(pose, truth),
+                "add_m": metrics.add(points, pose, truth),
+                "adi_m": metrics.adi(points, pose, truth, model.nearest_vertex_distance),
+                "decision_time_s": decision_time,
+                "missed_rays": misses,
+                "fallback": fallback,
+                "residual_m": estimate.residual,
+                "iterations": estimate.iterations,
+                "converged": estimate.converged,
+            }
+        )
+
+    # Random touches until the contacts fix a pose (three, unless they are collinear).
+    while estimate is None:
+        if misses > HARD_MISS_LIMIT:
+            raise ActiveTouchError(f"episode {policy}/{run}: {misses} random rays missed the object")
+        ray = first.candidates(initial, shared_rng)
+        contact = sensor.touch(ray.origins[0], ray.directions[0])
+        if contact is None:
+            misses += 1
+            continue
+        contacts.append(contact)
+        if len(contacts) >= config.random_touches:
+            try:
+                estimate = register_to_model(model, np.array(contacts), initial, options=options)
+            except ObservabilityError:
+                continue
+    record(0.0)
+    # The policy's touches use their own streams from here on.
+    sensor.rng = _stream(config, run, 3, _policy_key(policy))
+    while len(contacts) < config.touches:
+        misses = 0
+        decision = 0.0
+        fallback = False
+        while True:
+            fallback = misses >= config.max_misses
+            start = time.perf_counter()
+            proposal = (fallback_planner if fallback else planner).propose(
+                estimate, np.array(contacts), policy_rng
+            )
+            decision += time.perf_counter() - start
+            contact = sensor.touch(proposal.origin, proposal.direction)
+            if contact is not None:
+                break
+            misses += 1
+            if misses > HARD_MISS_LIMIT:
+                raise ActiveTouchError(
+                    f"episode {policy}/{run}: {misses} rays in a row missed the object, random ones included"
+                )
+        contacts.append(contact)
+        estimate = register_to_model(model, np.array(contacts), initial, options=options)
+        record(decision)
+    return rows
+
+
+# --- storage -------------------------------------------------------------------------------
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    return str(value)
+
+
+def _csv_block(rows: Iterable[dict[str, Any]], header: bool = False) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    if header:
+        writer.writerow(COLUMNS)
+    for row in rows:
+        writer.writerow([_format(row[c]) for c in COLUMNS])
+    return buffer.getvalue()
+
+
+def _append(path: Path, text: str) -> None:
+    """Append ``text`` with one write and fsync, so a completed call is on disk whole."""
+    with path.open("a", encoding="utf-8") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def _replace(path: Path, text: str) -> None:
+    """Write ``path`` atomically (temporary file, fsync, rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """Rows of a results file; a final line cut short by a crash is dropped."""
+    text = path.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None or tuple(reader.fieldnames) != COLUMNS:
+        raise InputError(
+            f"{path} does not have the columns of an activetouch results file: {', '.join(COLUMNS)}"
+        )
+    return list(reader)
+
+
+def _sort_key(config: ExperimentConfig) -> Callable[[dict[str, str]], tuple[int, int, int]]:
+    order = {p: i for i, p in enumerate(config.policies)}
+    return lambda row: (order.get(row["policy"], len(order)), int(row["run"]), int(row["touch"]))
+
+
+def _versions() -> dict[str, str]:
+    found = {"python": sys.version.split()[0]}
+    for name in (
+        "activetouch",
+        "numpy",
+        "scipy",
+        "trimesh",
+        "embreex",
+        "numba",
+        "dask",
+        "distributed",
+        "matplotlib",
+    ):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "not installed"
+    return found
+
+
+# --- the sweep -----------------------------------------------------------------------------
+
+_WORKER_MODEL: ObjectModel | None = None
+
+
+def _init_worker(model: ObjectModel) -> None:
+    global _WORKER_MODEL
+    _WORKER_MODEL = model
+    # Ctrl-C is the parent's to handle: a worker interrupted inside compiled code
+    # would only report a garbled error.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _worker_episode(config: ExperimentConfig, policy: str, run: int) -> list[dict[str, Any]]:
+    assert _WORKER_MODEL is not None
+    return run_episode(_WORKER_MODEL, config, policy, run)
+
+
+@dataclass
+class SweepReport:
+    """What a sweep did."""
+
+    out: Path
+    episodes: int
+    skipped: int
+    seconds: float
+    backend: str
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    out: str | Path,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    resume: bool = False,
+    progress: bool | None = None,
+    model: ObjectModel | None = None,
+) -> SweepReport:
+    """Run every (policy, run) episode and write ``results.csv``, ``config.json`` and the ledger.
+
+    Parameters
+    ----------
+    config : ExperimentConfig
+    out : path
+        Output folder (created).
+    workers : int
+        Local worker processes (1: in this process).
+    scheduler : str, optional
+        Address of a running Dask distributed scheduler; overrides ``workers``.
+    resume : bool
+        Keep the finished episodes found in ``out`` and run only the rest.
+    progress : bool, optional
+        Show a progress bar; default: when standard error is a terminal.
+    model : ObjectModel, optional
+        The loaded object, if the caller has it already.
+
+    Returns
+    -------
+    SweepReport
+
+    Notes
+    -----
+    Each finished episode's rows are appended to ``results.csv`` in one write,
+    then the episode is recorded in ``episodes.jsonl``; an interruption loses at
+    most the episodes in flight, and ``resume=True`` drops any rows of episodes
+    the ledger does not list before continuing. At the end the rows are sorted
+    by policy, run and touch.
+    """
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
+    done = _prepare(folder, config, resume)
+    obj = model if model is not None else ObjectModel.load(config.object, scale_to=config.scale_to)
+    _replace(
+        config_path,
+        json.dumps(
+            {"config": config.to_dict(), "versions": _versions(), "ray_backend": obj.ray_backend}, indent=2
+        )
+        + "\n",
+    )
+    todo = [(p, r) for r in range(config.runs) for p in config.policies if (p, r) not in done]
+    show = sys.stderr.isatty() if progress is None else progress
+    start = time.perf_counter()
+    backend = f"dask {scheduler}" if scheduler else (f"{workers} processes" if workers > 1 else "serial")
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), disable=not show, unit="episode", desc="episodes", file=sys.stderr)
+    stop = threading.Event()
+    previous = _install_interrupt(stop)
+    try:
+        for policy, run, rows in _execute(obj, config, todo, workers, scheduler, stop):
+            _append(results, _csv_block(rows))
+            _append(ledger, json.dumps({"policy": policy, "run": run, "rows": len(rows)}) + "\n")
+            bar.update(1)
+    finally:
+        bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    if stop.is_set():
+        raise KeyboardInterrupt
+    rows_all = read_rows(results)
+    rows_all.sort(key=_sort_key(config))
+    _replace(results, _csv_text(rows_all))
+    return SweepReport(folder, len(todo), len(done), time.perf_counter() - start, backend)
+
+
+def _install_interrupt(stop: threading.Event) -> Any:
+    """First Ctrl-C: stop after saving what is finished; second: abort at once."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        print("\nstopping: finished episodes are saved (Ctrl-C again to abort now)", file=sys.stderr)
+
+    return signal.signal(signal.SIGINT, handler)
+
+
+def _csv_text(rows: list[dict[str, str]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[tuple[str, int]]:
+    """Check the folder against ``resume`` and return the finished episodes."""
+    results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
+    if not resume:
+        if results.exists() or ledger.exists():
+            raise InputError(
+                f"{folder} already holds results: pass --resume to continue that sweep, "
+                "or choose another --out"
+            )
+        _replace(results, _csv_block([], header=True))
+        return set()
+    if not config_path.exists() or not results.exists():
+        raise InputError(f"nothing to resume in {folder}: no {CONFIG} and {RESULTS} from an earlier sweep")
+    saved = json.loads(config_path.read_text(encoding="utf-8"))["config"]
+    current = config.to_dict()
+    differing = sorted(k for k in current if saved.get(k) != current[k])
+    if differing:
+        raise InputError(
+            f"cannot resume {folder}: its sweep used different {', '.join(differing)} "
+            f"({', '.join(f'{k}={saved.get(k)!r}' for k in differing)})"
+        )
+    done: set[tuple[str, int]] = set()
+    if ledger.exists():
+        for line in ledger.read_text(encoding="utf-8").splitlines():
+            try:
+                entry = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a ledger line cut short by a crash: that episode is redone
+            done.add((entry["policy"], int(entry["run"])))
+    kept = [row for row in read_rows(results) if (row["policy"], int(row["run"])) in done]
+    _replace(results, _csv_text(kept))
+    _replace(ledger, "".join(json.dumps({"policy": p, "run": r}) + "\n" for p, r in sorted(done)))
+    return done
+
+
+def _execute(
+    model: ObjectModel,
+    config: ExperimentConfig,
+    todo: list[tuple[str, int]],
+    workers: int,
+    scheduler: str | None,
+    stop: threading.Event,
+) -> Iterator[tuple[str, int, list[dict[str, Any]]]]:
+    """Yield finished episodes as they complete, on the chosen backend, until ``stop`` is set."""
+    if not todo:
+        return
+    if scheduler:
+        yield from _execute_dask(model, config, todo, scheduler, stop)
+        return
+    if workers <= 1:
+        for policy, run in todo:
+            rows = run_episode(model, config, policy, run)
+            if stop.is_set():
+                return  # interrupted while this episode ran: it is in flight, not saved
+            yield policy, run, rows
+        return
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(model,))
+    futures: dict[Future[list[dict[str, Any]]], tuple[str, int]] = {
+        pool.submit(_worker_episode, config, p, r): (p, r) for p, r in todo
+    }
+    pending = set(futures)
+    try:
+        while pending and not stop.is_set():
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for future in finished:
+                policy, run = futures[future]
+                try:
+                    rows = future.result()
+                except BrokenProcessPool:
+                    raise ActiveTouchError(
+                        "a worker process died; finished episodes are saved: rerun with --resume"
+                    ) from None
+                yield policy, run, rows
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _execute_dask(
+    model: ObjectModel,
+    config: ExperimentConfig,
+    todo: list[tuple[str, int]],
+    scheduler: str,
+    stop: threading.Event,
+) -> Iterator[tuple[str, int, list[dict[str, Any]]]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ActiveTouchError("--scheduler needs Dask: run 'pip install \"dask[distributed]\"'") from None
+    try:
+        client = Client(scheduler, timeout=20)
+    except OSError as exc:
+        raise ActiveTouchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    try:
+        shared = client.scatter(model, broadcast=True)
+        futures = {
+            client.submit(
+                run_episode, shared, config, p, r, pure=False, key=f"episode-{p}-{r}-{time.time_ns()}"
+            ): (
+                p,
+                r,
+            )
+            for p, r in todo
+        }
+        try:
+            for future in as_completed(futures):
+                if stop.is_set():
+                    return
+                policy, run = futures[future]
+                yield policy, run, future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+    finally:
+        client.close()

@@ -1,0 +1,366 @@
+"""Figures, tables and paired statistics from a sweep's ``results.csv``.
+
+``write_report(folder)`` writes, next to the results:
+
+* ``fig1_errors.png/.pdf``: mean and spread (±1 standard deviation, clipped at 0)
+  of position error, rotation error and ADI against the number of touches, one
+  line per policy (the paper's Fig. 1);
+* ``fig2_adi_boxes.png/.pdf``: box plots of ADI per policy at selected touch
+  counts (the paper's Fig. 2);
+* ``success_rate.png/.pdf``: share of runs with rotation < 5 deg and position
+  < 5 mm against touches;
+* ``summary.md``: medians and interquartile ranges per policy at 5, 10, 15 and 30
+  touches, success rates, and paired Wilcoxon signed-rank tests over runs
+  between every two policies, Holm-corrected, in words.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+
+__all__ = ["PairedTest", "Results", "holm", "load_results", "paired_tests", "summary_rows", "write_report"]
+
+SUMMARY_TOUCHES = (5, 10, 15, 30)
+SUCCESS_ROTATION_DEG = 5.0
+SUCCESS_POSITION_M = 0.005
+METRICS = (
+    ("position_error_m", "position error", "mm", 1e3),
+    ("rotation_error_deg", "rotation error", "deg", 1.0),
+    ("adi_m", "ADI", "mm", 1e3),
+    ("add_m", "ADD", "mm", 1e3),
+)
+NUMERIC = (
+    "run",
+    "seed",
+    "touch",
+    "position_error_m",
+    "rotation_error_deg",
+    "add_m",
+    "adi_m",
+    "decision_time_s",
+    "missed_rays",
+    "residual_m",
+    "iterations",
+)
+
+
+@dataclass(frozen=True)
+class Results:
+    """A results table as columns, with the policies in their sweep order."""
+
+    columns: dict[str, NDArray[Any]]
+    policies: tuple[str, ...]
+    objects: tuple[str, ...]
+
+    def select(self, policy: str, touch: int, column: str) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Runs and values of ``column`` for one policy at one touch count, sorted by run."""
+        mask = (self.columns["policy"] == policy) & (self.columns["touch"] == touch)
+        runs = self.columns["run"][mask].astype(np.int64)
+        order = np.argsort(runs)
+        return runs[order], self.columns[column][mask][order].astype(np.float64)
+
+    @property
+    def touches(self) -> NDArray[np.int64]:
+        return np.unique(self.columns["touch"].astype(np.int64))
+
+
+def load_results(path: str | Path) -> Results:
+    """Read ``results.csv`` (or a folder holding it)."""
+    file = Path(path)
+    if file.is_dir():
+        file = file / "results.csv"
+    if not file.is_file():
+        raise InputError(f"no results file at {file}")
+    with file.open(encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        missing = [
+            c
+            for c in (*NUMERIC, "object", "policy", "converged", "fallback")
+            if c not in (reader.fieldnames or [])
+        ]
+        if missing:
+            raise InputError(f"{file} lacks the column(s) {', '.join(missing)}")
+        rows = list(reader)
+    if not rows:
+        raise InputError(f"{file} holds no rows yet")
+    columns: dict[str, NDArray[Any]] = {}
+    for name in rows[0]:
+        values = [row[name] for row in rows]
+        if name in NUMERIC:
+            try:
+                columns[name] = np.array(values, dtype=np.float64)
+            except ValueError:
+                raise InputError(f"{file}: column {name} holds a non-number") from None
+        elif name in ("converged", "fallback"):
+            columns[name] = np.array([v == "true" for v in values])
+        else:
+            columns[name] = np.array(values)
+    policies = tuple(dict.fromkeys(columns["policy"].tolist()))
+    objects = tuple(dict.fromkeys(columns["object"].tolist()))
+    return Results(columns, policies, objects)
+
+
+def _success(results: Results, policy: str, touch: int) -> tuple[int, int]:
+    _, rot = results.select(policy, touch, "rotation_error_deg")
+    _, pos = results.select(policy, touch, "position_error_m")
+    return int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M))), len(rot)
+
+
+def summary_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) -> list[dict[str, Any]]:
+    """Per policy and touch count: median and IQR of each metric (report units), success rate."""
+    rows = []
+    available = set(results.touches.tolist())
+    for touch in touches:
+        if touch not in available:
+            continue
+        for policy in results.policies:
+            row: dict[str, Any] = {"policy": policy, "touch": touch}
+            for column, _, _units, scale in METRICS:
+                _, values = results.select(policy, touch, column)
+                if len(values) == 0:
+                    continue
+                q1, med, q3 = np.percentile(values * scale, [25, 50, 75])
+                row[f"{column}_median"] = med
+                row[f"{column}_iqr"] = q3 - q1
+            hits, total = _success(results, policy, touch)
+            row["runs"] = total
+            row["success"] = hits / total if total else math.nan
+            rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """A two-sided Wilcoxon signed-rank test of ``a`` against ``b`` over paired runs."""
+
+    a: str
+    b: str
+    touch: int
+    metric: str
+    runs: int
+    a_better: int
+    b_better: int
+    median_difference: float
+    p_value: float
+    p_holm: float
+
+    @property
+    def significant(self) -> bool:
+        return self.p_holm < 0.05
+
+
+def holm(p_values: list[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values, in the input order."""
+    m = len(p_values)
+    order = np.argsort(p_values, kind="stable")
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, index in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[index]))
+        adjusted[index] = running
+    return adjusted.tolist()
+
+
+def paired_tests(results: Results, touch: int, metric: str = "adi_m") -> list[PairedTest]:
+    """Every pair of policies at one touch count, Holm-corrected within that family."""
+    from scipy.stats import wilcoxon
+
+    raw = []
+    policies = results.policies
+    for i, a in enumerate(policies):
+        for b in policies[i + 1 :]:
+            runs_a, va = results.select(a, touch, metric)
+            runs_b, vb = results.select(b, touch, metric)
+            common, ia, ib = np.intersect1d(runs_a, runs_b, return_indices=True)
+            diff = va[ia] - vb[ib]
+            if len(common) < 2 or np.all(diff == 0):
+                p = 1.0
+            else:
+                p = float(wilcoxon(va[ia], vb[ib], zero_method="zsplit").pvalue)
+            median = float(np.median(diff)) if len(diff) else math.nan
+            raw.append((a, b, len(common), int(np.sum(diff < 0)), int(np.sum(diff > 0)), median, p))
+    adjusted = holm([r[-1] for r in raw])
+    return [
+        PairedTest(a, b, touch, metric, n, a_better, b_better, median, p, q)
+        for (a, b, n, a_better, b_better, median, p), q in zip(raw, adjusted, strict=True)
+    ]
+
+
+def _sentence(test: PairedTest) -> str:
+    unit, scale = ("mm", 1e3) if test.metric.endswith("_m") else ("deg", 1.0)
+    verdict = "significant" if test.significant else "not significant"
+    if test.a_better == test.b_better == 0:
+        return f"{test.a} and {test.b}: no difference in {test.runs} runs; {verdict}."
+    a_lower = test.median_difference < 0 or (test.median_difference == 0 and test.a_better > test.b_better)
+    lower, other = (test.a, test.b) if a_lower else (test.b, test.a)
+    wins = test.a_better if a_lower else test.b_better
+    return (
+        f"{lower} vs {other}: {lower} lower in {wins} of {test.runs} runs, median paired difference "
+        f"{abs(test.median_difference) * scale:.2f} {unit}; p = {test.p_value:.3g}, "
+        f"Holm p = {test.p_holm:.3g}: {verdict}."
+    )
+
+
+def write_summary(results: Results, out: Path, config: dict[str, Any] | None = None) -> Path:
+    """Write ``summary.md``."""
+    lines = [f"# Results: {', '.join(results.objects)}", ""]
+    if config:
+        c = config.get("config", config)
+        lines += [
+            f"{c.get('runs')} runs per policy, {c.get('touches')} touches, {c.get('candidates')} candidates, "
+            f"noise {c.get('noise')} m, initial error ±{c.get('init_rotation_deg')} deg / "
+            f"±{c.get('init_translation_m')} m, seed {c.get('seed')}.",
+            "",
+        ]
+    lines += [
+        f"Success: rotation error < {SUCCESS_ROTATION_DEG:g} deg and position error < "
+        f"{SUCCESS_POSITION_M * 1e3:g} mm. Cells: median (interquartile range).",
+        "",
+        "| touches | policy | position error (mm) | rotation error (deg) | ADI (mm) | ADD (mm) | success |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in summary_rows(results):
+        cells = [f"{row[f'{c}_median']:.2f} ({row[f'{c}_iqr']:.2f})" for c, *_ in METRICS]
+        lines.append(
+            f"| {row['touch']} | {row['policy']} | "
+            + " | ".join(cells)
+            + f" | {row['success']:.0%} of {row['runs']} |"
+        )
+    fallbacks = results.columns["fallback"]
+    if np.any(fallbacks):
+        lines += [
+            "",
+            "Touches taken by the random fallback after 10 planned rays missed, per policy: "
+            + ", ".join(
+                f"{p} {int(np.sum(fallbacks & (results.columns['policy'] == p)))}" for p in results.policies
+            )
+            + ".",
+        ]
+    lines += [
+        "",
+        "## Paired comparisons of ADI (Wilcoxon signed-rank over runs, Holm-corrected per touch count)",
+        "",
+    ]
+    available = set(results.touches.tolist())
+    for touch in SUMMARY_TOUCHES:
+        if touch not in available or len(results.policies) < 2:
+            continue
+        tests = paired_tests(results, touch)
+        significant = [t for t in tests if t.significant]
+        lines.append(f"### {touch} touches")
+        lines.append("")
+        if significant:
+            lines.append(
+                f"{len(significant)} of {len(tests)} differences are significant at 0.05 "
+                "after Holm correction:"
+            )
+        else:
+            runs = max(t.runs for t in tests)
+            floor = 2.0 / 2**runs if runs else 1.0
+            lines.append(
+                f"No difference is significant at 0.05 after Holm correction ({len(tests)} comparisons; "
+                f"with {runs} runs the smallest possible two-sided p is {floor:.3g})."
+            )
+        lines.append("")
+        for test in sorted(tests, key=lambda t: t.p_value):
+            lines.append(f"- {_sentence(test)}")
+        lines.append("")
+    path = out / "summary.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def _save(fig: Any, out: Path, stem: str) -> list[Path]:
+    paths = [out / f"{stem}.png", out / f"{stem}.pdf"]
+    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight")
+    return paths
+
+
+def write_figures(results: Results, out: Path) -> list[Path]:
+    """Write the three figures as PNG and PDF; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    touches = results.touches
+    palette = plt.get_cmap("tab10")
+    colours = {policy: palette(i % 10) for i, policy in enumerate(results.policies)}
+    written: list[Path] = []
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, (column, label, units, scale) in zip(axes, METRICS[:3], strict=False):
+        for policy in results.policies:
+            means, spreads = [], []
+            for touch in touches:
+                _, values = results.select(policy, int(touch), column)
+                means.append(np.mean(values) * scale)
+                spreads.append(np.std(values) * scale)
+            m, s = np.array(means), np.array(spreads)
+            style = "--" if policy == "random" else "-"
+            ax.plot(touches, m, style, color=colours[policy], label=policy, lw=1.8)
+            ax.fill_between(touches, np.maximum(m - s, 0), m + s, color=colours[policy], alpha=0.07, lw=0)
+        ax.set_xlabel("number of touches")
+        ax.set_ylabel(f"{label} ({units})")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(frameon=False)
+    fig.suptitle(f"{', '.join(results.objects)}: mean ± 1 s.d. over runs")
+    written += _save(fig, out, "fig1_errors")
+    plt.close(fig)
+
+    selected = [t for t in SUMMARY_TOUCHES if t in set(touches.tolist())] or [int(touches[-1])]
+    fig, axes = plt.subplots(1, len(selected), figsize=(4.2 * len(selected), 4.2), squeeze=False)
+    for ax, touch in zip(axes[0], selected, strict=False):
+        data = [results.select(p, touch, "adi_m")[1] * 1e3 for p in results.policies]
+        box = ax.boxplot(data, patch_artist=True)
+        for patch, policy in zip(box["boxes"], results.policies, strict=False):
+            patch.set_facecolor(colours[policy])
+            patch.set_alpha(0.5)
+        ax.set_xticks(range(1, len(results.policies) + 1), results.policies, rotation=35, ha="right")
+        ax.axhline(10, color="grey", lw=0.8, ls=":")
+        ax.set_title(f"{touch} touches")
+        ax.set_ylabel("ADI (mm)")
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle("ADI per policy (dotted: 1 cm)")
+    written += _save(fig, out, "fig2_adi_boxes")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for policy in results.policies:
+        rate = []
+        for touch in touches:
+            hits, total = _success(results, policy, int(touch))
+            rate.append(100 * hits / total if total else math.nan)
+        ax.plot(
+            touches, rate, "--" if policy == "random" else "-", color=colours[policy], label=policy, lw=1.8
+        )
+    ax.set_xlabel("number of touches")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-2, 102)
+    ax.set_title(f"rotation < {SUCCESS_ROTATION_DEG:g} deg and position < {SUCCESS_POSITION_M * 1e3:g} mm")
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False)
+    written += _save(fig, out, "success_rate")
+    plt.close(fig)
+    return written
+
+
+def write_report(folder: str | Path) -> list[Path]:
+    """Figures and ``summary.md`` from ``folder/results.csv`` (and ``config.json`` if there)."""
+    out = Path(folder)
+    results = load_results(out)
+    config_path = out / "config.json"
+    config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.is_file() else None
+    return [*write_figures(results, out), write_summary(results, out, config)]

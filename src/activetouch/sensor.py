@@ -1,0 +1,58 @@
+"""A simulated tactile sensor: the executed ray against the mesh at the true pose."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import as_float_array
+from .errors import InputError
+from .model import ObjectModel
+from .pose import Pose
+
+__all__ = ["SimulatedSensor"]
+
+FloatArray = NDArray[np.float64]
+
+
+class SimulatedSensor:
+    """Touches a posed mesh along rays and reports noisy contacts.
+
+    Parameters
+    ----------
+    model : ObjectModel
+        The object.
+    true_pose : Pose
+        Where the object really is.
+    noise : float
+        Standard deviation of the Gaussian contact noise per axis, metres (the
+        paper's ``N(0, 5e-3)`` read as a standard deviation, ALGORITHM.md §4).
+    rng : numpy.random.Generator
+        Source of the noise.
+
+    Attributes
+    ----------
+    misses : int
+        Rays that missed the object so far; a miss adds no contact.
+    """
+
+    def __init__(self, model: ObjectModel, true_pose: Pose, noise: float, rng: np.random.Generator) -> None:
+        if not (np.isfinite(noise) and noise >= 0):
+            raise InputError(f"noise must be a non-negative number of metres; received {noise!r}")
+        self.model = model
+        self.true_pose = true_pose
+        self.noise = float(noise)
+        self.rng = rng
+        self.misses = 0
+
+    def touch(self, origin: Any, direction: Any) -> FloatArray | None:
+        """Execute one ray; the noisy first hit (3,), or ``None`` for a miss."""
+        o = as_float_array(origin, "origin").reshape(1, 3)
+        d = as_float_array(direction, "direction").reshape(1, 3)
+        hits = self.model.intersect(o, d, pose=self.true_pose)
+        if not hits.hit[0]:
+            self.misses += 1
+            return None
+        return hits.locations[0] + self.rng.normal(scale=self.noise, size=3)

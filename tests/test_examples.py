@@ -1,0 +1,23 @@
+"""Every script in examples/ runs, and does what it says."""
+
+from __future__ import annotations
+
+import runpy
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    namespace = runpy.run_path(str(path))
+    result = namespace["main"]()
+    assert capsys.readouterr().out.strip()
+    if path.name == "touch_loop.py":
+        assert result[-1] < result[0] and result[-1] < 3.0
+
+
+def test_examples_exist() -> None:
+    assert EXAMPLES

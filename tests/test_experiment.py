@@ -1,0 +1,253 @@
+"""The simulated experiment: files, schema, pairing, determinism across backends, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import activetouch as at
+from activetouch.experiment import COLUMNS, ExperimentConfig, read_rows, run_episode, run_experiment
+from activetouch.report import load_results, write_report
+
+
+def _rows(folder: Path) -> list[tuple[str, ...]]:
+    """The rows without decision_time_s, the one column that is wall-clock time."""
+    return [
+        tuple(v for k, v in r.items() if k != "decision_time_s") for r in read_rows(folder / "results.csv")
+    ]
+
+
+SMALL = ExperimentConfig(object="potato", policies=("kl", "random"), runs=3, touches=8, candidates=30, seed=5)
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory: pytest.TempPathFactory, potato: at.ObjectModel) -> Path:
+    out = tmp_path_factory.mktemp("serial")
+    run_experiment(SMALL, out, workers=1, model=potato, progress=False)
+    return out
+
+
+def test_files_and_schema(serial_run: Path) -> None:
+    rows = read_rows(serial_run / "results.csv")
+    assert len(rows) == 2 * 3 * (8 - 2)
+    assert tuple(rows[0]) == COLUMNS
+    assert {(r["policy"], int(r["run"])) for r in rows} == {
+        (p, r) for p in ("kl", "random") for r in range(3)
+    }
+    for row in rows:
+        assert (
+            float(row["adi_m"]) >= 0 and float(row["position_error_m"]) >= 0 and int(row["missed_rays"]) >= 0
+        )
+        assert row["converged"] in ("true", "false") and row["object"] == "potato"
+    config = json.loads((serial_run / "config.json").read_text())
+    assert config["config"]["runs"] == 3 and config["config"]["policies"] == ["kl", "random"]
+    assert config["versions"]["numpy"] == np.__version__ and "activetouch" in config["versions"]
+
+
+def test_seeds_are_paired(serial_run: Path) -> None:
+    rows = read_rows(serial_run / "results.csv")
+    for run in range(3):
+        first = [r for r in rows if int(r["run"]) == run and r["touch"] == "3"]
+        assert len(first) == 2
+        assert (
+            first[0]["adi_m"] == first[1]["adi_m"]
+            and first[0]["rotation_error_deg"] == first[1]["rotation_error_deg"]
+        )
+        later = [r for r in rows if int(r["run"]) == run and r["touch"] == "8"]
+        assert later[0]["adi_m"] != later[1]["adi_m"]
+
+
+def test_errors_shrink_with_touches(potato: at.ObjectModel) -> None:
+    config = ExperimentConfig(
+        object="potato",
+        policies=("kl",),
+        runs=6,
+        touches=15,
+        candidates=50,
+        noise=0.002,
+        init_rotation_deg=15,
+        init_translation_m=0.02,
+        seed=1,
+    )
+    first, last = [], []
+    for run in range(config.runs):
+        rows = run_episode(potato, config, "kl", run)
+        first.append(rows[0]["adi_m"])
+        last.append(rows[-1]["adi_m"])
+        assert [r["touch"] for r in rows] == list(range(3, 16))
+    assert np.median(last) < 0.5 * np.median(first)
+
+
+def test_parallel_equals_serial(serial_run: Path, tmp_path: Path, potato: at.ObjectModel) -> None:
+    run_experiment(SMALL, tmp_path, workers=2, model=potato, progress=False)
+    assert _rows(tmp_path) == _rows(serial_run)
+
+
+def test_refuses_to_mix_sweeps(serial_run: Path, tmp_path: Path, potato: at.ObjectModel) -> None:
+    with pytest.raises(at.InputError, match="already holds results"):
+        run_experiment(SMALL, serial_run, model=potato)
+    copy = tmp_path / "copy"
+    shutil.copytree(serial_run, copy)
+    other = ExperimentConfig(**{**SMALL.to_dict(), "policies": ("kl", "random"), "noise": 0.001})
+    with pytest.raises(at.InputError, match=r"different noise \(noise=0\.005\)"):
+        run_experiment(other, copy, resume=True, model=potato)
+    with pytest.raises(at.InputError, match="nothing to resume"):
+        run_experiment(SMALL, tmp_path / "empty", resume=True, model=potato)
+
+
+def test_resume_drops_unfinished_rows(serial_run: Path, tmp_path: Path, potato: at.ObjectModel) -> None:
+    out = tmp_path / "crashed"
+    shutil.copytree(serial_run, out)
+    ledger = (out / "episodes.jsonl").read_text().splitlines()
+    # As if the sweep died after 2 episodes, in the middle of writing the third's rows.
+    (out / "episodes.jsonl").write_text("\n".join(ledger[:2]) + "\n")
+    text = (out / "results.csv").read_text()
+    (out / "results.csv").write_text(text[: len(text) - 40])
+    report = run_experiment(SMALL, out, resume=True, model=potato, progress=False)
+    assert report.skipped == 2 and report.episodes == 4
+    assert _rows(out) == _rows(serial_run)
+
+
+@pytest.mark.slow
+def test_ctrl_c_then_resume_gives_the_same_rows(serial_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "interrupted"
+    cmd = [
+        sys.executable,
+        "-m",
+        "activetouch.cli",
+        "reproduce",
+        "--object",
+        "potato",
+        "--policies",
+        "kl,random",
+        "--runs",
+        "3",
+        "--touches",
+        "8",
+        "--candidates",
+        "30",
+        "--seed",
+        "5",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ledger = out / "episodes.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not ledger.exists() or len(ledger.read_text().splitlines()) < 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    done = len(ledger.read_text().splitlines())
+    assert 2 <= done < 6
+    resumed = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"({done} resumed)" in resumed.stdout
+    assert _rows(out) == _rows(serial_run)
+    assert (out / "summary.md").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def dask_cluster() -> Iterator[str]:
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        pytest.skip(f"the dask command is not installed next to {sys.executable}")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    procs = [
+        subprocess.Popen(
+            [str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+    ]
+    try:
+        from distributed import Client
+
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        str(dask),
+                        "worker",
+                        address,
+                        "--nworkers",
+                        "1",
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                        "--host",
+                        "127.0.0.1",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=env,
+                )
+            )
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+@pytest.mark.slow
+def test_dask_cluster_equals_serial(
+    serial_run: Path, tmp_path: Path, potato: at.ObjectModel, dask_cluster: str
+) -> None:
+    report = run_experiment(SMALL, tmp_path, scheduler=dask_cluster, model=potato, progress=False)
+    assert report.backend.startswith("dask") and report.episodes == 6
+    assert _rows(tmp_path) == _rows(serial_run)
+
+
+def test_report_files(serial_run: Path) -> None:
+    paths = write_report(serial_run)
+    names = {p.name for p in paths}
+    for stem in ("fig1_errors", "fig2_adi_boxes", "success_rate"):
+        assert {f"{stem}.png", f"{stem}.pdf"} <= names
+    for path in paths:
+        if path.suffix in (".png", ".pdf"):
+            assert path.stat().st_size > 5000
+    summary = (serial_run / "summary.md").read_text()
+    assert "| 5 | kl |" in summary and "Wilcoxon" in summary
+    assert load_results(serial_run).policies == ("kl", "random")
+
+
+def test_bad_config() -> None:
+    with pytest.raises(at.InputError, match="runs must be an integer >= 1"):
+        ExperimentConfig(runs=0)
+    with pytest.raises(at.InputError, match="policies must not repeat"):
+        ExperimentConfig(policies=("kl", "kl"))
+    with pytest.raises(at.InputError, match="noise must be a non-negative number"):
+        ExperimentConfig(noise=-1.0)
+    with pytest.raises(at.InputError, match="unknown TIQF option"):
+        ExperimentConfig(options={"rh0": 1})

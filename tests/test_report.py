@@ -1,0 +1,93 @@
+"""Statistics of the report on synthetic tables with known answers."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from activetouch.experiment import COLUMNS
+from activetouch.report import holm, load_results, paired_tests, summary_rows, write_report
+
+
+def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] = (3, 5, 10, 15)) -> Path:
+    """Rows for policies whose ADI at every touch is ``values[policy][run]`` scaled by 1/touch."""
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(COLUMNS)
+        for policy, adi in values.items():
+            for run, value in enumerate(adi):
+                for touch in touches:
+                    row = {
+                        "object": "synthetic",
+                        "policy": policy,
+                        "run": run,
+                        "seed": 0,
+                        "touch": touch,
+                        "position_error_m": 0.004 if value < 0.01 else 0.02,
+                        "rotation_error_deg": 2.0 * value * 100,
+                        "add_m": value,
+                        "adi_m": value * 3 / touch,
+                        "decision_time_s": 0.001,
+                        "missed_rays": 0,
+                        "fallback": "false",
+                        "residual_m": 0.001,
+                        "iterations": 10,
+                        "converged": "true",
+                    }
+                    writer.writerow([row[c] for c in COLUMNS])
+    return path
+
+
+def test_holm_matches_a_hand_computation() -> None:
+    # Sorted 0.01, 0.03, 0.04 -> 3*0.01, max(0.03, 2*0.03), max(0.06, 1*0.04).
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+    assert holm([]) == []
+
+
+def test_consistent_difference_is_significant(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.01, 0.03, 10)
+    path = _table(tmp_path / "results.csv", {"good": base * 0.5, "bad": base, "same": base.copy()})
+    results = load_results(path)
+    tests = {(t.a, t.b): t for t in paired_tests(results, 15)}
+    good_bad = tests[("good", "bad")]
+    # All 10 differences negative: exact two-sided p = 2 / 2**10.
+    assert good_bad.p_value == pytest.approx(2 / 1024)
+    # Three comparisons; good-same has the same p, so Holm gives both 3 * p.
+    assert good_bad.p_holm == pytest.approx(3 * 2 / 1024)
+    assert good_bad.significant and good_bad.a_better == 10
+    same = tests[("bad", "same")]
+    assert same.p_value == 1.0 and not same.significant
+    write_report(tmp_path)
+    summary = (tmp_path / "summary.md").read_text()
+    assert (
+        "good vs bad: good lower in 10 of 10 runs" in summary and "Holm p = 0.00586: significant." in summary
+    )
+    assert "bad and same: no difference in 10 runs" in summary
+
+
+def test_summary_medians_iqr_and_success(tmp_path: Path) -> None:
+    values = np.array([0.002, 0.004, 0.006, 0.02, 0.05])
+    results = load_results(_table(tmp_path / "results.csv", {"only": values}))
+    rows = {row["touch"]: row for row in summary_rows(results)}
+    assert set(rows) == {5, 10, 15}
+    adi = values * 3 / 10 * 1e3
+    q1, med, q3 = np.percentile(adi, [25, 50, 75])
+    assert rows[10]["adi_m_median"] == pytest.approx(med)
+    assert rows[10]["adi_m_iqr"] == pytest.approx(q3 - q1)
+    # Success needs rotation < 5 deg (200 * value) and position < 5 mm (value < 0.01): 3 of 5.
+    assert rows[10]["success"] == pytest.approx(3 / 5)
+
+
+def test_bad_results_files(tmp_path: Path) -> None:
+    from activetouch import InputError
+
+    with pytest.raises(InputError, match="no results file"):
+        load_results(tmp_path)
+    (tmp_path / "results.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(InputError, match="lacks the column"):
+        load_results(tmp_path)
