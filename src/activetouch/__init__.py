@@ -26,6 +26,7 @@ from .model import ObjectModel
 from .planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
 from .pose import Pose
 from .raycast import RayHits
+from .session import TouchSession
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 
 try:
@@ -54,6 +55,7 @@ __all__ = [
     "RegistrationResult",
     "TIQFOptions",
     "TouchFilter",
+    "TouchSession",
     "__version__",
     "acceleration",
     "make_planner",

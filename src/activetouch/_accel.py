@@ -333,6 +333,7 @@ def tiqf_loop(
     stop: IntArray,
     pts: FloatArray,
     normals: FloatArray,
+    pair_scale: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, bool, float]:
     """The TIQF loop of :func:`activetouch.tiqf._run`, information form, compiled.
 
@@ -366,8 +367,9 @@ def tiqf_loop(
         for k in range(m):
             s = ds[k]
             o = matched[pair_j[k]] - matched[pair_i[k]]
-            d0, d1, d2 = s[0] - o[0], s[1] - o[1], s[2] - o[2]
-            p0, p1, p2 = s[0] + o[0], s[1] + o[1], s[2] + o[2]
+            f = pair_scale[k]
+            d0, d1, d2 = f * (s[0] - o[0]), f * (s[1] - o[1]), f * (s[2] - o[2])
+            p0, p1, p2 = f * (s[0] + o[0]), f * (s[1] + o[1]), f * (s[2] + o[2])
             h[0, 0] = 0.0
             h[0, 1], h[0, 2], h[0, 3] = -d0, -d1, -d2
             h[1, 0], h[2, 0], h[3, 0] = d0, d1, d2

@@ -140,6 +140,138 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
+    from .io import read_contacts, read_pose
+    from .session import TouchSession, check_contact_units
+
+    model = _load_model(args.mesh, args.scale_to)
+    initial = read_pose(args.initial_pose)
+    contacts, noise = read_contacts(args.contacts)
+    if not args.no_unit_check:
+        check_contact_units(model, initial, contacts, what=f"the contacts of {args.contacts}")
+    session = TouchSession(
+        model,
+        initial,
+        criterion=criterion,
+        n_candidates=getattr(args, "candidates", 100),
+        seed=getattr(args, "seed", 0),
+        check_units=False,
+        source={"mesh": args.mesh, "scale_to": args.scale_to},
+    )
+    for k, point in enumerate(contacts):
+        session.add_contact(point, None if noise is None else float(noise[k]))
+    return session
+
+
+def _estimate_json(session: Any) -> dict[str, Any]:
+    from .io import pose_to_dict
+
+    estimate = session.estimate
+    if estimate is None:
+        return {"estimate": None, "contacts": len(session.contacts)}
+    return {
+        "pose": pose_to_dict(estimate.pose),
+        "quaternion": estimate.quaternion.tolist(),
+        "translation_m": estimate.translation.tolist(),
+        "covariance": estimate.covariance.tolist(),
+        "residual_m": estimate.residual,
+        "converged": estimate.converged,
+        "iterations": estimate.iterations,
+        "contacts": len(session.contacts),
+    }
+
+
+def _print_estimate(session: Any) -> None:
+    import numpy as np
+
+    e = session.estimate
+    q, t = e.quaternion, e.translation
+    print(f"contacts       {len(session.contacts)}")
+    print(f"translation    [{t[0]: .6f} {t[1]: .6f} {t[2]: .6f}] m")
+    print(f"quaternion     [{q[0]: .6f} {q[1]: .6f} {q[2]: .6f} {q[3]: .6f}] (w, x, y, z)")
+    print(f"residual       {e.residual * 1e3:.3f} mm mean distance of the contacts to the surface")
+    print(f"converged      {'yes' if e.converged else 'no'} after {e.iterations} iterations")
+    spread = np.sqrt(np.sort(np.linalg.eigvalsh(e.covariance))[:3])
+    print(f"covariance     sqrt of the 3 smallest eigenvalues {np.array2string(spread, precision=4)}")
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    session = _session_from_args(args, "random")
+    if session.estimate is None:
+        raise InputError(
+            f"too few usable contacts in {args.contacts}: {len(session.contacts)}; "
+            "need at least 3 that are not collinear"
+        )
+    if args.plot:
+        from .visualize import plot_session
+
+        plot_session(session.model, session.pose, session.contacts, None, args.plot)
+    if args.json:
+        print(json.dumps(_estimate_json(session), indent=2))
+    else:
+        _print_estimate(session)
+    return 0
+
+
+def _cmd_next_touch(args: argparse.Namespace) -> int:
+    from .divergence import CRITERIA
+
+    if args.criterion != "random" and args.criterion not in CRITERIA:
+        raise InputError(
+            f"unknown criterion {args.criterion!r}; known: {', '.join(sorted(CRITERIA))}, random"
+        )
+    session = _session_from_args(args, args.criterion)
+    proposal = session.propose()
+    if args.plot:
+        from .visualize import plot_session
+
+        plot_session(session.model, session.pose, session.contacts, proposal, args.plot)
+    if args.json:
+        out = _estimate_json(session)
+        out.update(
+            {
+                "ray": {"origin": proposal.origin.tolist(), "direction": proposal.direction.tolist()},
+                "predicted_contact": proposal.predicted_contact.tolist(),
+                "score": proposal.score,
+                "criterion": proposal.criterion,
+                "candidates": len(proposal.candidates),
+            }
+        )
+        print(json.dumps(out, indent=2))
+        return 0
+    if session.estimate is not None:
+        _print_estimate(session)
+    else:
+        print(f"contacts       {len(session.contacts)} (fewer than 3: a random touch at the initial pose)")
+    o, d, c = proposal.origin, proposal.direction, proposal.predicted_contact
+    print(f"next touch     from [{o[0]: .6f} {o[1]: .6f} {o[2]: .6f}] m")
+    print(f"  direction    [{d[0]: .6f} {d[1]: .6f} {d[2]: .6f}]")
+    print(f"  expect       contact at [{c[0]: .6f} {c[1]: .6f} {c[2]: .6f}] m")
+    print(
+        f"  score        {proposal.score:.6g} ({proposal.criterion}, "
+        f"best of {len(proposal.candidates)} candidates)"
+    )
+    return 0
+
+
+def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mesh", required=True, help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name")
+    parser.add_argument(
+        "--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres"
+    )
+    parser.add_argument("--contacts", required=True, help="CSV (x,y,z header; optional units, noise) or JSON")
+    parser.add_argument(
+        "--initial-pose", required=True, help="JSON: translation + quaternion (w,x,y,z), or matrix"
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument(
+        "--plot", default=None, metavar="FILE", help="draw the scene to FILE.png or FILE.html"
+    )
+    parser.add_argument(
+        "--no-unit-check", action="store_true", help="accept contacts far from the mesh at the initial pose"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(prog="activetouch", description="Active tactile pose estimation with the TIQF filter.")
@@ -208,6 +340,19 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="redraw the figures and summary.md from DIR/results.csv")
     plot.add_argument("folder", metavar="DIR")
     plot.set_defaults(run=_cmd_plot)
+
+    est = sub.add_parser("estimate", help="estimate the object's pose from contact points")
+    _add_robot_arguments(est)
+    est.set_defaults(run=_cmd_estimate)
+
+    nxt = sub.add_parser("next-touch", help="estimate the pose and propose the most informative next touch")
+    _add_robot_arguments(nxt)
+    nxt.add_argument(
+        "--criterion", default="kl", help="kl, renyi, fisher, bhattacharyya, wasserstein or random"
+    )
+    nxt.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
+    nxt.add_argument("--seed", type=int, default=0, help="seed of the candidate rays")
+    nxt.set_defaults(run=_cmd_next_touch)
     return parser
 
 

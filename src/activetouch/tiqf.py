@@ -239,8 +239,13 @@ def _run(
     correspond: Callable[[FloatArray, FloatArray], FloatArray],
     options: TIQFOptions,
     prior_covariance: FloatArray | None = None,
+    pair_scale: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, int, bool]:
-    """The TIQF loop shared by known and unknown correspondences."""
+    """The TIQF loop shared by known and unknown correspondences.
+
+    ``pair_scale`` (m,) multiplies each pair's ``H``: since the pseudo-measurement
+    is 0, scaling ``H`` by ``f`` is scaling that pair's noise by ``1/f²``.
+    """
     update = _update(options)
     i, j = pair_indices(scene.shape[0], options)
     ds = scene[j] - scene[i]
@@ -252,6 +257,8 @@ def _run(
     iteration = 0
     for iteration in range(1, options.max_iterations + 1):
         h = pseudo_measurement_matrix(ds, model[j] - model[i])
+        if pair_scale is not None:
+            h = h * pair_scale[:, None, None]
         base = cov if options.covariance == "carried" else prior
         x_new, cov_new, norm = update(x, base, h, options.rho)
         _check_state(norm, cov_new, options, iteration)
@@ -353,6 +360,7 @@ def register_to_model(
     *,
     options: TIQFOptions | None = None,
     prior_covariance: Any = None,
+    contact_noise: Any = None,
     **overrides: Any,
 ) -> RegistrationResult:
     """Register contact points against an object model (unknown correspondences).
@@ -373,6 +381,10 @@ def register_to_model(
         Filter options; keyword arguments override single fields.
     prior_covariance : array-like, shape (4, 4), optional
         Full prior covariance; overrides ``options.prior_covariance * I``.
+    contact_noise : array-like, shape (n,), optional
+        Standard deviation of each contact's error, metres. A pair ``(i, j)`` then
+        gets ``rho = 4 (σ_i² + σ_j²)``, the variance scale of its difference
+        vector, instead of ``options.rho``, so precise contacts weigh more.
 
     Returns
     -------
@@ -385,23 +397,29 @@ def register_to_model(
     if not isinstance(initial_pose, Pose):
         raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
     prior = None if prior_covariance is None else _check_covariance(prior_covariance)
+    pair_scale = None if contact_noise is None else _pair_scale(contact_noise, scene.shape[0], opts)
     if opts.form == "information" and opts.correspondence in ("sample", "plane"):
         if _accel.HAVE_NUMBA:
-            return _register_compiled(model, scene, initial_pose, opts, prior)
+            return _register_compiled(model, scene, initial_pose, opts, prior, pair_scale)
         _accel.warn_fallback()
 
     def correspond(x: FloatArray, t: FloatArray) -> FloatArray:
         local = (scene - t) @ matrix_from_quaternion(x)
         return model.closest_points(local, method=opts.correspondence)[0]
 
-    x, t, cov, matched, iterations, converged = _run(scene, initial_pose, correspond, opts, prior)
+    x, t, cov, matched, iterations, converged = _run(scene, initial_pose, correspond, opts, prior, pair_scale)
     local = (scene - t) @ matrix_from_quaternion(x)
     residual = float(np.mean(model.closest_points(local, method=opts.correspondence)[1]))
     return RegistrationResult(x, t, cov, iterations, converged, residual, matched)
 
 
 def _register_compiled(
-    model: ObjectModel, scene: FloatArray, initial: Pose, opts: TIQFOptions, prior: FloatArray | None
+    model: ObjectModel,
+    scene: FloatArray,
+    initial: Pose,
+    opts: TIQFOptions,
+    prior: FloatArray | None,
+    pair_scale: FloatArray | None,
 ) -> RegistrationResult:
     """:func:`register_to_model` through the compiled loop (same algorithm as :func:`_run`)."""
     i, j = pair_indices(scene.shape[0], opts)
@@ -427,10 +445,24 @@ def _register_compiled(
         tree.stop,
         tree.points,
         tree.normals,
+        np.ones(len(i)) if pair_scale is None else pair_scale,
     )
     _check_state(np.asarray(norm), cov, opts, iterations)
     _check_covariance_inflation(cov, opts, iterations)
     return RegistrationResult(x, t, cov, iterations, converged, float(np.mean(dist)), matched)
+
+
+def _pair_scale(contact_noise: Any, n: int, opts: TIQFOptions) -> FloatArray:
+    sigma = as_float_array(contact_noise, "contact_noise")
+    if sigma.shape != (n,):
+        raise InputError(
+            f"contact_noise must have shape ({n},), one value per contact; received {sigma.shape}"
+        )
+    if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+        raise InputError("contact_noise must hold finite positive standard deviations in metres")
+    i, j = pair_indices(n, opts)
+    # Scaling H by f scales the pair's noise by 1/f²: rho_k = 4 (σ_i² + σ_j²) means f² = rho / rho_k.
+    return np.sqrt(opts.rho / (4.0 * (sigma[i] ** 2 + sigma[j] ** 2)))
 
 
 def _initial_quaternion(value: Any) -> FloatArray:

@@ -1,0 +1,169 @@
+"""Reading contacts and poses from files, with errors that name the file and line.
+
+Contacts
+    CSV with a header holding ``x, y, z`` (any order, case-insensitive), and
+    optionally ``units`` (``m``, ``cm`` or ``mm``, per row) and ``noise`` (the
+    contact's standard deviation, in the same units). JSON: a list of
+    ``[x, y, z]`` rows, or ``{"units": "mm", "contacts": [[x, y, z], ...],
+    "noise": [...]}``. Everything is converted to metres.
+Poses
+    JSON ``{"translation": [x, y, z], "quaternion": [w, x, y, z]}`` (optionally
+    ``"units"`` for the translation), or ``{"matrix": 4x4}``, or a bare 4x4 list.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .pose import Pose
+
+__all__ = ["UNITS", "pose_to_dict", "read_contacts", "read_pose"]
+
+FloatArray = NDArray[np.float64]
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+def _unit(value: Any, where: str) -> float:
+    key = str(value).strip().lower()
+    if key not in UNITS:
+        raise InputError(f"{where}: unknown unit {value!r}; expected one of m, cm, mm")
+    return UNITS[key]
+
+
+def _read_text(path: str | Path) -> tuple[Path, str]:
+    file = Path(path)
+    try:
+        return file, file.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{file}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{file}: cannot read it ({exc})") from None
+
+
+def read_contacts(path: str | Path) -> tuple[FloatArray, FloatArray | None]:
+    """Contacts ``(n, 3)`` in metres and their noise ``(n,)`` (metres) or ``None``."""
+    file, text = _read_text(path)
+    if file.suffix.lower() == ".json":
+        return _contacts_json(file, text)
+    return _contacts_csv(file, text)
+
+
+def _finite(values: FloatArray, where: str) -> FloatArray:
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"{where}: NaN or infinite coordinates")
+    return values
+
+
+def _contacts_csv(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]:
+    rows = list(
+        csv.reader(line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#"))
+    )
+    if not rows:
+        raise InputError(f"{file}: empty; expected a header with x, y, z and one row per contact")
+    header = [cell.strip().lower() for cell in rows[0]]
+    missing = [c for c in ("x", "y", "z") if c not in header]
+    if missing:
+        raise InputError(
+            f"{file}: the header must name columns x, y and z (missing {', '.join(missing)}); found {rows[0]}"
+        )
+    col = {name: header.index(name) for name in header}
+    points, noise = [], []
+    for number, row in enumerate(rows[1:], start=2):
+        where = f"{file}, line {number}"
+        if len(row) != len(header):
+            raise InputError(f"{where}: {len(row)} fields, the header has {len(header)}")
+        scale = _unit(row[col["units"]], where) if "units" in col else 1.0
+        try:
+            xyz = [float(row[col[c]]) * scale for c in ("x", "y", "z")]
+            if "noise" in col:
+                noise.append(float(row[col["noise"]]) * scale)
+        except ValueError:
+            raise InputError(f"{where}: not a number in {row}") from None
+        _finite(np.array(xyz + noise[-1:]), where)
+        points.append(xyz)
+    if not points:
+        raise InputError(f"{file}: no contacts below the header")
+    sigma = np.array(noise) if noise else None
+    if sigma is not None and np.any(sigma <= 0):
+        raise InputError(f"{file}: noise values must be positive standard deviations")
+    return np.array(points, dtype=np.float64), sigma
+
+
+def _contacts_json(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{file}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    scale, noise = 1.0, None
+    if isinstance(data, dict):
+        if "contacts" not in data:
+            raise InputError(f"{file}: a JSON object needs a 'contacts' list of [x, y, z]")
+        scale = _unit(data.get("units", "m"), str(file))
+        noise = data.get("noise")
+        data = data["contacts"]
+    try:
+        points = np.array(data, dtype=np.float64) * scale
+    except (TypeError, ValueError):
+        raise InputError(f"{file}: contacts must be a list of [x, y, z] numbers") from None
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise InputError(f"{file}: contacts must be a non-empty list of [x, y, z]; got shape {points.shape}")
+    _finite(points, str(file))
+    sigma = None
+    if noise is not None:
+        try:
+            sigma = np.array(noise, dtype=np.float64) * scale
+        except (TypeError, ValueError):
+            raise InputError(f"{file}: 'noise' must be a list of numbers") from None
+        if sigma.shape != (len(points),) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+            raise InputError(f"{file}: 'noise' needs one positive finite value per contact")
+    return points, sigma
+
+
+def read_pose(path: str | Path) -> Pose:
+    """A pose from a JSON file (see the module docstring)."""
+    file, text = _read_text(path)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{file}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return pose_from_dict(data, str(file))
+
+
+def pose_from_dict(data: Any, where: str = "pose") -> Pose:
+    """A pose from parsed JSON (translation + quaternion, matrix, or a 4x4 list)."""
+    try:
+        if isinstance(data, list):
+            return Pose.from_matrix(data)
+        # The quaternion wins over a matrix written beside it: it round-trips exactly.
+        if isinstance(data, dict) and "quaternion" in data:
+            scale = _unit(data.get("units", "m"), where)
+            return Pose(
+                np.asarray(data["quaternion"], dtype=float),
+                np.asarray(data.get("translation", [0, 0, 0]), dtype=float) * scale,
+            )
+        if isinstance(data, dict) and "matrix" in data:
+            return Pose.from_matrix(data["matrix"])
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: pose values must be numbers") from None
+    raise InputError(
+        f'{where}: expected {{"translation": [x, y, z], "quaternion": [w, x, y, z]}} '
+        'or {"matrix": 4x4 list}'
+    )
+
+
+def pose_to_dict(pose: Pose) -> dict[str, Any]:
+    """JSON-ready form of a pose: translation (m), quaternion (w, x, y, z) and matrix."""
+    return {
+        "translation": pose.translation.tolist(),
+        "quaternion": pose.quaternion.tolist(),
+        "matrix": pose.matrix.tolist(),
+    }

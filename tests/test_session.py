@@ -1,0 +1,222 @@
+"""Touch sessions and the robot-facing command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import activetouch as at
+from activetouch.cli import main
+from activetouch.io import read_contacts, read_pose
+from activetouch.metrics import rotation_error_deg
+from activetouch.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from activetouch.sensor import SimulatedSensor
+from activetouch.session import TouchSession
+
+
+def _scene(seed: int = 3) -> tuple[at.Pose, at.Pose]:
+    truth = at.Pose(quaternion_from_rotation(Rotation.random(random_state=seed)), np.array([0.3, -0.1, 0.05]))
+    error = Rotation.from_rotvec(np.radians(12) * np.array([0.0, 0.6, 0.8]))
+    initial = at.Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+        truth.translation + np.array([0.01, 0.005, -0.01]),
+    )
+    return truth, initial
+
+
+def _write_pose(path: Path, pose: at.Pose) -> Path:
+    path.write_text(
+        json.dumps({"translation": pose.translation.tolist(), "quaternion": pose.quaternion.tolist()})
+    )
+    return path
+
+
+def _write_contacts(path: Path, contacts: np.ndarray) -> Path:
+    np.savetxt(path, contacts, delimiter=",", header="x,y,z", comments="", fmt="%.17g")
+    return path
+
+
+def test_session_round_trip(potato: at.ObjectModel, tmp_path: Path) -> None:
+    truth, initial = _scene()
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(0))
+    session = TouchSession(
+        potato, initial, criterion="kl", n_candidates=50, seed=9, source={"mesh": "potato"}
+    )
+    while len(session.contacts) < 7:
+        proposal = session.propose()
+        contact = sensor.touch(proposal.origin, proposal.direction)
+        if contact is None:
+            session.add_miss(proposal.origin, proposal.direction)
+        else:
+            session.add_contact(contact, noise=0.001 if len(session.contacts) % 2 else None)
+    path = session.save(tmp_path / "session.json")
+    again = TouchSession.load(path)
+    assert again.estimate is not None and session.estimate is not None
+    assert np.array_equal(again.estimate.quaternion, session.estimate.quaternion)
+    assert np.array_equal(again.estimate.covariance, session.estimate.covariance)
+    a, b = session.propose(), again.propose()
+    assert np.array_equal(a.origin, b.origin) and a.score == b.score
+    assert np.array_equal(again.contact_noise, session.contact_noise)
+    assert again.misses == session.misses
+
+
+def test_per_contact_noise_changes_the_weighting(potato: at.ObjectModel) -> None:
+    truth, initial = _scene(5)
+    rng = np.random.default_rng(1)
+    local = potato.surface_points[rng.choice(len(potato.surface_points), 12, replace=False)]
+    contacts = truth.apply(local)
+    contacts[::3] += rng.normal(scale=0.01, size=(4, 3))  # four bad contacts
+    sigma = np.where(np.arange(12) % 3 == 0, 0.01, 0.0005)
+    plain = at.register_to_model(potato, contacts, initial)
+    weighted = at.register_to_model(potato, contacts, initial, contact_noise=sigma)
+    assert rotation_error_deg(weighted.pose, truth) < rotation_error_deg(plain.pose, truth)
+    with pytest.raises(at.InputError, match="one value per contact"):
+        at.register_to_model(potato, contacts, initial, contact_noise=sigma[:3])
+
+
+def test_session_rejects_far_contacts(potato: at.ObjectModel) -> None:
+    session = TouchSession(potato, at.Pose.identity())
+    with pytest.raises(at.InputError, match="check the units"):
+        session.add_contact([30.0, 40.0, 10.0])
+    assert len(session.contacts) == 0
+
+
+def test_file_round_trips(tmp_path: Path) -> None:
+    pose = at.Pose(np.array([0.5, 0.5, -0.5, 0.5]), np.array([0.1, 0.2, 0.3]))
+    assert np.allclose(read_pose(_write_pose(tmp_path / "p.json", pose)).matrix, pose.matrix)
+    (tmp_path / "m.json").write_text(json.dumps({"matrix": pose.matrix.tolist()}))
+    assert np.allclose(read_pose(tmp_path / "m.json").matrix, pose.matrix)
+    points = np.random.default_rng(0).normal(size=(5, 3))
+    read, noise = read_contacts(_write_contacts(tmp_path / "c.csv", points))
+    assert np.array_equal(read, points) and noise is None
+    (tmp_path / "u.csv").write_text("x,y,z,units,noise\n1,2,3,mm,0.5\n0.1,0.2,0.3,m,0.001\n")
+    read, noise = read_contacts(tmp_path / "u.csv")
+    assert np.allclose(read, [[0.001, 0.002, 0.003], [0.1, 0.2, 0.3]]) and np.allclose(noise, [0.0005, 0.001])
+    (tmp_path / "c.json").write_text(json.dumps({"units": "cm", "contacts": [[1, 2, 3]] * 3}))
+    assert np.allclose(read_contacts(tmp_path / "c.json")[0], [[0.01, 0.02, 0.03]] * 3)
+
+
+@pytest.mark.slow
+def test_scripted_robot_loop_through_the_cli(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    truth, initial = _scene()
+    pose_file = _write_pose(tmp_path / "initial.json", initial)
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(4))
+    contacts: list[np.ndarray] = []
+    errors = []
+    common = ["--mesh", "potato", "--initial-pose", str(pose_file), "--json"]
+    for step in range(40):
+        if len(contacts) >= 14:
+            break
+        contacts_file = tmp_path / "contacts.csv"
+        if contacts:
+            _write_contacts(contacts_file, np.array(contacts))
+        else:
+            contacts_file.write_text("x,y,z\n")
+        args = [
+            "next-touch",
+            *common,
+            "--contacts",
+            str(contacts_file),
+            "--seed",
+            str(step),
+            "--candidates",
+            "60",
+        ]
+        if not contacts:
+            # An empty file cannot be read as contacts: start from one random touch.
+            ray = at.RandomTouch(potato, 1).candidates(initial, np.random.default_rng(step))
+            origin, direction = ray.origins[0], ray.directions[0]
+        else:
+            assert main(args) == 0
+            reply = json.loads(capsys.readouterr().out)
+            origin, direction = np.array(reply["ray"]["origin"]), np.array(reply["ray"]["direction"])
+            if reply.get("pose"):
+                estimate = read_pose_dict(reply["pose"])
+                errors.append(rotation_error_deg(estimate, truth))
+        contact = sensor.touch(origin, direction)
+        if contact is not None:
+            contacts.append(contact)
+    _write_contacts(tmp_path / "contacts.csv", np.array(contacts))
+    assert main(["estimate", *common, "--contacts", str(tmp_path / "contacts.csv")]) == 0
+    final = json.loads(capsys.readouterr().out)
+    final_error = rotation_error_deg(read_pose_dict(final["pose"]), truth)
+    assert len(errors) > 5
+    assert final_error < 0.5 * errors[0], (errors, final_error)
+
+
+def read_pose_dict(data: dict[str, list[float]]) -> at.Pose:
+    return at.Pose(np.array(data["quaternion"]), np.array(data["translation"]))
+
+
+def test_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    truth, initial = _scene()
+    pose_file = _write_pose(tmp_path / "initial.json", initial)
+    model = at.ObjectModel.load("potato")
+    contacts = truth.apply(model.surface_points[:5])
+    contacts_file = _write_contacts(tmp_path / "c.csv", contacts)
+    png = tmp_path / "scene.png"
+    args = [
+        "next-touch",
+        "--mesh",
+        "potato",
+        "--contacts",
+        str(contacts_file),
+        "--initial-pose",
+        str(pose_file),
+    ]
+    assert main([*args, "--plot", str(png)]) == 0
+    assert png.stat().st_size > 20_000 and png.read_bytes()[:4] == b"\x89PNG"
+    assert "next touch" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("setup", "message"),
+    [
+        (lambda d: (d / "c.csv").write_text("a,b,c\n1,2,3\n"), "must name columns x, y and z"),
+        (lambda d: (d / "c.csv").write_text("x,y,z\n1,2\n"), "line 2: 2 fields"),
+        (lambda d: (d / "c.csv").write_text("x,y,z\n1,nan,3\n0,0,0\n1,1,1\n"), "NaN or infinite"),
+        (lambda d: (d / "c.csv").write_text("x,y,z\n1,abc,3\n"), "not a number"),
+        (lambda d: (d / "c.csv").write_text("x,y,z\n0.01,0,0\n0,0.01,0\n"), "too few usable contacts"),
+        (lambda d: (d / "c.csv").write_text("x,y,z,units\n1,2,3,inch\n"), "unknown unit 'inch'"),
+        (lambda d: (d / "p.json").write_text("{not json"), "not valid JSON"),
+        (lambda d: (d / "p.json").write_text('{"quaternion": [0, 0, 0, 0]}'), "non-zero"),
+        (lambda d: (d / "p.json").write_text('{"matrix": [[1, 0], [0, 1]]}'), "shape (4, 4)"),
+        (lambda d: (d / "c.csv").unlink(), "no such file"),
+        (lambda d: (d / "c.csv").write_text("x,y,z\n30,40,10\n31,40,10\n30,41,10\n"), "check the units"),
+    ],
+)
+def test_bad_robot_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], setup: object, message: str
+) -> None:
+    _write_pose(tmp_path / "p.json", at.Pose.identity())
+    model = at.ObjectModel.load("potato")
+    _write_contacts(tmp_path / "c.csv", model.surface_points[:5])
+    setup(tmp_path)  # type: ignore[operator]
+    args = [
+        "--mesh",
+        "potato",
+        "--contacts",
+        str(tmp_path / "c.csv"),
+        "--initial-pose",
+        str(tmp_path / "p.json"),
+    ]
+    assert main(["estimate", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_unknown_criterion_and_mesh(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _write_pose(tmp_path / "p.json", at.Pose.identity())
+    _write_contacts(tmp_path / "c.csv", at.ObjectModel.load("potato").surface_points[:5])
+    base = ["--contacts", str(tmp_path / "c.csv"), "--initial-pose", str(tmp_path / "p.json")]
+    assert main(["next-touch", "--mesh", "potato", *base, "--criterion", "entropy"]) == 2
+    assert "unknown criterion 'entropy'" in capsys.readouterr().err
+    (tmp_path / "broken.stl").write_bytes(b"solid nothing")
+    assert main(["estimate", "--mesh", str(tmp_path / "broken.stl"), *base]) == 2
+    assert "broken.stl" in capsys.readouterr().err
