@@ -256,3 +256,17 @@ def test_register_to_model_rejects_bad_input(potato: at.ObjectModel) -> None:
         at.register_to_model(potato, np.outer(np.arange(4.0), [0, 0, 0.01]), at.Pose.identity())
     with pytest.raises(at.InputError, match=r"contact must have shape \(3,\)"):
         at.TouchFilter(potato, at.Pose.identity()).add([1.0, 2.0])
+
+
+def test_incremental_with_noise_equals_batch(potato: at.ObjectModel, rng: np.random.Generator) -> None:
+    _, contacts, initial = _paper_case(potato, rng, 8, noise=0.002)
+    sigma = [0.001, None, 0.004, None, 0.002, 0.001, None, 0.003]
+    touch = at.TouchFilter(potato, initial, default_noise=0.002)
+    for point, s in zip(contacts, sigma, strict=True):
+        result = touch.add(point, s)
+    filled = np.array([0.002 if s is None else s for s in sigma])
+    batch = at.register_to_model(potato, contacts, initial, contact_noise=filled)
+    assert result is not None and np.array_equal(result.quaternion, batch.quaternion)
+    assert np.array_equal(touch.contact_noise, filled)
+    plain = at.register_to_model(potato, contacts, initial)
+    assert not np.array_equal(plain.covariance, batch.covariance)

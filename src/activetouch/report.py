@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .experiment import COLUMNS
 
 __all__ = ["PairedTest", "Results", "holm", "load_results", "paired_tests", "summary_rows", "write_report"]
 
@@ -39,19 +40,9 @@ METRICS = (
     ("adi_m", "ADI", "mm", 1e3),
     ("add_m", "ADD", "mm", 1e3),
 )
-NUMERIC = (
-    "run",
-    "seed",
-    "touch",
-    "position_error_m",
-    "rotation_error_deg",
-    "add_m",
-    "adi_m",
-    "decision_time_s",
-    "missed_rays",
-    "residual_m",
-    "iterations",
-)
+TEXT_COLUMNS = ("object", "policy")
+FLAG_COLUMNS = ("converged", "fallback")
+NUMERIC = tuple(c for c in COLUMNS if c not in TEXT_COLUMNS + FLAG_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -83,11 +74,7 @@ def load_results(path: str | Path) -> Results:
         raise InputError(f"no results file at {file}")
     with file.open(encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        missing = [
-            c
-            for c in (*NUMERIC, "object", "policy", "converged", "fallback")
-            if c not in (reader.fieldnames or [])
-        ]
+        missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
             raise InputError(f"{file} lacks the column(s) {', '.join(missing)}")
         rows = list(reader)
@@ -101,7 +88,7 @@ def load_results(path: str | Path) -> Results:
                 columns[name] = np.array(values, dtype=np.float64)
             except ValueError:
                 raise InputError(f"{file}: column {name} holds a non-number") from None
-        elif name in ("converged", "fallback"):
+        elif name in FLAG_COLUMNS:
             columns[name] = np.array([v == "true" for v in values])
         else:
             columns[name] = np.array(values)

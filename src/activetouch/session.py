@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ from .io import pose_from_dict, pose_to_dict
 from .model import ObjectModel
 from .planner import NextBestTouch, Proposal, RandomTouch, make_planner
 from .pose import Pose
-from .tiqf import RegistrationResult, TIQFOptions, register_to_model
+from .tiqf import RegistrationResult, TIQFOptions, TouchFilter
 
 __all__ = ["TouchSession", "check_contact_units"]
 
@@ -113,32 +114,28 @@ class TouchSession:
         self.planner: NextBestTouch = make_planner(
             model, criterion, n_candidates, options=self.options, **self.planner_options
         )
-        self._contacts: list[FloatArray] = []
-        self._noise: list[float | None] = []
+        self._filter = TouchFilter(model, initial_pose, self.options, default_noise=self.default_noise)
         self._misses: list[list[float]] = []
-        self._estimate: RegistrationResult | None = None
 
     @property
     def contacts(self) -> FloatArray:
         """Contacts so far, world frame, metres, shape (n, 3)."""
-        return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
+        return self._filter.contacts
 
     @property
     def contact_noise(self) -> FloatArray | None:
         """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
-        if all(value is None for value in self._noise):
-            return None
-        return np.array([self.default_noise if v is None else v for v in self._noise])
+        return self._filter.contact_noise
 
     @property
     def estimate(self) -> RegistrationResult | None:
         """The latest registration (``None`` before three usable contacts)."""
-        return self._estimate
+        return self._filter.result
 
     @property
     def pose(self) -> Pose:
         """Current pose estimate, or the initial pose before the first registration."""
-        return self._estimate.pose if self._estimate is not None else self.initial_pose
+        return self._filter.pose
 
     def add_contact(self, point: Any, noise: float | None = None) -> RegistrationResult | None:
         """Add one contact (3,), metres, optionally with its standard deviation; re-register.
@@ -153,10 +150,8 @@ class TouchSession:
         sigma = None if noise is None else as_positive(noise, "noise")
         if self.check_units:
             check_contact_units(self.model, self.initial_pose, p[None], what="the contact")
-        self._contacts.append(p)
-        self._noise.append(sigma)
-        self._register()
-        return self._estimate
+        self._extend(p[None], [sigma])
+        return self.estimate
 
     def add_miss(self, origin: Any, direction: Any) -> None:
         """Report that the ray ``(origin, direction)`` touched nothing; the next proposal differs."""
@@ -172,31 +167,21 @@ class TouchSession:
         """Rays reported as missing the object."""
         return len(self._misses)
 
-    def _register(self) -> None:
-        if len(self._contacts) < 3:
-            self._estimate = None
-            return
-        try:
-            self._estimate = register_to_model(
-                self.model,
-                self.contacts,
-                self.initial_pose,
-                options=self.options,
-                contact_noise=self.contact_noise,
-            )
-        except ObservabilityError:
-            self._estimate = None
+    def _extend(self, points: FloatArray, noise: list[float | None]) -> None:
+        # Collinear so far: no estimate until a contact leaves the line.
+        with contextlib.suppress(ObservabilityError):
+            self._filter.extend(points, noise)
 
     def propose(self) -> Proposal:
         """The next touch: the planner's choice, or a random ray before the first estimate."""
-        rng = np.random.default_rng([self.seed, len(self._contacts), len(self._misses)])
-        if self._estimate is None:
+        rng = np.random.default_rng([self.seed, len(self.contacts), len(self._misses)])
+        if self.estimate is None:
             planner = RandomTouch(self.model, 1, **self.planner_options)
             cands = planner.candidates(self.pose, rng)
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )
-        return self.planner.propose(self._estimate, self.contacts, rng)
+        return self.planner.propose(self.estimate, self.contacts, rng)
 
     # persistence ---------------------------------------------------------------------
 
@@ -215,7 +200,7 @@ class TouchSession:
             "options": {k: getattr(self.options, k) for k in self.options.__dataclass_fields__},
             "planner_options": self.planner_options,
             "contacts": self.contacts.tolist(),
-            "noise": self._noise,
+            "noise": self._filter.noise,
             "misses": self._misses,
         }
 
@@ -261,8 +246,7 @@ class TouchSession:
             planner_options=data["planner_options"],
             source=source,
         )
-        session._contacts = [np.array(c, dtype=np.float64) for c in data["contacts"]]
-        session._noise = list(data["noise"])
         session._misses = [list(m) for m in data.get("misses", [])]
-        session._register()
+        if data["contacts"]:
+            session._extend(np.array(data["contacts"], dtype=np.float64), list(data["noise"]))
         return session

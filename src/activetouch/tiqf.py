@@ -496,12 +496,21 @@ class TouchFilter:
     model : ObjectModel
     initial_pose : Pose
     options : TIQFOptions, optional
+    default_noise : float
+        Standard deviation (m) assumed for contacts added without one, once any
+        contact has one (see ``contact_noise`` of :func:`register_to_model`).
     **overrides
         Single option fields.
     """
 
     def __init__(
-        self, model: ObjectModel, initial_pose: Pose, options: TIQFOptions | None = None, **overrides: Any
+        self,
+        model: ObjectModel,
+        initial_pose: Pose,
+        options: TIQFOptions | None = None,
+        *,
+        default_noise: float = 0.005,
+        **overrides: Any,
     ) -> None:
         if not isinstance(initial_pose, Pose):
             raise InputError(
@@ -510,13 +519,27 @@ class TouchFilter:
         self.model = model
         self.initial_pose = initial_pose
         self.options = TIQFOptions.build(options, **overrides)
+        self.default_noise = as_positive(default_noise, "default_noise")
         self._contacts: list[FloatArray] = []
+        self._noise: list[float | None] = []
         self._result: RegistrationResult | None = None
 
     @property
     def contacts(self) -> FloatArray:
         """Contacts added so far, shape (n, 3)."""
         return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
+
+    @property
+    def noise(self) -> list[float | None]:
+        """The standard deviation given with each contact (``None`` where none was)."""
+        return list(self._noise)
+
+    @property
+    def contact_noise(self) -> FloatArray | None:
+        """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
+        if all(value is None for value in self._noise):
+            return None
+        return np.array([self.default_noise if v is None else v for v in self._noise])
 
     @property
     def result(self) -> RegistrationResult | None:
@@ -528,19 +551,33 @@ class TouchFilter:
         """Current estimate: the latest registration, else the initial pose."""
         return self._result.pose if self._result is not None else self.initial_pose
 
-    def add(self, contact: Any) -> RegistrationResult | None:
-        """Add one contact (shape (3,), metres) and re-register when possible.
+    def add(self, contact: Any, noise: float | None = None) -> RegistrationResult | None:
+        """Add one contact (shape (3,), metres), optionally with its s.d. (m); re-register.
 
         Raises :class:`ObservabilityError` while the contacts are collinear; the
         contact is kept, and the next one may make the pose observable.
         """
-        point = as_float_array(contact, "contact")
-        if point.shape != (3,):
-            raise InputError(f"contact must have shape (3,); received shape {point.shape}")
-        check_finite(point, "contact")
-        self._contacts.append(point)
+        return self.extend([contact], [noise])
+
+    def extend(self, contacts: Any, noise: list[float | None] | None = None) -> RegistrationResult | None:
+        """Add several contacts ``(k, 3)`` (and their s.d. or ``None``) and register once."""
+        points = as_float_array(contacts, "contacts")
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise InputError(f"contact must have shape (3,); received shape {points.shape[1:]}")
+        check_finite(points, "contact")
+        sigmas = [None] * len(points) if noise is None else list(noise)
+        if len(sigmas) != len(points):
+            raise InputError(f"noise needs one value (or None) per contact; received {len(sigmas)}")
+        checked = [None if v is None else as_positive(v, "noise") for v in sigmas]
+        self._contacts.extend(points)
+        self._noise.extend(checked)
         if len(self._contacts) >= 3:
+            self._result = None
             self._result = register_to_model(
-                self.model, self.contacts, self.initial_pose, options=self.options
+                self.model,
+                self.contacts,
+                self.initial_pose,
+                options=self.options,
+                contact_noise=self.contact_noise,
             )
         return self._result
