@@ -12,6 +12,7 @@ import argparse
 import importlib.util
 import json
 import time
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -21,6 +22,13 @@ from scipy.spatial.transform import Rotation
 
 import activetouch as at
 from activetouch import quaternion as Q
+
+
+def _quiet(fn: Callable[[], Any]) -> Any:
+    """Run ``fn`` without CovarianceWarnings (the sweep counts them instead)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", at.CovarianceWarning)
+        return fn()
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
@@ -60,7 +68,7 @@ def known(model: at.ObjectModel, trials: int, noise: float) -> list[dict[str, An
             "tiqf consecutive": lambda o, s: at.register(o, s).quaternion,
             "tiqf all pairs": lambda o, s: at.register(o, s, pairing="all").quaternion,
             "tiqf consecutive, carried, rho=1": lambda o, s: (
-                at.register(o, s, covariance="carried", rho=1.0).quaternion
+                _quiet(lambda: at.register(o, s, covariance="carried", rho=1.0)).quaternion
             ),
         }
         for name, method in methods.items():
@@ -142,13 +150,16 @@ def rho_sweep(model: at.ObjectModel, trials: int) -> list[dict[str, Any]]:
     cases = [_case(model, rng, 15, 0.005) for _ in range(trials)]
     for covariance in ("iterated", "carried"):
         for rho in (1.0, 1e-1, 1e-2, 1e-3, 1e-4):
-            errors, iterations, nees, failed = [], [], [], 0
+            errors, iterations, nees, failed, inflated = [], [], [], 0, 0
             for true, local, scene, _ in cases:
                 try:
-                    r = at.register(local, scene, rho=rho, covariance=covariance)
+                    with warnings.catch_warnings(record=True) as caught:
+                        warnings.simplefilter("always", at.CovarianceWarning)
+                        r = at.register(local, scene, rho=rho, covariance=covariance)
                 except at.NumericalError:
                     failed += 1
                     continue
+                inflated += any(issubclass(w.category, at.CovarianceWarning) for w in caught)
                 errors.append(_deg(r.quaternion, true.quaternion))
                 iterations.append(r.iterations)
                 # NEES on the 3-D tangent space at the estimate (the 4th direction is the norm).
@@ -165,6 +176,7 @@ def rho_sweep(model: at.ObjectModel, trials: int) -> list[dict[str, Any]]:
                     "median_iterations": float(np.median(iterations)) if iterations else float("nan"),
                     "median_nees_3d": float(np.median(nees)) if nees else float("nan"),
                     "failed": failed,
+                    "covariance_inflated": inflated,
                 }
             )
     return rows
