@@ -456,7 +456,7 @@ def run_experiment(
         raise KeyboardInterrupt
     rows_all = read_rows(results)
     rows_all.sort(key=_sort_key(config))
-    _replace(results, _csv_text(rows_all))
+    _replace(results, _csv_block(rows_all, header=True))
     return SweepReport(folder, len(todo), len(done), time.perf_counter() - start, backend)
 
 
@@ -472,14 +472,6 @@ def _install_interrupt(stop: threading.Event) -> Any:
         print("\nstopping: finished episodes are saved (Ctrl-C again to abort now)", file=sys.stderr)
 
     return signal.signal(signal.SIGINT, handler)
-
-
-def _csv_text(rows: list[dict[str, str]]) -> str:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buffer.getvalue()
 
 
 def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[tuple[str, int]]:
@@ -512,7 +504,7 @@ def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[tuple[
                 continue  # a ledger line cut short by a crash: that episode is redone
             done.add((entry["policy"], int(entry["run"])))
     kept = [row for row in read_rows(results) if (row["policy"], int(row["run"])) in done]
-    _replace(results, _csv_text(kept))
+    _replace(results, _csv_block(kept, header=True))
     _replace(ledger, "".join(json.dumps({"policy": p, "run": r}) + "\n" for p, r in sorted(done)))
     return done
 

@@ -318,8 +318,8 @@ class NextBestTouch:
         for _ in range(self.lookahead_iterations):
             rot = matrix_from_quaternion(x)
             local = np.einsum("bnk,bkj->bnj", scene - t[:, None], rot)
-            method = "exact" if opts.correspondence == "exact" else opts.correspondence
-            matched = self.model.closest_points(local.reshape(-1, 3), method=method)[0].reshape(count, n, 3)
+            matched = self.model.closest_points(local.reshape(-1, 3), method=opts.correspondence)[0]
+            matched = matched.reshape(count, n, 3)
             h = pseudo_measurement_matrix(ds, matched[:, j] - matched[:, i])
             base = cov if opts.covariance == "carried" else prior
             x_new, cov, norm = _filter.update_information(x, base, h, opts.rho)

@@ -97,10 +97,6 @@ class TouchSession:
         planner_options: dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
     ) -> None:
-        if not isinstance(initial_pose, Pose):
-            raise InputError(
-                f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}"
-            )
         self.model = model
         self.initial_pose = initial_pose
         self.criterion = criterion
