@@ -40,11 +40,16 @@ def serial_run(tmp_path_factory: pytest.TempPathFactory, potato: at.ObjectModel)
 
 def test_files_and_schema(serial_run: Path) -> None:
     rows = read_rows(serial_run / "results.csv")
-    assert len(rows) == 2 * 3 * (8 - 2)
+    assert len(rows) == 2 * 2 * 3 * (8 - 2)
     assert tuple(rows[0]) == COLUMNS
-    assert {(r["policy"], int(r["run"])) for r in rows} == {
-        (p, r) for p in ("kl", "random") for r in range(3)
+    assert {(r["estimator"], r["policy"], int(r["run"])) for r in rows} == {
+        (e, p, r) for e in ("tiqf", "hypotheses") for p in ("kl", "random") for r in range(3)
     }
+    for row in rows:
+        if row["estimator"] == "tiqf":
+            assert row["nees"] == row["ambiguous"] == ""
+        else:
+            assert float(row["nees"]) >= 0 and row["ambiguous"] in ("true", "false")
     for row in rows:
         assert (
             float(row["adi_m"]) >= 0 and float(row["position_error_m"]) >= 0 and int(row["missed_rays"]) >= 0
@@ -57,15 +62,17 @@ def test_files_and_schema(serial_run: Path) -> None:
 
 def test_seeds_are_paired(serial_run: Path) -> None:
     rows = read_rows(serial_run / "results.csv")
-    for run in range(3):
-        first = [r for r in rows if int(r["run"]) == run and r["touch"] == "3"]
-        assert len(first) == 2
-        assert (
-            first[0]["adi_m"] == first[1]["adi_m"]
-            and first[0]["rotation_error_deg"] == first[1]["rotation_error_deg"]
-        )
-        later = [r for r in rows if int(r["run"]) == run and r["touch"] == "8"]
-        assert later[0]["adi_m"] != later[1]["adi_m"]
+    for estimator in ("tiqf", "hypotheses"):
+        for run in range(3):
+            mine = [r for r in rows if int(r["run"]) == run and r["estimator"] == estimator]
+            first = [r for r in mine if r["touch"] == "3"]
+            assert len(first) == 2
+            assert (
+                first[0]["adi_m"] == first[1]["adi_m"]
+                and first[0]["rotation_error_deg"] == first[1]["rotation_error_deg"]
+            )
+            later = [r for r in mine if r["touch"] == "8"]
+            assert later[0]["adi_m"] != later[1]["adi_m"]
 
 
 def test_errors_shrink_with_touches(potato: at.ObjectModel) -> None:
@@ -115,7 +122,7 @@ def test_resume_drops_unfinished_rows(serial_run: Path, tmp_path: Path, potato: 
     text = (out / "results.csv").read_text()
     (out / "results.csv").write_text(text[: len(text) - 40])
     report = run_experiment(SMALL, out, resume=True, model=potato, progress=False)
-    assert report.skipped == 2 and report.episodes == 4
+    assert report.skipped == 2 and report.episodes == 10
     assert _rows(out) == _rows(serial_run)
 
 

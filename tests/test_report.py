@@ -36,6 +36,9 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "residual_m": 0.001,
                         "iterations": 10,
                         "converged": "true",
+                        "estimator": "tiqf",
+                        "nees": "",
+                        "ambiguous": "",
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path

@@ -38,18 +38,35 @@ from scipy.spatial.transform import Rotation
 
 from . import metrics
 from .errors import ActiveTouchError, InputError, ObservabilityError
+from .hypotheses import (
+    ESTIMATORS,
+    HypothesesOptions,
+    HypothesisFilter,
+    PosePrior,
+    as_registration,
+    make_touches,
+)
 from .model import ObjectModel
 from .planner import RandomTouch, make_planner
 from .pose import Pose
 from .quaternion import quaternion_from_rotation, rotation_from_quaternion
 from .sensor import SimulatedSensor
-from .tiqf import RegistrationResult, TIQFOptions, register_to_model
+from .tiqf import RegistrationResult, TIQFOptions, check_observable, register_to_model
 
-__all__ = ["COLUMNS", "DEFAULT_POLICIES", "ExperimentConfig", "run_episode", "run_experiment"]
+__all__ = [
+    "COLUMNS",
+    "DEFAULT_ESTIMATORS",
+    "DEFAULT_POLICIES",
+    "ExperimentConfig",
+    "run_episode",
+    "run_experiment",
+]
 
 DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
+DEFAULT_ESTIMATORS = ESTIMATORS
 COLUMNS = (
     "object",
+    "estimator",
     "policy",
     "run",
     "seed",
@@ -64,8 +81,12 @@ COLUMNS = (
     "residual_m",
     "iterations",
     "converged",
+    "nees",
+    "ambiguous",
 )
 HARD_MISS_LIMIT = 1000
+#: An episode's key: (estimator, policy, run).
+Episode = tuple[str, str, int]
 RESULTS = "results.csv"
 LEDGER = "episodes.jsonl"
 CONFIG = "config.json"
@@ -83,6 +104,11 @@ class ExperimentConfig:
         Longest side of the mesh after rescaling, metres.
     policies : tuple of str
         Criteria and/or ``"random"``.
+    estimators : tuple of str
+        ``"tiqf"`` (the paper's registration, from the initial pose) and/or
+        ``"hypotheses"`` (:mod:`activetouch.hypotheses`, with the moment-matched
+        Gaussian of the initial error as its prior). With ``"hypotheses"`` the
+        criteria score the TIQF belief at the bank's estimate.
     runs, touches, candidates : int
         Runs per policy, touches per episode, valid candidates per decision.
     noise : float
@@ -107,11 +133,14 @@ class ExperimentConfig:
         Passed to the planner (see :class:`~activetouch.planner.NextBestTouch`).
     options : dict
         TIQF options (:class:`~activetouch.tiqf.TIQFOptions` fields).
+    hypotheses : dict
+        Hypothesis estimator options (:class:`~activetouch.hypotheses.HypothesesOptions` fields).
     """
 
     object: str = "bunny"
     scale_to: float | None = None
     policies: tuple[str, ...] = DEFAULT_POLICIES
+    estimators: tuple[str, ...] = DEFAULT_ESTIMATORS
     runs: int = 6
     touches: int = 30
     candidates: int = 100
@@ -125,12 +154,21 @@ class ExperimentConfig:
     metric_points: int = 5000
     max_incidence_deg: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    hypotheses: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.policies:
             raise InputError("policies must name at least one policy")
         if len(set(self.policies)) != len(self.policies):
             raise InputError(f"policies must not repeat; received {', '.join(self.policies)}")
+        if not self.estimators or len(set(self.estimators)) != len(self.estimators):
+            raise InputError(
+                f"estimators must name one or more distinct estimators; received {self.estimators}"
+            )
+        unknown = [e for e in self.estimators if e not in ESTIMATORS]
+        if unknown:
+            raise InputError(f"unknown estimator(s) {', '.join(unknown)}; known: {', '.join(ESTIMATORS)}")
+        HypothesesOptions.build(**self.hypotheses)
         checks = (
             ("runs", 1),
             ("touches", 3),
@@ -157,6 +195,7 @@ class ExperimentConfig:
         """JSON-ready form (tuples as lists)."""
         data = asdict(self)
         data["policies"] = list(self.policies)
+        data["estimators"] = list(self.estimators)
         return data
 
 
@@ -192,8 +231,69 @@ def metric_points(model: ObjectModel, count: int) -> np.ndarray:
     return model.vertices[index]
 
 
-def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: int) -> list[dict[str, Any]]:
-    """Simulate one episode and return its rows (one per touch from the third on)."""
+class _Track:
+    """The evidence of one episode and the estimator that turns it into an estimate."""
+
+    def __init__(self, model: ObjectModel, config: ExperimentConfig, estimator: str, run: int, initial: Pose):
+        self.model = model
+        self.estimator = estimator
+        self.options = TIQFOptions.build(**config.options)
+        self.initial = initial
+        self.noise = config.noise
+        self.contacts: list[np.ndarray] = []
+        self.origins: list[np.ndarray] = []
+        self.directions: list[np.ndarray] = []
+        self.misses: list[tuple[np.ndarray, np.ndarray]] = []
+        self.bank: HypothesisFilter | None = None
+        if estimator == "hypotheses":
+            # The prior is the moment-matched Gaussian of the protocol's uniform initial
+            # error; a zero bound still needs a proper (tiny) prior.
+            prior = PosePrior.uniform(
+                initial,
+                max(np.radians(config.init_rotation_deg), 1e-6),
+                max(config.init_translation_m, 1e-9),
+            )
+            opts = HypothesesOptions.build(**config.hypotheses)
+            self.bank = HypothesisFilter(model, prior, opts, seed=_seed_int(config, run))
+        self.belief: Any = None
+
+    def add(self, contact: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> None:
+        self.contacts.append(contact)
+        self.origins.append(origin)
+        self.directions.append(direction)
+
+    def register(self) -> RegistrationResult:
+        """Estimate from every contact so far (raises ObservabilityError when too few)."""
+        points = np.array(self.contacts)
+        if self.bank is None:
+            return register_to_model(self.model, points, self.initial, options=self.options)
+        check_observable(points, "contacts")
+        miss_o = np.array([m[0] for m in self.misses]).reshape(-1, 3)
+        miss_d = np.array([m[1] for m in self.misses]).reshape(-1, 3)
+        touches = make_touches(
+            points,
+            np.array(self.origins),
+            np.array(self.directions),
+            noise=max(self.noise, 1e-4),
+            miss_origins=miss_o,
+            miss_directions=miss_d,
+        )
+        self.belief = self.bank.update(touches)
+        return as_registration(self.model, self.belief, points, self.options)
+
+
+def _seed_int(config: ExperimentConfig, run: int) -> int:
+    return int(_stream(config, run, 4).integers(2**31))
+
+
+def run_episode(
+    model: ObjectModel, config: ExperimentConfig, policy: str, run: int, estimator: str = "tiqf"
+) -> list[dict[str, Any]]:
+    """Simulate one episode and return its rows (one per touch from the third on).
+
+    Run ``run`` shares its true pose, initial error and random first touches across
+    policies and estimators; the policy's own streams are shared across estimators.
+    """
     options = TIQFOptions.build(**config.options)
     truth, initial = episode_poses(config, run)
     kwargs: dict[str, Any] = {"options": options, "max_incidence_deg": config.max_incidence_deg}
@@ -204,7 +304,8 @@ def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: 
     shared_rng = _stream(config, run, 1)
     policy_rng = _stream(config, run, 2, _policy_key(policy))
     sensor = SimulatedSensor(model, truth, config.noise, shared_rng)
-    contacts: list[np.ndarray] = []
+    track = _Track(model, config, estimator, run, initial)
+    contacts = track.contacts
     rows: list[dict[str, Any]] = []
     estimate: RegistrationResult | None = None
     misses = 0
@@ -213,9 +314,11 @@ def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: 
     def record(decision_time: float) -> None:
         assert estimate is not None
         pose = estimate.pose
+        belief = track.belief
         rows.append(
             {
                 "object": model.name,
+                "estimator": estimator,
                 "policy": policy,
                 "run": run,
                 "seed": config.seed,
@@ -230,6 +333,8 @@ def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: 
                 "residual_m": estimate.residual,
                 "iterations": estimate.iterations,
                 "converged": estimate.converged,
+                "nees": "" if belief is None else belief.nees(truth),
+                "ambiguous": "" if belief is None else belief.ambiguous,
             }
         )
 
@@ -241,11 +346,12 @@ def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: 
         contact = sensor.touch(ray.origins[0], ray.directions[0])
         if contact is None:
             misses += 1
+            track.misses.append((ray.origins[0], ray.directions[0]))
             continue
-        contacts.append(contact)
+        track.add(contact, ray.origins[0], ray.directions[0])
         if len(contacts) >= config.random_touches:
             try:
-                estimate = register_to_model(model, np.array(contacts), initial, options=options)
+                estimate = track.register()
             except ObservabilityError:
                 continue
     record(0.0)
@@ -266,12 +372,13 @@ def run_episode(model: ObjectModel, config: ExperimentConfig, policy: str, run: 
             if contact is not None:
                 break
             misses += 1
+            track.misses.append((proposal.origin, proposal.direction))
             if misses > HARD_MISS_LIMIT:
                 raise ActiveTouchError(
                     f"episode {policy}/{run}: {misses} rays in a row missed the object, random ones included"
                 )
-        contacts.append(contact)
-        estimate = register_to_model(model, np.array(contacts), initial, options=options)
+        track.add(contact, proposal.origin, proposal.direction)
+        estimate = track.register()
         record(decision)
     return rows
 
@@ -328,9 +435,15 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     return list(reader)
 
 
-def _sort_key(config: ExperimentConfig) -> Callable[[dict[str, str]], tuple[int, int, int]]:
+def _sort_key(config: ExperimentConfig) -> Callable[[dict[str, str]], tuple[int, int, int, int]]:
+    estimators = {e: i for i, e in enumerate(config.estimators)}
     order = {p: i for i, p in enumerate(config.policies)}
-    return lambda row: (order.get(row["policy"], len(order)), int(row["run"]), int(row["touch"]))
+    return lambda row: (
+        estimators.get(row["estimator"], len(estimators)),
+        order.get(row["policy"], len(order)),
+        int(row["run"]),
+        int(row["touch"]),
+    )
 
 
 def _versions() -> dict[str, str]:
@@ -366,9 +479,14 @@ def _init_worker(model: ObjectModel) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _worker_episode(config: ExperimentConfig, policy: str, run: int) -> list[dict[str, Any]]:
+def _worker_episode(config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
     assert _WORKER_MODEL is not None
-    return run_episode(_WORKER_MODEL, config, policy, run)
+    return _run_key(_WORKER_MODEL, config, key)
+
+
+def _run_key(model: ObjectModel, config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
+    estimator, policy, run = key
+    return run_episode(model, config, policy, run, estimator)
 
 
 @dataclass
@@ -392,7 +510,7 @@ def run_experiment(
     progress: bool | None = None,
     model: ObjectModel | None = None,
 ) -> SweepReport:
-    """Run every (policy, run) episode and write ``results.csv``, ``config.json`` and the ledger.
+    """Run every (estimator, policy, run) episode and write ``results.csv``, ``config.json`` and the ledger.
 
     Parameters
     ----------
@@ -420,7 +538,7 @@ def run_experiment(
     then the episode is recorded in ``episodes.jsonl``; an interruption loses at
     most the episodes in flight, and ``resume=True`` drops any rows of episodes
     the ledger does not list before continuing. At the end the rows are sorted
-    by policy, run and touch.
+    by estimator, policy, run and touch.
     """
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
@@ -434,7 +552,13 @@ def run_experiment(
         )
         + "\n",
     )
-    todo = [(p, r) for r in range(config.runs) for p in config.policies if (p, r) not in done]
+    todo = [
+        (e, p, r)
+        for r in range(config.runs)
+        for e in config.estimators
+        for p in config.policies
+        if (e, p, r) not in done
+    ]
     show = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
     backend = f"dask {scheduler}" if scheduler else (f"{workers} processes" if workers > 1 else "serial")
@@ -444,9 +568,10 @@ def run_experiment(
     stop = threading.Event()
     previous = _install_interrupt(stop)
     try:
-        for policy, run, rows in _execute(obj, config, todo, workers, scheduler, stop):
+        for (estimator, policy, run), rows in _execute(obj, config, todo, workers, scheduler, stop):
             _append(results, _csv_block(rows))
-            _append(ledger, json.dumps({"policy": policy, "run": run, "rows": len(rows)}) + "\n")
+            entry = {"estimator": estimator, "policy": policy, "run": run, "rows": len(rows)}
+            _append(ledger, json.dumps(entry) + "\n")
             bar.update(1)
     finally:
         bar.close()
@@ -474,7 +599,7 @@ def _install_interrupt(stop: threading.Event) -> Any:
     return signal.signal(signal.SIGINT, handler)
 
 
-def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[tuple[str, int]]:
+def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[Episode]:
     """Check the folder against ``resume`` and return the finished episodes."""
     results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
     if not resume:
@@ -495,28 +620,31 @@ def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[tuple[
             f"cannot resume {folder}: its sweep used different {', '.join(differing)} "
             f"({', '.join(f'{k}={saved.get(k)!r}' for k in differing)})"
         )
-    done: set[tuple[str, int]] = set()
+    done: set[Episode] = set()
     if ledger.exists():
         for line in ledger.read_text(encoding="utf-8").splitlines():
             try:
                 entry = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a ledger line cut short by a crash: that episode is redone
-            done.add((entry["policy"], int(entry["run"])))
-    kept = [row for row in read_rows(results) if (row["policy"], int(row["run"])) in done]
+            done.add((entry.get("estimator", "tiqf"), entry["policy"], int(entry["run"])))
+    kept = [row for row in read_rows(results) if (row["estimator"], row["policy"], int(row["run"])) in done]
     _replace(results, _csv_block(kept, header=True))
-    _replace(ledger, "".join(json.dumps({"policy": p, "run": r}) + "\n" for p, r in sorted(done)))
+    _replace(
+        ledger,
+        "".join(json.dumps({"estimator": e, "policy": p, "run": r}) + "\n" for e, p, r in sorted(done)),
+    )
     return done
 
 
 def _execute(
     model: ObjectModel,
     config: ExperimentConfig,
-    todo: list[tuple[str, int]],
+    todo: list[Episode],
     workers: int,
     scheduler: str | None,
     stop: threading.Event,
-) -> Iterator[tuple[str, int, list[dict[str, Any]]]]:
+) -> Iterator[tuple[Episode, list[dict[str, Any]]]]:
     """Yield finished episodes as they complete, on the chosen backend, until ``stop`` is set."""
     if not todo:
         return
@@ -524,29 +652,29 @@ def _execute(
         yield from _execute_dask(model, config, todo, scheduler, stop)
         return
     if workers <= 1:
-        for policy, run in todo:
-            rows = run_episode(model, config, policy, run)
+        for key in todo:
+            rows = _run_key(model, config, key)
             if stop.is_set():
                 return  # interrupted while this episode ran: it is in flight, not saved
-            yield policy, run, rows
+            yield key, rows
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(model,))
-    futures: dict[Future[list[dict[str, Any]]], tuple[str, int]] = {
-        pool.submit(_worker_episode, config, p, r): (p, r) for p, r in todo
+    futures: dict[Future[list[dict[str, Any]]], Episode] = {
+        pool.submit(_worker_episode, config, key): key for key in todo
     }
     pending = set(futures)
     try:
         while pending and not stop.is_set():
             finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             for future in finished:
-                policy, run = futures[future]
+                key = futures[future]
                 try:
                     rows = future.result()
                 except BrokenProcessPool:
                     raise ActiveTouchError(
                         "a worker process died; finished episodes are saved: rerun with --resume"
                     ) from None
-                yield policy, run, rows
+                yield key, rows
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
@@ -554,10 +682,10 @@ def _execute(
 def _execute_dask(
     model: ObjectModel,
     config: ExperimentConfig,
-    todo: list[tuple[str, int]],
+    todo: list[Episode],
     scheduler: str,
     stop: threading.Event,
-) -> Iterator[tuple[str, int, list[dict[str, Any]]]]:
+) -> Iterator[tuple[Episode, list[dict[str, Any]]]]:
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -570,19 +698,20 @@ def _execute_dask(
         shared = client.scatter(model, broadcast=True)
         futures = {
             client.submit(
-                run_episode, shared, config, p, r, pure=False, key=f"episode-{p}-{r}-{time.time_ns()}"
-            ): (
-                p,
-                r,
-            )
-            for p, r in todo
+                _run_key,
+                shared,
+                config,
+                key,
+                pure=False,
+                key=f"episode-{'-'.join(map(str, key))}-{time.time_ns()}",
+            ): key
+            for key in todo
         }
         try:
             for future in as_completed(futures):
                 if stop.is_set():
                     return
-                policy, run = futures[future]
-                yield policy, run, future.result()
+                yield futures[future], future.result()
         finally:
             for future in futures:
                 future.cancel()

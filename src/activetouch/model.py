@@ -45,6 +45,13 @@ class ObjectModel:
         Ray caster; ``"auto"`` picks Embree where ``embreex`` is installed and
         reports the choice in :attr:`ray_backend`.
 
+    Attributes
+    ----------
+    area : float
+        Surface area, square metres.
+    centroid : ndarray, shape (3,)
+        Area-weighted centroid of the surface, object frame, metres.
+
     Notes
     -----
     The k-d tree, the trimesh object and the ray intersector are built on first
@@ -74,6 +81,7 @@ class ObjectModel:
         if not np.any(doubled > 0):
             raise MeshError(f"mesh {self.name!r} has no face of non-zero area")
         self.area = float(doubled.sum() / 2)
+        self.centroid = (doubled @ triangles.mean(axis=1)) / doubled.sum()
         self._bounds = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
         self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)
         self.surface_normals = cross[face] / doubled[face, None]

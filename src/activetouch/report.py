@@ -9,9 +9,14 @@
   counts (the paper's Fig. 2);
 * ``success_rate.png/.pdf``: share of runs with rotation < 5 deg and position
   < 5 mm against touches;
-* ``summary.md``: medians and interquartile ranges per policy at 5, 10, 15 and 30
-  touches, success rates, and paired Wilcoxon signed-rank tests over runs
-  between every two policies, Holm-corrected, in words.
+* ``summary.md``: medians and interquartile ranges per estimator and policy at 5,
+  10, 15 and 30 touches, success rates, paired Wilcoxon signed-rank tests over runs
+  of rotation error between every two policies of one estimator (Holm-corrected
+  per estimator and touch count), the estimators against each other per policy,
+  and the calibration (NEES) and ambiguity flag of the ``hypotheses`` estimator.
+
+With several estimators in one file, every figure has one row of panels per
+estimator.
 """
 
 from __future__ import annotations
@@ -29,7 +34,16 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .experiment import COLUMNS
 
-__all__ = ["PairedTest", "Results", "holm", "load_results", "paired_tests", "summary_rows", "write_report"]
+__all__ = [
+    "PairedTest",
+    "Results",
+    "estimator_tests",
+    "holm",
+    "load_results",
+    "paired_tests",
+    "summary_rows",
+    "write_report",
+]
 
 SUMMARY_TOUCHES = (5, 10, 15, 30)
 SUCCESS_ROTATION_DEG = 5.0
@@ -40,22 +54,32 @@ METRICS = (
     ("adi_m", "ADI", "mm", 1e3),
     ("add_m", "ADD", "mm", 1e3),
 )
-TEXT_COLUMNS = ("object", "policy")
-FLAG_COLUMNS = ("converged", "fallback")
+TEXT_COLUMNS = ("object", "estimator", "policy")
+FLAG_COLUMNS = ("converged", "fallback", "ambiguous")
+CHI2_6_MEDIAN = 5.348
 NUMERIC = tuple(c for c in COLUMNS if c not in TEXT_COLUMNS + FLAG_COLUMNS)
 
 
 @dataclass(frozen=True)
 class Results:
-    """A results table as columns, with the policies in their sweep order."""
+    """A results table as columns, with estimators and policies in their sweep order."""
 
     columns: dict[str, NDArray[Any]]
     policies: tuple[str, ...]
     objects: tuple[str, ...]
+    estimators: tuple[str, ...] = ("tiqf",)
 
-    def select(self, policy: str, touch: int, column: str) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """Runs and values of ``column`` for one policy at one touch count, sorted by run."""
-        mask = (self.columns["policy"] == policy) & (self.columns["touch"] == touch)
+    def select(
+        self, policy: str, touch: int, column: str, estimator: str | None = None
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Runs and values of ``column`` for one policy (of one estimator, default the
+        first) at one touch count, sorted by run."""
+        chosen = self.estimators[0] if estimator is None else estimator
+        mask = (
+            (self.columns["policy"] == policy)
+            & (self.columns["touch"] == touch)
+            & (self.columns["estimator"] == chosen)
+        )
         runs = self.columns["run"][mask].astype(np.int64)
         order = np.argsort(runs)
         return runs[order], self.columns[column][mask][order].astype(np.float64)
@@ -85,7 +109,8 @@ def load_results(path: str | Path) -> Results:
         values = [row[name] for row in rows]
         if name in NUMERIC:
             try:
-                columns[name] = np.array(values, dtype=np.float64)
+                # An empty cell is a value the row's estimator does not have (NEES of TIQF).
+                columns[name] = np.array([v if v != "" else "nan" for v in values], dtype=np.float64)
             except ValueError:
                 raise InputError(f"{file}: column {name} holds a non-number") from None
         elif name in FLAG_COLUMNS:
@@ -94,35 +119,39 @@ def load_results(path: str | Path) -> Results:
             columns[name] = np.array(values)
     policies = tuple(dict.fromkeys(columns["policy"].tolist()))
     objects = tuple(dict.fromkeys(columns["object"].tolist()))
-    return Results(columns, policies, objects)
+    estimators = tuple(dict.fromkeys(columns["estimator"].tolist()))
+    return Results(columns, policies, objects, estimators)
 
 
-def _success(results: Results, policy: str, touch: int) -> tuple[int, int]:
-    _, rot = results.select(policy, touch, "rotation_error_deg")
-    _, pos = results.select(policy, touch, "position_error_m")
+def _success(results: Results, policy: str, touch: int, estimator: str | None = None) -> tuple[int, int]:
+    _, rot = results.select(policy, touch, "rotation_error_deg", estimator)
+    _, pos = results.select(policy, touch, "position_error_m", estimator)
     return int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M))), len(rot)
 
 
 def summary_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) -> list[dict[str, Any]]:
-    """Per policy and touch count: median and IQR of each metric (report units), success rate."""
+    """Per estimator, policy and touch count: median and IQR of each metric (report
+    units), success rate."""
     rows = []
     available = set(results.touches.tolist())
     for touch in touches:
         if touch not in available:
             continue
-        for policy in results.policies:
-            row: dict[str, Any] = {"policy": policy, "touch": touch}
-            for column, _, _units, scale in METRICS:
-                _, values = results.select(policy, touch, column)
-                if len(values) == 0:
-                    continue
-                q1, med, q3 = np.percentile(values * scale, [25, 50, 75])
-                row[f"{column}_median"] = med
-                row[f"{column}_iqr"] = q3 - q1
-            hits, total = _success(results, policy, touch)
-            row["runs"] = total
-            row["success"] = hits / total if total else math.nan
-            rows.append(row)
+        for estimator in results.estimators:
+            for policy in results.policies:
+                row: dict[str, Any] = {"estimator": estimator, "policy": policy, "touch": touch}
+                for column, _, _units, scale in METRICS:
+                    _, values = results.select(policy, touch, column, estimator)
+                    if len(values) == 0:
+                        break
+                    q1, med, q3 = np.percentile(values * scale, [25, 50, 75])
+                    row[f"{column}_median"] = med
+                    row[f"{column}_iqr"] = q3 - q1
+                else:
+                    hits, total = _success(results, policy, touch, estimator)
+                    row["runs"] = total
+                    row["success"] = hits / total if total else math.nan
+                    rows.append(row)
     return rows
 
 
@@ -158,24 +187,63 @@ def holm(p_values: list[float]) -> list[float]:
     return adjusted.tolist()
 
 
-def paired_tests(results: Results, touch: int, metric: str = "adi_m") -> list[PairedTest]:
-    """Every pair of policies at one touch count, Holm-corrected within that family."""
+def _paired(
+    a: str, b: str, runs_a: NDArray[np.int64], va: NDArray[np.float64], runs_b: NDArray[np.int64], vb: Any
+) -> tuple[str, str, int, int, int, float, float]:
     from scipy.stats import wilcoxon
 
+    common, ia, ib = np.intersect1d(runs_a, runs_b, return_indices=True)
+    diff = va[ia] - vb[ib]
+    if len(common) < 2 or np.all(diff == 0):
+        p = 1.0
+    else:
+        p = float(wilcoxon(va[ia], vb[ib], zero_method="zsplit").pvalue)
+    median = float(np.median(diff)) if len(diff) else math.nan
+    return a, b, len(common), int(np.sum(diff < 0)), int(np.sum(diff > 0)), median, p
+
+
+def paired_tests(
+    results: Results, touch: int, metric: str = "rotation_error_deg", estimator: str | None = None
+) -> list[PairedTest]:
+    """Every pair of policies of one estimator (default the first) at one touch count,
+    Holm-corrected within that family."""
     raw = []
     policies = results.policies
     for i, a in enumerate(policies):
         for b in policies[i + 1 :]:
-            runs_a, va = results.select(a, touch, metric)
-            runs_b, vb = results.select(b, touch, metric)
-            common, ia, ib = np.intersect1d(runs_a, runs_b, return_indices=True)
-            diff = va[ia] - vb[ib]
-            if len(common) < 2 or np.all(diff == 0):
-                p = 1.0
-            else:
-                p = float(wilcoxon(va[ia], vb[ib], zero_method="zsplit").pvalue)
-            median = float(np.median(diff)) if len(diff) else math.nan
-            raw.append((a, b, len(common), int(np.sum(diff < 0)), int(np.sum(diff > 0)), median, p))
+            raw.append(
+                _paired(
+                    a,
+                    b,
+                    *results.select(a, touch, metric, estimator),
+                    *results.select(b, touch, metric, estimator),
+                )
+            )
+    return _holm_tests(raw, touch, metric)
+
+
+def estimator_tests(
+    results: Results, touch: int, a: str, b: str, metric: str = "rotation_error_deg"
+) -> list[PairedTest]:
+    """Estimator ``a`` against ``b`` for every policy at one touch count, Holm-corrected over policies.
+
+    The test labels are ``"policy (estimator)"``.
+    """
+    raw = [
+        _paired(
+            f"{p} ({a})",
+            f"{p} ({b})",
+            *results.select(p, touch, metric, a),
+            *results.select(p, touch, metric, b),
+        )
+        for p in results.policies
+    ]
+    return _holm_tests(raw, touch, metric)
+
+
+def _holm_tests(
+    raw: list[tuple[str, str, int, int, int, float, float]], touch: int, metric: str
+) -> list[PairedTest]:
     adjusted = holm([r[-1] for r in raw])
     return [
         PairedTest(a, b, touch, metric, n, a_better, b_better, median, p, q)
@@ -198,6 +266,52 @@ def _sentence(test: PairedTest) -> str:
     )
 
 
+def _test_lines(tests: list[PairedTest], what: str) -> list[str]:
+    significant = [t for t in tests if t.significant]
+    if significant:
+        lines = [f"{len(significant)} of {len(tests)} {what} are significant at 0.05 after Holm correction:"]
+    else:
+        runs = max(t.runs for t in tests)
+        floor = 2.0 / 2**runs if runs else 1.0
+        lines = [
+            f"No difference is significant at 0.05 after Holm correction ({len(tests)} comparisons; "
+            f"with {runs} runs the smallest possible two-sided p is {floor:.3g})."
+        ]
+    return [*lines, "", *(f"- {_sentence(t)}" for t in sorted(tests, key=lambda t: t.p_value)), ""]
+
+
+def _calibration_lines(results: Results, available: set[int]) -> list[str]:
+    """NEES and the honesty of the ambiguity flag of the hypotheses estimator."""
+    if "hypotheses" not in results.estimators:
+        return []
+    lines = [
+        "## Calibration of the hypotheses estimator",
+        "",
+        f"NEES: the 6-D normalised estimation error squared of the truth under the Laplace covariance; "
+        f"calibrated means a median near {CHI2_6_MEDIAN:.2f} (the median of chi-squared with 6 degrees "
+        "of freedom). Flagged: the share of runs whose estimate says it is ambiguous, among the runs "
+        "with rotation error above 10 deg (should be high) and below 5 deg (should be low).",
+        "",
+        "| touches | policy | median NEES | flagged when > 10 deg | flagged when < 5 deg |",
+        "|---|---|---|---|---|",
+    ]
+    for touch in SUMMARY_TOUCHES:
+        if touch not in available:
+            continue
+        for policy in results.policies:
+            _, nees = results.select(policy, touch, "nees", "hypotheses")
+            _, rot = results.select(policy, touch, "rotation_error_deg", "hypotheses")
+            _, flag = results.select(policy, touch, "ambiguous", "hypotheses")
+            if len(nees) == 0:
+                continue
+            bad, good = rot > 10, rot < 5
+            cells = [
+                f"{int(np.sum(flag[m]))} of {int(np.sum(m))}" if np.any(m) else "none" for m in (bad, good)
+            ]
+            lines.append(f"| {touch} | {policy} | {np.nanmedian(nees):.2f} | {cells[0]} | {cells[1]} |")
+    return [*lines, ""]
+
+
 def write_summary(results: Results, out: Path, config: dict[str, Any] | None = None) -> Path:
     """Write ``summary.md``."""
     lines = [f"# Results: {', '.join(results.objects)}", ""]
@@ -206,62 +320,65 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         lines += [
             f"{c.get('runs')} runs per policy, {c.get('touches')} touches, {c.get('candidates')} candidates, "
             f"noise {c.get('noise')} m, initial error ±{c.get('init_rotation_deg')} deg / "
-            f"±{c.get('init_translation_m')} m, seed {c.get('seed')}.",
+            f"±{c.get('init_translation_m')} m, seed {c.get('seed')}; estimators "
+            f"{', '.join(results.estimators)}.",
             "",
         ]
     lines += [
         f"Success: rotation error < {SUCCESS_ROTATION_DEG:g} deg and position error < "
         f"{SUCCESS_POSITION_M * 1e3:g} mm. Cells: median (interquartile range).",
         "",
-        "| touches | policy | position error (mm) | rotation error (deg) | ADI (mm) | ADD (mm) | success |",
-        "|---|---|---|---|---|---|---|",
+        "| touches | estimator | policy | rotation error (deg) | position error (mm) | ADI (mm) | ADD (mm) "
+        "| success |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    order = (1, 0, 2, 3)  # rotation error first
     for row in summary_rows(results):
-        cells = [f"{row[f'{c}_median']:.2f} ({row[f'{c}_iqr']:.2f})" for c, *_ in METRICS]
+        cells = [f"{row[f'{METRICS[k][0]}_median']:.2f} ({row[f'{METRICS[k][0]}_iqr']:.2f})" for k in order]
         lines.append(
-            f"| {row['touch']} | {row['policy']} | "
+            f"| {row['touch']} | {row['estimator']} | {row['policy']} | "
             + " | ".join(cells)
             + f" | {row['success']:.0%} of {row['runs']} |"
         )
-    fallbacks = results.columns["fallback"]
+    cols = results.columns
+    fallbacks = cols["fallback"]
     if np.any(fallbacks):
         lines += [
             "",
-            "Touches taken by the random fallback after 10 planned rays missed, per policy: "
+            "Touches taken by the random fallback after 10 planned rays missed, per estimator and policy: "
             + ", ".join(
-                f"{p} {int(np.sum(fallbacks & (results.columns['policy'] == p)))}" for p in results.policies
+                f"{p} ({e}) {int(np.sum(fallbacks & (cols['policy'] == p) & (cols['estimator'] == e)))}"
+                for e in results.estimators
+                for p in results.policies
             )
             + ".",
         ]
-    lines += [
-        "",
-        "## Paired comparisons of ADI (Wilcoxon signed-rank over runs, Holm-corrected per touch count)",
-        "",
-    ]
+    lines.append("")
     available = set(results.touches.tolist())
-    for touch in SUMMARY_TOUCHES:
-        if touch not in available or len(results.policies) < 2:
-            continue
-        tests = paired_tests(results, touch)
-        significant = [t for t in tests if t.significant]
-        lines.append(f"### {touch} touches")
-        lines.append("")
-        if significant:
-            lines.append(
-                f"{len(significant)} of {len(tests)} differences are significant at 0.05 "
-                "after Holm correction:"
-            )
-        else:
-            runs = max(t.runs for t in tests)
-            floor = 2.0 / 2**runs if runs else 1.0
-            lines.append(
-                f"No difference is significant at 0.05 after Holm correction ({len(tests)} comparisons; "
-                f"with {runs} runs the smallest possible two-sided p is {floor:.3g})."
-            )
-        lines.append("")
-        for test in sorted(tests, key=lambda t: t.p_value):
-            lines.append(f"- {_sentence(test)}")
-        lines.append("")
+    for estimator in results.estimators:
+        if len(results.policies) < 2:
+            break
+        lines += [
+            f"## Paired comparisons of policies, {estimator} estimator "
+            "(rotation error; Wilcoxon signed-rank over runs, Holm-corrected per touch count)",
+            "",
+        ]
+        for touch in SUMMARY_TOUCHES:
+            if touch in available:
+                lines += [f"### {touch} touches", ""]
+                lines += _test_lines(paired_tests(results, touch, estimator=estimator), "differences")
+    if len(results.estimators) >= 2:
+        a, b = results.estimators[-1], results.estimators[0]
+        lines += [
+            f"## {a} against {b}, per policy "
+            "(rotation error; Wilcoxon signed-rank over paired runs, Holm-corrected per touch count)",
+            "",
+        ]
+        for touch in SUMMARY_TOUCHES:
+            if touch in available:
+                lines += [f"### {touch} touches", ""]
+                lines += _test_lines(estimator_tests(results, touch, a, b), "differences")
+    lines += _calibration_lines(results, available)
     path = out / "summary.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
@@ -275,7 +392,7 @@ def _save(fig: Any, out: Path, stem: str) -> list[Path]:
 
 
 def write_figures(results: Results, out: Path) -> list[Path]:
-    """Write the three figures as PNG and PDF; returns their paths."""
+    """Write the three figures as PNG and PDF (one row of panels per estimator)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -284,61 +401,73 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     touches = results.touches
     palette = plt.get_cmap("tab10")
     colours = {policy: palette(i % 10) for i, policy in enumerate(results.policies)}
+    rows = len(results.estimators)
     written: list[Path] = []
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for ax, (column, label, units, scale) in zip(axes, METRICS[:3], strict=False):
-        for policy in results.policies:
-            means, spreads = [], []
-            for touch in touches:
-                _, values = results.select(policy, int(touch), column)
-                means.append(np.mean(values) * scale)
-                spreads.append(np.std(values) * scale)
-            m, s = np.array(means), np.array(spreads)
-            style = "--" if policy == "random" else "-"
-            ax.plot(touches, m, style, color=colours[policy], label=policy, lw=1.8)
-            ax.fill_between(touches, np.maximum(m - s, 0), m + s, color=colours[policy], alpha=0.07, lw=0)
-        ax.set_xlabel("number of touches")
-        ax.set_ylabel(f"{label} ({units})")
-        ax.set_ylim(bottom=0)
-        ax.grid(alpha=0.3)
-    axes[0].legend(frameon=False)
+    fig, axes = plt.subplots(rows, 3, figsize=(15, 4.2 * rows), squeeze=False)
+    for line, estimator in zip(axes, results.estimators, strict=True):
+        for ax, (column, label, units, scale) in zip(line, METRICS[:3], strict=False):
+            for policy in results.policies:
+                means, spreads = [], []
+                for touch in touches:
+                    _, values = results.select(policy, int(touch), column, estimator)
+                    means.append(np.mean(values) * scale if len(values) else math.nan)
+                    spreads.append(np.std(values) * scale if len(values) else math.nan)
+                m, sd = np.array(means), np.array(spreads)
+                style = "--" if policy == "random" else "-"
+                ax.plot(touches, m, style, color=colours[policy], label=policy, lw=1.8)
+                ax.fill_between(
+                    touches, np.maximum(m - sd, 0), m + sd, color=colours[policy], alpha=0.07, lw=0
+                )
+            ax.set_xlabel("number of touches")
+            ax.set_ylabel(f"{label} ({units})")
+            ax.set_title(estimator)
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3)
+        line[0].legend(frameon=False)
     fig.suptitle(f"{', '.join(results.objects)}: mean ± 1 s.d. over runs")
+    fig.tight_layout()
     written += _save(fig, out, "fig1_errors")
     plt.close(fig)
 
     selected = [t for t in SUMMARY_TOUCHES if t in set(touches.tolist())] or [int(touches[-1])]
-    fig, axes = plt.subplots(1, len(selected), figsize=(4.2 * len(selected), 4.2), squeeze=False)
-    for ax, touch in zip(axes[0], selected, strict=False):
-        data = [results.select(p, touch, "adi_m")[1] * 1e3 for p in results.policies]
-        box = ax.boxplot(data, patch_artist=True)
-        for patch, policy in zip(box["boxes"], results.policies, strict=False):
-            patch.set_facecolor(colours[policy])
-            patch.set_alpha(0.5)
-        ax.set_xticks(range(1, len(results.policies) + 1), results.policies, rotation=35, ha="right")
-        ax.axhline(10, color="grey", lw=0.8, ls=":")
-        ax.set_title(f"{touch} touches")
-        ax.set_ylabel("ADI (mm)")
-        ax.grid(alpha=0.3, axis="y")
+    fig, axes = plt.subplots(rows, len(selected), figsize=(4.2 * len(selected), 4.2 * rows), squeeze=False)
+    for line, estimator in zip(axes, results.estimators, strict=True):
+        for ax, touch in zip(line, selected, strict=False):
+            data = [results.select(p, touch, "adi_m", estimator)[1] * 1e3 for p in results.policies]
+            box = ax.boxplot(data, patch_artist=True)
+            for patch, policy in zip(box["boxes"], results.policies, strict=False):
+                patch.set_facecolor(colours[policy])
+                patch.set_alpha(0.5)
+            ax.set_xticks(range(1, len(results.policies) + 1), results.policies, rotation=35, ha="right")
+            ax.axhline(10, color="grey", lw=0.8, ls=":")
+            ax.set_title(f"{estimator}, {touch} touches")
+            ax.set_ylabel("ADI (mm)")
+            ax.grid(alpha=0.3, axis="y")
     fig.suptitle("ADI per policy (dotted: 1 cm)")
+    fig.tight_layout()
     written += _save(fig, out, "fig2_adi_boxes")
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    for policy in results.policies:
-        rate = []
-        for touch in touches:
-            hits, total = _success(results, policy, int(touch))
-            rate.append(100 * hits / total if total else math.nan)
-        ax.plot(
-            touches, rate, "--" if policy == "random" else "-", color=colours[policy], label=policy, lw=1.8
+    fig, axes = plt.subplots(1, rows, figsize=(6 * rows, 4.2), squeeze=False)
+    for ax, estimator in zip(axes[0], results.estimators, strict=True):
+        for policy in results.policies:
+            rate = []
+            for touch in touches:
+                hits, total = _success(results, policy, int(touch), estimator)
+                rate.append(100 * hits / total if total else math.nan)
+            style = "--" if policy == "random" else "-"
+            ax.plot(touches, rate, style, color=colours[policy], label=policy, lw=1.8)
+        ax.set_xlabel("number of touches")
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(-2, 102)
+        ax.set_title(
+            f"{estimator}: rotation < {SUCCESS_ROTATION_DEG:g} deg and position < "
+            f"{SUCCESS_POSITION_M * 1e3:g} mm"
         )
-    ax.set_xlabel("number of touches")
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(-2, 102)
-    ax.set_title(f"rotation < {SUCCESS_ROTATION_DEG:g} deg and position < {SUCCESS_POSITION_M * 1e3:g} mm")
-    ax.grid(alpha=0.3)
-    ax.legend(frameon=False)
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False)
+    fig.tight_layout()
     written += _save(fig, out, "success_rate")
     plt.close(fig)
     return written

@@ -1,0 +1,77 @@
+"""Rotation vectors: exponential and logarithm maps of SO(3), batched over leading axes.
+
+A rotation vector ``phi`` (radians, axis times angle) acts on the left of a rotation,
+``R <- exp([phi]_x) R``; this is the perturbation the hypothesis estimator uses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+_SMALL = 1e-8
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """Cross-product matrices ``[v]_x``, shape ``(..., 3, 3)``, of vectors ``(..., 3)``."""
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def exp(phi: FloatArray) -> FloatArray:
+    """Rotation matrices ``(..., 3, 3)`` of rotation vectors ``(..., 3)`` (Rodrigues)."""
+    angle = np.linalg.norm(phi, axis=-1)[..., None, None]
+    k = skew(phi)
+    small = angle < _SMALL
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def angle(rot: FloatArray) -> FloatArray:
+    """Rotation angles (radians, in [0, pi]) of rotation matrices ``(..., 3, 3)``."""
+    cos = 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def log(rot: FloatArray) -> FloatArray:
+    """Rotation vectors ``(..., 3)`` of rotation matrices ``(..., 3, 3)``, angles in [0, pi].
+
+    From the skew part, ``sin(a) axis``, and the angle from ``atan2`` of sine and
+    cosine, accurate near 0; within 0.01 rad of pi, where the skew part vanishes,
+    through the unit quaternion instead.
+    """
+    vee = 0.5 * np.stack(
+        [rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0], rot[..., 1, 0] - rot[..., 0, 1]],
+        axis=-1,
+    )
+    sin = np.linalg.norm(vee, axis=-1)
+    cos = 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
+    theta = np.arctan2(sin, cos)
+    scale = np.where(sin < _SMALL, 1.0, theta / np.where(sin < _SMALL, 1.0, sin))
+    out = vee * scale[..., None]
+    near_pi = theta > np.pi - 0.01
+    if np.any(near_pi):
+        from .quaternion import quaternion_from_matrix
+
+        q = quaternion_from_matrix(rot[near_pi])
+        vec = q[..., 1:]
+        half = np.linalg.norm(vec, axis=-1)
+        out[near_pi] = vec * (2.0 * np.arctan2(half, q[..., 0]) / half)[..., None]
+    return out
+
+
+def left_jacobian_inverse(phi: FloatArray) -> FloatArray:
+    """``J_l(phi)^-1``, shape ``(..., 3, 3)``: ``log(exp(d) exp(phi)) = phi + J_l^-1 d + O(d^2)``."""
+    angle = np.linalg.norm(phi, axis=-1)[..., None, None]
+    k = skew(phi)
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    coef = np.where(small, 1.0 / 12.0, (1.0 - 0.5 * safe * np.sin(safe) / (1.0 - np.cos(safe))) / safe**2)
+    return np.eye(3) - 0.5 * k + coef * (k @ k)
