@@ -12,11 +12,22 @@ from numpy.typing import NDArray
 
 from ._validation import as_float_array, as_positive, check_finite
 from .errors import InputError, ObservabilityError
+from .hypotheses import (
+    ESTIMATORS,
+    HypothesesOptions,
+    HypothesisFilter,
+    PoseBelief,
+    PosePrior,
+    as_registration,
+    check_contact_on_ray,
+    check_ray,
+    make_touches,
+)
 from .io import pose_from_dict, pose_to_dict
 from .model import ObjectModel
 from .planner import NextBestTouch, Proposal, RandomTouch, make_planner
 from .pose import Pose
-from .tiqf import RegistrationResult, TIQFOptions, TouchFilter
+from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, check_observable
 
 __all__ = ["TouchSession", "check_contact_units"]
 
@@ -59,6 +70,16 @@ class TouchSession:
         The object.
     initial_pose : Pose
         A rough pose (from vision, say), world frame.
+    estimator : {"hypotheses", "tiqf"}
+        ``"hypotheses"`` (default): the bank of hypotheses with the ray likelihood,
+        the prior and missed rays (:mod:`activetouch.hypotheses`); ``"tiqf"``: the
+        paper's registration from the initial pose.
+    prior : PosePrior, optional
+        Uncertainty of ``initial_pose`` for the ``hypotheses`` estimator (its pose
+        must be ``initial_pose``); default the paper's uniform ±30 deg / ±50 mm
+        (:meth:`PosePrior.uniform`).
+    hypotheses_options : HypothesesOptions, optional
+        Options of the ``hypotheses`` estimator.
     criterion : str
         Planner criterion (``"kl"``, ..., or ``"random"``).
     n_candidates : int
@@ -67,6 +88,7 @@ class TouchSession:
         Seed of the proposals: the proposal after ``n`` contacts and ``k``
         reported misses uses the stream ``(seed, n, k)``, so a reloaded session
         proposes exactly the same ray, and a miss (:meth:`add_miss`) changes it.
+        Also the seed of the ``hypotheses`` estimator's draws.
     default_noise : float
         Standard deviation (m) assumed for contacts added without one, once any
         contact has one.
@@ -88,6 +110,9 @@ class TouchSession:
         model: ObjectModel,
         initial_pose: Pose,
         *,
+        estimator: str = "hypotheses",
+        prior: PosePrior | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
         criterion: str = "kl",
         n_candidates: int = 100,
         seed: int = 0,
@@ -97,8 +122,24 @@ class TouchSession:
         planner_options: dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
     ) -> None:
+        if estimator not in ESTIMATORS:
+            raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {estimator!r}")
         self.model = model
         self.initial_pose = initial_pose
+        self.estimator = estimator
+        if prior is None:
+            prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
+        elif not isinstance(prior, PosePrior):
+            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
+        elif not (
+            np.allclose(prior.pose.quaternion, initial_pose.quaternion)
+            and np.allclose(prior.pose.translation, initial_pose.translation)
+        ):
+            raise InputError("the prior's pose must be the session's initial_pose")
+        self.prior = prior
+        self.hypotheses_options = (
+            hypotheses_options if hypotheses_options is not None else HypothesesOptions()
+        )
         self.criterion = criterion
         self.n_candidates = n_candidates
         self.seed = int(seed)
@@ -112,6 +153,11 @@ class TouchSession:
         )
         self._filter = TouchFilter(model, initial_pose, self.options, default_noise=self.default_noise)
         self._misses: list[list[float]] = []
+        self._rays: list[list[float] | None] = []
+        self._events: list[str] = []  # "c" (contact) and "m" (miss), in the order they came
+        self._bank = HypothesisFilter(model, self.prior, self.hypotheses_options, seed=self.seed)
+        self._belief: PoseBelief | None = None
+        self._planning: RegistrationResult | None = None
 
     @property
     def contacts(self) -> FloatArray:
@@ -124,17 +170,39 @@ class TouchSession:
         return self._filter.contact_noise
 
     @property
-    def estimate(self) -> RegistrationResult | None:
-        """The latest registration (``None`` before three usable contacts)."""
-        return self._filter.result
+    def estimate(self) -> PoseBelief | RegistrationResult | None:
+        """The latest estimate (``None`` before three usable contacts).
+
+        A :class:`~activetouch.hypotheses.PoseBelief` (6x6 covariance, hypotheses,
+        ambiguity) with the ``hypotheses`` estimator, a
+        :class:`~activetouch.tiqf.RegistrationResult` (4x4 quaternion covariance)
+        with ``tiqf``.
+        """
+        if self.estimator == "tiqf":
+            return self._filter.result
+        return self._belief
 
     @property
     def pose(self) -> Pose:
-        """Current pose estimate, or the initial pose before the first registration."""
-        return self._filter.pose
+        """Current pose estimate, or the initial pose before the first estimate."""
+        estimate = self.estimate
+        return estimate.pose if estimate is not None else self.initial_pose
 
-    def add_contact(self, point: Any, noise: float | None = None) -> RegistrationResult | None:
-        """Add one contact (3,), metres, optionally with its standard deviation; re-register.
+    def add_contact(
+        self, point: Any, noise: float | None = None, *, origin: Any = None, direction: Any = None
+    ) -> PoseBelief | RegistrationResult | None:
+        """Add one contact (3,), metres, optionally with its s.d. and executed ray; re-estimate.
+
+        Parameters
+        ----------
+        point : array-like, shape (3,)
+            The contact, world frame, metres.
+        noise : float, optional
+            Its standard deviation, metres (default ``default_noise``).
+        origin, direction : array-like, shape (3,), optional
+            The ray the robot executed (unit direction). The ``hypotheses``
+            estimator then uses the exact ray likelihood; without it the contact is
+            scored point-to-plane.
 
         Returns the new estimate, or ``None`` while fewer than three (non-collinear)
         contacts are known.
@@ -144,19 +212,31 @@ class TouchSession:
             raise InputError(f"a contact must have shape (3,); received shape {p.shape}")
         check_finite(p, "contact")
         sigma = None if noise is None else as_positive(noise, "noise")
+        ray: list[float] | None = None
+        if origin is not None or direction is not None:
+            if origin is None or direction is None:
+                raise InputError("give both origin and direction of the contact's ray, or neither")
+            o, d = check_ray(origin, direction, "the contact's ray")
+            check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
+            ray = [*o.tolist(), *d.tolist()]
         if self.check_units:
             check_contact_units(self.model, self.initial_pose, p[None], what="the contact")
+        self._rays.append(ray)
+        self._events.append("c")
         self._extend(p[None], [sigma])
         return self.estimate
 
-    def add_miss(self, origin: Any, direction: Any) -> None:
-        """Report that the ray ``(origin, direction)`` touched nothing; the next proposal differs."""
-        o, d = as_float_array(origin, "origin"), as_float_array(direction, "direction")
-        if o.shape != (3,) or d.shape != (3,):
-            raise InputError(f"origin and direction must have shape (3,); received {o.shape} and {d.shape}")
-        check_finite(o, "origin")
-        check_finite(d, "direction")
+    def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
+        """Report that the ray ``(origin, direction)`` touched nothing; re-estimate.
+
+        The ``hypotheses`` estimator takes it as evidence against every pose at
+        which that ray would hit; with either estimator the next proposal differs.
+        """
+        o, d = check_ray(origin, direction, "the missed ray")
         self._misses.append([*o.tolist(), *d.tolist()])
+        self._events.append("m")
+        self._update_bank()
+        return self.estimate
 
     @property
     def misses(self) -> int:
@@ -164,20 +244,51 @@ class TouchSession:
         return len(self._misses)
 
     def _extend(self, points: FloatArray, noise: list[float | None]) -> None:
-        # Collinear so far: no estimate until a contact leaves the line.
-        with contextlib.suppress(ObservabilityError):
-            self._filter.extend(points, noise)
+        if self.estimator == "tiqf":
+            # Collinear so far: no estimate until a contact leaves the line.
+            with contextlib.suppress(ObservabilityError):
+                self._filter.extend(points, noise)
+            return
+        self._filter._contacts.extend(points)
+        self._filter._noise.extend(noise)
+        self._update_bank()
+
+    def _update_bank(self) -> None:
+        if self.estimator != "hypotheses" or len(self.contacts) < 3:
+            return
+        try:
+            check_observable(self.contacts, "contacts")
+        except ObservabilityError:
+            return
+        rays = np.array([r if r is not None else [np.nan] * 6 for r in self._rays], dtype=np.float64)
+        misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
+        sigma = self.contact_noise
+        touches = make_touches(
+            self.contacts,
+            rays[:, :3],
+            rays[:, 3:],
+            noise=self.default_noise if sigma is None else sigma,
+            miss_origins=misses[:, :3],
+            miss_directions=misses[:, 3:],
+        )
+        self._belief = self._bank.update(touches)
+        self._planning = None
 
     def propose(self) -> Proposal:
         """The next touch: the planner's choice, or a random ray before the first estimate."""
         rng = np.random.default_rng([self.seed, len(self.contacts), len(self._misses)])
-        if self.estimate is None:
+        estimate = self.estimate
+        if estimate is None:
             planner = RandomTouch(self.model, 1, **self.planner_options)
             cands = planner.candidates(self.pose, rng)
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )
-        return self.planner.propose(self.estimate, self.contacts, rng)
+        if isinstance(estimate, PoseBelief):
+            if self._planning is None:
+                self._planning = as_registration(self.model, estimate, self.contacts, self.options)
+            return self.planner.propose(self._planning, self.contacts, rng)
+        return self.planner.propose(estimate, self.contacts, rng)
 
     # persistence ---------------------------------------------------------------------
 
@@ -188,6 +299,11 @@ class TouchSession:
             "version": 1,
             "model": {**self.source, "name": self.model.name, "faces": len(self.model.faces)},
             "initial_pose": pose_to_dict(self.initial_pose),
+            "estimator": self.estimator,
+            "prior": self.prior.to_dict(),
+            "hypotheses_options": {
+                k: getattr(self.hypotheses_options, k) for k in self.hypotheses_options.__dataclass_fields__
+            },
             "criterion": self.criterion,
             "n_candidates": self.n_candidates,
             "seed": self.seed,
@@ -197,7 +313,9 @@ class TouchSession:
             "planner_options": self.planner_options,
             "contacts": self.contacts.tolist(),
             "noise": self._filter.noise,
+            "rays": self._rays,
             "misses": self._misses,
+            "events": "".join(self._events),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -220,6 +338,15 @@ class TouchSession:
             raise InputError(f"{file}: not a readable session file ({exc})") from None
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise InputError(f"{file}: not an activetouch session (no 'format': '{FORMAT}')")
+        try:
+            return cls._from_dict(data, file, model)
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"{file}: a damaged session file ({type(exc).__name__}: {exc})") from None
+
+    @classmethod
+    def _from_dict(cls, data: dict[str, Any], file: Path, model: ObjectModel | None) -> TouchSession:
         source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to")}
         if model is None:
             if "mesh" not in source:
@@ -230,9 +357,15 @@ class TouchSession:
                 f"{file}: the session used a mesh with {data['model']['faces']} faces, "
                 f"this one has {len(model.faces)}"
             )
+        initial = pose_from_dict(data["initial_pose"], str(file))
+        estimator = data.get("estimator", "tiqf")
+        prior = PosePrior.from_dict(data["prior"]) if "prior" in data else None
         session = cls(
             model,
-            pose_from_dict(data["initial_pose"], str(file)),
+            initial,
+            estimator=estimator,
+            prior=prior,
+            hypotheses_options=HypothesesOptions(**data.get("hypotheses_options", {})),
             criterion=data["criterion"],
             n_candidates=data["n_candidates"],
             seed=data["seed"],
@@ -242,7 +375,29 @@ class TouchSession:
             planner_options=data["planner_options"],
             source=source,
         )
-        session._misses = [list(m) for m in data.get("misses", [])]
-        if data["contacts"]:
-            session._extend(np.array(data["contacts"], dtype=np.float64), list(data["noise"]))
+        contacts = np.array(data["contacts"], dtype=np.float64).reshape(-1, 3)
+        noise = list(data["noise"])
+        misses = [list(m) for m in data.get("misses", [])]
+        rays = list(data.get("rays", [None] * len(contacts)))
+        events = data.get("events", "c" * len(contacts) + "m" * len(misses))
+        if sorted(events) != sorted("c" * len(contacts) + "m" * len(misses)) or len(rays) != len(contacts):
+            raise InputError(f"{file}: its events do not match its contacts and misses")
+        if estimator == "tiqf":
+            session._misses, session._rays, session._events = misses, rays, list(events)
+            if len(contacts):
+                session._extend(contacts, noise)
+            return session
+        # The bank is incremental: replaying the evidence in its order reproduces it exactly.
+        c = m = 0
+        for event in events:
+            if event == "c":
+                session._rays.append(rays[c])
+                session._events.append("c")
+                session._extend(contacts[c : c + 1], noise[c : c + 1])
+                c += 1
+            else:
+                session._misses.append(misses[m])
+                session._events.append("m")
+                session._update_bank()
+                m += 1
         return session
