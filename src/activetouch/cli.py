@@ -85,6 +85,16 @@ def _policies(text: str) -> tuple[str, ...]:
     return names
 
 
+def _estimators(text: str) -> tuple[str, ...]:
+    from .hypotheses import ESTIMATORS
+
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [n for n in names if n not in ESTIMATORS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(ESTIMATORS)}; got {text!r}")
+    return names
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import os
     import time
@@ -97,6 +107,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         object=args.object,
         scale_to=args.scale_to,
         policies=args.policies,
+        estimators=args.estimators,
         runs=args.runs,
         touches=args.touches,
         candidates=args.candidates,
@@ -141,25 +152,58 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
-    from .io import read_contacts, read_pose
+    import math
+    import warnings
+
+    import numpy as np
+
+    from ._validation import as_positive
+    from .hypotheses import PosePrior, RayFallbackWarning
+    from .io import read_misses, read_pose, read_touches
     from .session import TouchSession, check_contact_units
 
     model = _load_model(args.mesh, args.scale_to)
     initial = read_pose(args.initial_pose)
-    contacts, noise = read_contacts(args.contacts)
+    contacts, noise, rays = read_touches(args.contacts)
+    misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
     if not args.no_unit_check:
         check_contact_units(model, initial, contacts, what=f"the contacts of {args.contacts}")
+    prior = PosePrior(
+        initial,
+        math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
+        as_positive(args.prior_translation_m, "--prior-translation-m"),
+    )
     session = TouchSession(
         model,
         initial,
+        estimator=args.estimator,
+        prior=prior,
         criterion=criterion,
         n_candidates=getattr(args, "candidates", 100),
         seed=getattr(args, "seed", 0),
         check_units=False,
         source={"mesh": args.mesh, "scale_to": args.scale_to},
     )
-    for k, point in enumerate(contacts):
-        session.add_contact(point, None if noise is None else float(noise[k]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RayFallbackWarning)  # said once above
+        for k, point in enumerate(contacts):
+            ray = rays[k]
+            known = bool(np.all(np.isfinite(ray)))
+            session.add_contact(
+                point,
+                None if noise is None else float(noise[k]),
+                origin=ray[:3] if known else None,
+                direction=ray[3:] if known else None,
+            )
+        for miss in misses:
+            session.add_miss(miss[:3], miss[3:])
+    without_ray = int(np.count_nonzero(~np.all(np.isfinite(rays), axis=1)))
+    if args.estimator == "hypotheses" and without_ray and session.estimate is not None:
+        print(
+            f"activetouch: note: {without_ray} of {len(contacts)} contacts in {args.contacts} have no ray "
+            "(ox,oy,oz,dx,dy,dz columns): they are scored point-to-plane",
+            file=sys.stderr,
+        )
     return session
 
 
@@ -169,7 +213,8 @@ def _estimate_json(session: Any) -> dict[str, Any]:
     estimate = session.estimate
     if estimate is None:
         return {"estimate": None, "contacts": len(session.contacts)}
-    return {
+    out = {
+        "estimator": session.estimator,
         "pose": pose_to_dict(estimate.pose),
         "quaternion": estimate.quaternion.tolist(),
         "translation_m": estimate.translation.tolist(),
@@ -178,7 +223,19 @@ def _estimate_json(session: Any) -> dict[str, Any]:
         "converged": estimate.converged,
         "iterations": estimate.iterations,
         "contacts": len(session.contacts),
+        "misses": session.misses,
     }
+    if session.estimator == "hypotheses":
+        out["covariance_coordinates"] = (
+            "6x6: left rotation vector (rad), then world position of the model's area centroid (m)"
+        )
+        out["centroid_m"] = estimate.centroid.tolist()
+        out["ambiguous"] = estimate.ambiguous
+        out["ambiguity"] = estimate.ambiguity
+        out["hypotheses"] = estimate.hypotheses
+    else:
+        out["covariance_coordinates"] = "4x4: quaternion (w, x, y, z)"
+    return out
 
 
 def _print_estimate(session: Any) -> None:
@@ -191,6 +248,15 @@ def _print_estimate(session: Any) -> None:
     print(f"quaternion     [{q[0]: .6f} {q[1]: .6f} {q[2]: .6f} {q[3]: .6f}] (w, x, y, z)")
     print(f"residual       {e.residual * 1e3:.3f} mm mean distance of the contacts to the surface")
     print(f"converged      {'yes' if e.converged else 'no'} after {e.iterations} iterations")
+    if session.estimator == "hypotheses":
+        sd = np.sqrt(np.diag(e.covariance))
+        print(
+            f"uncertainty    rotation s.d. {np.array2string(np.degrees(sd[:3]), precision=2)} deg, "
+            f"centroid s.d. {np.array2string(sd[3:] * 1e3, precision=2)} mm"
+        )
+        verdict = "AMBIGUOUS: touch more before trusting it" if e.ambiguous else "one pose stands out"
+        print(f"hypotheses     {e.hypotheses} kept; {e.ambiguity:.0%} of the weight is elsewhere ({verdict})")
+        return
     spread = np.sqrt(np.sort(np.linalg.eigvalsh(e.covariance))[:3])
     print(f"covariance     sqrt of the 3 smallest eigenvalues {np.array2string(spread, precision=4)}")
 
@@ -270,6 +336,30 @@ def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-unit-check", action="store_true", help="accept contacts far from the mesh at the initial pose"
     )
+    parser.add_argument(
+        "--estimator",
+        choices=("hypotheses", "tiqf"),
+        default="hypotheses",
+        help="hypotheses (default: bank of poses, ray likelihood, prior) or tiqf (the paper's registration)",
+    )
+    parser.add_argument(
+        "--prior-rotation-deg",
+        type=float,
+        default=30.0 / 3**0.5,
+        help="s.d. of the initial pose's rotation error per axis, degrees (default 17.3: uniform ±30)",
+    )
+    parser.add_argument(
+        "--prior-translation-m",
+        type=float,
+        default=0.05 / 3**0.5,
+        help="s.d. of the initial pose's translation error per axis, metres (default 0.0289: uniform ±0.05)",
+    )
+    parser.add_argument(
+        "--misses",
+        default=None,
+        metavar="FILE",
+        help="rays that touched nothing: CSV ox,oy,oz,dx,dy,dz or JSON",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -294,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")
     bench.set_defaults(run=_cmd_bench)
 
-    from .experiment import DEFAULT_POLICIES
+    from .experiment import DEFAULT_ESTIMATORS, DEFAULT_POLICIES
 
     rep = sub.add_parser(
         "reproduce",
@@ -307,6 +397,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres")
     rep.add_argument(
         "--policies", type=_policies, default=DEFAULT_POLICIES, help="comma-separated criteria and/or random"
+    )
+    rep.add_argument(
+        "--estimators",
+        type=_estimators,
+        default=DEFAULT_ESTIMATORS,
+        help="comma-separated: tiqf (the paper), hypotheses (default: both)",
     )
     rep.add_argument("--runs", type=int, default=6, help="runs per policy (default 6)")
     rep.add_argument("--touches", type=int, default=30, help="touches per episode (default 30)")

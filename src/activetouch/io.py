@@ -2,10 +2,17 @@
 
 Contacts
     CSV with a header holding ``x, y, z`` (any order, case-insensitive), and
-    optionally ``units`` (``m``, ``cm`` or ``mm``, per row) and ``noise`` (the
-    contact's standard deviation, in the same units). JSON: a list of
+    optionally ``units`` (``m``, ``cm`` or ``mm``, per row), ``noise`` (the
+    contact's standard deviation, in the same units) and the executed ray,
+    ``ox, oy, oz`` (its origin, same units) and ``dx, dy, dz`` (its unit
+    direction); a row may leave the six ray cells empty. JSON: a list of
     ``[x, y, z]`` rows, or ``{"units": "mm", "contacts": [[x, y, z], ...],
-    "noise": [...]}``. Everything is converted to metres.
+    "noise": [...], "origins": [...], "directions": [...]}``. Everything is
+    converted to metres.
+Missed rays
+    CSV with a header holding ``ox, oy, oz, dx, dy, dz`` (optionally ``units``
+    for the origin), or JSON ``{"units": "m", "origins": [...], "directions":
+    [...]}``.
 Poses
     JSON ``{"translation": [x, y, z], "quaternion": [w, x, y, z]}`` (optionally
     ``"units"`` for the translation), or ``{"matrix": 4x4}``, or a bare 4x4 list.
@@ -15,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +32,7 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .pose import Pose
 
-__all__ = ["UNITS", "pose_to_dict", "read_contacts", "read_pose"]
+__all__ = ["UNITS", "pose_to_dict", "read_contacts", "read_misses", "read_pose", "read_touches"]
 
 FloatArray = NDArray[np.float64]
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -47,12 +55,78 @@ def _read_text(path: str | Path) -> tuple[Path, str]:
         raise InputError(f"{file}: cannot read it ({exc})") from None
 
 
+RAY_COLUMNS = ("ox", "oy", "oz", "dx", "dy", "dz")
+Touches = tuple[FloatArray, FloatArray | None, FloatArray]
+
+
 def read_contacts(path: str | Path) -> tuple[FloatArray, FloatArray | None]:
     """Contacts ``(n, 3)`` in metres and their noise ``(n,)`` (metres) or ``None``."""
+    points, noise, _ = read_touches(path)
+    return points, noise
+
+
+def read_touches(path: str | Path) -> Touches:
+    """Contacts ``(n, 3)`` (m), their noise ``(n,)`` (m) or ``None``, and rays ``(n, 6)``.
+
+    A ray row is the origin (m) and the direction; NaN where the file gives none.
+    """
     file, text = _read_text(path)
     if file.suffix.lower() == ".json":
         return _contacts_json(file, text)
     return _contacts_csv(file, text)
+
+
+def read_misses(path: str | Path) -> FloatArray:
+    """Missed rays ``(m, 6)``: origin (m) and direction per row."""
+    file, text = _read_text(path)
+    if file.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{file}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        if not isinstance(data, dict) or "origins" not in data or "directions" not in data:
+            raise InputError(
+                f"{file}: expected {{'origins': [[x, y, z], ...], 'directions': [[x, y, z], ...]}}"
+            )
+        scale = _unit(data.get("units", "m"), str(file))
+        try:
+            o = np.array(data["origins"], dtype=np.float64).reshape(-1, 3) * scale
+            d = np.array(data["directions"], dtype=np.float64).reshape(-1, 3)
+        except (TypeError, ValueError):
+            raise InputError(f"{file}: origins and directions must be lists of [x, y, z] numbers") from None
+        if o.shape != d.shape:
+            raise InputError(f"{file}: {len(o)} origins but {len(d)} directions")
+        return _finite(np.concatenate([o, d], axis=1), str(file))
+    rows = _csv_rows(file, text)
+    header = [cell.strip().lower() for cell in rows[0]]
+    missing = [c for c in RAY_COLUMNS if c not in header]
+    if missing:
+        raise InputError(
+            f"{file}: the header must name columns {', '.join(RAY_COLUMNS)} (missing {', '.join(missing)})"
+        )
+    col = {name: header.index(name) for name in header}
+    out = []
+    for number, row in enumerate(rows[1:], start=2):
+        where = f"{file}, line {number}"
+        if len(row) != len(header):
+            raise InputError(f"{where}: {len(row)} fields, the header has {len(header)}")
+        scale = _unit(row[col["units"]], where) if "units" in col else 1.0
+        try:
+            values = [float(row[col[c]]) for c in RAY_COLUMNS]
+        except ValueError:
+            raise InputError(f"{where}: not a number in {row}") from None
+        out.append([v * scale for v in values[:3]] + values[3:])
+        _finite(np.array(out[-1]), where)
+    return np.array(out, dtype=np.float64).reshape(-1, 6)
+
+
+def _csv_rows(file: Path, text: str) -> list[list[str]]:
+    rows = list(
+        csv.reader(line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#"))
+    )
+    if not rows:
+        raise InputError(f"{file}: empty; expected a header and one row per entry")
+    return rows
 
 
 def _finite(values: FloatArray, where: str) -> FloatArray:
@@ -61,12 +135,8 @@ def _finite(values: FloatArray, where: str) -> FloatArray:
     return values
 
 
-def _contacts_csv(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]:
-    rows = list(
-        csv.reader(line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#"))
-    )
-    if not rows:
-        raise InputError(f"{file}: empty; expected a header with x, y, z and one row per contact")
+def _contacts_csv(file: Path, text: str) -> Touches:
+    rows = _csv_rows(file, text)
     header = [cell.strip().lower() for cell in rows[0]]
     missing = [c for c in ("x", "y", "z") if c not in header]
     if missing:
@@ -74,7 +144,10 @@ def _contacts_csv(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]
             f"{file}: the header must name columns x, y and z (missing {', '.join(missing)}); found {rows[0]}"
         )
     col = {name: header.index(name) for name in header}
-    points, noise = [], []
+    has_rays = [c in col for c in RAY_COLUMNS]
+    if any(has_rays) and not all(has_rays):
+        raise InputError(f"{file}: ray columns must come as all six of {', '.join(RAY_COLUMNS)}")
+    points, noise, rays = [], [], []
     for number, row in enumerate(rows[1:], start=2):
         where = f"{file}, line {number}"
         if len(row) != len(header):
@@ -88,25 +161,42 @@ def _contacts_csv(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]
             raise InputError(f"{where}: not a number in {row}") from None
         _finite(np.array(xyz + noise[-1:]), where)
         points.append(xyz)
+        ray = [math.nan] * 6
+        if all(has_rays):
+            cells = [row[col[c]].strip() for c in RAY_COLUMNS]
+            if any(cells):
+                try:
+                    ray = [float(v) for v in cells]
+                except ValueError:
+                    raise InputError(
+                        f"{where}: a ray needs six numbers (or six empty cells); got {cells}"
+                    ) from None
+                _finite(np.array(ray), where)
+                ray[:3] = [v * scale for v in ray[:3]]
+        rays.append(ray)
     if not points:
         raise InputError(f"{file}: no contacts below the header")
     sigma = np.array(noise) if noise else None
     if sigma is not None and np.any(sigma <= 0):
         raise InputError(f"{file}: noise values must be positive standard deviations")
-    return np.array(points, dtype=np.float64), sigma
+    return np.array(points, dtype=np.float64), sigma, np.array(rays, dtype=np.float64).reshape(-1, 6)
 
 
-def _contacts_json(file: Path, text: str) -> tuple[FloatArray, FloatArray | None]:
+def _contacts_json(file: Path, text: str) -> Touches:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{file}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    scale, noise = 1.0, None
+    scale, noise, ray_data = 1.0, None, None
     if isinstance(data, dict):
         if "contacts" not in data:
             raise InputError(f"{file}: a JSON object needs a 'contacts' list of [x, y, z]")
         scale = _unit(data.get("units", "m"), str(file))
         noise = data.get("noise")
+        if ("origins" in data) != ("directions" in data):
+            raise InputError(f"{file}: give both 'origins' and 'directions' of the rays, or neither")
+        if "origins" in data:
+            ray_data = (data["origins"], data["directions"])
         data = data["contacts"]
     try:
         points = np.array(data, dtype=np.float64) * scale
@@ -123,7 +213,21 @@ def _contacts_json(file: Path, text: str) -> tuple[FloatArray, FloatArray | None
             raise InputError(f"{file}: 'noise' must be a list of numbers") from None
         if sigma.shape != (len(points),) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
             raise InputError(f"{file}: 'noise' needs one positive finite value per contact")
-    return points, sigma
+    rays = np.full((len(points), 6), np.nan)
+    if ray_data is not None:
+        try:
+            o = np.array(ray_data[0], dtype=np.float64) * scale
+            d = np.array(ray_data[1], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{file}: 'origins' and 'directions' must be lists of [x, y, z] numbers"
+            ) from None
+        if o.shape != points.shape or d.shape != points.shape:
+            raise InputError(f"{file}: 'origins' and 'directions' need one [x, y, z] per contact")
+        _finite(o, str(file))
+        _finite(d, str(file))
+        rays = np.concatenate([o, d], axis=1)
+    return points, sigma, rays
 
 
 def read_pose(path: str | Path) -> Pose:
