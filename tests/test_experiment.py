@@ -232,7 +232,7 @@ def test_dask_cluster_equals_serial(
     serial_run: Path, tmp_path: Path, potato: at.ObjectModel, dask_cluster: str
 ) -> None:
     report = run_experiment(SMALL, tmp_path, scheduler=dask_cluster, model=potato, progress=False)
-    assert report.backend.startswith("dask") and report.episodes == 6
+    assert report.backend.startswith("dask") and report.episodes == 12
     assert _rows(tmp_path) == _rows(serial_run)
 
 

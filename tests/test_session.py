@@ -46,13 +46,21 @@ def test_session_round_trip(potato: at.ObjectModel, tmp_path: Path) -> None:
     session = TouchSession(
         potato, initial, criterion="kl", n_candidates=50, seed=9, source={"mesh": "potato"}
     )
+    assert session.estimator == "hypotheses"
     while len(session.contacts) < 7:
         proposal = session.propose()
         contact = sensor.touch(proposal.origin, proposal.direction)
         if contact is None:
             session.add_miss(proposal.origin, proposal.direction)
+        elif len(session.contacts) == 4:
+            session.add_contact(contact, noise=0.001)  # one contact without its ray
+            session.add_miss(
+                truth.translation + np.array([0.5, 0, 0]), [1.0, 0, 0]
+            )  # a ray away from the object
         else:
-            session.add_contact(contact, noise=0.001 if len(session.contacts) % 2 else None)
+            noise = 0.001 if len(session.contacts) % 2 else None
+            session.add_contact(contact, noise=noise, origin=proposal.origin, direction=proposal.direction)
+
     path = session.save(tmp_path / "session.json")
     again = TouchSession.load(path)
     assert again.estimate is not None and session.estimate is not None

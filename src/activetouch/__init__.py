@@ -1,8 +1,10 @@
 """activetouch: active tactile pose estimation with the TIQF filter.
 
-A robot touches a known object a few times; :func:`register_to_model` estimates the
-object's pose from the contact points, and the next-best-touch planner chooses each
-next touch so that it teaches the most.
+A robot touches a known object a few times; :func:`estimate_pose` (a bank of
+hypotheses scored by the sensor's ray likelihood, with a prior and missed rays) or
+the paper's TIQF, :func:`register_to_model`, estimates the object's pose from the
+contacts, and the next-best-touch planner chooses each next touch so that it
+teaches the most.
 """
 
 from __future__ import annotations
@@ -22,6 +24,16 @@ from .errors import (
     ObservabilityError,
     PlanningError,
 )
+from .hypotheses import (
+    HypothesesOptions,
+    HypothesisFilter,
+    PoseBelief,
+    PosePrior,
+    RayFallbackWarning,
+    Touches,
+    estimate_pose,
+    make_touches,
+)
 from .model import ObjectModel
 from .planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
 from .pose import Pose
@@ -40,6 +52,8 @@ __all__ = [
     "Candidates",
     "CovarianceWarning",
     "DataError",
+    "HypothesesOptions",
+    "HypothesisFilter",
     "InputError",
     "MeshError",
     "NextBestTouch",
@@ -49,16 +63,22 @@ __all__ = [
     "PerformanceWarning",
     "PlanningError",
     "Pose",
+    "PoseBelief",
+    "PosePrior",
     "Proposal",
     "RandomTouch",
+    "RayFallbackWarning",
     "RayHits",
     "RegistrationResult",
     "TIQFOptions",
     "TouchFilter",
     "TouchSession",
+    "Touches",
     "__version__",
     "acceleration",
+    "estimate_pose",
     "make_planner",
+    "make_touches",
     "register",
     "register_criterion",
     "register_to_model",

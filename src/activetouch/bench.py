@@ -28,7 +28,7 @@ from .quaternion import (
 )
 from .tiqf import RegistrationResult, register_to_model
 
-__all__ = ["decision_latency", "loop_decision"]
+__all__ = ["decision_latency", "loop_decision", "update_latency"]
 
 
 def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[RegistrationResult, np.ndarray]:
@@ -147,4 +147,73 @@ def decision_latency(
         "acceleration": _accel.acceleration(),
         "machine": {"processor": platform.machine(), "python": platform.python_version()},
         "results": results,
+    }
+
+
+def update_latency(
+    model: ObjectModel, contacts: int = 15, *, repetitions: int = 30, seed: int = 0, noise: float = 0.005
+) -> dict[str, Any]:
+    """Per-touch estimator update time, ``hypotheses`` against ``tiqf``, in the same run.
+
+    Each repetition is a fresh seeded episode of random touches from the paper's
+    initial error (±30 deg / ±50 mm): the ``hypotheses`` bank is updated touch by
+    touch from the third contact, and the update at ``contacts`` contacts is timed;
+    TIQF registers the same ``contacts`` contacts from the initial pose.
+
+    Returns
+    -------
+    dict
+        ``hypotheses_median_s``, ``tiqf_median_s``, their ``ratio``, the inputs and
+        the machine.
+    """
+    from .hypotheses import HypothesisFilter, PosePrior, make_touches
+    from .planner import RandomTouch
+    from .sensor import SimulatedSensor
+
+    if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+        from .errors import InputError
+
+        raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
+    bank_times, tiqf_times = [], []
+    for rep in range(repetitions):
+        rng = np.random.default_rng([seed, rep])
+        truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed + rep)), np.zeros(3))
+        error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
+        initial = Pose(
+            quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+            rng.uniform(-0.05, 0.05, 3),
+        )
+        sensor = SimulatedSensor(model, truth, noise, rng)
+        planner = RandomTouch(model, 1)
+        bank = HypothesisFilter(model, PosePrior.uniform(initial, math.radians(30), 0.05), seed=rep)
+        points: list[np.ndarray] = []
+        rays: list[np.ndarray] = []
+        while len(points) < contacts:
+            ray = planner.candidates(bank.result.pose if bank.result else initial, rng)
+            hit = sensor.touch(ray.origins[0], ray.directions[0])
+            if hit is None:
+                continue
+            points.append(hit)
+            rays.append(np.concatenate([ray.origins[0], ray.directions[0]]))
+            if len(points) >= 3:
+                r = np.array(rays)
+                touches = make_touches(np.array(points), r[:, :3], r[:, 3:], noise=noise)
+                start = time.perf_counter()
+                bank.update(touches)
+                if len(points) == contacts:
+                    bank_times.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        register_to_model(model, np.array(points), initial)
+        tiqf_times.append(time.perf_counter() - start)
+    h, t = float(np.median(bank_times)), float(np.median(tiqf_times))
+    return {
+        "object": model.name,
+        "contacts": contacts,
+        "repetitions": repetitions,
+        "hypotheses_median_s": h,
+        "tiqf_median_s": t,
+        "ratio": h / t,
+        "ray_backend": model.ray_backend,
+        "acceleration": _accel.acceleration(),
+        "machine": platform.machine(),
     }

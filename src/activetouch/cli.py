@@ -37,9 +37,26 @@ def _load_model(name_or_path: str, scale_to: float | None) -> Any:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import decision_latency
+    from .bench import decision_latency, update_latency
 
+    if args.repetitions < 1:
+        raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")
     model = _load_model(args.object, args.scale_to)
+    if args.estimator is not None:
+        result = update_latency(model, args.contacts, repetitions=args.repetitions, seed=args.seed)
+        if args.json:
+            print(json.dumps(result, indent=2))
+            return 0
+        print(
+            f"per-touch estimator update on {result['object']} at {result['contacts']} contacts, "
+            f"ray backend {result['ray_backend']}, {result['acceleration']}; "
+            f"medians of {result['repetitions']}"
+        )
+        print(f"hypotheses  {result['hypotheses_median_s'] * 1e3:.2f} ms")
+        print(
+            f"tiqf        {result['tiqf_median_s'] * 1e3:.2f} ms  (hypotheses / tiqf = {result['ratio']:.1f})"
+        )
+        return 0
     log = (lambda text: print(text, file=sys.stderr)) if not args.json else None
     report = decision_latency(
         model,
@@ -379,6 +396,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--candidates", type=_counts, default=[100, 1000, 10000], help="comma-separated counts"
     )
     bench.add_argument("--criterion", default="kl")
+    bench.add_argument(
+        "--estimator",
+        choices=("hypotheses",),
+        default=None,
+        help="time the per-touch estimator update instead (hypotheses against tiqf, same run)",
+    )
+    bench.add_argument("--contacts", type=int, default=15, help="contacts at the timed update (default 15)")
     bench.add_argument("--repetitions", type=int, default=30)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")

@@ -236,8 +236,8 @@ class HypothesesOptions:
     initial_hypotheses: int = 64
     keep: int = 16
     fresh: int = 16
-    prefit_iterations: int = 4
-    iterations: int = 6
+    prefit_iterations: int = 5
+    iterations: int = 10
     min_cos: float = 0.3
     miss_penalty: float = 12.5
     cost_cap: float = 50.0

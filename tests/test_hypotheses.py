@@ -1,0 +1,271 @@
+"""The hypotheses estimator: likelihood derivatives, convergence, misses, determinism, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+import activetouch as at
+from activetouch import _so3, metrics
+from activetouch.hypotheses import (
+    HypothesesOptions,
+    HypothesisFilter,
+    PosePrior,
+    _Likelihood,
+    estimate_pose,
+    make_touches,
+)
+from activetouch.planner import RandomTouch
+from activetouch.quaternion import quaternion_from_matrix
+from activetouch.sensor import SimulatedSensor
+
+
+def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
+    return at.Pose(quaternion_from_matrix(_so3.exp(np.array(rotvec))), np.array(translation))
+
+
+def _touch(model: at.ObjectModel, truth: at.Pose, rays: int, noise: float, seed: int) -> tuple:
+    """Random box rays executed on ``model`` at ``truth``: contacts with their rays, and misses."""
+    rng = np.random.default_rng(seed)
+    sensor = SimulatedSensor(model, truth, noise, rng)
+    planner = RandomTouch(model, 1)
+    contacts, origins, directions, misses = [], [], [], []
+    while len(contacts) < rays:
+        ray = planner.candidates(truth, rng)
+        # Candidates hit at the pose they are drawn for; shift the origin a little so some miss.
+        o = ray.origins[0] + rng.normal(scale=0.01, size=3)
+        d = ray.directions[0]
+        contact = sensor.touch(o, d)
+        if contact is None:
+            misses.append((o, d))
+            continue
+        contacts.append(contact)
+        origins.append(o)
+        directions.append(d)
+    return np.array(contacts), np.array(origins), np.array(directions), misses
+
+
+def test_so3_maps_are_inverse() -> None:
+    rng = np.random.default_rng(0)
+    phi = rng.normal(size=(200, 3))
+    phi *= (rng.uniform(0, math.pi - 1e-3, 200) / np.linalg.norm(phi, axis=1))[:, None]
+    phi[:3] = [[0, 0, 0], [1e-9, 0, 0], [0, 0, math.pi - 1e-6]]
+    np.testing.assert_allclose(_so3.log(_so3.exp(phi)), phi, atol=1e-8)
+    # Rodrigues against SciPy's independent implementation.
+    from scipy.spatial.transform import Rotation
+
+    np.testing.assert_allclose(_so3.exp(phi), Rotation.from_rotvec(phi).as_matrix(), atol=1e-12)
+
+
+def test_left_jacobian_inverse_against_finite_differences() -> None:
+    rng = np.random.default_rng(1)
+    for phi in rng.normal(scale=0.8, size=(5, 3)):
+        numeric = np.empty((3, 3))
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = 1e-6
+            numeric[:, k] = (
+                _so3.log(_so3.exp(d) @ _so3.exp(phi)) - _so3.log(_so3.exp(-d) @ _so3.exp(phi))
+            ) / 2e-6
+        np.testing.assert_allclose(_so3.left_jacobian_inverse(phi), numeric, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def scene(potato: at.ObjectModel) -> tuple:
+    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    return truth, _touch(potato, truth, 12, 0.003, seed=3)
+
+
+@pytest.mark.parametrize("use_rays", [True, False])
+def test_residual_jacobian_against_finite_differences(
+    potato: at.ObjectModel, scene: tuple, use_rays: bool
+) -> None:
+    truth, (contacts, origins, directions, _) = scene
+    # sigma = 1 m keeps every contact below the cost cap, so no row is zeroed.
+    touches = make_touches(contacts, origins, directions, noise=1.0)
+    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    like = _Likelihood(potato, prior, touches, HypothesesOptions())
+    rot = _so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
+    u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
+    lin = like.evaluate(rot, u, use_rays)
+    numeric = np.empty_like(lin.jacobian[0])
+    h = 1e-7
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        plus = like.evaluate(_so3.exp(delta[:3])[None] @ rot, u + delta[3:], use_rays, lin.matches)
+        minus = like.evaluate(_so3.exp(-delta[:3])[None] @ rot, u - delta[3:], use_rays, lin.matches)
+        numeric[:, k] = (plus.residual[0] - minus.residual[0]) / (2 * h)
+    # Rows whose hit changed triangle (or nearest sample) are not differentiable there; all others are.
+    smooth = np.all(np.abs(numeric) < 1e3, axis=1)
+    assert smooth.sum() >= len(smooth) - 2
+    np.testing.assert_allclose(lin.jacobian[0][smooth], numeric[smooth], rtol=1e-4, atol=1e-5)
+    if use_rays:
+        # The observed distance along the ray at the truth matches the prediction up to the noise.
+        at_truth = like.evaluate(truth.rotation[None], u - [[0.002, -0.001, 0.001]], True)
+        assert np.all(np.abs(at_truth.residual[0, : len(contacts)]) < 0.02)
+
+
+def test_noise_free_episode_converges(potato: at.ObjectModel) -> None:
+    truth = _pose([0.4, 0.1, -0.3], [0.0, 0.1, 0.2])
+    contacts, origins, directions, misses = _touch(potato, truth, 20, 0.0, seed=4)
+    initial = at.Pose(
+        quaternion_from_matrix(_so3.exp(np.radians([15.0, -10.0, 12.0])) @ truth.rotation),
+        truth.translation + np.array([0.02, -0.015, 0.01]),
+    )
+    touches = make_touches(
+        contacts,
+        origins,
+        directions,
+        noise=1e-4,
+        miss_origins=np.array([m[0] for m in misses]).reshape(-1, 3),
+        miss_directions=np.array([m[1] for m in misses]).reshape(-1, 3),
+    )
+    prior = PosePrior.uniform(initial, math.radians(30), 0.05)
+    belief = estimate_pose(potato, touches, prior, HypothesesOptions(iterations=30), seed=0)
+    assert metrics.rotation_error_deg(belief.pose, truth) < 0.1
+    assert metrics.position_error(belief.pose, truth) < 1e-4
+    assert belief.covariance.shape == (6, 6) and np.all(np.linalg.eigvalsh(belief.covariance) > 0)
+    assert belief.weights.sum() == pytest.approx(1.0) and belief.weights[0] == belief.weights.max()
+
+
+def _lopsided_box() -> at.ObjectModel:
+    """A slab with a small block on its +x end: 180 deg about z changes only that end."""
+    slab = trimesh.creation.box(extents=(0.12, 0.06, 0.02))
+    block = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
+    block.apply_translation((0.05, 0.0, 0.02))
+    mesh = trimesh.util.concatenate([slab, block])
+    return at.ObjectModel(mesh.vertices, mesh.faces, name="lopsided")
+
+
+def test_a_missed_ray_removes_the_hypothesis_it_contradicts() -> None:
+    model = _lopsided_box()
+    truth = at.Pose.identity()
+    flipped = at.Pose(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))  # 180 deg about z
+    # Three downward touches on the slab's middle: the same contacts under both poses.
+    origins = np.array([[0.0, -0.02, 0.2], [0.02, 0.02, 0.2], [-0.02, 0.01, 0.2]])
+    down = np.tile([0.0, 0.0, -1.0], (3, 1))
+    contacts = model.intersect(origins, down, truth).locations
+    # A sideways ray at the block's height, through where the flipped pose puts the block.
+    miss_o, miss_d = np.array([[-0.05, -0.2, 0.02]]), np.array([[0.0, 1.0, 0.0]])
+    assert not model.intersect(miss_o, miss_d, truth).hit[0]
+    assert model.intersect(miss_o, miss_d, flipped).hit[0]
+    # Centred half-way (90 deg about z), so that the prior cannot decide between the two.
+    half = math.sqrt(0.5)
+    prior = PosePrior(at.Pose(np.array([half, 0.0, 0.0, half]), np.zeros(3)), 1.0, 1.0)
+    options = HypothesesOptions(initial_hypotheses=1, keep=1, fresh=0, prefit_iterations=0, iterations=0)
+    rot = np.stack([flipped.rotation, truth.rotation])
+    u = np.zeros((2, 3)) + rot @ model.centroid
+
+    def best(touches: at.hypotheses.Touches) -> np.ndarray:
+        filt = HypothesisFilter(model, prior, options)
+        filt._rot, filt._u = rot, u  # a bank holding exactly the two candidates, flipped first
+        return filt.update(touches).pose.rotation
+
+    without = make_touches(contacts, origins, down, noise=0.002)
+    costs = _Likelihood(model, prior, without, options).evaluate(rot, u, True).cost
+    assert costs[0] == pytest.approx(costs[1], abs=1e-6)
+    assert np.allclose(best(without), flipped.rotation)  # a tie keeps the first
+    with_miss = make_touches(
+        contacts, origins, down, noise=0.002, miss_origins=miss_o, miss_directions=miss_d
+    )
+    costs_miss = _Likelihood(model, prior, with_miss, options).evaluate(rot, u, True).cost
+    assert costs_miss[0] - costs[0] == pytest.approx(options.miss_penalty)
+    assert costs_miss[1] == pytest.approx(costs[1])
+    assert np.allclose(best(with_miss), truth.rotation)
+
+
+def test_incremental_replay_is_exact_and_agrees_with_a_fresh_bank_in_one_basin(
+    potato: at.ObjectModel,
+) -> None:
+    # Incremental and rebuilt banks draw different hypotheses by construction (the
+    # incremental one carries its best across touches), so they agree bit for bit only
+    # on a replay; where one basin dominates they agree on the pose.
+    truth = _pose([-0.2, 0.3, 0.1], [0.05, 0.0, 0.1])
+    contacts, origins, directions, _ = _touch(potato, truth, 15, 0.0005, seed=6)
+    initial = at.Pose(
+        quaternion_from_matrix(_so3.exp(np.radians([5.0, -4.0, 3.0])) @ truth.rotation),
+        truth.translation + np.array([0.005, 0.0, -0.004]),
+    )
+    prior = PosePrior(initial, math.radians(5), 0.01)
+
+    def incremental() -> at.hypotheses.PoseBelief:
+        filt = HypothesisFilter(potato, prior, seed=2)
+        for n in range(3, 16):
+            belief = filt.update(make_touches(contacts[:n], origins[:n], directions[:n], noise=0.0005))
+        return belief
+
+    a, b = incremental(), incremental()
+    assert np.array_equal(a.quaternion, b.quaternion) and np.array_equal(a.scores, b.scores)
+    fresh = estimate_pose(potato, make_touches(contacts, origins, directions, noise=0.0005), prior, seed=2)
+    assert metrics.rotation_error_deg(a.pose, fresh.pose) < 0.05
+    assert metrics.position_error(a.pose, fresh.pose) < 5e-5
+    assert not a.ambiguous
+
+
+def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
+    # NEES over seeded runs against the chi-squared(6) median of 5.35.
+    values = []
+    for seed in range(12):
+        truth = _pose(list(np.random.default_rng(seed).normal(scale=1.0, size=3)), [0.0, 0.0, 0.1])
+        contacts, origins, directions, _ = _touch(potato, truth, 12, 0.003, seed=100 + seed)
+        initial = at.Pose(
+            quaternion_from_matrix(_so3.exp(np.radians([8.0, 5.0, -6.0])) @ truth.rotation),
+            truth.translation + np.array([0.01, -0.01, 0.005]),
+        )
+        belief = estimate_pose(
+            potato,
+            make_touches(contacts, origins, directions, noise=0.003),
+            PosePrior(initial, math.radians(10), 0.02),
+            seed=seed,
+        )
+        values.append(belief.nees(truth))
+    assert 1.5 < np.median(values) < 15
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda c, o, d: make_touches(c, o, d * 2), "unit vector"),
+        (lambda c, o, d: make_touches(c, o + np.array([0.0, 0.05, 0.0]), d, noise=0.001), "from its ray"),
+        (lambda c, o, d: make_touches(np.where(np.arange(3) == 1, np.nan, c), o, d), "non-finite"),
+        (lambda c, o, d: make_touches(c, o, d, noise=-1.0), "positive"),
+        (lambda c, o, d: PosePrior(at.Pose.identity(), 0.0, 0.01), "positive"),
+        (lambda c, o, d: PosePrior(at.Pose.identity(), 30.0, 0.01), "radians"),
+        (lambda c, o, d: PosePrior(at.Pose.identity(), covariance=-np.eye(6)), "positive definite"),
+        (lambda c, o, d: HypothesesOptions(keep=0), "keep"),
+    ],
+)
+def test_bad_inputs_are_named(call, message: str) -> None:  # type: ignore[no-untyped-def]
+    c = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]])
+    o = c + np.array([0.0, 0.0, 0.1])
+    d = np.tile([0.0, 0.0, -1.0], (3, 1))
+    with pytest.raises(at.InputError, match=message):
+        call(c, o, d)
+
+
+def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    truth = _pose([0.1, 0.2, 0.3], [0.0, 0.0, 0.1])
+    initial = at.Pose(
+        quaternion_from_matrix(_so3.exp(np.radians([10.0, 0.0, -8.0])) @ truth.rotation),
+        truth.translation + np.array([0.01, 0.0, 0.0]),
+    )
+    sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(5))
+    session = at.TouchSession(potato, initial, seed=4, n_candidates=30, source={"mesh": "potato"})
+    while len(session.contacts) < 6:
+        p = session.propose()
+        contact = sensor.touch(p.origin, p.direction)
+        if contact is None:
+            session.add_miss(p.origin, p.direction)
+        else:
+            session.add_contact(contact, origin=p.origin, direction=p.direction)
+    session.add_miss(truth.translation + np.array([0.3, 0.0, 0.0]), [1.0, 0.0, 0.0])
+    again = at.TouchSession.load(session.save(tmp_path / "s.json"))
+    assert again.estimator == "hypotheses" and again.misses == session.misses
+    assert np.array_equal(again.estimate.quaternion, session.estimate.quaternion)
+    assert np.array_equal(again.estimate.covariance, session.estimate.covariance)
+    a, b = session.propose(), again.propose()
+    assert np.array_equal(a.origin, b.origin) and a.score == b.score
