@@ -228,3 +228,81 @@ def test_unknown_criterion_and_mesh(tmp_path: Path, capsys: pytest.CaptureFixtur
     (tmp_path / "broken.stl").write_bytes(b"solid nothing")
     assert main(["estimate", "--mesh", str(tmp_path / "broken.stl"), *base]) == 2
     assert "broken.stl" in capsys.readouterr().err
+
+
+def _ray_files(tmp_path: Path, model: at.ObjectModel) -> tuple[Path, Path, at.Pose]:
+    """Contacts with their rays (one without) and one missed ray, from a simulated robot."""
+    truth = at.Pose(
+        quaternion_from_rotation(Rotation.from_rotvec([0.2, -0.1, 0.3])), np.array([0.3, 0.0, 0.1])
+    )
+    sensor = SimulatedSensor(model, truth, 0.001, np.random.default_rng(3))
+    planner = at.RandomTouch(model, 1)
+    rng = np.random.default_rng(4)
+    lines = ["x,y,z,ox,oy,oz,dx,dy,dz"]
+    while len(lines) < 9:
+        ray = planner.candidates(truth, rng)
+        o, d = ray.origins[0], ray.directions[0]
+        c = sensor.touch(o, d)
+        if c is not None:
+            cells = [*c, *o, *d] if len(lines) != 4 else [*c, "", "", "", "", "", ""]
+            lines.append(",".join(str(v) for v in cells))
+    (tmp_path / "c.csv").write_text("\n".join(lines) + "\n")
+    x, y, z = truth.translation
+    (tmp_path / "m.csv").write_text(f"ox,oy,oz,dx,dy,dz\n{x + 0.5},{y},{z},1,0,0\n")
+    _write_pose(tmp_path / "p.json", truth)
+    return tmp_path / "c.csv", tmp_path / "m.csv", truth
+
+
+def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = at.ObjectModel.load("potato")
+    contacts, misses, truth = _ray_files(tmp_path, model)
+    base = ["--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(tmp_path / "p.json")]
+    assert main(["estimate", *base, "--misses", str(misses), "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["estimator"] == "hypotheses" and out["misses"] == 1
+    assert np.array(out["covariance"]).shape == (6, 6) and isinstance(out["ambiguous"], bool)
+    assert out["hypotheses"] >= 1
+    assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
+    estimate = at.Pose(np.array(out["quaternion"]), np.array(out["translation_m"]))
+    assert at.metrics.rotation_error_deg(estimate, truth) < 3
+    assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
+    assert np.array(json.loads(capsys.readouterr().out)["covariance"]).shape == (4, 4)
+    assert main(["next-touch", *base, "--misses", str(misses), "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["ray"]["direction"]) == 3
+
+
+@pytest.mark.parametrize(
+    ("change", "extra", "message"),
+    [
+        (lambda t: t.replace(",1,0,0\n", ",2,0,0\n"), ["--misses", "m.csv"], "unit vector"),
+        (lambda t: t, ["--prior-rotation-deg", "0"], "--prior-rotation-deg"),
+        (lambda t: t, ["--prior-translation-m", "-1"], "--prior-translation-m"),
+        (lambda t: t.replace("ox,oy", "ox,oq"), ["--misses", "m.csv"], "must name columns"),
+    ],
+)
+def test_cli_bad_ray_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], change: object, extra: list[str], message: str
+) -> None:
+    model = at.ObjectModel.load("potato")
+    contacts, misses, _ = _ray_files(tmp_path, model)
+    misses.write_text(change(misses.read_text()))  # type: ignore[operator]
+    args = ["--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(tmp_path / "p.json")]
+    extra = [str(tmp_path / e) if e.endswith(".csv") else e for e in extra]
+    assert main(["estimate", *args, *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_cli_contact_off_its_ray(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = at.ObjectModel.load("potato")
+    contacts, _, _ = _ray_files(tmp_path, model)
+    lines = contacts.read_text().splitlines()
+    cells = lines[1].split(",")
+    cells[3] = str(float(cells[3]) + 0.05)  # move the origin 5 cm sideways
+    lines[1] = ",".join(cells)
+    contacts.write_text("\n".join(lines) + "\n")
+    args = ["--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(tmp_path / "p.json")]
+    assert main(["estimate", *args]) == 2
+    err = capsys.readouterr().err
+    assert "from its ray" in err and len(err.strip().splitlines()) == 1, err
