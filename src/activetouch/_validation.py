@@ -6,7 +6,8 @@ user can fix the call without reading the source.
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import fields, replace
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,6 +15,7 @@ from numpy.typing import NDArray
 from .errors import InputError
 
 FloatArray = NDArray[np.float64]
+T = TypeVar("T")
 
 
 def _describe(value: Any) -> str:
@@ -86,3 +88,18 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise InputError(f"{name} must be one of {', '.join(map(repr, choices))}; received {value!r}")
     return str(value)
+
+
+def build_options(cls: type[T], base: T | None, overrides: dict[str, Any], what: str) -> T:
+    """A frozen options dataclass from an optional base and keyword overrides.
+
+    Unknown names raise :class:`InputError` listing the known ones.
+    """
+    start = base if base is not None else cls()
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise InputError(
+            f"unknown {what} option(s) {', '.join(unknown)}; known options: {', '.join(sorted(known))}"
+        )
+    return replace(start, **overrides) if overrides else start  # type: ignore[type-var]

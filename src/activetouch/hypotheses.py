@@ -33,14 +33,14 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import _accel, _so3, raycast
-from ._validation import as_float_array, as_positive, as_positive_int, check_finite
+from ._validation import as_float_array, as_positive, as_positive_int, build_options, check_finite
 from .errors import InputError, NumericalError
 from .model import ObjectModel
 from .pose import Pose
@@ -272,14 +272,7 @@ class HypothesesOptions:
     @classmethod
     def build(cls, options: HypothesesOptions | None = None, **overrides: Any) -> HypothesesOptions:
         """Options from an optional base and keyword overrides, with a clear error."""
-        base = options if options is not None else cls()
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise InputError(
-                f"unknown hypotheses option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
-            )
-        return replace(base, **overrides) if overrides else base
+        return build_options(cls, options, overrides, "hypotheses")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -106,11 +107,7 @@ def read_misses(path: str | Path) -> FloatArray:
         )
     col = {name: header.index(name) for name in header}
     out = []
-    for number, row in enumerate(rows[1:], start=2):
-        where = f"{file}, line {number}"
-        if len(row) != len(header):
-            raise InputError(f"{where}: {len(row)} fields, the header has {len(header)}")
-        scale = _unit(row[col["units"]], where) if "units" in col else 1.0
+    for where, row, scale in _records(file, rows, col):
         try:
             values = [float(row[col[c]]) for c in RAY_COLUMNS]
         except ValueError:
@@ -127,6 +124,17 @@ def _csv_rows(file: Path, text: str) -> list[list[str]]:
     if not rows:
         raise InputError(f"{file}: empty; expected a header and one row per entry")
     return rows
+
+
+def _records(
+    file: Path, rows: list[list[str]], col: dict[str, int]
+) -> Iterator[tuple[str, list[str], float]]:
+    """Data rows with their location and length-unit scale, checked against the header."""
+    for number, row in enumerate(rows[1:], start=2):
+        where = f"{file}, line {number}"
+        if len(row) != len(rows[0]):
+            raise InputError(f"{where}: {len(row)} fields, the header has {len(rows[0])}")
+        yield where, row, _unit(row[col["units"]], where) if "units" in col else 1.0
 
 
 def _finite(values: FloatArray, where: str) -> FloatArray:
@@ -148,11 +156,7 @@ def _contacts_csv(file: Path, text: str) -> Touches:
     if any(has_rays) and not all(has_rays):
         raise InputError(f"{file}: ray columns must come as all six of {', '.join(RAY_COLUMNS)}")
     points, noise, rays = [], [], []
-    for number, row in enumerate(rows[1:], start=2):
-        where = f"{file}, line {number}"
-        if len(row) != len(header):
-            raise InputError(f"{where}: {len(row)} fields, the header has {len(header)}")
-        scale = _unit(row[col["units"]], where) if "units" in col else 1.0
+    for where, row, scale in _records(file, rows, col):
         try:
             xyz = [float(row[col[c]]) * scale for c in ("x", "y", "z")]
             if "noise" in col:

@@ -24,7 +24,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -280,6 +282,18 @@ def _test_lines(tests: list[PairedTest], what: str) -> list[str]:
     return [*lines, "", *(f"- {_sentence(t)}" for t in sorted(tests, key=lambda t: t.p_value)), ""]
 
 
+def _section(title: str, available: set[int], tests: Callable[[int], list[PairedTest]]) -> list[str]:
+    """A summary section of paired tests, one subsection per summary touch count."""
+    lines = [
+        f"## {title} (rotation error; Wilcoxon signed-rank over paired runs, Holm-corrected per touch count)",
+        "",
+    ]
+    for touch in SUMMARY_TOUCHES:
+        if touch in available:
+            lines += [f"### {touch} touches", "", *_test_lines(tests(touch), "differences")]
+    return lines
+
+
 def _calibration_lines(results: Results, available: set[int]) -> list[str]:
     """NEES and the honesty of the ambiguity flag of the hypotheses estimator."""
     if "hypotheses" not in results.estimators:
@@ -355,29 +369,18 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         ]
     lines.append("")
     available = set(results.touches.tolist())
-    for estimator in results.estimators:
-        if len(results.policies) < 2:
-            break
-        lines += [
-            f"## Paired comparisons of policies, {estimator} estimator "
-            "(rotation error; Wilcoxon signed-rank over runs, Holm-corrected per touch count)",
-            "",
-        ]
-        for touch in SUMMARY_TOUCHES:
-            if touch in available:
-                lines += [f"### {touch} touches", ""]
-                lines += _test_lines(paired_tests(results, touch, estimator=estimator), "differences")
+    if len(results.policies) >= 2:
+        for estimator in results.estimators:
+            lines += _section(
+                f"Paired comparisons of policies, {estimator} estimator",
+                available,
+                partial(paired_tests, results, estimator=estimator),
+            )
     if len(results.estimators) >= 2:
         a, b = results.estimators[-1], results.estimators[0]
-        lines += [
-            f"## {a} against {b}, per policy "
-            "(rotation error; Wilcoxon signed-rank over paired runs, Holm-corrected per touch count)",
-            "",
-        ]
-        for touch in SUMMARY_TOUCHES:
-            if touch in available:
-                lines += [f"### {touch} touches", ""]
-                lines += _test_lines(estimator_tests(results, touch, a, b), "differences")
+        lines += _section(
+            f"{a} against {b}, per policy", available, lambda touch: estimator_tests(results, touch, a, b)
+        )
     lines += _calibration_lines(results, available)
     path = out / "summary.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,6 +24,7 @@ from ._validation import (
     as_points,
     as_positive,
     as_positive_int,
+    build_options,
     check_choice,
     check_finite,
 )
@@ -129,14 +130,7 @@ class TIQFOptions:
     @classmethod
     def build(cls, options: TIQFOptions | None = None, **overrides: Any) -> TIQFOptions:
         """Options from an optional base and keyword overrides, with a clear error."""
-        base = options if options is not None else cls()
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise InputError(
-                f"unknown TIQF option(s) {', '.join(unknown)}; known options: {', '.join(sorted(known))}"
-            )
-        return replace(base, **overrides) if overrides else base
+        return build_options(cls, options, overrides, "TIQF")
 
 
 @dataclass(frozen=True)
