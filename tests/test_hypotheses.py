@@ -269,3 +269,58 @@ def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_pat
     assert np.array_equal(again.estimate.covariance, session.estimate.covariance)
     a, b = session.propose(), again.propose()
     assert np.array_equal(a.origin, b.origin) and a.score == b.score
+
+
+@pytest.mark.skipif(not at._accel.HAVE_NUMBA, reason="numba is not installed: only the NumPy path runs")
+def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene: tuple) -> None:
+    from activetouch import _accel
+    from activetouch.hypotheses import _lm_proposal, _normal_equations
+
+    truth, (contacts, origins, directions, misses) = scene
+    origins = origins.copy()
+    directions = directions.copy()
+    origins[2] = directions[2] = np.nan  # one contact without its ray
+    touches = make_touches(
+        contacts,
+        origins,
+        directions,
+        noise=0.003,
+        miss_origins=np.array([m[0] for m in misses] + [truth.translation + np.array([0.0, 0.0, 0.3])]),
+        miss_directions=np.array([m[1] for m in misses] + [[0.0, 0.0, -1.0]]),
+    )
+    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    like = _Likelihood(potato, prior, touches, HypothesesOptions())
+    rng = np.random.default_rng(0)
+    # Hypotheses from near the truth to far off (misses, grazing hits, capped contacts), and near pi.
+    rot = _so3.exp(rng.normal(scale=[[0.02], [0.2], [1.0], [3.0]] * np.ones((4, 3)))) @ truth.rotation
+    rot = np.concatenate([rot, _so3.exp(np.array([[0.0, 0.0, math.pi - 1e-4]])) @ truth.rotation[None]])
+    u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.01, size=(5, 3))
+    for use_rays in (True, False):
+        compiled = like.system(rot, u, use_rays)
+        reference = _normal_equations(like.evaluate(rot, u, use_rays))
+        np.testing.assert_allclose(compiled.cost, reference.cost, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(compiled.a, reference.a, rtol=1e-8, atol=1e-6)
+        np.testing.assert_allclose(compiled.b, reference.b, rtol=1e-8, atol=1e-6)
+    damping = np.full(5, 1e-3)
+    lin = like.system(rot, u, True)
+    fast = _lm_proposal(rot, u, lin.a, lin.b, damping, like.opts)
+    try:
+        _accel.HAVE_NUMBA = False
+        slow = _lm_proposal(rot, u, lin.a, lin.b, damping, like.opts)
+    finally:
+        _accel.HAVE_NUMBA = True
+    for x, y in zip(fast, slow, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_log_map_near_pi() -> None:
+    from activetouch import _accel
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(50, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, math.pi, 40), math.pi - np.geomspace(1e-9, 1e-2, 10)])
+    phi = axes * angles[:, None]
+    for m in _so3.exp(phi):
+        np.testing.assert_allclose(_accel._log_rotation(m), _so3.log(m[None])[0], atol=1e-7)
+        np.testing.assert_allclose(_so3.exp(_accel._log_rotation(m)[None])[0], m, atol=1e-9)

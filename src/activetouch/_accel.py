@@ -1,4 +1,8 @@
-"""Compiled kernels for the registration loop (numba), with a reported fallback.
+"""Compiled kernels (numba) for the TIQF loop and the hypothesis bank, with a reported fallback.
+
+The hypothesis estimator's objective and its normal equations (``bank_objective``)
+and its damped Gauss-Newton step (``lm_proposal``) are compiled too; their NumPy
+references are in :mod:`activetouch.hypotheses`, and the tests compare the two.
 
 The TIQF loop with unknown correspondences runs up to 100 iterations of a nearest-
 neighbour search and a 4x4 update; in NumPy each iteration pays ~300 µs of call
@@ -164,6 +168,54 @@ def _box_dist2(q0: float, q1: float, q2: float, lo: FloatArray, hi: FloatArray, 
 
 
 @_jit
+def _nearest_one(
+    q0: float,
+    q1: float,
+    q2: float,
+    lo: FloatArray,
+    hi: FloatArray,
+    left: IntArray,
+    right: IntArray,
+    start: IntArray,
+    stop: IntArray,
+    pts: FloatArray,
+    g: int,
+    stack: IntArray,
+) -> tuple[int, float]:
+    """Exact nearest tree point of one query, seeded with the guess ``g`` (or -1)."""
+    best = np.inf
+    best_i = -1
+    if g >= 0:
+        best = (pts[g, 0] - q0) ** 2 + (pts[g, 1] - q1) ** 2 + (pts[g, 2] - q2) ** 2
+        best_i = g
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if _box_dist2(q0, q1, q2, lo, hi, node) > best:
+            continue
+        if left[node] < 0:
+            for k in range(start[node], stop[node]):
+                d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
+                if d < best or (d == best and k < best_i):
+                    best = d
+                    best_i = k
+            continue
+        dl = _box_dist2(q0, q1, q2, lo, hi, left[node])
+        dr = _box_dist2(q0, q1, q2, lo, hi, right[node])
+        # Push the farther child first so the nearer one is searched first.
+        if dl < dr:
+            stack[top] = right[node]
+            stack[top + 1] = left[node]
+        else:
+            stack[top] = left[node]
+            stack[top + 1] = right[node]
+        top += 2
+    return best_i, best
+
+
+@_jit
 def nearest(
     queries: FloatArray,
     lo: FloatArray,
@@ -186,39 +238,20 @@ def nearest(
     dist2 = np.empty(n)
     stack = np.empty(128, dtype=np.int64)
     for a in range(n):
-        q0, q1, q2 = queries[a, 0], queries[a, 1], queries[a, 2]
-        best = np.inf
-        best_i = -1
-        g = guess[a]
-        if g >= 0:
-            best = (pts[g, 0] - q0) ** 2 + (pts[g, 1] - q1) ** 2 + (pts[g, 2] - q2) ** 2
-            best_i = g
-        stack[0] = 0
-        top = 1
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            if _box_dist2(q0, q1, q2, lo, hi, node) > best:
-                continue
-            if left[node] < 0:
-                for k in range(start[node], stop[node]):
-                    d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
-                    if d < best or (d == best and k < best_i):
-                        best = d
-                        best_i = k
-                continue
-            dl = _box_dist2(q0, q1, q2, lo, hi, left[node])
-            dr = _box_dist2(q0, q1, q2, lo, hi, right[node])
-            # Push the farther child first so the nearer one is searched first.
-            if dl < dr:
-                stack[top] = right[node]
-                stack[top + 1] = left[node]
-            else:
-                stack[top] = left[node]
-                stack[top + 1] = right[node]
-            top += 2
-        index[a] = best_i
-        dist2[a] = best
+        index[a], dist2[a] = _nearest_one(
+            queries[a, 0],
+            queries[a, 1],
+            queries[a, 2],
+            lo,
+            hi,
+            left,
+            right,
+            start,
+            stop,
+            pts,
+            guess[a],
+            stack,
+        )
     return index, dist2
 
 
@@ -417,3 +450,313 @@ def tiqf_loop(
         matched, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
     _, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
     return x, t, cov, matched, dist, iteration, converged, last_norm
+
+
+@_jit
+def _log_rotation(m: FloatArray) -> FloatArray:
+    """Rotation vector of a rotation matrix (the NumPy reference is ``_so3.log``)."""
+    v = np.empty(3)
+    v[0] = 0.5 * (m[2, 1] - m[1, 2])
+    v[1] = 0.5 * (m[0, 2] - m[2, 0])
+    v[2] = 0.5 * (m[1, 0] - m[0, 1])
+    s = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    c = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)
+    theta = np.arctan2(s, c)
+    if theta <= np.pi - 0.01:
+        scale = 1.0 if s < 1e-8 else theta / s
+        return v * scale
+    # Near pi the skew part vanishes. The symmetric part is cos I + (1 - cos) a a^T:
+    # its column at the largest diagonal entry, less cos on the diagonal, is along a.
+    k = 0
+    if m[1, 1] > m[k, k]:
+        k = 1
+    if m[2, 2] > m[k, k]:
+        k = 2
+    axis = np.empty(3)
+    for r in range(3):
+        axis[r] = 0.5 * (m[r, k] + m[k, r])
+    axis[k] = m[k, k] - c
+    norm = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    axis /= norm
+    if axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0.0:
+        axis = -axis
+    return axis * theta
+
+
+@_jit
+def _mv(m: FloatArray, v: FloatArray) -> FloatArray:
+    """``m @ v`` for 3x3 by 3, spelled out: numba's ``@`` calls BLAS, microseconds each."""
+    out = np.empty(3)
+    for r in range(3):
+        out[r] = m[r, 0] * v[0] + m[r, 1] * v[1] + m[r, 2] * v[2]
+    return out
+
+
+@_jit
+def _mtv(m: FloatArray, v: FloatArray) -> FloatArray:
+    """``m.T @ v`` for 3x3 by 3."""
+    out = np.empty(3)
+    for r in range(3):
+        out[r] = m[0, r] * v[0] + m[1, r] * v[1] + m[2, r] * v[2]
+    return out
+
+
+@_jit
+def bank_objective(
+    rot: FloatArray,
+    u: FloatArray,
+    contacts: FloatArray,
+    inv_sigma: FloatArray,
+    ray_of: IntArray,
+    lam_obs: FloatArray,
+    ray_o: FloatArray,
+    ray_d: FloatArray,
+    n_touch_rays: int,
+    tri: IntArray,
+    face_normals: FloatArray,
+    face_v0: FloatArray,
+    use_rays: bool,
+    min_cos: float,
+    miss_penalty: float,
+    cost_cap: float,
+    lo: FloatArray,
+    hi: FloatArray,
+    left: IntArray,
+    right: IntArray,
+    start: IntArray,
+    stop: IntArray,
+    pts: FloatArray,
+    normals: FloatArray,
+    matches: IntArray,
+    centroid: FloatArray,
+    prior_rot: FloatArray,
+    prior_t: FloatArray,
+    whiten: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The hypothesis objective and its Gauss-Newton normal equations, compiled.
+
+    The same computation as ``hypotheses._Likelihood.evaluate`` followed by
+    ``_normal_equations`` (``tests/test_hypotheses.py`` compares them): per
+    hypothesis ``h`` the capped cost (nats), ``A = J^T J`` and ``b = J^T r`` of the
+    whitened residuals. ``tri`` (H, rays) holds the first triangle each ray hits at
+    each hypothesis (-1: none); ``matches`` (H, n) seeds and receives the nearest
+    sample point of each contact.
+    """
+    count = u.shape[0]
+    n = contacts.shape[0]
+    k_all = ray_o.shape[0]
+    cost = np.zeros(count)
+    a_out = np.zeros((count, 6, 6))
+    b_out = np.zeros((count, 6))
+    stack = np.empty(128, dtype=np.int64)
+    jac = np.empty(6)
+    for h in range(count):
+        r_mat = rot[h]
+        t = u[h] - _mv(r_mat, centroid)
+        t0, t1, t2 = t[0], t[1], t[2]
+        u0, u1, u2 = u[h, 0], u[h, 1], u[h, 2]
+        total = 0.0
+        a = np.zeros((6, 6))
+        b = np.zeros(6)
+        if use_rays:  # missed rays that would hit this hypothesis
+            for j in range(n_touch_rays, k_all):
+                if tri[h, j] >= 0:
+                    total += miss_penalty
+        for i in range(n):
+            s0, s1, s2 = contacts[i, 0], contacts[i, 1], contacts[i, 2]
+            usable = False
+            missed = False
+            r = 0.0
+            j = ray_of[i]
+            if use_rays and j >= 0:
+                f = tri[h, j]
+                if f >= 0:
+                    fn = face_normals[f]
+                    n0 = r_mat[0, 0] * fn[0] + r_mat[0, 1] * fn[1] + r_mat[0, 2] * fn[2]
+                    n1 = r_mat[1, 0] * fn[0] + r_mat[1, 1] * fn[1] + r_mat[1, 2] * fn[2]
+                    n2 = r_mat[2, 0] * fn[0] + r_mat[2, 1] * fn[1] + r_mat[2, 2] * fn[2]
+                    d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
+                    cos = n0 * d0 + n1 * d1 + n2 * d2
+                    if abs(cos) >= min_cos:
+                        usable = True
+                        v = face_v0[f]
+                        o0, o1, o2 = ray_o[j, 0], ray_o[j, 1], ray_o[j, 2]
+                        w0 = r_mat[0, 0] * v[0] + r_mat[0, 1] * v[1] + r_mat[0, 2] * v[2] + t0 - o0
+                        w1 = r_mat[1, 0] * v[0] + r_mat[1, 1] * v[1] + r_mat[1, 2] * v[2] + t1 - o1
+                        w2 = r_mat[2, 0] * v[0] + r_mat[2, 1] * v[1] + r_mat[2, 2] * v[2] + t2 - o2
+                        lam = (n0 * w0 + n1 * w1 + n2 * w2) / cos
+                        r = lam_obs[j] - lam
+                        p0 = o0 + lam * d0 - u0
+                        p1 = o1 + lam * d1 - u1
+                        p2 = o2 + lam * d2 - u2
+                        # dlambda = [(p - u) x n ; n] . delta / cos, and r = lambda_obs - lambda.
+                        jac[0] = -(p1 * n2 - p2 * n1) / cos
+                        jac[1] = -(p2 * n0 - p0 * n2) / cos
+                        jac[2] = -(p0 * n1 - p1 * n0) / cos
+                        jac[3] = -n0 / cos
+                        jac[4] = -n1 / cos
+                        jac[5] = -n2 / cos
+                else:
+                    missed = True
+            if not usable:
+                # R^T (s - t), the contact in the object frame.
+                e0, e1, e2 = s0 - t0, s1 - t1, s2 - t2
+                l0 = r_mat[0, 0] * e0 + r_mat[1, 0] * e1 + r_mat[2, 0] * e2
+                l1 = r_mat[0, 1] * e0 + r_mat[1, 1] * e1 + r_mat[2, 1] * e2
+                l2 = r_mat[0, 2] * e0 + r_mat[1, 2] * e1 + r_mat[2, 2] * e2
+                idx, _ = _nearest_one(l0, l1, l2, lo, hi, left, right, start, stop, pts, matches[h, i], stack)
+                matches[h, i] = idx
+                nl = normals[idx]
+                off = (l0 - pts[idx, 0]) * nl[0] + (l1 - pts[idx, 1]) * nl[1] + (l2 - pts[idx, 2]) * nl[2]
+                n0 = r_mat[0, 0] * nl[0] + r_mat[0, 1] * nl[1] + r_mat[0, 2] * nl[2]
+                n1 = r_mat[1, 0] * nl[0] + r_mat[1, 1] * nl[1] + r_mat[1, 2] * nl[2]
+                n2 = r_mat[2, 0] * nl[0] + r_mat[2, 1] * nl[1] + r_mat[2, 2] * nl[2]
+                q0, q1, q2 = s0 - off * n0 - u0, s1 - off * n1 - u1, s2 - off * n2 - u2
+                r = off
+                jac[0] = -(q1 * n2 - q2 * n1)
+                jac[1] = -(q2 * n0 - q0 * n2)
+                jac[2] = -(q0 * n1 - q1 * n0)
+                jac[3] = -n0
+                jac[4] = -n1
+                jac[5] = -n2
+            w = inv_sigma[i]
+            c_i = 0.5 * (r * w) ** 2
+            if missed:
+                c_i += miss_penalty
+            if c_i > cost_cap:
+                total += cost_cap
+                continue
+            total += c_i
+            for x in range(6):
+                b[x] += jac[x] * w * r * w
+                for y in range(6):
+                    a[x, y] += jac[x] * jac[y] * w * w
+        # Prior: e = (log(R R0^T), t - t0), de/ddelta = [[Jl^-1(e_rot), 0], [[R c]_x, I]].
+        rel = np.empty((3, 3))
+        for x in range(3):
+            for y in range(3):
+                rel[x, y] = (
+                    r_mat[x, 0] * prior_rot[y, 0]
+                    + r_mat[x, 1] * prior_rot[y, 1]
+                    + r_mat[x, 2] * prior_rot[y, 2]
+                )
+        e_rot = _log_rotation(rel)
+        theta = np.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
+        kx = np.zeros((3, 3))
+        kx[0, 1], kx[0, 2] = -e_rot[2], e_rot[1]
+        kx[1, 0], kx[1, 2] = e_rot[2], -e_rot[0]
+        kx[2, 0], kx[2, 1] = -e_rot[1], e_rot[0]
+        if theta < 1e-4:
+            coef = 1.0 / 12.0
+        else:
+            coef = (1.0 - 0.5 * theta * np.sin(theta) / (1.0 - np.cos(theta))) / (theta * theta)
+        # Small products spelled out: numba's @ goes through BLAS, microseconds a call.
+        jp = np.zeros((6, 6))
+        for x in range(3):
+            for y in range(3):
+                k2 = kx[x, 0] * kx[0, y] + kx[x, 1] * kx[1, y] + kx[x, 2] * kx[2, y]
+                jp[x, y] = (1.0 if x == y else 0.0) - 0.5 * kx[x, y] + coef * k2
+        rc = _mv(r_mat, centroid)
+        jp[3, 1], jp[3, 2] = -rc[2], rc[1]
+        jp[4, 0], jp[4, 2] = rc[2], -rc[0]
+        jp[5, 0], jp[5, 1] = -rc[1], rc[0]
+        jp[3, 3] = jp[4, 4] = jp[5, 5] = 1.0
+        e = np.empty(6)
+        e[:3] = e_rot
+        e[3:] = t - prior_t
+        we = np.zeros(6)
+        wj = np.zeros((6, 6))
+        for x in range(6):
+            for z in range(6):
+                we[x] += whiten[x, z] * e[z]
+                for y in range(6):
+                    wj[x, y] += whiten[x, z] * jp[z, y]
+        for x in range(6):
+            total += 0.5 * we[x] * we[x]
+            for z in range(6):
+                b[x] += wj[z, x] * we[z]
+                for y in range(6):
+                    a[x, y] += wj[z, x] * wj[z, y]
+        cost[h] = total
+        a_out[h] = a
+        b_out[h] = b
+    return cost, a_out, b_out
+
+
+@_jit
+def lm_proposal(
+    rot: FloatArray,
+    u: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    damping: FloatArray,
+    max_rotation: float,
+    max_translation: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
+    """Damped Gauss-Newton steps of a batch of hypotheses, capped, applied on the left.
+
+    The same computation as ``hypotheses._lm_proposal`` in NumPy (its reference):
+    solve ``(A + damping diag(A)) delta = -b``, scale the rotation and translation
+    parts down to their caps, ``R <- exp([phi]_x) R``, ``u <- u + du``. Returns the
+    trial rotations and positions, each step's size (radians plus 100 times metres)
+    and whether every system was solvable.
+    """
+    count = u.shape[0]
+    out_rot = np.empty_like(rot)
+    out_u = np.empty_like(u)
+    size = np.empty(count)
+    ok = True
+    m = np.empty((6, 7))
+    for h in range(count):
+        for x in range(6):
+            for y in range(6):
+                m[x, y] = a[h, x, y]
+            m[x, x] += damping[h] * max(a[h, x, x], 1e-12)
+            m[x, 6] = -b[h, x]
+        # Gaussian elimination with partial pivoting on the augmented 6x7 system.
+        for col in range(6):
+            pivot = col
+            for r in range(col + 1, 6):
+                if abs(m[r, col]) > abs(m[pivot, col]):
+                    pivot = r
+            if m[pivot, col] == 0.0:
+                ok = False
+                break
+            if pivot != col:
+                for c in range(7):
+                    m[col, c], m[pivot, c] = m[pivot, c], m[col, c]
+            for r in range(col + 1, 6):
+                f = m[r, col] / m[col, col]
+                for c in range(col, 7):
+                    m[r, c] -= f * m[col, c]
+        step = np.zeros(6)
+        for x in range(5, -1, -1):
+            acc = m[x, 6]
+            for y in range(x + 1, 6):
+                acc -= m[x, y] * step[y]
+            step[x] = acc / m[x, x]
+        nr = np.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
+        nt = np.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
+        sr = min(1.0, max_rotation / max(nr, 1e-300))
+        st = min(1.0, max_translation / max(nt, 1e-300))
+        p0, p1, p2 = step[0] * sr, step[1] * sr, step[2] * sr
+        size[h] = nr * sr + 100.0 * nt * st
+        for x in range(3):
+            out_u[h, x] = u[h, x] + step[3 + x] * st
+        # Rodrigues: exp([p]_x) = I + (sin a / a) K + ((1 - cos a) / a^2) K^2.
+        ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if ang < 1e-8:
+            c1, c2 = 1.0, 0.5
+        else:
+            c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
+        k = np.zeros((3, 3))
+        k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -p2, p1, p2, -p0, -p1, p0
+        e = np.empty((3, 3))
+        for x in range(3):
+            for y in range(3):
+                kk = k[x, 0] * k[0, y] + k[x, 1] * k[1, y] + k[x, 2] * k[2, y]
+                e[x, y] = (1.0 if x == y else 0.0) + c1 * k[x, y] + c2 * kk
+        for x in range(3):
+            for y in range(3):
+                out_rot[h, x, y] = e[x, 0] * rot[h, 0, y] + e[x, 1] * rot[h, 1, y] + e[x, 2] * rot[h, 2, y]
+    return out_rot, out_u, size, ok

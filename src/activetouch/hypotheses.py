@@ -449,6 +449,8 @@ class _Likelihood:
         self.ray_origins = np.concatenate([data.origins[rays], data.miss_origins])
         self.ray_directions = np.concatenate([data.directions[rays], data.miss_directions])
         self.inv_sigma = 1.0 / data.sigma
+        self.ray_of = np.full(len(data), -1, dtype=np.int64)
+        self.ray_of[self.ray_index] = np.arange(len(self.ray_index))
         if _accel.HAVE_NUMBA:
             self.tree = model.point_tree
 
@@ -525,6 +527,72 @@ class _Likelihood:
             matches,
         )
 
+    def system(
+        self, rot: FloatArray, u: FloatArray, use_rays: bool, guess: NDArray[np.int64] | None = None
+    ) -> _System:
+        """Objective and normal equations at hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3).
+
+        Compiled where numba is installed (one ray cast for all hypotheses and rays,
+        then one kernel); otherwise :meth:`evaluate` in NumPy, its reference.
+        """
+        if not _accel.HAVE_NUMBA:
+            return _normal_equations(self.evaluate(rot, u, use_rays, guess))
+        count, n = u.shape[0], len(self.data)
+        trans = u - rot @ self.centroid
+        k_all = len(self.ray_origins)
+        if use_rays and k_all:
+            intersector, triangles, face_normals = self.model._ray_data()
+            origins = np.matmul(self.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
+            directions = np.matmul(self.ray_directions[None], rot).reshape(-1, 3)
+            tri = np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)
+            tri = tri.reshape(count, k_all)
+        else:
+            _, triangles, face_normals = self.model._ray_data()
+            tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
+        matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
+        t = self.tree
+        p = self.prior.pose
+        cost, a, b = _accel.bank_objective(
+            rot,
+            u,
+            self.data.contacts,
+            self.inv_sigma,
+            self.ray_of,
+            self.lam_obs,
+            self.ray_origins,
+            self.ray_directions,
+            len(self.ray_index),
+            tri,
+            face_normals,
+            self._face_v0(triangles),
+            bool(use_rays and k_all),
+            self.opts.min_cos,
+            self.opts.miss_penalty,
+            self.opts.cost_cap,
+            t.lo,
+            t.hi,
+            t.left,
+            t.right,
+            t.start,
+            t.stop,
+            t.points,
+            t.normals,
+            matches,
+            self.centroid,
+            p.rotation,
+            p.translation,
+            self.prior._whiten,
+        )
+        return _System(cost, a, b, matches)
+
+    def _face_v0(self, triangles: FloatArray) -> FloatArray:
+        """First vertex of every face, contiguous, cached on the model (one copy per model)."""
+        cached = getattr(self.model, "_face_v0", None)
+        if cached is None:
+            cached = np.ascontiguousarray(triangles[:, 0])
+            self.model._face_v0 = cached
+        return cached
+
     def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:
         """Mean distance (m) of the contacts to the surface at each hypothesis, shape (H,)."""
         count, n = u.shape[0], len(self.data)
@@ -574,49 +642,78 @@ class _Likelihood:
         return e @ whiten.T, whiten @ jac
 
 
-def _normal_equations(lin: _Linearisation) -> tuple[FloatArray, FloatArray]:
+@dataclass
+class _System:
+    """Objective and Gauss-Newton normal equations ``A = J^T J``, ``b = J^T r`` per hypothesis."""
+
+    cost: FloatArray  # (H,)
+    a: FloatArray  # (H, 6, 6)
+    b: FloatArray  # (H, 6)
+    matches: NDArray[np.int64]  # (H, n)
+
+
+def _normal_equations(lin: _Linearisation) -> _System:
     a = np.einsum("hni,hnj->hij", lin.jacobian, lin.jacobian)
     b = np.einsum("hni,hn->hi", lin.jacobian, lin.residual)
-    return a, b
+    return _System(lin.cost, a, b, lin.matches)
+
+
+def _lm_proposal(
+    rot: FloatArray, u: FloatArray, a: FloatArray, b: FloatArray, damping: FloatArray, opts: HypothesesOptions
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Damped, capped Gauss-Newton steps: trial rotations, positions and step sizes.
+
+    Compiled where numba is installed (``_accel.lm_proposal``); this NumPy form is
+    its reference.
+    """
+    if _accel.HAVE_NUMBA:
+        trial_rot, trial_u, size, ok = _accel.lm_proposal(
+            rot, u, a, b, damping, opts.max_rotation_step, opts.max_translation_step
+        )
+        if not ok:
+            raise NumericalError("the hypothesis refinement met a singular system")
+        return trial_rot, trial_u, size
+    diag = np.maximum(np.einsum("hii->hi", a), 1e-12)
+    system = a + damping[:, None, None] * (diag[:, :, None] * np.eye(6))
+    try:
+        step = -np.linalg.solve(system, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        raise NumericalError("the hypothesis refinement met a singular system") from None
+    phi, du = step[:, :3], step[:, 3:]
+    phi = (
+        phi
+        * np.minimum(1.0, opts.max_rotation_step / np.maximum(np.linalg.norm(phi, axis=1), 1e-300))[:, None]
+    )
+    du = (
+        du
+        * np.minimum(1.0, opts.max_translation_step / np.maximum(np.linalg.norm(du, axis=1), 1e-300))[:, None]
+    )
+    size = np.linalg.norm(phi, axis=1) + 100.0 * np.linalg.norm(du, axis=1)
+    return _so3.exp(phi) @ rot, u + du, size
 
 
 def _refine(
     like: _Likelihood, rot: FloatArray, u: FloatArray, iterations: int, use_rays: bool
-) -> tuple[FloatArray, FloatArray, _Linearisation, FloatArray]:
+) -> tuple[FloatArray, FloatArray, _System, FloatArray]:
     """Batched Levenberg-Marquardt that accepts a step only where it lowers the objective.
 
     Returns the refined hypotheses, their linearisation and each one's last step
     length (radians plus 100 times metres; 0 where the last step was rejected).
     """
-    opts = like.opts
-    lin = like.evaluate(rot, u, use_rays)
+    lin = like.system(rot, u, use_rays)
+    rot, u = rot.copy(), u.copy()
     damping = np.full(len(u), 1e-3)
     last_step = np.full(len(u), np.inf)
     for _ in range(iterations):
-        a, b = _normal_equations(lin)
-        diag = np.maximum(np.einsum("hii->hi", a), 1e-12)
-        system = a + damping[:, None, None] * (diag[:, :, None] * np.eye(6))
-        try:
-            step = -np.linalg.solve(system, b[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            raise NumericalError("the hypothesis refinement met a singular system") from None
-        phi, du = step[:, :3], step[:, 3:]
-        scale_r = np.minimum(1.0, opts.max_rotation_step / np.maximum(np.linalg.norm(phi, axis=1), 1e-300))
-        scale_t = np.minimum(1.0, opts.max_translation_step / np.maximum(np.linalg.norm(du, axis=1), 1e-300))
-        phi, du = phi * scale_r[:, None], du * scale_t[:, None]
-        trial_rot = _so3.exp(phi) @ rot
-        trial_u = u + du
-        trial = like.evaluate(trial_rot, trial_u, use_rays, lin.matches)
+        trial_rot, trial_u, size = _lm_proposal(rot, u, lin.a, lin.b, damping, like.opts)
+        trial = like.system(trial_rot, trial_u, use_rays, lin.matches)
         better = trial.cost < lin.cost
-        rot = np.where(better[:, None, None], trial_rot, rot)
-        u = np.where(better[:, None], trial_u, u)
-        for name in ("cost", "residual", "jacobian", "matches"):
-            old, new = getattr(lin, name), getattr(trial, name)
-            mask = better.reshape((-1,) + (1,) * (old.ndim - 1))
-            setattr(lin, name, np.where(mask, new, old))
+        rot[better], u[better] = trial_rot[better], trial_u[better]
+        lin.cost[better], lin.a[better], lin.b[better] = trial.cost[better], trial.a[better], trial.b[better]
+        lin.matches[better] = trial.matches[better]
         # A step that no longer lowers the objective counts as zero: the hypothesis sits at
         # a minimum of its basin at the current damping.
-        last_step = np.where(better, np.linalg.norm(phi, axis=1) + 100.0 * np.linalg.norm(du, axis=1), 0.0)
+        last_step = np.where(better, size, 0.0)
         damping = np.clip(np.where(better, damping / 3.0, damping * 4.0), 1e-9, 1e9)
         if not np.all(np.isfinite(lin.cost)):
             raise NumericalError("the hypothesis objective became non-finite")
@@ -837,7 +934,7 @@ def _distinct_best(rot: FloatArray, u: FloatArray, cost: FloatArray, opts: Hypot
 def _belief(
     rot: FloatArray,
     u: FloatArray,
-    lin: _Linearisation,
+    lin: _System,
     keep: list[int],
     step: FloatArray,
     centroid: FloatArray,
@@ -845,8 +942,7 @@ def _belief(
     opts: HypothesesOptions,
 ) -> PoseBelief:
     scores = lin.cost[keep]
-    a, _ = _normal_equations(lin)
-    info = a[keep[0]]
+    info = lin.a[keep[0]]
     try:
         cov = np.linalg.inv(0.5 * (info + info.T))
     except np.linalg.LinAlgError:

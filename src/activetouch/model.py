@@ -95,6 +95,7 @@ class ObjectModel:
         self._intersector: Any = None
         self._triangles: FloatArray | None = None
         self._normals: FloatArray | None = None
+        self._face_v0: FloatArray | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -106,6 +107,7 @@ class ObjectModel:
             "_intersector",
             "_triangles",
             "_normals",
+            "_face_v0",
         ):
             state[key] = None
         return state
