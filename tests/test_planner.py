@@ -83,7 +83,7 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
     assert proposal.index == int(np.argmax(scores))
     assert proposal.score == pytest.approx(max(scores))
     assert np.array_equal(proposal.origin, cands.origins[proposal.index])
-    assert set(proposal.timings) == {"sampling", "raycast", "lookahead", "scoring"}
+    assert set(proposal.timings) == {"sampling", "raycast", "lookahead", "scoring", "hits"}
 
 
 def test_iterated_lookahead_equals_per_candidate_registration(

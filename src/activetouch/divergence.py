@@ -36,6 +36,7 @@ __all__ = [
     "CRITERIA",
     "Criterion",
     "bhattacharyya",
+    "dopt",
     "fisher",
     "get_criterion",
     "kl",
@@ -175,7 +176,17 @@ def wasserstein(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q
     return np.asarray(np.maximum(value, 0.0))
 
 
+def dopt(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q: FloatArray) -> FloatArray:
+    """D-optimal information gain ``½ ln(|Σ_q| / |Σ_p|)`` (nats); the means do not enter.
+
+    After a rank-1 update of the information, ``Σ_p⁻¹ = Σ_q⁻¹ + g gᵀ``, it equals
+    ``½ ln(1 + gᵀ Σ_q g)``. Scale-invariant: scaling both covariances leaves it unchanged.
+    """
+    return np.asarray(0.5 * (_logdet(_sym(cov_q)) - _logdet(_sym(cov_p))), dtype=np.float64)
+
+
 CRITERIA: dict[str, Criterion] = {
+    "dopt": dopt,
     "kl": kl,
     "renyi": renyi,
     "fisher": fisher,

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 
 from . import metrics
 from .errors import ActiveTouchError, InputError, ObservabilityError
+from .floor import cramer_rao, floor_rms
 from .hypotheses import (
     ESTIMATORS,
     HypothesesOptions,
@@ -51,7 +52,7 @@ from .planner import RandomTouch, make_planner
 from .pose import Pose
 from .quaternion import quaternion_from_rotation, rotation_from_quaternion
 from .sensor import SimulatedSensor
-from .tiqf import RegistrationResult, TIQFOptions, check_observable, register_to_model
+from .tiqf import TIQFOptions, check_observable, register_to_model
 
 __all__ = [
     "COLUMNS",
@@ -83,6 +84,9 @@ COLUMNS = (
     "converged",
     "nees",
     "ambiguous",
+    "belief",
+    "crb_rotation_deg",
+    "crb_position_m",
 )
 HARD_MISS_LIMIT = 1000
 #: An episode's key: (estimator, policy, run).
@@ -135,6 +139,10 @@ class ExperimentConfig:
         TIQF options (:class:`~activetouch.tiqf.TIQFOptions` fields).
     hypotheses : dict
         Hypothesis estimator options (:class:`~activetouch.hypotheses.HypothesesOptions` fields).
+    belief : {"auto", "tiqf", "6d"}
+        What the criteria score (:class:`~activetouch.planner.NextBestTouch`):
+        ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
+        and the 6-D belief with ``hypotheses``. Recorded per row in ``belief``.
     """
 
     object: str = "bunny"
@@ -155,8 +163,11 @@ class ExperimentConfig:
     max_incidence_deg: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
     hypotheses: dict[str, Any] = field(default_factory=dict)
+    belief: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.belief not in ("auto", "tiqf", "6d"):
+            raise InputError(f"belief must be 'auto', 'tiqf' or '6d'; received {self.belief!r}")
         if not self.policies:
             raise InputError("policies must name at least one policy")
         if len(set(self.policies)) != len(self.policies):
@@ -245,24 +256,43 @@ class _Track:
         self.directions: list[np.ndarray] = []
         self.misses: list[tuple[np.ndarray, np.ndarray]] = []
         self.bank: HypothesisFilter | None = None
+        # The prior is the moment-matched Gaussian of the protocol's uniform initial
+        # error; a zero bound still needs a proper (tiny) prior.
+        self.prior = PosePrior.uniform(
+            initial,
+            max(np.radians(config.init_rotation_deg), 1e-6),
+            max(config.init_translation_m, 1e-9),
+        )
         if estimator == "hypotheses":
-            # The prior is the moment-matched Gaussian of the protocol's uniform initial
-            # error; a zero bound still needs a proper (tiny) prior.
-            prior = PosePrior.uniform(
-                initial,
-                max(np.radians(config.init_rotation_deg), 1e-6),
-                max(config.init_translation_m, 1e-9),
-            )
             opts = HypothesesOptions.build(**config.hypotheses)
-            self.bank = HypothesisFilter(model, prior, opts, seed=_seed_int(config, run))
+            self.bank = HypothesisFilter(model, self.prior, opts, seed=_seed_int(config, run))
         self.belief: Any = None
+        self.planning_belief = config.belief if config.belief != "auto" else ("6d" if self.bank else "tiqf")
 
     def add(self, contact: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> None:
         self.contacts.append(contact)
         self.origins.append(origin)
         self.directions.append(direction)
 
-    def register(self) -> RegistrationResult:
+    def for_planner(self, estimate: Any) -> Any:
+        """What the planner scores: the estimate itself, or the TIQF belief at the bank's estimate."""
+        if self.bank is not None and self.planning_belief == "tiqf":
+            return as_registration(self.model, estimate, np.array(self.contacts), self.options)
+        return estimate
+
+    def floor(self, truth: Pose) -> tuple[float, float]:
+        """Cramér-Rao floors (rotation degrees, position metres) of the touches so far."""
+        cov = cramer_rao(
+            self.model,
+            truth,
+            np.array(self.origins),
+            np.array(self.directions),
+            max(self.noise, 1e-4),
+            self.prior,
+        )
+        return floor_rms(cov, truth, self.model.centroid)
+
+    def register(self) -> Any:
         """Estimate from every contact so far (raises ObservabilityError when too few)."""
         points = np.array(self.contacts)
         if self.bank is None:
@@ -279,7 +309,7 @@ class _Track:
             miss_directions=miss_d,
         )
         self.belief = self.bank.update(touches)
-        return as_registration(self.model, self.belief, points, self.options)
+        return self.belief
 
 
 def _seed_int(config: ExperimentConfig, run: int) -> int:
@@ -296,18 +326,20 @@ def run_episode(
     """
     options = TIQFOptions.build(**config.options)
     truth, initial = episode_poses(config, run)
+    track = _Track(model, config, estimator, run, initial)
     kwargs: dict[str, Any] = {"options": options, "max_incidence_deg": config.max_incidence_deg}
+    first = RandomTouch(model, 1, **kwargs)
+    kwargs.update(belief=track.planning_belief, noise=max(config.noise, 1e-4))
     planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
     fallback_planner = RandomTouch(model, config.candidates, **kwargs)
-    first = RandomTouch(model, 1, **kwargs)
+    plan_prior = track.prior if track.planning_belief == "6d" else None
     points = metric_points(model, config.metric_points)
     shared_rng = _stream(config, run, 1)
     policy_rng = _stream(config, run, 2, _policy_key(policy))
     sensor = SimulatedSensor(model, truth, config.noise, shared_rng)
-    track = _Track(model, config, estimator, run, initial)
     contacts = track.contacts
     rows: list[dict[str, Any]] = []
-    estimate: RegistrationResult | None = None
+    estimate: Any = None
     misses = 0
     fallback = False
 
@@ -315,6 +347,7 @@ def run_episode(
         assert estimate is not None
         pose = estimate.pose
         belief = track.belief
+        crb_rotation, crb_position = track.floor(truth)
         rows.append(
             {
                 "object": model.name,
@@ -335,6 +368,9 @@ def run_episode(
                 "converged": estimate.converged,
                 "nees": "" if belief is None else belief.nees(truth),
                 "ambiguous": "" if belief is None else belief.ambiguous,
+                "belief": track.planning_belief,
+                "crb_rotation_deg": crb_rotation,
+                "crb_position_m": crb_position,
             }
         )
 
@@ -365,7 +401,7 @@ def run_episode(
             fallback = misses >= config.max_misses
             start = time.perf_counter()
             proposal = (fallback_planner if fallback else planner).propose(
-                estimate, np.array(contacts), policy_rng
+                track.for_planner(estimate), np.array(contacts), policy_rng, prior=plan_prior
             )
             decision += time.perf_counter() - start
             contact = sensor.touch(proposal.origin, proposal.direction)

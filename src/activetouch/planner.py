@@ -15,7 +15,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,10 +29,14 @@ from .pose import Pose
 from .quaternion import align_sign, matrix_from_quaternion, pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
+if TYPE_CHECKING:
+    from .hypotheses import PosePrior
+
 __all__ = ["Candidates", "NextBestTouch", "Proposal", "RandomTouch", "box_rays", "make_planner"]
 
 FloatArray = NDArray[np.float64]
-PHASES = ("sampling", "raycast", "lookahead", "scoring")
+PHASES = ("sampling", "raycast", "lookahead", "scoring", "hits")
+BELIEFS = ("tiqf", "6d")
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,8 @@ class Candidates:
         Predicted contacts: first hits on the mesh at the estimated pose.
     model_points : ndarray, shape (B, 3)
         The same points in the object frame, ``R̂^T (ŝ - t̂)``.
+    normals : ndarray, shape (B, 3)
+        Unit surface normals there, world frame (the sign follows the mesh's winding).
     drawn : int
         Rays drawn to find these (misses and excluded rays included).
     """
@@ -55,6 +61,7 @@ class Candidates:
     directions: FloatArray
     contacts: FloatArray
     model_points: FloatArray
+    normals: FloatArray
     drawn: int
 
     def __len__(self) -> int:
@@ -82,7 +89,10 @@ class Proposal:
     scores : ndarray, shape (B,)
         Criterion value of every candidate.
     timings : dict of str to float
-        Seconds spent in each phase: sampling, raycast, lookahead, scoring.
+        Seconds spent in each phase: sampling, raycast, lookahead, scoring, hits.
+    hit_probability : float or None
+        Predicted probability that the ray touches the object, from poses drawn from
+        the 6-D belief; ``None`` where no prior was given to weigh it with.
     """
 
     origin: FloatArray
@@ -94,6 +104,7 @@ class Proposal:
     candidates: Candidates = field(repr=False)
     scores: FloatArray = field(repr=False)
     timings: dict[str, float] = field(default_factory=dict)
+    hit_probability: float | None = None
 
 
 def box_rays(
@@ -175,6 +186,24 @@ class NextBestTouch:
         ``None`` (the paper): no limit.
     options : TIQFOptions, optional
         Filter options (rho, pairing) for the look-ahead; as in the registration.
+    belief : {"tiqf", "6d"}
+        ``"tiqf"`` (the paper): the criterion compares TIQF 4x4 quaternion beliefs.
+        ``"6d"``: it compares Gaussian beliefs on the 6-D pose perturbation in
+        centroid coordinates (see :mod:`activetouch.hypotheses`), whose information
+        is the prior's plus the point-to-plane information of the contacts at the
+        estimate; a candidate with predicted hit ``p`` and normal ``n`` adds
+        ``g gᵀ / σ²`` with ``g = [(p - u) × n ; n]``. The mean does not move, so the
+        look-ahead is exact and cheap (Sherman-Morrison). Each of the best
+        ``hit_shortlist`` candidates is then weighed by its probability of touching
+        the object under poses drawn from the belief, so rays that graze the
+        estimated silhouette, and would miss the real object, lose. Needs the
+        ``prior`` argument of :meth:`propose`.
+    noise : float
+        Contact noise standard deviation σ (m) of the 6-D look-ahead.
+    hit_samples : int
+        Poses drawn from the belief to estimate each candidate's hit probability.
+    hit_shortlist : int
+        Candidates, best first, whose hit probability is estimated (6-D belief).
     """
 
     def __init__(
@@ -192,6 +221,10 @@ class NextBestTouch:
         max_draws: int | None = None,
         max_incidence_deg: float | None = None,
         options: TIQFOptions | None = None,
+        belief: str = "tiqf",
+        noise: float = 0.005,
+        hit_samples: int = 16,
+        hit_shortlist: int = 32,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -221,6 +254,14 @@ class NextBestTouch:
                 )
             self._min_cos = math.cos(math.radians(limit))
         self.max_incidence_deg = max_incidence_deg
+        if belief not in BELIEFS:
+            raise InputError(f"belief must be one of {', '.join(BELIEFS)}; received {belief!r}")
+        self.belief = belief
+        if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise > 0):
+            raise InputError(f"noise must be a positive number of metres; received {noise!r}")
+        self.noise = float(noise)
+        self.hit_samples = as_positive_int(hit_samples, "hit_samples")
+        self.hit_shortlist = as_positive_int(hit_shortlist, "hit_shortlist")
 
     # candidates ------------------------------------------------------------------------
 
@@ -241,7 +282,7 @@ class NextBestTouch:
         clock.setdefault("sampling", 0.0)
         clock.setdefault("raycast", 0.0)
         wanted = self.n_candidates
-        parts: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
         found = drawn = 0
         hit_rate = 0.5
         while found < wanted:
@@ -259,19 +300,17 @@ class NextBestTouch:
             middle = time.perf_counter()
             hits = self.model._intersect(origins, directions, pose)
             valid = hits.hit
+            normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
             if self._min_cos > -1.0:
-                normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
                 valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
             clock["sampling"] += middle - start
             clock["raycast"] += time.perf_counter() - middle
             drawn += batch
             hit_rate = max(0.05, float(np.count_nonzero(valid)) / batch)
-            parts.append((origins[valid], directions[valid], hits.locations[valid]))
+            parts.append((origins[valid], directions[valid], hits.locations[valid], normals[valid]))
             found += int(np.count_nonzero(valid))
-        o = np.concatenate([p[0] for p in parts])[:wanted]
-        d = np.concatenate([p[1] for p in parts])[:wanted]
-        s = np.concatenate([p[2] for p in parts])[:wanted]
-        return Candidates(o, d, s, pose.inverse_apply(s), drawn)
+        o, d, s, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(4))
+        return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
 
     # look-ahead -----------------------------------------------------------------------
 
@@ -354,29 +393,139 @@ class NextBestTouch:
 
     # decision -------------------------------------------------------------------------
 
-    def propose(self, estimate: RegistrationResult, contacts: Any, rng: np.random.Generator) -> Proposal:
+    # the 6-D belief ----------------------------------------------------------------------
+
+    def information_6d(self, pose: Pose, contacts: FloatArray, prior: PosePrior) -> FloatArray:
+        """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``.
+
+        Centroid coordinates ``(phi, du)`` and whitened by :attr:`noise`, as in
+        :mod:`activetouch.hypotheses`; contacts past its cost cap carry none.
+        """
+        from .hypotheses import HypothesesOptions, _Likelihood, _normal_equations, make_touches
+
+        like = _Likelihood(self.model, prior, make_touches(contacts, noise=self.noise), HypothesesOptions())
+        rot = pose.rotation[None]
+        u = (pose.translation + pose.rotation @ self.model.centroid)[None]
+        info = _normal_equations(like.evaluate(rot, u, use_rays=False)).a[0]
+        return np.asarray(0.5 * (info + info.T), dtype=np.float64)
+
+    def candidate_directions(self, pose: Pose, candidates: Candidates) -> FloatArray:
+        """Whitened measurement directions ``g / σ`` (B, 6) of the candidates' predicted contacts."""
+        u = pose.translation + pose.rotation @ self.model.centroid
+        n = candidates.normals
+        g = np.concatenate([np.cross(candidates.contacts - u, n), n], axis=1)
+        return np.asarray(g / self.noise, dtype=np.float64)
+
+    def lookahead_6d(self, info: FloatArray, g: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Prior covariance (6, 6), posterior covariances (B, 6, 6) and ``γ = gᵀ Σ g`` (B,).
+
+        ``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` (Sherman-Morrison), the exact posterior of
+        adding ``g gᵀ`` to the information ``Σ⁻¹``.
+        """
+        cov = np.linalg.inv(info)
+        cov = 0.5 * (cov + cov.T)
+        sg = g @ cov
+        gamma = np.einsum("bi,bi->b", sg, g)
+        post = cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + gamma)[:, None, None]
+        return cov, post, gamma
+
+    def hit_probability(
+        self, pose: Pose, cov: FloatArray, origins: FloatArray, directions: FloatArray
+    ) -> FloatArray:
+        """Share of poses drawn from ``N(pose, cov)`` (centroid coordinates) at which each ray hits.
+
+        The draws depend only on ``pose`` and ``cov`` (a generator seeded from
+        their bytes), so weighing candidates does not consume the caller's stream.
+        """
+        from . import _so3
+
+        key = np.frombuffer(
+            np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes(), np.uint32
+        )
+        rng = np.random.default_rng(key)
+        chol = np.linalg.cholesky(0.5 * (cov + cov.T) + 1e-18 * np.eye(6))
+        e = rng.standard_normal((self.hit_samples, 6)) @ chol.T
+        rot = _so3.exp(e[:, :3]) @ pose.rotation
+        u = pose.translation + pose.rotation @ self.model.centroid + e[:, 3:]
+        trans = u - rot @ self.model.centroid
+        local_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
+        local_d = np.matmul(np.broadcast_to(directions, (len(rot), *directions.shape)), rot).reshape(-1, 3)
+        intersector, _, _ = self.model._ray_data()
+        hit = np.asarray(intersector.intersects_first(local_o, local_d)) >= 0
+        return np.asarray(hit.reshape(len(rot), -1).mean(axis=0), dtype=np.float64)
+
+    # decision -------------------------------------------------------------------------
+
+    def propose(
+        self,
+        estimate: Any,
+        contacts: Any,
+        rng: np.random.Generator,
+        *,
+        prior: PosePrior | None = None,
+    ) -> Proposal:
         """Choose the next touch.
 
         Parameters
         ----------
-        estimate : RegistrationResult
-            The current registration of ``contacts``.
+        estimate : RegistrationResult or PoseBelief
+            The current estimate from ``contacts``. The TIQF belief needs a
+            :class:`~activetouch.tiqf.RegistrationResult`; the 6-D belief takes either
+            (a :class:`~activetouch.hypotheses.PoseBelief`'s own covariance then
+            drives the hit probabilities, else the planning information's inverse).
         contacts : array-like, shape (n, 3)
-            The contacts that registration used, in acquisition order.
+            The contacts that the estimate used, in acquisition order.
         rng : numpy.random.Generator
             Source of the candidate rays (and of the pick, for the random policy).
+        prior : PosePrior, optional
+            The pose prior; needed by the 6-D belief, and with the TIQF belief it
+            adds the chosen ray's hit probability to the proposal.
 
         Returns
         -------
         Proposal
         """
-        points = self._check(estimate, contacts, rng)
-        timings: dict[str, float] = {}
-        cands = self.candidates(estimate.pose, rng, timings)
-        if self._score_fn is None:
+        points = self._check(estimate, contacts, rng, prior)
+        timings: dict[str, float] = {name: 0.0 for name in PHASES}
+        pose = estimate.pose
+        cands = self.candidates(pose, rng, timings)
+        hit_p: float | None = None
+        if self.belief == "6d":
+            assert prior is not None
+            start = time.perf_counter()
+            info = self.information_6d(pose, points, prior)
+            cov, post, gamma = self.lookahead_6d(info, self.candidate_directions(pose, cands))
+            middle = time.perf_counter()
+            if self._score_fn is None:
+                index = int(rng.integers(len(cands)))
+                scores = np.zeros(len(cands))
+            else:
+                scores = self._score_6d(cov, post, gamma)
+            end = time.perf_counter()
+            belief_cov = getattr(estimate, "covariance", None)
+            sample_cov = belief_cov if belief_cov is not None and belief_cov.shape == (6, 6) else cov
+            if self._score_fn is None:
+                hit_p = float(
+                    self.hit_probability(
+                        pose,
+                        sample_cov,
+                        cands.origins[index : index + 1],
+                        cands.directions[index : index + 1],
+                    )[0]
+                )
+            else:
+                short = np.argsort(-scores, kind="stable")[: self.hit_shortlist]
+                probability = self.hit_probability(
+                    pose, sample_cov, cands.origins[short], cands.directions[short]
+                )
+                pick = int(np.argmax(scores[short] * probability))
+                index, hit_p = int(short[pick]), float(probability[pick])
+            timings["lookahead"] = middle - start
+            timings["scoring"] = end - middle
+            timings["hits"] = time.perf_counter() - end
+        elif self._score_fn is None:
             index = int(rng.integers(len(cands)))
             scores = np.zeros(len(cands))
-            timings["lookahead"] = timings["scoring"] = 0.0
         else:
             start = time.perf_counter()
             post_mean, post_cov = self.lookahead(estimate, points, cands)
@@ -385,6 +534,15 @@ class NextBestTouch:
             index = int(np.argmax(scores))
             timings["lookahead"] = middle - start
             timings["scoring"] = time.perf_counter() - middle
+        if hit_p is None and prior is not None:
+            start = time.perf_counter()
+            info_cov = np.asarray(np.linalg.inv(self.information_6d(pose, points, prior)), dtype=np.float64)
+            hit_p = float(
+                self.hit_probability(
+                    pose, info_cov, cands.origins[index : index + 1], cands.directions[index : index + 1]
+                )[0]
+            )
+            timings["hits"] = time.perf_counter() - start
         return Proposal(
             origin=cands.origins[index],
             direction=cands.directions[index],
@@ -395,19 +553,51 @@ class NextBestTouch:
             candidates=cands,
             scores=scores,
             timings=timings,
+            hit_probability=hit_p,
         )
 
-    def _check(self, estimate: RegistrationResult, contacts: Any, rng: np.random.Generator) -> FloatArray:
-        if not isinstance(estimate, RegistrationResult):
-            raise InputError(
-                f"estimate must be an activetouch.RegistrationResult; received {type(estimate).__name__}"
+    def _score_6d(self, cov: FloatArray, post: FloatArray, gamma: FloatArray) -> FloatArray:
+        """Criterion values on the 6-D belief: equal means, rank-1 information gain."""
+        assert self._score_fn is not None
+        if self.criterion == "dopt":
+            # The closed form of dopt after a rank-1 update; equal to the registry's log-det ratio.
+            scores = 0.5 * np.log1p(gamma)
+        else:
+            zero = np.zeros(6)
+            scores = np.broadcast_to(self._score_fn(np.zeros((len(post), 6)), post, zero, cov), (len(post),))
+        if not np.all(np.isfinite(scores)):
+            raise NumericalError(
+                f"criterion {self.criterion!r} gave {int(np.count_nonzero(~np.isfinite(scores)))} non-finite "
+                "score(s) on the 6-D belief"
             )
+        return np.asarray(scores, dtype=np.float64)
+
+    def _check(
+        self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: PosePrior | None
+    ) -> FloatArray:
+        from .hypotheses import PoseBelief, PosePrior
+
         if not isinstance(rng, np.random.Generator):
             raise InputError(
                 "rng must be a numpy.random.Generator (np.random.default_rng(seed)); "
                 f"received {type(rng).__name__}"
             )
+        if prior is not None and not isinstance(prior, PosePrior):
+            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         points = as_points(contacts, "contacts", min_points=1)
+        if self.belief == "6d":
+            if not isinstance(estimate, (RegistrationResult, PoseBelief)):
+                raise InputError(
+                    "estimate must be an activetouch.PoseBelief or RegistrationResult; "
+                    f"received {type(estimate).__name__}"
+                )
+            if prior is None:
+                raise InputError("planning on the 6-D belief needs the pose prior: pass prior=PosePrior(...)")
+            return points
+        if not isinstance(estimate, RegistrationResult):
+            raise InputError(
+                f"estimate must be an activetouch.RegistrationResult; received {type(estimate).__name__}"
+            )
         if points.shape != estimate.model_points.shape:
             raise InputError(
                 f"contacts must be the {len(estimate.model_points)} points the estimate registered; "

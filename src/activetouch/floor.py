@@ -1,0 +1,113 @@
+"""The floor: the Cramér-Rao bound of the touches actually taken.
+
+For touches along executed rays with a sensor that returns the first hit plus
+isotropic Gaussian noise of standard deviation ``σ``, the Fisher information about
+the pose perturbation ``δ = (φ, δu)`` (centroid coordinates, see
+:mod:`activetouch.hypotheses`) at the true pose is
+
+    J = prior information + Σ_i g_i g_iᵀ / σ²,   g_i = [(p_i - u) × n_i ; n_i] / cos_i,
+
+with the hit ``p_i``, the unit normal ``n_i`` there and ``cos_i = n_i · d_i``. The
+ray model is not smooth at silhouettes, where ``cos`` tends to 0 and the formula
+would promise unbounded information; ``|cos|`` is capped below at 0.3, as in the
+estimator's likelihood, so the bound is an approximation there. ``J⁻¹`` bounds the
+covariance of any unbiased estimator: an error far above it means the estimator
+lost information, an error at it means the touches allowed no better.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._so3 import skew
+from .errors import InputError
+from .hypotheses import PosePrior
+from .model import ObjectModel
+from .pose import Pose
+
+__all__ = ["cramer_rao", "floor_rms"]
+
+FloatArray = NDArray[np.float64]
+
+
+def cramer_rao(
+    model: ObjectModel,
+    pose: Pose,
+    origins: FloatArray,
+    directions: FloatArray,
+    noise: float,
+    prior: PosePrior | None = None,
+    *,
+    min_cos: float = 0.3,
+) -> FloatArray:
+    """Cramér-Rao bound (6, 6) at ``pose`` for touches along the given rays.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    pose : Pose
+        The true pose (world frame).
+    origins, directions : ndarray, shape (n, 3)
+        The executed rays that touched the object (unit directions).
+    noise : float
+        Contact noise standard deviation σ, metres.
+    prior : PosePrior, optional
+        Adds the prior's information (evaluated at ``pose``).
+    min_cos : float
+        Lower cap on ``|cos|``.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        ``J⁻¹`` in centroid coordinates ``(φ, δu)``.
+
+    Raises
+    ------
+    InputError
+        A ray does not hit the object at ``pose``, or the information is singular
+        (too few touches and no prior).
+    """
+    if not noise > 0:
+        raise InputError(f"noise must be positive metres; received {noise!r}")
+    info = np.zeros((6, 6))
+    if len(origins):
+        hits = model.intersect(origins, directions, pose)
+        if not np.all(hits.hit):
+            raise InputError(f"{int(np.count_nonzero(~hits.hit))} ray(s) do not hit the object at this pose")
+        normals = model.face_normals[hits.triangles] @ pose.rotation.T
+        cos = np.einsum("ij,ij->i", normals, directions)
+        cos = np.where(cos < 0, -1.0, 1.0) * np.maximum(np.abs(cos), min_cos)
+        u = pose.translation + pose.rotation @ model.centroid
+        g = np.concatenate([np.cross(hits.locations - u, normals), normals], axis=1) / cos[:, None]
+        info += g.T @ g / noise**2
+    if prior is not None:
+        from .hypotheses import HypothesesOptions, Touches, _Likelihood
+
+        empty = Touches(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+        _, jac = _Likelihood(model, prior, empty, HypothesesOptions())._prior(
+            pose.rotation[None], pose.translation[None]
+        )
+        info += jac[0].T @ jac[0]
+    try:
+        cov = np.linalg.inv(0.5 * (info + info.T))
+    except np.linalg.LinAlgError:
+        raise InputError(
+            "the touches (and prior) do not determine the pose: the information is singular"
+        ) from None
+    return np.asarray(0.5 * (cov + cov.T), dtype=np.float64)
+
+
+def floor_rms(cov: FloatArray, pose: Pose, centroid: FloatArray) -> tuple[float, float]:
+    """Root-mean-square floors of the rotation (degrees) and of the frame-origin position (m).
+
+    The rotation floor is ``sqrt(tr Σ[φ, φ])``. The position error is measured at the
+    frame origin, ``t = u - R c``, which moves by ``δu + [R c]_x φ``; its floor is the
+    root trace of that linear map applied to ``Σ``.
+    """
+    rotation = math.degrees(math.sqrt(max(float(np.trace(cov[:3, :3])), 0.0)))
+    lin = np.concatenate([skew(pose.rotation @ centroid), np.eye(3)], axis=1)
+    position = math.sqrt(max(float(np.trace(lin @ cov @ lin.T)), 0.0))
+    return rotation, position
