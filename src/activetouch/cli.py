@@ -316,6 +316,7 @@ def _cmd_next_touch(args: argparse.Namespace) -> int:
                 "ray": {"origin": proposal.origin.tolist(), "direction": proposal.direction.tolist()},
                 "predicted_contact": proposal.predicted_contact.tolist(),
                 "score": proposal.score,
+                "hit_probability": proposal.hit_probability,
                 "criterion": proposal.criterion,
                 "candidates": len(proposal.candidates),
             }
@@ -334,6 +335,8 @@ def _cmd_next_touch(args: argparse.Namespace) -> int:
         f"  score        {proposal.score:.6g} ({proposal.criterion}, "
         f"best of {len(proposal.candidates)} candidates)"
     )
+    if proposal.hit_probability is not None:
+        print(f"  hits         with probability {proposal.hit_probability:.0%} under the pose uncertainty")
     return 0
 
 
@@ -468,7 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     nxt = sub.add_parser("next-touch", help="estimate the pose and propose the most informative next touch")
     _add_robot_arguments(nxt)
     nxt.add_argument(
-        "--criterion", default="kl", help="kl, renyi, fisher, bhattacharyya, wasserstein or random"
+        "--criterion",
+        default="kl",
+        help="dopt, kl, renyi, fisher, bhattacharyya, wasserstein or random (6-D belief with hypotheses)",
     )
     nxt.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
     nxt.add_argument("--seed", type=int, default=0, help="seed of the candidate rays")

@@ -56,7 +56,7 @@ METRICS = (
     ("adi_m", "ADI", "mm", 1e3),
     ("add_m", "ADD", "mm", 1e3),
 )
-TEXT_COLUMNS = ("object", "estimator", "policy")
+TEXT_COLUMNS = ("object", "estimator", "policy", "belief")
 FLAG_COLUMNS = ("converged", "fallback", "ambiguous")
 CHI2_6_MEDIAN = 5.348
 NUMERIC = tuple(c for c in COLUMNS if c not in TEXT_COLUMNS + FLAG_COLUMNS)

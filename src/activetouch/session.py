@@ -81,7 +81,9 @@ class TouchSession:
     hypotheses_options : HypothesesOptions, optional
         Options of the ``hypotheses`` estimator.
     criterion : str
-        Planner criterion (``"kl"``, ..., or ``"random"``).
+        Planner criterion (``"dopt"``, ``"kl"``, ..., or ``"random"``). With the
+        ``hypotheses`` estimator it scores the 6-D belief, with ``tiqf`` the paper's
+        4x4 quaternion belief (``planner_options={"belief": ...}`` overrides).
     n_candidates : int
         Candidate rays per proposal.
     seed : int
@@ -148,8 +150,12 @@ class TouchSession:
         self.options = options if options is not None else TIQFOptions()
         self.planner_options = dict(planner_options or {})
         self.source = dict(source or {})
+        # The criterion scores the 6-D belief with the hypotheses estimator, the paper's
+        # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
+        planning = {"belief": "6d" if estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
+        planning.update(self.planner_options)
         self.planner: NextBestTouch = make_planner(
-            model, criterion, n_candidates, options=self.options, **self.planner_options
+            model, criterion, n_candidates, options=self.options, **planning
         )
         self._filter = TouchFilter(model, initial_pose, self.options, default_noise=self.default_noise)
         self._misses: list[list[float]] = []
@@ -284,11 +290,11 @@ class TouchSession:
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )
-        if isinstance(estimate, PoseBelief):
+        if isinstance(estimate, PoseBelief) and self.planner.belief == "tiqf":
             if self._planning is None:
                 self._planning = as_registration(self.model, estimate, self.contacts, self.options)
-            return self.planner.propose(self._planning, self.contacts, rng)
-        return self.planner.propose(estimate, self.contacts, rng)
+            estimate = self._planning
+        return self.planner.propose(estimate, self.contacts, rng, prior=self.prior)
 
     # persistence ---------------------------------------------------------------------
 
