@@ -39,6 +39,9 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "estimator": "tiqf",
                         "nees": "",
                         "ambiguous": "",
+                        "belief": "tiqf",
+                        "crb_rotation_deg": 1.0,
+                        "crb_position_m": 0.001,
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path

@@ -46,9 +46,15 @@ def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[Registrati
 
 
 def loop_decision(
-    planner: NextBestTouch, estimate: RegistrationResult, contacts: np.ndarray, rng: np.random.Generator
+    planner: NextBestTouch,
+    estimate: RegistrationResult,
+    contacts: np.ndarray,
+    rng: np.random.Generator,
+    prior: Any = None,
 ) -> int:
     """The planner's decision with look-ahead and scoring in a Python loop over candidates."""
+    if planner.belief == "6d":
+        return _loop_decision_6d(planner, estimate, contacts, rng, prior)
     cands = planner.candidates(estimate.pose, rng)
     score = get_criterion(planner.criterion, alpha=planner.alpha)
     last = len(contacts) - 1
@@ -68,11 +74,41 @@ def loop_decision(
     return best
 
 
+def _loop_decision_6d(
+    planner: NextBestTouch,
+    estimate: RegistrationResult,
+    contacts: np.ndarray,
+    rng: np.random.Generator,
+    prior: Any,
+) -> int:
+    """The 6-D decision one candidate at a time: explicit posterior, registry score, one hit test each."""
+    pose = estimate.pose
+    cands = planner.candidates(pose, rng)
+    score = get_criterion(planner.criterion, alpha=planner.alpha)
+    info = planner.information_6d(pose, contacts, prior)
+    cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
+    u = pose.translation + pose.rotation @ planner.model.centroid
+    values = np.empty(len(cands))
+    for k in range(len(cands)):
+        n = cands.normals[k]
+        g = np.concatenate([np.cross(cands.contacts[k] - u, n), n]) / planner.noise
+        post = np.asarray(np.linalg.inv(info + np.outer(g, g)), dtype=np.float64)
+        values[k] = float(score(np.zeros(6), post, np.zeros(6), cov))
+    short = np.argsort(-values, kind="stable")[: planner.hit_shortlist]
+    best, best_value = int(short[0]), -math.inf
+    for k in short:
+        p = planner.hit_probability(pose, cov, cands.origins[k : k + 1], cands.directions[k : k + 1])[0]
+        if values[k] * p > best_value:
+            best, best_value = int(k), values[k] * p
+    return best
+
+
 def decision_latency(
     model: ObjectModel,
     candidate_counts: list[int],
     *,
     criterion: str = "kl",
+    belief: str = "tiqf",
     repetitions: int = 30,
     contacts: int = 10,
     seed: int = 0,
@@ -86,6 +122,8 @@ def decision_latency(
     model : ObjectModel
     candidate_counts : list of int
     criterion : str
+    belief : {"tiqf", "6d"}
+        What the criterion scores (see :class:`~activetouch.planner.NextBestTouch`).
     repetitions : int
         Timed decisions per count for the batched planner.
     contacts : int
@@ -104,24 +142,27 @@ def decision_latency(
         ``<phase>_median_s`` for each phase, ``loop_median_s``, ``loop_repetitions``
         and ``speedup`` (loop over batched).
     """
+    from .hypotheses import PosePrior
+
     estimate, points = _situation(model, contacts, seed)
+    prior = PosePrior(estimate.pose, 0.3, 0.03) if belief == "6d" else None
     results: dict[str, Any] = {}
     for count in candidate_counts:
-        planner = NextBestTouch(model, criterion, count)
+        planner = NextBestTouch(model, criterion, count, belief=belief)
         rng = np.random.default_rng(seed)
-        planner.propose(estimate, points, rng)  # warm caches (ray intersector, trees)
+        planner.propose(estimate, points, rng, prior=prior)  # warm caches (ray intersector, trees)
         totals: list[float] = []
         phases: dict[str, list[float]] = {name: [] for name in PHASES}
         for _ in range(repetitions):
             start = time.perf_counter()
-            proposal = planner.propose(estimate, points, rng)
+            proposal = planner.propose(estimate, points, rng, prior=prior)
             totals.append(time.perf_counter() - start)
             for name in PHASES:
                 phases[name].append(proposal.timings[name])
         loops: list[float] = []
         while len(loops) < repetitions and (len(loops) < 3 or sum(loops) < loop_budget_s):
             start = time.perf_counter()
-            loop_decision(planner, estimate, points, rng)
+            loop_decision(planner, estimate, points, rng, prior)
             loops.append(time.perf_counter() - start)
         median = float(np.median(totals))
         entry: dict[str, Any] = {"median_s": median}
@@ -141,6 +182,7 @@ def decision_latency(
         "object": model.name,
         "faces": len(model.faces),
         "criterion": criterion,
+        "belief": belief,
         "repetitions": repetitions,
         "contacts": contacts,
         "ray_backend": model.ray_backend,

@@ -62,6 +62,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         model,
         args.candidates,
         criterion=args.criterion,
+        belief=args.belief or ("6d" if args.criterion == "dopt" else "tiqf"),
         repetitions=args.repetitions,
         seed=args.seed,
         progress=log,
@@ -70,10 +71,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(
-        f"decision latency on {report['object']} ({report['faces']} faces), criterion {report['criterion']}, "
+        f"decision latency on {report['object']} ({report['faces']} faces), criterion {report['criterion']} "
+        f"on the {report['belief']} belief, "
         f"ray backend {report['ray_backend']}, {report['acceleration']}; medians of {report['repetitions']}"
     )
-    header = ["candidates", "total", "sampling", "raycast", "lookahead", "scoring", "python loop", "speedup"]
+    header = [
+        "candidates",
+        "total",
+        "sampling",
+        "raycast",
+        "lookahead",
+        "scoring",
+        "hits",
+        "python loop",
+        "speedup",
+    ]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for count, row in report["results"].items():
@@ -85,6 +97,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 "raycast_median_s",
                 "lookahead_median_s",
                 "scoring_median_s",
+                "hits_median_s",
             )
         ]
         cells += [
@@ -398,7 +411,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--candidates", type=_counts, default=[100, 1000, 10000], help="comma-separated counts"
     )
-    bench.add_argument("--criterion", default="kl")
+    bench.add_argument("--criterion", default="kl", help="dopt, kl, ... (default kl)")
+    bench.add_argument(
+        "--belief",
+        choices=("tiqf", "6d"),
+        default=None,
+        help="belief the criterion scores (default: 6d for dopt, tiqf otherwise)",
+    )
     bench.add_argument(
         "--estimator",
         choices=("hypotheses",),

@@ -204,6 +204,10 @@ class NextBestTouch:
         Poses drawn from the belief to estimate each candidate's hit probability.
     hit_shortlist : int
         Candidates, best first, whose hit probability is estimated (6-D belief).
+    min_hit_probability : float, optional
+        6-D belief: choose the best-scoring shortlisted candidate whose hit
+        probability is at least this; ``None``, or when no candidate reaches it:
+        the best score times hit probability (the expected gain).
     """
 
     def __init__(
@@ -225,6 +229,7 @@ class NextBestTouch:
         noise: float = 0.005,
         hit_samples: int = 16,
         hit_shortlist: int = 32,
+        min_hit_probability: float | None = None,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -262,6 +267,9 @@ class NextBestTouch:
         self.noise = float(noise)
         self.hit_samples = as_positive_int(hit_samples, "hit_samples")
         self.hit_shortlist = as_positive_int(hit_shortlist, "hit_shortlist")
+        if min_hit_probability is not None and not 0.0 <= min_hit_probability <= 1.0:
+            raise InputError(f"min_hit_probability must be in [0, 1]; received {min_hit_probability!r}")
+        self.min_hit_probability = min_hit_probability
 
     # candidates ------------------------------------------------------------------------
 
@@ -401,12 +409,15 @@ class NextBestTouch:
         Centroid coordinates ``(phi, du)`` and whitened by :attr:`noise`, as in
         :mod:`activetouch.hypotheses`; contacts past its cost cap carry none.
         """
-        from .hypotheses import HypothesesOptions, _Likelihood, _normal_equations, make_touches
+        from .hypotheses import HypothesesOptions, Touches, _Likelihood
 
-        like = _Likelihood(self.model, prior, make_touches(contacts, noise=self.noise), HypothesesOptions())
+        n = len(contacts)
+        nan = np.full((n, 3), np.nan)
+        touches = Touches(contacts, nan, nan, np.full(n, self.noise))
+        like = _Likelihood(self.model, prior, touches, HypothesesOptions())
         rot = pose.rotation[None]
         u = (pose.translation + pose.rotation @ self.model.centroid)[None]
-        info = _normal_equations(like.evaluate(rot, u, use_rays=False)).a[0]
+        info = like.system(rot, u, use_rays=False).a[0]
         return np.asarray(0.5 * (info + info.T), dtype=np.float64)
 
     def candidate_directions(self, pose: Pose, candidates: Candidates) -> FloatArray:
@@ -518,7 +529,12 @@ class NextBestTouch:
                 probability = self.hit_probability(
                     pose, sample_cov, cands.origins[short], cands.directions[short]
                 )
-                pick = int(np.argmax(scores[short] * probability))
+                value = scores[short] * probability
+                if self.min_hit_probability is not None:
+                    likely = probability >= self.min_hit_probability
+                    if np.any(likely):
+                        value = np.where(likely, scores[short], -np.inf)
+                pick = int(np.argmax(value))
                 index, hit_p = int(short[pick]), float(probability[pick])
             timings["lookahead"] = middle - start
             timings["scoring"] = end - middle

@@ -294,6 +294,42 @@ def _section(title: str, available: set[int], tests: Callable[[int], list[Paired
     return lines
 
 
+def _floor_lines(results: Results, available: set[int]) -> list[str]:
+    """Error against the Cramér-Rao floor of the touches taken, and missed rays per touch."""
+    lines = [
+        "## Error against the floor, and missed rays",
+        "",
+        "Floor: the root-mean-square Cramér-Rao bound of the rotation at the true pose for the touches "
+        "each run actually took (ray likelihood, |cos| capped at 0.3, prior included). A ratio near 1 "
+        "means the touches allowed no better; far above 1, the estimator lost information (the ratio of "
+        "a median error to an rms floor can be a little below 1). The Fisher divergence and W2 "
+        "criteria depend on the scale of the covariance; the others do not. Missed rays: planned rays "
+        "that touched nothing, per touch after the first random ones, up to that touch.",
+        "",
+        "| touches | estimator | policy | median rotation / floor | median floor (deg) "
+        "| missed rays per touch |",
+        "|---|---|---|---|---|---|",
+    ]
+    cols = results.columns
+    for touch in SUMMARY_TOUCHES:
+        if touch not in available:
+            continue
+        for estimator in results.estimators:
+            for policy in results.policies:
+                _, rot = results.select(policy, touch, "rotation_error_deg", estimator)
+                _, floor = results.select(policy, touch, "crb_rotation_deg", estimator)
+                if len(rot) == 0:
+                    continue
+                mask = (cols["policy"] == policy) & (cols["estimator"] == estimator)
+                mask &= (cols["touch"] > cols["touch"][mask].min()) & (cols["touch"] <= touch)
+                misses = float(np.mean(cols["missed_rays"][mask])) if np.any(mask) else math.nan
+                lines.append(
+                    f"| {touch} | {estimator} | {policy} | {np.median(rot / floor):.2f} | "
+                    f"{np.median(floor):.2f} | {misses:.2f} |"
+                )
+    return [*lines, ""]
+
+
 def _calibration_lines(results: Results, available: set[int]) -> list[str]:
     """NEES and the honesty of the ambiguity flag of the hypotheses estimator."""
     if "hypotheses" not in results.estimators:
@@ -381,10 +417,15 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         lines += _section(
             f"{a} against {b}, per policy", available, lambda touch: estimator_tests(results, touch, a, b)
         )
+    lines += _floor_lines(results, available)
     lines += _calibration_lines(results, available)
     path = out / "summary.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def _median(values: NDArray[np.float64]) -> float:
+    return float(np.median(values)) if len(values) else math.nan
 
 
 def _save(fig: Any, out: Path, stem: str) -> list[Path]:
@@ -422,9 +463,17 @@ def write_figures(results: Results, out: Path) -> list[Path]:
                 ax.fill_between(
                     touches, np.maximum(m - sd, 0), m + sd, color=colours[policy], alpha=0.07, lw=0
                 )
+                if column == "rotation_error_deg":
+                    floor = [
+                        _median(results.select(policy, int(t), "crb_rotation_deg", estimator)[1])
+                        for t in touches
+                    ]
+                    ax.plot(touches, floor, ":", color=colours[policy], lw=1.2)
             ax.set_xlabel("number of touches")
             ax.set_ylabel(f"{label} ({units})")
-            ax.set_title(estimator)
+            ax.set_title(
+                f"{estimator} (dotted: median floor)" if column == "rotation_error_deg" else estimator
+            )
             ax.set_ylim(bottom=0)
             ax.grid(alpha=0.3)
         line[0].legend(frameon=False)
