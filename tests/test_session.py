@@ -270,6 +270,10 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert np.array(json.loads(capsys.readouterr().out)["covariance"]).shape == (4, 4)
     assert main(["next-touch", *base, "--misses", str(misses), "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["ray"]["direction"]) == 3
+    assert main(["next-touch", *base, "--criterion", "dopt", "--json"]) == 0
+    proposal = json.loads(capsys.readouterr().out)
+    assert 0.0 <= proposal["hit_probability"] <= 1.0 and proposal["criterion"] == "dopt"
+    assert proposal["score"] > 0
 
 
 @pytest.mark.parametrize(
