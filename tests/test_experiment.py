@@ -47,9 +47,10 @@ def test_files_and_schema(serial_run: Path) -> None:
     }
     for row in rows:
         if row["estimator"] == "tiqf":
-            assert row["nees"] == row["ambiguous"] == ""
+            assert row["nees"] == row["ambiguous"] == "" and row["belief"] == "tiqf"
         else:
-            assert float(row["nees"]) >= 0 and row["ambiguous"] in ("true", "false")
+            assert float(row["nees"]) >= 0 and row["ambiguous"] in ("true", "false") and row["belief"] == "6d"
+        assert float(row["crb_rotation_deg"]) > 0 and float(row["crb_position_m"]) > 0
     for row in rows:
         assert (
             float(row["adi_m"]) >= 0 and float(row["position_error_m"]) >= 0 and int(row["missed_rays"]) >= 0
@@ -247,6 +248,33 @@ def test_report_files(serial_run: Path) -> None:
     summary = (serial_run / "summary.md").read_text()
     assert "| 5 | kl |" in summary and "Wilcoxon" in summary
     assert load_results(serial_run).policies == ("kl", "random")
+
+
+def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
+    serial_run: Path, potato: at.ObjectModel
+) -> None:
+    from activetouch.floor import cramer_rao, floor_rms
+
+    rows = [r for r in read_rows(serial_run / "results.csv") if r["estimator"] == "tiqf" and r["run"] == "0"]
+    floors = [float(r["crb_rotation_deg"]) for r in rows if r["policy"] == "random"]
+    assert floors[-1] < floors[0]
+    # Independently: replay run 0's first (shared) touches and bound them.
+    from activetouch.experiment import _stream, episode_poses
+    from activetouch.planner import RandomTouch
+
+    truth, initial = episode_poses(SMALL, 0)
+    rng = _stream(SMALL, 0, 1)
+    sensor = at.sensor.SimulatedSensor(potato, truth, SMALL.noise, rng)
+    first = RandomTouch(potato, 1)
+    origins, directions = [], []
+    while len(origins) < 3:
+        ray = first.candidates(initial, rng)
+        if sensor.touch(ray.origins[0], ray.directions[0]) is not None:
+            origins.append(ray.origins[0])
+            directions.append(ray.directions[0])
+    prior = at.PosePrior.uniform(initial, np.radians(SMALL.init_rotation_deg), SMALL.init_translation_m)
+    cov = cramer_rao(potato, truth, np.array(origins), np.array(directions), SMALL.noise, prior)
+    assert floor_rms(cov, truth, potato.centroid)[0] == pytest.approx(float(rows[0]["crb_rotation_deg"]))
 
 
 def test_bad_config() -> None:
