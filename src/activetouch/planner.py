@@ -206,8 +206,11 @@ class NextBestTouch:
         Candidates, best first, whose hit probability is estimated (6-D belief).
     min_hit_probability : float, optional
         6-D belief: choose the best-scoring shortlisted candidate whose hit
-        probability is at least this; ``None``, or when no candidate reaches it:
-        the best score times hit probability (the expected gain).
+        probability is at least this (default 0.7); ``None``, or when no candidate
+        reaches it: the best score times hit probability (the expected gain). On
+        the bunny (50 paired runs, dopt, 15 touches) 0.7 gave 2.85 deg median and
+        0.25 missed rays per touch, the expected gain 3.75 deg and 0.33, and 0.9
+        3.75 deg and 0.13 (``docs/planning.md``).
     """
 
     def __init__(
@@ -229,7 +232,7 @@ class NextBestTouch:
         noise: float = 0.005,
         hit_samples: int = 16,
         hit_shortlist: int = 32,
-        min_hit_probability: float | None = None,
+        min_hit_probability: float | None = 0.7,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
