@@ -310,3 +310,65 @@ def test_cli_contact_off_its_ray(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["estimate", *args]) == 2
     err = capsys.readouterr().err
     assert "from its ray" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_promises_kept_for_bad_files_and_values(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = at.ObjectModel.load("potato")
+    _write_pose(tmp_path / "p.json", at.Pose.identity())
+    _write_contacts(tmp_path / "c.csv", model.surface_points[:5] * 1e200)
+    base = [
+        "--mesh",
+        "potato",
+        "--contacts",
+        str(tmp_path / "c.csv"),
+        "--initial-pose",
+        str(tmp_path / "p.json"),
+    ]
+    for extra in ([], ["--no-unit-check"]):
+        assert main(["estimate", *base, *extra]) == 2
+        err = capsys.readouterr().err
+        assert "beyond any workspace" in err and len(err.strip().splitlines()) == 1, err
+    _write_contacts(tmp_path / "c.csv", model.surface_points[:5])
+    assert main(["estimate", *base, "--plot", str(tmp_path)]) == 2
+    assert "names a folder" in capsys.readouterr().err
+    assert main(["estimate", *base, "--plot", str(tmp_path / "missing" / "a.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("x")
+    for argv, message in (
+        (["reproduce", "--out", str(tmp_path / "afile"), "--runs", "1"], "names a file"),
+        (["reproduce", "--out", str(tmp_path / "r"), "--workers", "0"], "--workers must be a positive"),
+        (["reproduce", "--out", str(tmp_path / "r"), "--workers", "-3"], "--workers must be a positive"),
+        (["bench", "--repetitions", "0"], "--repetitions must be at least 1"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    with pytest.raises(at.InputError, match="seed must be a non-negative integer"):
+        TouchSession(model, at.Pose.identity(), seed="abc")  # type: ignore[arg-type]
+    session = TouchSession(model, at.Pose.identity())
+    with pytest.raises(at.InputError, match="it is a folder"):
+        session.save(tmp_path)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_resume_with_a_damaged_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "results.csv").write_text("x\n")
+    for text in ("{not json", '{"versions": {}}', '{"config": 3}'):
+        (out / "config.json").write_text(text)
+        argv = [
+            "reproduce",
+            "--object",
+            "potato",
+            "--out",
+            str(out),
+            "--resume",
+            "--runs",
+            "1",
+            "--workers",
+            "1",
+        ]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "config.json is damaged" in err and len(err.strip().splitlines()) == 1, err

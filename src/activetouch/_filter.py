@@ -4,7 +4,7 @@ Reference: Murali, Dahiya and Kaboli, "An Empirical Evaluation of Various Inform
 Gain Criteria for Active Tactile Action Selection for Pose Estimation" (2022), and
 Choukroun, Bar-Itzhack and Oshman, "Novel quaternion Kalman filter", IEEE Trans.
 Aerospace and Electronic Systems 42(1), 2006, doi:10.1109/TAES.2006.1603402, for the
-state-dependent pseudo-measurement noise. Corrections: ALGORITHM.md section 2.
+state-dependent pseudo-measurement noise. Corrections: docs/method.md §2.
 """
 
 from __future__ import annotations

@@ -63,6 +63,19 @@ def as_vector(value: Any, name: str, size: int) -> FloatArray:
     return arr
 
 
+#: Coordinates beyond this (metres) are no robot's workspace: a unit or parsing error.
+MAX_COORDINATE = 1e4
+
+
+def check_magnitude(arr: FloatArray, name: str) -> None:
+    """Raise :class:`InputError` for coordinates beyond :data:`MAX_COORDINATE` metres."""
+    if arr.size and float(np.max(np.abs(arr))) > MAX_COORDINATE:
+        raise InputError(
+            f"{name} holds a coordinate of {float(np.max(np.abs(arr))):.3g} m, beyond any workspace "
+            f"({MAX_COORDINATE:g} m): check the units and the parsing"
+        )
+
+
 def as_positive(value: Any, name: str) -> float:
     """Validate a finite, strictly positive scalar."""
     try:

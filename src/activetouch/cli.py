@@ -151,6 +151,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     model = _load_model(args.object, args.scale_to)
     for policy in config.policies:
         make_planner(model, policy, 1)  # unknown names fail here, before any work
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be a positive integer; received {args.workers}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     start = time.perf_counter()
     try:

@@ -3,7 +3,7 @@
 Every function takes ``(mean_p, cov_p, mean_q, cov_q)`` with shapes ``(..., d)``
 and ``(..., d, d)`` (leading axes broadcast) and returns ``(...)``: the divergence
 of ``p`` (the look-ahead posterior) from ``q`` (the prior), ``Δ = μ_p - μ_q``.
-Formulas as corrected in ALGORITHM.md §3 (Murali et al. 2022, arXiv:2205.04697;
+Formulas as corrected in docs/method.md §3 (Murali et al. 2022, arXiv:2205.04697;
 Gil, Alajaji and Linder, "Rényi divergence measures for commonly used univariate
 continuous distributions", Information Sciences 249, 2013,
 doi:10.1016/j.ins.2013.06.018, for the Rényi form).

@@ -1,6 +1,6 @@
 """The paper's simulation protocol: episodes, paired seeds, sweeps, resumable results.
 
-An episode (ALGORITHM.md §4): a true pose, an initial estimate off by a random
+An episode (docs/method.md §4): a true pose, an initial estimate off by a random
 rotation (XYZ Euler angles uniform in ±``init_rotation_deg``) and translation
 (uniform in ±``init_translation_m`` per axis), three random touches, then the
 policy's touches up to ``touches``. After every touch from the third on, all
@@ -577,7 +577,12 @@ def run_experiment(
     by estimator, policy, run and touch.
     """
     folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--out names a file, {str(folder)!r}; the output is a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the output folder {str(folder)!r}: {exc.strerror}") from None
     results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
     done = _prepare(folder, config, resume)
     obj = model if model is not None else ObjectModel.load(config.object, scale_to=config.scale_to)
@@ -648,7 +653,15 @@ def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[Episod
         return set()
     if not config_path.exists() or not results.exists():
         raise InputError(f"nothing to resume in {folder}: no {CONFIG} and {RESULTS} from an earlier sweep")
-    saved = json.loads(config_path.read_text(encoding="utf-8"))["config"]
+    try:
+        saved = json.loads(config_path.read_text(encoding="utf-8"))["config"]
+        if not isinstance(saved, dict):
+            raise TypeError("'config' is not an object")
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise InputError(
+            f"cannot resume {folder}: {CONFIG} is damaged ({type(exc).__name__}: {exc}); "
+            "rerun without --resume into a new --out"
+        ) from None
     current = config.to_dict()
     differing = sorted(k for k in current if saved.get(k) != current[k])
     if differing:

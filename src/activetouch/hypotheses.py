@@ -40,7 +40,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _accel, _so3, raycast
-from ._validation import as_float_array, as_positive, as_positive_int, build_options, check_finite
+from ._validation import (
+    as_float_array,
+    as_positive,
+    as_positive_int,
+    build_options,
+    check_finite,
+    check_magnitude,
+)
 from .errors import InputError, NumericalError
 from .model import ObjectModel
 from .pose import Pose
@@ -316,6 +323,7 @@ def check_ray(origin: Any, direction: Any, name: str = "ray") -> tuple[FloatArra
         )
     check_finite(o, f"{name} origin")
     check_finite(d, f"{name} direction")
+    check_magnitude(o, f"{name} origin")
     norm = float(np.linalg.norm(d))
     if abs(norm - 1.0) > 1e-6:
         raise InputError(f"{name} direction must be a unit vector; received norm {norm:.6g} (normalise it)")
@@ -868,6 +876,7 @@ def make_touches(
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise InputError(f"contacts must have shape (n, 3); received shape {pts.shape}")
     check_finite(pts, "contacts")
+    check_magnitude(pts, "contacts")
     n = len(pts)
     sigma = np.broadcast_to(as_float_array(noise, "noise"), (n,)).astype(np.float64)
     if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):

@@ -1,4 +1,4 @@
-"""Pose-error metrics (ALGORITHM.md §5).
+"""Pose-error metrics (docs/method.md §5).
 
 ADD: Hinterstoisser et al., "Model based training, detection and pose estimation
 of texture-less 3D objects in heavily cluttered scenes", ACCV 2012,

@@ -38,7 +38,7 @@ class ObjectModel:
         A label used in results and reports.
     n_samples : int
         Size of the dense surface sample used for correspondences (area-weighted,
-        seeded); ALGORITHM.md asks for at least 10,000.
+        seeded); docs/method.md §2 uses at least 10,000.
     sample_seed : int
         Seed of that sample.
     ray_backend : {"auto", "embree", "triangle"}

@@ -1,7 +1,7 @@
 """Next-best touch: candidate rays, batched one-step look-ahead, information gain.
 
 Candidates are rays on the faces of the object's bounding box at the estimated
-pose (ALGORITHM.md §3): a face is drawn with probability proportional to its area,
+pose (docs/method.md §3): a face is drawn with probability proportional to its area,
 a uniform point on it is the ray origin, the inward face normal its direction.
 Each ray's predicted contact is its first hit on the mesh at the estimated pose;
 one TIQF update with the pairs that contact adds gives a hypothetical posterior

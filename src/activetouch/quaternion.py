@@ -1,6 +1,6 @@
 """Unit-quaternion algebra, scalar first.
 
-Conventions (see ``ALGORITHM.md`` section 1):
+Conventions (see ``docs/method.md`` §1):
 
 * quaternions are arrays ``(..., 4)`` ordered ``(w, x, y, z)``, Hamilton product;
 * ``matrix_from_quaternion(q)`` is the *active* rotation, ``s = R(q) o``;
@@ -199,7 +199,7 @@ def pseudo_measurement_matrix(s: FloatArray, o: FloatArray) -> FloatArray:
              [s - o,  [s + o]_x ]]
 
     This corrects the two typos of the matrix printed by Murali et al. (2022); with
-    ``-[s + o]_x`` the null vector would be the conjugate ``q*`` (ALGORITHM.md §2).
+    ``-[s + o]_x`` the null vector would be the conjugate ``q*`` (docs/method.md §2).
 
     Parameters
     ----------

@@ -28,7 +28,7 @@ class SimulatedSensor:
         Where the object really is.
     noise : float
         Standard deviation of the Gaussian contact noise per axis, metres (the
-        paper's ``N(0, 5e-3)`` read as a standard deviation, ALGORITHM.md §4).
+        paper's ``N(0, 5e-3)`` read as a standard deviation, docs/method.md §4).
     rng : numpy.random.Generator
         Source of the noise.
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array, as_positive, check_finite
+from ._validation import as_float_array, as_positive, check_finite, check_magnitude
 from .errors import InputError, ObservabilityError
 from .hypotheses import (
     ESTIMATORS,
@@ -18,6 +18,7 @@ from .hypotheses import (
     HypothesisFilter,
     PoseBelief,
     PosePrior,
+    _check_seed,
     as_registration,
     check_contact_on_ray,
     check_ray,
@@ -44,6 +45,7 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
     """
     if len(contacts) == 0:
         return
+    check_magnitude(np.asarray(contacts, dtype=np.float64), what)
     distance = float(np.median(model.distance_to_surface(contacts, pose)))
     size = float(np.max(model.extents))
     if distance <= max(size, 0.05):
@@ -144,7 +146,7 @@ class TouchSession:
         )
         self.criterion = criterion
         self.n_candidates = n_candidates
-        self.seed = int(seed)
+        self.seed = _check_seed(seed)
         self.default_noise = as_positive(default_noise, "default_noise")
         self.check_units = bool(check_units)
         self.options = options if options is not None else TIQFOptions()
@@ -217,6 +219,7 @@ class TouchSession:
         if p.shape != (3,):
             raise InputError(f"a contact must have shape (3,); received shape {p.shape}")
         check_finite(p, "contact")
+        check_magnitude(p, "the contact")
         sigma = None if noise is None else as_positive(noise, "noise")
         ray: list[float] | None = None
         if origin is not None or direction is not None:
@@ -327,9 +330,15 @@ class TouchSession:
     def save(self, path: str | Path) -> Path:
         """Write the session to a JSON file (atomically)."""
         file = Path(path)
+        if file.is_dir():
+            raise InputError(f"cannot save the session to {str(file)!r}: it is a folder; give a file name")
         tmp = file.with_name(file.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-        tmp.replace(file)
+        try:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+            tmp.replace(file)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise InputError(f"cannot save the session to {str(file)!r}: {exc.strerror}") from None
         return file
 
     @classmethod

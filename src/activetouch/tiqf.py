@@ -5,7 +5,7 @@ pseudo-measurements ``H(s_ji, o_ji) q = 0`` built from difference vectors betwee
 pairs of points, so translation cancels; translation follows from the rotation.
 With unknown correspondences (contacts on a mesh) the filter runs inside an
 ICP-like loop. Specification and corrections of the source paper (Murali et al.,
-2022, arXiv:2205.04697): ``ALGORITHM.md`` section 2.
+2022, arXiv:2205.04697): ``docs/method.md`` §2.
 """
 
 from __future__ import annotations
@@ -283,7 +283,7 @@ def _check_covariance_inflation(cov: FloatArray, options: TIQFOptions, iteration
     """Warn when the final covariance claims less than the prior knew.
 
     With a small rho, or with the carried covariance on noisy data, every update
-    pulls the unnormalised state towards zero and ``Σ/‖x‖²`` grows (ALGORITHM.md
+    pulls the unnormalised state towards zero and ``Σ/‖x‖²`` grows (docs/method.md
     §2): the mean stays usable, the covariance does not. Only the three directions
     orthogonal to the state count; the one along it is never measured.
     """
@@ -361,7 +361,7 @@ def register_to_model(
 
     Each iteration maps the contacts into the object frame with the current
     estimate, matches each to its closest model point, updates the filter and
-    recomputes the translation (ALGORITHM.md §2).
+    recomputes the translation (docs/method.md §2).
 
     Parameters
     ----------

@@ -40,6 +40,10 @@ def plot_session(
     """
     file = Path(path)
     suffix = file.suffix.lower()
+    if file.is_dir():
+        raise InputError(f"--plot names a folder, {str(file)!r}; give a file such as scene.png")
+    if not file.parent.is_dir():
+        raise InputError(f"--plot: the folder {str(file.parent)!r} does not exist")
     if suffix == ".html":
         return _plot_html(model, pose, contacts, proposal, file)
     if suffix in (".png", ".pdf", ".svg"):
