@@ -144,6 +144,30 @@ def unknown(model: at.ObjectModel, trials: int, noise: float) -> list[dict[str, 
     return rows
 
 
+def robustness(objects: list[str], trials: int) -> list[dict[str, Any]]:
+    """Per object (0.15 m): TIQF against trimesh's ICP on the same inputs; TIQF convergence under noise."""
+    rows = []
+    for name in objects:
+        model = at.ObjectModel.load(name, scale_to=0.15)
+        rng = np.random.default_rng(200)
+        cases = [_case(model, rng, 30, 0.0) for _ in range(trials)]
+        tiqf = [_deg(at.register_to_model(model, s, p).quaternion, t.quaternion) for t, _, s, p in cases]
+        icp = [_deg(_trimesh_icp(model, s, p), t.quaternion) for t, _, s, p in cases]
+        noisy = [_case(model, rng, 30, 0.005) for _ in range(trials)]
+        results = [_timed(lambda s=s, p=p, m=model: at.register_to_model(m, s, p)) for _, _, s, p in noisy]
+        rows.append(
+            {
+                "object": model.name,
+                "tiqf_below_1deg": float(np.mean(np.array(tiqf) < 1.0)),
+                "icp_below_1deg": float(np.mean(np.array(icp) < 1.0)),
+                "noisy_converged": float(np.mean([r.converged for r, _ in results])),
+                "noisy_median_iterations": float(np.median([r.iterations for r, _ in results])),
+                "noisy_median_s": float(np.median([dt for _, dt in results])),
+            }
+        )
+    return rows
+
+
 def rho_sweep(model: at.ObjectModel, trials: int) -> list[dict[str, Any]]:
     rows = []
     rng = np.random.default_rng(5)
@@ -204,6 +228,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--trials", type=int, default=50)
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument(
+        "--objects",
+        default="bunny,potato,crystal",
+        help="comma list for the robustness table (names or mesh paths, scaled to 0.15 m)",
+    )
     args = parser.parse_args()
     model = at.ObjectModel.load("bunny")
     print(f"# TIQF benchmark on {model}\n")
@@ -211,6 +240,7 @@ def main() -> None:
         "known": known(model, args.trials, 0.005),
         "unknown": unknown(model, args.trials, 0.0),
         "rho_sweep": rho_sweep(model, args.trials),
+        "robustness": robustness([o for o in args.objects.split(",") if o], args.trials),
     }
     print("## Known correspondences, 5 mm noise (ratio: time / first row of the same size)\n")
     print(_table(results["known"], "points"))
@@ -218,6 +248,11 @@ def main() -> None:
     print(_table(results["unknown"], "contacts"))
     print("\n## rho sweep, known correspondences, 15 points, 5 mm noise\n")
     print(_table(results["rho_sweep"]))
+    print(
+        "\n## Robustness per object (0.15 m): 30 noise-free contacts from ±30 deg / ±50 mm, share below "
+        "1 deg, TIQF against trimesh.registration.icp on the same inputs; and TIQF under 5 mm noise\n"
+    )
+    print(_table(results["robustness"]))
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=2)

@@ -66,3 +66,52 @@ def test_fallback_says_so_once(potato: at.ObjectModel, monkeypatch: pytest.Monke
     with pytest.warns(_accel.PerformanceWarning, match="pip install numba"):
         tiqf.register_to_model(potato, contacts, initial)
     assert _accel.acceleration() == "numpy"
+
+
+def test_both_paths_fail_loudly_on_a_collapsed_update(
+    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    contacts = potato.surface_points[:10] * 1e160  # beyond any workspace
+    with pytest.raises(at.InputError, match="beyond any workspace"):
+        at.register_to_model(potato, contacts, at.Pose.identity())
+    # Inside the loop: a NaN state must raise, not return the previous state as a result.
+    scene = potato.surface_points[:10] + 0.01
+    tree = potato.point_tree
+    i = np.arange(9, dtype=np.int64)
+    out = _accel.tiqf_loop(
+        scene,
+        i,
+        i + 1,
+        np.array([1.0, 0, 0, 0]),
+        np.zeros(3),
+        np.eye(4) * 1e4,
+        np.nan,
+        False,
+        100,
+        1e-4,
+        1e-5,
+        True,
+        tree.lo,
+        tree.hi,
+        tree.left,
+        tree.right,
+        tree.start,
+        tree.stop,
+        tree.points,
+        tree.normals,
+        np.ones(9),
+        1e-3,
+        5,
+    )
+    assert not np.isfinite(out[-1]) and out[6] is False
+    with pytest.raises(at.NumericalError, match="non-finite"):
+        tiqf._check_state(np.asarray(out[-1]), out[2], at.TIQFOptions(), out[5])
+    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
+    monkeypatch.setattr(_accel, "_warned", True)
+    monkeypatch.setattr(
+        tiqf._filter,
+        "update_information",
+        lambda *a: (np.full(4, np.nan), np.full((4, 4), np.nan), np.array(np.nan)),
+    )
+    with pytest.raises(at.NumericalError, match="non-finite"):
+        at.register_to_model(potato, scene, at.Pose.identity())

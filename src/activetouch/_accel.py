@@ -367,12 +367,15 @@ def tiqf_loop(
     pts: FloatArray,
     normals: FloatArray,
     pair_scale: FloatArray,
+    objective_tol: float,
+    stall_patience: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, bool, float]:
     """The TIQF loop of :func:`activetouch.tiqf._run`, information form, compiled.
 
     Returns x, t, cov, the model points matched in the last update, the contacts'
     distances to the surface at the final estimate, iterations, converged, and the
-    last unnormalised state norm (below 1e-12 means the update collapsed).
+    last unnormalised state norm (not finite or below 1e-12: the update collapsed,
+    and the returned state is the one before it).
     """
     n = scene.shape[0]
     m = pair_i.shape[0]
@@ -387,6 +390,9 @@ def tiqf_loop(
     eye = np.eye(4)
     guess = np.full(n, -1, dtype=np.int64)
     matched, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
+    best_objective = np.mean(dist * dist)
+    best_x, best_cov, best_t, best_matched = x.copy(), cov.copy(), t.copy(), matched.copy()
+    stalled = 0
     converged = False
     last_norm = 1.0
     iteration = 0
@@ -448,6 +454,18 @@ def tiqf_loop(
             converged = True
             break
         matched, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
+        # The stall test of tiqf._run: the best state after stall_patience iterations without a new best.
+        objective = np.mean(dist * dist)
+        if objective < best_objective * (1.0 - objective_tol):
+            best_objective = objective
+            best_x, best_cov, best_t, best_matched = x.copy(), cov.copy(), t.copy(), matched.copy()
+            stalled = 0
+        else:
+            stalled += 1
+        if stalled >= stall_patience:
+            x, cov, t, matched = best_x, best_cov, best_t, best_matched
+            converged = True
+            break
     _, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
     return x, t, cov, matched, dist, iteration, converged, last_norm
 

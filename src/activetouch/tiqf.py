@@ -27,6 +27,7 @@ from ._validation import (
     build_options,
     check_choice,
     check_finite,
+    check_magnitude,
 )
 from .errors import CovarianceWarning, InputError, NumericalError, ObservabilityError
 from .pose import Pose
@@ -94,6 +95,13 @@ class TIQFOptions:
         Convergence threshold on the translation change per iteration (metres).
     max_iterations : int
         Iteration cap.
+    objective_tol, stall_patience : float, int
+        Unknown correspondences: the loop also stops, as converged, after
+        ``stall_patience`` iterations that did not lower the mean squared distance
+        of the contacts to their matches by this fraction below its best, and
+        returns the best state. Under noise the correspondences keep shifting and
+        the step tolerances alone were met in only 12-35 % of the registrations of
+        a sweep (``docs/method.md`` §2).
     correspondence : {"plane", "sample", "exact"}
         Unknown correspondences only. ``"plane"`` (default): the nearest point of
         the model's dense surface sample (k-d tree), then the contact projected
@@ -115,6 +123,8 @@ class TIQFOptions:
     translation_tol: float = 1e-5
     max_iterations: int = 100
     correspondence: str = "plane"
+    objective_tol: float = 1e-3
+    stall_patience: int = 5
 
     def __post_init__(self) -> None:
         check_choice(self.pairing, "pairing", PAIRINGS)
@@ -124,7 +134,8 @@ class TIQFOptions:
         if self.n_random_pairs is not None:
             as_positive_int(self.n_random_pairs, "n_random_pairs", minimum=2)
         as_positive_int(self.max_iterations, "max_iterations")
-        for name in ("rho", "prior_covariance", "rotation_tol", "translation_tol"):
+        as_positive_int(self.stall_patience, "stall_patience")
+        for name in ("rho", "prior_covariance", "rotation_tol", "translation_tol", "objective_tol"):
             object.__setattr__(self, name, as_positive(getattr(self, name), name))
 
     @classmethod
@@ -230,15 +241,19 @@ def _update(options: TIQFOptions) -> Callable[..., tuple[FloatArray, FloatArray,
 def _run(
     scene: FloatArray,
     initial: Pose,
-    correspond: Callable[[FloatArray, FloatArray], FloatArray],
+    correspond: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]],
     options: TIQFOptions,
     prior_covariance: FloatArray | None = None,
     pair_scale: FloatArray | None = None,
+    stall_stop: bool = True,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, int, bool]:
     """The TIQF loop shared by known and unknown correspondences.
 
     ``pair_scale`` (m,) multiplies each pair's ``H``: since the pseudo-measurement
     is 0, scaling ``H`` by ``f`` is scaling that pair's noise by ``1/f²``.
+    ``stall_stop`` enables the objective test (unknown correspondences only: with
+    fixed ones the objective may rise on the way from a far start, and the steps
+    converge anyway).
     """
     update = _update(options)
     i, j = pair_indices(scene.shape[0], options)
@@ -246,7 +261,9 @@ def _run(
     prior = options.prior_covariance * np.eye(4) if prior_covariance is None else prior_covariance
     x, cov, t = initial.quaternion, prior, initial.translation
     scene_mean = scene.mean(axis=0)
-    model = correspond(x, t)
+    model, dist = correspond(x, t)
+    best = (float(np.mean(dist**2)), x, cov, t, model)
+    stalled = 0
     converged = False
     iteration = 0
     for iteration in range(1, options.max_iterations + 1):
@@ -264,7 +281,22 @@ def _run(
         if step_rot < options.rotation_tol and step_trans < options.translation_tol:
             converged = True
             break
-        model = correspond(x, t)
+        model, dist = correspond(x, t)
+        objective = float(np.mean(dist**2))
+        # Under noise the correspondences keep shifting between neighbouring sample
+        # points and the steps never fall below the tolerances, although the mean
+        # squared distance to the surface has stopped falling: that is convergence
+        # too. The objective may rise for a while on the way from a far start, so
+        # the loop stops only after `stall_patience` iterations without a new best,
+        # and returns the best state.
+        if objective < best[0] * (1.0 - options.objective_tol):
+            best, stalled = (objective, x, cov, t, model), 0
+        else:
+            stalled += 1
+        if stall_stop and stalled >= options.stall_patience:
+            _, x, cov, t, model = best
+            converged = True
+            break
     _check_covariance_inflation(cov, options, iteration)
     return x, t, cov, model, iteration, converged
 
@@ -272,7 +304,12 @@ def _run(
 def _check_state(norm: FloatArray, cov: FloatArray, options: TIQFOptions, iteration: int) -> None:
     """Stop when the update lost the state's direction (non-finite or zero norm)."""
     norm_value = float(norm)
-    if norm_value < _filter.MIN_STATE_NORM or not np.all(np.isfinite(cov)):
+    if not (np.isfinite(norm_value) and np.all(np.isfinite(cov))):
+        raise NumericalError(
+            f"TIQF update produced non-finite values at iteration {iteration} (state norm {norm_value}); "
+            "the points' coordinates are too large or degenerate for this filter"
+        )
+    if norm_value < _filter.MIN_STATE_NORM:
         raise NumericalError(
             f"TIQF update collapsed at iteration {iteration}: the unnormalised state norm fell to "
             f"{norm_value:.3g}; rho={options.rho:g} m^2 is too small for these points: increase rho"
@@ -339,10 +376,15 @@ def register(
             f"{model.shape} and {scene.shape}"
         )
     check_observable(model, "model_points")
+    check_magnitude(scene, "scene_points")
     check_observable(scene, "scene_points")
     q0 = _initial_quaternion(initial_quaternion)
     initial = Pose(q0, scene.mean(axis=0) - matrix_from_quaternion(q0) @ model.mean(axis=0))
-    x, t, cov, matched, iterations, converged = _run(scene, initial, lambda _x, _t: model, opts)
+
+    def known(x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return model, np.linalg.norm(scene - (model @ matrix_from_quaternion(x).T + t), axis=1)
+
+    x, t, cov, matched, iterations, converged = _run(scene, initial, known, opts, stall_stop=False)
     residual = float(np.mean(np.linalg.norm(scene - (matched @ matrix_from_quaternion(x).T + t), axis=1)))
     return RegistrationResult(x, t, cov, iterations, converged, residual, matched)
 
@@ -387,6 +429,7 @@ def register_to_model(
     """
     opts = TIQFOptions.build(options, **overrides)
     scene = as_points(contacts, "contacts")
+    check_magnitude(scene, "contacts")
     check_observable(scene, "contacts")
     if not isinstance(initial_pose, Pose):
         raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
@@ -397,9 +440,9 @@ def register_to_model(
             return _register_compiled(model, scene, initial_pose, opts, prior, pair_scale)
         _accel.warn_fallback()
 
-    def correspond(x: FloatArray, t: FloatArray) -> FloatArray:
+    def correspond(x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         local = (scene - t) @ matrix_from_quaternion(x)
-        return model.closest_points(local, method=opts.correspondence)[0]
+        return model.closest_points(local, method=opts.correspondence)
 
     x, t, cov, matched, iterations, converged = _run(scene, initial_pose, correspond, opts, prior, pair_scale)
     local = (scene - t) @ matrix_from_quaternion(x)
@@ -440,6 +483,8 @@ def _register_compiled(
         tree.points,
         tree.normals,
         np.ones(len(i)) if pair_scale is None else pair_scale,
+        opts.objective_tol,
+        opts.stall_patience,
     )
     _check_state(np.asarray(norm), cov, opts, iterations)
     _check_covariance_inflation(cov, opts, iterations)
