@@ -372,3 +372,31 @@ def test_resume_with_a_damaged_config(tmp_path: Path, capsys: pytest.CaptureFixt
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert "config.json is damaged" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_units_both_ways(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    potato = at.ObjectModel.load("potato")
+    with pytest.warns(at.UnitsWarning, match="scale_to"):
+        at.ObjectModel(potato.vertices * 1000, potato.faces, name="potato-mm")
+    with pytest.warns(at.UnitsWarning, match="implausible"):
+        at.ObjectModel(potato.vertices / 1000, potato.faces, name="potato-km")
+    mesh = tmp_path / "potato_mm.stl"
+    potato.mesh.copy().apply_scale(1000).export(mesh)
+    _write_pose(tmp_path / "p.json", at.Pose.identity())
+    _write_contacts(tmp_path / "c.csv", potato.surface_points[:6])  # metres
+    base = ["--contacts", str(tmp_path / "c.csv"), "--initial-pose", str(tmp_path / "p.json")]
+    assert main(["estimate", "--mesh", str(mesh), *base]) == 2
+    err = capsys.readouterr().err
+    assert "mesh in millimetres against contacts in metres" in err
+    assert "warning:" in err and "scale_to" in err and "Traceback" not in err
+    assert len([line for line in err.splitlines() if "error:" in line]) == 1
+    assert (
+        main(["estimate", "--mesh", str(mesh), "--scale-to", str(float(np.max(potato.extents))), *base]) == 0
+    )
+
+
+def test_far_from_unit_quaternions_are_refused() -> None:
+    with pytest.raises(at.InputError, match=r"norm 7, outside \[0.9, 1.1\]"):
+        at.Pose(np.array([7.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    slightly = at.Pose(np.array([1.02, 0.0, 0.0, 0.0]), np.zeros(3))
+    assert np.allclose(slightly.quaternion, [1, 0, 0, 0])

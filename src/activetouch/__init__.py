@@ -23,6 +23,7 @@ from .errors import (
     NumericalError,
     ObservabilityError,
     PlanningError,
+    UnitsWarning,
 )
 from .hypotheses import (
     HypothesesOptions,
@@ -74,6 +75,7 @@ __all__ = [
     "TouchFilter",
     "TouchSession",
     "Touches",
+    "UnitsWarning",
     "__version__",
     "acceleration",
     "estimate_pose",

@@ -17,6 +17,7 @@ __all__ = [
     "NumericalError",
     "ObservabilityError",
     "PlanningError",
+    "UnitsWarning",
 ]
 
 
@@ -50,6 +51,10 @@ class PlanningError(ActiveTouchError):
 
 class NumericalError(ActiveTouchError, ArithmeticError):
     """A computation produced a non-finite result or lost its numerical meaning."""
+
+
+class UnitsWarning(UserWarning):
+    """A mesh's size is implausible for an object a robot touches: probably not in metres."""
 
 
 class CovarianceWarning(UserWarning):

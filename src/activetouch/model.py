@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ from scipy.spatial import cKDTree
 from . import _accel, raycast, shapes
 from ._validation import as_float_array, as_points, as_positive, as_positive_int
 from .data import bunny_path
-from .errors import InputError, MeshError
+from .errors import InputError, MeshError, UnitsWarning
 from .pose import Pose
 from .raycast import RayHits
 
@@ -81,6 +82,15 @@ class ObjectModel:
         if not np.any(doubled > 0):
             raise MeshError(f"mesh {self.name!r} has no face of non-zero area")
         self.area = float(doubled.sum() / 2)
+        longest = float(np.max(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
+        if not 0.005 <= longest <= 5.0:
+            warnings.warn(
+                f"mesh {self.name!r} has a longest side of {longest:.4g}: implausible in metres for an "
+                "object a robot touches (5 mm to 5 m); load it with scale_to=<longest side in metres>, "
+                "e.g. scale_to=0.15 (--scale-to 0.15)",
+                UnitsWarning,
+                stacklevel=2,
+            )
         self.centroid = (doubled @ triangles.mean(axis=1)) / doubled.sum()
         self._bounds = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
         self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)

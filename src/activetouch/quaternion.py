@@ -50,7 +50,10 @@ def check_quaternion(q: Any, name: str = "quaternion", *, unit: bool = True) -> 
     name : str
         Argument name used in the error message.
     unit : bool
-        If true, normalise; a (near-)zero quaternion is rejected.
+        If true, the norm must lie in [0.9, 1.1] and is then normalised away: a
+        small deviation is rounding (a quaternion written with few digits); a large
+        one is a mistake (a rotation vector, Euler angles, or the wrong order), so
+        it is refused rather than silently turned into some rotation.
 
     Returns
     -------
@@ -64,6 +67,12 @@ def check_quaternion(q: Any, name: str = "quaternion", *, unit: bool = True) -> 
         norm = np.linalg.norm(arr, axis=-1, keepdims=True)
         if np.any(norm < 1e-12):
             raise InputError(f"{name} must be non-zero to represent a rotation; received {arr!r}")
+        far = (norm < 0.9) | (norm > 1.1)
+        if np.any(far):
+            raise InputError(
+                f"{name} must be a unit quaternion (w, x, y, z); received norm {float(norm[far][0]):.4g}, "
+                "outside [0.9, 1.1]: is it a rotation vector, Euler angles, or in scalar-last order?"
+            )
         arr = arr / norm
     return arr
 

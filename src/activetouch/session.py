@@ -41,17 +41,26 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
 
     Far means a median distance to the surface above the object's size (and above
     5 cm): the usual cause is millimetres against a mesh in metres, or a pose in
-    another frame. The message says which it looks like.
+    another frame. The other way round, four or more contacts spanning less than a
+    fiftieth of the mesh suggest a mesh in millimetres against contacts in metres.
+    Coordinates beyond any workspace are refused in any case. The message says
+    which it looks like.
     """
     if len(contacts) == 0:
         return
     check_magnitude(np.asarray(contacts, dtype=np.float64), what)
     distance = float(np.median(model.distance_to_surface(contacts, pose)))
     size = float(np.max(model.extents))
+    spread = float(np.max(np.ptp(contacts, axis=0))) if len(contacts) > 1 else 0.0
+    if len(contacts) >= 4 and 0 < spread < size / 50:
+        raise InputError(
+            f"{what} span {spread:.3g} m but the mesh {size:.3g} m, {size / spread:.0f} times more: "
+            "a mesh in millimetres against contacts in metres? Load the mesh with scale_to=<longest side in "
+            "metres> (--scale-to), or check the units of the contacts"
+        )
     if distance <= max(size, 0.05):
         return
     hint = ""
-    spread = float(np.max(np.ptp(contacts, axis=0))) if len(contacts) > 1 else 0.0
     if spread > 100 * size:
         hint = f" (their spread, {spread:.3g}, is {spread / size:.0f} times the mesh's: millimetres?)"
     elif np.max(np.abs(contacts)) > 100 * (size + np.linalg.norm(pose.translation)):
