@@ -400,3 +400,28 @@ def test_far_from_unit_quaternions_are_refused() -> None:
         at.Pose(np.array([7.0, 0.0, 0.0, 0.0]), np.zeros(3))
     slightly = at.Pose(np.array([1.02, 0.0, 0.0, 0.0]), np.zeros(3))
     assert np.allclose(slightly.quaternion, [1, 0, 0, 0])
+
+
+def test_the_readme_robot_snippet_reloads_its_mesh(tmp_path: Path) -> None:
+    potato = at.ObjectModel.load("potato")
+    part = tmp_path / "part.stl"
+    potato.mesh.export(part)
+    model = at.ObjectModel.load(str(part), scale_to=0.12)
+    assert model.source["sha256"] and model.source["scale_to"] == 0.12
+    truth = at.Pose(np.array([1.0, 0, 0, 0]), np.array([0.4, 0.0, 0.1]))
+    session = TouchSession(model, truth, criterion="kl", seed=1)
+    sensor = SimulatedSensor(model, truth, 0.001, np.random.default_rng(0))
+    while len(session.contacts) < 5:
+        touch = session.propose()
+        contact = sensor.touch(touch.origin, touch.direction)
+        if contact is None:
+            session.add_miss(touch.origin, touch.direction)
+        else:
+            session.add_contact(contact, noise=0.001, origin=touch.origin, direction=touch.direction)
+    saved = session.save(tmp_path / "session.json")
+    again = TouchSession.load(saved)  # no model argument, as in the README
+    assert np.array_equal(again.estimate.quaternion, session.estimate.quaternion)
+    # The mesh changes on disk: the session refuses it rather than estimating on another object.
+    potato.mesh.copy().apply_scale(1.01).export(part)
+    with pytest.raises(at.InputError, match="changed since the session was saved"):
+        TouchSession.load(saved)

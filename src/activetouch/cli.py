@@ -214,7 +214,6 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
         n_candidates=getattr(args, "candidates", 100),
         seed=getattr(args, "seed", 0),
         check_units=False,
-        source={"mesh": args.mesh, "scale_to": args.scale_to},
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once above

@@ -48,6 +48,10 @@ class ObjectModel:
 
     Attributes
     ----------
+    source : dict
+        How to load the model again: ``{"mesh": name or absolute path, "scale_to": ...,
+        "sha256": ...}`` (the file's hash) when it came from :meth:`load` or
+        :meth:`from_file`; empty when built from arrays.
     area : float
         Surface area, square metres.
     centroid : ndarray, shape (3,)
@@ -95,6 +99,7 @@ class ObjectModel:
         self._bounds = np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
         self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)
         self.surface_normals = cross[face] / doubled[face, None]
+        self.source: dict[str, Any] = {}
         self._reset_caches()
 
     def _reset_caches(self) -> None:
@@ -171,7 +176,9 @@ class ObjectModel:
         vertices = np.asarray(getattr(mesh, "vertices", ()), dtype=np.float64)
         if scale_to is not None:
             vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
-        return cls(vertices, np.asarray(faces), **kwargs)
+        model = cls(vertices, np.asarray(faces), **kwargs)
+        model.source = {"mesh": str(file.resolve()), "scale_to": scale_to, "sha256": file_sha256(file)}
+        return model
 
     @classmethod
     def load(cls, source: str | Path, *, scale_to: float | None = None, **kwargs: Any) -> ObjectModel:
@@ -189,13 +196,17 @@ class ObjectModel:
         key = str(source)
         if key in BUNNY_NAMES:
             kwargs.setdefault("name", "bunny")
-            return cls.from_file(bunny_path(), scale_to=scale_to, **kwargs)
+            model = cls.from_file(bunny_path(), scale_to=scale_to, **kwargs)
+            model.source["mesh"] = "bunny"
+            return model
         if key in shapes.BUILTIN:
             vertices, faces = shapes.BUILTIN[key]()
             if scale_to is not None:
                 vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
             kwargs.setdefault("name", key)
-            return cls(vertices, faces, **kwargs)
+            model = cls(vertices, faces, **kwargs)
+            model.source = {"mesh": key, "scale_to": scale_to}
+            return model
         if not Path(key).exists():
             names = ", ".join((*BUNNY_NAMES[:1], *shapes.BUILTIN))
             raise MeshError(f"{key!r} is neither a known object ({names}) nor an existing mesh file")
@@ -353,6 +364,17 @@ class ObjectModel:
         return RayHits(
             local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances
         )
+
+
+def file_sha256(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _check_vertices(vertices: Any) -> FloatArray:

@@ -115,7 +115,8 @@ class TouchSession:
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
     source : dict, optional
         How to reload the model (``{"mesh": path, "scale_to": value}``); stored by
-        :meth:`save`.
+        :meth:`save`. Default: the model's own :attr:`~ObjectModel.source` (path,
+        scale and the file's sha256), so :meth:`load` needs no model argument.
     """
 
     def __init__(
@@ -160,7 +161,7 @@ class TouchSession:
         self.check_units = bool(check_units)
         self.options = options if options is not None else TIQFOptions()
         self.planner_options = dict(planner_options or {})
-        self.source = dict(source or {})
+        self.source = dict(source) if source else dict(model.source)
         # The criterion scores the 6-D belief with the hypotheses estimator, the paper's
         # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
         planning = {"belief": "6d" if estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
@@ -371,11 +372,18 @@ class TouchSession:
 
     @classmethod
     def _from_dict(cls, data: dict[str, Any], file: Path, model: ObjectModel | None) -> TouchSession:
-        source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to")}
+        source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to", "sha256")}
         if model is None:
             if "mesh" not in source:
                 raise InputError(f"{file}: the session does not say which mesh it used; pass the model")
             model = ObjectModel.load(source["mesh"], scale_to=source.get("scale_to"))
+        saved_hash, current_hash = source.get("sha256"), model.source.get("sha256")
+        if saved_hash and current_hash and saved_hash != current_hash:
+            raise InputError(
+                f"{file}: the mesh {model.source.get('mesh')} changed since the session was saved "
+                f"(sha256 {current_hash[:12]}..., saved {saved_hash[:12]}...); "
+                "restore it, or start a new session"
+            )
         if len(model.faces) != data["model"]["faces"]:
             raise InputError(
                 f"{file}: the session used a mesh with {data['model']['faces']} faces, "
