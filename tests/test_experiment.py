@@ -286,3 +286,20 @@ def test_bad_config() -> None:
         ExperimentConfig(noise=-1.0)
     with pytest.raises(at.InputError, match="unknown TIQF option"):
         ExperimentConfig(options={"rh0": 1})
+
+
+def test_scheduler_without_dask_names_the_extra(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, potato: at.ObjectModel
+) -> None:
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_distributed(name: str, *args: object, **kwargs: object) -> object:
+        if name == "distributed" or name.startswith("distributed."):
+            raise ImportError("No module named 'distributed'")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", no_distributed)
+    with pytest.raises(at.BackendError, match=r'pip install "activetouch\[dask\]"'):
+        run_experiment(SMALL, tmp_path, scheduler="tcp://127.0.0.1:1", model=potato, progress=False)

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import metrics
-from .errors import ActiveTouchError, InputError, ObservabilityError
+from .errors import ActiveTouchError, BackendError, InputError, ObservabilityError
 from .floor import cramer_rao, floor_rms
 from .hypotheses import (
     ESTIMATORS,
@@ -738,7 +738,7 @@ def _execute_dask(
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise ActiveTouchError("--scheduler needs Dask: run 'pip install \"dask[distributed]\"'") from None
+        raise BackendError("--scheduler needs Dask: run 'pip install \"activetouch[dask]\"'") from None
     try:
         client = Client(scheduler, timeout=20)
     except OSError as exc:
