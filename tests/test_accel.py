@@ -44,12 +44,15 @@ def test_compiled_loop_equals_numpy_loop(
     potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch, correspondence: str, covariance: str
 ) -> None:
     rng = np.random.default_rng(99)
+    # Easy and hard inputs: few noisy contacts stall, many clean ones converge by the steps.
     cases = [_paper_case(potato, rng, 20, noise=0.001) for _ in range(8)]
+    cases += [_paper_case(potato, rng, 6, noise=0.01) for _ in range(8)]
     options = at.TIQFOptions(correspondence=correspondence, covariance=covariance, rho=0.01)
     compiled = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
     monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
     monkeypatch.setattr(_accel, "_warned", True)
     plain = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
+    assert any(r.iterations < options.max_iterations and r.converged for r in compiled)
     for a, b in zip(compiled, plain, strict=True):
         assert a.iterations == b.iterations and a.converged == b.converged
         assert np.allclose(a.quaternion, b.quaternion, atol=1e-9)

@@ -67,11 +67,13 @@ def test_noise_is_choukroun_form(rng: np.random.Generator) -> None:
 # --- known correspondences ----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("covariance", ["iterated"])
+@pytest.mark.filterwarnings("ignore::activetouch.CovarianceWarning")
+@pytest.mark.parametrize("covariance", ["iterated", "carried"])
 @pytest.mark.parametrize("pairing", ["consecutive", "all", "random"])
 def test_noise_free_from_any_initial_rotation(
     pairing: str, covariance: str, rng: np.random.Generator
 ) -> None:
+    errors = []
     for trial in range(20):
         q = _random_quaternion(rng)
         o = rng.uniform(-0.08, 0.08, size=(12, 3))
@@ -94,9 +96,16 @@ def test_noise_free_from_any_initial_rotation(
             translation_tol=1e-10,
             max_iterations=200,
         )
-        assert _angle(result.quaternion, q) < 1e-6, (trial, result.iterations)
+        errors.append(_angle(result.quaternion, q))
+        if covariance == "carried":
+            continue
+        assert errors[-1] < 1e-6, (trial, result.iterations)
         assert np.allclose(result.translation, t, atol=1e-6)
         assert result.residual < 1e-6
+    if covariance == "carried":
+        # The paper's carried covariance re-applies the data every iteration and
+        # freezes far from the answer (docs/method.md §2): the reason for the default.
+        assert np.median(errors) > 1e-2
 
 
 def test_noisy_bunny_is_close_to_kabsch(bunny: at.ObjectModel) -> None:
@@ -211,7 +220,13 @@ def test_incremental_equals_batch(potato: at.ObjectModel, rng: np.random.Generat
         assert incremental is not None
         assert np.array_equal(incremental.quaternion, batch.quaternion)
         assert np.array_equal(incremental.covariance, batch.covariance)
-    assert touch.contacts.shape == (12, 3)
+    assert np.array_equal(touch.contacts, contacts)
+    # The filter restarts from the initial pose and prior at every contact; carrying
+    # the previous estimate instead would give another answer, so this is observable.
+    carried = at.register_to_model(
+        potato, contacts, at.register_to_model(potato, contacts[:-1], initial).pose
+    )
+    assert not np.array_equal(carried.quaternion, touch.result.quaternion)
 
 
 # --- bad input ------------------------------------------------------------------------------
@@ -236,8 +251,13 @@ def test_register_rejects_bad_input(model: object, scene: object, match: str) ->
 
 
 def test_observability_error_is_an_input_error() -> None:
-    with pytest.raises(at.ObservabilityError):
+    assert issubclass(at.ObservabilityError, at.InputError) and issubclass(at.ObservabilityError, ValueError)
+    with pytest.raises(at.InputError, match="all identical") as caught:
         at.register(np.ones((4, 3)), np.ones((4, 3)))
+    assert type(caught.value) is at.ObservabilityError
+    line = np.outer(np.arange(5.0), [1.0, 2.0, 3.0])
+    with pytest.raises(at.ObservabilityError, match="collinear"):
+        at.register(line, line)
 
 
 def test_bad_options_are_named() -> None:

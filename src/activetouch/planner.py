@@ -26,8 +26,8 @@ from .divergence import CRITERIA, get_criterion
 from .errors import InputError, NumericalError, PlanningError
 from .model import ObjectModel
 from .pose import Pose
-from .quaternion import align_sign, matrix_from_quaternion, pseudo_measurement_matrix
-from .tiqf import RegistrationResult, TIQFOptions, pair_indices
+from .quaternion import align_sign, pseudo_measurement_matrix
+from .tiqf import RegistrationResult, TIQFOptions, register_to_model
 
 if TYPE_CHECKING:
     from .hypotheses import PosePrior
@@ -353,30 +353,25 @@ class NextBestTouch:
     def _iterated(
         self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
     ) -> tuple[FloatArray, FloatArray]:
-        opts = self.options
-        count, n = len(candidates), len(contacts) + 1
-        scene = np.concatenate(
-            [np.broadcast_to(contacts, (count, n - 1, 3)), candidates.contacts[:, None]], axis=1
+        """K full TIQF iterations per candidate, by the registration loop itself.
+
+        One loop serves registration and look-ahead (compiled where numba is
+        installed); the step and stall tests are disabled so that exactly K
+        iterations run, as the option promises.
+        """
+        from dataclasses import replace
+
+        k = self.lookahead_iterations
+        opts = replace(
+            self.options, max_iterations=k, rotation_tol=1e-300, translation_tol=1e-300, stall_patience=k + 1
         )
-        i, j = pair_indices(n, opts)
-        ds = scene[:, j] - scene[:, i]
-        prior = opts.prior_covariance * np.broadcast_to(np.eye(4), (count, 4, 4))
-        x = np.broadcast_to(estimate.quaternion, (count, 4)).copy()
-        t = np.broadcast_to(estimate.translation, (count, 3)).copy()
-        cov = prior
-        scene_mean = scene.mean(axis=1)
-        for _ in range(self.lookahead_iterations):
-            rot = matrix_from_quaternion(x)
-            local = np.einsum("bnk,bkj->bnj", scene - t[:, None], rot)
-            matched = self.model.closest_points(local.reshape(-1, 3), method=opts.correspondence)[0]
-            matched = matched.reshape(count, n, 3)
-            h = pseudo_measurement_matrix(ds, matched[:, j] - matched[:, i])
-            base = cov if opts.covariance == "carried" else prior
-            x_new, cov, norm = _filter.update_information(x, base, h, opts.rho)
-            _check_norms(norm)
-            x = align_sign(x_new, x)
-            t = scene_mean - np.einsum("bij,bj->bi", matrix_from_quaternion(x), matched.mean(axis=1))
-        return align_sign(x, estimate.quaternion), cov
+        means = np.empty((len(candidates), 4))
+        covs = np.empty((len(candidates), 4, 4))
+        for b in range(len(candidates)):
+            augmented = np.vstack([contacts, candidates.contacts[b]])
+            result = register_to_model(self.model, augmented, estimate.pose, options=opts)
+            means[b], covs[b] = result.quaternion, result.covariance
+        return align_sign(means, estimate.quaternion), covs
 
     # scoring --------------------------------------------------------------------------
 
