@@ -425,3 +425,17 @@ def test_the_readme_robot_snippet_reloads_its_mesh(tmp_path: Path) -> None:
     potato.mesh.copy().apply_scale(1.01).export(part)
     with pytest.raises(at.InputError, match="changed since the session was saved"):
         TouchSession.load(saved)
+
+
+def test_damaged_session_files_are_named(tmp_path: Path) -> None:
+    potato = at.ObjectModel.load("potato")
+    session = TouchSession(potato, at.Pose.identity())
+    data = session.to_dict()
+    for key in ("criterion", "initial_pose", "model"):
+        broken = {k: v for k, v in data.items() if k != key}
+        (tmp_path / "s.json").write_text(json.dumps(broken))
+        with pytest.raises(at.InputError, match=r"damaged session file|does not say which mesh"):
+            TouchSession.load(tmp_path / "s.json", model=potato if key != "model" else None)
+    (tmp_path / "s.json").write_text(json.dumps({**data, "events": "cm", "contacts": []}))
+    with pytest.raises(at.InputError, match="events do not match"):
+        TouchSession.load(tmp_path / "s.json", model=potato)
