@@ -268,8 +268,7 @@ class TouchSession:
             with contextlib.suppress(ObservabilityError):
                 self._filter.extend(points, noise)
             return
-        self._filter._contacts.extend(points)
-        self._filter._noise.extend(noise)
+        self._filter.extend(points, noise, register=False)
         self._update_bank()
 
     def _update_bank(self) -> None:

@@ -598,8 +598,13 @@ class TouchFilter:
         """
         return self.extend([contact], [noise])
 
-    def extend(self, contacts: Any, noise: list[float | None] | None = None) -> RegistrationResult | None:
-        """Add several contacts ``(k, 3)`` (and their s.d. or ``None``) and register once."""
+    def extend(
+        self, contacts: Any, noise: list[float | None] | None = None, *, register: bool = True
+    ) -> RegistrationResult | None:
+        """Add several contacts ``(k, 3)`` (and their s.d. or ``None``) and register once.
+
+        ``register=False`` only stores them (a session whose estimator is not TIQF).
+        """
         points = as_float_array(contacts, "contacts")
         if points.ndim != 2 or points.shape[1] != 3:
             raise InputError(f"contact must have shape (3,); received shape {points.shape[1:]}")
@@ -610,7 +615,7 @@ class TouchFilter:
         checked = [None if v is None else as_positive(v, "noise") for v in sigmas]
         self._contacts.extend(points)
         self._noise.extend(checked)
-        if len(self._contacts) >= 3:
+        if register and len(self._contacts) >= 3:
             self._result = None
             self._result = register_to_model(
                 self.model,
