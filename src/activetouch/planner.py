@@ -499,33 +499,24 @@ class NextBestTouch:
         pose = estimate.pose
         cands = self.candidates(pose, rng, timings)
         hit_p: float | None = None
+        info: FloatArray | None = None
         if self.belief == "6d":
             assert prior is not None
             start = time.perf_counter()
             info = self.information_6d(pose, points, prior)
             cov, post, gamma = self.lookahead_6d(info, self.candidate_directions(pose, cands))
             middle = time.perf_counter()
+            lookahead_time = middle - start
             if self._score_fn is None:
                 index = int(rng.integers(len(cands)))
                 scores = np.zeros(len(cands))
             else:
                 scores = self._score_6d(cov, post, gamma)
-            end = time.perf_counter()
-            belief_cov = getattr(estimate, "covariance", None)
-            sample_cov = belief_cov if belief_cov is not None and belief_cov.shape == (6, 6) else cov
-            if self._score_fn is None:
-                hit_p = float(
-                    self.hit_probability(
-                        pose,
-                        sample_cov,
-                        cands.origins[index : index + 1],
-                        cands.directions[index : index + 1],
-                    )[0]
-                )
-            else:
+                timings["scoring"] = time.perf_counter() - middle
+                middle = time.perf_counter()
                 short = np.argsort(-scores, kind="stable")[: self.hit_shortlist]
                 probability = self.hit_probability(
-                    pose, sample_cov, cands.origins[short], cands.directions[short]
+                    pose, _sampling_covariance(estimate, info), cands.origins[short], cands.directions[short]
                 )
                 value = scores[short] * probability
                 if self.min_hit_probability is not None:
@@ -534,9 +525,8 @@ class NextBestTouch:
                         value = np.where(likely, scores[short], -np.inf)
                 pick = int(np.argmax(value))
                 index, hit_p = int(short[pick]), float(probability[pick])
-            timings["lookahead"] = middle - start
-            timings["scoring"] = end - middle
-            timings["hits"] = time.perf_counter() - end
+                timings["hits"] = time.perf_counter() - middle
+            timings["lookahead"] = lookahead_time
         elif self._score_fn is None:
             index = int(rng.integers(len(cands)))
             scores = np.zeros(len(cands))
@@ -550,11 +540,11 @@ class NextBestTouch:
             timings["scoring"] = time.perf_counter() - middle
         if hit_p is None and prior is not None:
             start = time.perf_counter()
-            info_cov = np.asarray(np.linalg.inv(self.information_6d(pose, points, prior)), dtype=np.float64)
+            info = self.information_6d(pose, points, prior) if info is None else info
+            chosen = slice(index, index + 1)
+            cov_hit = _sampling_covariance(estimate, info)
             hit_p = float(
-                self.hit_probability(
-                    pose, info_cov, cands.origins[index : index + 1], cands.directions[index : index + 1]
-                )[0]
+                self.hit_probability(pose, cov_hit, cands.origins[chosen], cands.directions[chosen])[0]
             )
             timings["hits"] = time.perf_counter() - start
         return Proposal(
@@ -634,6 +624,14 @@ def make_planner(model: ObjectModel, policy: str, n_candidates: int = 100, **kwa
     if policy not in CRITERIA:
         raise InputError(f"unknown policy {policy!r}; known: {', '.join(sorted(CRITERIA))}, random")
     return NextBestTouch(model, policy, n_candidates, **kwargs)
+
+
+def _sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
+    """The covariance that hit probabilities sample from: the estimator's own 6x6, else ``info⁻¹``."""
+    own = getattr(estimate, "covariance", None)
+    if own is not None and np.shape(own) == (6, 6):
+        return np.asarray(own, dtype=np.float64)
+    return np.asarray(np.linalg.inv(info), dtype=np.float64)
 
 
 def _tangent_basis(x: FloatArray) -> FloatArray:
