@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -290,3 +291,31 @@ def test_incremental_with_noise_equals_batch(potato: at.ObjectModel, rng: np.ran
     assert np.array_equal(touch.contact_noise, filled)
     plain = at.register_to_model(potato, contacts, initial)
     assert not np.array_equal(plain.covariance, batch.covariance)
+
+
+def test_noisy_registrations_converge(potato: at.ObjectModel) -> None:
+    # Under noise the step tolerances alone were met in 12-35 % of a sweep's
+    # registrations; the stall test must make nearly all of them converge, and
+    # never with a worse objective than the best state seen.
+    rng = np.random.default_rng(21)
+    results, steps_only = [], []
+    for _ in range(40):
+        _true, contacts, initial = _paper_case(potato, rng, 15, noise=0.005)
+        results.append(at.register_to_model(potato, contacts, initial))
+        steps_only.append(at.register_to_model(potato, contacts, initial, stall_patience=1000))
+    rate = np.mean([r.converged for r in results])
+    assert rate >= 0.85 and rate >= np.mean([r.converged for r in steps_only]) + 0.5
+    assert np.median([r.iterations for r in results]) < 0.5 * np.median([r.iterations for r in steps_only])
+    # Stopping early costs little fit: the median residual stays close to that of 100 iterations.
+    new_fit = np.median([r.residual for r in results])
+    old_fit = np.median([r.residual for r in steps_only])
+    assert new_fit <= 1.2 * old_fit, (new_fit, old_fit)
+
+
+def test_no_file_cites_a_spec_outside_the_repository() -> None:
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "README.md", *root.glob("docs/*.md"), *root.glob("src/activetouch/*.py")]
+    files += [*root.glob("benchmarks/*.py"), *root.glob("examples/*.py")]
+    offenders = [f.name for f in files if "ALGORITHM.md" in f.read_text(encoding="utf-8")]
+    assert offenders == []
+    assert {"method.md", "estimators.md", "planning.md"} <= {p.name for p in root.glob("docs/*.md")}
