@@ -115,6 +115,13 @@ def _policies(text: str) -> tuple[str, ...]:
     return names
 
 
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list")
+    return names
+
+
 def _estimators(text: str) -> tuple[str, ...]:
     from .hypotheses import ESTIMATORS
 
@@ -133,8 +140,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .planner import make_planner
     from .report import write_report
 
+    objects = tuple(args.objects) if args.objects else ()
     config = ExperimentConfig(
         object=args.object,
+        objects=objects,
         scale_to=args.scale_to,
         policies=args.policies,
         estimators=args.estimators,
@@ -148,7 +157,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         max_incidence_deg=args.max_incidence_deg,
     )
-    model = _load_model(args.object, args.scale_to)
+    specs = config.object_specs
+    model = _load_model(specs[0], args.scale_to)
+    for spec in specs[1:]:
+        _load_model(spec, args.scale_to)  # a missing object fails here, before any work
     for policy in config.policies:
         make_planner(model, policy, 1)  # unknown names fail here, before any work
     if args.workers is not None and args.workers < 1:
@@ -157,11 +169,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         report = run_experiment(
-            config, args.out, workers=workers, scheduler=args.scheduler, resume=args.resume, model=model
+            config,
+            args.out,
+            workers=workers,
+            scheduler=args.scheduler,
+            resume=args.resume,
+            model=model if len(specs) == 1 else None,
         )
     except KeyboardInterrupt:
         print(
-            f"activetouch reproduce: interrupted; finished episodes are saved in {args.out}: "
+            f"activetouch {args.command}: interrupted; finished episodes are saved in {args.out}: "
             "rerun with --resume to continue",
             file=sys.stderr,
         )
@@ -396,6 +413,81 @@ def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+BENCHMARK_OBJECTS = ("bunny", "spot", "teapot", "potato", "crystal")
+
+
+def _add_sweep_arguments(
+    rep: argparse.ArgumentParser,
+    *,
+    runs: int,
+    out: str,
+    policies: tuple[str, ...],
+    objects: tuple[str, ...] | None,
+    scale_to: float | None,
+) -> None:
+    """The options of a sweep (``reproduce`` and ``benchmark`` differ only in defaults)."""
+    from .experiment import DEFAULT_ESTIMATORS
+
+    rep.add_argument(
+        "--object",
+        default="bunny",
+        help="bunny, spot, teapot, potato, crystal, or a mesh path (default bunny)",
+    )
+    rep.add_argument(
+        "--objects",
+        type=_names,
+        default=objects,
+        help="several objects in one sweep, comma-separated (names or mesh paths); overrides --object"
+        + (f" (default {','.join(objects)})" if objects else ""),
+    )
+    rep.add_argument(
+        "--scale-to",
+        type=float,
+        default=scale_to,
+        help=f"rescale every mesh: longest side in metres (default {scale_to})",
+    )
+    rep.add_argument(
+        "--policies",
+        type=_policies,
+        default=policies,
+        help=f"comma-separated criteria and/or random (default {','.join(policies)})",
+    )
+    rep.add_argument(
+        "--estimators",
+        type=_estimators,
+        default=DEFAULT_ESTIMATORS,
+        help="comma-separated: tiqf (the paper), hypotheses (default: both)",
+    )
+    rep.add_argument("--runs", type=int, default=runs, help=f"runs per policy (default {runs})")
+    rep.add_argument("--touches", type=int, default=30, help="touches per episode (default 30)")
+    rep.add_argument(
+        "--candidates", type=int, default=100, help="valid candidate rays per decision (default 100)"
+    )
+    rep.add_argument(
+        "--noise", type=float, default=0.005, help="contact noise s.d. in metres (default 0.005)"
+    )
+    rep.add_argument(
+        "--init-rotation-deg", type=float, default=30.0, help="initial rotation error bound (default 30)"
+    )
+    rep.add_argument(
+        "--init-translation-m", type=float, default=0.05, help="initial translation error bound (0.05)"
+    )
+    rep.add_argument("--alpha", type=float, default=0.3, help="Rényi order (default 0.3)")
+    rep.add_argument(
+        "--max-incidence-deg", type=float, default=None, help="drop candidates more oblique than this"
+    )
+    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--out", default=out, help=f"output folder (default ./{out})")
+    rep.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
+    )
+    rep.add_argument(
+        "--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786"
+    )
+    rep.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    rep.set_defaults(run=_cmd_reproduce)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(prog="activetouch", description="Active tactile pose estimation with the TIQF filter.")
@@ -431,55 +523,32 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")
     bench.set_defaults(run=_cmd_bench)
 
-    from .experiment import DEFAULT_ESTIMATORS, DEFAULT_POLICIES
+    from .divergence import CRITERIA
+    from .experiment import DEFAULT_POLICIES
 
     rep = sub.add_parser(
         "reproduce",
         help="run the paper's simulated experiment and write results, figures and a summary",
         description="Simulated touches from a random initial pose error; errors against touches per policy.",
     )
-    rep.add_argument(
-        "--object", default="bunny", help="bunny, potato, crystal, or a mesh path (default bunny)"
+    _add_sweep_arguments(rep, runs=6, out="results", policies=DEFAULT_POLICIES, objects=None, scale_to=None)
+    ben = sub.add_parser(
+        "benchmark",
+        help="the standard benchmark: five objects at 0.15 m, both estimators, every criterion and random",
+        description=(
+            "One resumable sweep over bunny, spot, teapot, potato and crystal (scaled to 0.15 m), both "
+            "estimators, random and every criterion, 30 touches; locally with --workers or on a Dask "
+            "cluster with --scheduler. Same options as reproduce, other defaults."
+        ),
     )
-    rep.add_argument("--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres")
-    rep.add_argument(
-        "--policies", type=_policies, default=DEFAULT_POLICIES, help="comma-separated criteria and/or random"
+    _add_sweep_arguments(
+        ben,
+        runs=100,
+        out="benchmark",
+        policies=(*sorted(CRITERIA), "random"),
+        objects=BENCHMARK_OBJECTS,
+        scale_to=0.15,
     )
-    rep.add_argument(
-        "--estimators",
-        type=_estimators,
-        default=DEFAULT_ESTIMATORS,
-        help="comma-separated: tiqf (the paper), hypotheses (default: both)",
-    )
-    rep.add_argument("--runs", type=int, default=6, help="runs per policy (default 6)")
-    rep.add_argument("--touches", type=int, default=30, help="touches per episode (default 30)")
-    rep.add_argument(
-        "--candidates", type=int, default=100, help="valid candidate rays per decision (default 100)"
-    )
-    rep.add_argument(
-        "--noise", type=float, default=0.005, help="contact noise s.d. in metres (default 0.005)"
-    )
-    rep.add_argument(
-        "--init-rotation-deg", type=float, default=30.0, help="initial rotation error bound (default 30)"
-    )
-    rep.add_argument(
-        "--init-translation-m", type=float, default=0.05, help="initial translation error bound (0.05)"
-    )
-    rep.add_argument("--alpha", type=float, default=0.3, help="Rényi order (default 0.3)")
-    rep.add_argument(
-        "--max-incidence-deg", type=float, default=None, help="drop candidates more oblique than this"
-    )
-    rep.add_argument("--seed", type=int, default=0)
-    rep.add_argument("--out", default="results", help="output folder (default ./results)")
-    rep.add_argument(
-        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
-    )
-    rep.add_argument(
-        "--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786"
-    )
-    rep.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
-    rep.set_defaults(run=_cmd_reproduce)
-
     plot = sub.add_parser("plot", help="redraw the figures and summary.md from DIR/results.csv")
     plot.add_argument("folder", metavar="DIR")
     plot.set_defaults(run=_cmd_plot)

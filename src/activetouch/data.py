@@ -17,7 +17,15 @@ from pathlib import Path
 
 from .errors import BackendError, DataError
 
-__all__ = ["BUNNY_SHA256", "BUNNY_URL", "bunny_path", "cache_dir", "fetch_archive_member"]
+__all__ = [
+    "BUNNY_SHA256",
+    "BUNNY_URL",
+    "NAMED_MESHES",
+    "bunny_path",
+    "cache_dir",
+    "fetch_archive_member",
+    "named_mesh_path",
+]
 
 BUNNY_URL = "http://graphics.stanford.edu/pub/3Dscanrep/bunny.tar.gz"
 BUNNY_MEMBER = "bunny/reconstruction/bun_zipper.ply"
@@ -83,6 +91,31 @@ def bunny_path(*, download: bool = True) -> Path:
     if not download:
         raise DataError(f"the Stanford bunny is not available offline; {_offline_advice(folder)}")
     return _download(folder)
+
+
+#: Reference meshes found by name in the data folder or the cache (no download).
+NAMED_MESHES = {"spot": ("spot.obj",), "teapot": ("teapot.obj",)}
+
+
+def named_mesh_path(name: str) -> Path:
+    """The file of a named reference mesh (``"spot"``, ``"teapot"``).
+
+    Looked up in ``ACTIVETOUCH_DATA_DIR``, then the cache; there is no download.
+
+    Raises
+    ------
+    DataError
+        If the file is in neither.
+    """
+    folders = [Path(d) for d in (os.environ.get("ACTIVETOUCH_DATA_DIR"), str(cache_dir())) if d]
+    for folder in folders:
+        for file in NAMED_MESHES[name]:
+            if (folder / file).is_file():
+                return folder / file
+    raise DataError(
+        f"the reference mesh {name!r} ({NAMED_MESHES[name][0]}) is not in "
+        f"{' or '.join(str(f) for f in folders)}: put it there, or set ACTIVETOUCH_DATA_DIR to its folder"
+    )
 
 
 def _verified(path: Path) -> Path:

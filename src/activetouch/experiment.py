@@ -89,8 +89,23 @@ COLUMNS = (
     "crb_position_m",
 )
 HARD_MISS_LIMIT = 1000
-#: An episode's key: (estimator, policy, run).
-Episode = tuple[str, str, int]
+MAX_POOL_RESTARTS = 3
+#: An episode's key: (object name, estimator, policy, run).
+Episode = tuple[str, str, str, int]
+
+
+def object_name(spec: str) -> str:
+    """The name an object spec gets in results: ``"bunny"``, a built-in's name, or the file stem."""
+    from . import shapes
+    from .model import BUNNY_NAMES
+
+    if spec in BUNNY_NAMES:
+        return "bunny"
+    if spec in shapes.BUILTIN:
+        return spec
+    return Path(spec).stem
+
+
 RESULTS = "results.csv"
 LEDGER = "episodes.jsonl"
 CONFIG = "config.json"
@@ -103,7 +118,11 @@ class ExperimentConfig:
     Attributes
     ----------
     object : str
-        ``"bunny"``, a built-in object, or a mesh path.
+        ``"bunny"``, a built-in object, or a mesh path (the one-object form).
+    objects : tuple of str
+        Several objects in one sweep (overrides ``object``); run ``r`` of an object
+        is paired across its estimators and policies, and uses the same seeds on
+        every object.
     scale_to : float or None
         Longest side of the mesh after rescaling, metres.
     policies : tuple of str
@@ -146,6 +165,7 @@ class ExperimentConfig:
     """
 
     object: str = "bunny"
+    objects: tuple[str, ...] = ()
     scale_to: float | None = None
     policies: tuple[str, ...] = DEFAULT_POLICIES
     estimators: tuple[str, ...] = DEFAULT_ESTIMATORS
@@ -170,6 +190,9 @@ class ExperimentConfig:
             raise InputError(f"belief must be 'auto', 'tiqf' or '6d'; received {self.belief!r}")
         if not self.policies:
             raise InputError("policies must name at least one policy")
+        names = [object_name(o) for o in self.object_specs]
+        if len(set(names)) != len(names):
+            raise InputError(f"objects must have distinct names; received {', '.join(self.object_specs)}")
         if len(set(self.policies)) != len(self.policies):
             raise InputError(f"policies must not repeat; received {', '.join(self.policies)}")
         if not self.estimators or len(set(self.estimators)) != len(self.estimators):
@@ -207,7 +230,13 @@ class ExperimentConfig:
         data = asdict(self)
         data["policies"] = list(self.policies)
         data["estimators"] = list(self.estimators)
+        data["objects"] = list(self.objects)
         return data
+
+    @property
+    def object_specs(self) -> tuple[str, ...]:
+        """The objects of the sweep, as given (names or mesh paths)."""
+        return self.objects if self.objects else (self.object,)
 
 
 # --- one episode ---------------------------------------------------------------------------
@@ -471,10 +500,12 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     return list(reader)
 
 
-def _sort_key(config: ExperimentConfig) -> Callable[[dict[str, str]], tuple[int, int, int, int]]:
+def _sort_key(config: ExperimentConfig) -> Callable[[dict[str, str]], tuple[int, int, int, int, int]]:
+    objects = {object_name(o): i for i, o in enumerate(config.object_specs)}
     estimators = {e: i for i, e in enumerate(config.estimators)}
     order = {p: i for i, p in enumerate(config.policies)}
     return lambda row: (
+        objects.get(row["object"], len(objects)),
         estimators.get(row["estimator"], len(estimators)),
         order.get(row["policy"], len(order)),
         int(row["run"]),
@@ -504,24 +535,34 @@ def _versions() -> dict[str, str]:
 
 # --- the sweep -----------------------------------------------------------------------------
 
-_WORKER_MODEL: ObjectModel | None = None
+# One model per process at a time: a sweep over many objects holds only the model of
+# the object being run (episodes are ordered by object, so reloads are rare).
+_MODEL_SLOT: dict[str, ObjectModel] = {}
 
 
-def _init_worker(model: ObjectModel) -> None:
-    global _WORKER_MODEL
-    _WORKER_MODEL = model
+def _model_for(config: ExperimentConfig, name: str) -> ObjectModel:
+    if name not in _MODEL_SLOT:
+        spec = {object_name(o): o for o in config.object_specs}[name]
+        _MODEL_SLOT.clear()
+        _MODEL_SLOT[name] = ObjectModel.load(spec, scale_to=config.scale_to)
+    return _MODEL_SLOT[name]
+
+
+def _init_worker(model: ObjectModel | None) -> None:
+    _MODEL_SLOT.clear()
+    if model is not None:
+        _MODEL_SLOT[model.name] = model
     # Ctrl-C is the parent's to handle: a worker interrupted inside compiled code
     # would only report a garbled error.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _worker_episode(config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
-    assert _WORKER_MODEL is not None
-    return _run_key(_WORKER_MODEL, config, key)
+    return _run_key(_model_for(config, key[0]), config, key)
 
 
 def _run_key(model: ObjectModel, config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
-    estimator, policy, run = key
+    _, estimator, policy, run = key
     return run_episode(model, config, policy, run, estimator)
 
 
@@ -562,7 +603,8 @@ def run_experiment(
     progress : bool, optional
         Show a progress bar; default: when standard error is a terminal.
     model : ObjectModel, optional
-        The loaded object, if the caller has it already.
+        The loaded object of a one-object sweep, if the caller has it already;
+        otherwise each object is loaded where its episodes run, one at a time.
 
     Returns
     -------
@@ -573,8 +615,9 @@ def run_experiment(
     Each finished episode's rows are appended to ``results.csv`` in one write,
     then the episode is recorded in ``episodes.jsonl``; an interruption loses at
     most the episodes in flight, and ``resume=True`` drops any rows of episodes
-    the ledger does not list before continuing. At the end the rows are sorted
-    by estimator, policy, run and touch.
+    the ledger does not list before continuing. A worker process that dies is
+    replaced and its episodes are run again (three times at most). At the end the
+    rows are sorted by object, estimator, policy, run and touch.
     """
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
@@ -585,7 +628,10 @@ def run_experiment(
         raise InputError(f"cannot create the output folder {str(folder)!r}: {exc.strerror}") from None
     results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
     done = _prepare(folder, config, resume)
-    obj = model if model is not None else ObjectModel.load(config.object, scale_to=config.scale_to)
+    specs = config.object_specs
+    if model is not None and len(specs) > 1:
+        raise InputError("pass model= only for a one-object sweep; several objects are loaded by name")
+    obj = model if model is not None else ObjectModel.load(specs[0], scale_to=config.scale_to)
     _replace(
         config_path,
         json.dumps(
@@ -593,25 +639,33 @@ def run_experiment(
         )
         + "\n",
     )
+    first = obj if len(specs) == 1 else None
+    _MODEL_SLOT.clear()
+    _MODEL_SLOT[object_name(specs[0])] = obj
     todo = [
-        (e, p, r)
+        (object_name(o), e, p, r)
+        for o in specs
         for r in range(config.runs)
         for e in config.estimators
         for p in config.policies
-        if (e, p, r) not in done
+        if (object_name(o), e, p, r) not in done
     ]
     show = sys.stderr.isatty() if progress is None else progress
     start = time.perf_counter()
     backend = f"dask {scheduler}" if scheduler else (f"{workers} processes" if workers > 1 else "serial")
     from tqdm import tqdm
 
-    bar = tqdm(total=len(todo), disable=not show, unit="episode", desc="episodes", file=sys.stderr)
+    desc = (
+        f"{len(specs)} object(s) x {len(config.estimators)} estimator(s) x "
+        f"{len(config.policies)} policies x {config.runs} runs"
+    )
+    bar = tqdm(total=len(todo), disable=not show, unit="episode", desc=desc, file=sys.stderr)
     stop = threading.Event()
     previous = _install_interrupt(stop)
     try:
-        for (estimator, policy, run), rows in _execute(obj, config, todo, workers, scheduler, stop):
+        for (name, estimator, policy, run), rows in _execute(first, config, todo, workers, scheduler, stop):
             _append(results, _csv_block(rows))
-            entry = {"estimator": estimator, "policy": policy, "run": run, "rows": len(rows)}
+            entry = {"object": name, "estimator": estimator, "policy": policy, "run": run, "rows": len(rows)}
             _append(ledger, json.dumps(entry) + "\n")
             bar.update(1)
     finally:
@@ -676,18 +730,26 @@ def _prepare(folder: Path, config: ExperimentConfig, resume: bool) -> set[Episod
                 entry = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a ledger line cut short by a crash: that episode is redone
-            done.add((entry.get("estimator", "tiqf"), entry["policy"], int(entry["run"])))
-    kept = [row for row in read_rows(results) if (row["estimator"], row["policy"], int(row["run"])) in done]
+            name = entry.get("object", object_name(config.object_specs[0]))
+            done.add((name, entry.get("estimator", "tiqf"), entry["policy"], int(entry["run"])))
+    kept = [
+        row
+        for row in read_rows(results)
+        if (row["object"], row["estimator"], row["policy"], int(row["run"])) in done
+    ]
     _replace(results, _csv_block(kept, header=True))
     _replace(
         ledger,
-        "".join(json.dumps({"estimator": e, "policy": p, "run": r}) + "\n" for e, p, r in sorted(done)),
+        "".join(
+            json.dumps({"object": o, "estimator": e, "policy": p, "run": r}) + "\n"
+            for o, e, p, r in sorted(done)
+        ),
     )
     return done
 
 
 def _execute(
-    model: ObjectModel,
+    model: ObjectModel | None,
     config: ExperimentConfig,
     todo: list[Episode],
     workers: int,
@@ -702,34 +764,55 @@ def _execute(
         return
     if workers <= 1:
         for key in todo:
-            rows = _run_key(model, config, key)
+            rows = _worker_episode(config, key)
             if stop.is_set():
                 return  # interrupted while this episode ran: it is in flight, not saved
             yield key, rows
         return
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(model,))
-    futures: dict[Future[list[dict[str, Any]]], Episode] = {
-        pool.submit(_worker_episode, config, key): key for key in todo
-    }
-    pending = set(futures)
-    try:
-        while pending and not stop.is_set():
-            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for future in finished:
-                key = futures[future]
-                try:
-                    rows = future.result()
-                except BrokenProcessPool:
-                    raise ActiveTouchError(
-                        "a worker process died; finished episodes are saved: rerun with --resume"
-                    ) from None
-                yield key, rows
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+    remaining = list(todo)
+    for attempt in range(MAX_POOL_RESTARTS + 1):
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(model,))
+        futures: dict[Future[list[dict[str, Any]]], Episode] = {
+            pool.submit(_worker_episode, config, key): key for key in remaining
+        }
+        pending = set(futures)
+        broken = False
+        try:
+            while pending and not stop.is_set() and not broken:
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    key = futures[future]
+                    try:
+                        rows = future.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        continue
+                    remaining.remove(key)
+                    yield key, rows
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+        if not broken or stop.is_set():
+            return
+        # A worker died (killed, out of memory): the episodes not yet saved run again
+        # on a fresh pool; they are deterministic, so the rows are the same.
+        print(
+            f"\na worker process died; rerunning {len(remaining)} unfinished episode(s) on a new pool "
+            f"(restart {attempt + 1} of {MAX_POOL_RESTARTS})",
+            file=sys.stderr,
+        )
+    raise ActiveTouchError(
+        f"worker processes kept dying ({MAX_POOL_RESTARTS} restarts); finished episodes are saved: "
+        "rerun with --resume"
+    )
+
+
+def _dask_episode(config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
+    """A Dask task: the worker loads the object it needs (one at a time) from its own data."""
+    return _worker_episode(config, key)
 
 
 def _execute_dask(
-    model: ObjectModel,
+    model: ObjectModel | None,
     config: ExperimentConfig,
     todo: list[Episode],
     scheduler: str,
@@ -744,13 +827,13 @@ def _execute_dask(
     except OSError as exc:
         raise ActiveTouchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     try:
-        shared = client.scatter(model, broadcast=True)
+        # One object: send the loaded model once per worker. Several: each worker loads
+        # them by name (ACTIVETOUCH_DATA_DIR on the workers), one at a time.
+        shared = client.scatter(model, broadcast=True) if model is not None else None
         futures = {
             client.submit(
-                _run_key,
-                shared,
-                config,
-                key,
+                _run_key if shared is not None else _dask_episode,
+                *((shared, config, key) if shared is not None else (config, key)),
                 pure=False,
                 key=f"episode-{'-'.join(map(str, key))}-{time.time_ns()}",
             ): key

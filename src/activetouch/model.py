@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from . import _accel, raycast, shapes
 from ._validation import as_float_array, as_points, as_positive, as_positive_int
-from .data import bunny_path
+from .data import NAMED_MESHES, bunny_path, named_mesh_path
 from .errors import InputError, MeshError, UnitsWarning
 from .pose import Pose
 from .raycast import RayHits
@@ -199,6 +199,9 @@ class ObjectModel:
             model = cls.from_file(bunny_path(), scale_to=scale_to, **kwargs)
             model.source["mesh"] = "bunny"
             return model
+        if key in NAMED_MESHES:
+            kwargs.setdefault("name", key)
+            return cls.from_file(named_mesh_path(key), scale_to=scale_to, **kwargs)
         if key in shapes.BUILTIN:
             vertices, faces = shapes.BUILTIN[key]()
             if scale_to is not None:
@@ -208,7 +211,7 @@ class ObjectModel:
             model.source = {"mesh": key, "scale_to": scale_to}
             return model
         if not Path(key).exists():
-            names = ", ".join((*BUNNY_NAMES[:1], *shapes.BUILTIN))
+            names = ", ".join((*BUNNY_NAMES[:1], *NAMED_MESHES, *shapes.BUILTIN))
             raise MeshError(f"{key!r} is neither a known object ({names}) nor an existing mesh file")
         return cls.from_file(key, scale_to=scale_to, **kwargs)
 
