@@ -41,13 +41,17 @@ __all__ = [
     "Results",
     "estimator_tests",
     "holm",
+    "interval_rows",
     "load_results",
+    "median_interval",
     "paired_tests",
     "summary_rows",
+    "wilson_interval",
     "write_report",
 ]
 
 SUMMARY_TOUCHES = (5, 10, 15, 30)
+RUN_STRIDE = 10**6
 SUCCESS_ROTATION_DEG = 5.0
 SUCCESS_POSITION_M = 0.005
 METRICS = (
@@ -72,17 +76,24 @@ class Results:
     estimators: tuple[str, ...] = ("tiqf",)
 
     def select(
-        self, policy: str, touch: int, column: str, estimator: str | None = None
+        self, policy: str, touch: int, column: str, estimator: str | None = None, obj: str | None = None
     ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """Runs and values of ``column`` for one policy (of one estimator, default the
-        first) at one touch count, sorted by run."""
+        """Run ids and values of ``column`` for one policy at one touch count, sorted by id.
+
+        ``estimator`` defaults to the first; ``obj=None`` pools every object, with
+        ids ``object index * 10**6 + run`` so that pairing stays within an object.
+        """
         chosen = self.estimators[0] if estimator is None else estimator
         mask = (
             (self.columns["policy"] == policy)
             & (self.columns["touch"] == touch)
             & (self.columns["estimator"] == chosen)
         )
-        runs = self.columns["run"][mask].astype(np.int64)
+        if obj is not None:
+            mask &= self.columns["object"] == obj
+        index = {o: i for i, o in enumerate(self.objects)}
+        offsets = np.array([index[o] for o in self.columns["object"][mask]], dtype=np.int64)
+        runs = self.columns["run"][mask].astype(np.int64) + RUN_STRIDE * offsets
         order = np.argsort(runs)
         return runs[order], self.columns[column][mask][order].astype(np.float64)
 
@@ -268,6 +279,95 @@ def _sentence(test: PairedTest) -> str:
     )
 
 
+def median_interval(values: NDArray[np.float64], confidence: float = 0.95) -> tuple[float, float, float]:
+    """Median and its percentile-bootstrap interval (``scipy.stats.bootstrap``, seeded).
+
+    A sample of one value, or of identical values, has a degenerate interval at that value.
+    """
+    from scipy.stats import bootstrap
+
+    data = np.asarray(values, dtype=np.float64)
+    median = float(np.median(data))
+    if len(data) < 2 or np.all(data == data[0]):
+        return median, median, median
+    result = bootstrap(
+        (data,),
+        lambda x, axis: np.median(x, axis=axis),
+        confidence_level=confidence,
+        n_resamples=1000,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(0),
+    )
+    return median, float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def wilson_interval(successes: int, total: int, confidence: float = 0.95) -> tuple[float, float, float]:
+    """Success rate and its Wilson score interval (``scipy.stats.binomtest``)."""
+    from scipy.stats import binomtest
+
+    if total == 0:
+        return math.nan, math.nan, math.nan
+    ci = binomtest(successes, total).proportion_ci(confidence_level=confidence, method="wilson")
+    return successes / total, float(ci.low), float(ci.high)
+
+
+def interval_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) -> list[dict[str, Any]]:
+    """Per object (and pooled, ``object="all"``), touch count, estimator and policy:
+    medians with 95 % bootstrap intervals of rotation, position (mm) and ADI (mm), and
+    the success rate with its Wilson interval."""
+    rows = []
+    available = set(results.touches.tolist())
+    scopes: list[str | None] = [None, *results.objects] if len(results.objects) > 1 else [None]
+    for scope in scopes:
+        for touch in (t for t in touches if t in available):
+            for estimator in results.estimators:
+                for policy in results.policies:
+                    _, rot = results.select(policy, touch, "rotation_error_deg", estimator, scope)
+                    if len(rot) == 0:
+                        continue
+                    _, pos = results.select(policy, touch, "position_error_m", estimator, scope)
+                    _, adi = results.select(policy, touch, "adi_m", estimator, scope)
+                    hits = int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M)))
+                    rows.append(
+                        {
+                            "object": "all" if scope is None else scope,
+                            "touch": touch,
+                            "estimator": estimator,
+                            "policy": policy,
+                            "runs": len(rot),
+                            "rotation_deg": median_interval(rot),
+                            "position_mm": median_interval(pos * 1e3),
+                            "adi_mm": median_interval(adi * 1e3),
+                            "success": wilson_interval(hits, len(rot)),
+                        }
+                    )
+    return rows
+
+
+def _interval_lines(results: Results) -> list[str]:
+    def cell(v: tuple[float, float, float], fmt: str = ".2f") -> str:
+        return f"{v[0]:{fmt}} [{v[1]:{fmt}}, {v[2]:{fmt}}]"
+
+    lines = [
+        "## Medians and success with 95 % intervals"
+        + (" (pooled over objects, then per object)" if len(results.objects) > 1 else ""),
+        "",
+        "Medians with percentile-bootstrap intervals; success rate with its Wilson interval.",
+        "",
+        "| object | touches | estimator | policy | rotation (deg) | position (mm) | ADI (mm) | success |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in interval_rows(results):
+        rate = row["success"]
+        lines.append(
+            f"| {row['object']} | {row['touch']} | {row['estimator']} | {row['policy']} | "
+            f"{cell(row['rotation_deg'])} | {cell(row['position_mm'])} | {cell(row['adi_mm'])} | "
+            f"{rate[0]:.0%} [{rate[1]:.0%}, {rate[2]:.0%}] of {row['runs']} |"
+        )
+    return [*lines, ""]
+
+
 def _test_lines(tests: list[PairedTest], what: str) -> list[str]:
     significant = [t for t in tests if t.significant]
     if significant:
@@ -417,6 +517,7 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         lines += _section(
             f"{a} against {b}, per policy", available, lambda touch: estimator_tests(results, touch, a, b)
         )
+    lines += _interval_lines(results)
     lines += _floor_lines(results, available)
     lines += _calibration_lines(results, available)
     path = out / "summary.md"
@@ -521,6 +622,58 @@ def write_figures(results: Results, out: Path) -> list[Path]:
         ax.legend(frameon=False)
     fig.tight_layout()
     written += _save(fig, out, "success_rate")
+    plt.close(fig)
+
+    # Success against touches per object, with Wilson 95 % bands.
+    objects = results.objects
+    fig, axes = plt.subplots(
+        rows, len(objects), figsize=(4.2 * len(objects), 3.8 * rows), squeeze=False, sharey=True
+    )
+    for line, estimator in zip(axes, results.estimators, strict=True):
+        for ax, obj in zip(line, objects, strict=True):
+            for policy in results.policies:
+                bands = []
+                for touch in touches:
+                    _, rot = results.select(policy, int(touch), "rotation_error_deg", estimator, obj)
+                    _, pos = results.select(policy, int(touch), "position_error_m", estimator, obj)
+                    hits = int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M)))
+                    bands.append(wilson_interval(hits, len(rot)))
+                share, lo, hi = (100 * np.array(b) for b in zip(*bands, strict=True))
+                style = "--" if policy == "random" else "-"
+                ax.plot(touches, share, style, color=colours[policy], label=policy, lw=1.5)
+                ax.fill_between(touches, lo, hi, color=colours[policy], alpha=0.08, lw=0)
+            ax.set_title(f"{obj}, {estimator}")
+            ax.set_xlabel("number of touches")
+            ax.set_ylim(-2, 102)
+            ax.grid(alpha=0.3)
+        line[0].set_ylabel("success rate (%)")
+    axes[0][0].legend(frameon=False, fontsize=8)
+    fig.suptitle("success (rotation < 5 deg and position < 5 mm) with Wilson 95 % bands")
+    fig.tight_layout()
+    written += _save(fig, out, "success_by_object")
+    plt.close(fig)
+
+    # Error against the floor of the touches taken, pooled over objects.
+    fig, axes = plt.subplots(1, rows, figsize=(6 * rows, 4.2), squeeze=False)
+    for ax, estimator in zip(axes[0], results.estimators, strict=True):
+        for policy in results.policies:
+            to_floor = []
+            for touch in touches:
+                _, rot = results.select(policy, int(touch), "rotation_error_deg", estimator)
+                _, bound = results.select(policy, int(touch), "crb_rotation_deg", estimator)
+                to_floor.append(_median(rot / bound) if len(rot) else math.nan)
+            style = "--" if policy == "random" else "-"
+            ax.plot(touches, to_floor, style, color=colours[policy], label=policy, lw=1.5)
+        ax.axhline(1.0, color="grey", lw=0.8, ls=":")
+        ax.set_yscale("log")
+        ax.set_xlabel("number of touches")
+        ax.set_ylabel("median rotation error / Cramér-Rao floor")
+        ax.set_title(estimator)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(frameon=False, fontsize=8)
+    fig.suptitle("how close each policy came to what its touches allowed (1: at the floor)")
+    fig.tight_layout()
+    written += _save(fig, out, "error_floor")
     plt.close(fig)
     return written
 
