@@ -303,3 +303,95 @@ def test_scheduler_without_dask_names_the_extra(
     monkeypatch.setattr(builtins, "__import__", no_distributed)
     with pytest.raises(at.BackendError, match=r'pip install "activetouch\[dask\]"'):
         run_experiment(SMALL, tmp_path, scheduler="tcp://127.0.0.1:1", model=potato, progress=False)
+
+
+MULTI = ExperimentConfig(
+    objects=("potato", "crystal"),
+    policies=("dopt", "random"),
+    estimators=("tiqf", "hypotheses"),
+    runs=2,
+    touches=6,
+    candidates=30,
+    seed=5,
+)
+
+
+@pytest.fixture(scope="module")
+def multi_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("multi")
+    run_experiment(MULTI, out, workers=2, progress=False)
+    return out
+
+
+def test_multi_object_rows_equal_single_object_sweeps(multi_run: Path, tmp_path: Path) -> None:
+    rows = _rows(multi_run)
+    single: list[tuple[str, ...]] = []
+    for name in MULTI.objects:
+        config = ExperimentConfig(**{**MULTI.to_dict(), "objects": (), "object": name})
+        run_experiment(config, tmp_path / name, workers=1, progress=False)
+        single += _rows(tmp_path / name)
+    assert rows == single
+    assert {r[0] for r in rows} == {"potato", "crystal"}
+    ledger = (multi_run / "episodes.jsonl").read_text().splitlines()
+    assert len(ledger) == 2 * 2 * 2 * 2 and all('"object"' in line for line in ledger)
+
+
+def test_multi_object_resume_after_a_crash(multi_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "crashed"
+    shutil.copytree(multi_run, out)
+    ledger = (out / "episodes.jsonl").read_text().splitlines()
+    (out / "episodes.jsonl").write_text("\n".join(ledger[:5]) + "\n")  # died after 5 episodes
+    text = (out / "results.csv").read_text()
+    (out / "results.csv").write_text(text[: len(text) - 100])
+    report = run_experiment(MULTI, out, resume=True, workers=2, progress=False)
+    assert report.skipped == 5 and report.episodes == 11
+    assert _rows(out) == _rows(multi_run)
+
+
+def test_report_of_a_multi_object_sweep(multi_run: Path) -> None:
+    paths = {p.name for p in write_report(multi_run)}
+    assert {"success_by_object.png", "error_floor.png", "summary.md"} <= paths
+    summary = (multi_run / "summary.md").read_text()
+    assert "| all | 5 | hypotheses | dopt |" in summary and "| crystal | 5 | tiqf | random |" in summary
+    results = load_results(multi_run)
+    ids, _ = results.select("dopt", 5, "rotation_error_deg", "hypotheses")
+    assert len(ids) == 4 and len(set(ids)) == 4  # two runs on each of two objects, paired by (object, run)
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        found += [int(c) for c in text]
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc to find worker processes")
+def test_a_killed_worker_is_replaced_and_no_row_is_lost(multi_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    script = (
+        "import sys; from activetouch.experiment import ExperimentConfig, run_experiment; "
+        f"run_experiment(ExperimentConfig(**{MULTI.to_dict()!r}), sys.argv[1], workers=2, progress=False)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(out)], stderr=subprocess.PIPE, text=True)
+    ledger = out / "episodes.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not ledger.exists() or len(ledger.read_text().splitlines()) < 2):
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert workers, "no worker process found"
+    os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert "worker process died" in err
+    assert _rows(out) == _rows(multi_run)
+    keys = [json.loads(line) for line in ledger.read_text().splitlines()]
+    assert len(keys) == len({(k["object"], k["estimator"], k["policy"], k["run"]) for k in keys}) == 16
+
+
+@pytest.mark.slow
+def test_dask_multi_object_equals_processes(multi_run: Path, tmp_path: Path, dask_cluster: str) -> None:
+    report = run_experiment(MULTI, tmp_path, scheduler=dask_cluster, progress=False)
+    assert report.backend.startswith("dask") and report.episodes == 16
+    assert _rows(tmp_path) == _rows(multi_run)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -97,3 +98,29 @@ def test_bad_results_files(tmp_path: Path) -> None:
     (tmp_path / "results.csv").write_text("a,b\n1,2\n")
     with pytest.raises(InputError, match="lacks the column"):
         load_results(tmp_path)
+
+
+def test_wilson_interval_matches_a_hand_computation() -> None:
+    from activetouch.report import wilson_interval
+
+    # Wilson score interval for 5 of 10 at 95 %: 0.5 ± 1.96 sqrt(0.025 + 0.96 / 400) / (1 + 0.384)
+    z = 1.959963984540054
+    n, p = 10, 0.5
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    rate, lo, hi = wilson_interval(5, 10)
+    assert rate == 0.5 and lo == pytest.approx(centre - half, abs=1e-9) and hi == pytest.approx(centre + half)
+    assert wilson_interval(0, 20)[1] == 0.0 and wilson_interval(0, 20)[2] > 0.1
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+
+
+def test_bootstrap_median_interval_matches_the_asymptotic_width() -> None:
+    from activetouch.report import median_interval
+
+    values = np.random.default_rng(3).normal(size=2000)
+    median, lo, hi = median_interval(values)
+    # Asymptotic s.e. of a normal median: sqrt(pi / 2) / sqrt(n).
+    half = 1.959964 * math.sqrt(math.pi / 2) / math.sqrt(2000)
+    assert lo < median < hi
+    assert (hi - lo) / 2 == pytest.approx(half, rel=0.25)
+    assert median_interval(np.full(5, 2.0)) == (2.0, 2.0, 2.0)
