@@ -354,6 +354,9 @@ def test_report_of_a_multi_object_sweep(multi_run: Path) -> None:
     summary = (multi_run / "summary.md").read_text()
     assert "| all | 5 | hypotheses | dopt |" in summary and "| crystal | 5 | tiqf | random |" in summary
     results = load_results(multi_run)
+    shares = at.report.agreement(results)
+    same, total = shares["kl, renyi, bhattacharyya, dopt"]
+    assert total == 2 * 2 * (6 - 3) * 2 and same >= 0.9 * total  # every 6-D decision, both policies
     ids, _ = results.select("dopt", 5, "rotation_error_deg", "hypotheses")
     assert len(ids) == 4 and len(set(ids)) == 4  # two runs on each of two objects, paired by (object, run)
 

@@ -43,6 +43,7 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "belief": "tiqf",
                         "crb_rotation_deg": 1.0,
                         "crb_position_m": 0.001,
+                        "choices": "",
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path

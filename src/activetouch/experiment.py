@@ -87,7 +87,10 @@ COLUMNS = (
     "belief",
     "crb_rotation_deg",
     "crb_position_m",
+    "choices",
 )
+#: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
+COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
 HARD_MISS_LIMIT = 1000
 MAX_POOL_RESTARTS = 3
 #: An episode's key: (object name, estimator, policy, run).
@@ -372,6 +375,9 @@ def run_episode(
     misses = 0
     fallback = False
 
+    compare = COMPARED if track.planning_belief == "6d" else ()
+    choices = ""
+
     def record(decision_time: float) -> None:
         assert estimate is not None
         pose = estimate.pose
@@ -400,6 +406,7 @@ def run_episode(
                 "belief": track.planning_belief,
                 "crb_rotation_deg": crb_rotation,
                 "crb_position_m": crb_position,
+                "choices": choices,
             }
         )
 
@@ -430,7 +437,7 @@ def run_episode(
             fallback = misses >= config.max_misses
             start = time.perf_counter()
             proposal = (fallback_planner if fallback else planner).propose(
-                track.for_planner(estimate), np.array(contacts), policy_rng, prior=plan_prior
+                track.for_planner(estimate), np.array(contacts), policy_rng, prior=plan_prior, compare=compare
             )
             decision += time.perf_counter() - start
             contact = sensor.touch(proposal.origin, proposal.direction)
@@ -443,6 +450,7 @@ def run_episode(
                     f"episode {policy}/{run}: {misses} rays in a row missed the object, random ones included"
                 )
         track.add(contact, proposal.origin, proposal.direction)
+        choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
         estimate = track.register()
         record(decision)
     return rows

@@ -93,6 +93,9 @@ class Proposal:
     hit_probability : float or None
         Predicted probability that the ray touches the object, from poses drawn from
         the 6-D belief; ``None`` where no prior was given to weigh it with.
+    choices : dict of str to int
+        With ``compare=`` on the 6-D belief: the candidate each named criterion would
+        have chosen among the same candidates, by the same rule.
     """
 
     origin: FloatArray
@@ -105,6 +108,7 @@ class Proposal:
     scores: FloatArray = field(repr=False)
     timings: dict[str, float] = field(default_factory=dict)
     hit_probability: float | None = None
+    choices: dict[str, int] = field(default_factory=dict)
 
 
 def box_rays(
@@ -472,6 +476,7 @@ class NextBestTouch:
         rng: np.random.Generator,
         *,
         prior: PosePrior | None = None,
+        compare: tuple[str, ...] = (),
     ) -> Proposal:
         """Choose the next touch.
 
@@ -489,6 +494,9 @@ class NextBestTouch:
         prior : PosePrior, optional
             The pose prior; needed by the 6-D belief, and with the TIQF belief it
             adds the chosen ray's hit probability to the proposal.
+        compare : tuple of str
+            6-D belief only: criteria whose choice among the same candidates is
+            reported in :attr:`Proposal.choices` (to measure how often they agree).
 
         Returns
         -------
@@ -500,6 +508,7 @@ class NextBestTouch:
         cands = self.candidates(pose, rng, timings)
         hit_p: float | None = None
         info: FloatArray | None = None
+        choices: dict[str, int] = {}
         if self.belief == "6d":
             assert prior is not None
             start = time.perf_counter()
@@ -507,6 +516,7 @@ class NextBestTouch:
             cov, post, gamma = self.lookahead_6d(info, self.candidate_directions(pose, cands))
             middle = time.perf_counter()
             lookahead_time = middle - start
+            hits = _HitCache(self, pose, _sampling_covariance(estimate, info), cands)
             if self._score_fn is None:
                 index = int(rng.integers(len(cands)))
                 scores = np.zeros(len(cands))
@@ -514,18 +524,9 @@ class NextBestTouch:
                 scores = self._score_6d(cov, post, gamma)
                 timings["scoring"] = time.perf_counter() - middle
                 middle = time.perf_counter()
-                short = np.argsort(-scores, kind="stable")[: self.hit_shortlist]
-                probability = self.hit_probability(
-                    pose, _sampling_covariance(estimate, info), cands.origins[short], cands.directions[short]
-                )
-                value = scores[short] * probability
-                if self.min_hit_probability is not None:
-                    likely = probability >= self.min_hit_probability
-                    if np.any(likely):
-                        value = np.where(likely, scores[short], -np.inf)
-                pick = int(np.argmax(value))
-                index, hit_p = int(short[pick]), float(probability[pick])
+                index, hit_p = self._pick(scores, hits)
                 timings["hits"] = time.perf_counter() - middle
+            choices = {name: self._pick(self._score_6d(cov, post, gamma, name), hits)[0] for name in compare}
             timings["lookahead"] = lookahead_time
         elif self._score_fn is None:
             index = int(rng.integers(len(cands)))
@@ -558,17 +559,34 @@ class NextBestTouch:
             scores=scores,
             timings=timings,
             hit_probability=hit_p,
+            choices=choices,
         )
 
-    def _score_6d(self, cov: FloatArray, post: FloatArray, gamma: FloatArray) -> FloatArray:
-        """Criterion values on the 6-D belief: equal means, rank-1 information gain."""
-        assert self._score_fn is not None
-        if self.criterion == "dopt":
+    def _pick(self, scores: FloatArray, hits: _HitCache) -> tuple[int, float]:
+        """The candidate chosen by ``scores`` and its hit probability (see ``min_hit_probability``)."""
+        short = np.argsort(-scores, kind="stable")[: self.hit_shortlist]
+        probability = hits(short)
+        value = scores[short] * probability
+        if self.min_hit_probability is not None:
+            likely = probability >= self.min_hit_probability
+            if np.any(likely):
+                value = np.where(likely, scores[short], -np.inf)
+        pick = int(np.argmax(value))
+        return int(short[pick]), float(probability[pick])
+
+    def _score_6d(
+        self, cov: FloatArray, post: FloatArray, gamma: FloatArray, criterion: str | None = None
+    ) -> FloatArray:
+        """Criterion values on the 6-D belief (this planner's, or ``criterion``): equal means, rank-1 gain."""
+        name = self.criterion if criterion is None else criterion
+        if name == "dopt":
             # The closed form of dopt after a rank-1 update; equal to the registry's log-det ratio.
             scores = 0.5 * np.log1p(gamma)
         else:
+            fn = self._score_fn if criterion is None else get_criterion(name, alpha=self.alpha)
+            assert fn is not None
             zero = np.zeros(6)
-            scores = np.broadcast_to(self._score_fn(np.zeros((len(post), 6)), post, zero, cov), (len(post),))
+            scores = np.broadcast_to(fn(np.zeros((len(post), 6)), post, zero, cov), (len(post),))
         if not np.all(np.isfinite(scores)):
             raise NumericalError(
                 f"criterion {self.criterion!r} gave {int(np.count_nonzero(~np.isfinite(scores)))} non-finite "
@@ -624,6 +642,23 @@ def make_planner(model: ObjectModel, policy: str, n_candidates: int = 100, **kwa
     if policy not in CRITERIA:
         raise InputError(f"unknown policy {policy!r}; known: {', '.join(sorted(CRITERIA))}, random")
     return NextBestTouch(model, policy, n_candidates, **kwargs)
+
+
+class _HitCache:
+    """Hit probabilities of candidates, each estimated once per decision."""
+
+    def __init__(self, planner: NextBestTouch, pose: Pose, cov: FloatArray, candidates: Candidates) -> None:
+        self.planner, self.pose, self.cov, self.cands = planner, pose, cov, candidates
+        self.known: dict[int, float] = {}
+
+    def __call__(self, index: NDArray[np.intp]) -> FloatArray:
+        new = [int(i) for i in index if int(i) not in self.known]
+        if new:
+            found = self.planner.hit_probability(
+                self.pose, self.cov, self.cands.origins[new], self.cands.directions[new]
+            )
+            self.known.update(zip(new, found.tolist(), strict=True))
+        return np.array([self.known[int(i)] for i in index])
 
 
 def _sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:

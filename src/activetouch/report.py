@@ -39,6 +39,7 @@ from .experiment import COLUMNS
 __all__ = [
     "PairedTest",
     "Results",
+    "agreement",
     "estimator_tests",
     "holm",
     "interval_rows",
@@ -60,9 +61,10 @@ METRICS = (
     ("adi_m", "ADI", "mm", 1e3),
     ("add_m", "ADD", "mm", 1e3),
 )
-TEXT_COLUMNS = ("object", "estimator", "policy", "belief")
+TEXT_COLUMNS = ("object", "estimator", "policy", "belief", "choices")
 FLAG_COLUMNS = ("converged", "fallback", "ambiguous")
 CHI2_6_MEDIAN = 5.348
+OPTIONAL_COLUMNS = ("choices",)
 NUMERIC = tuple(c for c in COLUMNS if c not in TEXT_COLUMNS + FLAG_COLUMNS)
 
 
@@ -111,10 +113,11 @@ def load_results(path: str | Path) -> Results:
         raise InputError(f"no results file at {file}")
     with file.open(encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+        missing = [c for c in COLUMNS if c not in (reader.fieldnames or []) and c not in OPTIONAL_COLUMNS]
         if missing:
             raise InputError(f"{file} lacks the column(s) {', '.join(missing)}")
-        rows = list(reader)
+        # Columns added later are optional: a file without them still reports the rest.
+        rows = [{**dict.fromkeys(OPTIONAL_COLUMNS, ""), **row} for row in reader]
     if not rows:
         raise InputError(f"{file} holds no rows yet")
     columns: dict[str, NDArray[Any]] = {}
@@ -345,6 +348,47 @@ def interval_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) 
     return rows
 
 
+def agreement(results: Results) -> dict[str, tuple[int, int]]:
+    """How often criteria choose the same ray on the same states (the ``choices`` column).
+
+    Returns, per criterion, (decisions where it chose as ``dopt`` did, decisions),
+    and under ``"kl, renyi, bhattacharyya, dopt"`` the decisions where all four agreed.
+    """
+    decisions = [
+        dict(part.split("=") for part in cell.split(";")) for cell in results.columns["choices"] if cell
+    ]
+    out: dict[str, tuple[int, int]] = {}
+    if not decisions:
+        return out
+    for name in decisions[0]:
+        if name != "dopt":
+            out[name] = (sum(d[name] == d["dopt"] for d in decisions), len(decisions))
+    group = ("kl", "renyi", "bhattacharyya", "dopt")
+    if all(g in decisions[0] for g in group):
+        out[", ".join(group)] = (sum(len({d[g] for g in group}) == 1 for d in decisions), len(decisions))
+    return out
+
+
+def _agreement_lines(results: Results) -> list[str]:
+    shares = agreement(results)
+    if not shares:
+        return []
+    lines = [
+        "## How often the criteria choose the same ray",
+        "",
+        "At every decision on the 6-D belief, each criterion's choice among the same candidates by the same "
+        "rule was recorded. With equal means and a rank-1 update, KL, Rényi and Bhattacharyya are monotone "
+        "in the gain that D-optimality maximises, so they should agree with it (docs/planning.md); the "
+        "Fisher divergence and W2 depend on the covariance's scale and need not.",
+        "",
+        "| criterion | same choice as dopt |",
+        "|---|---|",
+    ]
+    for name, (same, total) in shares.items():
+        lines.append(f"| {name} | {same / total:.0%} of {total} |")
+    return [*lines, ""]
+
+
 def _interval_lines(results: Results) -> list[str]:
     def cell(v: tuple[float, float, float], fmt: str = ".2f") -> str:
         return f"{v[0]:{fmt}} [{v[1]:{fmt}}, {v[2]:{fmt}}]"
@@ -518,6 +562,7 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
             f"{a} against {b}, per policy", available, lambda touch: estimator_tests(results, touch, a, b)
         )
     lines += _interval_lines(results)
+    lines += _agreement_lines(results)
     lines += _floor_lines(results, available)
     lines += _calibration_lines(results, available)
     path = out / "summary.md"
