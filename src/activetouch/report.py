@@ -22,6 +22,7 @@ estimator.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from collections.abc import Callable
@@ -111,7 +112,10 @@ def load_results(path: str | Path) -> Results:
         file = file / "results.csv"
     if not file.is_file():
         raise InputError(f"no results file at {file}")
-    with file.open(encoding="utf-8") as handle:
+    text = file.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # a sweep in progress: its last line may be cut short
+    with io.StringIO(text) as handle:
         reader = csv.DictReader(handle)
         missing = [c for c in COLUMNS if c not in (reader.fieldnames or []) and c not in OPTIONAL_COLUMNS]
         if missing:
