@@ -24,6 +24,7 @@ __all__ = [
     "bunny_path",
     "cache_dir",
     "fetch_archive_member",
+    "file_sha256",
     "named_mesh_path",
 ]
 
@@ -45,7 +46,8 @@ def cache_dir() -> Path:
     return Path(pooch.os_cache("activetouch"))
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
     digest = hashlib.sha256()
     with path.open("rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
@@ -119,7 +121,7 @@ def named_mesh_path(name: str) -> Path:
 
 
 def _verified(path: Path) -> Path:
-    actual = _sha256(path)
+    actual = file_sha256(path)
     if actual != BUNNY_SHA256:
         raise DataError(
             f"{path} is not the expected bun_zipper.ply: sha256 {actual}, expected {BUNNY_SHA256}. "
@@ -172,7 +174,7 @@ def fetch_archive_member(url: str, member: str, sha256: str, target: Path) -> Pa
                 f"the archive downloaded from {url} is corrupted or lacks {member} "
                 f"({type(exc).__name__}: {exc}); {advice}"
             ) from None
-        actual = _sha256(extracted)
+        actual = file_sha256(extracted)
         if actual != sha256:
             raise DataError(
                 f"{member} from {url} has sha256 {actual}, expected {sha256}: the download is "

@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from . import _accel, raycast, shapes
 from ._validation import as_float_array, as_points, as_positive, as_positive_int
-from .data import NAMED_MESHES, bunny_path, named_mesh_path
+from .data import NAMED_MESHES, bunny_path, file_sha256, named_mesh_path
 from .errors import InputError, MeshError, UnitsWarning
 from .pose import Pose
 from .raycast import RayHits
@@ -367,17 +367,6 @@ class ObjectModel:
         return RayHits(
             local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances
         )
-
-
-def file_sha256(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    import hashlib
-
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _check_vertices(vertices: Any) -> FloatArray:
