@@ -21,9 +21,9 @@ import math
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment import ExperimentConfig, episode_poses
-from activetouch.planner import NextBestTouch, RandomTouch
-from activetouch.sensor import SimulatedSensor
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.experiment.sweep import ExperimentConfig, episode_poses
+from activetouch.planning.planner import NextBestTouch, RandomTouch
 
 CRITERIA = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
 

@@ -10,8 +10,8 @@ import argparse
 import json
 
 from activetouch import ObjectModel
-from activetouch.bench import decision_latency
-from activetouch.divergence import CRITERIA
+from activetouch.experiment.bench import decision_latency
+from activetouch.planning.criteria import CRITERIA
 
 
 def main() -> None:

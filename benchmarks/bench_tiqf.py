@@ -21,7 +21,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 import activetouch as at
-from activetouch import quaternion as Q
+from activetouch.geometry import quaternion as Q
 
 
 def _quiet(fn: Callable[[], Any]) -> Any:

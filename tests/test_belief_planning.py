@@ -9,14 +9,15 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch import _so3, divergence
-from activetouch.floor import cramer_rao, floor_rms
-from activetouch.planner import NextBestTouch
-from activetouch.quaternion import quaternion_from_matrix
+from activetouch.geometry import so3
+from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.planning import criteria
+from activetouch.planning.floor import cramer_rao, floor_rms
+from activetouch.planning.planner import NextBestTouch
 
 
 def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
-    return at.Pose(quaternion_from_matrix(_so3.exp(np.array(rotvec))), np.array(translation))
+    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +47,7 @@ def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state:
         g = np.concatenate([np.cross(cands.contacts[k] - u, n), n]) / 0.003
         post = np.linalg.inv(info + np.outer(g, g))
         # The registry's dopt on the explicit posterior, one candidate at a time.
-        loop.append(float(divergence.dopt(np.zeros(6), post, np.zeros(6), np.linalg.inv(info))))
+        loop.append(float(criteria.dopt(np.zeros(6), post, np.zeros(6), np.linalg.inv(info))))
     np.testing.assert_allclose(proposal.scores, loop, rtol=1e-9, atol=1e-12)
     assert proposal.hit_probability is not None and 0.0 <= proposal.hit_probability <= 1.0
     assert set(proposal.timings) == {"sampling", "raycast", "lookahead", "scoring", "hits"}
@@ -68,7 +69,7 @@ def test_information_6d_matches_the_point_to_plane_formula(potato: at.ObjectMode
     # The prior term in centroid coordinates at the prior mean: t = u - R c moves by du + [Rc]x phi.
     lin = np.zeros((6, 6))
     lin[:3, :3] = np.eye(3)
-    lin[3:, :3] = _so3.skew(pose.rotation @ potato.centroid)
+    lin[3:, :3] = so3.skew(pose.rotation @ potato.centroid)
     lin[3:, 3:] = np.eye(3)
     expected = without_prior + lin.T @ prior_info @ lin
     # The sample's tangent planes approximate the mesh's faces: a few per cent.
@@ -147,7 +148,7 @@ def test_cramer_rao_is_the_inverse_of_a_finite_difference_fisher_information() -
         delta[k] = h
         moved = []
         for sign in (1.0, -1.0):
-            rot = _so3.exp(sign * delta[:3]) @ pose.rotation
+            rot = so3.exp(sign * delta[:3]) @ pose.rotation
             centre = u + sign * delta[3:]
             moved.append(
                 model.intersect(

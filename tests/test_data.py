@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 import activetouch as at
-from activetouch import data
+from activetouch.objects import data
 
 
 def _archive(member: str, payload: bytes) -> bytes:

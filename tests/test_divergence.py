@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 from activetouch import InputError
-from activetouch import divergence as D
+from activetouch.planning import criteria as D
 
 
 def _spd(rng: np.random.Generator, d: int, log_range: float = 1.0) -> np.ndarray:

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch.experiment import COLUMNS, ExperimentConfig, read_rows, run_episode, run_experiment
-from activetouch.report import load_results, write_report
+from activetouch.experiment.report import load_results, write_report
+from activetouch.experiment.sweep import COLUMNS, ExperimentConfig, read_rows, run_episode, run_experiment
 
 
 def _rows(folder: Path) -> list[tuple[str, ...]]:
@@ -253,18 +253,18 @@ def test_report_files(serial_run: Path) -> None:
 def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     serial_run: Path, potato: at.ObjectModel
 ) -> None:
-    from activetouch.floor import cramer_rao, floor_rms
+    from activetouch.planning.floor import cramer_rao, floor_rms
 
     rows = [r for r in read_rows(serial_run / "results.csv") if r["estimator"] == "tiqf" and r["run"] == "0"]
     floors = [float(r["crb_rotation_deg"]) for r in rows if r["policy"] == "random"]
     assert floors[-1] < floors[0]
     # Independently: replay run 0's first (shared) touches and bound them.
-    from activetouch.experiment import _stream, episode_poses
-    from activetouch.planner import RandomTouch
+    from activetouch.experiment.sweep import _stream, episode_poses
+    from activetouch.planning.planner import RandomTouch
 
     truth, initial = episode_poses(SMALL, 0)
     rng = _stream(SMALL, 0, 1)
-    sensor = at.sensor.SimulatedSensor(potato, truth, SMALL.noise, rng)
+    sensor = at.experiment.sensor.SimulatedSensor(potato, truth, SMALL.noise, rng)
     first = RandomTouch(potato, 1)
     origins, directions = [], []
     while len(origins) < 3:
@@ -354,7 +354,7 @@ def test_report_of_a_multi_object_sweep(multi_run: Path) -> None:
     summary = (multi_run / "summary.md").read_text()
     assert "| all | 5 | hypotheses | dopt |" in summary and "| crystal | 5 | tiqf | random |" in summary
     results = load_results(multi_run)
-    shares = at.report.agreement(results)
+    shares = at.experiment.report.agreement(results)
     same, total = shares["kl, renyi, bhattacharyya, dopt"]
     assert total == 2 * 2 * (6 - 3) * 2 and same >= 0.9 * total  # every 6-D decision, both policies
     ids, _ = results.select("dopt", 5, "rotation_error_deg", "hypotheses")

@@ -9,22 +9,21 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch import _so3, metrics
-from activetouch.hypotheses import (
-    HypothesesOptions,
-    HypothesisFilter,
-    PosePrior,
-    _Likelihood,
-    estimate_pose,
-    make_touches,
-)
-from activetouch.planner import RandomTouch
-from activetouch.quaternion import quaternion_from_matrix
-from activetouch.sensor import SimulatedSensor
+from activetouch.estimation.evidence import make_touches
+from activetouch.estimation.hypotheses import HypothesesOptions, HypothesisFilter, estimate_pose
+from activetouch.estimation.likelihood import Likelihood, lm_proposal
+from activetouch.estimation.prior import PosePrior
+from activetouch.experiment import metrics
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.geometry import so3
+from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.planning.planner import RandomTouch
+
+from . import reference
 
 
 def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
-    return at.Pose(quaternion_from_matrix(_so3.exp(np.array(rotvec))), np.array(translation))
+    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
 
 
 def _touch(model: at.ObjectModel, truth: at.Pose, rays: int, noise: float, seed: int) -> tuple:
@@ -53,11 +52,11 @@ def test_so3_maps_are_inverse() -> None:
     phi = rng.normal(size=(200, 3))
     phi *= (rng.uniform(0, math.pi - 1e-3, 200) / np.linalg.norm(phi, axis=1))[:, None]
     phi[:3] = [[0, 0, 0], [1e-9, 0, 0], [0, 0, math.pi - 1e-6]]
-    np.testing.assert_allclose(_so3.log(_so3.exp(phi)), phi, atol=1e-8)
+    np.testing.assert_allclose(so3.log(so3.exp(phi)), phi, atol=1e-8)
     # Rodrigues against SciPy's independent implementation.
     from scipy.spatial.transform import Rotation
 
-    np.testing.assert_allclose(_so3.exp(phi), Rotation.from_rotvec(phi).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(so3.exp(phi), Rotation.from_rotvec(phi).as_matrix(), atol=1e-12)
 
 
 def test_left_jacobian_inverse_against_finite_differences() -> None:
@@ -67,10 +66,8 @@ def test_left_jacobian_inverse_against_finite_differences() -> None:
         for k in range(3):
             d = np.zeros(3)
             d[k] = 1e-6
-            numeric[:, k] = (
-                _so3.log(_so3.exp(d) @ _so3.exp(phi)) - _so3.log(_so3.exp(-d) @ _so3.exp(phi))
-            ) / 2e-6
-        np.testing.assert_allclose(_so3.left_jacobian_inverse(phi), numeric, atol=1e-6)
+            numeric[:, k] = (so3.log(so3.exp(d) @ so3.exp(phi)) - so3.log(so3.exp(-d) @ so3.exp(phi))) / 2e-6
+        np.testing.assert_allclose(so3.left_jacobian_inverse(phi), numeric, atol=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -87,17 +84,17 @@ def test_residual_jacobian_against_finite_differences(
     # sigma = 1 m keeps every contact below the cost cap, so no row is zeroed.
     touches = make_touches(contacts, origins, directions, noise=1.0)
     prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
-    like = _Likelihood(potato, prior, touches, HypothesesOptions())
-    rot = _so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
+    like = Likelihood(potato, prior, touches, HypothesesOptions())
+    rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
     u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
-    lin = like.evaluate(rot, u, use_rays)
+    lin = reference.evaluate(like, rot, u, use_rays)
     numeric = np.empty_like(lin.jacobian[0])
     h = 1e-7
     for k in range(6):
         delta = np.zeros(6)
         delta[k] = h
-        plus = like.evaluate(_so3.exp(delta[:3])[None] @ rot, u + delta[3:], use_rays, lin.matches)
-        minus = like.evaluate(_so3.exp(-delta[:3])[None] @ rot, u - delta[3:], use_rays, lin.matches)
+        plus = reference.evaluate(like, so3.exp(delta[:3])[None] @ rot, u + delta[3:], use_rays)
+        minus = reference.evaluate(like, so3.exp(-delta[:3])[None] @ rot, u - delta[3:], use_rays)
         numeric[:, k] = (plus.residual[0] - minus.residual[0]) / (2 * h)
     # Rows whose hit changed triangle (or nearest sample) are not differentiable there; all others are.
     smooth = np.all(np.abs(numeric) < 1e3, axis=1)
@@ -105,7 +102,7 @@ def test_residual_jacobian_against_finite_differences(
     np.testing.assert_allclose(lin.jacobian[0][smooth], numeric[smooth], rtol=1e-4, atol=1e-5)
     if use_rays:
         # The observed distance along the ray at the truth matches the prediction up to the noise.
-        at_truth = like.evaluate(truth.rotation[None], u - [[0.002, -0.001, 0.001]], True)
+        at_truth = reference.evaluate(like, truth.rotation[None], u - [[0.002, -0.001, 0.001]], True)
         assert np.all(np.abs(at_truth.residual[0, : len(contacts)]) < 0.02)
 
 
@@ -113,7 +110,7 @@ def test_noise_free_episode_converges(potato: at.ObjectModel) -> None:
     truth = _pose([0.4, 0.1, -0.3], [0.0, 0.1, 0.2])
     contacts, origins, directions, misses = _touch(potato, truth, 20, 0.0, seed=4)
     initial = at.Pose(
-        quaternion_from_matrix(_so3.exp(np.radians([15.0, -10.0, 12.0])) @ truth.rotation),
+        quaternion_from_matrix(so3.exp(np.radians([15.0, -10.0, 12.0])) @ truth.rotation),
         truth.translation + np.array([0.02, -0.015, 0.01]),
     )
     touches = make_touches(
@@ -160,19 +157,19 @@ def test_a_missed_ray_removes_the_hypothesis_it_contradicts() -> None:
     rot = np.stack([flipped.rotation, truth.rotation])
     u = np.zeros((2, 3)) + rot @ model.centroid
 
-    def best(touches: at.hypotheses.Touches) -> np.ndarray:
+    def best(touches: at.Touches) -> np.ndarray:
         filt = HypothesisFilter(model, prior, options)
         filt._rot, filt._u = rot, u  # a bank holding exactly the two candidates, flipped first
         return filt.update(touches).pose.rotation
 
     without = make_touches(contacts, origins, down, noise=0.002)
-    costs = _Likelihood(model, prior, without, options).evaluate(rot, u, True).cost
+    costs = Likelihood(model, prior, without, options).system(rot, u, True).cost
     assert costs[0] == pytest.approx(costs[1], abs=1e-6)
     assert np.allclose(best(without), flipped.rotation)  # a tie keeps the first
     with_miss = make_touches(
         contacts, origins, down, noise=0.002, miss_origins=miss_o, miss_directions=miss_d
     )
-    costs_miss = _Likelihood(model, prior, with_miss, options).evaluate(rot, u, True).cost
+    costs_miss = Likelihood(model, prior, with_miss, options).system(rot, u, True).cost
     assert costs_miss[0] - costs[0] == pytest.approx(options.miss_penalty)
     assert costs_miss[1] == pytest.approx(costs[1])
     assert np.allclose(best(with_miss), truth.rotation)
@@ -187,12 +184,12 @@ def test_incremental_replay_is_exact_and_agrees_with_a_fresh_bank_in_one_basin(
     truth = _pose([-0.2, 0.3, 0.1], [0.05, 0.0, 0.1])
     contacts, origins, directions, _ = _touch(potato, truth, 15, 0.0005, seed=6)
     initial = at.Pose(
-        quaternion_from_matrix(_so3.exp(np.radians([5.0, -4.0, 3.0])) @ truth.rotation),
+        quaternion_from_matrix(so3.exp(np.radians([5.0, -4.0, 3.0])) @ truth.rotation),
         truth.translation + np.array([0.005, 0.0, -0.004]),
     )
     prior = PosePrior(initial, math.radians(5), 0.01)
 
-    def incremental() -> at.hypotheses.PoseBelief:
+    def incremental() -> at.PoseBelief:
         filt = HypothesisFilter(potato, prior, seed=2)
         for n in range(3, 16):
             belief = filt.update(make_touches(contacts[:n], origins[:n], directions[:n], noise=0.0005))
@@ -213,7 +210,7 @@ def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
         truth = _pose(list(np.random.default_rng(seed).normal(scale=1.0, size=3)), [0.0, 0.0, 0.1])
         contacts, origins, directions, _ = _touch(potato, truth, 12, 0.003, seed=100 + seed)
         initial = at.Pose(
-            quaternion_from_matrix(_so3.exp(np.radians([8.0, 5.0, -6.0])) @ truth.rotation),
+            quaternion_from_matrix(so3.exp(np.radians([8.0, 5.0, -6.0])) @ truth.rotation),
             truth.translation + np.array([0.01, -0.01, 0.005]),
         )
         belief = estimate_pose(
@@ -250,7 +247,7 @@ def test_bad_inputs_are_named(call, message: str) -> None:  # type: ignore[no-un
 def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_path) -> None:  # type: ignore[no-untyped-def]
     truth = _pose([0.1, 0.2, 0.3], [0.0, 0.0, 0.1])
     initial = at.Pose(
-        quaternion_from_matrix(_so3.exp(np.radians([10.0, 0.0, -8.0])) @ truth.rotation),
+        quaternion_from_matrix(so3.exp(np.radians([10.0, 0.0, -8.0])) @ truth.rotation),
         truth.translation + np.array([0.01, 0.0, 0.0]),
     )
     sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(5))
@@ -271,11 +268,7 @@ def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_pat
     assert np.array_equal(a.origin, b.origin) and a.score == b.score
 
 
-@pytest.mark.skipif(not at._accel.HAVE_NUMBA, reason="numba is not installed: only the NumPy path runs")
 def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene: tuple) -> None:
-    from activetouch import _accel
-    from activetouch.hypotheses import _lm_proposal, _normal_equations
-
     truth, (contacts, origins, directions, misses) = scene
     origins = origins.copy()
     directions = directions.copy()
@@ -289,38 +282,59 @@ def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene
         miss_directions=np.array([m[1] for m in misses] + [[0.0, 0.0, -1.0]]),
     )
     prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
-    like = _Likelihood(potato, prior, touches, HypothesesOptions())
+    like = Likelihood(potato, prior, touches, HypothesesOptions())
     rng = np.random.default_rng(0)
     # Hypotheses from near the truth to far off (misses, grazing hits, capped contacts), and near pi.
-    rot = _so3.exp(rng.normal(scale=[[0.02], [0.2], [1.0], [3.0]] * np.ones((4, 3)))) @ truth.rotation
-    rot = np.concatenate([rot, _so3.exp(np.array([[0.0, 0.0, math.pi - 1e-4]])) @ truth.rotation[None]])
+    rot = so3.exp(rng.normal(scale=[[0.02], [0.2], [1.0], [3.0]] * np.ones((4, 3)))) @ truth.rotation
+    rot = np.concatenate([rot, so3.exp(np.array([[0.0, 0.0, math.pi - 1e-4]])) @ truth.rotation[None]])
     u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.01, size=(5, 3))
     for use_rays in (True, False):
         compiled = like.system(rot, u, use_rays)
-        reference = _normal_equations(like.evaluate(rot, u, use_rays))
-        np.testing.assert_allclose(compiled.cost, reference.cost, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(compiled.a, reference.a, rtol=1e-8, atol=1e-6)
-        np.testing.assert_allclose(compiled.b, reference.b, rtol=1e-8, atol=1e-6)
+        expected = reference.normal_equations(reference.evaluate(like, rot, u, use_rays))
+        np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
+        np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
     damping = np.full(5, 1e-3)
     lin = like.system(rot, u, True)
-    fast = _lm_proposal(rot, u, lin.a, lin.b, damping, like.opts)
-    try:
-        _accel.HAVE_NUMBA = False
-        slow = _lm_proposal(rot, u, lin.a, lin.b, damping, like.opts)
-    finally:
-        _accel.HAVE_NUMBA = True
+    steps = (like.opts.max_rotation_step, like.opts.max_translation_step)
+    fast = lm_proposal(rot, u, lin.a, lin.b, damping, *steps)
+    slow = reference.lm_proposal(rot, u, lin.a, lin.b, damping, *steps)
     for x, y in zip(fast, slow, strict=True):
         np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("use_rays", [True, False])
+def test_compiled_gradient_against_finite_differences_of_compiled_cost(
+    potato: at.ObjectModel, scene: tuple, use_rays: bool
+) -> None:
+    """The kernel's ``b = J^T r`` is the gradient of its own cost (no contact capped at sigma = 1 m)."""
+    truth, (contacts, origins, directions, _) = scene
+    touches = make_touches(contacts, origins, directions, noise=1.0)
+    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    like = Likelihood(potato, prior, touches, HypothesesOptions())
+    rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
+    u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
+    system = like.system(rot, u, use_rays)
+    numeric = np.empty(6)
+    h = 1e-7
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        plus = like.system(so3.exp(delta[:3])[None] @ rot, u + delta[3:], use_rays, system.matches)
+        minus = like.system(so3.exp(-delta[:3])[None] @ rot, u - delta[3:], use_rays, system.matches)
+        numeric[k] = (plus.cost[0] - minus.cost[0]) / (2 * h)
+    assert np.linalg.norm(system.b[0]) > 1e-3  # not at a minimum: the gradient has something to show
+    np.testing.assert_allclose(system.b[0], numeric, rtol=1e-4, atol=1e-6)
+
+
 def test_compiled_log_map_near_pi() -> None:
-    from activetouch import _accel
+    from activetouch.estimation import kernels
 
     rng = np.random.default_rng(3)
     axes = rng.normal(size=(50, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     angles = np.concatenate([rng.uniform(0, math.pi, 40), math.pi - np.geomspace(1e-9, 1e-2, 10)])
     phi = axes * angles[:, None]
-    for m in _so3.exp(phi):
-        np.testing.assert_allclose(_accel._log_rotation(m), _so3.log(m[None])[0], atol=1e-7)
-        np.testing.assert_allclose(_so3.exp(_accel._log_rotation(m)[None])[0], m, atol=1e-9)
+    for m in so3.exp(phi):
+        np.testing.assert_allclose(kernels._log_rotation(m), so3.log(m[None])[0], atol=1e-7)
+        np.testing.assert_allclose(so3.exp(kernels._log_rotation(m)[None])[0], m, atol=1e-9)

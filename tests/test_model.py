@@ -9,8 +9,8 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 import activetouch as at
-from activetouch import raycast
-from activetouch.quaternion import quaternion_from_rotation
+from activetouch.geometry.quaternion import quaternion_from_rotation
+from activetouch.objects import raycast
 
 
 def _box_model(**kwargs: object) -> at.ObjectModel:

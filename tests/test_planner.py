@@ -5,8 +5,9 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch import _filter, divergence
-from activetouch.planner import NextBestTouch, RandomTouch, box_rays, make_planner
+from activetouch.estimation import quaternion_filter as _filter
+from activetouch.planning import criteria
+from activetouch.planning.planner import NextBestTouch, RandomTouch, box_rays, make_planner
 
 from .test_tiqf import _paper_case
 
@@ -67,9 +68,9 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
     cands = proposal.candidates
     partners = [len(contacts) - 1] if pairing == "consecutive" else list(range(len(contacts)))
     scores = []
-    fn = divergence.get_criterion(criterion)
+    fn = criteria.get_criterion(criterion)
     for k in range(len(cands)):
-        h = at.quaternion.pseudo_measurement_matrix(
+        h = at.geometry.quaternion.pseudo_measurement_matrix(
             cands.contacts[k] - contacts[partners], cands.model_points[k] - estimate.model_points[partners]
         )
         x, cov, _ = _filter.update_covariance(estimate.quaternion, estimate.covariance, h, options.rho)
@@ -77,7 +78,7 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
             estimate.quaternion, estimate.covariance, h, options.rho
         )
         assert np.allclose(x, x_info, atol=1e-9) and np.allclose(cov, cov_info, atol=1e-9 * np.abs(cov).max())
-        x = at.quaternion.align_sign(x, estimate.quaternion)
+        x = at.geometry.quaternion.align_sign(x, estimate.quaternion)
         scores.append(float(fn(x, cov, estimate.quaternion, estimate.covariance)))
     assert np.allclose(proposal.scores, scores, rtol=1e-9, atol=1e-12)
     assert proposal.index == int(np.argmax(scores))
@@ -99,7 +100,7 @@ def test_iterated_lookahead_equals_per_candidate_registration(
             potato, augmented, estimate.pose, max_iterations=3, rotation_tol=1e-300, translation_tol=1e-300
         )
         assert ref.iterations == 3
-        assert np.allclose(at.quaternion.align_sign(ref.quaternion, means[k]), means[k], atol=1e-9)
+        assert np.allclose(at.geometry.quaternion.align_sign(ref.quaternion, means[k]), means[k], atol=1e-9)
         assert np.allclose(ref.covariance, covs[k], rtol=1e-7, atol=1e-9)
 
 

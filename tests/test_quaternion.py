@@ -8,7 +8,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from activetouch import InputError
-from activetouch import quaternion as Q
+from activetouch.geometry import quaternion as Q
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 quat = arrays(np.float64, (4,), elements=finite).filter(lambda q: np.linalg.norm(q) > 1e-3).map(Q.normalize)

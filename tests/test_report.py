@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from activetouch.experiment import COLUMNS
-from activetouch.report import holm, load_results, paired_tests, summary_rows, write_report
+from activetouch.experiment.report import holm, load_results, paired_tests, summary_rows, write_report
+from activetouch.experiment.sweep import COLUMNS
 
 
 def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] = (3, 5, 10, 15)) -> Path:
@@ -102,7 +102,7 @@ def test_bad_results_files(tmp_path: Path) -> None:
 
 
 def test_wilson_interval_matches_a_hand_computation() -> None:
-    from activetouch.report import wilson_interval
+    from activetouch.experiment.report import wilson_interval
 
     # Wilson score interval for 5 of 10 at 95 %: 0.5 ± 1.96 sqrt(0.025 + 0.96 / 400) / (1 + 0.384)
     z = 1.959963984540054
@@ -116,7 +116,7 @@ def test_wilson_interval_matches_a_hand_computation() -> None:
 
 
 def test_bootstrap_median_interval_matches_the_asymptotic_width() -> None:
-    from activetouch.report import median_interval
+    from activetouch.experiment.report import median_interval
 
     values = np.random.default_rng(3).normal(size=2000)
     median, lo, hi = median_interval(values)

@@ -11,10 +11,10 @@ from scipy.spatial.transform import Rotation
 
 import activetouch as at
 from activetouch.cli import main
-from activetouch.io import read_contacts, read_pose
-from activetouch.metrics import rotation_error_deg
-from activetouch.quaternion import quaternion_from_rotation, rotation_from_quaternion
-from activetouch.sensor import SimulatedSensor
+from activetouch.experiment.metrics import rotation_error_deg
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.files import read_contacts, read_pose
+from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from activetouch.session import TouchSession
 
 
@@ -265,7 +265,7 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert out["hypotheses"] >= 1
     assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
     estimate = at.Pose(np.array(out["quaternion"]), np.array(out["translation_m"]))
-    assert at.metrics.rotation_error_deg(estimate, truth) < 3
+    assert at.experiment.metrics.rotation_error_deg(estimate, truth) < 3
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
     assert np.array(json.loads(capsys.readouterr().out)["covariance"]).shape == (4, 4)
     assert main(["next-touch", *base, "--misses", str(misses), "--json"]) == 0

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import activetouch as at
-from activetouch import _filter
-from activetouch import quaternion as Q
-from activetouch.tiqf import TIQFOptions, pair_indices
+from activetouch.estimation import quaternion_filter as _filter
+from activetouch.estimation.tiqf import TIQFOptions, pair_indices
+from activetouch.geometry import quaternion as Q
 
 
 def _random_quaternion(rng: np.random.Generator) -> np.ndarray:

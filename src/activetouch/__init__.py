@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from ._accel import PerformanceWarning, acceleration
-from .divergence import register_criterion
+from ._jit import acceleration
 from .errors import (
     ActiveTouchError,
     BackendError,
@@ -23,24 +22,20 @@ from .errors import (
     NumericalError,
     ObservabilityError,
     PlanningError,
+    RayFallbackWarning,
     UnitsWarning,
 )
-from .hypotheses import (
-    HypothesesOptions,
-    HypothesisFilter,
-    PoseBelief,
-    PosePrior,
-    RayFallbackWarning,
-    Touches,
-    estimate_pose,
-    make_touches,
-)
-from .model import ObjectModel
-from .planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
-from .pose import Pose
-from .raycast import RayHits
+from .estimation.evidence import Touches, make_touches
+from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .estimation.prior import PosePrior
+from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
+from .experiment.sensor import SimulatedSensor
+from .geometry.pose import Pose
+from .objects.model import ObjectModel
+from .objects.raycast import RayHits
+from .planning.criteria import register_criterion
+from .planning.planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
 from .session import TouchSession
-from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 
 try:
     __version__ = version("activetouch")
@@ -61,7 +56,6 @@ __all__ = [
     "NumericalError",
     "ObjectModel",
     "ObservabilityError",
-    "PerformanceWarning",
     "PlanningError",
     "Pose",
     "PoseBelief",
@@ -71,6 +65,7 @@ __all__ = [
     "RayFallbackWarning",
     "RayHits",
     "RegistrationResult",
+    "SimulatedSensor",
     "TIQFOptions",
     "TouchFilter",
     "TouchSession",

@@ -116,3 +116,10 @@ def build_options(cls: type[T], base: T | None, overrides: dict[str, Any], what:
             f"unknown {what} option(s) {', '.join(unknown)}; known options: {', '.join(sorted(known))}"
         )
     return replace(start, **overrides) if overrides else start  # type: ignore[type-var]
+
+
+def check_seed(seed: Any) -> int:
+    """Validate a seed: a non-negative integer."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer; received {seed!r}")
+    return int(seed)

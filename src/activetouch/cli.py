@@ -31,13 +31,13 @@ def _counts(text: str) -> list[int]:
 
 
 def _load_model(name_or_path: str, scale_to: float | None) -> Any:
-    from .model import ObjectModel
+    from .objects.model import ObjectModel
 
     return ObjectModel.load(name_or_path, scale_to=scale_to)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import decision_latency, update_latency
+    from .experiment.bench import decision_latency, update_latency
 
     if args.repetitions < 1:
         raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")
@@ -123,7 +123,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _estimators(text: str) -> tuple[str, ...]:
-    from .hypotheses import ESTIMATORS
+    from .estimation.hypotheses import ESTIMATORS
 
     names = tuple(part.strip() for part in text.split(",") if part.strip())
     unknown = [n for n in names if n not in ESTIMATORS]
@@ -136,9 +136,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     import os
     import time
 
-    from .experiment import ExperimentConfig, run_experiment
-    from .planner import make_planner
-    from .report import write_report
+    from .experiment.report import write_report
+    from .experiment.sweep import ExperimentConfig, run_experiment
+    from .planning.planner import make_planner
 
     objects = tuple(args.objects) if args.objects else ()
     config = ExperimentConfig(
@@ -193,7 +193,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from .report import write_report
+    from .experiment.report import write_report
 
     paths = write_report(args.folder)
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -207,8 +207,9 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
     import numpy as np
 
     from ._validation import as_positive
-    from .hypotheses import PosePrior, RayFallbackWarning
-    from .io import read_misses, read_pose, read_touches
+    from .errors import RayFallbackWarning
+    from .estimation.prior import PosePrior
+    from .files import read_misses, read_pose, read_touches
     from .session import TouchSession, check_contact_units
 
     model = _load_model(args.mesh, args.scale_to)
@@ -256,7 +257,7 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
 
 
 def _estimate_json(session: Any) -> dict[str, Any]:
-    from .io import pose_to_dict
+    from .files import pose_to_dict
 
     estimate = session.estimate
     if estimate is None:
@@ -328,7 +329,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def _cmd_next_touch(args: argparse.Namespace) -> int:
-    from .divergence import CRITERIA
+    from .planning.criteria import CRITERIA
 
     if args.criterion != "random" and args.criterion not in CRITERIA:
         raise InputError(
@@ -426,7 +427,7 @@ def _add_sweep_arguments(
     scale_to: float | None,
 ) -> None:
     """The options of a sweep (``reproduce`` and ``benchmark`` differ only in defaults)."""
-    from .experiment import DEFAULT_ESTIMATORS
+    from .experiment.sweep import DEFAULT_ESTIMATORS
 
     rep.add_argument(
         "--object",
@@ -523,8 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")
     bench.set_defaults(run=_cmd_bench)
 
-    from .divergence import CRITERIA
-    from .experiment import DEFAULT_POLICIES
+    from .experiment.sweep import DEFAULT_POLICIES
+    from .planning.criteria import CRITERIA
 
     rep = sub.add_parser(
         "reproduce",

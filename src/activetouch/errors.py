@@ -17,6 +17,7 @@ __all__ = [
     "NumericalError",
     "ObservabilityError",
     "PlanningError",
+    "RayFallbackWarning",
     "UnitsWarning",
 ]
 
@@ -59,3 +60,7 @@ class UnitsWarning(UserWarning):
 
 class CovarianceWarning(UserWarning):
     """A filter covariance lost its meaning (inflated by the normalisation)."""
+
+
+class RayFallbackWarning(UserWarning):
+    """Some contacts came without their executed ray; they are scored point-to-plane."""

@@ -10,25 +10,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array, as_positive, check_finite, check_magnitude
+from ._validation import as_float_array, as_positive, check_finite, check_magnitude, check_seed
 from .errors import InputError, ObservabilityError
-from .hypotheses import (
+from .estimation.evidence import check_contact_on_ray, check_ray, make_touches
+from .estimation.hypotheses import (
     ESTIMATORS,
     HypothesesOptions,
     HypothesisFilter,
     PoseBelief,
-    PosePrior,
-    _check_seed,
     as_registration,
-    check_contact_on_ray,
-    check_ray,
-    make_touches,
 )
-from .io import pose_from_dict, pose_to_dict
-from .model import ObjectModel
-from .planner import NextBestTouch, Proposal, RandomTouch, make_planner
-from .pose import Pose
-from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, check_observable
+from .estimation.prior import PosePrior
+from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, check_observable
+from .files import pose_from_dict, pose_to_dict
+from .geometry.pose import Pose
+from .objects.model import ObjectModel
+from .planning.planner import NextBestTouch, Proposal, RandomTouch, make_planner
 
 __all__ = ["TouchSession", "check_contact_units"]
 
@@ -156,7 +153,7 @@ class TouchSession:
         )
         self.criterion = criterion
         self.n_candidates = n_candidates
-        self.seed = _check_seed(seed)
+        self.seed = check_seed(seed)
         self.default_noise = as_positive(default_noise, "default_noise")
         self.check_units = bool(check_units)
         self.options = options if options is not None else TIQFOptions()

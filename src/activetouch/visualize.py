@@ -8,9 +8,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import BackendError, InputError
-from .model import ObjectModel
-from .planner import Proposal
-from .pose import Pose
+from .geometry.pose import Pose
+from .objects.model import ObjectModel
+from .planning.planner import Proposal
 
 __all__ = ["plot_session"]
 

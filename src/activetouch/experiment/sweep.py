@@ -36,23 +36,18 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..errors import ActiveTouchError, BackendError, InputError, ObservabilityError
+from ..estimation.evidence import make_touches
+from ..estimation.hypotheses import ESTIMATORS, HypothesesOptions, HypothesisFilter, as_registration
+from ..estimation.prior import PosePrior
+from ..estimation.tiqf import TIQFOptions, check_observable, register_to_model
+from ..geometry.pose import Pose
+from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from ..objects.model import ObjectModel
+from ..planning.floor import cramer_rao, floor_rms
+from ..planning.planner import RandomTouch, make_planner
 from . import metrics
-from .errors import ActiveTouchError, BackendError, InputError, ObservabilityError
-from .floor import cramer_rao, floor_rms
-from .hypotheses import (
-    ESTIMATORS,
-    HypothesesOptions,
-    HypothesisFilter,
-    PosePrior,
-    as_registration,
-    make_touches,
-)
-from .model import ObjectModel
-from .planner import RandomTouch, make_planner
-from .pose import Pose
-from .quaternion import quaternion_from_rotation, rotation_from_quaternion
 from .sensor import SimulatedSensor
-from .tiqf import TIQFOptions, check_observable, register_to_model
 
 __all__ = [
     "COLUMNS",
@@ -99,8 +94,8 @@ Episode = tuple[str, str, str, int]
 
 def object_name(spec: str) -> str:
     """The name an object spec gets in results: ``"bunny"``, a built-in's name, or the file stem."""
-    from . import shapes
-    from .model import BUNNY_NAMES
+    from ..objects import shapes
+    from ..objects.model import BUNNY_NAMES
 
     if spec in BUNNY_NAMES:
         return "bunny"

@@ -1,4 +1,4 @@
-"""The compiled registration loop against the NumPy one."""
+"""The compiled kernels against NumPy: the k-d tree search, the 4x4 inverse, the TIQF loop."""
 
 from __future__ import annotations
 
@@ -6,13 +6,11 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch import _accel, tiqf
+from activetouch.estimation import kernels, tiqf
+from activetouch.geometry.quaternion import matrix_from_quaternion
+from activetouch.objects import kdtree
 
 from .test_tiqf import _paper_case
-
-pytestmark = pytest.mark.skipif(
-    not _accel.HAVE_NUMBA, reason="numba not installed: no compiled path to compare"
-)
 
 
 def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -> None:
@@ -20,13 +18,12 @@ def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -
     queries = bunny.surface_points[rng.choice(len(bunny.surface_points), 500)]
     queries = queries + rng.normal(scale=0.02, size=queries.shape)
     queries[:50] = rng.uniform(-1, 1, size=(50, 3))  # far outside the object
-    args = (tree.lo, tree.hi, tree.left, tree.right, tree.start, tree.stop, tree.points)
-    index, dist2 = _accel.nearest(queries, *args, np.full(500, -1))
+    index, dist2 = kdtree.nearest(queries, tree, np.full(500, -1))
     expected, nearest = bunny.tree.query(queries)
     assert np.allclose(np.sqrt(dist2), expected, rtol=0, atol=1e-15)
     assert np.array_equal(tree.order[index], nearest)
     # A guess (here: a wrong one) changes nothing but the search time.
-    index2, _ = _accel.nearest(queries, *args, np.zeros(500, dtype=np.int64))
+    index2, _ = kdtree.nearest(queries, tree, np.zeros(500, dtype=np.int64))
     assert np.array_equal(index2, index)
 
 
@@ -34,14 +31,14 @@ def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
     for _ in range(50):
         a = rng.normal(size=(4, 4))
         a = a @ a.T + 1e-3 * np.eye(4)
-        assert np.allclose(_accel._inv4(a) @ a, np.eye(4), atol=1e-9)
+        assert np.allclose(kernels._inv4(a) @ a, np.eye(4), atol=1e-9)
 
 
 @pytest.mark.filterwarnings("ignore::activetouch.CovarianceWarning")
 @pytest.mark.parametrize("correspondence", ["plane", "sample"])
 @pytest.mark.parametrize("covariance", ["iterated", "carried"])
 def test_compiled_loop_equals_numpy_loop(
-    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch, correspondence: str, covariance: str
+    potato: at.ObjectModel, correspondence: str, covariance: str
 ) -> None:
     rng = np.random.default_rng(99)
     # Easy and hard inputs: few noisy contacts stall, many clean ones converge by the steps.
@@ -49,9 +46,7 @@ def test_compiled_loop_equals_numpy_loop(
     cases += [_paper_case(potato, rng, 6, noise=0.01) for _ in range(8)]
     options = at.TIQFOptions(correspondence=correspondence, covariance=covariance, rho=0.01)
     compiled = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
-    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
-    monkeypatch.setattr(_accel, "_warned", True)
-    plain = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
+    plain = [_numpy_registration(potato, c, p, options) for _, c, p in cases]
     assert any(r.iterations < options.max_iterations and r.converged for r in compiled)
     for a, b in zip(compiled, plain, strict=True):
         assert a.iterations == b.iterations and a.converged == b.converged
@@ -60,15 +55,6 @@ def test_compiled_loop_equals_numpy_loop(
         assert np.allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-9)
         assert np.allclose(a.model_points, b.model_points, atol=1e-9)
         assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
-
-
-def test_fallback_says_so_once(potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
-    monkeypatch.setattr(_accel, "_warned", False)
-    _, contacts, initial = _paper_case(potato, np.random.default_rng(1), 10)
-    with pytest.warns(_accel.PerformanceWarning, match="pip install numba"):
-        tiqf.register_to_model(potato, contacts, initial)
-    assert _accel.acceleration() == "numpy"
 
 
 def test_both_paths_fail_loudly_on_a_collapsed_update(
@@ -81,7 +67,7 @@ def test_both_paths_fail_loudly_on_a_collapsed_update(
     scene = potato.surface_points[:10] + 0.01
     tree = potato.point_tree
     i = np.arange(9, dtype=np.int64)
-    out = _accel.tiqf_loop(
+    out = kernels.tiqf_loop(
         scene,
         i,
         i + 1,
@@ -94,14 +80,7 @@ def test_both_paths_fail_loudly_on_a_collapsed_update(
         1e-4,
         1e-5,
         True,
-        tree.lo,
-        tree.hi,
-        tree.left,
-        tree.right,
-        tree.start,
-        tree.stop,
-        tree.points,
-        tree.normals,
+        tree,
         np.ones(9),
         1e-3,
         5,
@@ -109,12 +88,23 @@ def test_both_paths_fail_loudly_on_a_collapsed_update(
     assert not np.isfinite(out[-1]) and out[6] is False
     with pytest.raises(at.NumericalError, match="non-finite"):
         tiqf._check_state(np.asarray(out[-1]), out[2], at.TIQFOptions(), out[5])
-    monkeypatch.setattr(_accel, "HAVE_NUMBA", False)
-    monkeypatch.setattr(_accel, "_warned", True)
     monkeypatch.setattr(
-        tiqf._filter,
+        tiqf.quaternion_filter,
         "update_information",
         lambda *a: (np.full(4, np.nan), np.full((4, 4), np.nan), np.array(np.nan)),
     )
     with pytest.raises(at.NumericalError, match="non-finite"):
-        at.register_to_model(potato, scene, at.Pose.identity())
+        _numpy_registration(potato, scene, at.Pose.identity(), at.TIQFOptions())
+
+
+def _numpy_registration(
+    model: at.ObjectModel, scene: np.ndarray, initial: at.Pose, options: at.TIQFOptions
+) -> at.RegistrationResult:
+    """The registration loop in NumPy (``tiqf._run`` with SciPy's closest points): the reference."""
+
+    def correspond(x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return model.closest_points((scene - t) @ matrix_from_quaternion(x), method=options.correspondence)
+
+    x, t, cov, matched, iterations, converged = tiqf._run(scene, initial, correspond, options)
+    residual = float(np.mean(correspond(x, t)[1]))
+    return at.RegistrationResult(x, t, cov, iterations, converged, residual, matched)

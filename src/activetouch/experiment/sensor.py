@@ -7,10 +7,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array
-from .errors import InputError
-from .model import ObjectModel
-from .pose import Pose
+from .._validation import as_float_array
+from ..errors import InputError
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
 
 __all__ = ["SimulatedSensor"]
 

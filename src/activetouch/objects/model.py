@@ -11,11 +11,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from . import _accel, raycast, shapes
-from ._validation import as_float_array, as_points, as_positive, as_positive_int
+from .._validation import as_float_array, as_points, as_positive, as_positive_int
+from ..errors import InputError, MeshError, UnitsWarning
+from ..geometry.pose import Pose
+from . import kdtree, raycast, shapes
 from .data import NAMED_MESHES, bunny_path, file_sha256, named_mesh_path
-from .errors import InputError, MeshError, UnitsWarning
-from .pose import Pose
 from .raycast import RayHits
 
 __all__ = ["ObjectModel"]
@@ -104,13 +104,13 @@ class ObjectModel:
 
     def _reset_caches(self) -> None:
         self._tree: cKDTree | None = None
-        self._point_tree: _accel.PointTree | None = None
+        self._point_tree: kdtree.PointTree | None = None
         self._vertex_tree: Any = None
         self._mesh: Any = None
         self._intersector: Any = None
         self._triangles: FloatArray | None = None
         self._normals: FloatArray | None = None
-        self._face_v0: FloatArray | None = None
+        self._face_origins: FloatArray | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -122,7 +122,7 @@ class ObjectModel:
             "_intersector",
             "_triangles",
             "_normals",
-            "_face_v0",
+            "_face_origins",
         ):
             state[key] = None
         return state
@@ -229,8 +229,15 @@ class ObjectModel:
 
     @property
     def face_normals(self) -> FloatArray:
-        """Unit normals of the faces, object frame, shape (f, 3)."""
+        """Unit normals of the faces, object frame, shape (f, 3) (zero for degenerate faces)."""
         return self._ray_data()[2]
+
+    @property
+    def face_origins(self) -> FloatArray:
+        """First vertex of every face, object frame, shape (f, 3), contiguous (built on first use)."""
+        if self._face_origins is None:
+            self._face_origins = np.ascontiguousarray(self._ray_data()[1][:, 0])
+        return self._face_origins
 
     @property
     def mesh(self) -> Any:
@@ -251,26 +258,33 @@ class ObjectModel:
     def nearest_vertex_distance(self, points: FloatArray) -> FloatArray:
         """Distance (m) from object-frame points ``(n, 3)`` to the nearest mesh vertex.
 
-        Exact; through the compiled k-d tree where numba is installed (several
-        times faster than SciPy's for points far from the object), else SciPy's.
+        Exact, through the compiled k-d tree (several times faster than SciPy's for
+        points far from the object).
         """
-        if not _accel.HAVE_NUMBA:
-            if self._vertex_tree is None:
-                self._vertex_tree = cKDTree(self.vertices)
-            return np.asarray(self._vertex_tree.query(points)[0], dtype=np.float64)
         if self._vertex_tree is None:
-            self._vertex_tree = _accel.build_tree(self.vertices, np.zeros_like(self.vertices))
-        t = self._vertex_tree
+            self._vertex_tree = kdtree.build_tree(self.vertices, np.zeros_like(self.vertices))
         guess = np.full(len(points), -1, dtype=np.int64)
-        _, dist2 = _accel.nearest(points, t.lo, t.hi, t.left, t.right, t.start, t.stop, t.points, guess)
+        _, dist2 = kdtree.nearest(points, self._vertex_tree, guess)
         return np.sqrt(dist2)
 
     @property
-    def point_tree(self) -> _accel.PointTree:
+    def point_tree(self) -> kdtree.PointTree:
         """Flat k-d tree over :attr:`surface_points` for the compiled search (built on first use)."""
         if self._point_tree is None:
-            self._point_tree = _accel.build_tree(self.surface_points, self.surface_normals)
+            self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
         return self._point_tree
+
+    def plane_offsets(self, points: FloatArray) -> FloatArray:
+        """Signed distances (m) of object-frame points ``(n, 3)`` to their nearest sample's tangent plane.
+
+        The point-to-plane distance the estimators use; exact nearest sample point
+        (compiled k-d tree search), positive on the side the normal points to.
+        """
+        tree = self.point_tree
+        index, _ = kdtree.nearest(points, tree, np.full(len(points), -1, dtype=np.int64))
+        return np.asarray(
+            np.einsum("ij,ij->i", points - tree.points[index], tree.normals[index]), dtype=np.float64
+        )
 
     def closest_points(self, points: FloatArray, method: str = "sample") -> tuple[FloatArray, FloatArray]:
         """Closest model points to object-frame query points.
@@ -353,10 +367,14 @@ class ObjectModel:
         length = np.linalg.norm(d, axis=1)
         if np.any(length < 1e-12):
             raise InputError(f"directions must be non-zero; row {int(np.argmin(length))} is zero")
-        return self._intersect(o, d / length[:, None], pose)
+        return self.cast(o, d / length[:, None], pose)
 
-    def _intersect(self, origins: FloatArray, directions: FloatArray, pose: Pose | None) -> RayHits:
-        """:meth:`intersect` on validated arrays with unit directions."""
+    def cast(self, origins: FloatArray, directions: FloatArray, pose: Pose | None = None) -> RayHits:
+        """:meth:`intersect` for trusted arrays: finite origins and *unit* directions ``(n, 3)``.
+
+        No validation and no normalisation, for the batched inner loops of the
+        planner and the estimators; everything else should call :meth:`intersect`.
+        """
         intersector, triangles, normals = self._ray_data()
         if pose is None:
             return raycast.first_hits(intersector, triangles, normals, origins, directions)
@@ -367,6 +385,16 @@ class ObjectModel:
         return RayHits(
             local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances
         )
+
+    def first_triangles(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.int64]:
+        """Index of the first triangle each ray hits, ``-1`` for a miss, shape (n,).
+
+        Object frame, trusted arrays with unit directions (see :meth:`cast`): the
+        cheapest query, for scoring many poses at once (rays moved into the object
+        frame of each pose).
+        """
+        intersector = self._ray_data()[0]
+        return np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)
 
 
 def _check_vertices(vertices: Any) -> FloatArray:

@@ -15,7 +15,7 @@ import tarfile
 import tempfile
 from pathlib import Path
 
-from .errors import BackendError, DataError
+from ..errors import BackendError, DataError
 
 __all__ = [
     "BUNNY_SHA256",

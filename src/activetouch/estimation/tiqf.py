@@ -18,8 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _accel, _filter
-from ._validation import (
+from .._validation import (
     as_float_array,
     as_points,
     as_positive,
@@ -29,18 +28,19 @@ from ._validation import (
     check_finite,
     check_magnitude,
 )
-from .errors import CovarianceWarning, InputError, NumericalError, ObservabilityError
-from .pose import Pose
-from .quaternion import (
+from ..errors import CovarianceWarning, InputError, NumericalError, ObservabilityError
+from ..geometry.pose import Pose
+from ..geometry.quaternion import (
     align_sign,
     check_quaternion,
     geodesic_angle,
     matrix_from_quaternion,
     pseudo_measurement_matrix,
 )
+from . import kernels, quaternion_filter
 
 if TYPE_CHECKING:
-    from .model import ObjectModel
+    from ..objects.model import ObjectModel
 
 __all__ = [
     "RegistrationResult",
@@ -235,7 +235,11 @@ def check_observable(points: FloatArray, name: str) -> None:
 
 
 def _update(options: TIQFOptions) -> Callable[..., tuple[FloatArray, FloatArray, FloatArray]]:
-    return _filter.update_information if options.form == "information" else _filter.update_covariance
+    return (
+        quaternion_filter.update_information
+        if options.form == "information"
+        else quaternion_filter.update_covariance
+    )
 
 
 def _run(
@@ -309,7 +313,7 @@ def _check_state(norm: FloatArray, cov: FloatArray, options: TIQFOptions, iterat
             f"TIQF update produced non-finite values at iteration {iteration} (state norm {norm_value}); "
             "the points' coordinates are too large or degenerate for this filter"
         )
-    if norm_value < _filter.MIN_STATE_NORM:
+    if norm_value < quaternion_filter.MIN_STATE_NORM:
         raise NumericalError(
             f"TIQF update collapsed at iteration {iteration}: the unnormalised state norm fell to "
             f"{norm_value:.3g}; rho={options.rho:g} m^2 is too small for these points: increase rho"
@@ -436,9 +440,7 @@ def register_to_model(
     prior = None if prior_covariance is None else _check_covariance(prior_covariance)
     pair_scale = None if contact_noise is None else _pair_scale(contact_noise, scene.shape[0], opts)
     if opts.form == "information" and opts.correspondence in ("sample", "plane"):
-        if _accel.HAVE_NUMBA:
-            return _register_compiled(model, scene, initial_pose, opts, prior, pair_scale)
-        _accel.warn_fallback()
+        return _register_compiled(model, scene, initial_pose, opts, prior, pair_scale)
 
     def correspond(x: FloatArray, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         local = (scene - t) @ matrix_from_quaternion(x)
@@ -460,8 +462,7 @@ def _register_compiled(
 ) -> RegistrationResult:
     """:func:`register_to_model` through the compiled loop (same algorithm as :func:`_run`)."""
     i, j = pair_indices(scene.shape[0], opts)
-    tree = model.point_tree
-    x, t, cov, matched, dist, iterations, converged, norm = _accel.tiqf_loop(
+    x, t, cov, matched, dist, iterations, converged, norm = kernels.tiqf_loop(
         scene,
         i.astype(np.int64),
         j.astype(np.int64),
@@ -474,14 +475,7 @@ def _register_compiled(
         opts.rotation_tol,
         opts.translation_tol,
         opts.correspondence == "plane",
-        tree.lo,
-        tree.hi,
-        tree.left,
-        tree.right,
-        tree.start,
-        tree.stop,
-        tree.points,
-        tree.normals,
+        model.point_tree,
         np.ones(len(i)) if pair_scale is None else pair_scale,
         opts.objective_tol,
         opts.stall_patience,

@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError
-from .experiment import COLUMNS
+from ..errors import InputError
+from .sweep import COLUMNS
 
 __all__ = [
     "PairedTest",

@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ._validation import as_float_array, check_finite
-from .errors import InputError
+from .._validation import as_float_array, check_finite
+from ..errors import InputError
 
 __all__ = [
     "align_sign",

@@ -15,18 +15,19 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import _accel, _filter
-from .divergence import get_criterion
-from .model import ObjectModel
-from .planner import PHASES, NextBestTouch
-from .pose import Pose
-from .quaternion import (
+from .._jit import acceleration
+from ..estimation import quaternion_filter
+from ..estimation.tiqf import RegistrationResult, register_to_model
+from ..geometry.pose import Pose
+from ..geometry.quaternion import (
     align_sign,
     pseudo_measurement_matrix,
     quaternion_from_rotation,
     rotation_from_quaternion,
 )
-from .tiqf import RegistrationResult, register_to_model
+from ..objects.model import ObjectModel
+from ..planning.criteria import get_criterion
+from ..planning.planner import PHASES, NextBestTouch
 
 __all__ = ["decision_latency", "loop_decision", "update_latency"]
 
@@ -63,7 +64,7 @@ def loop_decision(
         h = pseudo_measurement_matrix(
             cands.contacts[k] - contacts[last], cands.model_points[k] - estimate.model_points[last]
         )[None]
-        x, cov, _ = _filter.update_information(
+        x, cov, _ = quaternion_filter.update_information(
             estimate.quaternion, estimate.covariance, h, planner.options.rho
         )
         value = float(
@@ -142,7 +143,7 @@ def decision_latency(
         ``<phase>_median_s`` for each phase, ``loop_median_s``, ``loop_repetitions``
         and ``speedup`` (loop over batched).
     """
-    from .hypotheses import PosePrior
+    from ..estimation.prior import PosePrior
 
     estimate, points = _situation(model, contacts, seed)
     prior = PosePrior(estimate.pose, 0.3, 0.03) if belief == "6d" else None
@@ -186,7 +187,7 @@ def decision_latency(
         "repetitions": repetitions,
         "contacts": contacts,
         "ray_backend": model.ray_backend,
-        "acceleration": _accel.acceleration(),
+        "acceleration": acceleration(),
         "machine": {"processor": platform.machine(), "python": platform.python_version()},
         "results": results,
     }
@@ -208,12 +209,14 @@ def update_latency(
         ``hypotheses_median_s``, ``tiqf_median_s``, their ``ratio``, the inputs and
         the machine.
     """
-    from .hypotheses import HypothesisFilter, PosePrior, make_touches
-    from .planner import RandomTouch
+    from ..estimation.evidence import make_touches
+    from ..estimation.hypotheses import HypothesisFilter
+    from ..estimation.prior import PosePrior
+    from ..planning.planner import RandomTouch
     from .sensor import SimulatedSensor
 
     if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
-        from .errors import InputError
+        from ..errors import InputError
 
         raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
     bank_times, tiqf_times = [], []
@@ -256,6 +259,6 @@ def update_latency(
         "tiqf_median_s": t,
         "ratio": h / t,
         "ray_backend": model.ray_backend,
-        "acceleration": _accel.acceleration(),
+        "acceleration": acceleration(),
         "machine": platform.machine(),
     }

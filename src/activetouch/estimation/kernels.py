@@ -1,261 +1,33 @@
-"""Compiled kernels (numba) for the TIQF loop and the hypothesis bank, with a reported fallback.
-
-The hypothesis estimator's objective and its normal equations (``bank_objective``)
-and its damped Gauss-Newton step (``lm_proposal``) are compiled too; their NumPy
-references are in :mod:`activetouch.hypotheses`, and the tests compare the two.
+"""Compiled kernels (numba) of the two estimators: the TIQF loop and the bank's objective.
 
 The TIQF loop with unknown correspondences runs up to 100 iterations of a nearest-
 neighbour search and a 4x4 update; in NumPy each iteration pays ~300 µs of call
-overhead, compiled it costs a few µs. The compiled loop is the same algorithm as
-:func:`activetouch.tiqf._run` (information form, "sample" or "plane"
-correspondences); ``tests/test_accel.py`` checks that the two agree.
+overhead, compiled it costs a few µs. ``tiqf_loop`` is the same algorithm as
+:func:`activetouch.estimation.tiqf._run` (information form, "sample" or "plane"
+correspondences); ``tests/test_kernels.py`` checks that the two agree.
 
-Without numba everything still works through NumPy and SciPy's k-d tree, and the
-first registration says so once with a :class:`PerformanceWarning`. Compiled code is
-cached on disk (``cache=True``), so only the first run on a machine compiles.
+``bank_objective`` (the hypothesis objective and its normal equations) and
+``lm_proposal`` (its damped Gauss-Newton step) have NumPy references in
+``tests/reference.py``; the tests compare them, finite differences included.
+Compiled code is cached on disk (``cache=True``), so only the first run on a
+machine compiles.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import warnings
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, TypeVar, cast
-
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["HAVE_NUMBA", "PerformanceWarning", "PointTree", "acceleration", "build_tree"]
+from .._jit import jit
+from ..objects.kdtree import PointTree, nearest, nearest_one
+
+__all__ = ["bank_objective", "lm_proposal", "tiqf_loop"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-F = TypeVar("F", bound=Callable[..., Any])
-
-HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 
 
-class PerformanceWarning(UserWarning):
-    """An optional accelerator is missing and a slower path is used."""
-
-
-def acceleration() -> str:
-    """Which implementation runs the registration loop: ``"numba X.Y"`` or ``"numpy"``."""
-    if not HAVE_NUMBA:
-        return "numpy"
-    import numba
-
-    return f"numba {numba.__version__}"
-
-
-_warned = False
-
-
-def warn_fallback() -> None:
-    """Say once per process that the NumPy path is in use."""
-    global _warned
-    if not _warned:
-        _warned = True
-        warnings.warn(
-            "numba is not installed: TIQF registration runs in NumPy, about 20 times slower. "
-            "Run 'pip install numba' to speed it up.",
-            PerformanceWarning,
-            stacklevel=3,
-        )
-
-
-def _jit(fn: F) -> F:
-    if not HAVE_NUMBA:
-        return fn
-    import numba
-
-    return cast(F, numba.njit(cache=True, nogil=True)(fn))
-
-
-@dataclass(frozen=True)
-class PointTree:
-    """A static k-d tree over surface sample points, as flat arrays for compiled search.
-
-    Attributes
-    ----------
-    lo, hi : ndarray, shape (nodes, 3)
-        Bounding box of each node's points.
-    left, right : ndarray of int, shape (nodes,)
-        Children of an inner node; -1 for leaves.
-    start, stop : ndarray of int, shape (nodes,)
-        A node's points are ``points[start:stop]``.
-    order : ndarray of int, shape (n,)
-        Indices into the sample, in tree order.
-    points, normals : ndarray, shape (n, 3)
-        ``sample[order]`` and the unit surface normals there, contiguous.
-    """
-
-    lo: FloatArray
-    hi: FloatArray
-    left: IntArray
-    right: IntArray
-    start: IntArray
-    stop: IntArray
-    order: IntArray
-    points: FloatArray
-    normals: FloatArray
-
-
-def build_tree(points: FloatArray, normals: FloatArray, leaf_size: int = 12) -> PointTree:
-    """Median-split k-d tree over ``points`` (n, 3), splitting the widest axis."""
-    order = np.arange(len(points), dtype=np.int64)
-    lo: list[FloatArray] = []
-    hi: list[FloatArray] = []
-    left: list[int] = []
-    right: list[int] = []
-    start: list[int] = []
-    stop: list[int] = []
-    stack = [(0, len(points), -1, 0)]
-    while stack:
-        begin, end, parent, side = stack.pop()
-        node = len(lo)
-        chunk = points[order[begin:end]]
-        lo.append(chunk.min(axis=0))
-        hi.append(chunk.max(axis=0))
-        left.append(-1)
-        right.append(-1)
-        start.append(begin)
-        stop.append(end)
-        if parent >= 0:
-            (left if side == 0 else right)[parent] = node
-        if end - begin > leaf_size:
-            axis = int(np.argmax(hi[node] - lo[node]))
-            mid = (end - begin) // 2
-            part = np.argpartition(chunk[:, axis], mid)
-            order[begin:end] = order[begin:end][part]
-            stack.append((begin + mid, end, node, 1))
-            stack.append((begin, begin + mid, node, 0))
-    return PointTree(
-        np.array(lo),
-        np.array(hi),
-        np.array(left, dtype=np.int64),
-        np.array(right, dtype=np.int64),
-        np.array(start, dtype=np.int64),
-        np.array(stop, dtype=np.int64),
-        order,
-        np.ascontiguousarray(points[order]),
-        np.ascontiguousarray(normals[order]),
-    )
-
-
-@_jit
-def _box_dist2(q0: float, q1: float, q2: float, lo: FloatArray, hi: FloatArray, node: int) -> float:
-    d = 0.0
-    v = lo[node, 0] - q0
-    if v > 0.0:
-        d += v * v
-    v = q0 - hi[node, 0]
-    if v > 0.0:
-        d += v * v
-    v = lo[node, 1] - q1
-    if v > 0.0:
-        d += v * v
-    v = q1 - hi[node, 1]
-    if v > 0.0:
-        d += v * v
-    v = lo[node, 2] - q2
-    if v > 0.0:
-        d += v * v
-    v = q2 - hi[node, 2]
-    if v > 0.0:
-        d += v * v
-    return d
-
-
-@_jit
-def _nearest_one(
-    q0: float,
-    q1: float,
-    q2: float,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    pts: FloatArray,
-    g: int,
-    stack: IntArray,
-) -> tuple[int, float]:
-    """Exact nearest tree point of one query, seeded with the guess ``g`` (or -1)."""
-    best = np.inf
-    best_i = -1
-    if g >= 0:
-        best = (pts[g, 0] - q0) ** 2 + (pts[g, 1] - q1) ** 2 + (pts[g, 2] - q2) ** 2
-        best_i = g
-    stack[0] = 0
-    top = 1
-    while top > 0:
-        top -= 1
-        node = stack[top]
-        if _box_dist2(q0, q1, q2, lo, hi, node) > best:
-            continue
-        if left[node] < 0:
-            for k in range(start[node], stop[node]):
-                d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
-                if d < best or (d == best and k < best_i):
-                    best = d
-                    best_i = k
-            continue
-        dl = _box_dist2(q0, q1, q2, lo, hi, left[node])
-        dr = _box_dist2(q0, q1, q2, lo, hi, right[node])
-        # Push the farther child first so the nearer one is searched first.
-        if dl < dr:
-            stack[top] = right[node]
-            stack[top + 1] = left[node]
-        else:
-            stack[top] = left[node]
-            stack[top + 1] = right[node]
-        top += 2
-    return best_i, best
-
-
-@_jit
-def nearest(
-    queries: FloatArray,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    pts: FloatArray,
-    guess: IntArray,
-) -> tuple[IntArray, FloatArray]:
-    """Exact nearest tree point of each query: index into ``pts`` and squared distance.
-
-    Depth-first, nearer child first, pruning nodes whose box is farther than the
-    best point found so far. ``guess`` (index per query, or -1) seeds the best
-    distance: the previous iteration's match prunes most of the tree at once.
-    """
-    n = queries.shape[0]
-    index = np.empty(n, dtype=np.int64)
-    dist2 = np.empty(n)
-    stack = np.empty(128, dtype=np.int64)
-    for a in range(n):
-        index[a], dist2[a] = _nearest_one(
-            queries[a, 0],
-            queries[a, 1],
-            queries[a, 2],
-            lo,
-            hi,
-            left,
-            right,
-            start,
-            stop,
-            pts,
-            guess[a],
-            stack,
-        )
-    return index, dist2
-
-
-@_jit
+@jit
 def _rotation(q: FloatArray) -> FloatArray:
     w, x, y, z = q[0], q[1], q[2], q[3]
     r = np.empty((3, 3))
@@ -271,25 +43,19 @@ def _rotation(q: FloatArray) -> FloatArray:
     return r
 
 
-@_jit
+@jit
 def _correspond(
     scene: FloatArray,
     x: FloatArray,
     t: FloatArray,
     plane: bool,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    pts: FloatArray,
-    normals: FloatArray,
+    tree: PointTree,
     guess: IntArray,
 ) -> tuple[FloatArray, FloatArray]:
     rot = _rotation(x)
     local = (scene - t) @ rot
-    index, dist2 = nearest(local, lo, hi, left, right, start, stop, pts, guess)
+    index, dist2 = nearest(local, tree, guess)
+    pts, normals = tree.points, tree.normals
     guess[:] = index
     matched = np.empty_like(local)
     dist = np.empty(local.shape[0])
@@ -312,7 +78,7 @@ def _correspond(
     return matched, dist
 
 
-@_jit
+@jit
 def _inv4(a: FloatArray) -> FloatArray:
     """Inverse of a 4x4 matrix by Gauss-Jordan elimination with partial pivoting.
 
@@ -344,7 +110,7 @@ def _inv4(a: FloatArray) -> FloatArray:
     return inv
 
 
-@_jit
+@jit
 def tiqf_loop(
     scene: FloatArray,
     pair_i: IntArray,
@@ -358,14 +124,7 @@ def tiqf_loop(
     rotation_tol: float,
     translation_tol: float,
     plane: bool,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    pts: FloatArray,
-    normals: FloatArray,
+    tree: PointTree,
     pair_scale: FloatArray,
     objective_tol: float,
     stall_patience: int,
@@ -389,7 +148,7 @@ def tiqf_loop(
     cov = prior.copy()
     eye = np.eye(4)
     guess = np.full(n, -1, dtype=np.int64)
-    matched, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
+    matched, dist = _correspond(scene, x, t, plane, tree, guess)
     best_objective = np.mean(dist * dist)
     best_x, best_cov, best_t, best_matched = x.copy(), cov.copy(), t.copy(), matched.copy()
     stalled = 0
@@ -453,7 +212,7 @@ def tiqf_loop(
         if step_rot < rotation_tol and step_trans < translation_tol:
             converged = True
             break
-        matched, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
+        matched, dist = _correspond(scene, x, t, plane, tree, guess)
         # The stall test of tiqf._run: the best state after stall_patience iterations without a new best.
         objective = np.mean(dist * dist)
         if objective < best_objective * (1.0 - objective_tol):
@@ -466,13 +225,13 @@ def tiqf_loop(
             x, cov, t, matched = best_x, best_cov, best_t, best_matched
             converged = True
             break
-    _, dist = _correspond(scene, x, t, plane, lo, hi, left, right, start, stop, pts, normals, guess)
+    _, dist = _correspond(scene, x, t, plane, tree, guess)
     return x, t, cov, matched, dist, iteration, converged, last_norm
 
 
-@_jit
+@jit
 def _log_rotation(m: FloatArray) -> FloatArray:
-    """Rotation vector of a rotation matrix (the NumPy reference is ``_so3.log``)."""
+    """Rotation vector of a rotation matrix (the NumPy reference is ``so3.log``)."""
     v = np.empty(3)
     v[0] = 0.5 * (m[2, 1] - m[1, 2])
     v[1] = 0.5 * (m[0, 2] - m[2, 0])
@@ -501,30 +260,36 @@ def _log_rotation(m: FloatArray) -> FloatArray:
     return axis * theta
 
 
-@_jit
-def _mv(m: FloatArray, v: FloatArray) -> FloatArray:
-    """``m @ v`` for 3x3 by 3, spelled out: numba's ``@`` calls BLAS, microseconds each."""
-    out = np.empty(3)
-    for r in range(3):
-        out[r] = m[r, 0] * v[0] + m[r, 1] * v[1] + m[r, 2] * v[2]
-    return out
+@jit
+def _rotate(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``m @ (x, y, z)`` for a 3x3 ``m``, as three floats.
+
+    Spelled out and allocation-free: numba's ``@`` calls BLAS (microseconds a call)
+    and a small array per contact and hypothesis would dominate the inner loop.
+    """
+    return (
+        m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
+        m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
+        m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
+    )
 
 
-@_jit
-def _mtv(m: FloatArray, v: FloatArray) -> FloatArray:
-    """``m.T @ v`` for 3x3 by 3."""
-    out = np.empty(3)
-    for r in range(3):
-        out[r] = m[0, r] * v[0] + m[1, r] * v[1] + m[2, r] * v[2]
-    return out
+@jit
+def _rotate_back(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``m.T @ (x, y, z)`` for a 3x3 ``m``, as three floats."""
+    return (
+        m[0, 0] * x + m[1, 0] * y + m[2, 0] * z,
+        m[0, 1] * x + m[1, 1] * y + m[2, 1] * z,
+        m[0, 2] * x + m[1, 2] * y + m[2, 2] * z,
+    )
 
 
-@_jit
+@jit
 def bank_objective(
     rot: FloatArray,
     u: FloatArray,
     contacts: FloatArray,
-    inv_sigma: FloatArray,
+    inv_noise: FloatArray,
     ray_of: IntArray,
     lam_obs: FloatArray,
     ray_o: FloatArray,
@@ -537,14 +302,7 @@ def bank_objective(
     min_cos: float,
     miss_penalty: float,
     cost_cap: float,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    pts: FloatArray,
-    normals: FloatArray,
+    tree: PointTree,
     matches: IntArray,
     centroid: FloatArray,
     prior_rot: FloatArray,
@@ -570,8 +328,8 @@ def bank_objective(
     jac = np.empty(6)
     for h in range(count):
         r_mat = rot[h]
-        t = u[h] - _mv(r_mat, centroid)
-        t0, t1, t2 = t[0], t[1], t[2]
+        rc0, rc1, rc2 = _rotate(r_mat, centroid[0], centroid[1], centroid[2])
+        t0, t1, t2 = u[h, 0] - rc0, u[h, 1] - rc1, u[h, 2] - rc2
         u0, u1, u2 = u[h, 0], u[h, 1], u[h, 2]
         total = 0.0
         a = np.zeros((6, 6))
@@ -590,18 +348,15 @@ def bank_objective(
                 f = tri[h, j]
                 if f >= 0:
                     fn = face_normals[f]
-                    n0 = r_mat[0, 0] * fn[0] + r_mat[0, 1] * fn[1] + r_mat[0, 2] * fn[2]
-                    n1 = r_mat[1, 0] * fn[0] + r_mat[1, 1] * fn[1] + r_mat[1, 2] * fn[2]
-                    n2 = r_mat[2, 0] * fn[0] + r_mat[2, 1] * fn[1] + r_mat[2, 2] * fn[2]
+                    n0, n1, n2 = _rotate(r_mat, fn[0], fn[1], fn[2])
                     d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
                     cos = n0 * d0 + n1 * d1 + n2 * d2
                     if abs(cos) >= min_cos:
                         usable = True
                         v = face_v0[f]
                         o0, o1, o2 = ray_o[j, 0], ray_o[j, 1], ray_o[j, 2]
-                        w0 = r_mat[0, 0] * v[0] + r_mat[0, 1] * v[1] + r_mat[0, 2] * v[2] + t0 - o0
-                        w1 = r_mat[1, 0] * v[0] + r_mat[1, 1] * v[1] + r_mat[1, 2] * v[2] + t1 - o1
-                        w2 = r_mat[2, 0] * v[0] + r_mat[2, 1] * v[1] + r_mat[2, 2] * v[2] + t2 - o2
+                        v0, v1, v2 = _rotate(r_mat, v[0], v[1], v[2])
+                        w0, w1, w2 = v0 + t0 - o0, v1 + t1 - o1, v2 + t2 - o2
                         lam = (n0 * w0 + n1 * w1 + n2 * w2) / cos
                         r = lam_obs[j] - lam
                         p0 = o0 + lam * d0 - u0
@@ -619,16 +374,13 @@ def bank_objective(
             if not usable:
                 # R^T (s - t), the contact in the object frame.
                 e0, e1, e2 = s0 - t0, s1 - t1, s2 - t2
-                l0 = r_mat[0, 0] * e0 + r_mat[1, 0] * e1 + r_mat[2, 0] * e2
-                l1 = r_mat[0, 1] * e0 + r_mat[1, 1] * e1 + r_mat[2, 1] * e2
-                l2 = r_mat[0, 2] * e0 + r_mat[1, 2] * e1 + r_mat[2, 2] * e2
-                idx, _ = _nearest_one(l0, l1, l2, lo, hi, left, right, start, stop, pts, matches[h, i], stack)
+                l0, l1, l2 = _rotate_back(r_mat, e0, e1, e2)
+                idx, _ = nearest_one(l0, l1, l2, tree, matches[h, i], stack)
                 matches[h, i] = idx
-                nl = normals[idx]
-                off = (l0 - pts[idx, 0]) * nl[0] + (l1 - pts[idx, 1]) * nl[1] + (l2 - pts[idx, 2]) * nl[2]
-                n0 = r_mat[0, 0] * nl[0] + r_mat[0, 1] * nl[1] + r_mat[0, 2] * nl[2]
-                n1 = r_mat[1, 0] * nl[0] + r_mat[1, 1] * nl[1] + r_mat[1, 2] * nl[2]
-                n2 = r_mat[2, 0] * nl[0] + r_mat[2, 1] * nl[1] + r_mat[2, 2] * nl[2]
+                nl = tree.normals[idx]
+                pt = tree.points[idx]
+                off = (l0 - pt[0]) * nl[0] + (l1 - pt[1]) * nl[1] + (l2 - pt[2]) * nl[2]
+                n0, n1, n2 = _rotate(r_mat, nl[0], nl[1], nl[2])
                 q0, q1, q2 = s0 - off * n0 - u0, s1 - off * n1 - u1, s2 - off * n2 - u2
                 r = off
                 jac[0] = -(q1 * n2 - q2 * n1)
@@ -637,7 +389,7 @@ def bank_objective(
                 jac[3] = -n0
                 jac[4] = -n1
                 jac[5] = -n2
-            w = inv_sigma[i]
+            w = inv_noise[i]
             c_i = 0.5 * (r * w) ** 2
             if missed:
                 c_i += miss_penalty
@@ -674,14 +426,13 @@ def bank_objective(
             for y in range(3):
                 k2 = kx[x, 0] * kx[0, y] + kx[x, 1] * kx[1, y] + kx[x, 2] * kx[2, y]
                 jp[x, y] = (1.0 if x == y else 0.0) - 0.5 * kx[x, y] + coef * k2
-        rc = _mv(r_mat, centroid)
-        jp[3, 1], jp[3, 2] = -rc[2], rc[1]
-        jp[4, 0], jp[4, 2] = rc[2], -rc[0]
-        jp[5, 0], jp[5, 1] = -rc[1], rc[0]
+        jp[3, 1], jp[3, 2] = -rc2, rc1
+        jp[4, 0], jp[4, 2] = rc2, -rc0
+        jp[5, 0], jp[5, 1] = -rc1, rc0
         jp[3, 3] = jp[4, 4] = jp[5, 5] = 1.0
         e = np.empty(6)
         e[:3] = e_rot
-        e[3:] = t - prior_t
+        e[3], e[4], e[5] = t0 - prior_t[0], t1 - prior_t[1], t2 - prior_t[2]
         we = np.zeros(6)
         wj = np.zeros((6, 6))
         for x in range(6):
@@ -701,7 +452,7 @@ def bank_objective(
     return cost, a_out, b_out
 
 
-@_jit
+@jit
 def lm_proposal(
     rot: FloatArray,
     u: FloatArray,

@@ -22,11 +22,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from ._so3 import skew
-from .errors import InputError
-from .hypotheses import PosePrior
-from .model import ObjectModel
-from .pose import Pose
+from ..errors import InputError
+from ..estimation.information import information_rows
+from ..estimation.prior import PosePrior
+from ..geometry.pose import Pose
+from ..geometry.so3 import skew
+from ..objects.model import ObjectModel
 
 __all__ = ["cramer_rao", "floor_rms"]
 
@@ -81,15 +82,10 @@ def cramer_rao(
         cos = np.einsum("ij,ij->i", normals, directions)
         cos = np.where(cos < 0, -1.0, 1.0) * np.maximum(np.abs(cos), min_cos)
         u = pose.translation + pose.rotation @ model.centroid
-        g = np.concatenate([np.cross(hits.locations - u, normals), normals], axis=1) / cos[:, None]
+        g = information_rows(hits.locations, normals, u) / cos[:, None]
         info += g.T @ g / noise**2
     if prior is not None:
-        from .hypotheses import HypothesesOptions, Touches, _Likelihood
-
-        empty = Touches(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
-        _, jac = _Likelihood(model, prior, empty, HypothesesOptions())._prior(
-            pose.rotation[None], pose.translation[None]
-        )
+        _, jac = prior.residual(pose.rotation[None], pose.translation[None], model.centroid)
         info += jac[0].T @ jac[0]
     try:
         cov = np.linalg.inv(0.5 * (info + info.T))

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .pose import Pose
+from .geometry.pose import Pose
 
 __all__ = ["UNITS", "pose_to_dict", "read_contacts", "read_misses", "read_pose", "read_touches"]
 

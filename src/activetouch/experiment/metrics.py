@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from .pose import Pose
-from .quaternion import geodesic_angle
+from ..geometry.pose import Pose
+from ..geometry.quaternion import geodesic_angle
 
 __all__ = ["add", "adi", "position_error", "rotation_error_deg"]
 

@@ -15,22 +15,23 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _filter
-from ._validation import as_float_array, as_points, as_positive_int, check_finite
-from .divergence import CRITERIA, get_criterion
-from .errors import InputError, NumericalError, PlanningError
-from .model import ObjectModel
-from .pose import Pose
-from .quaternion import align_sign, pseudo_measurement_matrix
-from .tiqf import RegistrationResult, TIQFOptions, register_to_model
-
-if TYPE_CHECKING:
-    from .hypotheses import PosePrior
+from .._validation import as_float_array, as_points, as_positive_int, check_finite
+from ..errors import InputError, NumericalError, PlanningError
+from ..estimation import quaternion_filter
+from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.information import contact_information, information_rows
+from ..estimation.prior import PosePrior
+from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
+from ..geometry import so3
+from ..geometry.pose import Pose
+from ..geometry.quaternion import align_sign, pseudo_measurement_matrix
+from ..objects.model import ObjectModel
+from .criteria import CRITERIA, get_criterion
 
 __all__ = ["Candidates", "NextBestTouch", "Proposal", "RandomTouch", "box_rays", "make_planner"]
 
@@ -190,6 +191,9 @@ class NextBestTouch:
         ``None`` (the paper): no limit.
     options : TIQFOptions, optional
         Filter options (rho, pairing) for the look-ahead; as in the registration.
+    hypotheses_options : HypothesesOptions, optional
+        Likelihood options (``min_cos``, ``cost_cap``) of the 6-D belief's
+        information, as in the estimator.
     belief : {"tiqf", "6d"}
         ``"tiqf"`` (the paper): the criterion compares TIQF 4x4 quaternion beliefs.
         ``"6d"``: it compares Gaussian beliefs on the 6-D pose perturbation in
@@ -232,6 +236,7 @@ class NextBestTouch:
         max_draws: int | None = None,
         max_incidence_deg: float | None = None,
         options: TIQFOptions | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
         belief: str = "tiqf",
         noise: float = 0.005,
         hit_samples: int = 16,
@@ -256,6 +261,9 @@ class NextBestTouch:
             50 * self.n_candidates if max_draws is None else as_positive_int(max_draws, "max_draws")
         )
         self.options = options if options is not None else TIQFOptions()
+        self.hypotheses_options = (
+            hypotheses_options if hypotheses_options is not None else HypothesesOptions()
+        )
         if max_incidence_deg is None:
             self._min_cos = -1.0
         else:
@@ -309,11 +317,11 @@ class NextBestTouch:
                 )
             batch = min(max(math.ceil(1.1 * (wanted - found) / hit_rate), 16), self.max_draws - drawn)
             start = time.perf_counter()
-            origins, directions = box_rays(self.model._bounds, self.margin, pose, batch, rng)
+            origins, directions = box_rays(self.model.bounds, self.margin, pose, batch, rng)
             keep = self._allowed(origins, directions)
             origins, directions = origins[keep], directions[keep]
             middle = time.perf_counter()
-            hits = self.model._intersect(origins, directions, pose)
+            hits = self.model.cast(origins, directions, pose)
             valid = hits.hit
             normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
             if self._min_cos > -1.0:
@@ -348,7 +356,7 @@ class NextBestTouch:
         ds = candidates.contacts[:, None, :] - contacts[partners][None, :, :]
         do = candidates.model_points[:, None, :] - estimate.model_points[partners][None, :, :]
         h = pseudo_measurement_matrix(ds, do)
-        post_x, post_cov, norm = _filter.update_shared_prior(
+        post_x, post_cov, norm = quaternion_filter.update_shared_prior(
             estimate.quaternion, estimate.covariance, h, self.options.rho
         )
         _check_norms(norm)
@@ -408,25 +416,16 @@ class NextBestTouch:
     def information_6d(self, pose: Pose, contacts: FloatArray, prior: PosePrior) -> FloatArray:
         """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``.
 
-        Centroid coordinates ``(phi, du)`` and whitened by :attr:`noise`, as in
-        :mod:`activetouch.hypotheses`; contacts past its cost cap carry none.
+        Centroid coordinates ``(phi, du)``, whitened by :attr:`noise`, with the
+        likelihood options of :attr:`hypotheses_options` (see
+        :func:`~activetouch.estimation.information.contact_information`).
         """
-        from .hypotheses import HypothesesOptions, Touches, _Likelihood
-
-        n = len(contacts)
-        nan = np.full((n, 3), np.nan)
-        touches = Touches(contacts, nan, nan, np.full(n, self.noise))
-        like = _Likelihood(self.model, prior, touches, HypothesesOptions())
-        rot = pose.rotation[None]
-        u = (pose.translation + pose.rotation @ self.model.centroid)[None]
-        info = like.system(rot, u, use_rays=False).a[0]
-        return np.asarray(0.5 * (info + info.T), dtype=np.float64)
+        return contact_information(self.model, pose, contacts, self.noise, prior, self.hypotheses_options)
 
     def candidate_directions(self, pose: Pose, candidates: Candidates) -> FloatArray:
         """Whitened measurement directions ``g / σ`` (B, 6) of the candidates' predicted contacts."""
         u = pose.translation + pose.rotation @ self.model.centroid
-        n = candidates.normals
-        g = np.concatenate([np.cross(candidates.contacts - u, n), n], axis=1)
+        g = information_rows(candidates.contacts, candidates.normals, u)
         return np.asarray(g / self.noise, dtype=np.float64)
 
     def lookahead_6d(self, info: FloatArray, g: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -450,21 +449,18 @@ class NextBestTouch:
         The draws depend only on ``pose`` and ``cov`` (a generator seeded from
         their bytes), so weighing candidates does not consume the caller's stream.
         """
-        from . import _so3
-
         key = np.frombuffer(
             np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes(), np.uint32
         )
         rng = np.random.default_rng(key)
         chol = np.linalg.cholesky(0.5 * (cov + cov.T) + 1e-18 * np.eye(6))
         e = rng.standard_normal((self.hit_samples, 6)) @ chol.T
-        rot = _so3.exp(e[:, :3]) @ pose.rotation
+        rot = so3.exp(e[:, :3]) @ pose.rotation
         u = pose.translation + pose.rotation @ self.model.centroid + e[:, 3:]
         trans = u - rot @ self.model.centroid
         local_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
         local_d = np.matmul(np.broadcast_to(directions, (len(rot), *directions.shape)), rot).reshape(-1, 3)
-        intersector, _, _ = self.model._ray_data()
-        hit = np.asarray(intersector.intersects_first(local_o, local_d)) >= 0
+        hit = self.model.first_triangles(local_o, local_d) >= 0
         return np.asarray(hit.reshape(len(rot), -1).mean(axis=0), dtype=np.float64)
 
     # decision -------------------------------------------------------------------------
@@ -597,8 +593,6 @@ class NextBestTouch:
     def _check(
         self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: PosePrior | None
     ) -> FloatArray:
-        from .hypotheses import PoseBelief, PosePrior
-
         if not isinstance(rng, np.random.Generator):
             raise InputError(
                 "rng must be a numpy.random.Generator (np.random.default_rng(seed)); "
@@ -676,10 +670,10 @@ def _tangent_basis(x: FloatArray) -> FloatArray:
 
 
 def _check_norms(norm: FloatArray) -> None:
-    if np.any(~np.isfinite(norm)) or np.any(norm < _filter.MIN_STATE_NORM):
+    if np.any(~np.isfinite(norm)) or np.any(norm < quaternion_filter.MIN_STATE_NORM):
         raise NumericalError(
             "the look-ahead update collapsed for some candidates (state norm below "
-            f"{_filter.MIN_STATE_NORM:g}): increase rho"
+            f"{quaternion_filter.MIN_STATE_NORM:g}): increase rho"
         )
 
 

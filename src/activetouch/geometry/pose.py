@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array, as_vector, check_finite
-from .errors import InputError
+from .._validation import as_float_array, as_vector, check_finite
+from ..errors import InputError
 from .quaternion import check_quaternion, matrix_from_quaternion, quaternion_from_matrix
 
 __all__ = ["Pose"]

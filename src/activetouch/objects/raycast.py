@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import BackendError, InputError
+from ..errors import BackendError, InputError
 
 __all__ = ["BACKENDS", "RayHits", "available_backends", "resolve_backend"]
 

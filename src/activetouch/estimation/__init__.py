@@ -1,0 +1,27 @@
+"""Estimation: the paper's TIQF, and the ``hypotheses`` bank with its prior, evidence and likelihood."""
+
+from __future__ import annotations
+
+from .evidence import Touches, make_touches
+from .hypotheses import ESTIMATORS, HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .information import contact_information, information_rows
+from .prior import PosePrior
+from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
+
+__all__ = [
+    "ESTIMATORS",
+    "HypothesesOptions",
+    "HypothesisFilter",
+    "PoseBelief",
+    "PosePrior",
+    "RegistrationResult",
+    "TIQFOptions",
+    "TouchFilter",
+    "Touches",
+    "contact_information",
+    "estimate_pose",
+    "information_rows",
+    "make_touches",
+    "register",
+    "register_to_model",
+]

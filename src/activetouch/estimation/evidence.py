@@ -1,0 +1,164 @@
+"""Evidence: contacts with their executed rays, and missed rays, validated at the boundary."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import (
+    as_float_array,
+    check_finite,
+    check_magnitude,
+)
+from ..errors import InputError
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = ["Touches", "check_contact_on_ray", "check_ray", "make_touches"]
+
+
+@dataclass(frozen=True)
+class Touches:
+    """Validated evidence: contacts with their rays, and missed rays (world frame, metres).
+
+    Attributes
+    ----------
+    contacts : ndarray, shape (n, 3)
+    origins, directions : ndarray, shape (n, 3)
+        The executed ray of each contact (unit directions); NaN rows where unknown.
+    noise : ndarray, shape (n,)
+        Contact noise standard deviations, metres.
+    miss_origins, miss_directions : ndarray, shape (m, 3)
+        Rays that touched nothing.
+    """
+
+    contacts: FloatArray
+    origins: FloatArray
+    directions: FloatArray
+    noise: FloatArray
+    miss_origins: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    miss_directions: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def has_ray(self) -> BoolArray:
+        """Which contacts came with their ray, shape (n,)."""
+        return np.all(np.isfinite(self.directions), axis=1)
+
+    def __len__(self) -> int:
+        return int(self.contacts.shape[0])
+
+
+def check_ray(origin: Any, direction: Any, name: str = "ray") -> tuple[FloatArray, FloatArray]:
+    """Validate one ray: finite origin (3,), finite unit direction (3,)."""
+    o = as_float_array(origin, f"{name} origin")
+    d = as_float_array(direction, f"{name} direction")
+    if o.shape != (3,) or d.shape != (3,):
+        raise InputError(
+            f"{name} origin and direction must have shape (3,); received {o.shape} and {d.shape}"
+        )
+    check_finite(o, f"{name} origin")
+    check_finite(d, f"{name} direction")
+    check_magnitude(o, f"{name} origin")
+    norm = float(np.linalg.norm(d))
+    if abs(norm - 1.0) > 1e-6:
+        raise InputError(f"{name} direction must be a unit vector; received norm {norm:.6g} (normalise it)")
+    return o, d / norm
+
+
+def check_contact_on_ray(
+    contact: FloatArray, origin: FloatArray, direction: FloatArray, noise: float
+) -> None:
+    """Refuse a contact that does not lie on its ray (within six noise s.d. and 1 mm)."""
+    rel = contact - origin
+    along = float(rel @ direction)
+    off = float(np.linalg.norm(rel - along * direction))
+    slack = max(6.0 * noise, 1e-3)
+    if off > slack:
+        raise InputError(
+            f"the contact {np.round(contact, 6).tolist()} lies {off:.4g} m from its ray, "
+            f"more than {slack:.3g} m (six noise s.d.): is the ray the one executed, "
+            "in the same frame and units?"
+        )
+    if along < -slack:
+        raise InputError(
+            f"the contact lies {-along:.4g} m behind its ray's origin; rays point towards contacts"
+        )
+
+
+def make_touches(
+    contacts: Any,
+    origins: Any = None,
+    directions: Any = None,
+    *,
+    noise: Any = 0.005,
+    miss_origins: Any = None,
+    miss_directions: Any = None,
+) -> Touches:
+    """Validate contacts, their rays and missed rays into :class:`Touches`.
+
+    Parameters
+    ----------
+    contacts : array-like, shape (n, 3)
+        Contact points, world frame, metres.
+    origins, directions : array-like, shape (n, 3), optional
+        The executed ray of each contact; rows of NaN (or ``None`` for all) where
+        unknown: those contacts are scored point-to-plane.
+    noise : float or array-like, shape (n,)
+        Contact noise standard deviation(s), metres.
+    miss_origins, miss_directions : array-like, shape (m, 3), optional
+        Rays that touched nothing.
+
+    Raises
+    ------
+    InputError
+        Non-finite values, non-unit directions, a contact that is not on its ray,
+        or non-positive noise.
+    """
+    pts = as_float_array(contacts, "contacts")
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"contacts must have shape (n, 3); received shape {pts.shape}")
+    check_finite(pts, "contacts")
+    check_magnitude(pts, "contacts")
+    n = len(pts)
+    sd = np.broadcast_to(as_float_array(noise, "noise"), (n,)).astype(np.float64)
+    if not np.all(np.isfinite(sd)) or np.any(sd <= 0):
+        raise InputError(f"noise must be positive finite standard deviations in metres; received {noise!r}")
+    o = np.full((n, 3), np.nan) if origins is None else as_float_array(origins, "origins").reshape(-1, 3)
+    d = (
+        np.full((n, 3), np.nan)
+        if directions is None
+        else as_float_array(directions, "directions").reshape(-1, 3)
+    )
+    if o.shape != (n, 3) or d.shape != (n, 3):
+        raise InputError(
+            f"origins and directions need one row per contact ({n}); received {o.shape}, {d.shape}"
+        )
+    out_d = d.copy()
+    for i in range(n):
+        known = np.isfinite(o[i]).all() and np.isfinite(d[i]).all()
+        if not known:
+            if np.isfinite(o[i]).any() or np.isfinite(d[i]).any():
+                raise InputError(f"contact {i}: its ray is partly NaN; give all six numbers or none")
+            continue
+        oi, di = check_ray(o[i], d[i], f"contact {i}'s ray")
+        check_contact_on_ray(pts[i], oi, di, float(sd[i]))
+        out_d[i] = di
+    mo = (
+        np.zeros((0, 3))
+        if miss_origins is None
+        else as_float_array(miss_origins, "miss origins").reshape(-1, 3)
+    )
+    md = (
+        np.zeros((0, 3))
+        if miss_directions is None
+        else as_float_array(miss_directions, "miss directions").reshape(-1, 3)
+    )
+    if mo.shape != md.shape:
+        raise InputError(f"miss origins and directions must match; received {mo.shape} and {md.shape}")
+    for i in range(len(mo)):
+        mo[i], md[i] = check_ray(mo[i], md[i], f"missed ray {i}")
+    return Touches(pts, o, out_d, sd, mo, md)

@@ -1,0 +1,454 @@
+"""The ``hypotheses`` estimator: a bank of poses scored by the sensor's own likelihood.
+
+A single local registration from the initial pose (TIQF, ICP) falls into a wrong
+basin from a 30 degree error more often than not. This estimator instead keeps a
+bank of pose hypotheses (the initial pose and draws from an explicit prior), refines
+each against the touches with a batched Levenberg-Marquardt on the *ray*
+likelihood (:mod:`activetouch.estimation.likelihood`), and keeps the best-scoring
+ones from touch to touch. The method, its coordinates and the measurements behind
+every default are in ``docs/estimators.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import (
+    as_positive,
+    as_positive_int,
+    build_options,
+    check_seed,
+)
+from ..errors import InputError, NumericalError, RayFallbackWarning
+from ..geometry import so3
+from ..geometry.pose import Pose
+from ..geometry.quaternion import matrix_from_quaternion, pseudo_measurement_matrix, quaternion_from_matrix
+from ..objects.model import ObjectModel
+from . import quaternion_filter
+from .evidence import Touches
+from .likelihood import Likelihood, NormalEquations, lm_proposal
+from .prior import PosePrior
+from .tiqf import RegistrationResult, TIQFOptions, pair_indices
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = [
+    "ESTIMATORS",
+    "HypothesesOptions",
+    "HypothesisFilter",
+    "PoseBelief",
+    "as_registration",
+    "estimate_pose",
+]
+
+#: Estimator names: the paper's TIQF, and this module's bank of hypotheses.
+ESTIMATORS = ("tiqf", "hypotheses")
+
+
+# --- options, data and result ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HypothesesOptions:
+    """Tunable parts of the hypothesis estimator (defaults measured on the bunny).
+
+    Attributes
+    ----------
+    initial_hypotheses : int
+        Size of the first bank: the initial pose plus draws from the prior.
+    keep : int
+        Best distinct hypotheses carried from one touch to the next.
+    fresh : int
+        New draws from the prior added at every later update.
+    prefit_iterations : int
+        Point-to-plane Gauss-Newton steps for new draws (a smooth cost with a wide
+        basin) before the ray likelihood.
+    iterations : int
+        Levenberg-Marquardt steps on the ray likelihood per update.
+    min_cos : float
+        ``|cos|`` of the angle between ray and surface normal below which a
+        predicted hit counts as grazing and the point-to-plane residual is used.
+    miss_penalty : float
+        Nats paid where a touch's ray misses a hypothesis, and where a missed ray
+        would hit it.
+    cost_cap : float
+        Largest cost of one contact, nats.
+    max_rotation_step, max_translation_step : float
+        Step caps of one iteration (radians, metres): the ray cost jumps at
+        silhouettes, where a linearisation is no guide far away.
+    ambiguity_rotation, ambiguity_translation : float
+        A hypothesis this far from the best (radians; metres, centroid) counts
+        as a different answer in :attr:`PoseBelief.ambiguity`.
+    ambiguity_threshold : float
+        :attr:`PoseBelief.ambiguous` when the mass away from the best exceeds this.
+    duplicate_rotation, duplicate_translation : float
+        Hypotheses closer than this to a better one are dropped when the bank is
+        cut to ``keep`` (radians, metres), so that the bank stays diverse.
+    """
+
+    initial_hypotheses: int = 64
+    keep: int = 16
+    fresh: int = 16
+    prefit_iterations: int = 5
+    iterations: int = 10
+    min_cos: float = 0.3
+    miss_penalty: float = 12.5
+    cost_cap: float = 50.0
+    max_rotation_step: float = 0.1
+    max_translation_step: float = 0.01
+    ambiguity_rotation: float = math.radians(5.0)
+    ambiguity_translation: float = 0.005
+    ambiguity_threshold: float = 0.1
+    duplicate_rotation: float = math.radians(0.5)
+    duplicate_translation: float = 0.0005
+
+    def __post_init__(self) -> None:
+        for name in ("initial_hypotheses", "keep"):
+            as_positive_int(getattr(self, name), name)
+        for name in ("fresh", "prefit_iterations", "iterations"):
+            as_positive_int(getattr(self, name), name, minimum=0)
+        for name in (
+            "miss_penalty",
+            "cost_cap",
+            "max_rotation_step",
+            "max_translation_step",
+            "ambiguity_rotation",
+            "ambiguity_translation",
+            "ambiguity_threshold",
+            "duplicate_rotation",
+            "duplicate_translation",
+        ):
+            as_positive(getattr(self, name), name)
+        if not 0.0 <= self.min_cos < 1.0:
+            raise InputError(f"min_cos must be in [0, 1); received {self.min_cos!r}")
+
+    @classmethod
+    def build(cls, options: HypothesesOptions | None = None, **overrides: Any) -> HypothesesOptions:
+        """Options from an optional base and keyword overrides, with a clear error."""
+        return build_options(cls, options, overrides, "hypotheses")
+
+
+@dataclass(frozen=True)
+class PoseBelief:
+    """Outcome of the hypothesis estimator.
+
+    Attributes
+    ----------
+    quaternion : ndarray, shape (4,)
+        Best hypothesis, ``(w, x, y, z)``.
+    translation : ndarray, shape (3,)
+        Best hypothesis, metres (``s = R o + t``).
+    covariance : ndarray, shape (6, 6)
+        Laplace covariance at the best hypothesis in centroid coordinates
+        ``(phi, du)``: a left rotation vector (radians) and the world position of
+        the model's area centroid (metres); see the module docstring.
+    centroid : ndarray, shape (3,)
+        The model's area centroid in the object frame, metres.
+    hypothesis_quaternions : ndarray, shape (K, 4)
+    hypothesis_translations : ndarray, shape (K, 3)
+        The kept hypotheses, best first.
+    scores : ndarray, shape (K,)
+        Their objective (nats): capped ray cost, prior and missed-ray penalties.
+    weights : ndarray, shape (K,)
+        ``exp(-score)`` normalised over the kept hypotheses.
+    ambiguity : float
+        Weight on hypotheses farther than the ambiguity limits from the best.
+    ambiguous : bool
+        ``ambiguity`` above the options' threshold: the touches so far do not
+        single out one pose; touch more before trusting the estimate.
+    residual : float
+        Mean distance (m) of the contacts to the surface at the estimate.
+    iterations : int
+        Levenberg-Marquardt iterations of the last update.
+    converged : bool
+        Whether the best hypothesis's last step was rejected or below about 1e-5 rad
+        (1e-7 m counts as 1e-5).
+    """
+
+    quaternion: FloatArray
+    translation: FloatArray
+    covariance: FloatArray
+    centroid: FloatArray
+    hypothesis_quaternions: FloatArray = field(repr=False)
+    hypothesis_translations: FloatArray = field(repr=False)
+    scores: FloatArray = field(repr=False)
+    weights: FloatArray = field(repr=False)
+    ambiguity: float
+    ambiguous: bool
+    residual: float
+    iterations: int
+    converged: bool
+
+    @property
+    def pose(self) -> Pose:
+        """The best hypothesis as a :class:`Pose`."""
+        return Pose(self.quaternion, self.translation)
+
+    @property
+    def rotation(self) -> FloatArray:
+        """Rotation matrix of the best hypothesis, shape (3, 3)."""
+        return matrix_from_quaternion(self.quaternion)
+
+    @property
+    def hypotheses(self) -> int:
+        """Number of kept hypotheses."""
+        return int(self.scores.shape[0])
+
+    def nees(self, truth: Pose) -> float:
+        """Normalised estimation error squared of ``truth`` under :attr:`covariance` (6-D)."""
+        phi = so3.log(truth.rotation @ self.rotation.T)
+        du = (truth.translation + truth.rotation @ self.centroid) - (
+            self.translation + self.rotation @ self.centroid
+        )
+        e = np.concatenate([phi, du])
+        return float(e @ np.linalg.solve(self.covariance, e))
+
+
+def _refine(
+    like: Likelihood, rot: FloatArray, u: FloatArray, iterations: int, use_rays: bool
+) -> tuple[FloatArray, FloatArray, NormalEquations, FloatArray]:
+    """Batched Levenberg-Marquardt that accepts a step only where it lowers the objective.
+
+    Returns the refined hypotheses, their linearisation and each one's last step
+    length (radians plus 100 times metres; 0 where the last step was rejected).
+    """
+    lin = like.system(rot, u, use_rays)
+    rot, u = rot.copy(), u.copy()
+    damping = np.full(len(u), 1e-3)
+    last_step = np.full(len(u), np.inf)
+    for _ in range(iterations):
+        trial_rot, trial_u, size = lm_proposal(
+            rot, u, lin.a, lin.b, damping, like.opts.max_rotation_step, like.opts.max_translation_step
+        )
+        trial = like.system(trial_rot, trial_u, use_rays, lin.matches)
+        better = trial.cost < lin.cost
+        rot[better], u[better] = trial_rot[better], trial_u[better]
+        lin.cost[better], lin.a[better], lin.b[better] = trial.cost[better], trial.a[better], trial.b[better]
+        lin.matches[better] = trial.matches[better]
+        # A step that no longer lowers the objective counts as zero: the hypothesis sits at
+        # a minimum of its basin at the current damping.
+        last_step = np.where(better, size, 0.0)
+        damping = np.clip(np.where(better, damping / 3.0, damping * 4.0), 1e-9, 1e9)
+        if not np.all(np.isfinite(lin.cost)):
+            raise NumericalError("the hypothesis objective became non-finite")
+    return rot, u, lin, last_step
+
+
+# --- the estimator ---------------------------------------------------------------------------
+
+
+class HypothesisFilter:
+    """The ``hypotheses`` estimator, incremental from touch to touch.
+
+    Parameters
+    ----------
+    model : ObjectModel
+        The object.
+    prior : PosePrior
+        Belief about the pose before any touch; its pose is the initial estimate.
+    options : HypothesesOptions, optional
+    seed : int
+        Seed of the prior draws. The draws of the update after ``n`` contacts and
+        ``k`` misses use the stream ``(seed, n, k)``, so replaying the same
+        evidence in the same order gives the same bank bit for bit.
+
+    Notes
+    -----
+    An update keeps the best ``keep`` distinct hypotheses of the previous bank and
+    adds ``fresh`` draws, so its answer depends on the order of the evidence, not
+    only on the evidence: rebuilding from scratch (:func:`estimate_pose`) draws a
+    new bank of ``initial_hypotheses`` and may settle elsewhere where the
+    likelihood has several basins. Both agree where one basin dominates.
+    """
+
+    def __init__(
+        self,
+        model: ObjectModel,
+        prior: PosePrior,
+        options: HypothesesOptions | None = None,
+        *,
+        seed: int = 0,
+    ) -> None:
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        if not isinstance(prior, PosePrior):
+            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
+        self.model = model
+        self.prior = prior
+        self.options = options if options is not None else HypothesesOptions()
+        self.seed = check_seed(seed)
+        self._rot: FloatArray = np.zeros((0, 3, 3))
+        self._u: FloatArray = np.zeros((0, 3))
+        self._result: PoseBelief | None = None
+        self._warned = False
+
+    @property
+    def result(self) -> PoseBelief | None:
+        """The latest estimate, or ``None`` before the first update."""
+        return self._result
+
+    def update(self, touches: Touches) -> PoseBelief:
+        """Re-estimate from all the evidence so far (contacts with rays, missed rays)."""
+        if len(touches) == 0:
+            raise InputError("the hypothesis estimator needs at least one contact")
+        if not self._warned and not np.all(touches.has_ray):
+            self._warned = True
+            warnings.warn(
+                f"{int(np.count_nonzero(~touches.has_ray))} contact(s) came without their ray: they are "
+                "scored point-to-plane (give the executed ray, origin and unit direction, for the exact "
+                "likelihood)",
+                RayFallbackWarning,
+                stacklevel=2,
+            )
+        opts = self.options
+        like = Likelihood(self.model, self.prior, touches, opts)
+        rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins)])
+        centroid = like.centroid
+        if len(self._u) == 0:
+            rot, trans = self.prior.sample(rng, opts.initial_hypotheses - 1)
+            rot = np.concatenate([self.prior.pose.rotation[None], rot])
+            trans = np.concatenate([self.prior.pose.translation[None], trans])
+        else:
+            rot, trans = self.prior.sample(rng, opts.fresh)
+        u = trans + rot @ centroid
+        if len(u) and opts.prefit_iterations:
+            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+        rot = np.concatenate([self._rot, rot])
+        u = np.concatenate([self._u, u])
+        rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True)
+        keep = _distinct_best(rot, u, lin.cost, opts)
+        self._rot, self._u = rot[keep], u[keep]
+        residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
+        self._result = _belief(rot[keep], u[keep], lin, keep, step, centroid, residual, opts)
+        return self._result
+
+
+def estimate_pose(
+    model: ObjectModel,
+    touches: Touches,
+    prior: PosePrior,
+    options: HypothesesOptions | None = None,
+    *,
+    seed: int = 0,
+) -> PoseBelief:
+    """Estimate the pose from all touches at once, with a fresh bank of hypotheses.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    touches : Touches
+        Contacts with their executed rays, and missed rays (see :func:`make_touches`).
+    prior : PosePrior
+    options : HypothesesOptions, optional
+    seed : int
+
+    Returns
+    -------
+    PoseBelief
+    """
+    return HypothesisFilter(model, prior, options, seed=seed).update(touches)
+
+
+def _distinct_best(rot: FloatArray, u: FloatArray, cost: FloatArray, opts: HypothesesOptions) -> list[int]:
+    """Indices of the best ``keep`` hypotheses, skipping near-duplicates of better ones."""
+    order = np.argsort(cost, kind="stable")
+    angle = so3.angle(rot[:, None] @ np.swapaxes(rot, 1, 2)[None])
+    dist = np.linalg.norm(u[:, None] - u[None], axis=-1)
+    same = (angle < opts.duplicate_rotation) & (dist < opts.duplicate_translation)
+    kept: list[int] = []
+    for i in order:
+        if kept and np.any(same[i, kept]):
+            continue
+        kept.append(int(i))
+        if len(kept) == opts.keep:
+            break
+    return kept
+
+
+def _belief(
+    rot: FloatArray,
+    u: FloatArray,
+    lin: NormalEquations,
+    keep: list[int],
+    step: FloatArray,
+    centroid: FloatArray,
+    residual: float,
+    opts: HypothesesOptions,
+) -> PoseBelief:
+    scores = lin.cost[keep]
+    info = lin.a[keep[0]]
+    try:
+        cov = np.linalg.inv(0.5 * (info + info.T))
+    except np.linalg.LinAlgError:
+        raise NumericalError("the information at the estimate is singular") from None
+    cov = 0.5 * (cov + cov.T)
+    weights = np.exp(-(scores - scores[0]))
+    weights /= weights.sum()
+    angle = so3.angle(rot @ rot[0].T)
+    far = (angle > opts.ambiguity_rotation) | (np.linalg.norm(u - u[0], axis=1) > opts.ambiguity_translation)
+    ambiguity = float(weights[far].sum())
+    quats = quaternion_from_matrix(rot)
+    trans = u - rot @ centroid
+    best_step = float(step[keep[0]])
+    return PoseBelief(
+        quaternion=quats[0],
+        translation=trans[0],
+        covariance=cov,
+        centroid=centroid,
+        hypothesis_quaternions=quats,
+        hypothesis_translations=trans,
+        scores=scores,
+        weights=weights,
+        ambiguity=ambiguity,
+        ambiguous=bool(ambiguity > opts.ambiguity_threshold),
+        residual=residual,
+        iterations=opts.iterations,
+        converged=bool(best_step < 1e-5),
+    )
+
+
+def as_registration(
+    model: ObjectModel, belief: PoseBelief, contacts: FloatArray, options: Any = None
+) -> RegistrationResult:
+    """The TIQF 4x4 belief at a :class:`PoseBelief`, for the paper's criteria.
+
+    The mean stays the bank's estimate; the covariance is one TIQF information
+    update from the registration prior with the contacts' correspondences at that
+    estimate (closest points, tangent-plane projected), so the planner's look-ahead
+    works exactly as it does after a TIQF registration.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    belief : PoseBelief
+    contacts : ndarray, shape (n, 3)
+        The contacts the belief was estimated from, in acquisition order.
+    options : TIQFOptions, optional
+        Pairing, rho and the registration prior.
+    """
+    opts = options if options is not None else TIQFOptions()
+    pose = belief.pose
+    matched, _ = model.closest_points(pose.inverse_apply(contacts), method="plane")
+    i, j = pair_indices(len(contacts), opts)
+    h = pseudo_measurement_matrix(contacts[j] - contacts[i], matched[j] - matched[i])
+    _, cov, norm = quaternion_filter.update_information(
+        belief.quaternion, opts.prior_covariance * np.eye(4), h, opts.rho
+    )
+    if not np.isfinite(norm) or norm < quaternion_filter.MIN_STATE_NORM:
+        raise NumericalError("the TIQF belief at the hypothesis estimate collapsed; increase rho")
+    return RegistrationResult(
+        quaternion=belief.quaternion,
+        translation=belief.translation,
+        covariance=cov,
+        iterations=belief.iterations,
+        converged=belief.converged,
+        residual=belief.residual,
+        model_points=matched,
+    )

@@ -1,0 +1,82 @@
+"""Information about the pose carried by contacts: the one home of the measurement row.
+
+A contact at ``p`` on a surface with unit normal ``n`` measures the surface's
+offset along ``n``; moving the pose by ``delta = (phi, du)`` (centroid coordinates,
+:mod:`activetouch.estimation.likelihood`) moves that offset by ``g . delta`` with
+
+    g = [(p - u) x n ; n],
+
+``u`` the world position of the model's area centroid. Along an executed ray that
+meets the surface at an angle with cosine ``cos = n . d`` the hit distance moves
+by ``g . delta / cos``. The Fisher information of a contact with noise s.d.
+``sigma`` is ``g g^T / sigma^2`` (point-to-plane) or ``g g^T / (sigma cos)^2``
+(along the ray). The estimator's compiled kernel, the planner, the floor and the
+benchmarks all use this row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
+from .evidence import Touches
+from .likelihood import Likelihood
+from .prior import PosePrior
+
+__all__ = ["contact_information", "information_rows"]
+
+FloatArray = NDArray[np.float64]
+
+
+def information_rows(points: FloatArray, normals: FloatArray, centre: FloatArray) -> FloatArray:
+    """Measurement rows ``g = [(p - u) x n ; n]``, shape (n, 6).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Contacts on the surface, world frame, metres.
+    normals : ndarray, shape (n, 3)
+        Unit surface normals there, world frame.
+    centre : ndarray, shape (3,)
+        World position ``u`` of the model's area centroid at the pose, metres.
+    """
+    return np.concatenate([np.cross(points - centre, normals), normals], axis=1)
+
+
+def contact_information(
+    model: ObjectModel,
+    pose: Pose,
+    contacts: FloatArray,
+    noise: float,
+    prior: PosePrior,
+    options: object,
+) -> FloatArray:
+    """Information (6, 6) at ``pose``: the prior's plus the point-to-plane information of ``contacts``.
+
+    The same information the ``hypotheses`` estimator's Gauss-Newton system holds
+    at that pose for contacts without rays (nearest surface-sample point, its
+    tangent plane), whitened by ``noise`` (m); contacts whose cost exceeds the
+    options' ``cost_cap`` carry none, as in the estimator.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    pose : Pose
+    contacts : ndarray, shape (n, 3)
+        World frame, metres.
+    noise : float
+        Contact noise standard deviation, metres.
+    prior : PosePrior
+    options : HypothesesOptions
+        ``cost_cap`` (and the other likelihood options) are read.
+    """
+    n = len(contacts)
+    nan = np.full((n, 3), np.nan)
+    touches = Touches(contacts, nan, nan, np.full(n, noise))
+    like = Likelihood(model, prior, touches, options)
+    rot = pose.rotation[None]
+    u = (pose.translation + pose.rotation @ model.centroid)[None]
+    info = like.system(rot, u, use_rays=False).a[0]
+    return np.asarray(0.5 * (info + info.T), dtype=np.float64)

@@ -1,0 +1,191 @@
+"""The ``hypotheses`` estimator: a bank of poses scored by the sensor's own likelihood.
+
+A single local registration from the initial pose (TIQF, ICP) falls into a wrong
+basin from a 30 degree error more often than not. This estimator instead keeps a
+bank of pose hypotheses (the initial pose and draws from an explicit prior), refines
+each against the touches with a batched Levenberg-Marquardt on the *ray*
+likelihood, and keeps the best-scoring ones from touch to touch. The method, its
+coordinates and the measurements behind every default are in
+``docs/estimators.md``.
+
+Coordinates
+    A hypothesis is ``(R, u)``: the rotation and the world position ``u`` of the
+    model's area centroid ``c`` (object frame), so the pose translation is
+    ``t = u - R c``. A perturbation ``delta = (phi, du)`` (radians, metres) acts as
+    ``R <- exp([phi]_x) R``, ``u <- u + du``. Covariances of a
+    :class:`PoseBelief` are in these coordinates.
+Likelihood of a touch
+    The executed ray (origin ``o``, unit direction ``d``) and the contact ``s``
+    give the observed distance along the ray, ``lambda_obs = d . (s - o)``; a
+    hypothesis predicts ``lambda``, the first hit of that ray on the mesh posed at
+    the hypothesis. With a sensor that returns the first hit plus isotropic
+    Gaussian noise of s.d. ``sigma``, ``lambda_obs - lambda ~ N(0, sigma^2)``
+    exactly. Where the predicted hit is grazing (``|cos| < min_cos``) or absent,
+    the point-to-plane distance to the surface is used instead, plus
+    ``miss_penalty`` nats where the ray misses the hypothesis. Each contact's cost
+    is capped at ``cost_cap`` nats so that one outlier cannot dominate.
+Missed rays
+    A ray that was executed and touched nothing costs ``miss_penalty`` nats at
+    every hypothesis where that ray would hit the mesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import NumericalError
+from ..objects.model import ObjectModel
+from . import kernels
+from .evidence import Touches
+from .prior import PosePrior
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+__all__ = ["Likelihood", "NormalEquations"]
+
+
+@dataclass
+class NormalEquations:
+    """Objective and Gauss-Newton normal equations ``A = J^T J``, ``b = J^T r`` per hypothesis.
+
+    Attributes
+    ----------
+    cost : ndarray, shape (H,)
+        The objective, nats: capped contact costs, missed-ray penalties and the prior.
+    a : ndarray, shape (H, 6, 6)
+        ``J^T J`` of the whitened residuals in ``delta = (phi, du)``.
+    b : ndarray, shape (H, 6)
+        ``J^T r``.
+    matches : ndarray of int, shape (H, n)
+        Nearest surface-sample point of each contact (tree order; -1 where not searched).
+    """
+
+    cost: FloatArray
+    a: FloatArray
+    b: FloatArray
+    matches: NDArray[np.int64]
+
+
+class Likelihood:
+    """The estimator's objective for one set of touches, evaluated for many hypotheses at once.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    prior : PosePrior
+    data : Touches
+    options : HypothesesOptions
+        ``min_cos``, ``miss_penalty`` and ``cost_cap`` are read.
+    """
+
+    def __init__(self, model: ObjectModel, prior: PosePrior, data: Touches, options: Any) -> None:
+        self.model = model
+        self.prior = prior
+        self.data = data
+        self.opts = options
+        self.centroid = model.centroid
+        self.has_ray = data.has_ray
+        rays = self.has_ray
+        self.ray_index = np.flatnonzero(rays)
+        self.lam_obs = np.einsum("ij,ij->i", data.contacts[rays] - data.origins[rays], data.directions[rays])
+        self.ray_origins = np.concatenate([data.origins[rays], data.miss_origins])
+        self.ray_directions = np.concatenate([data.directions[rays], data.miss_directions])
+        self.inv_noise = 1.0 / data.noise
+        self.ray_of = np.full(len(data), -1, dtype=np.int64)
+        self.ray_of[self.ray_index] = np.arange(len(self.ray_index))
+        self.tree = model.point_tree
+
+    def system(
+        self, rot: FloatArray, u: FloatArray, use_rays: bool, guess: NDArray[np.int64] | None = None
+    ) -> NormalEquations:
+        """Objective and normal equations at hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3).
+
+        One ray cast for all hypotheses and rays, then one compiled kernel
+        (:func:`activetouch.estimation.kernels.bank_objective`). ``use_rays=False``
+        is the pre-fit: point-to-plane residuals for every contact, no ray
+        penalties. With rays, the closest-point search runs only for the contacts
+        whose ray gives no usable hit at a hypothesis. ``guess`` (H, n) seeds that
+        search with the matches of a nearby hypothesis.
+        """
+        count, n = u.shape[0], len(self.data)
+        trans = u - rot @ self.centroid
+        k_all = len(self.ray_origins)
+        if use_rays and k_all:
+            origins = np.matmul(self.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
+            directions = np.matmul(self.ray_directions[None], rot).reshape(-1, 3)
+            tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
+        else:
+            tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
+        matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
+        p = self.prior.pose
+        cost, a, b = kernels.bank_objective(
+            rot,
+            u,
+            self.data.contacts,
+            self.inv_noise,
+            self.ray_of,
+            self.lam_obs,
+            self.ray_origins,
+            self.ray_directions,
+            len(self.ray_index),
+            tri,
+            self.model.face_normals,
+            self.model.face_origins,
+            bool(use_rays and k_all),
+            self.opts.min_cos,
+            self.opts.miss_penalty,
+            self.opts.cost_cap,
+            self.tree,
+            matches,
+            self.centroid,
+            p.rotation,
+            p.translation,
+            self.prior.whitening,
+        )
+        return NormalEquations(cost, a, b, matches)
+
+    def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:
+        """Mean distance (m) of the contacts to the surface at each hypothesis, shape (H,).
+
+        The distance to the tangent plane of the nearest surface-sample point.
+        """
+        count, n = u.shape[0], len(self.data)
+        trans = u - rot @ self.centroid
+        local = np.matmul(self.data.contacts[None] - trans[:, None], rot).reshape(-1, 3)
+        offset = self.model.plane_offsets(local)
+        return np.asarray(np.abs(offset).reshape(count, n).mean(axis=1), dtype=np.float64)
+
+
+def lm_proposal(
+    rot: FloatArray,
+    u: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    damping: FloatArray,
+    max_rotation_step: float,
+    max_translation_step: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Damped, capped Gauss-Newton steps: trial rotations ``(H, 3, 3)``, positions ``(H, 3)``, step sizes.
+
+    Solves ``(A + damping diag(A)) delta = -b`` per hypothesis, scales the
+    rotation and translation parts down to their caps (radians, metres) and
+    applies ``R <- exp([phi]_x) R``, ``u <- u + du``. The size of a step is
+    radians plus 100 times metres.
+
+    Raises
+    ------
+    NumericalError
+        A system is singular.
+    """
+    trial_rot, trial_u, size, ok = kernels.lm_proposal(
+        rot, u, a, b, damping, max_rotation_step, max_translation_step
+    )
+    if not ok:
+        raise NumericalError("the hypothesis refinement met a singular system")
+    return trial_rot, trial_u, size

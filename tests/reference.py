@@ -1,0 +1,138 @@
+"""NumPy references of the compiled kernels: written for clarity, compared with the kernels in the tests.
+
+The package runs only the compiled kernels (numba is required); these references
+are the independent computation the tests check them against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from activetouch.estimation.information import information_rows
+from activetouch.estimation.likelihood import Likelihood, NormalEquations
+from activetouch.geometry import so3
+from activetouch.objects import raycast
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class Linearisation:
+    """Objective and whitened residuals/Jacobians of a batch of hypotheses."""
+
+    cost: FloatArray  # (H,) total objective, nats
+    residual: FloatArray  # (H, n + 6) whitened residuals (0 where capped)
+    jacobian: FloatArray  # (H, n + 6, 6)
+    matches: NDArray[np.int64]  # (H, n) nearest sample point per contact (SciPy's order)
+
+
+def _surface(like: Likelihood, local: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """Tangent plane of the nearest sample point (SciPy's k-d tree): offsets, normals, indices."""
+    model = like.model
+    _, index = model.tree.query(local)
+    points, normals = model.surface_points[index], model.surface_normals[index]
+    offset = np.einsum("ij,ij->i", local - points, normals)
+    return offset, normals, np.asarray(index, dtype=np.int64)
+
+
+def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -> tuple:
+    """Ray residuals of the touches and penalties of the missed rays, through trimesh's caster."""
+    model, opts = like.model, like.opts
+    count = u.shape[0]
+    k = len(like.ray_index)
+    intersector = raycast.make_intersector(model.mesh, model.ray_backend)
+    triangles = model.vertices[model.faces]
+    face_normals = model.face_normals
+    origins = np.matmul(like.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
+    directions = np.matmul(np.broadcast_to(like.ray_directions, (count, *like.ray_directions.shape)), rot)
+    hits = raycast.first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
+    hit = hits.hit.reshape(count, -1)
+    miss_penalty = opts.miss_penalty * np.count_nonzero(hit[:, k:], axis=1)
+    hit_t = hit[:, :k]
+    lam = np.where(hit_t, hits.distances.reshape(count, -1)[:, :k], 0.0)
+    tri = np.where(hit_t, hits.triangles.reshape(count, -1)[:, :k], 0)
+    normal = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
+    d = like.ray_directions[:k]
+    cos = np.einsum("hki,ki->hk", normal, d)
+    usable = hit_t & (np.abs(cos) >= opts.min_cos)
+    point = like.ray_origins[None, :k] + lam[..., None] * d
+    safe_cos = np.where(usable, cos, 1.0)
+    g = np.stack([information_rows(point[h], normal[h], u[h]) for h in range(count)]) / safe_cos[..., None]
+    return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t
+
+
+def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -> Linearisation:
+    """The objective and its linearisation at hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3), in NumPy."""
+    opts, data = like.opts, like.data
+    count, n = u.shape[0], len(data)
+    trans = u - rot @ like.centroid
+    residual = np.zeros((count, n))
+    jac = np.zeros((count, n, 6))
+    cost = np.zeros((count, n))
+    extra = np.zeros(count)
+    need = np.ones((count, n), dtype=bool)
+    inv_noise = like.inv_noise
+    if use_rays and len(like.ray_origins):
+        extra, ray_res, ray_jac, usable, missed = _rays(like, rot, trans, u)
+        k = like.ray_index
+        residual[:, k] = np.where(usable, ray_res, 0.0)
+        jac[:, k] = np.where(usable[..., None], ray_jac, 0.0)
+        cost[:, k] = np.where(usable, 0.5 * (ray_res * inv_noise[k]) ** 2, 0.0)
+        cost[:, k] += np.where(missed, opts.miss_penalty, 0.0)
+        need[:, k] = ~usable
+    matches = np.full((count, n), -1, dtype=np.int64)
+    h, c = np.nonzero(need)
+    if len(h):
+        local = np.einsum("ki,kij->kj", data.contacts[c] - trans[h], rot[h])  # R^T (s - t)
+        offset, normal_local, index = _surface(like, local)
+        matches[h, c] = index
+        normal = np.einsum("kij,kj->ki", rot[h], normal_local)
+        closest = data.contacts[c] - offset[:, None] * normal
+        # r = n.(s - q); moving the surface by delta changes it by -[(q - u) x n; n].delta
+        residual[h, c] = offset
+        jac[h, c, :3] = -np.cross(closest - u[h], normal)
+        jac[h, c, 3:] = -normal
+        cost[h, c] += 0.5 * (offset * inv_noise[c]) ** 2
+    capped = cost > opts.cost_cap
+    cost = np.minimum(cost, opts.cost_cap)
+    w = np.where(capped, 0.0, inv_noise)
+    residual = residual * w
+    jac = jac * w[..., None]
+    prior_res, prior_jac = like.prior.residual(rot, trans, like.centroid)
+    total = cost.sum(axis=1) + extra + 0.5 * np.einsum("hi,hi->h", prior_res, prior_res)
+    return Linearisation(
+        total,
+        np.concatenate([residual, prior_res], axis=1),
+        np.concatenate([jac, prior_jac], axis=1),
+        matches,
+    )
+
+
+def normal_equations(lin: Linearisation) -> NormalEquations:
+    """``A = J^T J`` and ``b = J^T r`` of a linearisation."""
+    a = np.einsum("hni,hnj->hij", lin.jacobian, lin.jacobian)
+    b = np.einsum("hni,hn->hi", lin.jacobian, lin.residual)
+    return NormalEquations(lin.cost, a, b, lin.matches)
+
+
+def lm_proposal(
+    rot: FloatArray,
+    u: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    damping: FloatArray,
+    max_rotation_step: float,
+    max_translation_step: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Damped, capped Gauss-Newton steps in NumPy: trial rotations, positions and step sizes."""
+    diag = np.maximum(np.einsum("hii->hi", a), 1e-12)
+    system = a + damping[:, None, None] * (diag[:, :, None] * np.eye(6))
+    step = -np.linalg.solve(system, b[..., None])[..., 0]
+    phi, du = step[:, :3], step[:, 3:]
+    phi = phi * np.minimum(1.0, max_rotation_step / np.maximum(np.linalg.norm(phi, axis=1), 1e-300))[:, None]
+    du = du * np.minimum(1.0, max_translation_step / np.maximum(np.linalg.norm(du, axis=1), 1e-300))[:, None]
+    size = np.linalg.norm(phi, axis=1) + 100.0 * np.linalg.norm(du, axis=1)
+    return so3.exp(phi) @ rot, u + du, size
