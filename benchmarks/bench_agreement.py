@@ -22,7 +22,8 @@ import numpy as np
 
 import activetouch as at
 from activetouch.experiment.sensor import SimulatedSensor
-from activetouch.experiment.sweep import ExperimentConfig, episode_poses
+from activetouch.experiment.config import ExperimentConfig
+from activetouch.experiment.episode import episode_poses
 from activetouch.planning.planner import NextBestTouch, RandomTouch
 
 CRITERIA = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")

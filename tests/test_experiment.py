@@ -18,7 +18,10 @@ import pytest
 
 import activetouch as at
 from activetouch.experiment.report import load_results, write_report
-from activetouch.experiment.sweep import COLUMNS, ExperimentConfig, read_rows, run_episode, run_experiment
+from activetouch.experiment.config import ExperimentConfig
+from activetouch.experiment.episode import run_episode
+from activetouch.experiment.storage import COLUMNS, read_rows
+from activetouch.experiment.sweep import run_experiment
 
 
 def _rows(folder: Path) -> list[tuple[str, ...]]:
@@ -259,7 +262,7 @@ def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     floors = [float(r["crb_rotation_deg"]) for r in rows if r["policy"] == "random"]
     assert floors[-1] < floors[0]
     # Independently: replay run 0's first (shared) touches and bound them.
-    from activetouch.experiment.sweep import _stream, episode_poses
+    from activetouch.experiment.episode import _stream, episode_poses
     from activetouch.planning.planner import RandomTouch
 
     truth, initial = episode_poses(SMALL, 0)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from activetouch.experiment.report import holm, load_results, paired_tests, summary_rows, write_report
-from activetouch.experiment.sweep import COLUMNS
+from activetouch.experiment.storage import COLUMNS
 
 
 def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] = (3, 5, 10, 15)) -> Path:

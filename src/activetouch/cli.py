@@ -136,10 +136,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     import os
     import time
 
+    from .experiment.config import ExperimentConfig
     from .experiment.report import write_report
-    from .experiment.sweep import ExperimentConfig, run_experiment
-    from .planning.planner import make_planner
+    from .experiment.sweep import run_experiment
+    from .planning.criteria import CRITERIA
 
+    # Every argument error comes before any mesh is loaded or any work is done.
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be a positive integer; received {args.workers}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise InputError(f"--out names a file, {args.out!r}; the output is a folder")
+    if args.retry_failed and not args.resume:
+        raise InputError("--retry-failed goes with --resume")
     objects = tuple(args.objects) if args.objects else ()
     config = ExperimentConfig(
         object=args.object,
@@ -157,14 +165,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         max_incidence_deg=args.max_incidence_deg,
     )
+    unknown = [p for p in config.policies if p != "random" and p not in CRITERIA]
+    if unknown:
+        raise InputError(f"unknown policy {', '.join(unknown)}; known: {', '.join(sorted(CRITERIA))}, random")
     specs = config.object_specs
     model = _load_model(specs[0], args.scale_to)
     for spec in specs[1:]:
         _load_model(spec, args.scale_to)  # a missing object fails here, before any work
-    for policy in config.policies:
-        make_planner(model, policy, 1)  # unknown names fail here, before any work
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers must be a positive integer; received {args.workers}")
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     start = time.perf_counter()
     try:
@@ -174,6 +181,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             workers=workers,
             scheduler=args.scheduler,
             resume=args.resume,
+            retry_failed=args.retry_failed,
             model=model if len(specs) == 1 else None,
         )
     except KeyboardInterrupt:
@@ -189,6 +197,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         f"{time.perf_counter() - start:.1f} s; wrote {args.out}/results.csv, config.json, summary.md "
         f"and {len(paths) - 1} figure files"
     )
+    if report.failures:
+        total = report.episodes + report.skipped
+        print(
+            f"activetouch {args.command}: {len(report.failures)} of {total} episodes failed and were "
+            f"recorded with their reasons (results.csv 'failure', summary.md); the others are complete",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -427,7 +443,7 @@ def _add_sweep_arguments(
     scale_to: float | None,
 ) -> None:
     """The options of a sweep (``reproduce`` and ``benchmark`` differ only in defaults)."""
-    from .experiment.sweep import DEFAULT_ESTIMATORS
+    from .experiment.config import DEFAULT_ESTIMATORS
 
     rep.add_argument(
         "--object",
@@ -486,6 +502,11 @@ def _add_sweep_arguments(
         "--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786"
     )
     rep.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    rep.add_argument(
+        "--retry-failed",
+        action="store_true",
+        help="with --resume: run the episodes recorded as failed again",
+    )
     rep.set_defaults(run=_cmd_reproduce)
 
 
@@ -524,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")
     bench.set_defaults(run=_cmd_bench)
 
-    from .experiment.sweep import DEFAULT_POLICIES
+    from .experiment.config import DEFAULT_POLICIES
     from .planning.criteria import CRITERIA
 
     rep = sub.add_parser(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -11,17 +10,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._validation import as_float_array, as_positive, check_finite, check_magnitude, check_seed
-from .errors import InputError, ObservabilityError
-from .estimation.evidence import check_contact_on_ray, check_ray, make_touches
+from .errors import InputError
+from .estimation.estimators import make_estimator
+from .estimation.evidence import check_contact_on_ray, check_ray
 from .estimation.hypotheses import (
     ESTIMATORS,
     HypothesesOptions,
-    HypothesisFilter,
     PoseBelief,
     as_registration,
 )
+from .estimation.log import EvidenceLog
 from .estimation.prior import PosePrior
-from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, check_observable
+from .estimation.tiqf import RegistrationResult, TIQFOptions
 from .files import pose_from_dict, pose_to_dict
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
@@ -110,6 +110,9 @@ class TouchSession:
     planner_options : dict, optional
         Extra :class:`~activetouch.planner.NextBestTouch` keyword arguments
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
+    evidence : EvidenceLog, optional
+        Evidence to start from (values already validated), taken in its order as
+        if it came one event at a time; :meth:`load` uses it.
     source : dict, optional
         How to reload the model (``{"mesh": path, "scale_to": value}``); stored by
         :meth:`save`. Default: the model's own :attr:`~ObjectModel.source` (path,
@@ -132,6 +135,7 @@ class TouchSession:
         options: TIQFOptions | None = None,
         planner_options: dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
+        evidence: EvidenceLog | None = None,
     ) -> None:
         if estimator not in ESTIMATORS:
             raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {estimator!r}")
@@ -166,23 +170,30 @@ class TouchSession:
         self.planner: NextBestTouch = make_planner(
             model, criterion, n_candidates, options=self.options, **planning
         )
-        self._filter = TouchFilter(model, initial_pose, self.options, default_noise=self.default_noise)
-        self._misses: list[list[float]] = []
-        self._rays: list[list[float] | None] = []
-        self._events: list[str] = []  # "c" (contact) and "m" (miss), in the order they came
-        self._bank = HypothesisFilter(model, self.prior, self.hypotheses_options, seed=self.seed)
-        self._belief: PoseBelief | None = None
+        self._log = EvidenceLog()
+        self._estimator = make_estimator(
+            estimator,
+            model,
+            self.prior,
+            tiqf_options=self.options,
+            hypotheses_options=self.hypotheses_options,
+            default_noise=self.default_noise,
+            seed=self.seed,
+        )
+        self._estimate: PoseBelief | RegistrationResult | None = None
         self._planning: RegistrationResult | None = None
+        if evidence is not None:
+            self._replay(evidence)
 
     @property
     def contacts(self) -> FloatArray:
         """Contacts so far, world frame, metres, shape (n, 3)."""
-        return self._filter.contacts
+        return self._log.contacts
 
     @property
     def contact_noise(self) -> FloatArray | None:
         """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
-        return self._filter.contact_noise
+        return self._log.contact_noise(self.default_noise)
 
     @property
     def estimate(self) -> PoseBelief | RegistrationResult | None:
@@ -193,9 +204,7 @@ class TouchSession:
         :class:`~activetouch.tiqf.RegistrationResult` (4x4 quaternion covariance)
         with ``tiqf``.
         """
-        if self.estimator == "tiqf":
-            return self._filter.result
-        return self._belief
+        return self._estimate
 
     @property
     def pose(self) -> Pose:
@@ -228,18 +237,17 @@ class TouchSession:
         check_finite(p, "contact")
         check_magnitude(p, "the contact")
         sigma = None if noise is None else as_positive(noise, "noise")
-        ray: list[float] | None = None
+        ray = False
         if origin is not None or direction is not None:
             if origin is None or direction is None:
                 raise InputError("give both origin and direction of the contact's ray, or neither")
             o, d = check_ray(origin, direction, "the contact's ray")
             check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
-            ray = [*o.tolist(), *d.tolist()]
+            ray = True
         if self.check_units:
             check_contact_units(self.model, self.initial_pose, p[None], what="the contact")
-        self._rays.append(ray)
-        self._events.append("c")
-        self._extend(p[None], [sigma])
+        self._log.add_contact(p, sigma, *((o, d) if ray else (None, None)))
+        self._update()
         return self.estimate
 
     def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
@@ -249,49 +257,35 @@ class TouchSession:
         which that ray would hit; with either estimator the next proposal differs.
         """
         o, d = check_ray(origin, direction, "the missed ray")
-        self._misses.append([*o.tolist(), *d.tolist()])
-        self._events.append("m")
-        self._update_bank()
+        self._log.add_miss(o, d)
+        if self._estimator.uses_misses:
+            self._update()
         return self.estimate
 
     @property
     def misses(self) -> int:
         """Rays reported as missing the object."""
-        return len(self._misses)
+        return self._log.misses
 
-    def _extend(self, points: FloatArray, noise: list[float | None]) -> None:
-        if self.estimator == "tiqf":
-            # Collinear so far: no estimate until a contact leaves the line.
-            with contextlib.suppress(ObservabilityError):
-                self._filter.extend(points, noise)
-            return
-        self._filter.extend(points, noise, register=False)
-        self._update_bank()
+    def _replay(self, evidence: EvidenceLog) -> None:
+        """Take the evidence of a log in its order, as if it came one event at a time."""
+        # The bank is incremental: replaying the evidence in its order reproduces it exactly.
+        # TIQF registers all contacts at once, so it needs only the last update.
+        for i, (kind, values) in enumerate(evidence.events()):
+            if kind == "c":
+                self._log.add_contact(*values)
+            else:
+                self._log.add_miss(*values)
+            if self._estimator.uses_misses or i == len(evidence) - 1:
+                self._update()
 
-    def _update_bank(self) -> None:
-        if self.estimator != "hypotheses" or len(self.contacts) < 3:
-            return
-        try:
-            check_observable(self.contacts, "contacts")
-        except ObservabilityError:
-            return
-        rays = np.array([r if r is not None else [np.nan] * 6 for r in self._rays], dtype=np.float64)
-        misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
-        sigma = self.contact_noise
-        touches = make_touches(
-            self.contacts,
-            rays[:, :3],
-            rays[:, 3:],
-            noise=self.default_noise if sigma is None else sigma,
-            miss_origins=misses[:, :3],
-            miss_directions=misses[:, 3:],
-        )
-        self._belief = self._bank.update(touches)
+    def _update(self) -> None:
+        self._estimate = self._estimator.update(self._log)
         self._planning = None
 
     def propose(self) -> Proposal:
         """The next touch: the planner's choice, or a random ray before the first estimate."""
-        rng = np.random.default_rng([self.seed, len(self.contacts), len(self._misses)])
+        rng = np.random.default_rng([self.seed, len(self.contacts), self._log.misses])
         estimate = self.estimate
         if estimate is None:
             planner = RandomTouch(self.model, 1, **self.planner_options)
@@ -326,11 +320,7 @@ class TouchSession:
             "check_units": self.check_units,
             "options": {k: getattr(self.options, k) for k in self.options.__dataclass_fields__},
             "planner_options": self.planner_options,
-            "contacts": self.contacts.tolist(),
-            "noise": self._filter.noise,
-            "rays": self._rays,
-            "misses": self._misses,
-            "events": "".join(self._events),
+            **self._log.to_dict(),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -388,7 +378,7 @@ class TouchSession:
         initial = pose_from_dict(data["initial_pose"], str(file))
         estimator = data.get("estimator", "tiqf")
         prior = PosePrior.from_dict(data["prior"]) if "prior" in data else None
-        session = cls(
+        return cls(
             model,
             initial,
             estimator=estimator,
@@ -402,30 +392,5 @@ class TouchSession:
             options=TIQFOptions(**data["options"]),
             planner_options=data["planner_options"],
             source=source,
+            evidence=EvidenceLog.from_dict(data, str(file)),
         )
-        contacts = np.array(data["contacts"], dtype=np.float64).reshape(-1, 3)
-        noise = list(data["noise"])
-        misses = [list(m) for m in data.get("misses", [])]
-        rays = list(data.get("rays", [None] * len(contacts)))
-        events = data.get("events", "c" * len(contacts) + "m" * len(misses))
-        if sorted(events) != sorted("c" * len(contacts) + "m" * len(misses)) or len(rays) != len(contacts):
-            raise InputError(f"{file}: its events do not match its contacts and misses")
-        if estimator == "tiqf":
-            session._misses, session._rays, session._events = misses, rays, list(events)
-            if len(contacts):
-                session._extend(contacts, noise)
-            return session
-        # The bank is incremental: replaying the evidence in its order reproduces it exactly.
-        c = m = 0
-        for event in events:
-            if event == "c":
-                session._rays.append(rays[c])
-                session._events.append("c")
-                session._extend(contacts[c : c + 1], noise[c : c + 1])
-                c += 1
-            else:
-                session._misses.append(misses[m])
-                session._events.append("m")
-                session._update_bank()
-                m += 1
-        return session

@@ -21,8 +21,6 @@ estimator.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Callable
@@ -35,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from .sweep import COLUMNS
+from .storage import COLUMNS, read_rows
 
 __all__ = [
     "PairedTest",
@@ -62,10 +60,9 @@ METRICS = (
     ("adi_m", "ADI", "mm", 1e3),
     ("add_m", "ADD", "mm", 1e3),
 )
-TEXT_COLUMNS = ("object", "estimator", "policy", "belief", "choices")
+TEXT_COLUMNS = ("object", "estimator", "policy", "belief", "choices", "failure")
 FLAG_COLUMNS = ("converged", "fallback", "ambiguous")
 CHI2_6_MEDIAN = 5.348
-OPTIONAL_COLUMNS = ("choices",)
 NUMERIC = tuple(c for c in COLUMNS if c not in TEXT_COLUMNS + FLAG_COLUMNS)
 
 
@@ -77,6 +74,8 @@ class Results:
     policies: tuple[str, ...]
     objects: tuple[str, ...]
     estimators: tuple[str, ...] = ("tiqf",)
+    #: The rows of episodes that could not go on (their ``failure`` says why).
+    failures: tuple[dict[str, str], ...] = ()
 
     def select(
         self, policy: str, touch: int, column: str, estimator: str | None = None, obj: str | None = None
@@ -106,24 +105,21 @@ class Results:
 
 
 def load_results(path: str | Path) -> Results:
-    """Read ``results.csv`` (or a folder holding it)."""
+    """Read ``results.csv`` (or a folder holding it); a sweep in progress reads too.
+
+    Rows that record a failed episode (a non-empty ``failure``) go to
+    :attr:`Results.failures`, not into the statistics.
+    """
     file = Path(path)
     if file.is_dir():
         file = file / "results.csv"
     if not file.is_file():
         raise InputError(f"no results file at {file}")
-    text = file.read_text(encoding="utf-8")
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]  # a sweep in progress: its last line may be cut short
-    with io.StringIO(text) as handle:
-        reader = csv.DictReader(handle)
-        missing = [c for c in COLUMNS if c not in (reader.fieldnames or []) and c not in OPTIONAL_COLUMNS]
-        if missing:
-            raise InputError(f"{file} lacks the column(s) {', '.join(missing)}")
-        # Columns added later are optional: a file without them still reports the rest.
-        rows = [{**dict.fromkeys(OPTIONAL_COLUMNS, ""), **row} for row in reader]
+    everything = read_rows(file)
+    failures = tuple(row for row in everything if row["failure"])
+    rows = [row for row in everything if not row["failure"]]
     if not rows:
-        raise InputError(f"{file} holds no rows yet")
+        raise InputError(f"{file} holds no rows of a finished episode yet")
     columns: dict[str, NDArray[Any]] = {}
     for name in rows[0]:
         values = [row[name] for row in rows]
@@ -140,7 +136,7 @@ def load_results(path: str | Path) -> Results:
     policies = tuple(dict.fromkeys(columns["policy"].tolist()))
     objects = tuple(dict.fromkeys(columns["object"].tolist()))
     estimators = tuple(dict.fromkeys(columns["estimator"].tolist()))
-    return Results(columns, policies, objects, estimators)
+    return Results(columns, policies, objects, estimators, failures)
 
 
 def _success(results: Results, policy: str, touch: int, estimator: str | None = None) -> tuple[int, int]:
@@ -431,15 +427,147 @@ def _test_lines(tests: list[PairedTest], what: str) -> list[str]:
 
 
 def _section(title: str, available: set[int], tests: Callable[[int], list[PairedTest]]) -> list[str]:
-    """A summary section of paired tests, one subsection per summary touch count."""
+    """Every paired test of one family, in words, one subsection per summary touch count."""
     lines = [
-        f"## {title} (rotation error; Wilcoxon signed-rank over paired runs, Holm-corrected per touch count)",
+        f"### {title} (rotation error; Wilcoxon signed-rank over paired runs, Holm per touch count)",
         "",
     ]
     for touch in SUMMARY_TOUCHES:
         if touch in available:
-            lines += [f"### {touch} touches", "", *_test_lines(tests(touch), "differences")]
+            lines += [f"#### {touch} touches", "", *_test_lines(tests(touch), "differences")]
     return lines
+
+
+def _matrix(tests: list[PairedTest], policies: tuple[str, ...]) -> list[str]:
+    """Paired tests of every two policies as one matrix: row minus column, median paired difference."""
+    cell: dict[tuple[str, str], str] = {}
+    for t in tests:
+        mark = "**" if t.significant else ""
+        for row, col, sign in ((t.a, t.b, 1.0), (t.b, t.a, -1.0)):
+            cell[(row, col)] = f"{mark}{sign * t.median_difference:+.2f} (p {t.p_holm:.2g}){mark}"
+    header = "| row − column | " + " | ".join(policies) + " |"
+    lines = [header, "|---" * (len(policies) + 1) + "|"]
+    for row in policies:
+        lines.append(f"| {row} | " + " | ".join(cell.get((row, col), "–") for col in policies) + " |")
+    return lines
+
+
+def _matrix_lines(results: Results, available: set[int]) -> list[str]:
+    """One compact matrix of policy comparisons per estimator and summary touch count."""
+    if len(results.policies) < 2:
+        return []
+    lines = [
+        "## Policies against each other",
+        "",
+        "Median paired difference of rotation error (deg), row policy minus column policy, over the runs "
+        "both have; negative: the row policy is better. p: Wilcoxon signed-rank, Holm-corrected over the "
+        "pairs of one estimator and touch count; **bold**: significant at 0.05.",
+        "",
+    ]
+    for estimator in results.estimators:
+        for touch in SUMMARY_TOUCHES:
+            if touch in available:
+                tests = paired_tests(results, touch, estimator=estimator)
+                lines += [f"### {estimator}, {touch} touches", "", *_matrix(tests, results.policies), ""]
+    return lines
+
+
+def runs_for_significance(comparisons: int, alpha: float = 0.05) -> int:
+    """Fewest paired runs at which a two-sided Wilcoxon test can reach ``alpha / comparisons``.
+
+    The smallest two-sided p of the exact signed-rank test over ``n`` runs is
+    ``2 / 2**n`` (one policy better in every run); Holm's first step compares the
+    smallest p with ``alpha / comparisons``.
+    """
+    n = 1
+    while 2.0 / 2**n >= alpha / max(comparisons, 1):
+        n += 1
+    return n
+
+
+def _headline(results: Results, available: set[int]) -> list[str]:
+    """Three to five lines: who wins, by how much, with intervals, and whether it is significant."""
+    touch = (
+        max(t for t in available if t in SUMMARY_TOUCHES)
+        if available & set(SUMMARY_TOUCHES)
+        else max(available)
+    )
+    ranked = []
+    for estimator in results.estimators:
+        for policy in results.policies:
+            _, rot = results.select(policy, touch, "rotation_error_deg", estimator)
+            if len(rot):
+                ranked.append((float(np.median(rot)), estimator, policy, rot))
+    ranked.sort(key=lambda r: r[0])
+    _, estimator, policy, rot = ranked[0]
+    median, lo, hi = median_interval(rot)
+    wins, total = _success(results, policy, touch, estimator)
+    _, rate_lo, rate_hi = wilson_interval(wins, total)
+    lines = [
+        "## Answer",
+        "",
+        f"- **Best at {touch} touches: {estimator} with {policy}**, median rotation error {median:.2f} deg "
+        f"(95 % interval {lo:.2f}-{hi:.2f}), success {wins} of {total} ({rate_lo:.0%}-{rate_hi:.0%}).",
+    ]
+    others = [r for r in ranked[1:] if r[1] == estimator]
+    if others:
+        tests = paired_tests(results, touch, estimator=estimator)
+        runner = others[0][2]
+        test = next(t for t in tests if {t.a, t.b} == {policy, runner})
+        sign = 1.0 if test.a == policy else -1.0
+        verdict = "significant" if test.significant else "not significant"
+        lines.append(
+            f"- Against the runner-up policy {runner} ({estimator}): median paired difference "
+            f"{sign * test.median_difference:+.2f} deg over {test.runs} runs, Holm p = {test.p_holm:.2g}: "
+            f"{verdict}."
+        )
+        comparisons = len(tests)
+        needed = runs_for_significance(comparisons)
+        runs = test.runs
+        if runs < needed:
+            lines.append(
+                f"- With {runs} paired runs no policy difference can be significant: the smallest two-sided "
+                f"p is {2.0 / 2**runs:.3g}, and Holm over {comparisons} pairs needs p < "
+                f"{0.05 / comparisons:.2g}, "
+                f"i.e. at least {needed} runs (more where the policies do not differ in every run)."
+            )
+    if len(results.estimators) >= 2:
+        other = next(e for e in results.estimators if e != estimator)
+        test = next(
+            t for t in estimator_tests(results, touch, estimator, other) if t.a.startswith(f"{policy} (")
+        )
+        _, other_rot = results.select(policy, touch, "rotation_error_deg", other)
+        verdict = "significant" if test.significant else "not significant"
+        lines.append(
+            f"- {estimator} against {other} with {policy}: median {median:.2f} vs "
+            f"{float(np.median(other_rot)):.2f} deg, Holm p = {test.p_holm:.2g}: {verdict}."
+        )
+    if results.failures:
+        lines.append(
+            f"- {len(results.failures)} episode(s) could not go on and are left out of every statistic "
+            "(see 'Failed episodes')."
+        )
+    return [*lines, ""]
+
+
+def _failure_lines(results: Results) -> list[str]:
+    """Failed episodes, counted per object, estimator and policy, with their reasons."""
+    if not results.failures:
+        return []
+    counts: dict[tuple[str, str, str], list[str]] = {}
+    for row in results.failures:
+        counts.setdefault((row["object"], row["estimator"], row["policy"]), []).append(
+            f"run {row['run']}: {row['failure']}"
+        )
+    lines = [
+        "## Failed episodes",
+        "",
+        "| object | estimator | policy | failed | reasons |",
+        "|---|---|---|---|---|",
+    ]
+    for (obj, estimator, policy), reasons in sorted(counts.items()):
+        lines.append(f"| {obj} | {estimator} | {policy} | {len(reasons)} | {'; '.join(reasons)} |")
+    return [*lines, ""]
 
 
 def _floor_lines(results: Results, available: set[int]) -> list[str]:
@@ -522,7 +650,11 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
             f"{', '.join(results.estimators)}.",
             "",
         ]
+    available = set(results.touches.tolist())
+    lines += _headline(results, available)
     lines += [
+        "## Errors and success",
+        "",
         f"Success: rotation error < {SUCCESS_ROTATION_DEG:g} deg and position error < "
         f"{SUCCESS_POSITION_M * 1e3:g} mm. Cells: median (interquartile range).",
         "",
@@ -540,10 +672,12 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         )
     cols = results.columns
     fallbacks = cols["fallback"]
+    max_misses = (config or {}).get("config", config or {}).get("max_misses", 10)
     if np.any(fallbacks):
         lines += [
             "",
-            "Touches taken by the random fallback after 10 planned rays missed, per estimator and policy: "
+            f"Touches taken by the random fallback after {max_misses} planned rays missed, per estimator and "
+            "policy: "
             + ", ".join(
                 f"{p} ({e}) {int(np.sum(fallbacks & (cols['policy'] == p) & (cols['estimator'] == e)))}"
                 for e in results.estimators
@@ -552,23 +686,25 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
             + ".",
         ]
     lines.append("")
-    available = set(results.touches.tolist())
-    if len(results.policies) >= 2:
-        for estimator in results.estimators:
-            lines += _section(
-                f"Paired comparisons of policies, {estimator} estimator",
-                available,
-                partial(paired_tests, results, estimator=estimator),
-            )
+    lines += _failure_lines(results)
+    lines += _matrix_lines(results, available)
+    lines += _interval_lines(results)
+    lines += _floor_lines(results, available)
+    lines += _calibration_lines(results, available)
+    lines += _agreement_lines(results)
+    lines += ["## Details: every paired test in words", ""]
     if len(results.estimators) >= 2:
         a, b = results.estimators[-1], results.estimators[0]
         lines += _section(
             f"{a} against {b}, per policy", available, lambda touch: estimator_tests(results, touch, a, b)
         )
-    lines += _interval_lines(results)
-    lines += _agreement_lines(results)
-    lines += _floor_lines(results, available)
-    lines += _calibration_lines(results, available)
+    if len(results.policies) >= 2:
+        for estimator in results.estimators:
+            lines += _section(
+                f"Policies, {estimator} estimator",
+                available,
+                partial(paired_tests, results, estimator=estimator),
+            )
     path = out / "summary.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

@@ -1,0 +1,168 @@
+"""The evidence of one object, in the order it came: contacts (with their rays) and missed rays.
+
+A :class:`EvidenceLog` is what a session or a simulated episode accumulates; the
+estimator adapters (:mod:`activetouch.estimation.estimators`) turn it into an
+estimate with one ``update(log)``. It serialises itself, so a saved session replays
+exactly the same evidence in the same order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from .evidence import Touches, make_touches
+
+__all__ = ["EvidenceLog"]
+
+FloatArray = NDArray[np.float64]
+
+CONTACT, MISS = "c", "m"
+
+
+class EvidenceLog:
+    """Contacts, their noise and rays, and missed rays, with the order of events.
+
+    Values are trusted here: validate them at the boundary first (the session does,
+    with :func:`~activetouch.estimation.evidence.check_ray` and friends).
+    """
+
+    def __init__(self) -> None:
+        self._contacts: list[FloatArray] = []
+        self._noise: list[float | None] = []
+        self._rays: list[list[float] | None] = []
+        self._misses: list[list[float]] = []
+        self._events: list[str] = []
+
+    def __len__(self) -> int:
+        """Number of events (contacts and misses)."""
+        return len(self._events)
+
+    def add_contact(
+        self,
+        point: Any,
+        noise: float | None = None,
+        origin: Any = None,
+        direction: Any = None,
+    ) -> None:
+        """Record a contact (3,), its s.d. (m, or ``None``) and its executed ray (or ``None``)."""
+        self._contacts.append(np.asarray(point, dtype=np.float64))
+        self._noise.append(noise)
+        ray = None if origin is None or direction is None else [*map(float, origin), *map(float, direction)]
+        self._rays.append(ray)
+        self._events.append(CONTACT)
+
+    def add_miss(self, origin: Any, direction: Any) -> None:
+        """Record a ray that touched nothing (unit direction)."""
+        self._misses.append([*map(float, origin), *map(float, direction)])
+        self._events.append(MISS)
+
+    @property
+    def contacts(self) -> FloatArray:
+        """Contacts so far, world frame, metres, shape (n, 3)."""
+        return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
+
+    @property
+    def noise(self) -> list[float | None]:
+        """The standard deviation given with each contact (``None`` where none was)."""
+        return list(self._noise)
+
+    def contact_noise(self, default: float) -> FloatArray | None:
+        """Per-contact standard deviations (m), ``default`` where none was given; ``None`` if none was."""
+        if all(value is None for value in self._noise):
+            return None
+        return np.array([default if v is None else v for v in self._noise])
+
+    @property
+    def rays(self) -> FloatArray:
+        """The executed ray of each contact, ``(origin, direction)`` rows (n, 6); NaN where unknown."""
+        rows = [r if r is not None else [np.nan] * 6 for r in self._rays]
+        return np.array(rows, dtype=np.float64).reshape(-1, 6)
+
+    @property
+    def misses(self) -> int:
+        """Rays that touched nothing so far."""
+        return len(self._misses)
+
+    @property
+    def last_event(self) -> str | None:
+        """``"c"`` (contact), ``"m"`` (miss) or ``None`` for an empty log."""
+        return self._events[-1] if self._events else None
+
+    def touches(self, default_noise: float) -> Touches:
+        """All the evidence as validated :class:`Touches` (rays of NaN where unknown)."""
+        rays = self.rays
+        misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
+        sd = self.contact_noise(default_noise)
+        return make_touches(
+            self.contacts,
+            rays[:, :3],
+            rays[:, 3:],
+            noise=default_noise if sd is None else sd,
+            miss_origins=misses[:, :3],
+            miss_directions=misses[:, 3:],
+        )
+
+    # persistence ---------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {
+            "contacts": self.contacts.tolist(),
+            "noise": self.noise,
+            "rays": self._rays,
+            "misses": self._misses,
+            "events": "".join(self._events),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str) -> EvidenceLog:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputError
+            The events do not match the contacts and misses.
+        """
+        contacts = np.array(data["contacts"], dtype=np.float64).reshape(-1, 3)
+        noise = list(data["noise"])
+        misses = [list(m) for m in data.get("misses", [])]
+        rays = list(data.get("rays", [None] * len(contacts)))
+        events = data.get("events", CONTACT * len(contacts) + MISS * len(misses))
+        expected = sorted(CONTACT * len(contacts) + MISS * len(misses))
+        if sorted(events) != expected or len(rays) != len(contacts) or len(noise) != len(contacts):
+            raise InputError(f"{where}: its events do not match its contacts and misses")
+        log = cls()
+        c = m = 0
+        for event in events:
+            if event == CONTACT:
+                ray = rays[c]
+                origin, direction = (None, None) if ray is None else (ray[:3], ray[3:])
+                log.add_contact(contacts[c], noise[c], origin, direction)
+                c += 1
+            else:
+                log.add_miss(misses[m][:3], misses[m][3:])
+                m += 1
+        return log
+
+    def events(self) -> Iterator[tuple[str, tuple[Any, ...]]]:
+        """The events in order: ``("c", (point, noise, origin, direction))``, ``("m", (origin, direction))``.
+
+        ``origin`` and ``direction`` are ``None`` for a contact without its ray.
+        Feeding them to :meth:`add_contact` and :meth:`add_miss` of a new log
+        rebuilds this one exactly.
+        """
+        c = m = 0
+        for event in self._events:
+            if event == CONTACT:
+                ray = self._rays[c]
+                origin, direction = (None, None) if ray is None else (np.array(ray[:3]), np.array(ray[3:]))
+                yield CONTACT, (self._contacts[c], self._noise[c], origin, direction)
+                c += 1
+            else:
+                yield MISS, (np.array(self._misses[m][:3]), np.array(self._misses[m][3:]))
+                m += 1

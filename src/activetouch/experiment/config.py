@@ -1,0 +1,158 @@
+"""The configuration of a simulated sweep: everything that determines its results."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..estimation.hypotheses import ESTIMATORS, HypothesesOptions
+from ..estimation.tiqf import TIQFOptions
+
+__all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object_name"]
+
+DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
+DEFAULT_ESTIMATORS = ESTIMATORS
+
+
+def object_name(spec: str) -> str:
+    """The name an object spec gets in results: ``"bunny"``, a built-in's name, or the file stem."""
+    from ..objects import shapes
+    from ..objects.model import BUNNY_NAMES
+
+    if spec in BUNNY_NAMES:
+        return "bunny"
+    if spec in shapes.BUILTIN:
+        return spec
+    return Path(spec).stem
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything that determines a sweep's results (not how it is executed).
+
+    Attributes
+    ----------
+    object : str
+        ``"bunny"``, a built-in object, or a mesh path (the one-object form).
+    objects : tuple of str
+        Several objects in one sweep (overrides ``object``); run ``r`` of an object
+        is paired across its estimators and policies, and uses the same seeds on
+        every object.
+    scale_to : float or None
+        Longest side of the mesh after rescaling, metres.
+    policies : tuple of str
+        Criteria and/or ``"random"``.
+    estimators : tuple of str
+        ``"tiqf"`` (the paper's registration, from the initial pose) and/or
+        ``"hypotheses"`` (:mod:`activetouch.hypotheses`, with the moment-matched
+        Gaussian of the initial error as its prior). With ``"hypotheses"`` the
+        criteria score the TIQF belief at the bank's estimate.
+    runs, touches, candidates : int
+        Runs per policy, touches per episode, valid candidates per decision.
+    noise : float
+        Contact noise standard deviation, metres.
+    init_rotation_deg, init_translation_m : float
+        Bounds of the initial pose error.
+    seed : int
+        Base seed of every random stream.
+    random_touches : int
+        Random touches before the policy takes over (TIQF needs 3 points).
+    alpha : float
+        Rényi order.
+    max_misses : int
+        Planned rays that may miss in a row before that touch is taken by the
+        random policy instead (recorded in the ``fallback`` column); the
+        criteria favour rays grazing the estimated silhouette, which keep missing
+        the real object while the estimate is far off.
+    metric_points : int
+        ADD and ADI average over this many vertices (a fixed seeded subset; the
+        nearest-point search of ADI still uses every vertex); 0 for all.
+    max_incidence_deg : float or None
+        Passed to the planner (see :class:`~activetouch.planner.NextBestTouch`).
+    options : dict
+        TIQF options (:class:`~activetouch.tiqf.TIQFOptions` fields).
+    hypotheses : dict
+        Hypothesis estimator options (:class:`~activetouch.hypotheses.HypothesesOptions` fields).
+    belief : {"auto", "tiqf", "6d"}
+        What the criteria score (:class:`~activetouch.planner.NextBestTouch`):
+        ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
+        and the 6-D belief with ``hypotheses``. Recorded per row in ``belief``.
+    """
+
+    object: str = "bunny"
+    objects: tuple[str, ...] = ()
+    scale_to: float | None = None
+    policies: tuple[str, ...] = DEFAULT_POLICIES
+    estimators: tuple[str, ...] = DEFAULT_ESTIMATORS
+    runs: int = 6
+    touches: int = 30
+    candidates: int = 100
+    noise: float = 0.005
+    init_rotation_deg: float = 30.0
+    init_translation_m: float = 0.05
+    seed: int = 0
+    random_touches: int = 3
+    alpha: float = 0.3
+    max_misses: int = 10
+    metric_points: int = 5000
+    max_incidence_deg: float | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+    hypotheses: dict[str, Any] = field(default_factory=dict)
+    belief: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.belief not in ("auto", "tiqf", "6d"):
+            raise InputError(f"belief must be 'auto', 'tiqf' or '6d'; received {self.belief!r}")
+        if not self.policies:
+            raise InputError("policies must name at least one policy")
+        names = [object_name(o) for o in self.object_specs]
+        if len(set(names)) != len(names):
+            raise InputError(f"objects must have distinct names; received {', '.join(self.object_specs)}")
+        if len(set(self.policies)) != len(self.policies):
+            raise InputError(f"policies must not repeat; received {', '.join(self.policies)}")
+        if not self.estimators or len(set(self.estimators)) != len(self.estimators):
+            raise InputError(
+                f"estimators must name one or more distinct estimators; received {self.estimators}"
+            )
+        unknown = [e for e in self.estimators if e not in ESTIMATORS]
+        if unknown:
+            raise InputError(f"unknown estimator(s) {', '.join(unknown)}; known: {', '.join(ESTIMATORS)}")
+        HypothesesOptions.build(**self.hypotheses)
+        checks = (
+            ("runs", 1),
+            ("touches", 3),
+            ("candidates", 1),
+            ("random_touches", 3),
+            ("max_misses", 1),
+            ("metric_points", 0),
+        )
+        for name, minimum in checks:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise InputError(f"{name} must be an integer >= {minimum}; received {value!r}")
+        if self.random_touches > self.touches:
+            raise InputError(
+                f"touches ({self.touches}) must be at least random_touches ({self.random_touches})"
+            )
+        for name in ("noise", "init_rotation_deg", "init_translation_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise InputError(f"{name} must be a non-negative number; received {value!r}")
+        TIQFOptions.build(**self.options)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (tuples as lists)."""
+        data = asdict(self)
+        data["policies"] = list(self.policies)
+        data["estimators"] = list(self.estimators)
+        data["objects"] = list(self.objects)
+        return data
+
+    @property
+    def object_specs(self) -> tuple[str, ...]:
+        """The objects of the sweep, as given (names or mesh paths)."""
+        return self.objects if self.objects else (self.object,)

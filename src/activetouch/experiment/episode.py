@@ -1,0 +1,298 @@
+"""The paper's simulation protocol: episodes, paired seeds, sweeps, resumable results.
+
+An episode (docs/method.md §4): a true pose, an initial estimate off by a random
+rotation (XYZ Euler angles uniform in ±``init_rotation_deg``) and translation
+(uniform in ±``init_translation_m`` per axis), three random touches, then the
+policy's touches up to ``touches``. After every touch from the third on, all
+contacts are registered from the initial estimate and the errors are recorded.
+A ray that misses the object adds no contact, is counted in ``missed_rays`` and
+the policy plans again.
+
+Seeds are paired: run ``r`` of every policy shares the true pose, the initial
+error and the first three touches (rays and noise); only what the policy chooses
+differs. An episode's rows depend only on the configuration, the policy and the
+run, so serial, multi-process and Dask sweeps write identical files.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import ActiveTouchError
+from ..estimation.estimators import make_estimator
+from ..estimation.hypotheses import HypothesesOptions, as_registration
+from ..estimation.log import EvidenceLog
+from ..estimation.prior import PosePrior
+from ..estimation.tiqf import TIQFOptions
+from ..geometry.pose import Pose
+from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from ..objects.model import ObjectModel
+from ..planning.floor import cramer_rao, floor_rms
+from ..planning.planner import RandomTouch, make_planner
+from . import metrics
+from .config import ExperimentConfig
+from .sensor import SimulatedSensor
+
+__all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
+
+#: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
+COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
+#: Rays that may miss in a row before an episode is given up: the object is out of reach.
+HARD_MISS_LIMIT = 1000
+#: Smallest contact s.d. (m) the estimators and the floor assume: a noise-free simulation
+#: (``noise=0``) still needs a finite likelihood.
+MIN_NOISE = 1e-4
+#: Smallest prior s.d. (radians, metres) for a zero initial error: a proper, tiny prior.
+MIN_PRIOR_ROTATION = 1e-6
+MIN_PRIOR_TRANSLATION = 1e-9
+
+
+class EpisodeError(ActiveTouchError):
+    """An episode that cannot go on (its rays keep missing, no candidate hits): recorded as failed."""
+
+
+# --- one episode ---------------------------------------------------------------------------
+
+
+class Stream(IntEnum):
+    """The named random streams of a run (part of the seed's spawn key; the numbers are fixed)."""
+
+    #: The true pose and the initial error, shared by every estimator and policy.
+    POSES = 0
+    #: The random first touches and their noise, shared by every estimator and policy.
+    FIRST_TOUCHES = 1
+    #: The policy's candidate rays (keyed by the policy, shared across estimators).
+    POLICY = 2
+    #: The noise of the policy's touches (keyed by the policy).
+    POLICY_NOISE = 3
+    #: The seed of the hypothesis bank's draws.
+    BANK = 4
+
+
+def _stream(config: ExperimentConfig, run: int, stream: Stream, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(run, int(stream), *key)))
+
+
+def _policy_key(policy: str) -> int:
+    return zlib.crc32(policy.encode())
+
+
+def episode_poses(config: ExperimentConfig, run: int) -> tuple[Pose, Pose]:
+    """The true pose and the initial estimate of run ``run`` (shared by all policies)."""
+    rng = _stream(config, run, Stream.POSES)
+    truth_rot = Rotation.random(random_state=int(rng.integers(2**31)))
+    truth = Pose(quaternion_from_rotation(truth_rot), rng.uniform(-0.2, 0.2, 3))
+    error = Rotation.from_euler("xyz", rng.uniform(-1, 1, 3) * config.init_rotation_deg, degrees=True)
+    initial = Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+        truth.translation + rng.uniform(-1, 1, 3) * config.init_translation_m,
+    )
+    return truth, initial
+
+
+def metric_points(model: ObjectModel, count: int) -> np.ndarray:
+    """The vertices ADD and ADI average over: a fixed seeded subset of ``count`` (0: all)."""
+    if count == 0 or count >= len(model.vertices):
+        return model.vertices
+    index = np.sort(np.random.default_rng(0).choice(len(model.vertices), count, replace=False))
+    return model.vertices[index]
+
+
+class _Track:
+    """The evidence of one episode and the estimator that turns it into an estimate."""
+
+    def __init__(self, model: ObjectModel, config: ExperimentConfig, estimator: str, run: int, initial: Pose):
+        self.model = model
+        self.options = TIQFOptions.build(**config.options)
+        self.noise = max(config.noise, MIN_NOISE)
+        self.log = EvidenceLog()
+        # The prior is the moment-matched Gaussian of the protocol's uniform initial
+        # error; a zero bound still needs a proper (tiny) prior.
+        self.prior = PosePrior.uniform(
+            initial,
+            max(np.radians(config.init_rotation_deg), MIN_PRIOR_ROTATION),
+            max(config.init_translation_m, MIN_PRIOR_TRANSLATION),
+        )
+        self.estimator = make_estimator(
+            estimator,
+            model,
+            self.prior,
+            tiqf_options=self.options,
+            hypotheses_options=HypothesesOptions.build(**config.hypotheses),
+            default_noise=self.noise,
+            seed=_seed_int(config, run),
+        )
+        self.is_bank = estimator == "hypotheses"
+        self.belief: Any = None
+        self.planning_belief = (
+            config.belief if config.belief != "auto" else ("6d" if self.is_bank else "tiqf")
+        )
+
+    @property
+    def contacts(self) -> np.ndarray:
+        return self.log.contacts
+
+    def for_planner(self, estimate: Any) -> Any:
+        """What the planner scores: the estimate itself, or the TIQF belief at the bank's estimate."""
+        if self.is_bank and self.planning_belief == "tiqf":
+            return as_registration(self.model, estimate, self.contacts, self.options)
+        return estimate
+
+    def floor(self, truth: Pose) -> tuple[float, float]:
+        """Cramér-Rao floors (rotation degrees, position metres) of the touches so far."""
+        rays = self.log.rays
+        cov = cramer_rao(self.model, truth, rays[:, :3], rays[:, 3:], self.noise, self.prior)
+        return floor_rms(cov, truth, self.model.centroid)
+
+    def register(self) -> Any:
+        """Estimate from every contact so far (``None`` while they fix no pose)."""
+        estimate = self.estimator.update(self.log)
+        if self.is_bank:
+            self.belief = estimate
+        return estimate
+
+
+def _seed_int(config: ExperimentConfig, run: int) -> int:
+    return int(_stream(config, run, Stream.BANK).integers(2**31))
+
+
+def run_episode(
+    model: ObjectModel, config: ExperimentConfig, policy: str, run: int, estimator: str = "tiqf"
+) -> list[dict[str, Any]]:
+    """Simulate one episode and return its rows (one per touch from the third on).
+
+    Run ``run`` shares its true pose, initial error and random first touches across
+    policies and estimators; the policy's own streams are shared across estimators.
+
+    Raises
+    ------
+    EpisodeError
+        The episode cannot go on: more than ``HARD_MISS_LIMIT`` rays in a row missed.
+    """
+    return _Episode(model, config, policy, run, estimator).run()
+
+
+class _Episode:
+    """One episode's phases: random first touches until a pose is fixed, then the policy's."""
+
+    def __init__(self, model: ObjectModel, config: ExperimentConfig, policy: str, run: int, estimator: str):
+        self.model, self.config, self.policy, self.run_index, self.estimator = (
+            model,
+            config,
+            policy,
+            run,
+            estimator,
+        )
+        self.truth, self.initial = episode_poses(config, run)
+        self.track = _Track(model, config, estimator, run, self.initial)
+        kwargs: dict[str, Any] = {
+            "options": self.track.options,
+            "max_incidence_deg": config.max_incidence_deg,
+        }
+        self.first = RandomTouch(model, 1, **kwargs)
+        kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
+        self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
+        self.fallback_planner = RandomTouch(model, config.candidates, **kwargs)
+        self.plan_prior = self.track.prior if self.track.planning_belief == "6d" else None
+        self.compare = COMPARED if self.track.planning_belief == "6d" else ()
+        self.points = metric_points(model, config.metric_points)
+        self.sensor = SimulatedSensor(
+            model, self.truth, config.noise, _stream(config, run, Stream.FIRST_TOUCHES)
+        )
+        self.rows: list[dict[str, Any]] = []
+
+    def run(self) -> list[dict[str, Any]]:
+        estimate, misses = self._first_touches()
+        self._record(estimate, 0.0, misses=misses, fallback=False, choices="")
+        # The policy's touches use their own streams from here on.
+        self.sensor.rng = _stream(self.config, self.run_index, Stream.POLICY_NOISE, _policy_key(self.policy))
+        policy_rng = _stream(self.config, self.run_index, Stream.POLICY, _policy_key(self.policy))
+        while len(self.track.log.contacts) < self.config.touches:
+            estimate = self._policy_touch(estimate, policy_rng)
+        return self.rows
+
+    def _first_touches(self) -> tuple[Any, int]:
+        """Random touches until the contacts fix a pose (three, unless they are collinear)."""
+        track, rng = self.track, self.sensor.rng
+        misses = 0
+        estimate = None
+        while estimate is None:
+            if misses > HARD_MISS_LIMIT:
+                raise EpisodeError(f"{misses} random rays missed the object")
+            ray = self.first.candidates(self.initial, rng)
+            origin, direction = ray.origins[0], ray.directions[0]
+            contact = self.sensor.touch(origin, direction)
+            if contact is None:
+                misses += 1
+                track.log.add_miss(origin, direction)
+                continue
+            track.log.add_contact(contact, None, origin, direction)
+            if len(track.log.contacts) >= self.config.random_touches:
+                estimate = track.register()
+        return estimate, misses
+
+    def _policy_touch(self, estimate: Any, rng: np.random.Generator) -> Any:
+        """One planned touch: plan, execute, and plan again after a miss (randomly after ``max_misses``)."""
+        track = self.track
+        misses = 0
+        decision = 0.0
+        while True:
+            fallback = misses >= self.config.max_misses
+            start = time.perf_counter()
+            proposal = (self.fallback_planner if fallback else self.planner).propose(
+                track.for_planner(estimate), track.contacts, rng, prior=self.plan_prior, compare=self.compare
+            )
+            decision += time.perf_counter() - start
+            contact = self.sensor.touch(proposal.origin, proposal.direction)
+            if contact is not None:
+                break
+            misses += 1
+            track.log.add_miss(proposal.origin, proposal.direction)
+            if misses > HARD_MISS_LIMIT:
+                raise EpisodeError(f"{misses} rays in a row missed the object, random ones included")
+        track.log.add_contact(contact, None, proposal.origin, proposal.direction)
+        choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
+        estimate = track.register()
+        self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices)
+        return estimate
+
+    def _record(
+        self, estimate: Any, decision_time: float, *, misses: int, fallback: bool, choices: str
+    ) -> None:
+        truth, points, model = self.truth, self.points, self.model
+        pose = estimate.pose
+        belief = self.track.belief
+        crb_rotation, crb_position = self.track.floor(truth)
+        self.rows.append(
+            {
+                "object": model.name,
+                "estimator": self.estimator,
+                "policy": self.policy,
+                "run": self.run_index,
+                "seed": self.config.seed,
+                "touch": len(self.track.log.contacts),
+                "position_error_m": metrics.position_error(pose, truth),
+                "rotation_error_deg": metrics.rotation_error_deg(pose, truth),
+                "add_m": metrics.add(points, pose, truth),
+                "adi_m": metrics.adi(points, pose, truth, model.nearest_vertex_distance),
+                "decision_time_s": decision_time,
+                "missed_rays": misses,
+                "fallback": fallback,
+                "residual_m": estimate.residual,
+                "iterations": estimate.iterations,
+                "converged": estimate.converged,
+                "nees": "" if belief is None else belief.nees(truth),
+                "ambiguous": "" if belief is None else belief.ambiguous,
+                "belief": self.track.planning_belief,
+                "crb_rotation_deg": crb_rotation,
+                "crb_position_m": crb_position,
+                "choices": choices,
+                "failure": "",
+            }
+        )
