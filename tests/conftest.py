@@ -1,4 +1,10 @@
-"""Shared fixtures: reference meshes and seeded random generators."""
+"""Shared fixtures: the test meshes in tests/data, and seeded random generators.
+
+Every test runs from a fresh clone with nothing outside the repository: the named
+reference meshes (``spot``, ``teapot``) are found in ``tests/data`` through
+``ACTIVETOUCH_DATA_DIR``, and the bunny is the decimated copy there
+(``tests/data/README.md``).
+"""
 
 from __future__ import annotations
 
@@ -9,13 +15,12 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch.errors import DataError
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_MESHES = REPO.parent / "shared" / "data" / "meshes"
+DATA = Path(__file__).resolve().parent / "data"
+#: The decimated Stanford bunny shipped for the tests (not the original bun_zipper.ply).
+BUNNY = DATA / "bunny.ply"
 
-if "ACTIVETOUCH_DATA_DIR" not in os.environ and SHARED_MESHES.is_dir():
-    os.environ["ACTIVETOUCH_DATA_DIR"] = str(SHARED_MESHES)
+os.environ["ACTIVETOUCH_DATA_DIR"] = str(DATA)
 
 
 @pytest.fixture(autouse=True)
@@ -27,19 +32,8 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytes
 
 @pytest.fixture(scope="session")
 def bunny() -> at.ObjectModel:
-    """The Stanford bunny from ACTIVETOUCH_DATA_DIR; skipped when it is not there."""
-    data_dir = os.environ.get("ACTIVETOUCH_DATA_DIR")
-    if not data_dir or not any(
-        (Path(data_dir) / n).is_file() for n in ("bun_zipper.ply", "stanford-bunny.ply")
-    ):
-        pytest.skip(
-            "Stanford bunny not found: set ACTIVETOUCH_DATA_DIR to a folder holding bun_zipper.ply "
-            f"(looked in {data_dir or SHARED_MESHES})"
-        )
-    try:
-        return at.ObjectModel.load("bunny")
-    except DataError as exc:
-        pytest.skip(f"Stanford bunny unusable: {exc}")
+    """The Stanford bunny, decimated to 20,834 faces (tests/data/bunny.ply)."""
+    return at.ObjectModel.load(BUNNY, name="bunny")
 
 
 @pytest.fixture(scope="session")

@@ -16,6 +16,8 @@ import pytest
 import activetouch as at
 from activetouch.objects import data
 
+from .conftest import BUNNY
+
 
 def _archive(member: str, payload: bytes) -> bytes:
     buffer = io.BytesIO()
@@ -108,17 +110,18 @@ def test_offline_error_says_what_to_do(monkeypatch: pytest.MonkeyPatch) -> None:
         data.bunny_path(download=False)
 
 
-def test_data_dir_and_cache_are_searched(
-    bunny: at.ObjectModel, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    source = data.bunny_path()
+def test_data_dir_and_cache_are_searched(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The shipped test bunny stands in for bun_zipper.ply, with its own hash as the expected one.
+    monkeypatch.setattr(data, "BUNNY_SHA256", data.file_sha256(BUNNY))
     folder = tmp_path / "meshes"
     folder.mkdir()
-    shutil.copy(source, folder / "stanford-bunny.ply")
+    shutil.copy(BUNNY, folder / "stanford-bunny.ply")
     monkeypatch.setenv("ACTIVETOUCH_DATA_DIR", str(folder))
     assert data.bunny_path() == folder / "stanford-bunny.ply"
+    model = at.ObjectModel.load("bunny")
+    assert model.name == "bunny" and model.source["mesh"] == "bunny"
     monkeypatch.delenv("ACTIVETOUCH_DATA_DIR")
-    shutil.copy(source, data.cache_dir() / "bun_zipper.ply")
+    shutil.copy(BUNNY, data.cache_dir() / "bun_zipper.ply")
     assert data.bunny_path(download=False) == data.cache_dir() / "bun_zipper.ply"
 
 

@@ -35,10 +35,11 @@ def test_scale_to_sets_the_longest_side(tmp_path: Path) -> None:
     assert np.allclose(model.extents, [0.15, 0.075, 0.0375])
 
 
-def test_bunny_by_name(bunny: at.ObjectModel) -> None:
+def test_the_test_bunny_keeps_the_scans_size(bunny: at.ObjectModel) -> None:
+    # The decimated copy keeps the original's bounding box (0.156 x 0.154 x 0.121 m).
     assert bunny.name == "bunny"
     assert np.allclose(bunny.extents, [0.156, 0.154, 0.121], atol=2e-3)
-    assert len(bunny.faces) == 69_451
+    assert len(bunny.faces) == 20_834
 
 
 def test_surface_sample_is_seeded_and_on_the_surface(potato: at.ObjectModel) -> None:

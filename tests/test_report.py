@@ -44,6 +44,7 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "crb_rotation_deg": 1.0,
                         "crb_position_m": 0.001,
                         "choices": "",
+                        "failure": "",
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path
@@ -97,7 +98,7 @@ def test_bad_results_files(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no results file"):
         load_results(tmp_path)
     (tmp_path / "results.csv").write_text("a,b\n1,2\n")
-    with pytest.raises(InputError, match="lacks the column"):
+    with pytest.raises(InputError, match="it lacks add_m"):
         load_results(tmp_path)
 
 

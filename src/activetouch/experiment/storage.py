@@ -125,7 +125,7 @@ def read_rows(path: Path) -> list[dict[str, str]]:
             f"{path} does not have the columns of an activetouch results file"
             + (f" (it lacks {', '.join(missing)})" if missing else f": {', '.join(COLUMNS)}")
         )
-    return [{**dict.fromkeys(OPTIONAL_COLUMNS, ""), **row} for row in reader]
+    return [{c: row.get(c, "") for c in COLUMNS} for row in reader]
 
 
 def failure_row(key: tuple[str, str, str, int], seed: int, reason: str) -> dict[str, Any]:
