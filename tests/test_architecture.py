@@ -27,7 +27,9 @@ def _violations(file: Path) -> list[str]:
     tree = ast.parse(file.read_text(encoding="utf-8"))
     found = []
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and (node.level > 0 or (node.module or "").startswith("activetouch")):
+        if isinstance(node, ast.ImportFrom) and (
+            node.level > 0 or (node.module or "").startswith("activetouch")
+        ):
             for alias in node.names:
                 module = node.module or ""
                 if _private(alias.name) and not _is_module(file.parent, module, node.level, alias.name):
@@ -46,7 +48,9 @@ def test_no_module_uses_another_modules_private_parts() -> None:
 
 def test_the_check_catches_both_kinds(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
-    bad.write_text("from .hypotheses import _Likelihood\nx = model._bounds\ny = self._own\n", encoding="utf-8")
+    bad.write_text(
+        "from .hypotheses import _Likelihood\nx = model._bounds\ny = self._own\n", encoding="utf-8"
+    )
     assert _violations(bad) == [
         "bad.py:1 imports the private name _Likelihood",
         "bad.py:2 reaches into the private attribute ._bounds",

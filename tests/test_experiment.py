@@ -401,3 +401,86 @@ def test_dask_multi_object_equals_processes(multi_run: Path, tmp_path: Path, das
     report = run_experiment(MULTI, tmp_path, scheduler=dask_cluster, progress=False)
     assert report.backend.startswith("dask") and report.episodes == 16
     assert _rows(tmp_path) == _rows(multi_run)
+
+
+def test_a_sweep_survives_episodes_that_cannot_go_on(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import trimesh
+
+    from activetouch.cli import main
+    from activetouch.experiment.episode import EpisodeError
+    from activetouch.experiment.storage import csv_block
+
+    # A needle 6 mm thick with 30 mm of initial error: most random first touches miss it.
+    path = tmp_path / "needle.stl"
+    trimesh.creation.box(extents=(0.006, 0.006, 0.05)).export(path)
+    config = ExperimentConfig(
+        object=str(path),
+        runs=4,
+        touches=4,
+        policies=("random",),
+        estimators=("tiqf",),
+        init_translation_m=0.03,
+    )
+    model = at.ObjectModel.load(path)
+    expected: dict[int, list[dict[str, object]] | None] = {}
+    for run in range(config.runs):
+        try:
+            expected[run] = run_episode(model, config, "random", run, "tiqf")
+        except EpisodeError:
+            expected[run] = None
+    failed = {run for run, rows in expected.items() if rows is None}
+    assert failed and len(failed) < config.runs  # the case needs both kinds
+
+    out = tmp_path / "sweep"
+    report = run_experiment(config, out, workers=1, progress=False)
+    assert {key[3] for key in report.failures} == failed
+    rows = read_rows(out / "results.csv")
+    for run in failed:
+        (row,) = [r for r in rows if int(r["run"]) == run]
+        assert row["touch"] == "0" and "random rays missed the object" in row["failure"]
+        assert row["rotation_error_deg"] == ""
+    # The rows of the episodes that succeed are exactly those of the episodes run alone.
+    ok = [r for r in rows if not r["failure"]]
+    alone = [row for run in sorted(set(expected) - failed) for row in expected[run] or []]
+    strip = {"decision_time_s"}
+    written = read_rows_from_text(csv_block(alone, header=True), tmp_path)
+    assert [{k: v for k, v in r.items() if k not in strip} for r in ok] == [
+        {k: v for k, v in r.items() if k not in strip} for r in written
+    ]
+    ledger = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert {e["run"] for e in ledger if "failed" in e} == failed and len(ledger) == config.runs
+    # Resuming does not rerun a recorded failure; asking does, and it fails the same way.
+    again = run_experiment(config, out, resume=True, progress=False)
+    assert again.episodes == 0 and set(again.failures) == set(report.failures)
+    retried = run_experiment(config, out, resume=True, retry_failed=True, progress=False)
+    assert retried.episodes == len(failed) and retried.failures == report.failures
+    assert read_rows(out / "results.csv") == rows
+    # The report counts them, and the statistics leave them out.
+    write_report(out)
+    summary = (out / "summary.md").read_text()
+    assert "## Failed episodes" in summary and f"| random | {len(failed)} |" in summary
+    assert len(load_results(out).failures) == len(failed)
+    # The command line exits non-zero with one line naming how many failed.
+    capsys.readouterr()
+    argv = ["reproduce", "--object", str(path), "--runs", "4", "--touches", "4", "--policies", "random"]
+    argv += [
+        "--estimators",
+        "tiqf",
+        "--init-translation-m",
+        "0.03",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path / "c"),
+    ]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"activetouch reproduce: {len(failed)} of 4 episodes failed")
+
+
+def read_rows_from_text(text: str, folder: Path) -> list[dict[str, str]]:
+    file = folder / "alone.csv"
+    file.write_text(text, encoding="utf-8")
+    return read_rows(file)
