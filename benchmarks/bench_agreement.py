@@ -21,10 +21,12 @@ import math
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.estimation.log import EvidenceLog
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import episode_poses
-from activetouch.planning.planner import NextBestTouch, RandomTouch
+from activetouch.experiment.sensor import SimulatedSensor, random_touch
+from activetouch.planning.candidates import CandidateSampler
+from activetouch.planning.planner import NextBestTouch
 
 CRITERIA = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
 
@@ -48,25 +50,19 @@ def main() -> None:
             initial, math.radians(config.init_rotation_deg), config.init_translation_m
         )
         bank = at.HypothesisFilter(model, prior, seed=run)
-        walker = RandomTouch(model, 1)
-        points: list[np.ndarray] = []
-        rays: list[np.ndarray] = []
-        while len(points) < args.touches:
-            ray = walker.candidates(bank.result.pose if bank.result else initial, rng)
-            contact = sensor.touch(ray.origins[0], ray.directions[0])
-            if contact is None:
+        sampler = CandidateSampler(model, 1)
+        log = EvidenceLog()
+        while len(log.contacts) < args.touches:
+            pose = bank.result.pose if bank.result else initial
+            if random_touch(sensor, sampler, pose, rng, log) is None or len(log.contacts) < 3:
                 continue
-            points.append(contact)
-            rays.append(np.concatenate([ray.origins[0], ray.directions[0]]))
-            if len(points) < 3:
-                continue
-            r = np.array(rays)
-            belief = bank.update(at.make_touches(np.array(points), r[:, :3], r[:, 3:], noise=config.noise))
+            belief = bank.update(log.touches(config.noise))
+            points = log.contacts
             if len(points) < 4:
                 continue
             for name, planner in planners.items():
                 proposal = planner.propose(
-                    belief, np.array(points), np.random.default_rng([run, len(points)]), prior=prior
+                    belief, points, np.random.default_rng([run, len(points)]), prior=prior
                 )
                 raw[name].append(int(np.argmax(proposal.scores)))
                 final[name].append(proposal.index)

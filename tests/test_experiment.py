@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -17,9 +18,9 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch.experiment.report import load_results, write_report
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
+from activetouch.experiment.report import load_results, write_report
 from activetouch.experiment.storage import COLUMNS, read_rows
 from activetouch.experiment.sweep import run_experiment
 
@@ -261,23 +262,57 @@ def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     rows = [r for r in read_rows(serial_run / "results.csv") if r["estimator"] == "tiqf" and r["run"] == "0"]
     floors = [float(r["crb_rotation_deg"]) for r in rows if r["policy"] == "random"]
     assert floors[-1] < floors[0]
-    # Independently: replay run 0's first (shared) touches and bound them.
-    from activetouch.experiment.episode import _stream, episode_poses
-    from activetouch.planning.planner import RandomTouch
+    # Independently: replay run 0's first (shared) touches, then bound them with a Fisher
+    # information from finite differences of the hit distances, not with cramer_rao.
+    from activetouch.estimation.log import EvidenceLog
+    from activetouch.experiment.episode import Stream, _stream, episode_poses
+    from activetouch.experiment.sensor import SimulatedSensor, random_touch
+    from activetouch.planning.candidates import CandidateSampler
 
     truth, initial = episode_poses(SMALL, 0)
-    rng = _stream(SMALL, 0, 1)
-    sensor = at.experiment.sensor.SimulatedSensor(potato, truth, SMALL.noise, rng)
-    first = RandomTouch(potato, 1)
-    origins, directions = [], []
-    while len(origins) < 3:
-        ray = first.candidates(initial, rng)
-        if sensor.touch(ray.origins[0], ray.directions[0]) is not None:
-            origins.append(ray.origins[0])
-            directions.append(ray.directions[0])
+    rng = _stream(SMALL, 0, Stream.FIRST_TOUCHES)
+    sensor = SimulatedSensor(potato, truth, SMALL.noise, rng)
+    sampler, log = CandidateSampler(potato, 1), EvidenceLog()
+    while len(log.contacts) < 3:
+        random_touch(sensor, sampler, initial, rng, log)
+    rays = log.rays
     prior = at.PosePrior.uniform(initial, np.radians(SMALL.init_rotation_deg), SMALL.init_translation_m)
-    cov = cramer_rao(potato, truth, np.array(origins), np.array(directions), SMALL.noise, prior)
-    assert floor_rms(cov, truth, potato.centroid)[0] == pytest.approx(float(rows[0]["crb_rotation_deg"]))
+    normals = potato.face_normals[potato.intersect(rays[:, :3], rays[:, 3:], truth).triangles]
+    assert np.all(np.abs(np.einsum("ij,ij->i", normals @ truth.rotation.T, rays[:, 3:])) > 0.3)  # no cap
+    fisher = _finite_difference_fisher(potato, truth, rays, SMALL.noise, prior)
+    cov = np.linalg.inv(fisher)
+    floor = math.degrees(math.sqrt(np.trace(cov[:3, :3])))
+    assert floor == pytest.approx(float(rows[0]["crb_rotation_deg"]), rel=1e-4)
+    assert floor_rms(
+        cramer_rao(potato, truth, rays[:, :3], rays[:, 3:], SMALL.noise, prior), truth, potato.centroid
+    )[0] == pytest.approx(floor, rel=1e-4)
+
+
+def _finite_difference_fisher(
+    model: at.ObjectModel, pose: at.Pose, rays: np.ndarray, noise: float, prior: at.PosePrior
+) -> np.ndarray:
+    """Fisher information (6, 6) in centroid coordinates: hit distances and the prior, by central differences."""
+    from activetouch.geometry import so3
+    from activetouch.geometry.quaternion import quaternion_from_matrix
+
+    u = pose.translation + pose.rotation @ model.centroid
+    h = 1e-6
+
+    def moved(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rot = so3.exp(delta[:3]) @ pose.rotation
+        posed = at.Pose(quaternion_from_matrix(rot), u + delta[3:] - rot @ model.centroid)
+        distances = model.intersect(rays[:, :3], rays[:, 3:], posed).distances
+        e = np.concatenate([so3.log(rot @ prior.pose.rotation.T), posed.translation - prior.pose.translation])
+        return distances / noise, prior.whitening @ e
+
+    jac_rays, jac_prior = np.empty((len(rays), 6)), np.empty((6, 6))
+    for k in range(6):
+        step = np.zeros(6)
+        step[k] = h
+        (plus_r, plus_p), (minus_r, minus_p) = moved(step), moved(-step)
+        jac_rays[:, k] = (plus_r - minus_r) / (2 * h)
+        jac_prior[:, k] = (plus_p - minus_p) / (2 * h)
+    return jac_rays.T @ jac_rays + jac_prior.T @ jac_prior
 
 
 def test_bad_config() -> None:

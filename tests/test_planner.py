@@ -7,7 +7,8 @@ import trimesh
 import activetouch as at
 from activetouch.estimation import quaternion_filter as _filter
 from activetouch.planning import criteria
-from activetouch.planning.planner import NextBestTouch, RandomTouch, box_rays, make_planner
+from activetouch.planning.candidates import box_rays
+from activetouch.planning.planner import NextBestTouch, RandomTouch, make_planner
 
 from .test_tiqf import _paper_case
 
@@ -93,7 +94,8 @@ def test_iterated_lookahead_equals_per_candidate_registration(
     estimate, contacts = situation
     planner = NextBestTouch(potato, "kl", n_candidates=12, lookahead_iterations=3)
     cands = planner.candidates(estimate.pose, np.random.default_rng(2))
-    means, covs = planner.lookahead(estimate, contacts, cands)
+    look = planner.tiqf_belief.lookahead(estimate, contacts, cands)
+    means, covs = look.post_mean, look.post_cov
     for k in range(len(cands)):
         augmented = np.vstack([contacts, cands.contacts[k]])
         ref = at.register_to_model(
@@ -114,6 +116,10 @@ def test_random_policy_is_uniform_and_seeded(potato: at.ObjectModel, situation: 
     first = planner.propose(estimate, contacts, np.random.default_rng(7))
     assert again.index == first.index and np.array_equal(again.origin, first.origin)
     assert again.criterion == "random" and np.all(again.scores == 0)
+    # A sibling of the planner, not a criterion: the planner refuses the name.
+    assert not isinstance(planner, NextBestTouch)
+    with pytest.raises(at.InputError, match="RandomTouch"):
+        NextBestTouch(potato, "random")
 
 
 def test_scores_finite_when_nearly_converged(bunny: at.ObjectModel) -> None:

@@ -167,7 +167,7 @@ class TouchSession:
         # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
         planning = {"belief": "6d" if estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
         planning.update(self.planner_options)
-        self.planner: NextBestTouch = make_planner(
+        self.planner: NextBestTouch | RandomTouch = make_planner(
             model, criterion, n_candidates, options=self.options, **planning
         )
         self._log = EvidenceLog()
@@ -288,8 +288,7 @@ class TouchSession:
         rng = np.random.default_rng([self.seed, len(self.contacts), self._log.misses])
         estimate = self.estimate
         if estimate is None:
-            planner = RandomTouch(self.model, 1, **self.planner_options)
-            cands = planner.candidates(self.pose, rng)
+            cands = self.planner.sampler.draw(self.pose, rng, count=1)
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from .._jit import acceleration
 from ..estimation import quaternion_filter
+from ..estimation.information import information_rows
 from ..estimation.tiqf import RegistrationResult, register_to_model
 from ..geometry.pose import Pose
 from ..geometry.quaternion import (
@@ -27,6 +28,7 @@ from ..geometry.quaternion import (
 )
 from ..objects.model import ObjectModel
 from ..planning.criteria import get_criterion
+from ..planning.hits import hit_probability
 from ..planning.planner import PHASES, NextBestTouch
 
 __all__ = ["decision_latency", "loop_decision", "update_latency"]
@@ -82,26 +84,32 @@ def _loop_decision_6d(
     rng: np.random.Generator,
     prior: Any,
 ) -> int:
-    """The 6-D decision one candidate at a time: explicit posterior, registry score, one hit test each."""
+    """The 6-D decision one candidate at a time: explicit posterior, registry score, one hit test each.
+
+    The choice among the shortlist follows the planner's own hit rule.
+    """
     pose = estimate.pose
     cands = planner.candidates(pose, rng)
     score = get_criterion(planner.criterion, alpha=planner.alpha)
-    info = planner.information_6d(pose, contacts, prior)
+    info = planner.pose_belief.information(pose, contacts, prior)
     cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
     u = pose.translation + pose.rotation @ planner.model.centroid
     values = np.empty(len(cands))
     for k in range(len(cands)):
-        n = cands.normals[k]
-        g = np.concatenate([np.cross(cands.contacts[k] - u, n), n]) / planner.noise
+        g = information_rows(cands.contacts[k : k + 1], cands.normals[k : k + 1], u)[0] / planner.noise
         post = np.asarray(np.linalg.inv(info + np.outer(g, g)), dtype=np.float64)
         values[k] = float(score(np.zeros(6), post, np.zeros(6), cov))
-    short = np.argsort(-values, kind="stable")[: planner.hit_shortlist]
-    best, best_value = int(short[0]), -math.inf
-    for k in short:
-        p = planner.hit_probability(pose, cov, cands.origins[k : k + 1], cands.directions[k : k + 1])[0]
-        if values[k] * p > best_value:
-            best, best_value = int(k), values[k] * p
-    return best
+    rule = planner.hit_rule
+    short = rule.shortlisted(values)
+    probability = np.array(
+        [
+            hit_probability(
+                planner.model, pose, cov, cands.origins[k : k + 1], cands.directions[k : k + 1], rule.samples
+            )[0]
+            for k in short
+        ]
+    )
+    return rule.choose(short, values[short], probability)[0]
 
 
 def decision_latency(
@@ -209,11 +217,11 @@ def update_latency(
         ``hypotheses_median_s``, ``tiqf_median_s``, their ``ratio``, the inputs and
         the machine.
     """
-    from ..estimation.evidence import make_touches
     from ..estimation.hypotheses import HypothesisFilter
+    from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
-    from ..planning.planner import RandomTouch
-    from .sensor import SimulatedSensor
+    from ..planning.candidates import CandidateSampler
+    from .sensor import SimulatedSensor, random_touch
 
     if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
         from ..errors import InputError
@@ -229,26 +237,21 @@ def update_latency(
             rng.uniform(-0.05, 0.05, 3),
         )
         sensor = SimulatedSensor(model, truth, noise, rng)
-        planner = RandomTouch(model, 1)
+        sampler = CandidateSampler(model, 1)
         bank = HypothesisFilter(model, PosePrior.uniform(initial, math.radians(30), 0.05), seed=rep)
-        points: list[np.ndarray] = []
-        rays: list[np.ndarray] = []
-        while len(points) < contacts:
-            ray = planner.candidates(bank.result.pose if bank.result else initial, rng)
-            hit = sensor.touch(ray.origins[0], ray.directions[0])
-            if hit is None:
+        log = EvidenceLog()
+        while len(log.contacts) < contacts:
+            pose = bank.result.pose if bank.result else initial
+            if random_touch(sensor, sampler, pose, rng, log) is None or len(log.contacts) < 3:
                 continue
-            points.append(hit)
-            rays.append(np.concatenate([ray.origins[0], ray.directions[0]]))
-            if len(points) >= 3:
-                r = np.array(rays)
-                touches = make_touches(np.array(points), r[:, :3], r[:, 3:], noise=noise)
-                start = time.perf_counter()
-                bank.update(touches)
-                if len(points) == contacts:
-                    bank_times.append(time.perf_counter() - start)
+            touches = log.touches(noise)
+            start = time.perf_counter()
+            bank.update(touches)
+            if len(log.contacts) == contacts:
+                bank_times.append(time.perf_counter() - start)
+        points = log.contacts
         start = time.perf_counter()
-        register_to_model(model, np.array(points), initial)
+        register_to_model(model, points, initial)
         tiqf_times.append(time.perf_counter() - start)
     h, t = float(np.median(bank_times)), float(np.median(tiqf_times))
     return {

@@ -33,11 +33,12 @@ from ..estimation.tiqf import TIQFOptions
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
+from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import RandomTouch, make_planner
 from . import metrics
 from .config import ExperimentConfig
-from .sensor import SimulatedSensor
+from .sensor import SimulatedSensor, random_touch
 
 __all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
 
@@ -195,7 +196,7 @@ class _Episode:
             "options": self.track.options,
             "max_incidence_deg": config.max_incidence_deg,
         }
-        self.first = RandomTouch(model, 1, **kwargs)
+        self.first = CandidateSampler(model, 1, max_incidence_deg=config.max_incidence_deg)
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = RandomTouch(model, config.candidates, **kwargs)
@@ -225,14 +226,9 @@ class _Episode:
         while estimate is None:
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} random rays missed the object")
-            ray = self.first.candidates(self.initial, rng)
-            origin, direction = ray.origins[0], ray.directions[0]
-            contact = self.sensor.touch(origin, direction)
-            if contact is None:
+            if random_touch(self.sensor, self.first, self.initial, rng, track.log) is None:
                 misses += 1
-                track.log.add_miss(origin, direction)
                 continue
-            track.log.add_contact(contact, None, origin, direction)
             if len(track.log.contacts) >= self.config.random_touches:
                 estimate = track.register()
         return estimate, misses

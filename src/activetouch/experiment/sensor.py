@@ -9,10 +9,12 @@ from numpy.typing import NDArray
 
 from .._validation import as_float_array
 from ..errors import InputError
+from ..estimation.log import EvidenceLog
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
+from ..planning.candidates import CandidateSampler
 
-__all__ = ["SimulatedSensor"]
+__all__ = ["SimulatedSensor", "random_touch"]
 
 FloatArray = NDArray[np.float64]
 
@@ -56,3 +58,27 @@ class SimulatedSensor:
             self.misses += 1
             return None
         return hits.locations[0] + self.rng.normal(scale=self.noise, size=3)
+
+
+def random_touch(
+    sensor: SimulatedSensor, sampler: CandidateSampler, pose: Pose, rng: np.random.Generator, log: EvidenceLog
+) -> FloatArray | None:
+    """One simulated random touch: a candidate ray drawn at ``pose``, executed, recorded in ``log``.
+
+    The one touch loop of the simulations (episodes, benchmarks, tests): the ray
+    is drawn from ``rng``, the contact noise comes from the sensor's own stream, and
+    the log gets the contact with its ray, or the missed ray.
+
+    Returns
+    -------
+    ndarray, shape (3,), or None
+        The noisy contact, or ``None`` for a miss.
+    """
+    ray = sampler.draw(pose, rng, count=1)
+    origin, direction = ray.origins[0], ray.directions[0]
+    contact = sensor.touch(origin, direction)
+    if contact is None:
+        log.add_miss(origin, direction)
+    else:
+        log.add_contact(contact, None, origin, direction)
+    return contact

@@ -1,0 +1,241 @@
+"""Belief models: what a candidate's predicted contact would do to the belief, for any criterion.
+
+A belief model takes the current estimate and the candidates and returns a
+:class:`Lookahead`: the belief now and after each candidate's predicted contact,
+which any criterion then scores (``scores(name)``), so that several criteria can
+be compared on the same candidates with one look-ahead.
+
+* :class:`TIQFBelief` (``"tiqf"``, the paper): the TIQF 4x4 Gaussian on the
+  quaternion, updated by one TIQF step per candidate (or K full iterations).
+* :class:`PoseBelief6D` (``"6d"``): a Gaussian on the 6-D pose perturbation in
+  centroid coordinates, whose information is the prior's plus the point-to-plane
+  information of the contacts at the estimate; a candidate with predicted hit
+  ``p`` and normal ``n`` adds ``g gᵀ / σ²`` with ``g = [(p - u) × n ; n]``. The
+  mean does not move, so the look-ahead is exact and cheap (Sherman-Morrison).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import as_positive_int
+from ..errors import NumericalError
+from ..estimation import quaternion_filter
+from ..estimation.hypotheses import HypothesesOptions
+from ..estimation.information import contact_information, information_rows
+from ..estimation.prior import PosePrior
+from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
+from ..geometry.pose import Pose
+from ..geometry.quaternion import align_sign, pseudo_measurement_matrix
+from ..objects.model import ObjectModel
+from .candidates import Candidates
+from .criteria import get_criterion
+
+__all__ = ["BELIEFS", "Lookahead", "PoseBelief6D", "PoseLookahead", "QuaternionLookahead", "TIQFBelief"]
+
+FloatArray = NDArray[np.float64]
+BELIEFS = ("tiqf", "6d")
+
+
+class Lookahead(Protocol):
+    """The belief now and after each candidate's predicted contact."""
+
+    def scores(self, criterion: str, alpha: float) -> FloatArray:
+        """Criterion value ``D(posterior ‖ prior)`` per candidate, shape (B,)."""
+        ...
+
+
+@dataclass(frozen=True)
+class QuaternionLookahead:
+    """TIQF 4x4 beliefs: now ``(4,), (4, 4)`` and after each candidate ``(B, 4), (B, 4, 4)``."""
+
+    mean: FloatArray
+    cov: FloatArray
+    post_mean: FloatArray
+    post_cov: FloatArray
+    tangent: bool
+
+    def scores(self, criterion: str, alpha: float) -> FloatArray:
+        """Criterion values per candidate (on the 3-D tangent space with ``tangent``)."""
+        fn = get_criterion(criterion, alpha=alpha)
+        prior_mean, prior_cov = self.mean, self.cov
+        post_mean = align_sign(self.post_mean, prior_mean)
+        post_cov = self.post_cov
+        if self.tangent:
+            basis = _tangent_basis(prior_mean)
+            post_mean, prior_mean = post_mean @ basis, prior_mean @ basis
+            post_cov = np.swapaxes(basis, 0, 1) @ post_cov @ basis
+            prior_cov = basis.T @ prior_cov @ basis
+        count = post_mean.shape[0]
+        # The prior goes in unbatched: the criteria compute its terms once.
+        scores = np.broadcast_to(fn(post_mean, post_cov, prior_mean, prior_cov), (count,))
+        if not np.all(np.isfinite(scores)):
+            bad = int(np.count_nonzero(~np.isfinite(scores)))
+            raise NumericalError(
+                f"criterion {criterion!r} gave {bad} non-finite score(s) of {count}; "
+                "the covariances are singular to working precision (try tangent=True)"
+            )
+        return np.asarray(scores, dtype=np.float64)
+
+
+class TIQFBelief:
+    """The paper's belief: TIQF's 4x4 quaternion Gaussian.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    options : TIQFOptions
+        Filter options (rho, pairing) of the look-ahead, as in the registration.
+    lookahead_iterations : int
+        0 (default): one update from the current posterior with the pairs the
+        predicted contact adds. ``K > 0``: K full TIQF iterations on the augmented
+        contacts, correspondences included, from the current estimate.
+    tangent : bool
+        Score on the 3-D tangent space orthogonal to the prior mean instead of
+        the 4-D quaternion (removes the unmeasured direction along the state).
+    """
+
+    name = "tiqf"
+
+    def __init__(
+        self, model: ObjectModel, options: TIQFOptions, lookahead_iterations: int = 0, tangent: bool = False
+    ) -> None:
+        self.model = model
+        self.options = options
+        self.lookahead_iterations = as_positive_int(lookahead_iterations, "lookahead_iterations", minimum=0)
+        self.tangent = bool(tangent)
+
+    def lookahead(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> QuaternionLookahead:
+        """Hypothetical posteriors, one per candidate, batched."""
+        if self.lookahead_iterations == 0:
+            mean, cov = self._single_update(estimate, contacts, candidates)
+        else:
+            mean, cov = self._iterated(estimate, contacts, candidates)
+        return QuaternionLookahead(estimate.quaternion, estimate.covariance, mean, cov, self.tangent)
+
+    def _single_update(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> tuple[FloatArray, FloatArray]:
+        # The pairs the new point adds: with consecutive pairing (the paper), the pair
+        # (last contact, new contact); with the other pairings, every (i, new) pair.
+        partners = (
+            [len(contacts) - 1] if self.options.pairing == "consecutive" else list(range(len(contacts)))
+        )
+        ds = candidates.contacts[:, None, :] - contacts[partners][None, :, :]
+        do = candidates.model_points[:, None, :] - estimate.model_points[partners][None, :, :]
+        h = pseudo_measurement_matrix(ds, do)
+        post_x, post_cov, norm = quaternion_filter.update_shared_prior(
+            estimate.quaternion, estimate.covariance, h, self.options.rho
+        )
+        if np.any(~np.isfinite(norm)) or np.any(norm < quaternion_filter.MIN_STATE_NORM):
+            raise NumericalError(
+                "the look-ahead update collapsed for some candidates (state norm below "
+                f"{quaternion_filter.MIN_STATE_NORM:g}): increase rho"
+            )
+        return align_sign(post_x, estimate.quaternion), post_cov
+
+    def _iterated(
+        self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
+    ) -> tuple[FloatArray, FloatArray]:
+        """K full TIQF iterations per candidate, by the registration loop itself.
+
+        The step and stall tests are disabled so that exactly K iterations run, as
+        the option promises.
+        """
+        k = self.lookahead_iterations
+        opts = replace(
+            self.options, max_iterations=k, rotation_tol=1e-300, translation_tol=1e-300, stall_patience=k + 1
+        )
+        means = np.empty((len(candidates), 4))
+        covs = np.empty((len(candidates), 4, 4))
+        for b in range(len(candidates)):
+            augmented = np.vstack([contacts, candidates.contacts[b]])
+            result = register_to_model(self.model, augmented, estimate.pose, options=opts)
+            means[b], covs[b] = result.quaternion, result.covariance
+        return align_sign(means, estimate.quaternion), covs
+
+
+@dataclass(frozen=True)
+class PoseLookahead:
+    """6-D beliefs: information and covariance now (6, 6), after each candidate (B, 6, 6), ``γ = gᵀ Σ g``."""
+
+    info: FloatArray
+    cov: FloatArray
+    post: FloatArray
+    gamma: FloatArray
+
+    def scores(self, criterion: str, alpha: float) -> FloatArray:
+        """Criterion values per candidate; equal means, so only the covariances differ."""
+        if criterion == "dopt":
+            # The closed form of dopt after a rank-1 update; equal to the registry's log-det ratio.
+            scores = 0.5 * np.log1p(self.gamma)
+        else:
+            fn = get_criterion(criterion, alpha=alpha)
+            zero = np.zeros(6)
+            scores = np.broadcast_to(
+                fn(np.zeros((len(self.post), 6)), self.post, zero, self.cov), (len(self.post),)
+            )
+        if not np.all(np.isfinite(scores)):
+            raise NumericalError(
+                f"criterion {criterion!r} gave {int(np.count_nonzero(~np.isfinite(scores)))} non-finite "
+                "score(s) on the 6-D belief"
+            )
+        return np.asarray(scores, dtype=np.float64)
+
+
+class PoseBelief6D:
+    """A Gaussian on the 6-D pose perturbation in centroid coordinates (``"6d"``).
+
+    Parameters
+    ----------
+    model : ObjectModel
+    noise : float
+        Contact noise standard deviation σ (m) of the look-ahead.
+    options : HypothesesOptions
+        Likelihood options (``min_cos``, ``cost_cap``) of the information, as in
+        the estimator.
+    """
+
+    name = "6d"
+
+    def __init__(self, model: ObjectModel, noise: float, options: HypothesesOptions) -> None:
+        self.model, self.noise, self.options = model, noise, options
+
+    def information(self, pose: Pose, contacts: FloatArray, prior: PosePrior) -> FloatArray:
+        """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``."""
+        return contact_information(self.model, pose, contacts, self.noise, prior, self.options)
+
+    def candidate_rows(self, pose: Pose, candidates: Candidates) -> FloatArray:
+        """Whitened measurement rows ``g / σ`` (B, 6) of the candidates' predicted contacts."""
+        u = pose.translation + pose.rotation @ self.model.centroid
+        g = information_rows(candidates.contacts, candidates.normals, u)
+        return np.asarray(g / self.noise, dtype=np.float64)
+
+    def lookahead(
+        self, pose: Pose, contacts: FloatArray, prior: PosePrior, candidates: Candidates
+    ) -> PoseLookahead:
+        """The belief now and, exactly, after each candidate's predicted contact.
+
+        ``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` (Sherman-Morrison), the posterior of adding
+        ``g gᵀ`` to the information ``Σ⁻¹``.
+        """
+        info = self.information(pose, contacts, prior)
+        g = self.candidate_rows(pose, candidates)
+        cov = np.linalg.inv(info)
+        cov = 0.5 * (cov + cov.T)
+        sg = g @ cov
+        gamma = np.einsum("bi,bi->b", sg, g)
+        post = cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + gamma)[:, None, None]
+        return PoseLookahead(info, cov, post, gamma)
+
+
+def _tangent_basis(x: FloatArray) -> FloatArray:
+    """Orthonormal basis (4, 3) of the space orthogonal to unit quaternion ``x``."""
+    u, _, _ = np.linalg.svd(np.eye(4) - np.outer(x, x))
+    return u[:, :3]

@@ -1,0 +1,256 @@
+"""Candidate touches: rays on the faces of the object's bounding box at the estimated pose.
+
+A face of the box (enlarged by a margin) is drawn with probability proportional to
+its area, a uniform point on it is the ray origin, the inward face normal its
+direction (docs/method.md §3). A ray is a candidate where it hits the mesh at the
+estimated pose and obeys the constraints (forbidden directions, the workspace, a
+largest incidence angle).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import as_float_array, as_positive_int, check_finite
+from ..errors import InputError, PlanningError
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
+
+__all__ = ["CandidateSampler", "Candidates", "box_rays"]
+
+FloatArray = NDArray[np.float64]
+#: Rays drawn at most per wanted candidate before giving up (unless ``max_draws`` is given).
+DRAWS_PER_CANDIDATE = 50
+#: Smallest batch of rays cast at once: below it the ray caster's call overhead dominates.
+MIN_BATCH = 16
+#: Rays drawn per missing candidate are ``HEADROOM / hit rate`` (10 % more than expected).
+HEADROOM = 1.1
+#: The hit rate assumed before the first batch, and the lowest one assumed after.
+FIRST_HIT_RATE, MIN_HIT_RATE = 0.5, 0.05
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Valid candidate touches, in draw order (world frame, metres).
+
+    Attributes
+    ----------
+    origins, directions : ndarray, shape (B, 3)
+        Ray origins and unit directions.
+    contacts : ndarray, shape (B, 3)
+        Predicted contacts: first hits on the mesh at the estimated pose.
+    model_points : ndarray, shape (B, 3)
+        The same points in the object frame, ``R̂^T (ŝ - t̂)``.
+    normals : ndarray, shape (B, 3)
+        Unit surface normals there, world frame (the sign follows the mesh's winding).
+    drawn : int
+        Rays drawn to find these (misses and excluded rays included).
+    """
+
+    origins: FloatArray
+    directions: FloatArray
+    contacts: FloatArray
+    model_points: FloatArray
+    normals: FloatArray
+    drawn: int
+
+    def __len__(self) -> int:
+        return int(self.origins.shape[0])
+
+
+def box_rays(
+    bounds: FloatArray, margin: float, pose: Pose, count: int, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """Rays on the faces of a posed, enlarged bounding box, pointing inwards.
+
+    Parameters
+    ----------
+    bounds : ndarray, shape (2, 3)
+        Object-frame box, min and max corners (metres).
+    margin : float
+        Added on every side (metres).
+    pose : Pose
+        Pose of the box in the world.
+    count : int
+        Number of rays.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    origins, directions : ndarray, shape (count, 3)
+        World frame; directions are unit inward face normals.
+    """
+    lo, hi = bounds[0] - margin, bounds[1] + margin
+    size = hi - lo
+    # Faces in the order -x, +x, -y, +y, -z, +z; face k is normal to axis k // 2.
+    areas = np.repeat([size[1] * size[2], size[0] * size[2], size[0] * size[1]], 2)
+    face = rng.choice(6, size=count, p=areas / areas.sum())
+    local = lo + rng.random((count, 3)) * size
+    axis = face // 2
+    positive = face % 2 == 1
+    rows = np.arange(count)
+    local[rows, axis] = np.where(positive, hi[axis], lo[axis])
+    normal = np.zeros((count, 3))
+    normal[rows, axis] = np.where(positive, -1.0, 1.0)
+    rot = pose.rotation
+    return local @ rot.T + pose.translation, normal @ rot.T
+
+
+class CandidateSampler:
+    """Draws valid candidate rays for a pose.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    n_candidates : int
+        Valid candidate rays per draw.
+    margin : float
+        Bounding-box margin, metres.
+    forbidden_directions : sequence of (axis, half_angle)
+        Rays whose direction lies within ``half_angle`` (radians) of a unit
+        ``axis`` are not considered; ``[((0, 0, 1), pi / 2)]`` forbids every ray
+        that travels upwards, i.e. approaches from below a table.
+    workspace : (lo, hi), optional
+        World-frame box the ray origins must lie in (the robot's reach).
+    max_draws : int, optional
+        Rays drawn at most per draw before giving up; default
+        ``50 * n_candidates``.
+    max_incidence_deg : float, optional
+        Discard candidates that meet the estimated surface more obliquely than
+        this (angle between the ray and the surface normal). The information gain
+        favours rays grazing the silhouette, which miss the real object as soon
+        as the estimate is a little off; a limit such as 70 keeps them out.
+        ``None`` (the paper): no limit.
+    """
+
+    def __init__(
+        self,
+        model: ObjectModel,
+        n_candidates: int = 100,
+        *,
+        margin: float = 0.005,
+        forbidden_directions: Sequence[tuple[Any, float]] = (),
+        workspace: tuple[Any, Any] | None = None,
+        max_draws: int | None = None,
+        max_incidence_deg: float | None = None,
+    ) -> None:
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        self.model = model
+        self.n_candidates = as_positive_int(n_candidates, "n_candidates")
+        self.margin = float(margin)
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise InputError(f"margin must be a non-negative number of metres; received {margin!r}")
+        self.forbidden = [_check_cone(axis, angle) for axis, angle in forbidden_directions]
+        self.workspace = None if workspace is None else _check_workspace(workspace)
+        self.max_draws = None if max_draws is None else as_positive_int(max_draws, "max_draws")
+        if max_incidence_deg is None:
+            self._min_cos = -1.0
+        else:
+            limit = float(max_incidence_deg)
+            if not 0 < limit <= 90:
+                raise InputError(
+                    f"max_incidence_deg must be in (0, 90] degrees; received {max_incidence_deg!r}"
+                )
+            self._min_cos = math.cos(math.radians(limit))
+        self.max_incidence_deg = max_incidence_deg
+
+    def _allowed(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.bool_]:
+        keep = np.ones(len(origins), dtype=bool)
+        for axis, cos_limit in self.forbidden:
+            keep &= directions @ axis <= cos_limit
+        if self.workspace is not None:
+            lo, hi = self.workspace
+            keep &= np.all((origins >= lo) & (origins <= hi), axis=1)
+        return keep
+
+    def draw(
+        self,
+        pose: Pose,
+        rng: np.random.Generator,
+        timings: dict[str, float] | None = None,
+        *,
+        count: int | None = None,
+    ) -> Candidates:
+        """Draw rays until ``count`` (default ``n_candidates``) hit the mesh at ``pose`` and obey the limits.
+
+        ``timings`` (if given) accumulates the seconds of the ``sampling`` and
+        ``raycast`` phases.
+
+        Raises
+        ------
+        PlanningError
+            Too few rays hit within ``max_draws``.
+        """
+        clock = timings if timings is not None else {}
+        clock.setdefault("sampling", 0.0)
+        clock.setdefault("raycast", 0.0)
+        wanted = self.n_candidates if count is None else as_positive_int(count, "count")
+        limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
+        parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        found = drawn = 0
+        hit_rate = FIRST_HIT_RATE
+        while found < wanted:
+            if drawn >= limit:
+                raise PlanningError(
+                    f"only {found} of {wanted} candidate rays hit {self.model.name!r} at the estimated pose "
+                    f"after {drawn} draws; relax forbidden_directions/workspace, increase max_draws, or "
+                    "check that the estimated pose places the object inside the workspace"
+                )
+            batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
+            start = time.perf_counter()
+            origins, directions = box_rays(self.model.bounds, self.margin, pose, batch, rng)
+            keep = self._allowed(origins, directions)
+            origins, directions = origins[keep], directions[keep]
+            middle = time.perf_counter()
+            hits = self.model.cast(origins, directions, pose)
+            valid = hits.hit
+            normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
+            if self._min_cos > -1.0:
+                valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
+            clock["sampling"] += middle - start
+            clock["raycast"] += time.perf_counter() - middle
+            drawn += batch
+            hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
+            parts.append((origins[valid], directions[valid], hits.locations[valid], normals[valid]))
+            found += int(np.count_nonzero(valid))
+        o, d, s, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(4))
+        return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
+
+
+def _check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
+    vector = as_float_array(axis, "forbidden direction axis")
+    if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
+        raise InputError(f"a forbidden direction axis must be a non-zero 3-vector; received {axis!r}")
+    try:
+        half = float(angle)
+    except (TypeError, ValueError):
+        raise InputError(f"a forbidden direction's half angle must be radians; received {angle!r}") from None
+    if not 0 <= half <= math.pi:
+        raise InputError(f"a forbidden direction's half angle must be in [0, pi] radians; received {angle!r}")
+    # A direction d is forbidden when angle(d, axis) < half, i.e. d·axis > cos(half).
+    return vector / np.linalg.norm(vector), math.cos(half)
+
+
+def _check_workspace(workspace: tuple[Any, Any]) -> tuple[FloatArray, FloatArray]:
+    try:
+        lo, hi = workspace
+    except (TypeError, ValueError):
+        raise InputError("workspace must be a pair (lo, hi) of 3-vectors in metres") from None
+    lo_arr, hi_arr = as_float_array(lo, "workspace lo"), as_float_array(hi, "workspace hi")
+    if lo_arr.shape != (3,) or hi_arr.shape != (3,):
+        raise InputError(
+            f"workspace corners must have shape (3,); received {lo_arr.shape} and {hi_arr.shape}"
+        )
+    check_finite(lo_arr, "workspace lo")
+    check_finite(hi_arr, "workspace hi")
+    if np.any(lo_arr >= hi_arr):
+        raise InputError(f"workspace lo must be below hi on every axis; received {lo_arr} and {hi_arr}")
+    return lo_arr, hi_arr

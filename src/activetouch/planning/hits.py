@@ -1,0 +1,148 @@
+"""Hit weighting: the chance that a candidate ray touches the real object, and the rule that uses it.
+
+The criteria favour rays grazing the estimated silhouette, which miss the real
+object as soon as the estimate is a little off. A ray's hit probability is the
+share of poses drawn from the belief (``N(pose, cov)`` in centroid coordinates) at
+which it hits the mesh. :class:`HitRule` then chooses among the best-scoring
+candidates (docs/planning.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import as_positive_int
+from ..errors import InputError
+from ..geometry import so3
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
+from .candidates import Candidates
+
+__all__ = ["HitCache", "HitRule", "hit_probability", "sampling_covariance"]
+
+FloatArray = NDArray[np.float64]
+#: Added to the covariance's diagonal before its Cholesky factor: a belief that is exactly
+#: singular in one direction (no information lost, none gained) still yields draws.
+CHOLESKY_JITTER = 1e-18
+
+
+def hit_probability(
+    model: ObjectModel, pose: Pose, cov: FloatArray, origins: FloatArray, directions: FloatArray, samples: int
+) -> FloatArray:
+    """Share of ``samples`` poses drawn from ``N(pose, cov)`` (centroid coordinates) at which each ray hits.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    pose : Pose
+        The estimate.
+    cov : ndarray, shape (6, 6)
+        Covariance of ``delta = (phi, du)`` (radians, metres).
+    origins, directions : ndarray, shape (B, 3)
+        World-frame rays, unit directions.
+    samples : int
+        Poses drawn.
+
+    Returns
+    -------
+    ndarray, shape (B,)
+
+    Notes
+    -----
+    The draws depend only on ``pose`` and ``cov`` (a generator seeded from their
+    bytes), so weighing candidates does not consume the caller's stream, and a ray
+    gets the same value alone or in a batch.
+    """
+    key = np.frombuffer(np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes(), np.uint32)
+    rng = np.random.default_rng(key)
+    chol = np.linalg.cholesky(0.5 * (cov + cov.T) + CHOLESKY_JITTER * np.eye(6))
+    e = rng.standard_normal((samples, 6)) @ chol.T
+    rot = so3.exp(e[:, :3]) @ pose.rotation
+    u = pose.translation + pose.rotation @ model.centroid + e[:, 3:]
+    trans = u - rot @ model.centroid
+    local_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
+    local_d = np.matmul(np.broadcast_to(directions, (len(rot), *directions.shape)), rot).reshape(-1, 3)
+    hit = model.first_triangles(local_o, local_d) >= 0
+    return np.asarray(hit.reshape(len(rot), -1).mean(axis=0), dtype=np.float64)
+
+
+def sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
+    """The covariance hit probabilities sample from: the estimator's own 6x6, else ``info⁻¹``."""
+    own = getattr(estimate, "covariance", None)
+    if own is not None and np.shape(own) == (6, 6):
+        return np.asarray(own, dtype=np.float64)
+    return np.asarray(np.linalg.inv(info), dtype=np.float64)
+
+
+class HitCache:
+    """Hit probabilities of one decision's candidates, each estimated once."""
+
+    def __init__(
+        self, model: ObjectModel, pose: Pose, cov: FloatArray, candidates: Candidates, samples: int
+    ) -> None:
+        self.model, self.pose, self.cov, self.cands, self.samples = model, pose, cov, candidates, samples
+        self.known: dict[int, float] = {}
+
+    def __call__(self, index: NDArray[np.intp]) -> FloatArray:
+        new = [int(i) for i in index if int(i) not in self.known]
+        if new:
+            found = hit_probability(
+                self.model,
+                self.pose,
+                self.cov,
+                self.cands.origins[new],
+                self.cands.directions[new],
+                self.samples,
+            )
+            self.known.update(zip(new, found.tolist(), strict=True))
+        return np.array([self.known[int(i)] for i in index])
+
+
+class HitRule:
+    """How scores and hit probabilities make a choice.
+
+    Parameters
+    ----------
+    samples : int
+        Poses drawn from the belief to estimate each candidate's hit probability.
+    shortlist : int
+        Candidates, best score first, whose hit probability is estimated.
+    min_probability : float, optional
+        Choose the best-scoring shortlisted candidate whose hit probability is at
+        least this (default 0.7); ``None``, or when no candidate reaches it: the
+        best score times hit probability (the expected gain). On the bunny (50
+        paired runs, dopt, 15 touches) 0.7 gave 2.85 deg median and 0.25 missed rays
+        per touch, the expected gain 3.75 deg and 0.33, and 0.9 3.75 deg and 0.13
+        (``docs/planning.md``).
+    """
+
+    def __init__(self, samples: int = 16, shortlist: int = 32, min_probability: float | None = 0.7) -> None:
+        self.samples = as_positive_int(samples, "hit_samples")
+        self.shortlist = as_positive_int(shortlist, "hit_shortlist")
+        if min_probability is not None and not 0.0 <= min_probability <= 1.0:
+            raise InputError(f"min_hit_probability must be in [0, 1]; received {min_probability!r}")
+        self.min_probability = min_probability
+
+    def pick(self, scores: FloatArray, hits: HitCache) -> tuple[int, float]:
+        """The candidate chosen by ``scores`` and its hit probability."""
+        short = self.shortlisted(scores)
+        return self.choose(short, scores[short], hits(short))
+
+    def shortlisted(self, scores: FloatArray) -> NDArray[np.intp]:
+        """Indices of the ``shortlist`` best scores, best first (ties in candidate order)."""
+        return np.argsort(-scores, kind="stable")[: self.shortlist]
+
+    def choose(
+        self, short: NDArray[np.intp], scores: FloatArray, probability: FloatArray
+    ) -> tuple[int, float]:
+        """The choice among shortlisted candidates, given their scores and hit probabilities."""
+        value = scores * probability
+        if self.min_probability is not None:
+            likely = probability >= self.min_probability
+            if np.any(likely):
+                value = np.where(likely, scores, -np.inf)
+        pick = int(np.argmax(value))
+        return int(short[pick]), float(probability[pick])
