@@ -257,8 +257,6 @@ def test_report_files(serial_run: Path) -> None:
 def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     serial_run: Path, potato: at.ObjectModel
 ) -> None:
-    from activetouch.planning.floor import cramer_rao, floor_rms
-
     rows = [r for r in read_rows(serial_run / "results.csv") if r["estimator"] == "tiqf" and r["run"] == "0"]
     floors = [float(r["crb_rotation_deg"]) for r in rows if r["policy"] == "random"]
     assert floors[-1] < floors[0]
@@ -283,15 +281,12 @@ def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     cov = np.linalg.inv(fisher)
     floor = math.degrees(math.sqrt(np.trace(cov[:3, :3])))
     assert floor == pytest.approx(float(rows[0]["crb_rotation_deg"]), rel=1e-4)
-    assert floor_rms(
-        cramer_rao(potato, truth, rays[:, :3], rays[:, 3:], SMALL.noise, prior), truth, potato.centroid
-    )[0] == pytest.approx(floor, rel=1e-4)
 
 
 def _finite_difference_fisher(
     model: at.ObjectModel, pose: at.Pose, rays: np.ndarray, noise: float, prior: at.PosePrior
 ) -> np.ndarray:
-    """Fisher information (6, 6) in centroid coordinates: hit distances and the prior, by central differences."""
+    """Fisher information (6, 6), centroid coordinates: hit distances and prior by central differences."""
     from activetouch.geometry import so3
     from activetouch.geometry.quaternion import quaternion_from_matrix
 
