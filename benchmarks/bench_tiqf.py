@@ -68,7 +68,7 @@ def known(model: at.ObjectModel, trials: int, noise: float) -> list[dict[str, An
             "tiqf consecutive": lambda o, s: at.register(o, s).quaternion,
             "tiqf all pairs": lambda o, s: at.register(o, s, pairing="all").quaternion,
             "tiqf consecutive, carried, rho=1": lambda o, s: (
-                _quiet(lambda: at.register(o, s, covariance="carried", rho=1.0)).quaternion
+                _quiet(lambda: at.register(o, s, covariance_mode="carried", rho=1.0)).quaternion
             ),
         }
         for name, method in methods.items():
@@ -179,7 +179,7 @@ def rho_sweep(model: at.ObjectModel, trials: int) -> list[dict[str, Any]]:
                 try:
                     with warnings.catch_warnings(record=True) as caught:
                         warnings.simplefilter("always", at.CovarianceWarning)
-                        r = at.register(local, scene, rho=rho, covariance=covariance)
+                        r = at.register(local, scene, rho=rho, covariance_mode=covariance)
                 except at.NumericalError:
                     failed += 1
                     continue
@@ -188,7 +188,7 @@ def rho_sweep(model: at.ObjectModel, trials: int) -> list[dict[str, Any]]:
                 iterations.append(r.iterations)
                 # NEES on the 3-D tangent space at the estimate (the 4th direction is the norm).
                 err = Q.align_sign(true.quaternion, r.quaternion) - r.quaternion
-                w, v = np.linalg.eigh(r.covariance)
+                w, v = np.linalg.eigh(r.quaternion_covariance)
                 tangent = v[:, :3]
                 e = tangent.T @ err
                 nees.append(float(e @ np.diag(1 / w[:3]) @ e))

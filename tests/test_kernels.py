@@ -44,7 +44,7 @@ def test_compiled_loop_equals_numpy_loop(
     # Easy and hard inputs: few noisy contacts stall, many clean ones converge by the steps.
     cases = [_paper_case(potato, rng, 20, noise=0.001) for _ in range(8)]
     cases += [_paper_case(potato, rng, 6, noise=0.01) for _ in range(8)]
-    options = at.TIQFOptions(correspondence=correspondence, covariance=covariance, rho=0.01)
+    options = at.TIQFOptions(correspondence=correspondence, covariance_mode=covariance, rho=0.01)
     compiled = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
     plain = [_numpy_registration(potato, c, p, options) for _, c, p in cases]
     assert any(r.iterations < options.max_iterations and r.converged for r in compiled)
@@ -52,7 +52,7 @@ def test_compiled_loop_equals_numpy_loop(
         assert a.iterations == b.iterations and a.converged == b.converged
         assert np.allclose(a.quaternion, b.quaternion, atol=1e-9)
         assert np.allclose(a.translation, b.translation, atol=1e-9)
-        assert np.allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-9)
+        assert np.allclose(a.quaternion_covariance, b.quaternion_covariance, rtol=1e-6, atol=1e-9)
         assert np.allclose(a.model_points, b.model_points, atol=1e-9)
         assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
 

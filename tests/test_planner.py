@@ -74,13 +74,15 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
         h = at.geometry.quaternion.pseudo_measurement_matrix(
             cands.contacts[k] - contacts[partners], cands.model_points[k] - estimate.model_points[partners]
         )
-        x, cov, _ = _filter.update_covariance(estimate.quaternion, estimate.covariance, h, options.rho)
+        x, cov, _ = _filter.update_covariance(
+            estimate.quaternion, estimate.quaternion_covariance, h, options.rho
+        )
         x_info, cov_info, _ = _filter.update_information(
-            estimate.quaternion, estimate.covariance, h, options.rho
+            estimate.quaternion, estimate.quaternion_covariance, h, options.rho
         )
         assert np.allclose(x, x_info, atol=1e-9) and np.allclose(cov, cov_info, atol=1e-9 * np.abs(cov).max())
         x = at.geometry.quaternion.align_sign(x, estimate.quaternion)
-        scores.append(float(fn(x, cov, estimate.quaternion, estimate.covariance)))
+        scores.append(float(fn(x, cov, estimate.quaternion, estimate.quaternion_covariance)))
     assert np.allclose(proposal.scores, scores, rtol=1e-9, atol=1e-12)
     assert proposal.index == int(np.argmax(scores))
     assert proposal.score == pytest.approx(max(scores))
@@ -103,7 +105,7 @@ def test_iterated_lookahead_equals_per_candidate_registration(
         )
         assert ref.iterations == 3
         assert np.allclose(at.geometry.quaternion.align_sign(ref.quaternion, means[k]), means[k], atol=1e-9)
-        assert np.allclose(ref.covariance, covs[k], rtol=1e-7, atol=1e-9)
+        assert np.allclose(ref.quaternion_covariance, covs[k], rtol=1e-7, atol=1e-9)
 
 
 def test_random_policy_is_uniform_and_seeded(potato: at.ObjectModel, situation: tuple) -> None:

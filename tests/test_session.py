@@ -68,7 +68,7 @@ def test_session_round_trip(potato: at.ObjectModel, tmp_path: Path) -> None:
     assert np.array_equal(again.estimate.covariance, session.estimate.covariance)
     a, b = session.propose(), again.propose()
     assert np.array_equal(a.origin, b.origin) and a.score == b.score
-    assert np.array_equal(again.contact_noise, session.contact_noise)
+    assert np.array_equal(again.noise, session.noise)
     assert again.misses == session.misses
 
 
@@ -80,10 +80,10 @@ def test_per_contact_noise_changes_the_weighting(potato: at.ObjectModel) -> None
     contacts[::3] += rng.normal(scale=0.01, size=(4, 3))  # four bad contacts
     sigma = np.where(np.arange(12) % 3 == 0, 0.01, 0.0005)
     plain = at.register_to_model(potato, contacts, initial)
-    weighted = at.register_to_model(potato, contacts, initial, contact_noise=sigma)
+    weighted = at.register_to_model(potato, contacts, initial, noise=sigma)
     assert rotation_error_deg(weighted.pose, truth) < rotation_error_deg(plain.pose, truth)
     with pytest.raises(at.InputError, match="one value per contact"):
-        at.register_to_model(potato, contacts, initial, contact_noise=sigma[:3])
+        at.register_to_model(potato, contacts, initial, noise=sigma[:3])
 
 
 def test_session_rejects_far_contacts(potato: at.ObjectModel) -> None:
@@ -267,7 +267,7 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     estimate = at.Pose(np.array(out["quaternion"]), np.array(out["translation_m"]))
     assert at.experiment.metrics.rotation_error_deg(estimate, truth) < 3
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
-    assert np.array(json.loads(capsys.readouterr().out)["covariance"]).shape == (4, 4)
+    assert np.array(json.loads(capsys.readouterr().out)["quaternion_covariance"]).shape == (4, 4)
     assert main(["next-touch", *base, "--misses", str(misses), "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["ray"]["direction"]) == 3
     assert main(["next-touch", *base, "--criterion", "dopt", "--json"]) == 0

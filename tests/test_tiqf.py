@@ -53,7 +53,9 @@ def test_forms_agree_inside_a_registration(bunny: at.ObjectModel, rng: np.random
     a = at.register(o, s, form="information")
     b = at.register(o, s, form="covariance")
     assert np.allclose(a.quaternion, b.quaternion, atol=1e-9)
-    assert np.allclose(a.covariance, b.covariance, atol=1e-9 * np.abs(b.covariance).max())
+    assert np.allclose(
+        a.quaternion_covariance, b.quaternion_covariance, atol=1e-9 * np.abs(b.quaternion_covariance).max()
+    )
     assert a.iterations == b.iterations
 
 
@@ -92,7 +94,7 @@ def test_noise_free_from_any_initial_rotation(
             s,
             initial_quaternion=q0,
             pairing=pairing,
-            covariance=covariance,
+            covariance_mode=covariance,
             rotation_tol=1e-10,
             translation_tol=1e-10,
             max_iterations=200,
@@ -139,19 +141,19 @@ def test_carried_covariance_shrinks_faster_than_iterated(rng: np.random.Generato
     q = _random_quaternion(rng)
     o = rng.uniform(-0.08, 0.08, size=(15, 3))
     s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.003, size=o.shape)
-    carried = at.register(o, s, covariance="carried", rho=1.0, max_iterations=50)
-    iterated = at.register(o, s, covariance="iterated", rho=1.0, max_iterations=50)
+    carried = at.register(o, s, covariance_mode="carried", rho=1.0, max_iterations=50)
+    iterated = at.register(o, s, covariance_mode="iterated", rho=1.0, max_iterations=50)
     # Carrying re-applies the same data each iteration: far smaller (over-confident) spread.
     small = lambda c: np.sort(np.linalg.eigvalsh(c))[:3].sum()  # noqa: E731
-    assert small(carried.covariance) < 0.5 * small(iterated.covariance)
+    assert small(carried.quaternion_covariance) < 0.5 * small(iterated.quaternion_covariance)
 
 
 def test_small_rho_with_carried_covariance_warns(rng: np.random.Generator) -> None:
     q = _random_quaternion(rng)
     o = rng.uniform(-0.08, 0.08, size=(15, 3))
     s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.005, size=o.shape)
-    with pytest.warns(at.CovarianceWarning, match="covariance='iterated' or increase rho"):
-        carried = at.register(o, s, covariance="carried", rho=1e-5)
+    with pytest.warns(at.CovarianceWarning, match="covariance_mode='iterated' or increase rho"):
+        carried = at.register(o, s, covariance_mode="carried", rho=1e-5)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         iterated = at.register(o, s)
@@ -220,7 +222,7 @@ def test_incremental_equals_batch(potato: at.ObjectModel, rng: np.random.Generat
         batch = at.register_to_model(potato, contacts[: k + 1], initial)
         assert incremental is not None
         assert np.array_equal(incremental.quaternion, batch.quaternion)
-        assert np.array_equal(incremental.covariance, batch.covariance)
+        assert np.array_equal(incremental.quaternion_covariance, batch.quaternion_covariance)
     assert np.array_equal(touch.contacts, contacts)
     # The filter restarts from the initial pose and prior at every contact; carrying
     # the previous estimate instead would give another answer, so this is observable.
@@ -286,11 +288,11 @@ def test_incremental_with_noise_equals_batch(potato: at.ObjectModel, rng: np.ran
     for point, s in zip(contacts, sigma, strict=True):
         result = touch.add(point, s)
     filled = np.array([0.002 if s is None else s for s in sigma])
-    batch = at.register_to_model(potato, contacts, initial, contact_noise=filled)
+    batch = at.register_to_model(potato, contacts, initial, noise=filled)
     assert result is not None and np.array_equal(result.quaternion, batch.quaternion)
-    assert np.array_equal(touch.contact_noise, filled)
+    assert np.array_equal(touch.noise, filled)
     plain = at.register_to_model(potato, contacts, initial)
-    assert not np.array_equal(plain.covariance, batch.covariance)
+    assert not np.array_equal(plain.quaternion_covariance, batch.quaternion_covariance)
 
 
 def test_noisy_registrations_converge(potato: at.ObjectModel) -> None:

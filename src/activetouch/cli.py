@@ -283,7 +283,6 @@ def _estimate_json(session: Any) -> dict[str, Any]:
         "pose": pose_to_dict(estimate.pose),
         "quaternion": estimate.quaternion.tolist(),
         "translation_m": estimate.translation.tolist(),
-        "covariance": estimate.covariance.tolist(),
         "residual_m": estimate.residual,
         "converged": estimate.converged,
         "iterations": estimate.iterations,
@@ -291,6 +290,7 @@ def _estimate_json(session: Any) -> dict[str, Any]:
         "misses": session.misses,
     }
     if session.estimator == "hypotheses":
+        out["covariance"] = estimate.covariance.tolist()
         out["covariance_coordinates"] = (
             "6x6: left rotation vector (rad), then world position of the model's area centroid (m)"
         )
@@ -299,7 +299,7 @@ def _estimate_json(session: Any) -> dict[str, Any]:
         out["ambiguity"] = estimate.ambiguity
         out["hypotheses"] = estimate.hypotheses
     else:
-        out["covariance_coordinates"] = "4x4: quaternion (w, x, y, z)"
+        out["quaternion_covariance"] = estimate.quaternion_covariance.tolist()
     return out
 
 
@@ -322,8 +322,11 @@ def _print_estimate(session: Any) -> None:
         verdict = "AMBIGUOUS: touch more before trusting it" if e.ambiguous else "one pose stands out"
         print(f"hypotheses     {e.hypotheses} kept; {e.ambiguity:.0%} of the weight is elsewhere ({verdict})")
         return
-    spread = np.sqrt(np.sort(np.linalg.eigvalsh(e.covariance))[:3])
-    print(f"covariance     sqrt of the 3 smallest eigenvalues {np.array2string(spread, precision=4)}")
+    spread = np.sqrt(np.sort(np.linalg.eigvalsh(e.quaternion_covariance))[:3])
+    print(
+        f"uncertainty    quaternion covariance: sqrt of its 3 smallest eigenvalues "
+        f"{np.array2string(spread, precision=4)} (unitless; about half the rotation s.d. in radians)"
+    )
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:

@@ -191,9 +191,9 @@ class TouchSession:
         return self._log.contacts
 
     @property
-    def contact_noise(self) -> FloatArray | None:
+    def noise(self) -> FloatArray | None:
         """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
-        return self._log.contact_noise(self.default_noise)
+        return self._log.noise(self.default_noise)
 
     @property
     def estimate(self) -> PoseBelief | RegistrationResult | None:
@@ -388,8 +388,13 @@ class TouchSession:
             seed=data["seed"],
             default_noise=data["default_noise"],
             check_units=data["check_units"],
-            options=TIQFOptions(**data["options"]),
+            options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
             planner_options=data["planner_options"],
             source=source,
             evidence=EvidenceLog.from_dict(data, str(file)),
         )
+
+
+def _renamed(fields: dict[str, Any], renames: dict[str, str]) -> dict[str, Any]:
+    """Option fields of a file saved before a field was renamed, under their current names."""
+    return {renames.get(k, k): v for k, v in fields.items()}

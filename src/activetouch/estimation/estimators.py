@@ -52,7 +52,7 @@ class TIQFEstimator:
                 log.contacts,
                 self.initial,
                 options=self.options,
-                contact_noise=log.contact_noise(self.default_noise),
+                noise=log.noise(self.default_noise),
             )
         except ObservabilityError:
             return None

@@ -446,7 +446,7 @@ def as_registration(
     return RegistrationResult(
         quaternion=belief.quaternion,
         translation=belief.translation,
-        covariance=cov,
+        quaternion_covariance=cov,
         iterations=belief.iterations,
         converged=belief.converged,
         residual=belief.residual,

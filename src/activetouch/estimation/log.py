@@ -67,11 +67,11 @@ class EvidenceLog:
         return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
 
     @property
-    def noise(self) -> list[float | None]:
+    def given_noise(self) -> list[float | None]:
         """The standard deviation given with each contact (``None`` where none was)."""
         return list(self._noise)
 
-    def contact_noise(self, default: float) -> FloatArray | None:
+    def noise(self, default: float) -> FloatArray | None:
         """Per-contact standard deviations (m), ``default`` where none was given; ``None`` if none was."""
         if all(value is None for value in self._noise):
             return None
@@ -97,7 +97,7 @@ class EvidenceLog:
         """All the evidence as validated :class:`Touches` (rays of NaN where unknown)."""
         rays = self.rays
         misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
-        sd = self.contact_noise(default_noise)
+        sd = self.noise(default_noise)
         return make_touches(
             self.contacts,
             rays[:, :3],
@@ -113,7 +113,7 @@ class EvidenceLog:
         """JSON-ready form."""
         return {
             "contacts": self.contacts.tolist(),
-            "noise": self.noise,
+            "noise": self.given_noise,
             "rays": self._rays,
             "misses": self._misses,
             "events": "".join(self._events),

@@ -74,7 +74,7 @@ class TIQFOptions:
         Pairs drawn by ``"random"``; default ``3 n`` (capped at all pairs).
     pair_seed : int
         Seed of the ``"random"`` pairing.
-    covariance : {"iterated", "carried"}
+    covariance_mode : {"iterated", "carried"}
         ``"iterated"`` (default) restarts every iteration from the registration's
         prior covariance, so each measurement enters the final covariance once;
         ``"carried"`` (the paper) feeds the posterior of one iteration to the next,
@@ -115,7 +115,7 @@ class TIQFOptions:
     pairing: str = "consecutive"
     n_random_pairs: int | None = None
     pair_seed: int = 0
-    covariance: str = "iterated"
+    covariance_mode: str = "iterated"
     form: str = "information"
     rho: float = 1e-3
     prior_covariance: float = 1e4
@@ -128,7 +128,7 @@ class TIQFOptions:
 
     def __post_init__(self) -> None:
         check_choice(self.pairing, "pairing", PAIRINGS)
-        check_choice(self.covariance, "covariance", COVARIANCE_MODES)
+        check_choice(self.covariance_mode, "covariance_mode", COVARIANCE_MODES)
         check_choice(self.form, "form", FORMS)
         check_choice(self.correspondence, "correspondence", CORRESPONDENCES)
         if self.n_random_pairs is not None:
@@ -154,12 +154,16 @@ class RegistrationResult:
         Estimated rotation ``(w, x, y, z)``.
     translation : ndarray, shape (3,)
         Estimated translation, metres.
-    covariance : ndarray, shape (4, 4)
-        Covariance of ``quaternion`` after normalisation.
+    quaternion_covariance : ndarray, shape (4, 4)
+        Covariance of ``quaternion`` after normalisation (the TIQF belief; the
+        ``hypotheses`` estimator's 6x6 pose covariance is
+        :attr:`PoseBelief.covariance <activetouch.estimation.hypotheses.PoseBelief.covariance>`).
     iterations : int
         Iterations run.
     converged : bool
-        Whether both thresholds were met before the iteration cap.
+        Whether the loop stopped before the iteration cap: both step thresholds met,
+        or (unknown correspondences) the stall rule of ``objective_tol`` and
+        ``stall_patience``, which returns the best state.
     residual : float
         Mean distance (m) of the scene points to their matches at the estimate:
         to the model surface for :func:`register_to_model`, to the transformed
@@ -170,7 +174,7 @@ class RegistrationResult:
 
     quaternion: FloatArray
     translation: FloatArray
-    covariance: FloatArray
+    quaternion_covariance: FloatArray
     iterations: int
     converged: bool
     residual: float
@@ -274,7 +278,7 @@ def _run(
         h = pseudo_measurement_matrix(ds, model[j] - model[i])
         if pair_scale is not None:
             h = h * pair_scale[:, None, None]
-        base = cov if options.covariance == "carried" else prior
+        base = cov if options.covariance_mode == "carried" else prior
         x_new, cov_new, norm = update(x, base, h, options.rho)
         _check_state(norm, cov_new, options, iteration)
         x_new = align_sign(x_new, x)
@@ -335,8 +339,8 @@ def _check_covariance_inflation(cov: FloatArray, options: TIQFOptions, iteration
             f"iterations (prior {options.prior_covariance:g}): the normalisation divided by a shrinking "
             f"state norm. rho={options.rho:g} m^2 is too small"
             + (
-                " for covariance='carried'; use covariance='iterated'"
-                if options.covariance == "carried"
+                " for covariance_mode='carried'; use covariance_mode='iterated'"
+                if options.covariance_mode == "carried"
                 else ""
             )
             + " or increase rho; the estimate's covariance is not meaningful",
@@ -400,7 +404,7 @@ def register_to_model(
     *,
     options: TIQFOptions | None = None,
     prior_covariance: Any = None,
-    contact_noise: Any = None,
+    noise: Any = None,
     **overrides: Any,
 ) -> RegistrationResult:
     """Register contact points against an object model (unknown correspondences).
@@ -421,7 +425,7 @@ def register_to_model(
         Filter options; keyword arguments override single fields.
     prior_covariance : array-like, shape (4, 4), optional
         Full prior covariance; overrides ``options.prior_covariance * I``.
-    contact_noise : array-like, shape (n,), optional
+    noise : array-like, shape (n,), optional
         Standard deviation of each contact's error, metres. A pair ``(i, j)`` then
         gets ``rho = 4 (σ_i² + σ_j²)``, the variance scale of its difference
         vector, instead of ``options.rho``, so precise contacts weigh more.
@@ -438,7 +442,7 @@ def register_to_model(
     if not isinstance(initial_pose, Pose):
         raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
     prior = None if prior_covariance is None else _check_covariance(prior_covariance)
-    pair_scale = None if contact_noise is None else _pair_scale(contact_noise, scene.shape[0], opts)
+    pair_scale = None if noise is None else _pair_scale(noise, scene.shape[0], opts)
     if opts.form == "information" and opts.correspondence in ("sample", "plane"):
         return _register_compiled(model, scene, initial_pose, opts, prior, pair_scale)
 
@@ -470,7 +474,7 @@ def _register_compiled(
         initial.translation,
         opts.prior_covariance * np.eye(4) if prior is None else prior,
         opts.rho,
-        opts.covariance == "carried",
+        opts.covariance_mode == "carried",
         opts.max_iterations,
         opts.rotation_tol,
         opts.translation_tol,
@@ -485,14 +489,12 @@ def _register_compiled(
     return RegistrationResult(x, t, cov, iterations, converged, float(np.mean(dist)), matched)
 
 
-def _pair_scale(contact_noise: Any, n: int, opts: TIQFOptions) -> FloatArray:
-    sigma = as_float_array(contact_noise, "contact_noise")
+def _pair_scale(noise: Any, n: int, opts: TIQFOptions) -> FloatArray:
+    sigma = as_float_array(noise, "noise")
     if sigma.shape != (n,):
-        raise InputError(
-            f"contact_noise must have shape ({n},), one value per contact; received {sigma.shape}"
-        )
+        raise InputError(f"noise must have shape ({n},), one value per contact; received {sigma.shape}")
     if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
-        raise InputError("contact_noise must hold finite positive standard deviations in metres")
+        raise InputError("noise must hold finite positive standard deviations in metres")
     i, j = pair_indices(n, opts)
     # Scaling H by f scales the pair's noise by 1/f²: rho_k = 4 (σ_i² + σ_j²) means f² = rho / rho_k.
     return np.sqrt(opts.rho / (4.0 * (sigma[i] ** 2 + sigma[j] ** 2)))
@@ -531,7 +533,7 @@ class TouchFilter:
     options : TIQFOptions, optional
     default_noise : float
         Standard deviation (m) assumed for contacts added without one, once any
-        contact has one (see ``contact_noise`` of :func:`register_to_model`).
+        contact has one (see ``noise`` of :func:`register_to_model`).
     **overrides
         Single option fields.
     """
@@ -563,13 +565,13 @@ class TouchFilter:
         return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
 
     @property
-    def noise(self) -> list[float | None]:
+    def given_noise(self) -> list[float | None]:
         """The standard deviation given with each contact (``None`` where none was)."""
         return list(self._noise)
 
     @property
-    def contact_noise(self) -> FloatArray | None:
-        """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
+    def noise(self) -> FloatArray | None:
+        """Per-contact standard deviations (m), ``default_noise`` where none was given, or ``None``."""
         if all(value is None for value in self._noise):
             return None
         return np.array([self.default_noise if v is None else v for v in self._noise])
@@ -616,6 +618,6 @@ class TouchFilter:
                 self.contacts,
                 self.initial_pose,
                 options=self.options,
-                contact_noise=self.contact_noise,
+                noise=self.noise,
             )
         return self._result

@@ -67,10 +67,12 @@ def loop_decision(
             cands.contacts[k] - contacts[last], cands.model_points[k] - estimate.model_points[last]
         )[None]
         x, cov, _ = quaternion_filter.update_information(
-            estimate.quaternion, estimate.covariance, h, planner.options.rho
+            estimate.quaternion, estimate.quaternion_covariance, h, planner.options.rho
         )
         value = float(
-            score(align_sign(x, estimate.quaternion), cov, estimate.quaternion, estimate.covariance)
+            score(
+                align_sign(x, estimate.quaternion), cov, estimate.quaternion, estimate.quaternion_covariance
+            )
         )
         if value > best_score:
             best, best_score = k, value

@@ -117,7 +117,9 @@ class TIQFBelief:
             mean, cov = self._single_update(estimate, contacts, candidates)
         else:
             mean, cov = self._iterated(estimate, contacts, candidates)
-        return QuaternionLookahead(estimate.quaternion, estimate.covariance, mean, cov, self.tangent)
+        return QuaternionLookahead(
+            estimate.quaternion, estimate.quaternion_covariance, mean, cov, self.tangent
+        )
 
     def _single_update(
         self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
@@ -131,7 +133,7 @@ class TIQFBelief:
         do = candidates.model_points[:, None, :] - estimate.model_points[partners][None, :, :]
         h = pseudo_measurement_matrix(ds, do)
         post_x, post_cov, norm = quaternion_filter.update_shared_prior(
-            estimate.quaternion, estimate.covariance, h, self.options.rho
+            estimate.quaternion, estimate.quaternion_covariance, h, self.options.rho
         )
         if np.any(~np.isfinite(norm)) or np.any(norm < quaternion_filter.MIN_STATE_NORM):
             raise NumericalError(
@@ -157,7 +159,7 @@ class TIQFBelief:
         for b in range(len(candidates)):
             augmented = np.vstack([contacts, candidates.contacts[b]])
             result = register_to_model(self.model, augmented, estimate.pose, options=opts)
-            means[b], covs[b] = result.quaternion, result.covariance
+            means[b], covs[b] = result.quaternion, result.quaternion_covariance
         return align_sign(means, estimate.quaternion), covs
 
 

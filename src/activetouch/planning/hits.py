@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from .._validation import as_positive_int
 from ..errors import InputError
+from ..estimation.hypotheses import PoseBelief
 from ..geometry import so3
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -70,10 +71,9 @@ def hit_probability(
 
 
 def sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
-    """The covariance hit probabilities sample from: the estimator's own 6x6, else ``info⁻¹``."""
-    own = getattr(estimate, "covariance", None)
-    if own is not None and np.shape(own) == (6, 6):
-        return np.asarray(own, dtype=np.float64)
+    """The covariance hit probabilities sample from: a :class:`PoseBelief`'s own 6x6, else ``info⁻¹``."""
+    if isinstance(estimate, PoseBelief):
+        return np.asarray(estimate.covariance, dtype=np.float64)
     return np.asarray(np.linalg.inv(info), dtype=np.float64)
 
 
