@@ -57,7 +57,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             f"tiqf        {result['tiqf_median_s'] * 1e3:.2f} ms  (hypotheses / tiqf = {result['ratio']:.1f})"
         )
         return 0
-    log = (lambda text: print(text, file=sys.stderr)) if not args.json else None
+    from tqdm import tqdm
+
+    # Progress only where a person watches: the table below is the result.
+    bar = tqdm(total=len(args.candidates), disable=args.json or not sys.stderr.isatty(), file=sys.stderr)
+    log = lambda text: (bar.set_postfix_str(text), bar.update(1))  # noqa: E731
     report = decision_latency(
         model,
         args.candidates,
@@ -67,6 +71,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=log,
     )
+    bar.close()
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -515,14 +520,27 @@ def _add_sweep_arguments(
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    parser = _Parser(prog="activetouch", description="Active tactile pose estimation with the TIQF filter.")
+    parser = _Parser(
+        prog="activetouch",
+        description=(
+            "Active tactile pose estimation: estimate a known object's 6-D pose from a few touches (the "
+            "'hypotheses' bank by default, or the paper's TIQF filter), propose the next most informative "
+            "touch, and run the simulated experiments."
+        ),
+    )
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"activetouch {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    bench = sub.add_parser("bench", help="measure next-best-touch decision latency")
-    bench.add_argument("--object", default="bunny", help="object name (bunny, potato, crystal) or mesh path")
+    bench = sub.add_parser(
+        "bench", help="measure next-best-touch decision latency, or the estimator's per-touch update"
+    )
+    bench.add_argument(
+        "--object",
+        default="bunny",
+        help=f"object name ({', '.join(BENCHMARK_OBJECTS)}) or mesh path (default bunny)",
+    )
     bench.add_argument(
         "--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres"
     )

@@ -301,9 +301,9 @@ class HypothesisFilter:
         if not self._warned and not np.all(touches.has_ray):
             self._warned = True
             warnings.warn(
-                f"{int(np.count_nonzero(~touches.has_ray))} contact(s) came without their ray: they are "
-                "scored point-to-plane (give the executed ray, origin and unit direction, for the exact "
-                "likelihood)",
+                f"{int(np.count_nonzero(~touches.has_ray))} of the first {len(touches)} contacts came "
+                "without their ray: those, and any later contact without one, are scored point-to-plane "
+                "(give the executed ray, origin and unit direction, for the exact likelihood)",
                 RayFallbackWarning,
                 stacklevel=2,
             )

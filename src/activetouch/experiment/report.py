@@ -271,12 +271,13 @@ def _sentence(test: PairedTest) -> str:
     unit, scale = ("mm", 1e3) if test.metric.endswith("_m") else ("deg", 1.0)
     verdict = "significant" if test.significant else "not significant"
     if test.a_better == test.b_better == 0:
-        return f"{test.a} and {test.b}: no difference in {test.runs} runs; {verdict}."
+        return f"{test.a} and {test.b}: no difference in {_count(test.runs, 'run')}; {verdict}."
     a_lower = test.median_difference < 0 or (test.median_difference == 0 and test.a_better > test.b_better)
     lower, other = (test.a, test.b) if a_lower else (test.b, test.a)
     wins = test.a_better if a_lower else test.b_better
     return (
-        f"{lower} vs {other}: {lower} lower in {wins} of {test.runs} runs, median paired difference "
+        f"{lower} vs {other}: {lower} lower in {wins} of {_count(test.runs, 'run')}, median paired "
+        "difference "
         f"{abs(test.median_difference) * scale:.2f} {unit}; p = {test.p_value:.3g}, "
         f"Holm p = {test.p_holm:.3g}: {verdict}."
     )
@@ -421,7 +422,7 @@ def _test_lines(tests: list[PairedTest], what: str) -> list[str]:
         floor = 2.0 / 2**runs if runs else 1.0
         lines = [
             f"No difference is significant at 0.05 after Holm correction ({len(tests)} comparisons; "
-            f"with {runs} runs the smallest possible two-sided p is {floor:.3g})."
+            f"with {_count(runs, 'run')} the smallest possible two-sided p is {floor:.3g})."
         ]
     return [*lines, "", *(f"- {_sentence(t)}" for t in sorted(tests, key=lambda t: t.p_value)), ""]
 
@@ -518,7 +519,8 @@ def _headline(results: Results, available: set[int]) -> list[str]:
         verdict = "significant" if test.significant else "not significant"
         lines.append(
             f"- Against the runner-up policy {runner} ({estimator}): median paired difference "
-            f"{sign * test.median_difference:+.2f} deg over {test.runs} runs, Holm p = {test.p_holm:.2g}: "
+            f"{sign * test.median_difference:+.2f} deg over {_count(test.runs, 'run')}, "
+            f"Holm p = {test.p_holm:.2g}: "
             f"{verdict}."
         )
         comparisons = len(tests)
@@ -526,7 +528,8 @@ def _headline(results: Results, available: set[int]) -> list[str]:
         runs = test.runs
         if runs < needed:
             lines.append(
-                f"- With {runs} paired runs no policy difference can be significant: the smallest two-sided "
+                f"- With {_count(runs, 'paired run')} no policy difference can be significant: the smallest "
+                "two-sided "
                 f"p is {2.0 / 2**runs:.3g}, and Holm over {comparisons} pairs needs p < "
                 f"{0.05 / comparisons:.2g}, "
                 f"i.e. at least {needed} runs (more where the policies do not differ in every run)."
@@ -644,7 +647,8 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
     if config:
         c = config.get("config", config)
         lines += [
-            f"{c.get('runs')} runs per policy, {c.get('touches')} touches, {c.get('candidates')} candidates, "
+            f"{_count(c.get('runs', 0), 'run')} per policy, {c.get('touches')} touches, "
+            f"{c.get('candidates')} candidates, "
             f"noise {c.get('noise')} m, initial error ±{c.get('init_rotation_deg')} deg / "
             f"±{c.get('init_translation_m')} m, seed {c.get('seed')}; estimators "
             f"{', '.join(results.estimators)}.",
@@ -708,6 +712,11 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
     path = out / "summary.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def _count(n: int, noun: str) -> str:
+    """``"1 run"``, ``"6 runs"``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _median(values: NDArray[np.float64]) -> float:

@@ -176,7 +176,8 @@ def run_experiment(
 
     desc = (
         f"{len(specs)} object(s) x {len(config.estimators)} estimator(s) x "
-        f"{len(config.policies)} policies x {config.runs} runs"
+        f"{len(config.policies)} polic{'y' if len(config.policies) == 1 else 'ies'} x {config.runs} "
+        f"run{'' if config.runs == 1 else 's'}"
     )
     bar = tqdm(total=len(todo), disable=not show, unit="episode", desc=desc, file=sys.stderr)
     stop = threading.Event()
