@@ -79,10 +79,12 @@ def _plot_static(
         )
         ax.add_collection3d(lines)
         chosen = np.stack([proposal.origin, proposal.predicted_contact])
-        ax.plot(*chosen.T, color="red", lw=3, label=f"next touch ({proposal.criterion} {proposal.score:.3g})")
+        ax.plot(*chosen.T, color="red", lw=3, label=_chosen_label(proposal))
         ax.scatter(*proposal.predicted_contact, color="red", s=40, depthshade=False)
         sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(scores.min(), scores.max()))
-        fig.colorbar(sm, ax=ax, shrink=0.6, label=f"{proposal.criterion} score")
+        # On its own axes to the right, clear of the 3-D axis labels.
+        bar_axes = fig.add_axes((0.87, 0.2, 0.02, 0.6))
+        fig.colorbar(sm, cax=bar_axes, label=f"candidate rays: {proposal.criterion} score")
         everything = np.vstack([vertices, start])
     else:
         everything = vertices
@@ -95,10 +97,25 @@ def _plot_static(
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_title(f"{model.name} at the estimated pose")
-    ax.legend(loc="upper left", frameon=False)
+    ax.legend(loc="upper left", frameon=False, fontsize=8)
+    fig.subplots_adjust(left=0.0, right=0.84)
     fig.savefig(file, dpi=130, bbox_inches="tight")
     plt.close(fig)
     return file
+
+
+def _chosen_label(proposal: Proposal) -> str:
+    """The chosen ray's legend entry, saying why it need not be the best-scoring one."""
+    label = f"next touch ({proposal.criterion} score {proposal.score:.3g}"
+    if proposal.hit_probability is not None:
+        label += f", hits with p = {proposal.hit_probability:.2f})"
+        if proposal.criterion != "random" and proposal.score < float(np.max(proposal.scores)):
+            label += (
+                "\nnot the brightest ray: the best score among rays likely to touch\n"
+                "the object under the pose uncertainty"
+            )
+        return label
+    return label + ")"
 
 
 def _plot_html(

@@ -731,11 +731,12 @@ def _save(fig: Any, out: Path, stem: str) -> list[Path]:
 
 
 def write_figures(results: Results, out: Path) -> list[Path]:
-    """Write the three figures as PNG and PDF (one row of panels per estimator)."""
+    """Write the figures as PNG and PDF (one row of panels per estimator): five of them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     touches = results.touches
     palette = plt.get_cmap("tab10")
@@ -743,21 +744,22 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     rows = len(results.estimators)
     written: list[Path] = []
 
+    banded = _banded_policies(results, touches)
     fig, axes = plt.subplots(rows, 3, figsize=(15, 4.2 * rows), squeeze=False)
     for line, estimator in zip(axes, results.estimators, strict=True):
         for ax, (column, label, units, scale) in zip(line, METRICS[:3], strict=False):
             for policy in results.policies:
-                means, spreads = [], []
+                quartiles = []
                 for touch in touches:
                     _, values = results.select(policy, int(touch), column, estimator)
-                    means.append(np.mean(values) * scale if len(values) else math.nan)
-                    spreads.append(np.std(values) * scale if len(values) else math.nan)
-                m, sd = np.array(means), np.array(spreads)
+                    quartiles.append(
+                        np.percentile(values, [25, 50, 75]) * scale if len(values) else [math.nan] * 3
+                    )
+                q1, median, q3 = np.array(quartiles).T
                 style = "--" if policy == "random" else "-"
-                ax.plot(touches, m, style, color=colours[policy], label=policy, lw=1.8)
-                ax.fill_between(
-                    touches, np.maximum(m - sd, 0), m + sd, color=colours[policy], alpha=0.07, lw=0
-                )
+                ax.plot(touches, median, style, color=colours[policy], label=policy, lw=1.8, zorder=3)
+                if policy in banded:
+                    ax.fill_between(touches, q1, q3, color=colours[policy], alpha=0.15, lw=0, zorder=1)
                 if column == "rotation_error_deg":
                     floor = [
                         _median(results.select(policy, int(t), "crb_rotation_deg", estimator)[1])
@@ -772,13 +774,18 @@ def write_figures(results: Results, out: Path) -> list[Path]:
             ax.set_ylim(bottom=0)
             ax.grid(alpha=0.3)
         line[0].legend(frameon=False)
-    fig.suptitle(f"{', '.join(results.objects)}: mean ± 1 s.d. over runs")
+    fig.suptitle(
+        f"{', '.join(results.objects)}: median over runs; bands: interquartile range of "
+        f"{' and '.join(banded)}"
+    )
     fig.tight_layout()
     written += _save(fig, out, "fig1_errors")
     plt.close(fig)
 
     selected = [t for t in SUMMARY_TOUCHES if t in set(touches.tolist())] or [int(touches[-1])]
-    fig, axes = plt.subplots(rows, len(selected), figsize=(4.2 * len(selected), 4.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(
+        rows, len(selected), figsize=(4.2 * len(selected), 4.2 * rows), squeeze=False, sharey="row"
+    )
     for line, estimator in zip(axes, results.estimators, strict=True):
         for ax, touch in zip(line, selected, strict=False):
             data = [results.select(p, touch, "adi_m", estimator)[1] * 1e3 for p in results.policies]
@@ -834,15 +841,19 @@ def write_figures(results: Results, out: Path) -> list[Path]:
                     bands.append(wilson_interval(hits, len(rot)))
                 share, lo, hi = (100 * np.array(b) for b in zip(*bands, strict=True))
                 style = "--" if policy == "random" else "-"
-                ax.plot(touches, share, style, color=colours[policy], label=policy, lw=1.5)
-                ax.fill_between(touches, lo, hi, color=colours[policy], alpha=0.08, lw=0)
+                ax.plot(touches, share, style, color=colours[policy], label=policy, lw=1.8, zorder=3)
+                if policy in banded:
+                    ax.fill_between(touches, lo, hi, color=colours[policy], alpha=0.15, lw=0, zorder=1)
             ax.set_title(f"{obj}, {estimator}")
             ax.set_xlabel("number of touches")
             ax.set_ylim(-2, 102)
             ax.grid(alpha=0.3)
         line[0].set_ylabel("success rate (%)")
     axes[0][0].legend(frameon=False, fontsize=8)
-    fig.suptitle("success (rotation < 5 deg and position < 5 mm) with Wilson 95 % bands")
+    fig.suptitle(
+        f"success (rotation < {SUCCESS_ROTATION_DEG:g} deg and position < {SUCCESS_POSITION_M * 1e3:g} mm); "
+        f"bands: Wilson 95 % intervals of {' and '.join(banded)}"
+    )
     fig.tight_layout()
     written += _save(fig, out, "success_by_object")
     plt.close(fig)
@@ -860,6 +871,11 @@ def write_figures(results: Results, out: Path) -> list[Path]:
             ax.plot(touches, to_floor, style, color=colours[policy], label=policy, lw=1.5)
         ax.axhline(1.0, color="grey", lw=0.8, ls=":")
         ax.set_yscale("log")
+        # Plain numbers on the log axis (1, 2, 5, 10), not 2x10^0.
+        plain = FuncFormatter(lambda value, _: f"{value:g}")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        ax.yaxis.set_minor_formatter(plain)
         ax.set_xlabel("number of touches")
         ax.set_ylabel("median rotation error / Cramér-Rao floor")
         ax.set_title(estimator)
@@ -870,6 +886,24 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     written += _save(fig, out, "error_floor")
     plt.close(fig)
     return written
+
+
+def _banded_policies(results: Results, touches: NDArray[np.int64]) -> list[str]:
+    """The policies whose spread a figure shades: random and the best at the last touch count.
+
+    Shading every policy's band makes overlapping mud; the lines still show them all.
+    """
+    last = int(touches[-1])
+    ranked = sorted(
+        (
+            _median(results.select(p, last, "rotation_error_deg", results.estimators[-1])[1]),
+            p,
+        )
+        for p in results.policies
+        if p != "random"
+    )
+    chosen = [ranked[0][1]] if ranked else []
+    return chosen + (["random"] if "random" in results.policies else [])
 
 
 def write_report(folder: str | Path) -> list[Path]:
