@@ -27,6 +27,7 @@ from .._validation import (
 )
 from ..errors import InputError, NumericalError, RayFallbackWarning
 from ..geometry import so3
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import matrix_from_quaternion, pseudo_measurement_matrix, quaternion_from_matrix
 from ..objects.model import ObjectModel
@@ -50,6 +51,17 @@ __all__ = [
 
 #: Estimator names: the paper's TIQF, and this module's bank of hypotheses.
 ESTIMATORS = ("tiqf", "hypotheses")
+
+# Levenberg-Marquardt damping (Marquardt's scaled form, ``A + lambda diag(A)``): start
+# near Gauss-Newton, relax by 3 after an accepted step and stiffen by 4 after a rejected
+# one (the usual asymmetric schedule, so that a rejection is not undone at once),
+# bounded so that a long run of rejections or acceptances cannot overflow.
+INITIAL_DAMPING = 1e-3
+DAMPING_DOWN, DAMPING_UP = 3.0, 4.0
+MIN_DAMPING, MAX_DAMPING = 1e-9, 1e9
+#: A step (radians plus 100 times metres, so 1e-7 m counts as 1e-5 rad) below which the
+#: best hypothesis counts as converged.
+STEP_TOLERANCE = 1e-5
 
 
 # --- options, data and result ---------------------------------------------------------------
@@ -221,7 +233,7 @@ def _refine(
     """
     lin = like.system(rot, u, use_rays)
     rot, u = rot.copy(), u.copy()
-    damping = np.full(len(u), 1e-3)
+    damping = np.full(len(u), INITIAL_DAMPING)
     last_step = np.full(len(u), np.inf)
     for _ in range(iterations):
         trial_rot, trial_u, size = lm_proposal(
@@ -235,7 +247,9 @@ def _refine(
         # A step that no longer lowers the objective counts as zero: the hypothesis sits at
         # a minimum of its basin at the current damping.
         last_step = np.where(better, size, 0.0)
-        damping = np.clip(np.where(better, damping / 3.0, damping * 4.0), 1e-9, 1e9)
+        damping = np.clip(
+            np.where(better, damping / DAMPING_DOWN, damping * DAMPING_UP), MIN_DAMPING, MAX_DAMPING
+        )
         if not np.all(np.isfinite(lin.cost)):
             raise NumericalError("the hypothesis objective became non-finite")
     return rot, u, lin, last_step
@@ -385,10 +399,10 @@ def _belief(
     scores = lin.cost[keep]
     info = lin.a[keep[0]]
     try:
-        cov = np.linalg.inv(0.5 * (info + info.T))
+        cov = np.linalg.inv(symmetrize(info))
     except np.linalg.LinAlgError:
         raise NumericalError("the information at the estimate is singular") from None
-    cov = 0.5 * (cov + cov.T)
+    cov = symmetrize(cov)
     weights = np.exp(-(scores - scores[0]))
     weights /= weights.sum()
     angle = so3.angle(rot @ rot[0].T)
@@ -410,7 +424,7 @@ def _belief(
         ambiguous=bool(ambiguity > opts.ambiguity_threshold),
         residual=residual,
         iterations=opts.iterations,
-        converged=bool(best_step < 1e-5),
+        converged=bool(best_step < STEP_TOLERANCE),
     )
 
 

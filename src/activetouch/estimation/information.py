@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .evidence import Touches
@@ -79,4 +80,4 @@ def contact_information(
     rot = pose.rotation[None]
     u = (pose.translation + pose.rotation @ model.centroid)[None]
     info = like.system(rot, u, use_rays=False).a[0]
-    return np.asarray(0.5 * (info + info.T), dtype=np.float64)
+    return np.asarray(symmetrize(info), dtype=np.float64)

@@ -26,6 +26,10 @@ __all__ = ["bank_objective", "lm_proposal", "tiqf_loop"]
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+#: A hypothesis step's size is radians plus this many times metres (1e-7 m counts like
+#: 1e-5 rad): one number for the convergence test, small only when both parts are small.
+STEP_METRE_WEIGHT = 100.0
+
 
 @jit
 def _rotation(q: FloatArray) -> FloatArray:
@@ -509,7 +513,7 @@ def lm_proposal(
         sr = min(1.0, max_rotation / max(nr, 1e-300))
         st = min(1.0, max_translation / max(nt, 1e-300))
         p0, p1, p2 = step[0] * sr, step[1] * sr, step[2] * sr
-        size[h] = nr * sr + 100.0 * nt * st
+        size[h] = nr * sr + STEP_METRE_WEIGHT * nt * st
         for x in range(3):
             out_u[h, x] = u[h, x] + step[3 + x] * st
         # Rodrigues: exp([p]_x) = I + (sin a / a) K + ((1 - cos a) / a^2) K^2.

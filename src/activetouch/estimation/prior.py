@@ -15,6 +15,7 @@ from .._validation import (
 )
 from ..errors import InputError
 from ..geometry import so3
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 
 FloatArray = NDArray[np.float64]
@@ -68,7 +69,7 @@ class PosePrior:
             check_finite(cov, "prior covariance")
             if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-15):
                 raise InputError("the prior covariance must be symmetric")
-            cov = 0.5 * (cov + cov.T)
+            cov = symmetrize(cov)
             if np.linalg.eigvalsh(cov).min() <= 0:
                 raise InputError("the prior covariance must be positive definite")
         else:

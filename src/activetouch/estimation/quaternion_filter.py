@@ -12,15 +12,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry.linalg import symmetrize
+
 FloatArray = NDArray[np.float64]
 
 #: Below this norm the unnormalised posterior mean has lost its direction.
 MIN_STATE_NORM = 1e-12
-
-
-def symmetrize(m: FloatArray) -> FloatArray:
-    """``(m + m^T) / 2`` over the last two axes."""
-    return 0.5 * (m + np.swapaxes(m, -1, -2))
 
 
 def measurement_noise(x: FloatArray, cov: FloatArray, rho: float) -> FloatArray:

@@ -46,6 +46,11 @@ __all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
 COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
 #: Rays that may miss in a row before an episode is given up: the object is out of reach.
 HARD_MISS_LIMIT = 1000
+#: The true position is uniform in a cube of this half side (m) around the world origin: a
+#: table-top workspace; the errors do not depend on it, the rays are drawn around the object.
+WORKSPACE_HALF_SIDE = 0.2
+#: Seeds handed to SciPy's and the bank's generators are drawn below this (a positive int32).
+SEED_BOUND = 2**31
 #: Smallest contact s.d. (m) the estimators and the floor assume: a noise-free simulation
 #: (``noise=0``) still needs a finite likelihood.
 MIN_NOISE = 1e-4
@@ -87,8 +92,10 @@ def _policy_key(policy: str) -> int:
 def episode_poses(config: ExperimentConfig, run: int) -> tuple[Pose, Pose]:
     """The true pose and the initial estimate of run ``run`` (shared by all policies)."""
     rng = _stream(config, run, Stream.POSES)
-    truth_rot = Rotation.random(random_state=int(rng.integers(2**31)))
-    truth = Pose(quaternion_from_rotation(truth_rot), rng.uniform(-0.2, 0.2, 3))
+    truth_rot = Rotation.random(random_state=int(rng.integers(SEED_BOUND)))
+    truth = Pose(
+        quaternion_from_rotation(truth_rot), rng.uniform(-WORKSPACE_HALF_SIDE, WORKSPACE_HALF_SIDE, 3)
+    )
     error = Rotation.from_euler("xyz", rng.uniform(-1, 1, 3) * config.init_rotation_deg, degrees=True)
     initial = Pose(
         quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
@@ -160,7 +167,7 @@ class _Track:
 
 
 def _seed_int(config: ExperimentConfig, run: int) -> int:
-    return int(_stream(config, run, Stream.BANK).integers(2**31))
+    return int(_stream(config, run, Stream.BANK).integers(SEED_BOUND))
 
 
 def run_episode(

@@ -8,6 +8,7 @@ doi:10.1007/978-3-642-37331-2_42; ADI is its variant for ambiguous objects.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,9 +17,21 @@ from scipy.spatial import cKDTree
 from ..geometry.pose import Pose
 from ..geometry.quaternion import geodesic_angle
 
-__all__ = ["add", "adi", "position_error", "rotation_error_deg"]
+__all__ = [
+    "SUCCESS_POSITION_M",
+    "SUCCESS_ROTATION_DEG",
+    "add",
+    "adi",
+    "position_error",
+    "rotation_error_deg",
+    "success",
+]
 
 FloatArray = NDArray[np.float64]
+
+#: Success: rotation error below this (degrees) and position error below the next (metres).
+SUCCESS_ROTATION_DEG = 5.0
+SUCCESS_POSITION_M = 0.005
 
 
 def position_error(estimate: Pose, truth: Pose) -> float:
@@ -59,3 +72,10 @@ def adi(
     search = nearest if nearest is not None else (lambda q: cKDTree(points).query(q)[0])
     moved = estimate.inverse_apply(truth.apply(points))
     return float(np.mean(search(moved)))
+
+
+def success(rotation_error_deg: Any, position_error_m: Any) -> NDArray[np.bool_]:
+    """Whether each estimate succeeded: rotation < 5 deg and position at the frame origin < 5 mm."""
+    rot = np.asarray(rotation_error_deg, dtype=np.float64)
+    pos = np.asarray(position_error_m, dtype=np.float64)
+    return np.asarray((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M))

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from .metrics import SUCCESS_POSITION_M, SUCCESS_ROTATION_DEG, success
 from .storage import COLUMNS, read_rows
 
 __all__ = [
@@ -52,8 +53,6 @@ __all__ = [
 
 SUMMARY_TOUCHES = (5, 10, 15, 30)
 RUN_STRIDE = 10**6
-SUCCESS_ROTATION_DEG = 5.0
-SUCCESS_POSITION_M = 0.005
 METRICS = (
     ("position_error_m", "position error", "mm", 1e3),
     ("rotation_error_deg", "rotation error", "deg", 1.0),
@@ -142,7 +141,7 @@ def load_results(path: str | Path) -> Results:
 def _success(results: Results, policy: str, touch: int, estimator: str | None = None) -> tuple[int, int]:
     _, rot = results.select(policy, touch, "rotation_error_deg", estimator)
     _, pos = results.select(policy, touch, "position_error_m", estimator)
-    return int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M))), len(rot)
+    return int(np.sum(success(rot, pos))), len(rot)
 
 
 def summary_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) -> list[dict[str, Any]]:
@@ -332,7 +331,7 @@ def interval_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) 
                         continue
                     _, pos = results.select(policy, touch, "position_error_m", estimator, scope)
                     _, adi = results.select(policy, touch, "adi_m", estimator, scope)
-                    hits = int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M)))
+                    hits = int(np.sum(success(rot, pos)))
                     rows.append(
                         {
                             "object": "all" if scope is None else scope,
@@ -837,7 +836,7 @@ def write_figures(results: Results, out: Path) -> list[Path]:
                 for touch in touches:
                     _, rot = results.select(policy, int(touch), "rotation_error_deg", estimator, obj)
                     _, pos = results.select(policy, int(touch), "position_error_m", estimator, obj)
-                    hits = int(np.sum((rot < SUCCESS_ROTATION_DEG) & (pos < SUCCESS_POSITION_M)))
+                    hits = int(np.sum(success(rot, pos)))
                     bands.append(wilson_interval(hits, len(rot)))
                 share, lo, hi = (100 * np.array(b) for b in zip(*bands, strict=True))
                 style = "--" if policy == "random" else "-"

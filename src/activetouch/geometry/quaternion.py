@@ -21,12 +21,12 @@ from scipy.spatial.transform import Rotation
 
 from .._validation import as_float_array, check_finite
 from ..errors import InputError
+from .so3 import skew
 
 __all__ = [
     "align_sign",
     "check_quaternion",
     "conjugate",
-    "cross_matrix",
     "geodesic_angle",
     "matrix_from_quaternion",
     "multiply",
@@ -186,18 +186,6 @@ def geodesic_angle(p: FloatArray, q: FloatArray) -> FloatArray:
     return 4.0 * np.arctan2(np.minimum(diff, total), np.maximum(diff, total))
 
 
-def cross_matrix(v: FloatArray) -> FloatArray:
-    """Cross-product matrices ``[v]_x`` of shape ``(..., 3, 3)``, ``[v]_x u = v × u``."""
-    m = np.zeros((*v.shape[:-1], 3, 3))
-    m[..., 0, 1] = -v[..., 2]
-    m[..., 0, 2] = v[..., 1]
-    m[..., 1, 0] = v[..., 2]
-    m[..., 1, 2] = -v[..., 0]
-    m[..., 2, 0] = -v[..., 1]
-    m[..., 2, 1] = v[..., 0]
-    return m
-
-
 def pseudo_measurement_matrix(s: FloatArray, o: FloatArray) -> FloatArray:
     """TIQF pseudo-measurement matrix ``H(s, o)``.
 
@@ -224,5 +212,5 @@ def pseudo_measurement_matrix(s: FloatArray, o: FloatArray) -> FloatArray:
     h = np.zeros((*s.shape[:-1], 4, 4))
     h[..., 0, 1:] = -d
     h[..., 1:, 0] = d
-    h[..., 1:, 1:] = cross_matrix(s + o)
+    h[..., 1:, 1:] = skew(s + o)
     return h

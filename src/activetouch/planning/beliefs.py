@@ -29,6 +29,7 @@ from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.information import contact_information, information_rows
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import align_sign, pseudo_measurement_matrix
 from ..objects.model import ObjectModel
@@ -229,8 +230,7 @@ class PoseBelief6D:
         """
         info = self.information(pose, contacts, prior)
         g = self.candidate_rows(pose, candidates)
-        cov = np.linalg.inv(info)
-        cov = 0.5 * (cov + cov.T)
+        cov = symmetrize(np.linalg.inv(info))
         sg = g @ cov
         gamma = np.einsum("bi,bi->b", sg, g)
         post = cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + gamma)[:, None, None]

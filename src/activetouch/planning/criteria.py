@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..geometry.linalg import symmetrize
 
 __all__ = [
     "CRITERIA",
@@ -56,10 +57,6 @@ class Criterion(Protocol):
     ) -> FloatArray: ...
 
 
-def _sym(m: FloatArray) -> FloatArray:
-    return 0.5 * (m + np.swapaxes(m, -1, -2))
-
-
 def _logdet(m: FloatArray) -> FloatArray:
     sign, value = np.linalg.slogdet(m)
     return np.asarray(np.where(sign > 0, value, np.nan), dtype=np.float64)
@@ -82,9 +79,9 @@ def _whiten(
     computed at ``q``'s own batch shape, so one prior against many posteriors costs
     one factorisation, not one per posterior.
     """
-    chol = np.asarray(np.linalg.cholesky(_sym(cov_q)), dtype=np.float64)
+    chol = np.asarray(np.linalg.cholesky(symmetrize(cov_q)), dtype=np.float64)
     white = _inverse(chol)
-    m = _sym(white @ _sym(cov_p) @ np.swapaxes(white, -1, -2))
+    m = symmetrize(white @ symmetrize(cov_p) @ np.swapaxes(white, -1, -2))
     delta = np.einsum("...ij,...j->...i", white, mean_p - mean_q)
     logdet_q = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
     return m, delta, logdet_q
@@ -135,7 +132,7 @@ def fisher(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q: Flo
     without the cancellation of three large terms when the covariances are
     ill-conditioned and close (it is exactly 0 for ``Σ_p = Σ_q``).
     """
-    cov_p, cov_q = _sym(cov_p), _sym(cov_q)
+    cov_p, cov_q = symmetrize(cov_p), symmetrize(cov_q)
     inv_q = _inverse(cov_q)
     grad = np.einsum("...ij,...j->...i", inv_q, mean_p - mean_q)
     diff = cov_p - cov_q
@@ -156,7 +153,7 @@ def bhattacharyya(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov
 
 def _root_factor(m: FloatArray) -> FloatArray:
     """``F`` with ``F F^T = m`` from a symmetric eigendecomposition (negative eigenvalues clipped)."""
-    w, v = np.linalg.eigh(_sym(m))
+    w, v = np.linalg.eigh(symmetrize(m))
     return v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]
 
 
@@ -168,7 +165,7 @@ def wasserstein(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q
     eigenvalues keep their accuracy instead of losing half their digits to a
     square root of a rounded product.
     """
-    cov_p, cov_q = _sym(cov_p), _sym(cov_q)
+    cov_p, cov_q = symmetrize(cov_p), symmetrize(cov_q)
     delta = mean_p - mean_q
     cross = np.linalg.svd(np.swapaxes(_root_factor(cov_q), -1, -2) @ _root_factor(cov_p), compute_uv=False)
     value = np.sum(delta**2, axis=-1) + _trace(cov_p) + _trace(cov_q) - 2 * np.sum(cross, axis=-1)
@@ -182,7 +179,7 @@ def dopt(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q: Float
     After a rank-1 update of the information, ``Σ_p⁻¹ = Σ_q⁻¹ + g gᵀ``, it equals
     ``½ ln(1 + gᵀ Σ_q g)``. Scale-invariant: scaling both covariances leaves it unchanged.
     """
-    return np.asarray(0.5 * (_logdet(_sym(cov_q)) - _logdet(_sym(cov_p))), dtype=np.float64)
+    return np.asarray(0.5 * (_logdet(symmetrize(cov_q)) - _logdet(symmetrize(cov_p))), dtype=np.float64)
 
 
 CRITERIA: dict[str, Criterion] = {

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..estimation.information import information_rows
 from ..estimation.prior import PosePrior
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.so3 import skew
 from ..objects.model import ObjectModel
@@ -88,12 +89,12 @@ def cramer_rao(
         _, jac = prior.residual(pose.rotation[None], pose.translation[None], model.centroid)
         info += jac[0].T @ jac[0]
     try:
-        cov = np.linalg.inv(0.5 * (info + info.T))
+        cov = np.linalg.inv(symmetrize(info))
     except np.linalg.LinAlgError:
         raise InputError(
             "the touches (and prior) do not determine the pose: the information is singular"
         ) from None
-    return np.asarray(0.5 * (cov + cov.T), dtype=np.float64)
+    return np.asarray(symmetrize(cov), dtype=np.float64)
 
 
 def floor_rms(cov: FloatArray, pose: Pose, centroid: FloatArray) -> tuple[float, float]:

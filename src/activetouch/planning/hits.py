@@ -18,6 +18,7 @@ from .._validation import as_positive_int
 from ..errors import InputError
 from ..estimation.hypotheses import PoseBelief
 from ..geometry import so3
+from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .candidates import Candidates
@@ -59,7 +60,7 @@ def hit_probability(
     """
     key = np.frombuffer(np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes(), np.uint32)
     rng = np.random.default_rng(key)
-    chol = np.linalg.cholesky(0.5 * (cov + cov.T) + CHOLESKY_JITTER * np.eye(6))
+    chol = np.linalg.cholesky(symmetrize(cov) + CHOLESKY_JITTER * np.eye(6))
     e = rng.standard_normal((samples, 6)) @ chol.T
     rot = so3.exp(e[:, :3]) @ pose.rotation
     u = pose.translation + pose.rotation @ model.centroid + e[:, 3:]
