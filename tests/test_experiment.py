@@ -20,7 +20,7 @@ import pytest
 import activetouch as at
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
-from activetouch.experiment.report import load_results, write_report
+from activetouch.experiment.report import load_results, quartile_series, write_report
 from activetouch.experiment.storage import COLUMNS, read_rows
 from activetouch.experiment.sweep import run_experiment
 
@@ -246,9 +246,25 @@ def test_report_files(serial_run: Path) -> None:
     names = {p.name for p in paths}
     for stem in ("fig1_errors", "fig2_adi_boxes", "success_rate"):
         assert {f"{stem}.png", f"{stem}.pdf"} <= names
+    import matplotlib.image
+
     for path in paths:
-        if path.suffix in (".png", ".pdf"):
-            assert path.stat().st_size > 5000
+        if path.suffix == ".png":
+            image = matplotlib.image.imread(path)
+            assert image.shape[0] > 300 and image.shape[1] > 300 and image.std() > 0.01  # not blank
+    # The drawn medians and quartiles are those of the rows, computed here independently.
+    rows = read_rows(serial_run / "results.csv")
+    results = load_results(serial_run)
+    series = quartile_series(results, "rotation_error_deg", "kl", "hypotheses")
+    for k, touch in enumerate(results.touches):
+        values = sorted(
+            float(r["rotation_error_deg"])
+            for r in rows
+            if r["policy"] == "kl" and r["estimator"] == "hypotheses" and int(r["touch"]) == touch
+        )
+        assert len(values) == 3 and series[1, k] == values[1]  # the median of three runs
+        assert series[0, k] == pytest.approx((values[0] + values[1]) / 2)  # linear interpolation
+        assert series[2, k] == pytest.approx((values[1] + values[2]) / 2)
     summary = (serial_run / "summary.md").read_text()
     assert "| 5 | kl |" in summary and "Wilcoxon" in summary
     assert load_results(serial_run).policies == ("kl", "random")

@@ -204,9 +204,13 @@ def test_incremental_replay_is_exact_and_agrees_with_a_fresh_bank_in_one_basin(
 
 
 def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
-    # NEES over seeded runs against the chi-squared(6) median of 5.35.
+    # A consistent 6-D covariance makes the NEES chi-squared(6): the sum over 24 independent
+    # runs is chi-squared(144), so the mean lies in its 99 % interval (4.32 to 8.05).
+    from scipy.stats import chi2
+
+    runs = 24
     values = []
-    for seed in range(12):
+    for seed in range(runs):
         truth = _pose(list(np.random.default_rng(seed).normal(scale=1.0, size=3)), [0.0, 0.0, 0.1])
         contacts, origins, directions, _ = _touch(potato, truth, 12, 0.003, seed=100 + seed)
         initial = at.Pose(
@@ -220,7 +224,8 @@ def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
             seed=seed,
         )
         values.append(belief.nees(truth))
-    assert 1.5 < np.median(values) < 15
+    low, high = chi2(6 * runs).ppf([0.005, 0.995]) / runs
+    assert low < np.mean(values) < high, (np.mean(values), low, high)
 
 
 @pytest.mark.parametrize(

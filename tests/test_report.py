@@ -126,3 +126,30 @@ def test_bootstrap_median_interval_matches_the_asymptotic_width() -> None:
     assert lo < median < hi
     assert (hi - lo) / 2 == pytest.approx(half, rel=0.25)
     assert median_interval(np.full(5, 2.0)) == (2.0, 2.0, 2.0)
+
+
+def test_the_summary_opens_with_its_answer(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.01, 0.03, 10)
+    _table(tmp_path / "results.csv", {"bad": base, "good": base * 0.5, "same": base.copy()})
+    write_report(tmp_path)
+    summary = (tmp_path / "summary.md").read_text()
+    answer = summary.split("## Answer")[1].split("##")[0]
+    assert summary.index("## Answer") < summary.index("## Errors and success")
+    # Rotation error is 200 * value: the median of 'good' at the last summary touch count (15).
+    median = float(np.median(2.0 * base * 0.5 * 100))
+    assert f"**Best at 15 touches: tiqf with good**, median rotation error {median:.2f} deg" in answer
+    # Against the runner-up (bad and same tie; the first in sweep order), all 10 runs better.
+    assert "Against the runner-up policy bad (tiqf)" in answer and "significant." in answer
+    assert 3 <= len([line for line in answer.splitlines() if line.startswith("- ")]) <= 5
+    # The policy matrix: row minus column, bold where significant.
+    assert "| good | **" in summary and "| row − column | bad | good | same |" in summary
+
+
+@pytest.mark.parametrize(("comparisons", "runs"), [(1, 6), (3, 7), (15, 10), (21, 10)])
+def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int, runs: int) -> None:
+    from activetouch.experiment.report import runs_for_significance
+
+    # The smallest two-sided exact p over n runs is 2 / 2**n; Holm's first bar is 0.05 / m.
+    assert runs_for_significance(comparisons) == runs
+    assert 2 / 2**runs < 0.05 / comparisons <= 2 / 2 ** (runs - 1)

@@ -174,6 +174,9 @@ def test_pairings() -> None:
 
 # --- unknown correspondences ----------------------------------------------------------------
 
+#: docs/method.md §2 measures 57 % of registrations below 1 deg (plane correspondences, 30
+#: noise-free contacts, ±30 deg / ±50 mm); 0.45 is about its one-sided 99 % binomial lower
+#: bound over 100 runs (0.57 - 2.33 * 0.05).
 SUCCESS_BAR = 0.45
 
 
@@ -197,19 +200,29 @@ def test_unknown_correspondences_from_paper_initial_error(bunny: at.ObjectModel)
         start.append(np.degrees(_angle(initial.quaternion, true.quaternion)))
         assert np.isfinite(result.residual)
     success = np.mean(np.array(errors) < 1.0)
-    # Bar set from the measurement reported in the foundation issue's closing note.
     assert success >= SUCCESS_BAR, (success, np.median(errors))
     assert np.median(errors) < 0.5 * np.median(start)
+    # The reason for plane correspondences (docs/method.md §2): the raw sample points do worse.
+    rng = np.random.default_rng(7)
+    raw = []
+    for _ in range(100):
+        true, contacts, initial = _paper_case(bunny, rng, 30)
+        result = at.register_to_model(bunny, contacts, initial, correspondence="sample")
+        raw.append(np.degrees(_angle(result.quaternion, true.quaternion)))
+    assert success > np.mean(np.array(raw) < 1.0) + 0.15
 
 
 def test_registration_improves_on_initial_pose(potato: at.ObjectModel, rng: np.random.Generator) -> None:
-    gains = []
+    before, after = [], []
     for _ in range(10):
         true, contacts, initial = _paper_case(potato, rng, 20)
         result = at.register_to_model(potato, contacts, initial)
-        gains.append(_angle(initial.quaternion, true.quaternion) - _angle(result.quaternion, true.quaternion))
+        before.append(_angle(initial.quaternion, true.quaternion))
+        after.append(_angle(result.quaternion, true.quaternion))
         assert result.residual < np.mean(potato.distance_to_surface(contacts, initial))
-    assert np.median(gains) > 0
+    # Every registration lowers the rotation error, and the typical one by more than half.
+    assert np.all(np.array(after) < np.array(before))
+    assert np.median(after) < 0.5 * np.median(before)
 
 
 def test_incremental_equals_batch(potato: at.ObjectModel, rng: np.random.Generator) -> None:

@@ -46,6 +46,7 @@ __all__ = [
     "load_results",
     "median_interval",
     "paired_tests",
+    "quartile_series",
     "summary_rows",
     "wilson_interval",
     "write_report",
@@ -525,13 +526,17 @@ def _headline(results: Results, available: set[int]) -> list[str]:
         comparisons = len(tests)
         needed = runs_for_significance(comparisons)
         runs = test.runs
+        bar = f"Holm over {comparisons} pairs needs p < {0.05 / comparisons:.2g}"
         if runs < needed:
             lines.append(
                 f"- With {_count(runs, 'paired run')} no policy difference can be significant: the smallest "
-                "two-sided "
-                f"p is {2.0 / 2**runs:.3g}, and Holm over {comparisons} pairs needs p < "
-                f"{0.05 / comparisons:.2g}, "
-                f"i.e. at least {needed} runs (more where the policies do not differ in every run)."
+                f"two-sided p is {2.0 / 2**runs:.3g} and {bar}, i.e. at least {needed} runs (more where "
+                "the policies do not differ in every run)."
+            )
+        else:
+            lines.append(
+                f"- With {_count(runs, 'paired run')} a difference can be significant ({bar}; the smallest "
+                f"two-sided p is {2.0 / 2**runs:.3g}); {needed} runs is the least at which it can."
             )
     if len(results.estimators) >= 2:
         other = next(e for e in results.estimators if e != estimator)
@@ -748,13 +753,7 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     for line, estimator in zip(axes, results.estimators, strict=True):
         for ax, (column, label, units, scale) in zip(line, METRICS[:3], strict=False):
             for policy in results.policies:
-                quartiles = []
-                for touch in touches:
-                    _, values = results.select(policy, int(touch), column, estimator)
-                    quartiles.append(
-                        np.percentile(values, [25, 50, 75]) * scale if len(values) else [math.nan] * 3
-                    )
-                q1, median, q3 = np.array(quartiles).T
+                q1, median, q3 = quartile_series(results, column, policy, estimator) * scale
                 style = "--" if policy == "random" else "-"
                 ax.plot(touches, median, style, color=colours[policy], label=policy, lw=1.8, zorder=3)
                 if policy in banded:
@@ -885,6 +884,18 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     written += _save(fig, out, "error_floor")
     plt.close(fig)
     return written
+
+
+def quartile_series(results: Results, column: str, policy: str, estimator: str) -> NDArray[np.float64]:
+    """First quartile, median and third quartile of ``column`` over runs at every touch count, (3, T).
+
+    The lines and bands of ``fig1_errors``; NaN at a touch count without rows.
+    """
+    series = []
+    for touch in results.touches:
+        _, values = results.select(policy, int(touch), column, estimator)
+        series.append(np.percentile(values, [25, 50, 75]) if len(values) else [math.nan] * 3)
+    return np.asarray(np.array(series).T, dtype=np.float64)
 
 
 def _banded_policies(results: Results, touches: NDArray[np.int64]) -> list[str]:
