@@ -10,7 +10,13 @@ from numpy.typing import NDArray
 
 from .._validation import as_float_array, as_vector, check_finite
 from ..errors import InputError
-from .quaternion import check_quaternion, matrix_from_quaternion, quaternion_from_matrix
+from . import so3
+from .quaternion import (
+    check_quaternion,
+    matrix_from_quaternion,
+    quaternion_from_euler,
+    quaternion_from_matrix,
+)
 
 __all__ = ["Pose"]
 
@@ -60,6 +66,42 @@ class Pose:
         if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0]):
             raise InputError(f"the last row of a pose matrix must be [0, 0, 0, 1]; received {m[3]}")
         return cls(quaternion_from_matrix(rot), m[:3, 3].copy())
+
+    @classmethod
+    def from_rotvec(cls, rotvec: Any, translation: Any = (0.0, 0.0, 0.0)) -> Pose:
+        """Pose from a rotation vector (axis times angle, radians, shape (3,)) and a translation (m)."""
+        vector = as_vector(rotvec, "rotvec", 3)
+        if float(np.linalg.norm(vector)) > 4 * np.pi:
+            raise InputError(
+                f"rotvec is axis times angle in radians; received a norm of {np.linalg.norm(vector):.4g} "
+                "(degrees? use numpy.radians)"
+            )
+        return cls(quaternion_from_matrix(so3.exp(vector)), as_vector(translation, "translation", 3))
+
+    @classmethod
+    def from_euler(
+        cls, seq: str, angles: Any, translation: Any = (0.0, 0.0, 0.0), *, degrees: bool = False
+    ) -> Pose:
+        """Pose from Euler angles, SciPy's convention (``"xyz"``: extrinsic, ``"XYZ"``: intrinsic).
+
+        Parameters
+        ----------
+        seq : str
+            Three axes, e.g. ``"xyz"``; lower case for extrinsic (fixed-axis) rotations,
+            upper case for intrinsic ones.
+        angles : array-like, shape (3,)
+            Radians, or degrees with ``degrees=True``.
+        translation : array-like, shape (3,)
+            Metres.
+        """
+        if not (
+            isinstance(seq, str) and len(seq) == 3 and (set(seq) <= set("xyz") or set(seq) <= set("XYZ"))
+        ):
+            raise InputError(f"seq must be three axes, all of 'xyz' or all of 'XYZ'; received {seq!r}")
+        values = as_vector(angles, "angles", 3)
+        return cls(
+            quaternion_from_euler(seq, values, degrees=degrees), as_vector(translation, "translation", 3)
+        )
 
     @property
     def rotation(self) -> FloatArray:

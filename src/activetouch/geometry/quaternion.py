@@ -32,6 +32,7 @@ __all__ = [
     "multiply",
     "normalize",
     "pseudo_measurement_matrix",
+    "quaternion_from_euler",
     "quaternion_from_matrix",
     "quaternion_from_rotation",
     "rotation_from_quaternion",
@@ -159,6 +160,11 @@ def quaternion_from_rotation(rotation: Rotation) -> FloatArray:
     """Scalar-first unit quaternions ``(..., 4)`` of a SciPy ``Rotation``, with ``w >= 0``."""
     q = np.asarray(rotation.as_quat(canonical=True, scalar_first=True), dtype=np.float64)
     return q
+
+
+def quaternion_from_euler(seq: str, angles: FloatArray, *, degrees: bool = False) -> FloatArray:
+    """Unit quaternion ``(w, x, y, z)`` of Euler angles in SciPy's convention (``Rotation.from_euler``)."""
+    return quaternion_from_rotation(Rotation.from_euler(seq, angles, degrees=degrees))
 
 
 def quaternion_from_matrix(matrix: FloatArray) -> FloatArray:
