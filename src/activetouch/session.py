@@ -80,7 +80,7 @@ class TouchSession:
         A rough pose (from vision, say), world frame.
     estimator : {"hypotheses", "tiqf"}
         ``"hypotheses"`` (default): the bank of hypotheses with the ray likelihood,
-        the prior and missed rays (:mod:`activetouch.hypotheses`); ``"tiqf"``: the
+        the prior and missed rays (:mod:`activetouch.estimation.hypotheses`); ``"tiqf"``: the
         paper's registration from the initial pose.
     prior : PosePrior, optional
         Uncertainty of ``initial_pose`` for the ``hypotheses`` estimator (its pose
@@ -108,7 +108,7 @@ class TouchSession:
     options : TIQFOptions, optional
         Filter options.
     planner_options : dict, optional
-        Extra :class:`~activetouch.planner.NextBestTouch` keyword arguments
+        Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
     evidence : EvidenceLog, optional
         Evidence to start from (values already validated), taken in its order as
@@ -199,9 +199,9 @@ class TouchSession:
     def estimate(self) -> PoseBelief | RegistrationResult | None:
         """The latest estimate (``None`` before three usable contacts).
 
-        A :class:`~activetouch.hypotheses.PoseBelief` (6x6 covariance, hypotheses,
+        A :class:`~activetouch.estimation.hypotheses.PoseBelief` (6x6 covariance, hypotheses,
         ambiguity) with the ``hypotheses`` estimator, a
-        :class:`~activetouch.tiqf.RegistrationResult` (4x4 quaternion covariance)
+        :class:`~activetouch.estimation.tiqf.RegistrationResult` (4x4 quaternion covariance)
         with ``tiqf``.
         """
         return self._estimate

@@ -133,7 +133,7 @@ def tiqf_loop(
     objective_tol: float,
     stall_patience: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, bool, float]:
-    """The TIQF loop of :func:`activetouch.tiqf._run`, information form, compiled.
+    """The TIQF loop of :func:`activetouch.estimation.tiqf._run`, information form, compiled.
 
     Returns x, t, cov, the model points matched in the last update, the contacts'
     distances to the surface at the final estimate, iterations, converged, and the

@@ -134,7 +134,7 @@ def decision_latency(
     candidate_counts : list of int
     criterion : str
     belief : {"tiqf", "6d"}
-        What the criterion scores (see :class:`~activetouch.planner.NextBestTouch`).
+        What the criterion scores (see :class:`~activetouch.planning.planner.NextBestTouch`).
     repetitions : int
         Timed decisions per count for the batched planner.
     contacts : int

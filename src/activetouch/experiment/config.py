@@ -48,7 +48,7 @@ class ExperimentConfig:
         Criteria and/or ``"random"``.
     estimators : tuple of str
         ``"tiqf"`` (the paper's registration, from the initial pose) and/or
-        ``"hypotheses"`` (:mod:`activetouch.hypotheses`, with the moment-matched
+        ``"hypotheses"`` (:mod:`activetouch.estimation.hypotheses`, with the moment-matched
         Gaussian of the initial error as its prior). With ``"hypotheses"`` the
         criteria score the TIQF belief at the bank's estimate.
     runs, touches, candidates : int
@@ -72,13 +72,13 @@ class ExperimentConfig:
         ADD and ADI average over this many vertices (a fixed seeded subset; the
         nearest-point search of ADI still uses every vertex); 0 for all.
     max_incidence_deg : float or None
-        Passed to the planner (see :class:`~activetouch.planner.NextBestTouch`).
+        Passed to the planner (see :class:`~activetouch.planning.planner.NextBestTouch`).
     options : dict
-        TIQF options (:class:`~activetouch.tiqf.TIQFOptions` fields).
+        TIQF options (:class:`~activetouch.estimation.tiqf.TIQFOptions` fields).
     hypotheses : dict
-        Hypothesis estimator options (:class:`~activetouch.hypotheses.HypothesesOptions` fields).
+        Hypothesis estimator options (:class:`~activetouch.estimation.hypotheses.HypothesesOptions` fields).
     belief : {"auto", "tiqf", "6d"}
-        What the criteria score (:class:`~activetouch.planner.NextBestTouch`):
+        What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
         and the 6-D belief with ``hypotheses``. Recorded per row in ``belief``.
     """

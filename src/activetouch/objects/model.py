@@ -187,8 +187,8 @@ class ObjectModel:
         Parameters
         ----------
         source : str or Path
-            ``"bunny"`` (the Stanford bunny, see :func:`activetouch.data.bunny_path`),
-            a built-in procedural object (:data:`activetouch.shapes.BUILTIN`), or a
+            ``"bunny"`` (the Stanford bunny, see :func:`activetouch.objects.data.bunny_path`),
+            a built-in procedural object (:data:`activetouch.objects.shapes.BUILTIN`), or a
             mesh file.
         scale_to : float, optional
             Longest side of the bounding box after rescaling, metres.

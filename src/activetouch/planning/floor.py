@@ -3,14 +3,15 @@
 For touches along executed rays with a sensor that returns the first hit plus
 isotropic Gaussian noise of standard deviation ``σ``, the Fisher information about
 the pose perturbation ``δ = (φ, δu)`` (centroid coordinates, see
-:mod:`activetouch.hypotheses`) at the true pose is
+:mod:`activetouch.estimation.likelihood`) at the true pose is
 
     J = prior information + Σ_i g_i g_iᵀ / σ²,   g_i = [(p_i - u) × n_i ; n_i] / cos_i,
 
 with the hit ``p_i``, the unit normal ``n_i`` there and ``cos_i = n_i · d_i``. The
 ray model is not smooth at silhouettes, where ``cos`` tends to 0 and the formula
-would promise unbounded information; ``|cos|`` is capped below at 0.3, as in the
-estimator's likelihood, so the bound is an approximation there. ``J⁻¹`` bounds the
+would promise unbounded information; ``|cos|`` is capped below at 0.3, so the bound
+is an approximation there. (The estimator does not cap: below the same threshold
+its likelihood scores a contact point-to-plane, a row without ``1/cos``.) ``J⁻¹`` bounds the
 covariance of any unbiased estimator: an error far above it means the estimator
 lost information, an error at it means the touches allowed no better.
 """
