@@ -38,6 +38,7 @@ from ..geometry.quaternion import (
     pseudo_measurement_matrix,
 )
 from . import kernels, quaternion_filter
+from .log import EvidenceLog
 
 if TYPE_CHECKING:
     from ..objects.model import ObjectModel
@@ -555,26 +556,23 @@ class TouchFilter:
         self.initial_pose = initial_pose
         self.options = TIQFOptions.build(options, **overrides)
         self.default_noise = as_positive(default_noise, "default_noise")
-        self._contacts: list[FloatArray] = []
-        self._noise: list[float | None] = []
+        self._log = EvidenceLog()
         self._result: RegistrationResult | None = None
 
     @property
     def contacts(self) -> FloatArray:
         """Contacts added so far, shape (n, 3)."""
-        return np.array(self._contacts, dtype=np.float64).reshape(-1, 3)
+        return self._log.contacts
 
     @property
     def given_noise(self) -> list[float | None]:
         """The standard deviation given with each contact (``None`` where none was)."""
-        return list(self._noise)
+        return self._log.given_noise
 
     @property
     def noise(self) -> FloatArray | None:
         """Per-contact standard deviations (m), ``default_noise`` where none was given, or ``None``."""
-        if all(value is None for value in self._noise):
-            return None
-        return np.array([self.default_noise if v is None else v for v in self._noise])
+        return self._log.noise(self.default_noise)
 
     @property
     def result(self) -> RegistrationResult | None:
@@ -594,13 +592,8 @@ class TouchFilter:
         """
         return self.extend([contact], [noise])
 
-    def extend(
-        self, contacts: Any, noise: list[float | None] | None = None, *, register: bool = True
-    ) -> RegistrationResult | None:
-        """Add several contacts ``(k, 3)`` (and their s.d. or ``None``) and register once.
-
-        ``register=False`` only stores them (a session whose estimator is not TIQF).
-        """
+    def extend(self, contacts: Any, noise: list[float | None] | None = None) -> RegistrationResult | None:
+        """Add several contacts ``(k, 3)`` (and their s.d. or ``None``) and register once."""
         points = as_float_array(contacts, "contacts")
         if points.ndim != 2 or points.shape[1] != 3:
             raise InputError(f"contact must have shape (3,); received shape {points.shape[1:]}")
@@ -609,9 +602,9 @@ class TouchFilter:
         if len(sigmas) != len(points):
             raise InputError(f"noise needs one value (or None) per contact; received {len(sigmas)}")
         checked = [None if v is None else as_positive(v, "noise") for v in sigmas]
-        self._contacts.extend(points)
-        self._noise.extend(checked)
-        if register and len(self._contacts) >= 3:
+        for point, sd in zip(points, checked, strict=True):
+            self._log.add_contact(point, sd)
+        if len(self.contacts) >= 3:
             self._result = None
             self._result = register_to_model(
                 self.model,
