@@ -57,7 +57,8 @@ def _read_text(path: str | Path) -> tuple[Path, str]:
 
 
 RAY_COLUMNS = ("ox", "oy", "oz", "dx", "dy", "dz")
-Touches = tuple[FloatArray, FloatArray | None, FloatArray]
+#: What a contacts file holds: points (n, 3), their noise (n,) or None, rays (n, 6) with NaN rows.
+ContactRows = tuple[FloatArray, FloatArray | None, FloatArray]
 
 
 def read_contacts(path: str | Path) -> tuple[FloatArray, FloatArray | None]:
@@ -66,7 +67,7 @@ def read_contacts(path: str | Path) -> tuple[FloatArray, FloatArray | None]:
     return points, noise
 
 
-def read_touches(path: str | Path) -> Touches:
+def read_touches(path: str | Path) -> ContactRows:
     """Contacts ``(n, 3)`` (m), their noise ``(n,)`` (m) or ``None``, and rays ``(n, 6)``.
 
     A ray row is the origin (m) and the direction; NaN where the file gives none.
@@ -143,7 +144,7 @@ def _finite(values: FloatArray, where: str) -> FloatArray:
     return values
 
 
-def _contacts_csv(file: Path, text: str) -> Touches:
+def _contacts_csv(file: Path, text: str) -> ContactRows:
     rows = _csv_rows(file, text)
     header = [cell.strip().lower() for cell in rows[0]]
     missing = [c for c in ("x", "y", "z") if c not in header]
@@ -186,7 +187,7 @@ def _contacts_csv(file: Path, text: str) -> Touches:
     return np.array(points, dtype=np.float64), sigma, np.array(rays, dtype=np.float64).reshape(-1, 6)
 
 
-def _contacts_json(file: Path, text: str) -> Touches:
+def _contacts_json(file: Path, text: str) -> ContactRows:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -15,13 +15,23 @@ machine compiles.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
 from ..objects.kdtree import PointTree, nearest, nearest_one
 
-__all__ = ["bank_objective", "lm_proposal", "tiqf_loop"]
+__all__ = [
+    "CostOptions",
+    "MeshData",
+    "PriorData",
+    "RayEvidence",
+    "bank_objective",
+    "lm_proposal",
+    "tiqf_loop",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -29,6 +39,47 @@ IntArray = NDArray[np.int64]
 #: A hypothesis step's size is radians plus this many times metres (1e-7 m counts like
 #: 1e-5 rad): one number for the convergence test, small only when both parts are small.
 STEP_METRE_WEIGHT = 100.0
+
+
+class RayEvidence(NamedTuple):
+    """The touches as flat arrays for :func:`bank_objective`."""
+
+    #: Contacts (n, 3), world frame, metres, and the inverse of their noise s.d. (n,).
+    contacts: FloatArray
+    inv_noise: FloatArray
+    #: Index of each contact's ray in ``origins`` (n,); -1 for a contact without one.
+    ray_of: IntArray
+    #: Observed distance along each contact's ray, ``d . (s - o)`` (k,).
+    lam_obs: FloatArray
+    #: The k contact rays, then the missed rays: origins and unit directions (k + m, 3).
+    origins: FloatArray
+    directions: FloatArray
+    n_touch_rays: int
+
+
+class MeshData(NamedTuple):
+    """The model as :func:`bank_objective` needs it (object frame)."""
+
+    face_normals: FloatArray
+    face_origins: FloatArray
+    tree: PointTree
+    centroid: FloatArray
+
+
+class PriorData(NamedTuple):
+    """The prior's pose and whitening ``L^-1``."""
+
+    rotation: FloatArray
+    translation: FloatArray
+    whitening: FloatArray
+
+
+class CostOptions(NamedTuple):
+    """The likelihood's thresholds: grazing ``|cos|``, the miss penalty and the cost cap (nats)."""
+
+    min_cos: float
+    miss_penalty: float
+    cost_cap: float
 
 
 @jit
@@ -292,36 +343,34 @@ def _rotate_back(m: FloatArray, x: float, y: float, z: float) -> tuple[float, fl
 def bank_objective(
     rot: FloatArray,
     u: FloatArray,
-    contacts: FloatArray,
-    inv_noise: FloatArray,
-    ray_of: IntArray,
-    lam_obs: FloatArray,
-    ray_o: FloatArray,
-    ray_d: FloatArray,
-    n_touch_rays: int,
     tri: IntArray,
-    face_normals: FloatArray,
-    face_v0: FloatArray,
     use_rays: bool,
-    min_cos: float,
-    miss_penalty: float,
-    cost_cap: float,
-    tree: PointTree,
     matches: IntArray,
-    centroid: FloatArray,
-    prior_rot: FloatArray,
-    prior_t: FloatArray,
-    whiten: FloatArray,
+    evidence: RayEvidence,
+    mesh: MeshData,
+    prior: PriorData,
+    costs: CostOptions,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The hypothesis objective and its Gauss-Newton normal equations, compiled.
 
-    The same computation as ``hypotheses._Likelihood.evaluate`` followed by
-    ``_normal_equations`` (``tests/test_hypotheses.py`` compares them): per
-    hypothesis ``h`` the capped cost (nats), ``A = J^T J`` and ``b = J^T r`` of the
-    whitened residuals. ``tri`` (H, rays) holds the first triangle each ray hits at
-    each hypothesis (-1: none); ``matches`` (H, n) seeds and receives the nearest
+    Per hypothesis ``h`` (``rot`` (H, 3, 3), ``u`` (H, 3)) the capped cost (nats),
+    ``A = J^T J`` and ``b = J^T r`` of the whitened residuals, the computation of
+    the NumPy reference ``tests/reference.py`` (the tests compare them). ``tri``
+    (H, rays) holds the first triangle each of ``evidence``'s rays hits at each
+    hypothesis (-1: none); ``use_rays=False`` scores every contact point-to-plane
+    and ignores the missed rays; ``matches`` (H, n) seeds and receives the nearest
     sample point of each contact.
     """
+    contacts, inv_noise, ray_of = evidence.contacts, evidence.inv_noise, evidence.ray_of
+    lam_obs, ray_o, ray_d, n_touch_rays = (
+        evidence.lam_obs,
+        evidence.origins,
+        evidence.directions,
+        evidence.n_touch_rays,
+    )
+    face_normals, face_v0, tree, centroid = mesh.face_normals, mesh.face_origins, mesh.tree, mesh.centroid
+    prior_rot, prior_t, whiten = prior.rotation, prior.translation, prior.whitening
+    min_cos, miss_penalty, cost_cap = costs.min_cos, costs.miss_penalty, costs.cost_cap
     count = u.shape[0]
     n = contacts.shape[0]
     k_all = ray_o.shape[0]

@@ -99,7 +99,21 @@ class Likelihood:
         self.inv_noise = 1.0 / data.noise
         self.ray_of = np.full(len(data), -1, dtype=np.int64)
         self.ray_of[self.ray_index] = np.arange(len(self.ray_index))
-        self.tree = model.point_tree
+        self._evidence = kernels.RayEvidence(
+            data.contacts,
+            self.inv_noise,
+            self.ray_of,
+            self.lam_obs,
+            self.ray_origins,
+            self.ray_directions,
+            len(self.ray_index),
+        )
+        self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
+        pose = prior.pose
+        self._prior = kernels.PriorData(pose.rotation, pose.translation, prior.whitening)
+        self._costs = kernels.CostOptions(
+            float(options.min_cos), float(options.miss_penalty), float(options.cost_cap)
+        )
 
     def system(
         self, rot: FloatArray, u: FloatArray, use_rays: bool, guess: NDArray[np.int64] | None = None
@@ -123,30 +137,16 @@ class Likelihood:
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
-        p = self.prior.pose
         cost, a, b = kernels.bank_objective(
             rot,
             u,
-            self.data.contacts,
-            self.inv_noise,
-            self.ray_of,
-            self.lam_obs,
-            self.ray_origins,
-            self.ray_directions,
-            len(self.ray_index),
             tri,
-            self.model.face_normals,
-            self.model.face_origins,
             bool(use_rays and k_all),
-            self.opts.min_cos,
-            self.opts.miss_penalty,
-            self.opts.cost_cap,
-            self.tree,
             matches,
-            self.centroid,
-            p.rotation,
-            p.translation,
-            self.prior.whitening,
+            self._evidence,
+            self._mesh,
+            self._prior,
+            self._costs,
         )
         return NormalEquations(cost, a, b, matches)
 
