@@ -45,6 +45,8 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "crb_position_m": 0.001,
                         "choices": "",
                         "failure": "",
+                        "confidence": "",
+                        "modes": "",
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path

@@ -244,6 +244,10 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
         math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
         as_positive(args.prior_translation_m, "--prior-translation-m"),
     )
+    tolerance = (
+        math.radians(as_positive(args.tolerance_deg, "--tolerance-deg")),
+        as_positive(args.tolerance_m, "--tolerance-m"),
+    )
     session = TouchSession(
         model,
         initial,
@@ -253,6 +257,7 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
         n_candidates=getattr(args, "candidates", 100),
         seed=getattr(args, "seed", 0),
         check_units=False,
+        tolerance=tolerance,
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once above
@@ -278,7 +283,12 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
 
 
 def _estimate_json(session: Any) -> dict[str, Any]:
+    import math
+
+    import numpy as np
+
     from .files import pose_to_dict
+    from .geometry import so3
 
     estimate = session.estimate
     if estimate is None:
@@ -300,8 +310,25 @@ def _estimate_json(session: Any) -> dict[str, Any]:
             "6x6: left rotation vector (rad), then world position of the model's area centroid (m)"
         )
         out["centroid_m"] = estimate.centroid.tolist()
+        out["confidence"] = estimate.confidence
+        out["tolerance"] = {
+            "rotation_deg": math.degrees(session.hypotheses_options.tolerance_rotation),
+            "position_m": session.hypotheses_options.tolerance_translation,
+        }
         out["ambiguous"] = estimate.ambiguous
         out["ambiguity"] = estimate.ambiguity
+        out["fit"] = estimate.fit.to_dict()
+        out["modes"] = [
+            {
+                "weight": mode.weight,
+                "pose": pose_to_dict(mode.pose),
+                "rotation_from_estimate_deg": math.degrees(
+                    float(so3.angle(mode.pose.rotation @ estimate.rotation.T))
+                ),
+                "translation_from_estimate_m": float(np.linalg.norm(mode.translation - estimate.translation)),
+            }
+            for mode in estimate.modes
+        ]
         out["hypotheses"] = estimate.hypotheses
     else:
         out["quaternion_covariance"] = estimate.quaternion_covariance.tolist()
@@ -311,21 +338,38 @@ def _estimate_json(session: Any) -> dict[str, Any]:
 def _print_estimate(session: Any) -> None:
     import numpy as np
 
+    from .geometry import so3
+
     e = session.estimate
     q, t = e.quaternion, e.translation
     print(f"contacts       {len(session.contacts)}")
     print(f"translation    [{t[0]: .6f} {t[1]: .6f} {t[2]: .6f}] m")
     print(f"quaternion     [{q[0]: .6f} {q[1]: .6f} {q[2]: .6f} {q[3]: .6f}] (w, x, y, z)")
     print(f"residual       {e.residual * 1e3:.3f} mm mean distance of the contacts to the surface")
-    print(f"converged      {'yes' if e.converged else 'no'} after {e.iterations} iterations")
+    steps = "its steps fell below the tolerance" if e.converged else "still moving at the iteration cap"
+    print(f"converged      {'yes' if e.converged else 'no'} after {e.iterations} iterations ({steps})")
     if session.estimator == "hypotheses":
         sd = np.sqrt(np.diag(e.covariance))
         print(
             f"uncertainty    rotation s.d. {np.array2string(np.degrees(sd[:3]), precision=2)} deg, "
             f"centroid s.d. {np.array2string(sd[3:] * 1e3, precision=2)} mm"
         )
-        verdict = "AMBIGUOUS: touch more before trusting it" if e.ambiguous else "one pose stands out"
-        print(f"hypotheses     {e.hypotheses} kept; {e.ambiguity:.0%} of the weight is elsewhere ({verdict})")
+        opts = session.hypotheses_options
+        tolerance = f"{np.degrees(opts.tolerance_rotation):g} deg / {opts.tolerance_translation * 1e3:g} mm"
+        verdict = "trust it" if not e.ambiguous else "it may be wrong: touch more before trusting it"
+        print(f"confidence     {e.confidence:.2f} that the pose is within {tolerance} of the truth")
+        print(f"               ({verdict})")
+        if not e.fit.ok:
+            print(f"fit            FAILED: {e.fit.reason}")
+        else:
+            chi2 = f"chi2 {e.fit.statistic:.1f} on {e.fit.dof} contacts, p = {e.fit.p_value:.2g}"
+            print(f"fit            ok ({chi2})")
+        print(f"modes          {len(e.modes)}: weights {', '.join(f'{m.weight:.2f}' for m in e.modes)}")
+        for k, mode in enumerate(e.modes[1:], start=2):
+            angle = np.degrees(float(so3.angle(mode.pose.rotation @ e.rotation.T)))
+            shift = float(np.linalg.norm(mode.translation - e.translation)) * 1e3
+            where = f"{angle:.1f} deg and {shift:.1f} mm from the estimate"
+            print(f"  mode {k}       {where}, weight {mode.weight:.2f}")
         return
     spread = np.sqrt(np.sort(np.linalg.eigvalsh(e.quaternion_covariance))[:3])
     print(
@@ -435,6 +479,18 @@ def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="rays that touched nothing: CSV ox,oy,oz,dx,dy,dz or JSON",
+    )
+    parser.add_argument(
+        "--tolerance-deg",
+        type=float,
+        default=5.0,
+        help="confidence: the probability that the rotation is within this many degrees (default 5)",
+    )
+    parser.add_argument(
+        "--tolerance-m",
+        type=float,
+        default=0.005,
+        help="... and the frame origin within this many metres of the truth (default 0.005)",
     )
 
 

@@ -110,6 +110,9 @@ class TouchSession:
     planner_options : dict, optional
         Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
+    tolerance : (float, float), optional
+        The tolerance of the estimate's :attr:`~activetouch.estimation.hypotheses.PoseBelief.confidence`,
+        (rotation radians, frame-origin metres); default the success test, 5 degrees and 5 mm.
     evidence : EvidenceLog, optional
         Evidence to start from (values already validated), taken in its order as
         if it came one event at a time; :meth:`load` uses it.
@@ -136,6 +139,7 @@ class TouchSession:
         planner_options: dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
         evidence: EvidenceLog | None = None,
+        tolerance: tuple[float, float] | None = None,
     ) -> None:
         if estimator not in ESTIMATORS:
             raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {estimator!r}")
@@ -155,6 +159,16 @@ class TouchSession:
         self.hypotheses_options = (
             hypotheses_options if hypotheses_options is not None else HypothesesOptions()
         )
+        if tolerance is not None:
+            try:
+                rotation, translation = tolerance
+            except (TypeError, ValueError):
+                raise InputError("tolerance must be (radians, metres)") from None
+            self.hypotheses_options = HypothesesOptions.build(
+                self.hypotheses_options,
+                tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
+                tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
+            )
         self.criterion = criterion
         self.n_candidates = n_candidates
         self.seed = check_seed(seed)
@@ -382,7 +396,9 @@ class TouchSession:
             initial,
             estimator=estimator,
             prior=prior,
-            hypotheses_options=HypothesesOptions(**data.get("hypotheses_options", {})),
+            hypotheses_options=HypothesesOptions(
+                **_known(HypothesesOptions, data.get("hypotheses_options", {}))
+            ),
             criterion=data["criterion"],
             n_candidates=data["n_candidates"],
             seed=data["seed"],
@@ -398,3 +414,9 @@ class TouchSession:
 def _renamed(fields: dict[str, Any], renames: dict[str, str]) -> dict[str, Any]:
     """Option fields of a file saved before a field was renamed, under their current names."""
     return {renames.get(k, k): v for k, v in fields.items()}
+
+
+def _known(cls: Any, fields: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a saved options record that ``cls`` still has (removed ones are dropped)."""
+    names = set(cls.__dataclass_fields__)
+    return {k: v for k, v in fields.items() if k in names}

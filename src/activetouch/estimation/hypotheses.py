@@ -33,7 +33,9 @@ from ..geometry.quaternion import matrix_from_quaternion, pseudo_measurement_mat
 from ..objects.model import ObjectModel
 from . import quaternion_filter
 from .evidence import Touches
+from .fit import Fit, fit_test
 from .likelihood import Likelihood, NormalEquations, lm_proposal
+from .modes import Mode, confidence, find_modes
 from .prior import PosePrior
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
@@ -95,14 +97,27 @@ class HypothesesOptions:
     max_rotation_step, max_translation_step : float
         Step caps of one iteration (radians, metres): the ray cost jumps at
         silhouettes, where a linearisation is no guide far away.
-    ambiguity_rotation, ambiguity_translation : float
-        A hypothesis this far from the best (radians; metres, centroid) counts
-        as a different answer in :attr:`PoseBelief.ambiguity`.
-    ambiguity_threshold : float
-        :attr:`PoseBelief.ambiguous` when the mass away from the best exceeds this.
     duplicate_rotation, duplicate_translation : float
         Hypotheses closer than this to a better one are dropped when the bank is
         cut to ``keep`` (radians, metres), so that the bank stays diverse.
+    mode_threshold : float
+        Squared Mahalanobis distance (under a better mode's Laplace information)
+        below which a hypothesis belongs to that mode; the default is the 0.999
+        quantile of χ²₆.
+    max_modes : int
+        Modes the bank keeps from one touch to the next (their best hypotheses are
+        carried even when other hypotheses score better), and reports at most.
+    min_mode_weight : float
+        Modes lighter than this are not reported in :attr:`PoseBelief.modes`.
+    tolerance_rotation, tolerance_translation : float
+        The tolerance of :attr:`PoseBelief.confidence` (radians; metres, at the
+        frame origin): by default the success test, 5 degrees and 5 mm.
+    confidence_threshold : float
+        :attr:`PoseBelief.ambiguous` when the confidence is below this.
+    fit_alpha : float
+        Significance of the χ² test of fit (:func:`~activetouch.estimation.fit.fit_test`).
+    fit_max_distance_sd : float
+        Largest median distance of the contacts to the posed surface, noise s.d.
     """
 
     initial_hypotheses: int = 64
@@ -115,14 +130,19 @@ class HypothesesOptions:
     cost_cap: float = 50.0
     max_rotation_step: float = 0.1
     max_translation_step: float = 0.01
-    ambiguity_rotation: float = math.radians(5.0)
-    ambiguity_translation: float = 0.005
-    ambiguity_threshold: float = 0.1
     duplicate_rotation: float = math.radians(0.5)
     duplicate_translation: float = 0.0005
+    mode_threshold: float = 22.458
+    max_modes: int = 4
+    min_mode_weight: float = 1e-3
+    tolerance_rotation: float = math.radians(5.0)
+    tolerance_translation: float = 0.005
+    confidence_threshold: float = 0.9
+    fit_alpha: float = 1e-3
+    fit_max_distance_sd: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("initial_hypotheses", "keep"):
+        for name in ("initial_hypotheses", "keep", "max_modes"):
             as_positive_int(getattr(self, name), name)
         for name in ("fresh", "prefit_iterations", "iterations"):
             as_positive_int(getattr(self, name), name, minimum=0)
@@ -131,13 +151,20 @@ class HypothesesOptions:
             "cost_cap",
             "max_rotation_step",
             "max_translation_step",
-            "ambiguity_rotation",
-            "ambiguity_translation",
-            "ambiguity_threshold",
             "duplicate_rotation",
             "duplicate_translation",
+            "mode_threshold",
+            "min_mode_weight",
+            "tolerance_rotation",
+            "tolerance_translation",
+            "fit_alpha",
+            "fit_max_distance_sd",
         ):
             as_positive(getattr(self, name), name)
+        if not 0.0 < self.confidence_threshold <= 1.0:
+            raise InputError(
+                f"confidence_threshold must be in (0, 1]; received {self.confidence_threshold!r}"
+            )
         if not 0.0 <= self.min_cos < 1.0:
             raise InputError(f"min_cos must be in [0, 1); received {self.min_cos!r}")
 
@@ -171,17 +198,27 @@ class PoseBelief:
     weights : ndarray, shape (K,)
         ``exp(-score)`` normalised over the kept hypotheses.
     ambiguity : float
-        Weight on hypotheses farther than the ambiguity limits from the best.
+        The weight of the modes other than the estimate's, ``1 - modes[0].weight``.
     ambiguous : bool
-        ``ambiguity`` above the options' threshold: the touches so far do not
-        single out one pose; touch more before trusting the estimate.
+        ``confidence`` below the options' ``confidence_threshold`` (0.9): the
+        estimate may be wrong; touch more before trusting it.
     residual : float
         Mean distance (m) of the contacts to the surface at the estimate.
     iterations : int
         Levenberg-Marquardt iterations of the last update.
     converged : bool
-        Whether the best hypothesis's last step was rejected or below about 1e-5 rad
-        (1e-7 m counts as 1e-5).
+        Whether the refinement's last proposed step at the estimate was below the
+        tolerance (about 1e-5 rad, 1e-7 m counting as 1e-5), accepted or not.
+    modes : tuple of Mode
+        The modes of the belief (:mod:`activetouch.estimation.modes`), the
+        estimate's first, each with its pose, Laplace covariance and weight.
+    confidence : float
+        The probability that the estimate is within the tolerance of the truth
+        (by default rotation < 5 deg and frame origin < 5 mm), integrated over the
+        mixture of modes; 0 when the touches fail the test of fit.
+    fit : Fit
+        The test of fit at the estimate (:mod:`activetouch.estimation.fit`); its
+        ``reason`` says what is wrong when it fails.
     """
 
     quaternion: FloatArray
@@ -197,6 +234,9 @@ class PoseBelief:
     residual: float
     iterations: int
     converged: bool
+    modes: tuple[Mode, ...] = field(repr=False)
+    confidence: float
+    fit: Fit = field(repr=False)
 
     @property
     def pose(self) -> Pose:
@@ -228,8 +268,9 @@ def _refine(
 ) -> tuple[FloatArray, FloatArray, NormalEquations, FloatArray]:
     """Batched Levenberg-Marquardt that accepts a step only where it lowers the objective.
 
-    Returns the refined hypotheses, their linearisation and each one's last step
-    length (radians plus 100 times metres; 0 where the last step was rejected).
+    Returns the refined hypotheses, their linearisation and the length of each
+    one's last proposed step (radians plus 100 times metres), accepted or not: small
+    when the refinement has settled, whatever the damping did.
     """
     lin = like.system(rot, u, use_rays)
     rot, u = rot.copy(), u.copy()
@@ -244,9 +285,7 @@ def _refine(
         rot[better], u[better] = trial_rot[better], trial_u[better]
         lin.cost[better], lin.a[better], lin.b[better] = trial.cost[better], trial.a[better], trial.b[better]
         lin.matches[better] = trial.matches[better]
-        # A step that no longer lowers the objective counts as zero: the hypothesis sits at
-        # a minimum of its basin at the current damping.
-        last_step = np.where(better, size, 0.0)
+        last_step = size
         damping = np.clip(
             np.where(better, damping / DAMPING_DOWN, damping * DAMPING_UP), MIN_DAMPING, MAX_DAMPING
         )
@@ -337,10 +376,13 @@ class HypothesisFilter:
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
         rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True)
-        keep = _distinct_best(rot, u, lin.cost, opts)
+        modes, reps = find_modes(
+            rot, u, lin.cost, lin.a, centroid, threshold=opts.mode_threshold, max_modes=opts.max_modes
+        )
+        keep = _distinct_best(rot, u, lin.cost, opts, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
-        self._result = _belief(rot[keep], u[keep], lin, keep, step, centroid, residual, opts)
+        self._result = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, opts)
         return self._result
 
 
@@ -370,19 +412,26 @@ def estimate_pose(
     return HypothesisFilter(model, prior, options, seed=seed).update(touches)
 
 
-def _distinct_best(rot: FloatArray, u: FloatArray, cost: FloatArray, opts: HypothesesOptions) -> list[int]:
-    """Indices of the best ``keep`` hypotheses, skipping near-duplicates of better ones."""
+def _distinct_best(
+    rot: FloatArray, u: FloatArray, cost: FloatArray, opts: HypothesesOptions, carried: list[int]
+) -> list[int]:
+    """Indices of the hypotheses to keep, best first: the ``carried`` ones (the modes'
+    best), then the best others up to ``keep``, skipping near-duplicates of better ones."""
     order = np.argsort(cost, kind="stable")
     angle = so3.angle(rot[:, None] @ np.swapaxes(rot, 1, 2)[None])
     dist = np.linalg.norm(u[:, None] - u[None], axis=-1)
     same = (angle < opts.duplicate_rotation) & (dist < opts.duplicate_translation)
-    kept: list[int] = []
+    # The modes' best hypotheses first (they are distinct by construction), then the others.
+    kept = list(carried)
+    budget = max(opts.keep, len(carried))
     for i in order:
-        if kept and np.any(same[i, kept]):
+        if len(kept) >= budget:
+            break
+        if int(i) in kept or np.any(same[i, kept]):
             continue
         kept.append(int(i))
-        if len(kept) == opts.keep:
-            break
+    rank = {int(i): r for r, i in enumerate(order)}
+    kept.sort(key=rank.__getitem__)
     return kept
 
 
@@ -392,8 +441,9 @@ def _belief(
     lin: NormalEquations,
     keep: list[int],
     step: FloatArray,
-    centroid: FloatArray,
+    modes: list[Mode],
     residual: float,
+    like: Likelihood,
     opts: HypothesesOptions,
 ) -> PoseBelief:
     scores = lin.cost[keep]
@@ -405,12 +455,24 @@ def _belief(
     cov = symmetrize(cov)
     weights = np.exp(-(scores - scores[0]))
     weights /= weights.sum()
-    angle = so3.angle(rot @ rot[0].T)
-    far = (angle > opts.ambiguity_rotation) | (np.linalg.norm(u - u[0], axis=1) > opts.ambiguity_translation)
-    ambiguity = float(weights[far].sum())
     quats = quaternion_from_matrix(rot)
+    centroid = like.centroid
     trans = u - rot @ centroid
-    best_step = float(step[keep[0]])
+    estimate = Pose(quats[0], trans[0])
+    fit = fit_test(
+        like.model,
+        like.data,
+        estimate,
+        min_cos=opts.min_cos,
+        alpha=opts.fit_alpha,
+        max_distance_sd=opts.fit_max_distance_sd,
+    )
+    reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
+    conf = (
+        confidence(list(modes), estimate, centroid, opts.tolerance_rotation, opts.tolerance_translation)
+        if fit.ok
+        else 0.0
+    )
     return PoseBelief(
         quaternion=quats[0],
         translation=trans[0],
@@ -420,11 +482,14 @@ def _belief(
         hypothesis_translations=trans,
         scores=scores,
         weights=weights,
-        ambiguity=ambiguity,
-        ambiguous=bool(ambiguity > opts.ambiguity_threshold),
+        ambiguity=float(1.0 - modes[0].weight),
+        ambiguous=bool(conf < opts.confidence_threshold),
         residual=residual,
         iterations=opts.iterations,
-        converged=bool(best_step < STEP_TOLERANCE),
+        converged=bool(step[keep[0]] < STEP_TOLERANCE),
+        modes=reported,
+        confidence=conf,
+        fit=fit,
     )
 
 

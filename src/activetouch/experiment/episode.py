@@ -297,5 +297,7 @@ class _Episode:
                 "crb_position_m": crb_position,
                 "choices": choices,
                 "failure": "",
+                "confidence": "" if belief is None else belief.confidence,
+                "modes": "" if belief is None else len(belief.modes),
             }
         )

@@ -54,9 +54,11 @@ COLUMNS = (
     "crb_position_m",
     "choices",
     "failure",
+    "confidence",
+    "modes",
 )
 #: Columns added after the first release: files without them still read, with empty cells.
-OPTIONAL_COLUMNS = ("choices", "failure")
+OPTIONAL_COLUMNS = ("choices", "failure", "confidence", "modes")
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 
 RESULTS = "results.csv"

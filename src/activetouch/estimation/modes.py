@@ -1,0 +1,201 @@
+"""A belief that knows when it is wrong: modes of the bank, and the confidence of an estimate.
+
+After refinement the kept hypotheses are grouped into **modes**: a hypothesis within
+a few standard deviations of a better one (Mahalanobis distance under that one's
+Laplace covariance) belongs to it. Each mode ``k`` has its best pose ``x_k``, its
+Laplace covariance ``Σ_k = A_k⁻¹`` (the Gauss-Newton information of the objective
+at ``x_k``, centroid coordinates) and the Laplace evidence
+
+    Z_k ≈ exp(-E_k) (2π)³ |Σ_k|^½,
+
+with ``E_k`` its objective (capped ray cost, prior, missed rays); the weights are
+``w_k = Z_k / Σ_j Z_j`` and the belief is the mixture ``Σ_k w_k N(x_k, Σ_k)``.
+
+The **confidence** of the reported pose ``x̂`` is the mixture's mass inside a
+tolerance around it, ``Σ_k w_k P_k``: ``P_k`` integrates mode ``k``'s Gaussian over
+the poses whose rotation is within ``tolerance_rotation`` of ``x̂`` and whose frame
+origin is within ``tolerance_translation`` of ``x̂``'s (the success test). The
+integral uses a fixed set of scrambled-Sobol normal draws, so it is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import so3
+from ..geometry.linalg import symmetrize
+from ..geometry.pose import Pose
+from ..geometry.quaternion import quaternion_from_matrix
+
+__all__ = ["Mode", "confidence", "find_modes", "gaussian_draws"]
+
+FloatArray = NDArray[np.float64]
+
+#: Quasi-random standard-normal draws per mode for the confidence integral (a power of
+#: two, as Sobol points want): about 1e-3 absolute error on a smooth mass.
+CONFIDENCE_DRAWS = 1024
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One mode of the belief: a Gaussian on the pose in centroid coordinates.
+
+    Attributes
+    ----------
+    quaternion : ndarray, shape (4,)
+    translation : ndarray, shape (3,)
+        The mode's best pose (``s = R o + t``, metres).
+    covariance : ndarray, shape (6, 6)
+        Laplace covariance of ``δ = (φ, δu)`` at that pose.
+    score : float
+        The objective there, nats.
+    log_evidence : float
+        ``-score + 3 log 2π + ½ log|covariance|``.
+    weight : float
+        ``exp(log_evidence)`` normalised over the modes.
+    """
+
+    quaternion: FloatArray
+    translation: FloatArray
+    covariance: FloatArray
+    score: float
+    log_evidence: float
+    weight: float
+
+    @property
+    def pose(self) -> Pose:
+        """The mode's best pose."""
+        return Pose(self.quaternion, self.translation)
+
+
+def laplace_covariances(information: FloatArray) -> FloatArray:
+    """``A⁻¹`` of Gauss-Newton informations ``(H, 6, 6)``, symmetrized; pseudo-inverse where singular."""
+    sym = symmetrize(information)
+    try:
+        return symmetrize(np.linalg.inv(sym))
+    except np.linalg.LinAlgError:
+        return symmetrize(np.linalg.pinv(sym, hermitian=True))
+
+
+def find_modes(
+    rot: FloatArray,
+    u: FloatArray,
+    cost: FloatArray,
+    information: FloatArray,
+    centroid: FloatArray,
+    *,
+    threshold: float,
+    max_modes: int,
+) -> tuple[list[Mode], list[int]]:
+    """Group hypotheses into modes, best objective first.
+
+    Parameters
+    ----------
+    rot : ndarray, shape (H, 3, 3)
+    u : ndarray, shape (H, 3)
+        Hypotheses: rotations and world positions of the centroid (metres).
+    cost : ndarray, shape (H,)
+        Their objective, nats.
+    information : ndarray, shape (H, 6, 6)
+        Their Gauss-Newton information ``A``.
+    centroid : ndarray, shape (3,)
+        The model's area centroid, object frame.
+    threshold : float
+        Squared Mahalanobis distance under a better mode's information below which
+        a hypothesis belongs to that mode.
+    max_modes : int
+        Modes kept at most (the best objectives).
+
+    Returns
+    -------
+    modes : list of Mode
+        In order of objective; ``modes[0]`` holds the best hypothesis.
+    representatives : list of int
+        The index of each mode's best hypothesis.
+    """
+    order = np.argsort(cost, kind="stable")
+    reps: list[int] = []
+    for i in order:
+        member = False
+        for r in reps:
+            delta = np.concatenate([so3.log(rot[i] @ rot[r].T), u[i] - u[r]])
+            if float(delta @ information[r] @ delta) < threshold:
+                member = True
+                break
+        if not member:
+            reps.append(int(i))
+            if len(reps) == max_modes:
+                break
+    cov = laplace_covariances(information[reps])
+    sign, logdet = np.linalg.slogdet(cov)
+    logdet = np.where(sign > 0, logdet, -np.inf)
+    log_z = -cost[reps] + 3.0 * math.log(2.0 * math.pi) + 0.5 * logdet
+    finite = np.isfinite(log_z)
+    weights = np.zeros(len(reps))
+    if np.any(finite):
+        shifted = np.exp(log_z[finite] - np.max(log_z[finite]))
+        weights[finite] = shifted / shifted.sum()
+    quats = quaternion_from_matrix(rot[reps])
+    trans = u[reps] - rot[reps] @ centroid
+    modes = [
+        Mode(quats[k], trans[k], cov[k], float(cost[reps[k]]), float(log_z[k]), float(weights[k]))
+        for k in range(len(reps))
+    ]
+    return modes, reps
+
+
+def gaussian_draws(count: int = CONFIDENCE_DRAWS, dimension: int = 6) -> FloatArray:
+    """Fixed quasi-random standard-normal draws ``(count, dimension)``: scrambled Sobol, seed 0."""
+    from scipy.stats import norm, qmc
+
+    points = qmc.Sobol(d=dimension, scramble=True, seed=0).random(count)
+    return np.asarray(norm.ppf(points), dtype=np.float64)
+
+
+def confidence(
+    modes: list[Mode],
+    reported: Pose,
+    centroid: FloatArray,
+    tolerance_rotation: float,
+    tolerance_translation: float,
+    draws: FloatArray | None = None,
+) -> float:
+    """The mixture's mass within the tolerance of ``reported``, in [0, 1].
+
+    Parameters
+    ----------
+    modes : list of Mode
+    reported : Pose
+        The pose the estimate reports.
+    centroid : ndarray, shape (3,)
+        The model's area centroid (object frame), where the modes' covariances live.
+    tolerance_rotation : float
+        Largest rotation error, radians.
+    tolerance_translation : float
+        Largest error of the frame origin's position, metres.
+    draws : ndarray, shape (N, 6), optional
+        Standard-normal draws; default :func:`gaussian_draws`.
+    """
+    z = gaussian_draws() if draws is None else draws
+    total = 0.0
+    r_hat, t_hat = reported.rotation, reported.translation
+    for mode in modes:
+        if mode.weight == 0.0:
+            continue
+        # A symmetric square root: a Laplace covariance may be singular where the
+        # information left a direction unmeasured (then no spread along it).
+        values, vectors = np.linalg.eigh(mode.covariance)
+        root = vectors * np.sqrt(np.maximum(values, 0.0))
+        e = z @ root.T
+        rot = so3.exp(e[:, :3]) @ mode.pose.rotation
+        u = mode.translation + mode.pose.rotation @ centroid + e[:, 3:]
+        trans = u - rot @ centroid
+        inside = (so3.angle(rot @ r_hat.T) < tolerance_rotation) & (
+            np.linalg.norm(trans - t_hat, axis=1) < tolerance_translation
+        )
+        total += mode.weight * float(np.mean(inside))
+    return float(min(max(total, 0.0), 1.0))
