@@ -144,7 +144,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiment.config import ExperimentConfig
     from .experiment.report import write_report
     from .experiment.sweep import run_experiment
-    from .planning.criteria import CRITERIA
+    from .planning.planner import policy_names
 
     # Every argument error comes before any mesh is loaded or any work is done.
     if args.workers is not None and args.workers < 1:
@@ -170,9 +170,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         alpha=args.alpha,
         max_incidence_deg=args.max_incidence_deg,
     )
-    unknown = [p for p in config.policies if p != "random" and p not in CRITERIA]
+    unknown = [p for p in config.policies if p not in policy_names()]
     if unknown:
-        raise InputError(f"unknown policy {', '.join(unknown)}; known: {', '.join(sorted(CRITERIA))}, random")
+        raise InputError(f"unknown policy {', '.join(unknown)}; known: {', '.join(policy_names())}")
     specs = config.object_specs
     model = _load_model(specs[0], args.scale_to)
     for spec in specs[1:]:
@@ -397,12 +397,10 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def _cmd_next_touch(args: argparse.Namespace) -> int:
-    from .planning.criteria import CRITERIA
+    from .planning.planner import policy_names
 
-    if args.criterion != "random" and args.criterion not in CRITERIA:
-        raise InputError(
-            f"unknown criterion {args.criterion!r}; known: {', '.join(sorted(CRITERIA))}, random"
-        )
+    if args.criterion not in policy_names():
+        raise InputError(f"unknown criterion {args.criterion!r}; known: {', '.join(policy_names())}")
     session = _session_from_args(args, args.criterion)
     proposal = session.propose()
     if args.plot:
@@ -661,7 +659,10 @@ def build_parser() -> argparse.ArgumentParser:
     nxt.add_argument(
         "--criterion",
         default="kl",
-        help="dopt, kl, renyi, fisher, bhattacharyya, wasserstein or random (6-D belief with hypotheses)",
+        help=(
+            "mi (the mixture of modes), dopt, kl, renyi, fisher, bhattacharyya, wasserstein or random "
+            "(6-D belief with hypotheses)"
+        ),
     )
     nxt.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
     nxt.add_argument("--seed", type=int, default=0, help="seed of the candidate rays")

@@ -122,6 +122,11 @@ class ExperimentConfig:
         if unknown:
             raise InputError(f"unknown estimator(s) {', '.join(unknown)}; known: {', '.join(ESTIMATORS)}")
         HypothesesOptions.build(**self.hypotheses)
+        if "mi" in self.policies and "tiqf" in self.estimators:
+            raise InputError(
+                "the mi policy plans on the modes of the hypotheses estimator: "
+                "run it with estimators=('hypotheses',) (--estimators hypotheses)"
+            )
         checks = (
             ("runs", 1),
             ("touches", 3),

@@ -35,7 +35,7 @@ from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quater
 from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import RandomTouch, make_planner
+from ..planning.planner import MIXTURE_CRITERION, RandomTouch, make_planner
 from . import metrics
 from .config import ExperimentConfig
 from .sensor import SimulatedSensor, random_touch
@@ -115,7 +115,15 @@ def metric_points(model: ObjectModel, count: int) -> np.ndarray:
 class _Track:
     """The evidence of one episode and the estimator that turns it into an estimate."""
 
-    def __init__(self, model: ObjectModel, config: ExperimentConfig, estimator: str, run: int, initial: Pose):
+    def __init__(
+        self,
+        model: ObjectModel,
+        config: ExperimentConfig,
+        estimator: str,
+        policy: str,
+        run: int,
+        initial: Pose,
+    ):
         self.model = model
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
@@ -138,9 +146,12 @@ class _Track:
         )
         self.is_bank = estimator == "hypotheses"
         self.belief: Any = None
-        self.planning_belief = (
-            config.belief if config.belief != "auto" else ("6d" if self.is_bank else "tiqf")
-        )
+        if policy == MIXTURE_CRITERION:
+            self.planning_belief = "mixture"
+        else:
+            self.planning_belief = (
+                config.belief if config.belief != "auto" else ("6d" if self.is_bank else "tiqf")
+            )
 
     @property
     def contacts(self) -> np.ndarray:
@@ -198,7 +209,7 @@ class _Episode:
             estimator,
         )
         self.truth, self.initial = episode_poses(config, run)
-        self.track = _Track(model, config, estimator, run, self.initial)
+        self.track = _Track(model, config, estimator, policy, run, self.initial)
         kwargs: dict[str, Any] = {
             "options": self.track.options,
             "max_incidence_deg": config.max_incidence_deg,
@@ -207,7 +218,7 @@ class _Episode:
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = RandomTouch(model, config.candidates, **kwargs)
-        self.plan_prior = self.track.prior if self.track.planning_belief == "6d" else None
+        self.plan_prior = self.track.prior if self.track.planning_belief in ("6d", "mixture") else None
         self.compare = COMPARED if self.track.planning_belief == "6d" else ()
         self.points = metric_points(model, config.metric_points)
         self.sensor = SimulatedSensor(

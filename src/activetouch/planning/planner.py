@@ -31,8 +31,20 @@ from .beliefs import BELIEFS, PoseBelief6D, PoseLookahead, TIQFBelief
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
+from .mixture import MixtureBelief
 
-__all__ = ["PHASES", "NextBestTouch", "Proposal", "RandomTouch", "make_planner"]
+#: The criterion of the mixture belief: the mutual information of the outcome and the pose.
+MIXTURE_CRITERION = "mi"
+
+__all__ = [
+    "MIXTURE_CRITERION",
+    "PHASES",
+    "NextBestTouch",
+    "Proposal",
+    "RandomTouch",
+    "make_planner",
+    "policy_names",
+]
 
 FloatArray = NDArray[np.float64]
 PHASES = ("sampling", "raycast", "lookahead", "scoring", "hits")
@@ -120,8 +132,8 @@ class _Planner:
         self.hypotheses_options = (
             hypotheses_options if hypotheses_options is not None else HypothesesOptions()
         )
-        if belief not in BELIEFS:
-            raise InputError(f"belief must be one of {', '.join(BELIEFS)}; received {belief!r}")
+        if belief not in (*BELIEFS, "mixture"):
+            raise InputError(f"belief must be one of {', '.join(BELIEFS)}, mixture; received {belief!r}")
         self.belief = belief
         if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise > 0):
             raise InputError(f"noise must be a positive number of metres; received {noise!r}")
@@ -151,6 +163,15 @@ class _Planner:
         if prior is not None and not isinstance(prior, PosePrior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         points = as_points(contacts, "contacts", min_points=1)
+        if self.belief == "mixture":
+            if not isinstance(estimate, PoseBelief):
+                raise InputError(
+                    "planning on the mixture of modes (mi) needs the hypotheses estimator's PoseBelief; "
+                    f"received {type(estimate).__name__}"
+                )
+            if prior is None:
+                raise InputError("planning on the mixture needs the pose prior: pass prior=PosePrior(...)")
+            return points
         if self.belief == "6d":
             if not isinstance(estimate, (RegistrationResult, PoseBelief)):
                 raise InputError(
@@ -259,7 +280,14 @@ class NextBestTouch(_Planner):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
         if criterion == "random":
             raise InputError("the random policy is RandomTouch (or make_planner(model, 'random'))")
-        get_criterion(criterion, alpha=alpha)  # an unknown name fails here
+        if criterion == MIXTURE_CRITERION:
+            belief = "mixture"
+        else:
+            get_criterion(criterion, alpha=alpha)  # an unknown name fails here
+            if belief == "mixture":
+                raise InputError(
+                    f"the mixture belief is scored by {MIXTURE_CRITERION!r}; received {criterion!r}"
+                )
         self.criterion = str(criterion)
         super().__init__(
             model,
@@ -279,6 +307,7 @@ class NextBestTouch(_Planner):
             min_hit_probability=min_hit_probability,
         )
         self.tiqf_belief = TIQFBelief(model, self.options, lookahead_iterations, tangent)
+        self.mixture_belief = MixtureBelief(model, self.pose_belief, self.hit_rule.samples)
 
     def propose(
         self,
@@ -321,6 +350,9 @@ class NextBestTouch(_Planner):
         choices: dict[str, int] = {}
         info: FloatArray | None = None
         start = time.perf_counter()
+        if self.belief == "mixture":
+            assert prior is not None
+            return self._propose_mixture(estimate, points, prior, cands, timings, start)
         if self.belief == "6d":
             assert prior is not None
             look = self.pose_belief.lookahead(estimate.pose, points, prior, cands)
@@ -357,6 +389,44 @@ class NextBestTouch(_Planner):
             timings=timings,
             hit_probability=hit_p,
             choices=choices,
+        )
+
+    def _propose_mixture(
+        self,
+        estimate: PoseBelief,
+        points: FloatArray,
+        prior: PosePrior,
+        cands: Candidates,
+        timings: dict[str, float],
+        start: float,
+    ) -> Proposal:
+        """``mi`` on the mixture: every candidate scored with the modes' mean hits, the best
+        ``hit_shortlist`` again with hit probabilities drawn from each mode's Gaussian."""
+        look = self.mixture_belief.lookahead(estimate, points, prior, cands)
+        middle = time.perf_counter()
+        timings["lookahead"] = middle - start
+        first = look.scores(look.hits.astype(np.float64))
+        timings["scoring"] = time.perf_counter() - middle
+        middle = time.perf_counter()
+        short = self.hit_rule.shortlisted(first)
+        q = self.mixture_belief.hit_probabilities(estimate, cands, short)
+        exact = look.scores(q, short)
+        timings["hits"] = time.perf_counter() - middle
+        scores = first.copy()
+        scores[short] = exact
+        pick = int(np.argmax(exact))
+        index = int(short[pick])
+        return Proposal(
+            origin=cands.origins[index],
+            direction=cands.directions[index],
+            predicted_contact=cands.contacts[index],
+            score=float(exact[pick]),
+            index=index,
+            criterion=self.criterion,
+            candidates=cands,
+            scores=scores,
+            timings=timings,
+            hit_probability=float(look.weights @ q[pick]),
         )
 
 
@@ -462,6 +532,13 @@ def make_planner(
     if policy == "random":
         shared = {k: v for k, v in kwargs.items() if k not in CRITERION_ONLY}
         return RandomTouch(model, n_candidates, **shared)
+    if policy == MIXTURE_CRITERION:
+        return NextBestTouch(model, policy, n_candidates, **{**kwargs, "belief": "mixture"})
     if policy not in CRITERIA:
-        raise InputError(f"unknown policy {policy!r}; known: {', '.join(sorted(CRITERIA))}, random")
+        raise InputError(f"unknown policy {policy!r}; known: {', '.join(policy_names())}")
     return NextBestTouch(model, policy, n_candidates, **kwargs)
+
+
+def policy_names() -> list[str]:
+    """Every policy name: the Gaussian criteria, ``mi`` (the mixture) and ``random``."""
+    return [*sorted(CRITERIA), MIXTURE_CRITERION, "random"]

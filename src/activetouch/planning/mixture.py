@@ -1,0 +1,203 @@
+"""Planning on the mixture of modes: ``mi``, the mutual information between a touch's outcome and the pose.
+
+A candidate ray's outcome ``y`` is a hit distance along the ray, or a miss. Under
+mode ``k`` of the belief (weight ``w_k``) the ray hits with probability ``q_k``, at
+a distance ``y ~ N(λ_k, s_k²)`` with ``s_k² = σ² (1 + γ_k)``, ``γ_k = g_kᵀ Σ_k g_k / σ²``
+the mode's predicted variance of the hit along the point-to-plane row ``g_k``
+(:mod:`activetouch.estimation.information`). The information the touch brings
+about the pose splits in two (Murali et al.'s criteria score only the second, on
+one Gaussian):
+
+    I(y; x) = I(y; k) + Σ_k w_k I(y; x | k),
+
+* ``Σ_k w_k q_k ½ log(1 + γ_k)``, the within-mode D-optimal gain where the ray hits;
+* ``I(y; k) = H(y) − Σ_k w_k H(y | k)``, the mode discrimination: ``y`` is a
+  one-dimensional mixture of Gaussians plus an atom for "miss", so both entropies
+  need only a Gauss-Hermite quadrature per candidate and mode.
+
+With one mode the discrimination vanishes and ``mi`` is the D-optimal score times
+the hit probability. A miss that only one mode predicts is worth as much as a hit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import logsumexp
+
+from ..estimation.hypotheses import PoseBelief
+from ..estimation.prior import PosePrior
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
+from .beliefs import PoseBelief6D
+from .candidates import Candidates
+from .hits import hit_probability
+
+__all__ = ["MixtureBelief", "MixtureLookahead", "mixture_information"]
+
+FloatArray = NDArray[np.float64]
+#: Gauss-Hermite nodes of the entropy quadrature: exact for one mode (a quadratic log
+#: density), and far below the criterion's resolution for several.
+QUADRATURE_NODES = 32
+
+
+def _entropy_of_bernoulli(q: FloatArray) -> FloatArray:
+    """``-q log q - (1 - q) log(1 - q)``, 0 at 0 and 1."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(q > 0, -q * np.log(np.where(q > 0, q, 1.0)), 0.0)
+        terms += np.where(q < 1, -(1 - q) * np.log(np.where(q < 1, 1 - q, 1.0)), 0.0)
+    return np.asarray(terms, dtype=np.float64)
+
+
+def mixture_information(
+    weights: FloatArray, lam: FloatArray, s2: FloatArray, q: FloatArray, gamma: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Mode discrimination ``I(y; k)`` and within-mode gain per candidate, nats, shape (B,) each.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (K,)
+        Mode weights, summing to 1.
+    lam : ndarray, shape (B, K)
+        Predicted hit distance of each candidate under each mode, metres (any finite
+        value where ``q`` is 0).
+    s2 : ndarray, shape (B, K)
+        Its variance, square metres.
+    q : ndarray, shape (B, K)
+        Hit probability of each candidate under each mode.
+    gamma : ndarray, shape (B, K)
+        ``g_kᵀ Σ_k g_k / σ²``, the within-mode variance ratio of the hit.
+
+    Returns
+    -------
+    discrimination, within : ndarray, shape (B,)
+        Their sum is the ``mi`` score.
+    """
+    w = np.asarray(weights, dtype=np.float64)[None, :]
+    within = np.sum(w * q * 0.5 * np.log1p(gamma), axis=1)
+    nodes, node_weights = np.polynomial.hermite.hermgauss(QUADRATURE_NODES)
+    s = np.sqrt(s2)
+    # y at the nodes of every component's quadrature: (B, K, N).
+    y = lam[:, :, None] + math.sqrt(2.0) * s[:, :, None] * nodes[None, None, :]
+    with np.errstate(divide="ignore"):
+        log_wq = np.log(w * q)  # (B, K); -inf where a mode predicts a miss
+    # log f(y) = logsumexp_j [log w_j q_j + log N(y; λ_j, s_j²)], over j: (B, K, N).
+    diff = y[:, :, :, None] - lam[:, None, None, :]
+    log_normal = -0.5 * np.log(2 * math.pi * s2)[:, None, None, :] - 0.5 * diff**2 / s2[:, None, None, :]
+    log_f = logsumexp(log_wq[:, None, None, :] + log_normal, axis=3)
+    expected_log_f = np.einsum(
+        "bkn,n->bk", np.where(np.isfinite(log_f), log_f, 0.0), node_weights
+    ) / math.sqrt(math.pi)
+    # H(y) of the outcome: the atom "miss" with mass P_m, plus the density f of the hits.
+    miss = np.sum(w * (1.0 - q), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        atom = np.where(miss > 0, -miss * np.log(np.where(miss > 0, miss, 1.0)), 0.0)
+    entropy = atom - np.sum(w * q * expected_log_f, axis=1)
+    # Non-negative up to the quadrature's rounding, which the total hit mass bounds.
+    conditional = np.sum(w * (_entropy_of_bernoulli(q) + q * 0.5 * np.log(2 * math.pi * math.e * s2)), axis=1)
+    discrimination = np.maximum(entropy - conditional, 0.0)
+    return np.asarray(discrimination, dtype=np.float64), np.asarray(within, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class MixtureLookahead:
+    """What each candidate's outcome would be under each mode.
+
+    ``hits[b, k]``: the ray hits at mode ``k``'s pose; ``lam``, ``s2``, ``gamma`` as in
+    :func:`mixture_information`, shape (B, K); ``weights`` (K,).
+    """
+
+    weights: FloatArray
+    hits: NDArray[np.bool_]
+    lam: FloatArray
+    s2: FloatArray
+    gamma: FloatArray
+
+    def scores(self, q: FloatArray, index: NDArray[np.intp] | None = None) -> FloatArray:
+        """``mi`` of candidates ``index`` (default all) for their hit probabilities ``q`` (B, K)."""
+        rows = slice(None) if index is None else index
+        discrimination, within = mixture_information(
+            self.weights, self.lam[rows], self.s2[rows], q, self.gamma[rows]
+        )
+        return np.asarray(discrimination + within, dtype=np.float64)
+
+
+class MixtureBelief:
+    """The belief as the mixture of the estimator's modes (``"mixture"``), for ``mi``.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    pose_belief : PoseBelief6D
+        The per-mode Gaussian model: each mode's information is the prior's plus the
+        contacts' point-to-plane information at the mode's pose, as in ``dopt``.
+    samples : int
+        Poses drawn from each mode's Laplace Gaussian for hit probabilities.
+    """
+
+    name = "mixture"
+
+    def __init__(self, model: ObjectModel, pose_belief: PoseBelief6D, samples: int) -> None:
+        self.model, self.pose_belief, self.samples = model, pose_belief, samples
+
+    def lookahead(
+        self, estimate: PoseBelief, contacts: FloatArray, prior: PosePrior, candidates: Candidates
+    ) -> MixtureLookahead:
+        """Outcomes of every candidate under every mode; mode 0 is the estimate's."""
+        noise = self.pose_belief.noise
+        modes = estimate.modes
+        weights = np.array([m.weight for m in modes])
+        weights = weights / weights.sum()
+        count = len(candidates)
+        hits = np.zeros((count, len(modes)), dtype=bool)
+        lam = np.zeros((count, len(modes)))
+        gamma = np.zeros((count, len(modes)))
+        for k, mode in enumerate(modes):
+            at_mode = candidates if k == 0 else self._candidates_at(mode.pose, candidates)
+            hit = np.all(np.isfinite(at_mode.contacts), axis=1)
+            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, hit))
+            hits[:, k] = hit
+            gamma[hit, k] = look.gamma
+            lam[hit, k] = np.einsum(
+                "ij,ij->i", at_mode.contacts[hit] - candidates.origins[hit], candidates.directions[hit]
+            )
+        return MixtureLookahead(weights, hits, lam, noise**2 * (1.0 + gamma), gamma)
+
+    def hit_probabilities(
+        self, estimate: PoseBelief, candidates: Candidates, index: NDArray[np.intp]
+    ) -> FloatArray:
+        """Hit probabilities of candidates ``index`` under each mode's Laplace Gaussian, (len(index), K)."""
+        out = np.empty((len(index), len(estimate.modes)))
+        origins, directions = candidates.origins[index], candidates.directions[index]
+        for k, mode in enumerate(estimate.modes):
+            cov = estimate.covariance if k == 0 else mode.covariance
+            out[:, k] = hit_probability(self.model, mode.pose, cov, origins, directions, self.samples)
+        return out
+
+    def _candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
+        """The same rays' first hits at another pose (NaN rows where they miss)."""
+        hits = self.model.cast(candidates.origins, candidates.directions, pose)
+        normals = self.model.face_normals[np.where(hits.hit, hits.triangles, 0)] @ pose.rotation.T
+        normals[~hits.hit] = np.nan
+        return Candidates(
+            candidates.origins,
+            candidates.directions,
+            hits.locations,
+            pose.inverse_apply(hits.locations),
+            normals,
+            candidates.drawn,
+        )
+
+
+def _subset(candidates: Candidates, keep: NDArray[np.bool_]) -> Candidates:
+    return Candidates(
+        candidates.origins[keep],
+        candidates.directions[keep],
+        candidates.contacts[keep],
+        candidates.model_points[keep],
+        candidates.normals[keep],
+        candidates.drawn,
+    )

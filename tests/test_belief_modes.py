@@ -1,0 +1,219 @@
+"""A belief that knows when it is wrong: modes, confidence, the test of fit, and ``mi``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+import activetouch as at
+from activetouch.cli import main
+from activetouch.estimation.evidence import make_touches
+from activetouch.estimation.fit import fit_test
+from activetouch.estimation.modes import Mode, confidence, find_modes
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.planning.hits import hit_probability
+from activetouch.planning.mixture import mixture_information
+from activetouch.planning.planner import NextBestTouch, make_planner
+
+from .test_hypotheses import _lopsided_box, _pose, _touch
+
+
+def _mode(pose: at.Pose, cov: np.ndarray, weight: float = 1.0) -> Mode:
+    return Mode(pose.quaternion, pose.translation, cov, 0.0, 0.0, weight)
+
+
+# --- confidence ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sd_deg", [2.0, 4.0, 8.0])
+def test_confidence_is_the_exact_gaussian_mass_of_an_isotropic_rotation(sd_deg: float) -> None:
+    # Centroid at the frame origin and no translation spread: the error is the angle
+    # |phi| of an isotropic 3-D Gaussian, so the mass within 5 deg is chi2(3) at (5/sd)^2.
+    sd = math.radians(sd_deg)
+    cov = np.diag([sd**2] * 3 + [1e-12] * 3)
+    mode = _mode(at.Pose.identity(), cov)
+    value = confidence([mode], at.Pose.identity(), np.zeros(3), math.radians(5.0), 0.005)
+    assert value == pytest.approx(chi2(3).cdf((5.0 / sd_deg) ** 2), abs=5e-3)
+
+
+def test_confidence_is_the_exact_mass_of_a_product_and_a_mixture() -> None:
+    sd_r, sd_t = math.radians(3.0), 0.004
+    cov = np.diag([sd_r**2] * 3 + [sd_t**2] * 3)
+    exact = chi2(3).cdf((5.0 / 3.0) ** 2) * chi2(3).cdf((0.005 / sd_t) ** 2)
+    value = confidence(
+        [_mode(at.Pose.identity(), cov)], at.Pose.identity(), np.zeros(3), math.radians(5), 0.005
+    )
+    assert value == pytest.approx(exact, abs=5e-3)
+    # A second mode 180 deg away holds no mass near the estimate: the confidence scales by w.
+    far = at.Pose.from_rotvec([0.0, 0.0, math.pi - 1e-3])
+    mixed = confidence(
+        [_mode(at.Pose.identity(), cov, 0.7), _mode(far, cov, 0.3)],
+        at.Pose.identity(),
+        np.zeros(3),
+        math.radians(5),
+        0.005,
+    )
+    assert mixed == pytest.approx(0.7 * exact, abs=5e-3)
+
+
+def test_two_equal_modes_are_found_and_share_the_weight() -> None:
+    # The lopsided box seen only from above: flipped by 180 deg about z, it fits the same.
+    model = _lopsided_box()
+    truth, flipped = at.Pose.identity(), at.Pose(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))
+    rot = np.stack([truth.rotation, flipped.rotation])
+    u = rot @ model.centroid
+    info = np.stack([np.diag([1e4] * 3 + [1e6] * 3)] * 2)
+    modes, reps = find_modes(rot, u, np.array([3.0, 3.0]), info, model.centroid, threshold=22.5, max_modes=4)
+    assert reps == [0, 1] and [m.weight for m in modes] == pytest.approx([0.5, 0.5])
+    # The same pose twice is one mode.
+    one, _ = find_modes(
+        rot[:1].repeat(2, 0),
+        u[:1].repeat(2, 0),
+        np.array([3.0, 3.5]),
+        info,
+        model.centroid,
+        threshold=22.5,
+        max_modes=4,
+    )
+    assert len(one) == 1
+
+
+# --- the test of fit -----------------------------------------------------------------------------
+
+
+def test_the_fit_test_passes_correct_touches_at_the_stated_rate(potato: at.ObjectModel) -> None:
+    # At the true pose the statistic is chi2(n): with alpha = 0.05, about 5 % of cases fail.
+    rng = np.random.default_rng(0)
+    failures, cases = 0, 200
+    for seed in range(cases):
+        truth = _pose(list(rng.normal(size=3)), [0.0, 0.0, 0.1])
+        contacts, origins, directions, _ = _touch(potato, truth, 10, 0.002, seed=1000 + seed)
+        touches = make_touches(contacts, origins, directions, noise=0.002)
+        failures += not fit_test(potato, touches, truth, alpha=0.05, max_distance_sd=50.0).ok
+    # Binomial(200, 0.05): mean 10, sd 3.1; the band is four sd wide either way.
+    assert 0 <= failures <= 23, failures
+
+
+def test_the_fit_test_flags_contacts_moved_off_the_surface(potato: at.ObjectModel) -> None:
+    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    contacts, origins, directions, _ = _touch(potato, truth, 12, 0.002, seed=3)
+    good = fit_test(potato, make_touches(contacts, origins, directions, noise=0.002), truth)
+    assert good.ok and good.reason is None and good.dof == 12
+    moved = contacts + 0.02 * directions  # 2 cm further along each ray: ten noise s.d.
+    bad = fit_test(potato, make_touches(moved, origins, directions, noise=0.002), truth)
+    assert not bad.ok and "wrong mesh, units or frame" in bad.reason and bad.p_value < 1e-10
+
+
+# --- the new user's cases ------------------------------------------------------------------------
+
+
+def _far_contacts(potato: at.ObjectModel) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    sensor = SimulatedSensor(potato, at.Pose.identity(), 0.002, rng)
+    sampler = NextBestTouch(potato, "kl", 1).sampler
+    points = []
+    while len(points) < 8:
+        ray = sampler.draw(at.Pose.identity(), rng)
+        hit = sensor.touch(ray.origins[0], ray.directions[0])
+        if hit is not None:
+            points.append(hit + np.array([0.4, 0.0, 0.0]))  # 0.4 m off the mesh
+    return np.array(points)
+
+
+def test_contacts_far_from_the_mesh_and_a_one_triangle_mesh_get_no_confidence(potato: at.ObjectModel) -> None:
+    session = at.TouchSession(potato, at.Pose.identity(), check_units=False)
+    for point in _far_contacts(potato):
+        session.add_contact(point, noise=0.002)
+    assert session.estimate.confidence < 0.1 and session.estimate.ambiguous
+    assert not session.estimate.fit.ok and "wrong mesh, units or frame" in session.estimate.fit.reason
+    triangle = at.ObjectModel(np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]), np.array([[0, 1, 2]]))
+    flat = at.TouchSession(triangle, at.Pose.identity(), check_units=False)
+    for point in potato.surface_points[:10]:
+        flat.add_contact(point, noise=0.002)
+    assert flat.estimate.confidence < 0.1 and not flat.estimate.fit.ok
+
+
+def test_the_cli_says_why_it_does_not_trust_the_fit(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    contacts = tmp_path / "c.csv"
+    contacts.write_text("x,y,z\n" + "\n".join(",".join(map(str, p)) for p in _far_contacts(potato)) + "\n")
+    pose = tmp_path / "p.json"
+    pose.write_text(json.dumps({"translation": [0, 0, 0], "quaternion": [1, 0, 0, 0]}))
+    argv = ["estimate", "--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(pose)]
+    assert main([*argv, "--no-unit-check", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["confidence"] < 0.1 and out["ambiguous"] and not out["fit"]["ok"]
+    assert "wrong mesh, units or frame" in out["fit"]["reason"] and len(out["modes"]) >= 1
+    assert main([*argv, "--no-unit-check"]) == 0
+    text = capsys.readouterr().out
+    assert "confidence     0.00" in text and "fit            FAILED" in text
+
+
+# --- mi ------------------------------------------------------------------------------------------
+
+
+def test_mi_on_one_mode_is_dopt_times_the_hit_probability(potato: at.ObjectModel) -> None:
+    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    contacts, origins, directions, _misses = _touch(potato, truth, 10, 0.003, seed=5)
+    prior = at.PosePrior(truth, math.radians(5), 0.01)
+    touches = make_touches(contacts, origins, directions, noise=0.003)
+    belief = at.estimate_pose(potato, touches, prior, seed=1)
+    one = type(belief)(**{**belief.__dict__, "modes": belief.modes[:1]})
+    kwargs = {"noise": 0.003, "min_hit_probability": None}
+    mi = make_planner(potato, "mi", 200, **kwargs).propose(
+        one, contacts, np.random.default_rng(2), prior=prior
+    )
+    dopt = NextBestTouch(potato, "dopt", 200, belief="6d", **kwargs).propose(
+        one, contacts, np.random.default_rng(2), prior=prior
+    )
+    assert np.array_equal(mi.candidates.origins, dopt.candidates.origins)
+    short = np.argsort(-dopt.scores, kind="stable")[:32]
+    q = hit_probability(
+        potato, one.pose, one.covariance, mi.candidates.origins[short], mi.candidates.directions[short], 16
+    )
+    # On the shortlist mi holds its exact value: dopt's score times the hit probability.
+    np.testing.assert_allclose(mi.scores[short], dopt.scores[short] * q, rtol=1e-9, atol=1e-12)
+    assert mi.score == pytest.approx(float(np.max(dopt.scores[short] * q)), rel=1e-9)
+
+
+def test_mi_prefers_the_ray_whose_outcomes_differ_most_between_two_modes() -> None:
+    # Two equally weighted modes; every candidate hits under both with the same variance
+    # and within-mode gain, but the predicted hit distances differ by 0, 2, 5, 20 mm, and
+    # the last candidate hits under one mode only (a miss that one mode predicts).
+    sigma = 0.002
+    lam = np.array([[0.1, 0.1], [0.1, 0.102], [0.1, 0.105], [0.1, 0.12], [0.1, 0.1]])
+    q = np.array([[1.0, 1.0]] * 4 + [[1.0, 0.0]])
+    gamma = np.full((5, 2), 0.5)
+    s2 = sigma**2 * (1 + gamma)
+    discrimination, within = mixture_information(np.array([0.5, 0.5]), lam, s2, q, gamma)
+    assert discrimination[0] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(np.diff(discrimination[:4]) > 0)
+    # Well separated outcomes tell the two modes apart completely: log 2 nats.
+    assert discrimination[3] == pytest.approx(math.log(2), abs=1e-3)
+    assert discrimination[4] == pytest.approx(math.log(2), abs=1e-9)
+    assert int(np.argmax(discrimination + within)) in (3, 4)
+    # The exact mutual information of two Gaussians 2 mm apart, by numeric integration.
+    s = math.sqrt(s2[1, 0])
+    y = np.linspace(0.08, 0.125, 200001)
+    f1 = np.exp(-0.5 * ((y - 0.1) / s) ** 2) / (s * math.sqrt(2 * math.pi))
+    f2 = np.exp(-0.5 * ((y - 0.102) / s) ** 2) / (s * math.sqrt(2 * math.pi))
+    f = 0.5 * (f1 + f2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        integrand = 0.5 * f1 * np.log(f1 / f) + 0.5 * f2 * np.log(f2 / f)
+    exact = float(np.trapezoid(np.nan_to_num(integrand), y))
+    assert discrimination[1] == pytest.approx(exact, rel=1e-4)
+
+
+def test_mi_is_a_policy_and_needs_the_bank() -> None:
+    model = at.ObjectModel.load("potato")
+    assert make_planner(model, "mi", 10).belief == "mixture"
+    with pytest.raises(at.InputError, match="hypotheses"):
+        at.experiment.ExperimentConfig(object="potato", policies=("mi",), estimators=("tiqf", "hypotheses"))
+    with pytest.raises(at.InputError, match="scored by 'mi'"):
+        NextBestTouch(model, "kl", 10, belief="mixture")
