@@ -37,9 +37,12 @@ from .metrics import SUCCESS_POSITION_M, SUCCESS_ROTATION_DEG, success
 from .storage import COLUMNS, read_rows
 
 __all__ = [
+    "Calibration",
     "PairedTest",
     "Results",
     "agreement",
+    "calibration",
+    "calibration_groups",
     "estimator_tests",
     "holm",
     "interval_rows",
@@ -549,6 +552,20 @@ def _headline(results: Results, available: set[int]) -> list[str]:
             f"- {estimator} against {other} with {policy}: median {median:.2f} vs "
             f"{float(np.median(other_rot)):.2f} deg, Holm p = {test.p_holm:.2g}: {verdict}."
         )
+    cal = calibration_groups(results).get(("all", policy, touch)) if estimator == "hypotheses" else None
+    if cal is not None:
+        right = "none" if math.isnan(cal.precision) else f"{cal.precision:.0%}"
+        flagged = (
+            f"no estimate was more than {FAILURE_DEG:g} deg off"
+            if cal.failures == 0
+            else f"{round(cal.failure_recall * cal.failures)} of the {cal.failures} estimates more than "
+            f"{FAILURE_DEG:g} deg off were not"
+        )
+        lines.append(
+            f"- Its confidence: {cal.confident} of {cal.estimates} estimates reached {CONFIDENT:g} and "
+            f"{right} of them succeeded; {flagged}; Brier {cal.brier:.3f} against "
+            f"{cal.brier_constant:.3f} for a constant predictor."
+        )
     if results.failures:
         lines.append(
             f"- {len(results.failures)} episode(s) could not go on and are left out of every statistic "
@@ -613,35 +630,153 @@ def _floor_lines(results: Results, available: set[int]) -> list[str]:
     return [*lines, ""]
 
 
+CALIBRATION_TOUCHES = (10, 15, 30)
+#: The decision rule the calibration report judges: act on an estimate whose confidence is at least this.
+CONFIDENT = 0.9
+#: An estimate this far off (degrees) is a failure the rule must not call confident.
+FAILURE_DEG = 10.0
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """How well the confidence of one group of estimates predicted their success.
+
+    Attributes
+    ----------
+    estimates : int
+    bins : list of (low, high, count, mean confidence, success rate)
+        Deciles of confidence; empty bins are left out.
+    brier, brier_constant : float
+        Mean squared error of the confidence as a prediction of success, and that of
+        the constant predictor (the group's success rate).
+    precision : float
+        Share of the estimates with confidence >= 0.9 that succeeded (NaN if none).
+    failure_recall : float
+        Share of the estimates more than 10 deg off whose confidence was < 0.9 (NaN if none).
+    coverage : float
+        Share of the successes whose confidence was >= 0.9 (NaN if none).
+    confident, failures, successes : int
+        The counts behind the three shares.
+    nees_median : float
+    """
+
+    estimates: int
+    bins: list[tuple[float, float, int, float, float]]
+    brier: float
+    brier_constant: float
+    precision: float
+    failure_recall: float
+    coverage: float
+    confident: int
+    failures: int
+    successes: int
+    nees_median: float
+
+
+def calibration(
+    confidence: NDArray[np.float64],
+    succeeded: NDArray[np.bool_],
+    rotation_deg: NDArray[np.float64],
+    nees: NDArray[np.float64],
+) -> Calibration:
+    """The reliability table, Brier scores and the ``confidence >= 0.9`` rule of one group."""
+    c, ok = np.asarray(confidence, dtype=np.float64), np.asarray(succeeded, dtype=bool)
+    edges = np.linspace(0.0, 1.0, 11)
+    index = np.clip(np.digitize(c, edges[1:-1]), 0, 9)
+    bins = [
+        (
+            float(edges[k]),
+            float(edges[k + 1]),
+            int(np.sum(index == k)),
+            float(np.mean(c[index == k])),
+            float(np.mean(ok[index == k])),
+        )
+        for k in range(10)
+        if np.any(index == k)
+    ]
+    rate = float(np.mean(ok)) if len(ok) else math.nan
+    sure = c >= CONFIDENT
+    far = np.asarray(rotation_deg) > FAILURE_DEG
+    return Calibration(
+        estimates=len(c),
+        bins=bins,
+        brier=float(np.mean((c - ok) ** 2)) if len(c) else math.nan,
+        brier_constant=float(np.mean((rate - ok) ** 2)) if len(c) else math.nan,
+        precision=float(np.mean(ok[sure])) if np.any(sure) else math.nan,
+        failure_recall=float(np.mean(~sure[far])) if np.any(far) else math.nan,
+        coverage=float(np.mean(sure[ok])) if np.any(ok) else math.nan,
+        confident=int(np.sum(sure)),
+        failures=int(np.sum(far)),
+        successes=int(np.sum(ok)),
+        nees_median=float(np.nanmedian(nees)) if np.any(np.isfinite(nees)) else math.nan,
+    )
+
+
+def calibration_groups(results: Results) -> dict[tuple[str, str, int], Calibration]:
+    """:func:`calibration` per (object or ``"all"``, policy, touch count) of the hypotheses estimator."""
+    out: dict[tuple[str, str, int], Calibration] = {}
+    if "hypotheses" not in results.estimators or "confidence" not in results.columns:
+        return out
+    for scope in (None, *results.objects) if len(results.objects) > 1 else (None,):
+        for policy in results.policies:
+            for touch in CALIBRATION_TOUCHES:
+                pick = partial(results.select, policy, touch, estimator="hypotheses", obj=scope)
+                _, conf = pick("confidence")
+                if len(conf) == 0 or not np.all(np.isfinite(conf)):
+                    continue
+                _, rot = pick("rotation_error_deg")
+                _, pos = pick("position_error_m")
+                _, nees = pick("nees")
+                out[("all" if scope is None else scope, policy, touch)] = calibration(
+                    conf, success(rot, pos), rot, nees
+                )
+    return out
+
+
+def _share(value: float, count: int) -> str:
+    return "–" if math.isnan(value) else f"{value:.0%} of {count}"
+
+
 def _calibration_lines(results: Results, available: set[int]) -> list[str]:
-    """NEES and the honesty of the ambiguity flag of the hypotheses estimator."""
-    if "hypotheses" not in results.estimators:
+    """The confidence of the hypotheses estimator against what happened."""
+    groups = calibration_groups(results)
+    if not groups:
         return []
     lines = [
         "## Calibration of the hypotheses estimator",
         "",
-        f"NEES: the 6-D normalised estimation error squared of the truth under the Laplace covariance; "
-        f"calibrated means a median near {CHI2_6_MEDIAN:.2f} (the median of chi-squared with 6 degrees "
-        "of freedom). Flagged: the share of runs whose estimate says it is ambiguous, among the runs "
-        "with rotation error above 10 deg (should be high) and below 5 deg (should be low).",
+        "`confidence`: the estimate's own probability of success (rotation < 5 deg and position < 5 mm). "
+        f"The rule `confidence >= {CONFIDENT:g}`: **precision** is the share of confident estimates that "
+        f"succeeded, **failure recall** the share of estimates more than {FAILURE_DEG:g} deg off that were "
+        "not confident, **coverage** the share of successes that were confident. Brier: mean squared error "
+        "of the confidence, beside that of a constant predictor (the success rate). NEES: the 6-D "
+        f"normalised error of the truth under the estimate's covariance (χ²₆ median {CHI2_6_MEDIAN:.2f}).",
         "",
-        "| touches | policy | median NEES | flagged when > 10 deg | flagged when < 5 deg |",
-        "|---|---|---|---|---|",
+        "| object | policy | touches | estimates | precision | failure recall | coverage "
+        "| Brier (constant) | median NEES |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for touch in SUMMARY_TOUCHES:
-        if touch not in available:
+    for (obj, policy, touch), cal in groups.items():
+        lines.append(
+            f"| {obj} | {policy} | {touch} | {cal.estimates} | {_share(cal.precision, cal.confident)} | "
+            f"{_share(cal.failure_recall, cal.failures)} | {_share(cal.coverage, cal.successes)} | "
+            f"{cal.brier:.3f} ({cal.brier_constant:.3f}) | {cal.nees_median:.2f} |"
+        )
+    lines += [
+        "",
+        "### Reliability (all objects): confidence deciles against the observed success rate",
+        "",
+        "| policy | touches | decile | estimates | mean confidence | success rate | gap |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (obj, policy, touch), cal in groups.items():
+        if obj != "all":
             continue
-        for policy in results.policies:
-            _, nees = results.select(policy, touch, "nees", "hypotheses")
-            _, rot = results.select(policy, touch, "rotation_error_deg", "hypotheses")
-            _, flag = results.select(policy, touch, "ambiguous", "hypotheses")
-            if len(nees) == 0:
-                continue
-            bad, good = rot > 10, rot < 5
-            cells = [
-                f"{int(np.sum(flag[m]))} of {int(np.sum(m))}" if np.any(m) else "none" for m in (bad, good)
-            ]
-            lines.append(f"| {touch} | {policy} | {np.nanmedian(nees):.2f} | {cells[0]} | {cells[1]} |")
+        for low, high, count, mean_c, rate in cal.bins:
+            lines.append(
+                f"| {policy} | {touch} | {low:.1f}-{high:.1f} | {count} | {mean_c:.2f} | {rate:.2f} | "
+                f"{mean_c - rate:+.2f} |"
+            )
     return [*lines, ""]
 
 
@@ -883,6 +1018,37 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "error_floor")
     plt.close(fig)
+
+    # Reliability of the confidence: deciles against the observed success rate.
+    groups = calibration_groups(results)
+    touches_with = [t for t in CALIBRATION_TOUCHES if any(k[2] == t for k in groups)]
+    if touches_with:
+        fig, axes = plt.subplots(1, len(touches_with), figsize=(4.6 * len(touches_with), 4.4), squeeze=False)
+        for ax, touch in zip(axes[0], touches_with, strict=True):
+            ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls=":", label="calibrated")
+            for policy in results.policies:
+                cal = groups.get(("all", policy, touch))
+                if cal is None:
+                    continue
+                mean_c = [b[3] for b in cal.bins]
+                rate = [b[4] for b in cal.bins]
+                sizes = [12 + 4 * b[2] ** 0.5 for b in cal.bins]
+                style = "--" if policy == "random" else "-"
+                ax.plot(mean_c, rate, style, color=colours[policy], lw=1.4, label=policy)
+                ax.scatter(mean_c, rate, s=sizes, color=colours[policy], zorder=3)
+            ax.axvline(CONFIDENT, color="grey", lw=0.6)
+            ax.set_xlim(0, 1)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_aspect("equal")
+            ax.set_xlabel("mean confidence in the decile")
+            ax.set_ylabel("observed success rate")
+            ax.set_title(f"{touch} touches")
+            ax.grid(alpha=0.3)
+        axes[0][0].legend(frameon=False, fontsize=8)
+        fig.suptitle("reliability of the confidence (hypotheses; marker area: estimates in the decile)")
+        fig.tight_layout()
+        written += _save(fig, out, "reliability")
+        plt.close(fig)
     return written
 
 
