@@ -155,3 +155,23 @@ def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int
     # The smallest two-sided exact p over n runs is 2 / 2**n; Holm's first bar is 0.05 / m.
     assert runs_for_significance(comparisons) == runs
     assert 2 / 2**runs < 0.05 / comparisons <= 2 / 2 ** (runs - 1)
+
+
+def test_calibration_against_a_hand_computation() -> None:
+    from activetouch.experiment.report import calibration
+
+    conf = np.array([0.05, 0.15, 0.95, 0.92, 0.91, 0.55, 0.99, 0.3])
+    ok = np.array([False, False, True, True, False, True, True, False])
+    rot = np.array([40.0, 12.0, 1.0, 2.0, 6.0, 3.0, 0.5, 8.0])
+    cal = calibration(conf, ok, rot, np.arange(8.0))
+    # confidence >= 0.9: four estimates, three succeeded; two are more than 10 deg off, neither
+    # confident; four successes, three of them confident.
+    assert (cal.confident, cal.precision) == (4, 0.75)
+    assert (cal.failures, cal.failure_recall) == (2, 1.0)
+    assert (cal.successes, cal.coverage) == (4, 0.75)
+    assert cal.brier == pytest.approx(np.mean((conf - ok) ** 2))
+    assert cal.brier_constant == pytest.approx(np.mean((0.5 - ok) ** 2))
+    # Deciles: 0.0-0.1, 0.1-0.2, 0.3-0.4, 0.5-0.6, 0.9-1.0 (four estimates, three successes).
+    assert [(b[0], b[2]) for b in cal.bins] == [(0.0, 1), (0.1, 1), (0.3, 1), (0.5, 1), (0.9, 4)]
+    assert cal.bins[-1][3] == pytest.approx(np.mean([0.95, 0.92, 0.91, 0.99])) and cal.bins[-1][4] == 0.75
+    assert cal.nees_median == 3.5

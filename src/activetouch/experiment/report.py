@@ -681,7 +681,7 @@ def calibration(
 ) -> Calibration:
     """The reliability table, Brier scores and the ``confidence >= 0.9`` rule of one group."""
     c, ok = np.asarray(confidence, dtype=np.float64), np.asarray(succeeded, dtype=bool)
-    edges = np.linspace(0.0, 1.0, 11)
+    edges = np.arange(11) / 10.0  # exact tenths: 0.3 belongs to 0.3-0.4
     index = np.clip(np.digitize(c, edges[1:-1]), 0, 9)
     bins = [
         (
