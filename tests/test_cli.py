@@ -49,3 +49,12 @@ def test_bench_bad_input(argv: list[str], message: str, capsys: pytest.CaptureFi
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_mi_against_dopt_in_the_same_run(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "--object", "potato", "--criterion", "mi", "--candidates", "20", "--repetitions", "2"]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    row = report["results"]["20"]
+    assert row["ratio"] == pytest.approx(row["mi_median_s"] / row["dopt_median_s"])
+    assert report["modes"] >= 1

@@ -59,6 +59,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from tqdm import tqdm
 
+    if args.criterion == "mi":
+        return _bench_mixture(args, model)
     # Progress only where a person watches: the table below is the result.
     bar = tqdm(total=len(args.candidates), disable=args.json or not sys.stderr.isatty(), file=sys.stderr)
     log = lambda text: (bar.set_postfix_str(text), bar.update(1))  # noqa: E731
@@ -110,6 +112,27 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             f"{row['speedup']:.0f}x",
         ]
         print("| " + " | ".join(cells) + " |")
+    return 0
+
+
+def _bench_mixture(args: argparse.Namespace, model: Any) -> int:
+    """``bench --criterion mi``: mi against dopt on the same belief, in the same run."""
+    from .experiment.bench import mixture_latency
+
+    report = mixture_latency(model, args.candidates, repetitions=args.repetitions, seed=args.seed)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    state = f"{report['modes']} mode(s), {report['contacts']} contacts"
+    print(
+        f"decision latency of mi against dopt on {report['object']}, the same belief ({state}), "
+        f"{report['acceleration']}; medians of {report['repetitions']}"
+    )
+    print("| candidates | mi | dopt | mi / dopt |")
+    print("|---|---|---|---|")
+    for count, row in report["results"].items():
+        mi, dopt = row["mi_median_s"] * 1e3, row["dopt_median_s"] * 1e3
+        print(f"| {count} | {mi:.2f} ms | {dopt:.2f} ms | {row['ratio']:.2f} |")
     return 0
 
 

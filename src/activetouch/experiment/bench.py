@@ -31,7 +31,7 @@ from ..planning.criteria import get_criterion
 from ..planning.hits import hit_probability
 from ..planning.planner import PHASES, NextBestTouch
 
-__all__ = ["decision_latency", "loop_decision", "update_latency"]
+__all__ = ["decision_latency", "loop_decision", "mixture_latency", "update_latency"]
 
 
 def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[RegistrationResult, np.ndarray]:
@@ -196,6 +196,77 @@ def decision_latency(
         "belief": belief,
         "repetitions": repetitions,
         "contacts": contacts,
+        "ray_backend": model.ray_backend,
+        "acceleration": acceleration(),
+        "machine": {"processor": platform.machine(), "python": platform.python_version()},
+        "results": results,
+    }
+
+
+def mixture_latency(
+    model: ObjectModel,
+    candidate_counts: list[int],
+    *,
+    repetitions: int = 30,
+    contacts: int = 10,
+    seed: int = 0,
+    noise: float = 0.005,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """Median decision time of ``mi`` against ``dopt`` on the same belief, interleaved in the same run.
+
+    The belief is the ``hypotheses`` estimate after ``contacts`` random touches (with
+    their misses) from the paper's initial error, so it has the modes such a state has.
+    """
+    from ..estimation.hypotheses import HypothesisFilter
+    from ..estimation.log import EvidenceLog
+    from ..estimation.prior import PosePrior
+    from ..planning.candidates import CandidateSampler
+    from ..planning.planner import make_planner
+    from .sensor import SimulatedSensor, random_touch
+
+    rng = np.random.default_rng(seed)
+    truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed)), np.zeros(3))
+    error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
+    initial = Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+        rng.uniform(-0.05, 0.05, 3),
+    )
+    prior = PosePrior.uniform(initial, math.radians(30), 0.05)
+    bank = HypothesisFilter(model, prior, seed=seed)
+    sensor, sampler, log = (
+        SimulatedSensor(model, truth, noise, rng),
+        CandidateSampler(model, 1),
+        EvidenceLog(),
+    )
+    while len(log.contacts) < contacts:
+        pose = bank.result.pose if bank.result else initial
+        if random_touch(sensor, sampler, pose, rng, log) is not None and len(log.contacts) >= 3:
+            bank.update(log.touches(noise))
+    belief = bank.result
+    assert belief is not None
+    results: dict[str, Any] = {}
+    for count in candidate_counts:
+        planners = {
+            name: make_planner(model, name, count, belief="6d", noise=noise) for name in ("mi", "dopt")
+        }
+        times: dict[str, list[float]] = {name: [] for name in planners}
+        for planner in planners.values():
+            planner.propose(belief, log.contacts, np.random.default_rng(seed), prior=prior)  # warm caches
+        for rep in range(repetitions):
+            for name, planner in planners.items():
+                start = time.perf_counter()
+                planner.propose(belief, log.contacts, np.random.default_rng([seed, rep]), prior=prior)
+                times[name].append(time.perf_counter() - start)
+        mi, dopt = float(np.median(times["mi"])), float(np.median(times["dopt"]))
+        results[str(count)] = {"mi_median_s": mi, "dopt_median_s": dopt, "ratio": mi / dopt}
+        if progress is not None:
+            progress(f"{count} candidates: mi {mi * 1e3:.1f} ms, dopt {dopt * 1e3:.1f} ms")
+    return {
+        "object": model.name,
+        "contacts": contacts,
+        "modes": len(belief.modes),
+        "repetitions": repetitions,
         "ray_backend": model.ray_backend,
         "acceleration": acceleration(),
         "machine": {"processor": platform.machine(), "python": platform.python_version()},
