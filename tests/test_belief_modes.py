@@ -180,6 +180,17 @@ def test_mi_on_one_mode_is_dopt_times_the_hit_probability(potato: at.ObjectModel
     # On the shortlist mi holds its exact value: dopt's score times the hit probability.
     np.testing.assert_allclose(mi.scores[short], dopt.scores[short] * q, rtol=1e-9, atol=1e-12)
     assert mi.score == pytest.approx(float(np.max(dopt.scores[short] * q)), rel=1e-9)
+    # And with one mode mi makes dopt's choice, with or without the hit threshold.
+    assert mi.index == dopt.index
+    for threshold in (0.7, 0.95):
+        kw = {"noise": 0.003, "min_hit_probability": threshold}
+        a = make_planner(potato, "mi", 200, **kw).propose(
+            one, contacts, np.random.default_rng(3), prior=prior
+        )
+        b = make_planner(potato, "dopt", 200, belief="6d", **kw).propose(
+            one, contacts, np.random.default_rng(3), prior=prior
+        )
+        assert a.index == b.index
 
 
 def test_mi_prefers_the_ray_whose_outcomes_differ_most_between_two_modes() -> None:

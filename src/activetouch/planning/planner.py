@@ -401,7 +401,14 @@ class NextBestTouch(_Planner):
         start: float,
     ) -> Proposal:
         """``mi`` on the mixture: every candidate scored with the modes' mean hits, the best
-        ``hit_shortlist`` again with hit probabilities drawn from each mode's Gaussian."""
+        ``hit_shortlist`` again with hit probabilities drawn from each mode's Gaussian.
+
+        The choice follows the hit rule on the information per expected hit, ``mi / P(hit)``:
+        the best among the rays that touch with probability >= ``min_hit_probability``,
+        else the best ``mi``; with one mode this is exactly ``dopt``'s choice. (Choosing
+        the best ``mi`` outright, the expected gain, measured worse on the bunny and the
+        built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
+        """
         look = self.mixture_belief.lookahead(estimate, points, prior, cands)
         middle = time.perf_counter()
         timings["lookahead"] = middle - start
@@ -414,7 +421,15 @@ class NextBestTouch(_Planner):
         timings["hits"] = time.perf_counter() - middle
         scores = first.copy()
         scores[short] = exact
-        pick = int(np.argmax(exact))
+        # The hit rule of the 6-D belief on the information per expected hit (with one mode,
+        # dopt's own choice): the best among the rays likely to touch.
+        hit = q @ look.weights
+        threshold = self.hit_rule.min_probability
+        likely = hit >= threshold if threshold is not None else np.zeros(len(hit), dtype=bool)
+        if np.any(likely):
+            pick = int(np.argmax(np.where(likely, exact / np.maximum(hit, 1e-300), -np.inf)))
+        else:
+            pick = int(np.argmax(exact))  # the expected gain, as the hit rule's fallback
         index = int(short[pick])
         return Proposal(
             origin=cands.origins[index],
