@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
 from ..estimation.hypotheses import PoseBelief
 from ..estimation.prior import PosePrior
@@ -36,12 +35,14 @@ from .beliefs import PoseBelief6D
 from .candidates import Candidates
 from .hits import hit_probability
 
-__all__ = ["MixtureBelief", "MixtureLookahead", "mixture_information"]
+__all__ = ["RANKING_NODES", "MixtureBelief", "MixtureLookahead", "mixture_information"]
 
 FloatArray = NDArray[np.float64]
-#: Gauss-Hermite nodes of the entropy quadrature: exact for one mode (a quadratic log
-#: density), and far below the criterion's resolution for several.
+#: Gauss-Hermite nodes of the entropy quadrature of the final choice (exact for a
+#: quadratic log density; 1e-4 relative for two modes), and of the first, coarse
+#: ranking of every candidate.
 QUADRATURE_NODES = 32
+RANKING_NODES = 8
 
 
 def _entropy_of_bernoulli(q: FloatArray) -> FloatArray:
@@ -53,7 +54,12 @@ def _entropy_of_bernoulli(q: FloatArray) -> FloatArray:
 
 
 def mixture_information(
-    weights: FloatArray, lam: FloatArray, s2: FloatArray, q: FloatArray, gamma: FloatArray
+    weights: FloatArray,
+    lam: FloatArray,
+    s2: FloatArray,
+    q: FloatArray,
+    gamma: FloatArray,
+    nodes: int = QUADRATURE_NODES,
 ) -> tuple[FloatArray, FloatArray]:
     """Mode discrimination ``I(y; k)`` and within-mode gain per candidate, nats, shape (B,) each.
 
@@ -70,6 +76,8 @@ def mixture_information(
         Hit probability of each candidate under each mode.
     gamma : ndarray, shape (B, K)
         ``g_kᵀ Σ_k g_k / σ²``, the within-mode variance ratio of the hit.
+    nodes : int
+        Gauss-Hermite nodes per mode.
 
     Returns
     -------
@@ -78,16 +86,24 @@ def mixture_information(
     """
     w = np.asarray(weights, dtype=np.float64)[None, :]
     within = np.sum(w * q * 0.5 * np.log1p(gamma), axis=1)
-    nodes, node_weights = np.polynomial.hermite.hermgauss(QUADRATURE_NODES)
+    if w.shape[1] == 1:
+        # One mode: the outcome says nothing about which mode, exactly.
+        return np.zeros(len(within)), np.asarray(within, dtype=np.float64)
+    points, node_weights = np.polynomial.hermite.hermgauss(nodes)
     s = np.sqrt(s2)
     # y at the nodes of every component's quadrature: (B, K, N).
-    y = lam[:, :, None] + math.sqrt(2.0) * s[:, :, None] * nodes[None, None, :]
+    y = lam[:, :, None] + math.sqrt(2.0) * s[:, :, None] * points[None, None, :]
     with np.errstate(divide="ignore"):
         log_wq = np.log(w * q)  # (B, K); -inf where a mode predicts a miss
     # log f(y) = logsumexp_j [log w_j q_j + log N(y; λ_j, s_j²)], over j: (B, K, N).
     diff = y[:, :, :, None] - lam[:, None, None, :]
     log_normal = -0.5 * np.log(2 * math.pi * s2)[:, None, None, :] - 0.5 * diff**2 / s2[:, None, None, :]
-    log_f = logsumexp(log_wq[:, None, None, :] + log_normal, axis=3)
+    terms = log_wq[:, None, None, :] + log_normal
+    top = np.max(terms, axis=3, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        log_f = (
+            top + np.log(np.sum(np.exp(terms - np.where(np.isfinite(top), top, 0.0)), axis=3, keepdims=True))
+        )[..., 0]
     expected_log_f = np.einsum(
         "bkn,n->bk", np.where(np.isfinite(log_f), log_f, 0.0), node_weights
     ) / math.sqrt(math.pi)
@@ -116,11 +132,13 @@ class MixtureLookahead:
     s2: FloatArray
     gamma: FloatArray
 
-    def scores(self, q: FloatArray, index: NDArray[np.intp] | None = None) -> FloatArray:
+    def scores(
+        self, q: FloatArray, index: NDArray[np.intp] | None = None, nodes: int = QUADRATURE_NODES
+    ) -> FloatArray:
         """``mi`` of candidates ``index`` (default all) for their hit probabilities ``q`` (B, K)."""
         rows = slice(None) if index is None else index
         discrimination, within = mixture_information(
-            self.weights, self.lam[rows], self.s2[rows], q, self.gamma[rows]
+            self.weights, self.lam[rows], self.s2[rows], q, self.gamma[rows], nodes
         )
         return np.asarray(discrimination + within, dtype=np.float64)
 

@@ -31,7 +31,7 @@ from .beliefs import BELIEFS, PoseBelief6D, PoseLookahead, TIQFBelief
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
-from .mixture import MixtureBelief
+from .mixture import RANKING_NODES, MixtureBelief
 
 #: The criterion of the mixture belief: the mutual information of the outcome and the pose.
 MIXTURE_CRITERION = "mi"
@@ -412,7 +412,7 @@ class NextBestTouch(_Planner):
         look = self.mixture_belief.lookahead(estimate, points, prior, cands)
         middle = time.perf_counter()
         timings["lookahead"] = middle - start
-        first = look.scores(look.hits.astype(np.float64))
+        first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
         timings["scoring"] = time.perf_counter() - middle
         middle = time.perf_counter()
         short = self.hit_rule.shortlisted(first)
