@@ -100,7 +100,7 @@ def mixture_information(
     log_normal = -0.5 * np.log(2 * math.pi * s2)[:, None, None, :] - 0.5 * diff**2 / s2[:, None, None, :]
     terms = log_wq[:, None, None, :] + log_normal
     top = np.max(terms, axis=3, keepdims=True)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # no hit under any mode: log 0
         log_f = (
             top + np.log(np.sum(np.exp(terms - np.where(np.isfinite(top), top, 0.0)), axis=3, keepdims=True))
         )[..., 0]
