@@ -127,14 +127,16 @@ def _far_contacts(potato: at.ObjectModel) -> np.ndarray:
 
 def test_contacts_far_from_the_mesh_and_a_one_triangle_mesh_get_no_confidence(potato: at.ObjectModel) -> None:
     session = at.TouchSession(potato, at.Pose.identity(), check_units=False)
-    for point in _far_contacts(potato):
-        session.add_contact(point, noise=0.002)
+    with pytest.warns(at.RayFallbackWarning, match="scored point-to-plane"):
+        for point in _far_contacts(potato):
+            session.add_contact(point, noise=0.002)
     assert session.estimate.confidence < 0.1 and session.estimate.ambiguous
     assert not session.estimate.fit.ok and "wrong mesh, units or frame" in session.estimate.fit.reason
     triangle = at.ObjectModel(np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]), np.array([[0, 1, 2]]))
     flat = at.TouchSession(triangle, at.Pose.identity(), check_units=False)
-    for point in potato.surface_points[:10]:
-        flat.add_contact(point, noise=0.002)
+    with pytest.warns(at.RayFallbackWarning):
+        for point in potato.surface_points[:10]:
+            flat.add_contact(point, noise=0.002)
     assert flat.estimate.confidence < 0.1 and not flat.estimate.fit.ok
 
 

@@ -266,7 +266,9 @@ def test_report_files(serial_run: Path) -> None:
         assert series[0, k] == pytest.approx((values[0] + values[1]) / 2)  # linear interpolation
         assert series[2, k] == pytest.approx((values[1] + values[2]) / 2)
     summary = (serial_run / "summary.md").read_text()
-    assert "| 5 | kl |" in summary and "Wilcoxon" in summary
+    assert "| 5 | tiqf | kl |" in summary and "| 5 | hypotheses | kl |" in summary and "Wilcoxon" in summary
+    # 8 touches: none of the calibration's touch counts (10, 15, 30), so no calibration section.
+    assert "## Calibration of the hypotheses estimator" not in summary
     assert load_results(serial_run).policies == ("kl", "random")
 
 

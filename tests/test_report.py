@@ -175,3 +175,52 @@ def test_calibration_against_a_hand_computation() -> None:
     assert [(b[0], b[2]) for b in cal.bins] == [(0.0, 1), (0.1, 1), (0.3, 1), (0.5, 1), (0.9, 4)]
     assert cal.bins[-1][3] == pytest.approx(np.mean([0.95, 0.92, 0.91, 0.99])) and cal.bins[-1][4] == 0.75
     assert cal.nees_median == 3.5
+
+
+def test_the_summary_reports_the_calibration_of_the_confidence(tmp_path: Path) -> None:
+    # Ten runs of one policy at 10, 15 and 30 touches: the confidence is 0.95 on the four
+    # successes and 0.2 on six failures, one of them 20 deg off.
+    path = tmp_path / "results.csv"
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(COLUMNS)
+        for run in range(10):
+            good = run < 4
+            for touch in (10, 15, 30):
+                row = dict.fromkeys(COLUMNS, "")
+                rotation = 1.0 if good else (20.0 if run == 9 else 7.0)
+                row.update(
+                    object="synthetic",
+                    estimator="hypotheses",
+                    policy="dopt",
+                    run=run,
+                    seed=0,
+                    touch=touch,
+                    position_error_m=0.001 if good else 0.02,
+                    rotation_error_deg=rotation,
+                    add_m=0.01,
+                    adi_m=0.01,
+                    decision_time_s=0.0,
+                    missed_rays=0,
+                    fallback="false",
+                    residual_m=0.001,
+                    iterations=10,
+                    converged="false",
+                    nees=float(run),
+                    ambiguous="false",
+                    belief="6d",
+                    crb_rotation_deg=1.0,
+                    crb_position_m=0.001,
+                    confidence=0.95 if good else 0.2,
+                    modes=1,
+                )
+                writer.writerow([row[c] for c in COLUMNS])
+    write_report(tmp_path)
+    summary = (tmp_path / "summary.md").read_text()
+    brier = np.mean([0.05**2] * 4 + [0.2**2] * 6)
+    assert (
+        f"| all | dopt | 30 | 10 | 100% of 4 | 100% of 1 | 100% of 4 | {brier:.3f} (0.240) | 4.50 |"
+        in summary
+    )
+    assert "| dopt | 30 | 0.9-1.0 | 4 | 0.95 | 1.00 | -0.05 |" in summary
+    assert (tmp_path / "reliability.png").is_file()
