@@ -27,7 +27,7 @@ from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .beliefs import BELIEFS, PoseBelief6D, PoseLookahead, TIQFBelief
+from .beliefs import BELIEFS, Lookahead, PoseBelief6D, PoseLookahead, TIQFBelief
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
@@ -367,7 +367,7 @@ class NextBestTouch(_Planner):
             timings["hits"] = time.perf_counter() - middle
             choices = {name: self.hit_rule.pick(look.scores(name, self.alpha), hits)[0] for name in compare}
         else:
-            tiqf_look = self.tiqf_belief.lookahead(estimate, points, cands)
+            tiqf_look: Lookahead = self.tiqf_belief.lookahead(estimate, points, cands)
             middle = time.perf_counter()
             scores = tiqf_look.scores(self.criterion, self.alpha)
             index = int(np.argmax(scores))
