@@ -236,6 +236,21 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .service import serve
+
+    serve(
+        args.host,
+        args.port,
+        Path(args.state_dir),
+        None if args.data_dir is None else Path(args.data_dir),
+        None if args.token_file is None else Path(args.token_file),
+    )
+    return 0
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from .experiment.report import write_report
 
@@ -669,6 +684,22 @@ def build_parser() -> argparse.ArgumentParser:
         objects=BENCHMARK_OBJECTS,
         scale_to=0.15,
     )
+    srv = sub.add_parser(
+        "serve",
+        help="serve touch sessions over HTTP/JSON (needs the serve extra)",
+        description=(
+            "Touch sessions over HTTP/JSON for robot stacks: create a session, post contacts and missed "
+            "rays, get the estimate and the next touch. Sessions survive a crash (--state-dir)."
+        ),
+    )
+    srv.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    srv.add_argument("--port", type=int, default=8750, help="port (default 8750)")
+    srv.add_argument(
+        "--state-dir", default="activetouch-state", help="session logs (default ./activetouch-state)"
+    )
+    srv.add_argument("--data-dir", default=None, help="folder of the mesh files sessions may name")
+    srv.add_argument("--token-file", default=None, help="require Authorization: Bearer <the file's token>")
+    srv.set_defaults(run=_cmd_serve)
     plot = sub.add_parser("plot", help="redraw the figures and summary.md from DIR/results.csv")
     plot.add_argument("folder", metavar="DIR")
     plot.set_defaults(run=_cmd_plot)

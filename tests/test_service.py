@@ -1,0 +1,266 @@
+"""The service with a real server (uvicorn in a subprocess on a free loopback port) and a real client."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import activetouch as at
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.files import pose_to_dict
+from activetouch.geometry import so3
+from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.service import pose_with_covariance
+
+httpx = pytest.importorskip("httpx")
+
+pytestmark = pytest.mark.slow
+
+INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+SPEC = {
+    "mesh": "potato",
+    "initial_pose": pose_to_dict(INITIAL),
+    "prior": {"rotation_sd": 0.2, "translation_sd": 0.02},
+    "criterion": "dopt",
+    "seed": 3,
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class Server:
+    """``activetouch serve`` as a subprocess."""
+
+    def __init__(self, state: Path, *extra: str) -> None:
+        self.state, self.extra = state, extra
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> Server:
+        argv = [sys.executable, "-m", "activetouch.cli", "serve", "--port", str(self.port)]
+        argv += ["--state-dir", str(self.state), *self.extra]
+        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(self.process.stderr.read().decode() if self.process.stderr else "died")
+            try:
+                if httpx.get(f"{self.url}/v1/health", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise RuntimeError("the server did not start within 120 s")
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait(timeout=30)
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            self.process.wait(timeout=30)
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[Server]:
+    running = Server(tmp_path / "state").start()
+    yield running
+    running.stop()
+
+
+def _library() -> at.TouchSession:
+    model = at.ObjectModel.load("potato")
+    prior = at.PosePrior(INITIAL, 0.2, 0.02)
+    return at.TouchSession(model, INITIAL, prior=prior, criterion="dopt", seed=3)
+
+
+def _touch(client: httpx.Client, url: str, sensor: SimulatedSensor) -> dict:
+    ray = client.get(f"{url}/next-touch").json()
+    contact = sensor.touch(ray["origin"], ray["direction"])
+    if contact is None:
+        reply = client.post(f"{url}/misses", json={"origin": ray["origin"], "direction": ray["direction"]})
+    else:
+        body = {
+            "point": contact.tolist(),
+            "noise": 0.002,
+            "origin": ray["origin"],
+            "direction": ray["direction"],
+        }
+        reply = client.post(f"{url}/contacts", json=body)
+    assert reply.status_code == 200, reply.text
+    return reply.json()
+
+
+def _library_touch(session: at.TouchSession, sensor: SimulatedSensor) -> None:
+    proposal = session.propose()
+    contact = sensor.touch(proposal.origin, proposal.direction)
+    if contact is None:
+        session.add_miss(proposal.origin, proposal.direction)
+    else:
+        session.add_contact(contact, 0.002, origin=proposal.origin, direction=proposal.direction)
+
+
+def test_the_service_equals_the_library(server: Server) -> None:
+    model = at.ObjectModel.load("potato")
+    with httpx.Client(timeout=60) as client:
+        created = client.post(f"{server.url}/v1/sessions", json=SPEC)
+        assert created.status_code == 201
+        url = f"{server.url}/v1/sessions/{created.json()['id']}"
+        remote_sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+        for _ in range(8):
+            reply = _touch(client, url, remote_sensor)
+        local, sensor = _library(), SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+        for _ in range(8):
+            _library_touch(local, sensor)
+        estimate = reply["estimate"]
+        assert estimate["quaternion"] == local.estimate.quaternion.tolist()
+        assert estimate["translation"] == local.estimate.translation.tolist()
+        assert estimate["covariance"] == local.estimate.covariance.tolist()
+        assert estimate["confidence"] == local.estimate.confidence
+        ray = client.get(f"{url}/next-touch").json()
+        assert ray["origin"] == local.propose().origin.tolist()
+        assert client.get(f"{server.url}/v1/health").json()["sessions"] == 1
+
+
+def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
+    model = at.ObjectModel.load("potato")
+    state = tmp_path / "state"
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(1))
+    first = Server(state).start()
+    with httpx.Client(timeout=60) as client:
+        sid = client.post(f"{first.url}/v1/sessions", json=SPEC).json()["id"]
+        for _ in range(12):
+            _touch(client, f"{first.url}/v1/sessions/{sid}", sensor)
+        before = client.get(f"{first.url}/v1/sessions/{sid}/estimate").json()
+        first.kill()  # SIGKILL: no chance to clean up
+        second = Server(state).start()
+        try:
+            url = f"{second.url}/v1/sessions/{sid}"
+            assert client.get(f"{url}/estimate").json() == before  # bit for bit
+            for _ in range(18):
+                reply = _touch(client, url, sensor)
+            evidence = client.get(url).json()
+        finally:
+            second.stop()
+    local, local_sensor = _library(), SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(1))
+    for _ in range(30):
+        _library_touch(local, local_sensor)
+    assert len(evidence["events"]) == 30 and evidence["contacts"] == local.contacts.tolist()
+    assert reply["estimate"]["quaternion"] == local.estimate.quaternion.tolist()
+
+
+def test_a_truncated_log_line_is_cut_with_a_warning(tmp_path: Path) -> None:
+    from activetouch.service import SessionStore
+
+    store = SessionStore(tmp_path)
+    sid = store.create(SPEC)
+    store.add(sid, "contact", {"point": [0.0, 0.0, 0.1], "noise": 0.002})
+    log = tmp_path / f"{sid}.jsonl"
+    log.write_text(log.read_text() + '{"contact": {"point": [0.0, 0.0', encoding="utf-8")
+    with pytest.warns(UserWarning, match="cut short"):
+        again = SessionStore(tmp_path)
+    assert len(again.entry(sid).session.contacts) == 1 and log.read_text().endswith("}\n")
+
+
+@pytest.mark.parametrize(
+    ("path", "body", "status", "reason"),
+    [
+        ("/contacts", b"{not json", 400, "not valid JSON"),
+        ("/contacts", b'{"point": [0.0, 0.1]}', 400, "shape (3,)"),
+        ("/contacts", b'{"point": [0.0, NaN, 0.1]}', 400, "not a number"),
+        ("/contacts", b'{"point": [30.0, 20.0, 10.0]}', 400, "units"),
+        ("/contacts", b'{"point": [0.0, 0.0, 0.1], "colour": "red"}', 400, "a contact is"),
+        ("/misses", b'{"origin": [0, 0, 1]}', 400, "a miss is"),
+        ("/contacts", b'{"point": [0.0, 0.0, 0.1], "pad": "' + b"x" * 70000 + b'"}', 413, "larger than"),
+    ],
+)
+def test_bad_input_gets_a_reason_and_changes_nothing(
+    server: Server, path: str, body: bytes, status: int, reason: str
+) -> None:
+    with httpx.Client(timeout=60) as client:
+        sid = client.post(f"{server.url}/v1/sessions", json=SPEC).json()["id"]
+        url = f"{server.url}/v1/sessions/{sid}"
+        before = client.get(url).json()
+        reply = client.post(f"{url}{path}", content=body, headers={"content-type": "application/json"})
+        assert reply.status_code == status and reason in reply.json()["error"], reply.text
+        assert "Traceback" not in reply.text
+        assert client.get(url).json() == before
+        # Unknown sessions and meshes, and paths outside the data folder.
+        assert client.get(f"{server.url}/v1/sessions/nope/estimate").status_code == 404
+        for mesh, code in (("no-such-object", 400), ("../../etc/passwd", 400)):
+            bad = client.post(f"{server.url}/v1/sessions", json={**SPEC, "mesh": mesh})
+            assert bad.status_code == code and bad.json()["error"]
+        assert client.get(f"{server.url}/v1/health").status_code == 200  # still serving
+
+
+def test_the_token_guards_every_route_but_health(tmp_path: Path) -> None:
+    token = tmp_path / "token"
+    token.write_text("s3cret\n")
+    guarded = Server(tmp_path / "state", "--token-file", str(token)).start()
+    try:
+        with httpx.Client(timeout=60) as client:
+            assert client.get(f"{guarded.url}/v1/health").status_code == 200
+            assert client.post(f"{guarded.url}/v1/sessions", json=SPEC).status_code == 401
+            wrong = {"authorization": "Bearer nope"}
+            assert client.post(f"{guarded.url}/v1/sessions", json=SPEC, headers=wrong).status_code == 401
+            right = {"authorization": "Bearer s3cret"}
+            assert client.post(f"{guarded.url}/v1/sessions", json=SPEC, headers=right).status_code == 201
+            assert (
+                client.get(f"{guarded.url}/openapi.json", headers=right).json()["info"]["title"]
+                == "activetouch"
+            )
+    finally:
+        guarded.stop()
+    refused = subprocess.run(
+        [sys.executable, "-m", "activetouch.cli", "serve", "--host", "0.0.0.0", "--state-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ},
+    )
+    assert refused.returncode == 2 and "without a token" in refused.stderr
+
+
+def test_pose_with_covariance_against_finite_differences(potato: at.ObjectModel) -> None:
+    from .test_hypotheses import _touch as touch_model
+
+    contacts, origins, directions, _ = touch_model(potato, TRUTH, 10, 0.003, seed=2)
+    belief = at.estimate_pose(
+        potato, at.make_touches(contacts, origins, directions, noise=0.003), at.PosePrior(INITIAL, 0.2, 0.02)
+    )
+    rot, c = belief.rotation, belief.centroid
+    u = belief.translation + rot @ c
+    jac = np.empty((6, 6))
+    h = 1e-7
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        out = []
+        for sign in (1.0, -1.0):
+            moved = so3.exp(sign * delta[:3]) @ rot
+            t = u + sign * delta[3:] - moved @ c
+            out.append(np.concatenate([t, so3.log(moved @ rot.T)]))
+        jac[:, k] = (out[0] - out[1]) / (2 * h)
+    expected = jac @ belief.covariance @ jac.T
+    message = pose_with_covariance(belief)
+    np.testing.assert_allclose(np.array(message["covariance"]).reshape(6, 6), expected, rtol=1e-6, atol=1e-18)
+    q = message["pose"]["orientation"]
+    assert quaternion_from_matrix(rot) @ np.array([q["w"], q["x"], q["y"], q["z"]]) == pytest.approx(1.0)
+    assert math.isclose(message["pose"]["position"]["x"], float(belief.translation[0]))
