@@ -19,7 +19,9 @@ def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
         assert result[-1] < result[0] and result[-1] < 3.0
     if path.name == "robot_session.py":
         assert result[-1] < 5.0 and result[-1] < 0.5 * result[0]
+    if path.name == "service_client.py":
+        assert result[-1] < 5.0 and result[-1] < result[0]
 
 
 def test_examples_exist() -> None:
-    assert {"touch_loop.py", "robot_session.py"} <= {p.name for p in EXAMPLES}
+    assert {"touch_loop.py", "robot_session.py", "service_client.py"} <= {p.name for p in EXAMPLES}

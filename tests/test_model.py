@@ -126,7 +126,7 @@ def test_pickles_without_acceleration_structures(bunny: at.ObjectModel) -> None:
     )
     assert len(blob) < arrays + 100_000
     clone = pickle.loads(blob)
-    assert clone._tree is None and clone._intersector is None
+    assert clone._tree is None and clone._ray_cache is None
     origins, directions = np.array([[-0.02, 0.1, 0.5]]), np.array([[0.0, 0.0, -1.0]])
     assert np.array_equal(
         clone.intersect(origins, directions).locations, bunny.intersect(origins, directions).locations
@@ -183,3 +183,27 @@ def test_builtin_objects_are_asymmetric(potato: at.ObjectModel, crystal: at.Obje
             flip = Rotation.from_rotvec(np.pi * axis).apply(centred)
             gap = model.closest_points(flip + model.surface_points.mean(axis=0))[1]
             assert np.mean(gap) > 0.003
+
+
+def test_first_use_from_many_threads_builds_the_ray_caster_once() -> None:
+    import threading
+
+    model = at.ObjectModel.load("potato")
+    origins = np.tile([0.0, 0.0, 0.5], (50, 1)) + np.random.default_rng(0).normal(scale=0.01, size=(50, 3))
+    directions = np.tile([0.0, 0.0, -1.0], (50, 1))
+    results: list[np.ndarray] = []
+    failures: list[BaseException] = []
+
+    def cast() -> None:
+        try:
+            results.append(model.intersect(origins, directions).distances)
+        except BaseException as exc:  # collected, so the test names what failed
+            failures.append(exc)
+
+    threads = [threading.Thread(target=cast) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert failures == [] and len(results) == 8
+    assert all(np.array_equal(r, results[0]) for r in results)

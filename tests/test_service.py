@@ -264,3 +264,29 @@ def test_pose_with_covariance_against_finite_differences(potato: at.ObjectModel)
     q = message["pose"]["orientation"]
     assert quaternion_from_matrix(rot) @ np.array([q["w"], q["x"], q["y"], q["z"]]) == pytest.approx(1.0)
     assert math.isclose(message["pose"]["position"]["x"], float(belief.translation[0]))
+
+
+def test_concurrent_sessions_all_answer(server: Server) -> None:
+    import threading
+
+    model = at.ObjectModel.load("potato")
+    statuses: list[int] = []
+
+    def client(k: int) -> None:
+        robot = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(10 + k))
+        with httpx.Client(timeout=120) as client:
+            reply = client.post(f"{server.url}/v1/sessions", json=SPEC)
+            statuses.append(reply.status_code)
+            url = f"{server.url}/v1/sessions/{reply.json()['id']}"
+            for _ in range(5):
+                _touch(client, url, robot)  # asserts 200 for each
+                statuses.append(200)
+
+    threads = [threading.Thread(target=client, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=300)
+    assert statuses.count(201) == 4 and statuses.count(200) == 20
+    health = httpx.get(f"{server.url}/v1/health", timeout=10).json()
+    assert health["sessions"] == 4 and health["meshes"] == 1  # the mesh loaded once

@@ -135,6 +135,11 @@ class SessionStore:
     def __len__(self) -> int:
         return len(self._sessions)
 
+    @property
+    def meshes(self) -> int:
+        """Meshes loaded (each once, shared by its sessions)."""
+        return len(self._models)
+
     # meshes --------------------------------------------------------------------------
 
     def model(self, mesh: Any, scale_to: Any) -> ObjectModel:
@@ -328,7 +333,7 @@ def create_app(store: SessionStore, token: str | None = None, max_body: int = MA
 
     @app.get("/v1/health")
     def health() -> dict[str, Any]:
-        return {"status": "ok", "version": __version__, "sessions": len(store)}
+        return {"status": "ok", "version": __version__, "sessions": len(store), "meshes": store.meshes}
 
     @app.post("/v1/sessions", status_code=201)
     async def create(request: Request) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import threading
 import warnings
 from pathlib import Path
 from typing import Any
@@ -107,9 +108,8 @@ class ObjectModel:
         self._point_tree: kdtree.PointTree | None = None
         self._vertex_tree: Any = None
         self._mesh: Any = None
-        self._intersector: Any = None
-        self._triangles: FloatArray | None = None
-        self._normals: FloatArray | None = None
+        self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
+        self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
 
     def __getstate__(self) -> dict[str, Any]:
@@ -119,16 +119,16 @@ class ObjectModel:
             "_point_tree",
             "_vertex_tree",
             "_mesh",
-            "_intersector",
-            "_triangles",
-            "_normals",
+            "_ray_cache",
             "_face_origins",
         ):
             state[key] = None
+        del state["_lock"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return (
@@ -330,15 +330,18 @@ class ObjectModel:
     # rays ---------------------------------------------------------------------------
 
     def _ray_data(self) -> tuple[Any, FloatArray, FloatArray]:
-        if self._intersector is None:
-            self._intersector = raycast.make_intersector(self.mesh, self.ray_backend)
-            tri = self.vertices[self.faces]
-            normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            length = np.linalg.norm(normals, axis=1, keepdims=True)
-            self._normals = normals / np.where(length > 0, length, 1.0)
-            self._triangles = tri
-        assert self._triangles is not None and self._normals is not None
-        return self._intersector, self._triangles, self._normals
+        ray_data = self._ray_cache
+        if ray_data is None:
+            # Built once, under the lock: sessions of a server share the model across threads.
+            with self._lock:
+                if self._ray_cache is None:
+                    tri = self.vertices[self.faces]
+                    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                    length = np.linalg.norm(normals, axis=1, keepdims=True)
+                    intersector = raycast.make_intersector(self.mesh, self.ray_backend)
+                    self._ray_cache = (intersector, tri, normals / np.where(length > 0, length, 1.0))
+                ray_data = self._ray_cache
+        return ray_data
 
     def intersect(self, origins: Any, directions: Any, pose: Pose | None = None) -> RayHits:
         """First hits of rays on the model, optionally posed.
