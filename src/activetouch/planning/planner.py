@@ -101,22 +101,24 @@ class _Planner:
     def __init__(
         self,
         model: ObjectModel,
-        n_candidates: int,
+        n_candidates: int = 100,
         *,
-        alpha: float,
-        margin: float,
-        forbidden_directions: Sequence[tuple[Any, float]],
-        workspace: tuple[Any, Any] | None,
-        max_draws: int | None,
-        max_incidence_deg: float | None,
-        options: TIQFOptions | None,
-        hypotheses_options: HypothesesOptions | None,
-        belief: str,
-        noise: float,
-        hit_samples: int,
-        hit_shortlist: int,
-        min_hit_probability: float | None,
+        alpha: float = 0.3,
+        margin: float = 0.005,
+        forbidden_directions: Sequence[tuple[Any, float]] = (),
+        workspace: tuple[Any, Any] | None = None,
+        max_draws: int | None = None,
+        max_incidence_deg: float | None = None,
+        options: TIQFOptions | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
+        belief: str = "tiqf",
+        noise: float = 0.005,
+        hit_samples: int = 16,
+        hit_shortlist: int = 32,
+        min_hit_probability: float | None = 0.7,
     ) -> None:
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
         self.sampler = CandidateSampler(
             model,
             n_candidates,
@@ -276,8 +278,6 @@ class NextBestTouch(_Planner):
         hit_shortlist: int = 32,
         min_hit_probability: float | None = 0.7,
     ) -> None:
-        if not isinstance(model, ObjectModel):
-            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
         if criterion == "random":
             raise InputError("the random policy is RandomTouch (or make_planner(model, 'random'))")
         if criterion == MIXTURE_CRITERION:
@@ -448,51 +448,13 @@ class NextBestTouch(_Planner):
 class RandomTouch(_Planner):
     """The baseline: a uniformly random valid candidate, with the planner's interface.
 
-    It takes the candidate options of :class:`NextBestTouch`; on the 6-D belief
+    It takes the candidate, belief and hit options of :class:`NextBestTouch` (not
+    ``criterion``, ``tangent``, ``lookahead_iterations``); on the 6-D belief
     ``compare=`` still reports the criteria's choices among the same candidates, and
     with a prior the proposal carries the chosen ray's hit probability.
     """
 
     criterion = "random"
-
-    def __init__(
-        self,
-        model: ObjectModel,
-        n_candidates: int = 100,
-        *,
-        alpha: float = 0.3,
-        margin: float = 0.005,
-        forbidden_directions: Sequence[tuple[Any, float]] = (),
-        workspace: tuple[Any, Any] | None = None,
-        max_draws: int | None = None,
-        max_incidence_deg: float | None = None,
-        options: TIQFOptions | None = None,
-        hypotheses_options: HypothesesOptions | None = None,
-        belief: str = "tiqf",
-        noise: float = 0.005,
-        hit_samples: int = 16,
-        hit_shortlist: int = 32,
-        min_hit_probability: float | None = 0.7,
-    ) -> None:
-        if not isinstance(model, ObjectModel):
-            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
-        super().__init__(
-            model,
-            n_candidates,
-            alpha=alpha,
-            margin=margin,
-            forbidden_directions=forbidden_directions,
-            workspace=workspace,
-            max_draws=max_draws,
-            max_incidence_deg=max_incidence_deg,
-            options=options,
-            hypotheses_options=hypotheses_options,
-            belief=belief,
-            noise=noise,
-            hit_samples=hit_samples,
-            hit_shortlist=hit_shortlist,
-            min_hit_probability=min_hit_probability,
-        )
 
     def propose(
         self,
