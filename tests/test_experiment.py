@@ -289,10 +289,10 @@ def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     rng = _stream(SMALL, 0, Stream.FIRST_TOUCHES)
     sensor = SimulatedSensor(potato, truth, SMALL.noise, rng)
     sampler, log = CandidateSampler(potato, 1), EvidenceLog()
-    while len(log.contacts) < 3:
-        random_touch(sensor, sampler, initial, rng, log)
-    rays = log.rays
     prior = at.PosePrior.uniform(initial, np.radians(SMALL.init_rotation_deg), SMALL.init_translation_m)
+    while len(log.contacts) < 3:
+        random_touch(sensor, sampler, prior, rng, log)
+    rays = log.rays
     normals = potato.face_normals[potato.intersect(rays[:, :3], rays[:, 3:], truth).triangles]
     assert np.all(np.abs(np.einsum("ij,ij->i", normals @ truth.rotation.T, rays[:, 3:])) > 0.3)  # no cap
     fisher = _finite_difference_fisher(potato, truth, rays, SMALL.noise, prior)
@@ -460,7 +460,8 @@ def test_a_sweep_survives_episodes_that_cannot_go_on(
     from activetouch.experiment.episode import EpisodeError
     from activetouch.experiment.storage import csv_block
 
-    # A needle 6 mm thick with 30 mm of initial error: most random first touches miss it.
+    # A needle 6 mm thick known only within ±0.15 m: random touches aimed at the prior
+    # hit it about once in a thousand, so some runs give up.
     path = tmp_path / "needle.stl"
     trimesh.creation.box(extents=(0.006, 0.006, 0.05)).export(path)
     config = ExperimentConfig(
@@ -469,7 +470,7 @@ def test_a_sweep_survives_episodes_that_cannot_go_on(
         touches=4,
         policies=("random",),
         estimators=("tiqf",),
-        init_translation_m=0.03,
+        init_translation_m=0.15,
     )
     model = at.ObjectModel.load(path)
     expected: dict[int, list[dict[str, object]] | None] = {}
@@ -517,7 +518,7 @@ def test_a_sweep_survives_episodes_that_cannot_go_on(
         "--estimators",
         "tiqf",
         "--init-translation-m",
-        "0.03",
+        "0.15",
         "--workers",
         "1",
         "--out",

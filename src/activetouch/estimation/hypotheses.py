@@ -118,6 +118,23 @@ class HypothesesOptions:
         Significance of the χ² test of fit (:func:`~activetouch.estimation.fit.fit_test`).
     fit_max_distance_sd : float
         Largest median distance of the contacts to the posed surface, noise s.d.
+    global_hypotheses : int
+        Unknown orientation only (:meth:`PosePrior.unknown_orientation`): the size
+        of the coarse bank drawn from the whole space, orientations spread evenly
+        over SO(3), once ``global_start`` contacts are in.
+    global_start : int
+        Contacts before the coarse bank: fewer fix too little to rank thousands of
+        poses.
+    global_fresh : int
+        Draws from the whole space at every other update while the confidence is
+        below ``confidence_threshold``.
+    global_survivors : int
+        Draws from the whole space that go on to the ray likelihood after the
+        pre-fit: the best by one evaluation of the objective.
+    local_draws : int
+        Draws around the previous update's modes (unknown orientation only), with
+        s.d. ``local_rotation_sd`` (radians) and ``local_translation_sd`` (metres):
+        the refinement stage of a coarse-to-fine search.
     """
 
     initial_hypotheses: int = 64
@@ -140,11 +157,18 @@ class HypothesesOptions:
     confidence_threshold: float = 0.9
     fit_alpha: float = 1e-3
     fit_max_distance_sd: float = 5.0
+    global_hypotheses: int = 2048
+    global_start: int = 5
+    global_fresh: int = 128
+    global_survivors: int = 48
+    local_draws: int = 32
+    local_rotation_sd: float = 0.15
+    local_translation_sd: float = 0.015
 
     def __post_init__(self) -> None:
-        for name in ("initial_hypotheses", "keep", "max_modes"):
+        for name in ("initial_hypotheses", "keep", "max_modes", "global_start", "global_survivors"):
             as_positive_int(getattr(self, name), name)
-        for name in ("fresh", "prefit_iterations", "iterations"):
+        for name in ("fresh", "prefit_iterations", "iterations", "global_hypotheses", "global_fresh", "local_draws"):
             as_positive_int(getattr(self, name), name, minimum=0)
         for name in (
             "miss_penalty",
@@ -159,6 +183,8 @@ class HypothesesOptions:
             "tolerance_translation",
             "fit_alpha",
             "fit_max_distance_sd",
+            "local_rotation_sd",
+            "local_translation_sd",
         ):
             as_positive(getattr(self, name), name)
         if not 0.0 < self.confidence_threshold <= 1.0:
@@ -314,6 +340,12 @@ class HypothesisFilter:
 
     Notes
     -----
+    With an unknown orientation the search is coarse to fine: ``global_hypotheses``
+    poses from the whole space once ``global_start`` contacts are in (before that
+    and while the confidence stays low, ``global_fresh`` per update), pre-fitted
+    point-to-plane and cut to the ``global_survivors`` best, plus ``local_draws``
+    around the previous modes; the modes are always carried.
+
     An update keeps the best ``keep`` distinct hypotheses of the previous bank and
     adds ``fresh`` draws, so its answer depends on the order of the evidence, not
     only on the evidence: rebuilding from scratch (:func:`estimate_pose`) draws a
@@ -339,6 +371,8 @@ class HypothesisFilter:
         self.seed = check_seed(seed)
         self._rot: FloatArray = np.zeros((0, 3, 3))
         self._u: FloatArray = np.zeros((0, 3))
+        self._modes: tuple[FloatArray, FloatArray] = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
+        self._coarse_done = False
         self._result: PoseBelief | None = None
         self._warned = False
 
@@ -364,15 +398,10 @@ class HypothesisFilter:
         like = Likelihood(self.model, self.prior, touches, opts)
         rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins)])
         centroid = like.centroid
-        if len(self._u) == 0:
-            rot, trans = self.prior.sample(rng, opts.initial_hypotheses - 1)
-            rot = np.concatenate([self.prior.pose.rotation[None], rot])
-            trans = np.concatenate([self.prior.pose.translation[None], trans])
+        if self.prior.orientation_known:
+            rot, u = self._local_draws(like, rng)
         else:
-            rot, trans = self.prior.sample(rng, opts.fresh)
-        u = trans + rot @ centroid
-        if len(u) and opts.prefit_iterations:
-            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+            rot, u = self._global_draws(like, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
         rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True)
@@ -381,9 +410,57 @@ class HypothesisFilter:
         )
         keep = _distinct_best(rot, u, lin.cost, opts, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
+        self._modes = (rot[reps], u[reps])
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
         self._result = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, opts)
         return self._result
+
+    def _local_draws(self, like: Likelihood, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
+        """New hypotheses from a Gaussian prior, pre-fitted: the first bank includes the prior's pose."""
+        opts, centroid = self.options, like.centroid
+        if len(self._u) == 0:
+            rot, u = self.prior.sample(rng, opts.initial_hypotheses - 1, centroid)
+            pose = self.prior.pose
+            rot = np.concatenate([pose.rotation[None], rot])
+            u = np.concatenate([(pose.translation + pose.rotation @ centroid)[None], u])
+        else:
+            rot, u = self.prior.sample(rng, opts.fresh, centroid)
+        if len(u) and opts.prefit_iterations:
+            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+        return rot, u
+
+    def _global_draws(
+        self, like: Likelihood, rng: np.random.Generator, contacts: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """New hypotheses for an unknown orientation: the whole space, cut to the best, and near the modes."""
+        opts, centroid = self.options, like.centroid
+        if not self._coarse_done and contacts >= opts.global_start:
+            count = opts.global_hypotheses
+            self._coarse_done = True
+        elif self._result is None or self._result.confidence < opts.confidence_threshold:
+            count = opts.global_fresh
+        else:
+            count = 0
+        rot, u = self.prior.sample(rng, count, centroid)
+        if count and opts.prefit_iterations:
+            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+        if count > opts.global_survivors:
+            # One evaluation of the full objective ranks the pre-fitted draws; only the
+            # best pay for the ray likelihood's iterations.
+            cost = like.system(rot, u, use_rays=True).cost
+            best = np.argsort(cost, kind="stable")[: opts.global_survivors]
+            rot, u = rot[best], u[best]
+        mode_rot, mode_u = self._modes
+        if len(mode_u) and opts.local_draws:
+            which = np.arange(opts.local_draws) % len(mode_u)
+            phi = rng.standard_normal((opts.local_draws, 3)) * opts.local_rotation_sd
+            du = rng.standard_normal((opts.local_draws, 3)) * opts.local_translation_sd
+            near_rot = so3.exp(phi) @ mode_rot[which]
+            near_u = mode_u[which] + du
+            if opts.prefit_iterations:
+                near_rot, near_u, _, _ = _refine(like, near_rot, near_u, opts.prefit_iterations, use_rays=False)
+            rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
+        return rot, u
 
 
 def estimate_pose(

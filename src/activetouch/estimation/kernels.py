@@ -67,11 +67,22 @@ class MeshData(NamedTuple):
 
 
 class PriorData(NamedTuple):
-    """The prior's pose and whitening ``L^-1``."""
+    """The prior as :func:`bank_objective` needs it.
 
+    A Gaussian (``orientation_known``): its pose and whitening ``L^-1``. An unknown
+    orientation: the centroid's box (``centre``, ``half_extent``, ``wall``, metres)
+    and the square roots ``floor`` (6,) of the moment-matched information that the
+    normal equations carry where the cost is flat.
+    """
+
+    orientation_known: bool
     rotation: FloatArray
     translation: FloatArray
     whitening: FloatArray
+    centre: FloatArray
+    half_extent: FloatArray
+    wall: FloatArray
+    floor: FloatArray
 
 
 class CostOptions(NamedTuple):
@@ -454,55 +465,105 @@ def bank_objective(
                 b[x] += jac[x] * w * r * w
                 for y in range(6):
                     a[x, y] += jac[x] * jac[y] * w * w
-        # Prior: e = (log(R R0^T), t - t0), de/ddelta = [[Jl^-1(e_rot), 0], [[R c]_x, I]].
-        rel = np.empty((3, 3))
-        for x in range(3):
-            for y in range(3):
-                rel[x, y] = (
-                    r_mat[x, 0] * prior_rot[y, 0]
-                    + r_mat[x, 1] * prior_rot[y, 1]
-                    + r_mat[x, 2] * prior_rot[y, 2]
-                )
-        e_rot = _log_rotation(rel)
-        theta = np.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
-        kx = np.zeros((3, 3))
-        kx[0, 1], kx[0, 2] = -e_rot[2], e_rot[1]
-        kx[1, 0], kx[1, 2] = e_rot[2], -e_rot[0]
-        kx[2, 0], kx[2, 1] = -e_rot[1], e_rot[0]
-        if theta < 1e-4:
-            coef = 1.0 / 12.0
+        if prior.orientation_known:
+            total = _gaussian_prior(total, r_mat, t0, t1, t2, rc0, rc1, rc2, prior_rot, prior_t, whiten, a, b)
         else:
-            coef = (1.0 - 0.5 * theta * np.sin(theta) / (1.0 - np.cos(theta))) / (theta * theta)
-        # Small products spelled out: numba's @ goes through BLAS, microseconds a call.
-        jp = np.zeros((6, 6))
-        for x in range(3):
-            for y in range(3):
-                k2 = kx[x, 0] * kx[0, y] + kx[x, 1] * kx[1, y] + kx[x, 2] * kx[2, y]
-                jp[x, y] = (1.0 if x == y else 0.0) - 0.5 * kx[x, y] + coef * k2
-        jp[3, 1], jp[3, 2] = -rc2, rc1
-        jp[4, 0], jp[4, 2] = rc2, -rc0
-        jp[5, 0], jp[5, 1] = -rc1, rc0
-        jp[3, 3] = jp[4, 4] = jp[5, 5] = 1.0
-        e = np.empty(6)
-        e[:3] = e_rot
-        e[3], e[4], e[5] = t0 - prior_t[0], t1 - prior_t[1], t2 - prior_t[2]
-        we = np.zeros(6)
-        wj = np.zeros((6, 6))
-        for x in range(6):
-            for z in range(6):
-                we[x] += whiten[x, z] * e[z]
-                for y in range(6):
-                    wj[x, y] += whiten[x, z] * jp[z, y]
-        for x in range(6):
-            total += 0.5 * we[x] * we[x]
-            for z in range(6):
-                b[x] += wj[z, x] * we[z]
-                for y in range(6):
-                    a[x, y] += wj[z, x] * wj[z, y]
+            total = _box_prior(total, u0, u1, u2, prior, a, b)
         cost[h] = total
         a_out[h] = a
         b_out[h] = b
     return cost, a_out, b_out
+
+
+@jit
+def _gaussian_prior(
+    total: float,
+    r_mat: FloatArray,
+    t0: float,
+    t1: float,
+    t2: float,
+    rc0: float,
+    rc1: float,
+    rc2: float,
+    prior_rot: FloatArray,
+    prior_t: FloatArray,
+    whiten: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+) -> float:
+    """``total`` plus the Gaussian prior's cost (nats); its normal equations are added into ``a``, ``b``."""
+    # e = (log(R R0^T), t - t0), de/ddelta = [[Jl^-1(e_rot), 0], [[R c]_x, I]].
+    rel = np.empty((3, 3))
+    for x in range(3):
+        for y in range(3):
+            rel[x, y] = (
+                r_mat[x, 0] * prior_rot[y, 0]
+                + r_mat[x, 1] * prior_rot[y, 1]
+                + r_mat[x, 2] * prior_rot[y, 2]
+            )
+    e_rot = _log_rotation(rel)
+    theta = np.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
+    kx = np.zeros((3, 3))
+    kx[0, 1], kx[0, 2] = -e_rot[2], e_rot[1]
+    kx[1, 0], kx[1, 2] = e_rot[2], -e_rot[0]
+    kx[2, 0], kx[2, 1] = -e_rot[1], e_rot[0]
+    if theta < 1e-4:
+        coef = 1.0 / 12.0
+    else:
+        coef = (1.0 - 0.5 * theta * np.sin(theta) / (1.0 - np.cos(theta))) / (theta * theta)
+    # Small products spelled out: numba's @ goes through BLAS, microseconds a call.
+    jp = np.zeros((6, 6))
+    for x in range(3):
+        for y in range(3):
+            k2 = kx[x, 0] * kx[0, y] + kx[x, 1] * kx[1, y] + kx[x, 2] * kx[2, y]
+            jp[x, y] = (1.0 if x == y else 0.0) - 0.5 * kx[x, y] + coef * k2
+    jp[3, 1], jp[3, 2] = -rc2, rc1
+    jp[4, 0], jp[4, 2] = rc2, -rc0
+    jp[5, 0], jp[5, 1] = -rc1, rc0
+    jp[3, 3] = jp[4, 4] = jp[5, 5] = 1.0
+    e = np.empty(6)
+    e[:3] = e_rot
+    e[3], e[4], e[5] = t0 - prior_t[0], t1 - prior_t[1], t2 - prior_t[2]
+    we = np.zeros(6)
+    wj = np.zeros((6, 6))
+    for x in range(6):
+        for z in range(6):
+            we[x] += whiten[x, z] * e[z]
+            for y in range(6):
+                wj[x, y] += whiten[x, z] * jp[z, y]
+    for x in range(6):
+        total += 0.5 * we[x] * we[x]
+        for z in range(6):
+            b[x] += wj[z, x] * we[z]
+            for y in range(6):
+                a[x, y] += wj[z, x] * wj[z, y]
+    return total
+
+
+@jit
+def _box_prior(
+    total: float, u0: float, u1: float, u2: float, prior: PriorData, a: FloatArray, b: FloatArray
+) -> float:
+    """``total`` plus the unknown-orientation prior's cost (nats), its normal equations into ``a``, ``b``.
+
+    Flat in the rotation and inside the box, a Gaussian wall beyond it; where flat,
+    ``a`` gets the moment-matched information (``PosePrior.residual``, the reference).
+    """
+    for x in range(3):
+        a[x, x] += prior.floor[x] * prior.floor[x]
+    pos = (u0, u1, u2)
+    for x in range(3):
+        d = pos[x] - prior.centre[x]
+        excess = abs(d) - prior.half_extent[x]
+        if excess > 0.0:
+            inv = 1.0 / prior.wall[x]
+            r = (excess if d > 0.0 else -excess) * inv
+            total += 0.5 * r * r
+            b[3 + x] += inv * r
+            a[3 + x, 3 + x] += inv * inv
+        else:
+            a[3 + x, 3 + x] += prior.floor[3 + x] * prior.floor[3 + x]
+    return total
 
 
 @jit

@@ -110,7 +110,17 @@ class Likelihood:
         )
         self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
         pose = prior.pose
-        self._prior = kernels.PriorData(pose.rotation, pose.translation, prior.whitening)
+        zero = np.zeros(3)
+        self._prior = kernels.PriorData(
+            prior.orientation_known,
+            pose.rotation,
+            pose.translation,
+            prior.whitening,
+            zero if prior.centre is None else prior.centre,
+            zero if prior.half_extent is None else prior.half_extent,
+            zero if prior.wall is None else prior.wall,
+            np.sqrt(np.diag(prior.whitening.T @ prior.whitening)),
+        )
         self._costs = kernels.CostOptions(
             float(options.min_cos), float(options.miss_penalty), float(options.cost_cap)
         )

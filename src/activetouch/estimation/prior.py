@@ -1,4 +1,9 @@
-"""The pose prior: a Gaussian belief about the pose before any touch."""
+"""The pose prior: what is known about the pose before any touch.
+
+Two kinds: a Gaussian about an initial estimate (from vision, say), and an
+unknown orientation (uniform on SO(3)) with the object's centroid in a box or
+about a point (:meth:`PosePrior.unknown_orientation`), for global localization.
+"""
 
 from __future__ import annotations
 
@@ -17,15 +22,24 @@ from ..errors import InputError
 from ..geometry import so3
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
+from ..geometry.sampling import uniform_rotations
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["PosePrior"]
+__all__ = ["BOX_WALL", "UNIFORM_ROTATION_VARIANCE", "PosePrior"]
+
+#: Variance (rad^2) of each rotation-vector component of a rotation uniform on SO(3):
+#: the angle has density (1 - cos a) / pi on [0, pi], so E[a^2] = pi^2 / 3 + 2, shared
+#: by three components.
+UNIFORM_ROTATION_VARIANCE = (math.pi**2 / 3.0 + 2.0) / 3.0
+#: Beyond the walls of a position box the cost rises as a Gaussian of this s.d. (m):
+#: steep against a 5 mm touch noise, yet smooth for Gauss-Newton.
+BOX_WALL = 0.002
 
 
 class PosePrior:
-    """Gaussian belief about the pose before any touch.
+    """Belief about the pose before any touch: a Gaussian about an initial estimate.
 
     The cost of a pose ``(R, t)`` is ``1/2 e^T C^-1 e`` with
     ``e = (log(R R0^T), t - t0)``: a world-frame rotation vector (radians) and the
@@ -48,7 +62,18 @@ class PosePrior:
     >>> import numpy as np
     >>> prior = PosePrior(Pose.identity(), np.radians(10), 0.02)
     >>> paper = PosePrior.uniform(Pose.identity(), np.radians(30), 0.05)
+    >>> lost = PosePrior.unknown_orientation([0.4, 0.0, 0.1], 0.05)
     """
+
+    #: Whether the orientation is known up to the Gaussian (False: uniform on SO(3)).
+    orientation_known: bool = True
+    #: Unknown orientation only: the centroid's world position is about ``centre``
+    #: (3,), within ``half_extent`` (3,) per axis, and beyond it the cost rises as a
+    #: Gaussian of s.d. ``wall`` (3,), all metres. A Gaussian position is a box of
+    #: zero half extent whose wall is its s.d.
+    centre: FloatArray | None = None
+    half_extent: FloatArray | None = None
+    wall: FloatArray | None = None
 
     def __init__(
         self,
@@ -101,6 +126,60 @@ class PosePrior:
         tb = as_positive(translation_bound, "translation_bound (metres)")
         return cls(pose, rb / math.sqrt(3.0), tb / math.sqrt(3.0))
 
+    @classmethod
+    def unknown_orientation(
+        cls, centre: Any, half_extent: Any = None, *, translation_sd: Any = None
+    ) -> PosePrior:
+        """No knowledge of the orientation (uniform on SO(3)); the centroid in a box or about a point.
+
+        Parameters
+        ----------
+        centre : array-like, shape (3,)
+            World position (metres) about which the model's area centroid lies.
+        half_extent : float or array-like, shape (3,), optional
+            The centroid is uniform in ``centre ± half_extent`` per axis (metres).
+        translation_sd : float or array-like, shape (3,), optional
+            Instead of a box: the centroid is Gaussian about ``centre`` with this
+            s.d. per axis (metres).
+
+        Notes
+        -----
+        The cost is flat in the orientation and inside the box, and rises as a
+        Gaussian of s.d. ``BOX_WALL`` (2 mm) beyond its walls. The normal equations
+        carry the information of the moment-matched Gaussian (rotation variance
+        ``pi^2/9 + 2/3`` rad² per component, ``half_extent^2 / 3`` per axis), so
+        that a pose fixed by few contacts keeps a covariance no wider than the
+        prior's spread. :attr:`pose` is only a placeholder: the identity rotation
+        with the frame origin at ``centre``.
+        """
+        c = as_float_array(centre, "centre of the prior's position")
+        if c.shape != (3,):
+            raise InputError(f"the prior's centre must have shape (3,); received shape {c.shape}")
+        check_finite(c, "centre of the prior's position")
+        if (half_extent is None) == (translation_sd is None):
+            raise InputError("give the unknown-orientation prior either half_extent or translation_sd (metres)")
+        name = "half_extent" if translation_sd is None else "translation_sd"
+        spread = np.broadcast_to(
+            as_float_array(half_extent if translation_sd is None else translation_sd, name), (3,)
+        ).copy()
+        check_finite(spread, name)
+        if np.any(spread <= 0):
+            raise InputError(f"the prior's {name} must be positive metres; received {spread.tolist()}")
+        if translation_sd is None:
+            half, wall, sd = spread, np.full(3, BOX_WALL), spread / math.sqrt(3.0)
+        else:
+            half, wall, sd = np.zeros(3), spread, spread
+        cov = np.diag(np.concatenate([np.full(3, UNIFORM_ROTATION_VARIANCE), sd**2]))
+        prior = cls(Pose(np.array([1.0, 0.0, 0.0, 0.0]), c), covariance=cov)
+        prior.orientation_known = False
+        prior.centre, prior.half_extent, prior.wall = c, half, wall
+        return prior
+
+    @property
+    def is_box(self) -> bool:
+        """Whether the centroid is uniform in a box (an unknown-orientation prior with ``half_extent``)."""
+        return self.half_extent is not None and bool(np.all(self.half_extent > 0))
+
     @property
     def rotation_sd(self) -> FloatArray:
         """Standard deviations of the rotation components, radians, shape (3,)."""
@@ -112,7 +191,15 @@ class PosePrior:
         return np.sqrt(np.diag(self.covariance)[3:])
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (the pose and the covariance)."""
+        """JSON-ready form: the pose and the covariance, or the unknown orientation's position terms."""
+        if not self.orientation_known:
+            assert self.centre is not None and self.half_extent is not None and self.wall is not None
+            spread = {"half_extent": self.half_extent} if self.is_box else {"translation_sd": self.wall}
+            return {
+                "orientation": "unknown",
+                "centre": self.centre.tolist(),
+                **{key: value.tolist() for key, value in spread.items()},
+            }
         return {
             "quaternion": self.pose.quaternion.tolist(),
             "translation": self.pose.translation.tolist(),
@@ -123,21 +210,42 @@ class PosePrior:
     def from_dict(cls, data: dict[str, Any]) -> PosePrior:
         """Inverse of :meth:`to_dict`."""
         try:
+            if data.get("orientation") == "unknown":
+                return cls.unknown_orientation(
+                    data["centre"], data.get("half_extent"), translation_sd=data.get("translation_sd")
+                )
             pose = Pose(np.array(data["quaternion"]), np.array(data["translation"]))
             return cls(pose, covariance=data["covariance"])
-        except (KeyError, TypeError) as exc:
-            raise InputError(f"a prior needs quaternion, translation and covariance; {exc}") from None
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise InputError(
+                "a prior needs quaternion, translation and covariance, or orientation 'unknown' with "
+                f"centre and half_extent or translation_sd; {exc}"
+            ) from None
 
-    def sample(self, rng: np.random.Generator, count: int) -> tuple[FloatArray, FloatArray]:
-        """Draw ``count`` poses: rotations ``(count, 3, 3)`` and translations ``(count, 3)``."""
+    def sample(self, rng: np.random.Generator, count: int, centroid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Draw ``count`` poses: rotations ``(count, 3, 3)`` and centroid positions ``(count, 3)``.
+
+        ``centroid`` (3,) is the model's area centroid in the object frame. An
+        unknown orientation draws an even set of rotations turned at random
+        (:func:`~activetouch.geometry.sampling.uniform_rotations`).
+        """
+        if not self.orientation_known:
+            assert self.centre is not None and self.half_extent is not None and self.wall is not None
+            if count == 0:
+                return np.zeros((0, 3, 3)), np.zeros((0, 3))
+            rot = uniform_rotations(rng, count)
+            if self.is_box:
+                u = self.centre + rng.uniform(-1.0, 1.0, (count, 3)) * self.half_extent
+            else:
+                u = self.centre + rng.standard_normal((count, 3)) * self.wall
+            return rot, u
         e = rng.standard_normal((count, 6)) @ self._chol.T
         rot = so3.exp(e[:, :3]) @ self.pose.rotation
-        return rot, self.pose.translation + e[:, 3:]
+        return rot, self.pose.translation + e[:, 3:] + rot @ centroid
 
-    def cost(self, rot: FloatArray, trans: FloatArray) -> FloatArray:
+    def cost(self, rot: FloatArray, trans: FloatArray, centroid: FloatArray) -> FloatArray:
         """Negative log density (nats, up to a constant) of poses ``(H, 3, 3)``, ``(H, 3)``."""
-        e = np.concatenate([so3.log(rot @ self.pose.rotation.T), trans - self.pose.translation], axis=-1)
-        w = e @ self.whitening.T
+        w, _ = self.residual(rot, trans, centroid)
         return 0.5 * np.einsum("hi,hi->h", w, w)
 
     def residual(
@@ -157,7 +265,12 @@ class PosePrior:
         Notes
         -----
         ``J^T J`` of the result is the prior's information in centroid coordinates.
+        For an unknown orientation the residual is zero in the rotation and inside
+        the box, where ``J`` carries the moment-matched Gaussian's information
+        instead (:meth:`unknown_orientation`).
         """
+        if not self.orientation_known:
+            return self._position_residual(rot, trans, centroid)
         p = self.pose
         e_rot = so3.log(rot @ p.rotation.T)
         e = np.concatenate([e_rot, trans - p.translation], axis=1)
@@ -169,3 +282,19 @@ class PosePrior:
         jac[:, 3:, 3:] = np.eye(3)
         whiten = self.whitening
         return e @ whiten.T, whiten @ jac
+
+    def _position_residual(
+        self, rot: FloatArray, trans: FloatArray, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        assert self.centre is not None and self.half_extent is not None and self.wall is not None
+        d = trans + rot @ centroid - self.centre
+        excess = np.maximum(np.abs(d) - self.half_extent, 0.0)
+        outside = excess > 0
+        count = rot.shape[0]
+        res = np.zeros((count, 6))
+        res[:, 3:] = np.sign(d) * excess / self.wall
+        floor = np.sqrt(np.diag(self.whitening.T @ self.whitening))
+        jac = np.zeros((count, 6, 6))
+        jac[:, [0, 1, 2], [0, 1, 2]] = floor[:3]
+        jac[:, [3, 4, 5], [3, 4, 5]] = np.where(outside, 1.0 / self.wall, floor[3:])
+        return res, jac

@@ -56,7 +56,13 @@ class ExperimentConfig:
     noise : float
         Contact noise standard deviation, metres.
     init_rotation_deg, init_translation_m : float
-        Bounds of the initial pose error.
+        Bounds of the initial pose error. ``init_rotation_deg=180`` is global
+        localization: the orientation is uniform on SO(3) and unknown to the
+        estimator, whose prior is
+        :meth:`~activetouch.estimation.prior.PosePrior.unknown_orientation` with the
+        model's centroid uniform in ``± init_translation_m`` per axis around the
+        box centre (the true centroid plus a uniform offset of the same bound).
+        Needs ``estimators=("hypotheses",)``.
     seed : int
         Base seed of every random stream.
     random_touches : int
@@ -127,6 +133,18 @@ class ExperimentConfig:
                 "the mi policy plans on the modes of the hypotheses estimator: "
                 "run it with estimators=('hypotheses',) (--estimators hypotheses)"
             )
+        if self.init_rotation_deg > 180:
+            raise InputError(
+                f"init_rotation_deg must be at most 180 (180: orientation unknown, uniform on SO(3)); "
+                f"received {self.init_rotation_deg!r}"
+            )
+        if self.global_search and self.estimators != ("hypotheses",):
+            raise InputError(
+                "init_rotation_deg=180 (orientation unknown) needs the hypotheses estimator: "
+                "run it with estimators=('hypotheses',) (--estimators hypotheses)"
+            )
+        if self.global_search and self.init_translation_m <= 0:
+            raise InputError("init_rotation_deg=180 needs a position box: init_translation_m > 0")
         checks = (
             ("runs", 1),
             ("touches", 3),
@@ -156,6 +174,11 @@ class ExperimentConfig:
         data["estimators"] = list(self.estimators)
         data["objects"] = list(self.objects)
         return data
+
+    @property
+    def global_search(self) -> bool:
+        """Whether the orientation is unknown (``init_rotation_deg == 180``): global localization."""
+        return bool(self.init_rotation_deg >= 180)
 
     @property
     def object_specs(self) -> tuple[str, ...]:

@@ -122,19 +122,26 @@ class _Track:
         estimator: str,
         policy: str,
         run: int,
+        truth: Pose,
         initial: Pose,
     ):
         self.model = model
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
         self.log = EvidenceLog()
-        # The prior is the moment-matched Gaussian of the protocol's uniform initial
-        # error; a zero bound still needs a proper (tiny) prior.
-        self.prior = PosePrior.uniform(
-            initial,
-            max(np.radians(config.init_rotation_deg), MIN_PRIOR_ROTATION),
-            max(config.init_translation_m, MIN_PRIOR_TRANSLATION),
-        )
+        if config.global_search:
+            # Orientation unknown: the box is centred at the true centroid moved by the
+            # initial translation error, so the centroid is uniform in the box.
+            centre = initial.translation + truth.rotation @ model.centroid
+            self.prior = PosePrior.unknown_orientation(centre, config.init_translation_m)
+        else:
+            # The moment-matched Gaussian of the protocol's uniform initial error; a
+            # zero bound still needs a proper (tiny) prior.
+            self.prior = PosePrior.uniform(
+                initial,
+                max(np.radians(config.init_rotation_deg), MIN_PRIOR_ROTATION),
+                max(config.init_translation_m, MIN_PRIOR_TRANSLATION),
+            )
         self.estimator = make_estimator(
             estimator,
             model,
@@ -209,7 +216,7 @@ class _Episode:
             estimator,
         )
         self.truth, self.initial = episode_poses(config, run)
-        self.track = _Track(model, config, estimator, policy, run, self.initial)
+        self.track = _Track(model, config, estimator, policy, run, self.truth, self.initial)
         kwargs: dict[str, Any] = {
             "options": self.track.options,
             "max_incidence_deg": config.max_incidence_deg,
@@ -237,14 +244,14 @@ class _Episode:
         return self.rows
 
     def _first_touches(self) -> tuple[Any, int]:
-        """Random touches until the contacts fix a pose (three, unless they are collinear)."""
+        """Random touches aimed where the prior lets the object be, until the contacts fix a pose."""
         track, rng = self.track, self.sensor.rng
         misses = 0
         estimate = None
         while estimate is None:
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} random rays missed the object")
-            if random_touch(self.sensor, self.first, self.initial, rng, track.log) is None:
+            if random_touch(self.sensor, self.first, track.prior, rng, track.log) is None:
                 misses += 1
                 continue
             if len(track.log.contacts) >= self.config.random_touches:

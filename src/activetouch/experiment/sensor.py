@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from .._validation import as_float_array
 from ..errors import InputError
 from ..estimation.log import EvidenceLog
+from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
@@ -61,21 +62,32 @@ class SimulatedSensor:
 
 
 def random_touch(
-    sensor: SimulatedSensor, sampler: CandidateSampler, pose: Pose, rng: np.random.Generator, log: EvidenceLog
+    sensor: SimulatedSensor,
+    sampler: CandidateSampler,
+    target: Pose | PosePrior,
+    rng: np.random.Generator,
+    log: EvidenceLog,
 ) -> FloatArray | None:
-    """One simulated random touch: a candidate ray drawn at ``pose``, executed, recorded in ``log``.
+    """One simulated random touch: a ray drawn for ``target``, executed, recorded in ``log``.
 
     The one touch loop of the simulations (episodes, benchmarks, tests): the ray
     is drawn from ``rng``, the contact noise comes from the sensor's own stream, and
-    the log gets the contact with its ray, or the missed ray.
+    the log gets the contact with its ray, or the missed ray. A :class:`Pose`
+    target draws a candidate that hits the mesh at that pose; a
+    :class:`PosePrior` aims where the prior lets the object be
+    (:meth:`CandidateSampler.aim`), as a robot with no estimate yet must.
 
     Returns
     -------
     ndarray, shape (3,), or None
         The noisy contact, or ``None`` for a miss.
     """
-    ray = sampler.draw(pose, rng, count=1)
-    origin, direction = ray.origins[0], ray.directions[0]
+    if isinstance(target, PosePrior):
+        origins, directions = sampler.aim(target, rng, count=1)
+    else:
+        ray = sampler.draw(target, rng, count=1)
+        origins, directions = ray.origins, ray.directions
+    origin, direction = origins[0], directions[0]
     contact = sensor.touch(origin, direction)
     if contact is None:
         log.add_miss(origin, direction)

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from .._validation import as_float_array, as_positive_int, check_finite
 from ..errors import InputError, PlanningError
+from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 
@@ -170,6 +171,52 @@ class CandidateSampler:
             lo, hi = self.workspace
             keep &= np.all((origins >= lo) & (origins <= hi), axis=1)
         return keep
+
+    def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> tuple[FloatArray, FloatArray]:
+        """``count`` rays aimed where the prior lets the object be: origins and directions (count, 3).
+
+        Each ray is drawn on the enlarged bounding box of its own pose drawn from
+        ``prior``, and kept where it hits the mesh at that pose and obeys the
+        limits: a random touch that needs no estimate, and whose chance of touching
+        the object is the prior's own (rays drawn at one guessed pose all miss a
+        thin part that lies a few centimetres away).
+
+        Raises
+        ------
+        PlanningError
+            Too few rays hit within ``max_draws``.
+        """
+        wanted = as_positive_int(count, "count")
+        limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
+        lo, hi = self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin
+        parts: list[tuple[FloatArray, FloatArray]] = []
+        found = drawn = 0
+        hit_rate = FIRST_HIT_RATE
+        while found < wanted:
+            if drawn >= limit:
+                raise PlanningError(
+                    f"only {found} of {wanted} rays aimed at the prior hit {self.model.name!r} at its own "
+                    f"draw after {drawn} draws; relax forbidden_directions/workspace or increase max_draws"
+                )
+            batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
+            rot, u = prior.sample(rng, batch, self.model.centroid)
+            local_o, local_d = box_rays(np.stack([lo, hi]), 0.0, Pose.identity(), batch, rng)
+            trans = u - rot @ self.model.centroid
+            origins = np.einsum("hij,hj->hi", rot, local_o) + trans
+            directions = np.einsum("hij,hj->hi", rot, local_d)
+            keep = self._allowed(origins, directions)
+            # In the object frame of each ray's own pose the box rays are the local ones.
+            hits = self.model.cast(local_o[keep], local_d[keep], Pose.identity())
+            valid = hits.hit
+            if self._min_cos > -1.0:
+                normals = self.model.face_normals[np.where(valid, hits.triangles, 0)]
+                valid = valid & (np.abs(np.einsum("ij,ij->i", normals, local_d[keep])) >= self._min_cos)
+            drawn += batch
+            hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
+            parts.append((origins[keep][valid], directions[keep][valid]))
+            found += int(np.count_nonzero(valid))
+        o, d = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(2))
+        return o, d
 
     def draw(
         self,
