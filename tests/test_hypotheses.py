@@ -273,7 +273,18 @@ def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_pat
     assert np.array_equal(a.origin, b.origin) and a.score == b.score
 
 
-def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene: tuple) -> None:
+def _prior_of_kind(kind: str, truth: at.Pose, centroid: np.ndarray) -> PosePrior:
+    """A Gaussian prior, or an unknown orientation whose box the true centroid leaves by 5 mm in x."""
+    u = truth.translation + truth.rotation @ centroid
+    if kind == "gaussian":
+        return PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    if kind == "box":
+        return PosePrior.unknown_orientation(u + [0.025, 0.0, -0.01], [0.02, 0.05, 0.03])
+    return PosePrior.unknown_orientation(u + [0.01, -0.02, 0.0], translation_sd=[0.02, 0.03, 0.01])
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "box", "position_sd"])
+def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene: tuple, kind: str) -> None:
     truth, (contacts, origins, directions, misses) = scene
     origins = origins.copy()
     directions = directions.copy()
@@ -286,7 +297,7 @@ def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene
         miss_origins=np.array([m[0] for m in misses] + [truth.translation + np.array([0.0, 0.0, 0.3])]),
         miss_directions=np.array([m[1] for m in misses] + [[0.0, 0.0, -1.0]]),
     )
-    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    prior = _prior_of_kind(kind, truth, potato.centroid)
     like = Likelihood(potato, prior, touches, HypothesesOptions())
     rng = np.random.default_rng(0)
     # Hypotheses from near the truth to far off (misses, grazing hits, capped contacts), and near pi.
@@ -308,18 +319,20 @@ def test_compiled_objective_equals_numpy_reference(potato: at.ObjectModel, scene
         np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("kind", ["gaussian", "box"])
 @pytest.mark.parametrize("use_rays", [True, False])
 def test_compiled_gradient_against_finite_differences_of_compiled_cost(
-    potato: at.ObjectModel, scene: tuple, use_rays: bool
+    potato: at.ObjectModel, scene: tuple, use_rays: bool, kind: str
 ) -> None:
     """The kernel's ``b = J^T r`` is the gradient of its own cost (no contact capped at sigma = 1 m)."""
     truth, (contacts, origins, directions, _) = scene
     touches = make_touches(contacts, origins, directions, noise=1.0)
-    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    prior = _prior_of_kind(kind, truth, potato.centroid)
     like = Likelihood(potato, prior, touches, HypothesesOptions())
     rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
     u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
     system = like.system(rot, u, use_rays)
+    assert prior.cost(rot, u - rot @ potato.centroid, potato.centroid)[0] > (1.0 if kind == "box" else 0.0)
     numeric = np.empty(6)
     h = 1e-7
     for k in range(6):

@@ -189,6 +189,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         noise=args.noise,
         init_rotation_deg=args.init_rotation_deg,
         init_translation_m=args.init_translation_m,
+        random_touches=args.random_touches,
         seed=args.seed,
         alpha=args.alpha,
         max_incidence_deg=args.max_incidence_deg,
@@ -584,7 +585,16 @@ def _add_sweep_arguments(
         "--noise", type=float, default=0.005, help="contact noise s.d. in metres (default 0.005)"
     )
     rep.add_argument(
-        "--init-rotation-deg", type=float, default=30.0, help="initial rotation error bound (default 30)"
+        "--init-rotation-deg",
+        type=float,
+        default=30.0,
+        help="initial rotation error bound, degrees; 180: orientation unknown, uniform on SO(3) (default 30)",
+    )
+    rep.add_argument(
+        "--random-touches",
+        type=int,
+        default=3,
+        help="random touches, aimed where the prior lets the object be, before the policy (default 3)",
     )
     rep.add_argument(
         "--init-translation-m", type=float, default=0.05, help="initial translation error bound (0.05)"

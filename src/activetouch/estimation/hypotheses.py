@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -135,6 +135,9 @@ class HypothesesOptions:
         Draws around the previous update's modes (unknown orientation only), with
         s.d. ``local_rotation_sd`` (radians) and ``local_translation_sd`` (metres):
         the refinement stage of a coarse-to-fine search.
+    coarse_noise : float
+        Smallest contact s.d. (metres) with which the draws of an unknown orientation
+        are pre-fitted and ranked, before the refinement at the sensor's own noise.
     """
 
     initial_hypotheses: int = 64
@@ -164,6 +167,7 @@ class HypothesesOptions:
     local_draws: int = 32
     local_rotation_sd: float = 0.15
     local_translation_sd: float = 0.015
+    coarse_noise: float = 0.005
 
     def __post_init__(self) -> None:
         for name in ("initial_hypotheses", "keep", "max_modes", "global_start", "global_survivors"):
@@ -185,6 +189,7 @@ class HypothesesOptions:
             "fit_max_distance_sd",
             "local_rotation_sd",
             "local_translation_sd",
+            "coarse_noise",
         ):
             as_positive(getattr(self, name), name)
         if not 0.0 < self.confidence_threshold <= 1.0:
@@ -401,7 +406,13 @@ class HypothesisFilter:
         if self.prior.orientation_known:
             rot, u = self._local_draws(like, rng)
         else:
-            rot, u = self._global_draws(like, rng, len(touches))
+            coarse = like
+            if np.any(touches.noise < opts.coarse_noise):
+                # Scaling Series' annealing: a precise sensor's narrow likelihood gives the
+                # coarse stage no slope (every contact capped), so it scores with a wider one.
+                floored = replace(touches, noise=np.maximum(touches.noise, opts.coarse_noise))
+                coarse = Likelihood(self.model, self.prior, floored, opts)
+            rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
         rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True)
