@@ -130,8 +130,8 @@ def test_the_service_equals_the_library(server: Server) -> None:
         for _ in range(8):
             _library_touch(local, sensor)
         estimate = reply["estimate"]
-        assert estimate["quaternion"] == local.estimate.quaternion.tolist()
-        assert estimate["translation"] == local.estimate.translation.tolist()
+        assert estimate["quaternion"] == local.estimate.pose.quaternion.tolist()
+        assert estimate["translation"] == local.estimate.pose.translation.tolist()
         assert estimate["covariance"] == local.estimate.covariance.tolist()
         assert estimate["confidence"] == local.estimate.confidence
         ray = client.get(f"{url}/next-touch").json()
@@ -163,7 +163,7 @@ def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
     for _ in range(30):
         _library_touch(local, local_sensor)
     assert len(evidence["events"]) == 30 and evidence["contacts"] == local.contacts.tolist()
-    assert reply["estimate"]["quaternion"] == local.estimate.quaternion.tolist()
+    assert reply["estimate"]["quaternion"] == local.estimate.pose.quaternion.tolist()
 
 
 def test_a_truncated_log_line_is_cut_with_a_warning(tmp_path: Path) -> None:

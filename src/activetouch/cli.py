@@ -150,6 +150,16 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
+def _box(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (4, 6):
+        raise argparse.ArgumentTypeError(f"expected CX,CY,CZ,H or CX,CY,CZ,HX,HY,HZ in metres; got {text!r}")
+    return values
+
+
 def _estimators(text: str) -> tuple[str, ...]:
     from .estimation.hypotheses import ESTIMATORS
 
@@ -158,6 +168,25 @@ def _estimators(text: str) -> tuple[str, ...]:
     if not names or unknown:
         raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(ESTIMATORS)}; got {text!r}")
     return names
+
+
+#: ``benchmark --global``: the settings of global localization that differ from the benchmark's.
+GLOBAL_PRESET: dict[str, Any] = {
+    "init_rotation_deg": 180.0,
+    "estimators": ("hypotheses",),
+    "policies": ("mi", "dopt", "random"),
+    "touches": 50,
+    "random_touches": 5,
+    "out": "benchmark-global",
+}
+
+
+def _apply_preset(args: argparse.Namespace, preset: dict[str, Any]) -> None:
+    """Set every option of ``preset`` that the user left at the parser's default."""
+    parser = args.preset_parser
+    for name, value in preset.items():
+        if getattr(args, name) == parser.get_default(name):
+            setattr(args, name, value)
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -176,6 +205,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         raise InputError(f"--out names a file, {args.out!r}; the output is a folder")
     if args.retry_failed and not args.resume:
         raise InputError("--retry-failed goes with --resume")
+    if getattr(args, "global_preset", False):
+        _apply_preset(args, GLOBAL_PRESET)
     objects = tuple(args.objects) if args.objects else ()
     config = ExperimentConfig(
         object=args.object,
@@ -270,19 +301,31 @@ def _session_from_args(args: argparse.Namespace, criterion: str) -> Any:
     from .errors import RayFallbackWarning
     from .estimation.prior import PosePrior
     from .files import read_misses, read_pose, read_touches
-    from .session import TouchSession, check_contact_units
+    from .session import TouchSession, check_contact_units, check_contacts_in_box
 
+    if (args.box is None) == (args.initial_pose is None):
+        raise InputError(
+            "give --initial-pose (a rough pose), or --box CX,CY,CZ,H when the orientation is unknown"
+        )
+    if args.box is not None and args.estimator != "hypotheses":
+        raise InputError("--box (orientation unknown) needs --estimator hypotheses")
     model = _load_model(args.mesh, args.scale_to)
-    initial = read_pose(args.initial_pose)
     contacts, noise, rays = read_touches(args.contacts)
     misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
-    if not args.no_unit_check:
-        check_contact_units(model, initial, contacts, what=f"the contacts of {args.contacts}")
-    prior = PosePrior(
-        initial,
-        math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
-        as_positive(args.prior_translation_m, "--prior-translation-m"),
-    )
+    if args.box is not None:
+        initial = None
+        prior = PosePrior.unknown_orientation(args.box[:3], args.box[3:])
+        if not args.no_unit_check:
+            check_contacts_in_box(model, prior, contacts, what=f"the contacts of {args.contacts}")
+    else:
+        initial = read_pose(args.initial_pose)
+        if not args.no_unit_check:
+            check_contact_units(model, initial, contacts, what=f"the contacts of {args.contacts}")
+        prior = PosePrior(
+            initial,
+            math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
+            as_positive(args.prior_translation_m, "--prior-translation-m"),
+        )
     tolerance = (
         math.radians(as_positive(args.tolerance_deg, "--tolerance-deg")),
         as_positive(args.tolerance_m, "--tolerance-m"),
@@ -463,7 +506,7 @@ def _cmd_next_touch(args: argparse.Namespace) -> int:
     if session.estimate is not None:
         _print_estimate(session)
     else:
-        print(f"contacts       {len(session.contacts)} (fewer than 3: a random touch at the initial pose)")
+        print(f"contacts       {len(session.contacts)} (fewer than 3: a random touch aimed where the prior lets the object be)")
     o, d, c = proposal.origin, proposal.direction, proposal.predicted_contact
     print(f"next touch     from [{o[0]: .6f} {o[1]: .6f} {o[2]: .6f}] m")
     print(f"  direction    [{d[0]: .6f} {d[1]: .6f} {d[2]: .6f}]")
@@ -484,7 +527,17 @@ def _add_robot_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--contacts", required=True, help="CSV (x,y,z header; optional units, noise) or JSON")
     parser.add_argument(
-        "--initial-pose", required=True, help="JSON: translation + quaternion (w,x,y,z), or matrix"
+        "--initial-pose", default=None, help="JSON: translation + quaternion (w,x,y,z), or matrix"
+    )
+    parser.add_argument(
+        "--box",
+        type=_box,
+        default=None,
+        metavar="CX,CY,CZ,H",
+        help=(
+            "instead of --initial-pose: the orientation is unknown and the object's centroid lies in the "
+            "box centre ± H metres per axis (or CX,CY,CZ,HX,HY,HZ)"
+        ),
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument(
@@ -694,6 +747,17 @@ def build_parser() -> argparse.ArgumentParser:
         objects=BENCHMARK_OBJECTS,
         scale_to=0.15,
     )
+    ben.add_argument(
+        "--global",
+        dest="global_preset",
+        action="store_true",
+        help=(
+            "global localization: orientation unknown (uniform on SO(3)), centroid in a ±init-translation-m "
+            "box; hypotheses with mi, dopt and random, 5 random touches, 50 touches, out benchmark-global "
+            "(options given explicitly still win)"
+        ),
+    )
+    ben.set_defaults(preset_parser=ben)
     srv = sub.add_parser(
         "serve",
         help="serve touch sessions over HTTP/JSON (needs the serve extra)",

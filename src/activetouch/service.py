@@ -187,12 +187,15 @@ class SessionStore:
         )
         if unknown:
             raise ServiceError(400, f"unknown field(s) {', '.join(unknown)}")
-        if "initial_pose" not in spec:
+        global_prior = isinstance(spec.get("prior"), dict) and spec["prior"].get("orientation") == "unknown"
+        if "initial_pose" not in spec and not global_prior:
             raise ServiceError(
-                400, "initial_pose is required: {translation: [x, y, z], quaternion: [w, x, y, z]}"
+                400,
+                "initial_pose is required: {translation: [x, y, z], quaternion: [w, x, y, z]}, unless "
+                "prior is {orientation: 'unknown', centre: [x, y, z], half_extent: h}",
             )
         model = self.model(spec.get("mesh"), spec.get("scale_to"))
-        initial = pose_from_dict(spec["initial_pose"], "initial_pose")
+        initial = None if "initial_pose" not in spec else pose_from_dict(spec["initial_pose"], "initial_pose")
         prior = _prior(spec.get("prior"), initial)
         return TouchSession(
             model,
@@ -252,7 +255,15 @@ def _prior(value: Any, initial: Any) -> PosePrior | None:
     if value is None:
         return None
     if not isinstance(value, dict):
-        raise ServiceError(400, "prior must be {rotation_sd, translation_sd} or {covariance}")
+        raise ServiceError(
+            400,
+            "prior must be {rotation_sd, translation_sd}, {covariance}, or "
+            "{orientation: 'unknown', centre, half_extent | translation_sd}",
+        )
+    if value.get("orientation") == "unknown":
+        return PosePrior.from_dict(value)
+    if initial is None:
+        raise ServiceError(400, "a Gaussian prior needs initial_pose")
     if "covariance" in value:
         return PosePrior(initial, covariance=value["covariance"])
     return PosePrior(initial, value.get("rotation_sd"), value.get("translation_sd"))

@@ -69,6 +69,32 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
     )
 
 
+def check_contacts_in_box(
+    model: ObjectModel, prior: PosePrior, contacts: FloatArray, what: str = "contacts"
+) -> None:
+    """Raise :class:`InputError` when contacts cannot lie on the object anywhere the prior lets it be.
+
+    For an unknown-orientation prior: a contact on the object lies within the
+    object's radius (the farthest vertex from the centroid) of the centroid's box;
+    a median distance beyond twice that (and beyond 5 cm) means other units or
+    another frame.
+    """
+    if len(contacts) == 0:
+        return
+    check_magnitude(np.asarray(contacts, dtype=np.float64), what)
+    assert prior.centre is not None and prior.half_extent is not None and prior.wall is not None
+    reach = prior.half_extent + 3.0 * (prior.wall if not prior.is_box else 0.0)
+    outside = np.maximum(np.abs(contacts - prior.centre) - reach, 0.0)
+    distance = float(np.median(np.linalg.norm(outside, axis=1)))
+    radius = float(np.max(np.linalg.norm(model.vertices - model.centroid, axis=1)))
+    if distance > max(2.0 * radius, 0.05):
+        raise InputError(
+            f"{what} lie {distance:.3g} m beyond the prior's box on median, where the object reaches only "
+            f"{radius:.3g} m from its centroid; check the units (metres expected) and that contacts and "
+            "box share one frame"
+        )
+
+
 class TouchSession:
     """State of one object being touched: contacts, estimate, next proposal.
 
@@ -76,8 +102,10 @@ class TouchSession:
     ----------
     model : ObjectModel
         The object.
-    initial_pose : Pose
-        A rough pose (from vision, say), world frame.
+    initial_pose : Pose or None
+        A rough pose (from vision, say), world frame; ``None`` with an
+        unknown-orientation ``prior`` (:meth:`PosePrior.unknown_orientation`), for
+        global localization.
     estimator : {"hypotheses", "tiqf"}
         ``"hypotheses"`` (default): the bank of hypotheses with the ray likelihood,
         the prior and missed rays (:mod:`activetouch.estimation.hypotheses`); ``"tiqf"``: the
@@ -85,7 +113,8 @@ class TouchSession:
     prior : PosePrior, optional
         Uncertainty of ``initial_pose`` for the ``hypotheses`` estimator (its pose
         must be ``initial_pose``); default the paper's uniform ±30 deg / ±50 mm
-        (:meth:`PosePrior.uniform`).
+        (:meth:`PosePrior.uniform`). An unknown-orientation prior needs no
+        initial pose, and the ``hypotheses`` estimator.
     hypotheses_options : HypothesesOptions, optional
         Options of the ``hypotheses`` estimator.
     criterion : str
@@ -125,7 +154,7 @@ class TouchSession:
     def __init__(
         self,
         model: ObjectModel,
-        initial_pose: Pose,
+        initial_pose: Pose | None,
         *,
         estimator: str = "hypotheses",
         prior: PosePrior | None = None,
@@ -144,13 +173,28 @@ class TouchSession:
         if estimator not in ESTIMATORS:
             raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {estimator!r}")
         self.model = model
-        self.initial_pose = initial_pose
         self.estimator = estimator
+        if prior is not None and not isinstance(prior, PosePrior):
+            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
+        if prior is not None and not prior.orientation_known:
+            if initial_pose is not None:
+                raise InputError(
+                    "an unknown-orientation prior has no initial pose: pass initial_pose=None"
+                )
+            if estimator != "hypotheses":
+                raise InputError("an unknown orientation needs the hypotheses estimator (tiqf starts from a pose)")
+            initial_pose = prior.pose
+        elif initial_pose is None:
+            raise InputError(
+                "initial_pose is needed, unless the prior's orientation is unknown "
+                "(prior=PosePrior.unknown_orientation(centre, half_extent))"
+            )
+        if not isinstance(initial_pose, Pose):
+            raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
+        self.initial_pose = initial_pose
         if prior is None:
             prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
-        elif not isinstance(prior, PosePrior):
-            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
-        elif not (
+        elif prior.orientation_known and not (
             np.allclose(prior.pose.quaternion, initial_pose.quaternion)
             and np.allclose(prior.pose.translation, initial_pose.translation)
         ):
@@ -259,7 +303,7 @@ class TouchSession:
             check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
             ray = True
         if self.check_units:
-            check_contact_units(self.model, self.initial_pose, p[None], what="the contact")
+            self._check_units(p[None], "the contact")
         self._log.add_contact(p, sigma, *((o, d) if ray else (None, None)))
         self._update()
         return self.estimate
@@ -293,16 +337,28 @@ class TouchSession:
             if self._estimator.uses_misses or i == len(evidence) - 1:
                 self._update()
 
+    def _check_units(self, points: FloatArray, what: str) -> None:
+        if self.prior.orientation_known:
+            check_contact_units(self.model, self.initial_pose, points, what=what)
+        else:
+            check_contacts_in_box(self.model, self.prior, points, what=what)
+
     def _update(self) -> None:
         self._estimate = self._estimator.update(self._log)
         self._planning = None
 
     def propose(self) -> Proposal:
-        """The next touch: the planner's choice, or a random ray before the first estimate."""
+        """The next touch: the planner's choice, or a random ray before the first estimate.
+
+        Before the first estimate the ray is aimed at a pose drawn from the prior
+        (:meth:`~activetouch.planning.candidates.CandidateSampler.aim`); its
+        ``predicted_contact`` is where it touches the object at that draw.
+        """
         rng = np.random.default_rng([self.seed, len(self.contacts), self._log.misses])
         estimate = self.estimate
         if estimate is None:
-            cands = self.planner.sampler.draw(self.pose, rng, count=1)
+            # No estimate yet: a random ray aimed where the prior lets the object be.
+            cands = self.planner.sampler.aim(self.prior, rng)
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )
@@ -320,7 +376,7 @@ class TouchSession:
             "format": FORMAT,
             "version": 1,
             "model": {**self.source, "name": self.model.name, "faces": len(self.model.faces)},
-            "initial_pose": pose_to_dict(self.initial_pose),
+            "initial_pose": pose_to_dict(self.initial_pose) if self.prior.orientation_known else None,
             "estimator": self.estimator,
             "prior": self.prior.to_dict(),
             "hypotheses_options": {
@@ -388,7 +444,7 @@ class TouchSession:
                 f"{file}: the session used a mesh with {data['model']['faces']} faces, "
                 f"this one has {len(model.faces)}"
             )
-        initial = pose_from_dict(data["initial_pose"], str(file))
+        initial = None if data["initial_pose"] is None else pose_from_dict(data["initial_pose"], str(file))
         estimator = data.get("estimator", "tiqf")
         prior = PosePrior.from_dict(data["prior"]) if "prior" in data else None
         return cls(

@@ -82,12 +82,8 @@ def random_touch(
     ndarray, shape (3,), or None
         The noisy contact, or ``None`` for a miss.
     """
-    if isinstance(target, PosePrior):
-        origins, directions = sampler.aim(target, rng, count=1)
-    else:
-        ray = sampler.draw(target, rng, count=1)
-        origins, directions = ray.origins, ray.directions
-    origin, direction = origins[0], directions[0]
+    ray = sampler.aim(target, rng) if isinstance(target, PosePrior) else sampler.draw(target, rng, count=1)
+    origin, direction = ray.origins[0], ray.directions[0]
     contact = sensor.touch(origin, direction)
     if contact is None:
         log.add_miss(origin, direction)

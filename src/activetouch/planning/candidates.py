@@ -172,14 +172,15 @@ class CandidateSampler:
             keep &= np.all((origins >= lo) & (origins <= hi), axis=1)
         return keep
 
-    def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> tuple[FloatArray, FloatArray]:
-        """``count`` rays aimed where the prior lets the object be: origins and directions (count, 3).
+    def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> Candidates:
+        """``count`` rays aimed where the prior lets the object be, each hitting the mesh at its own prior draw.
 
-        Each ray is drawn on the enlarged bounding box of its own pose drawn from
+        Each ray is drawn on the enlarged bounding box of a pose drawn from
         ``prior``, and kept where it hits the mesh at that pose and obeys the
-        limits: a random touch that needs no estimate, and whose chance of touching
-        the object is the prior's own (rays drawn at one guessed pose all miss a
-        thin part that lies a few centimetres away).
+        limits: a random touch that needs no estimate, whose chance of touching the
+        object is the prior's own (rays drawn at one guessed pose all miss a thin
+        part that lies a few centimetres away). The candidates' contacts and normals
+        are those at each ray's own draw.
 
         Raises
         ------
@@ -188,35 +189,47 @@ class CandidateSampler:
         """
         wanted = as_positive_int(count, "count")
         limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
-        lo, hi = self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin
-        parts: list[tuple[FloatArray, FloatArray]] = []
+        box = np.stack([self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin])
+        centroid = self.model.centroid
+        parts: list[tuple[FloatArray, ...]] = []
         found = drawn = 0
         hit_rate = FIRST_HIT_RATE
         while found < wanted:
             if drawn >= limit:
                 raise PlanningError(
-                    f"only {found} of {wanted} rays aimed at the prior hit {self.model.name!r} at its own "
+                    f"only {found} of {wanted} rays aimed at the prior hit {self.model.name!r} at their own "
                     f"draw after {drawn} draws; relax forbidden_directions/workspace or increase max_draws"
                 )
             batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
-            rot, u = prior.sample(rng, batch, self.model.centroid)
-            local_o, local_d = box_rays(np.stack([lo, hi]), 0.0, Pose.identity(), batch, rng)
-            trans = u - rot @ self.model.centroid
-            origins = np.einsum("hij,hj->hi", rot, local_o) + trans
-            directions = np.einsum("hij,hj->hi", rot, local_d)
+            rot, u = prior.sample(rng, batch, centroid)
+            trans = u - rot @ centroid
+            # Box rays in the object frame, then each moved by its own pose: whether a ray
+            # hits is decided in the object frame, where the pose does not enter.
+            local_o, local_d = box_rays(box, 0.0, Pose.identity(), batch, rng)
+            origins = _rotate(rot, local_o) + trans
+            directions = _rotate(rot, local_d)
             keep = self._allowed(origins, directions)
-            # In the object frame of each ray's own pose the box rays are the local ones.
             hits = self.model.cast(local_o[keep], local_d[keep], Pose.identity())
+            local_n = self.model.face_normals[np.where(hits.hit, hits.triangles, 0)]
             valid = hits.hit
             if self._min_cos > -1.0:
-                normals = self.model.face_normals[np.where(valid, hits.triangles, 0)]
-                valid = valid & (np.abs(np.einsum("ij,ij->i", normals, local_d[keep])) >= self._min_cos)
+                valid = valid & (np.abs(np.einsum("ij,ij->i", local_n, local_d[keep])) >= self._min_cos)
+            r, t = rot[keep][valid], trans[keep][valid]
+            points = hits.locations[valid]
+            parts.append(
+                (
+                    origins[keep][valid],
+                    directions[keep][valid],
+                    _rotate(r, points) + t,
+                    points,
+                    _rotate(r, local_n[valid]),
+                )
+            )
             drawn += batch
             hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
-            parts.append((origins[keep][valid], directions[keep][valid]))
             found += int(np.count_nonzero(valid))
-        o, d = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(2))
-        return o, d
+        o, d, s, m, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(5))
+        return Candidates(o, d, s, m, n, drawn)
 
     def draw(
         self,
@@ -270,6 +283,16 @@ class CandidateSampler:
             found += int(np.count_nonzero(valid))
         o, d, s, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(4))
         return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
+
+
+def _rotate(rot: FloatArray, v: FloatArray) -> FloatArray:
+    """``R_h v_h`` for rotations (H, 3, 3) and vectors (H, 3), as three explicit products.
+
+    Not einsum: its SIMD paths depend on the arrays' alignment, so one process can
+    differ from another in the last bit, and a reloaded session must propose the
+    same ray.
+    """
+    return rot[:, :, 0] * v[:, None, 0] + rot[:, :, 1] * v[:, None, 1] + rot[:, :, 2] * v[:, None, 2]
 
 
 def _check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
