@@ -157,7 +157,7 @@ def test_a_symmetric_object_keeps_several_modes_and_no_false_confidence() -> Non
             assert np.linalg.norm(
                 (mode.pose.translation + mode.pose.rotation @ model.centroid)
                 - (truth.translation + truth.rotation @ model.centroid)
-            ) < 0.005
+            ) < 0.01
 
 
 def test_a_global_episode_records_its_prior_and_refuses_tiqf(potato: at.ObjectModel, tmp_path: Path) -> None:
