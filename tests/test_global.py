@@ -178,3 +178,45 @@ def test_a_global_episode_records_its_prior_and_refuses_tiqf(potato: at.ObjectMo
         ExperimentConfig(init_rotation_deg=180.0, estimators=("tiqf", "hypotheses"))
     with pytest.raises(InputError, match="at most 180"):
         ExperimentConfig(init_rotation_deg=200.0, estimators=("hypotheses",))
+
+
+def test_symmetries_of_boxes_and_none_for_asymmetric_shapes(potato: at.ObjectModel) -> None:
+    from activetouch.objects.symmetry import nearest_equivalent, symmetries
+
+    cuboid = trimesh.creation.box(extents=(0.15, 0.08, 0.04))
+    square = trimesh.creation.box(extents=(0.1, 0.1, 0.05))
+    groups = {}
+    for name, mesh in (("cuboid", cuboid), ("square", square)):
+        model = at.ObjectModel(np.asarray(mesh.vertices), np.asarray(mesh.faces), name=name)
+        groups[name] = symmetries(model)
+        # Every element maps the vertex set onto itself (an independent check of the surface test).
+        for rot in groups[name]:
+            moved = model.vertices @ rot.T
+            gap = np.min(np.linalg.norm(moved[:, None] - model.vertices[None], axis=2), axis=1)
+            assert np.max(gap) < 1e-9
+    assert len(groups["cuboid"]) == 4 and len(groups["square"]) == 8  # D2 and D4
+    assert len(symmetries(potato)) == 1
+    # The nearest equivalent of a half-turned truth is the estimate itself, centroid kept.
+    model = at.ObjectModel(np.asarray(cuboid.vertices), np.asarray(cuboid.faces), name="cuboid")
+    truth = at.Pose.from_rotvec([0.3, -0.2, 0.5], [0.1, 0.0, 0.2])
+    flipped = at.Pose(quaternion_from_matrix(truth.rotation @ groups["cuboid"][2]), truth.translation)
+    near = nearest_equivalent(flipped, truth, groups["cuboid"], model.centroid)
+    assert metrics.rotation_error_deg(flipped, near) < 1e-6
+    assert metrics.position_error(flipped, near) < 1e-9
+    assert nearest_equivalent(flipped, truth, np.eye(3)[None], model.centroid) is truth
+
+
+def test_episode_errors_go_to_the_nearest_symmetric_equivalent(tmp_path: Path) -> None:
+    path = tmp_path / "cuboid.stl"
+    trimesh.creation.box(extents=(0.15, 0.08, 0.04)).export(path)
+    model = at.ObjectModel.load(path)
+    base = {"object": str(path), "runs": 3, "touches": 10, "random_touches": 5, "estimators": ("hypotheses",)}
+    config = ExperimentConfig(**base, policies=("random",), init_rotation_deg=180.0)
+    plain = ExperimentConfig(**base, policies=("random",), init_rotation_deg=180.0, symmetry=False)
+    with_sym = [r for run in range(3) for r in run_episode(model, config, "random", run, "hypotheses")]
+    without = [r for run in range(3) for r in run_episode(model, plain, "random", run, "hypotheses")]
+    a = np.array([r["rotation_error_deg"] for r in with_sym])
+    b = np.array([r["rotation_error_deg"] for r in without])
+    assert np.all(a <= b + 1e-9) and np.any(a < b - 90.0)  # some estimate was a half turn away
+    # No rotation is farther than 120 deg from all four: max_i |q_i| >= 1/2 for a unit quaternion.
+    assert np.max(a) <= 120.0 + 1e-6

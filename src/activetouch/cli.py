@@ -36,12 +36,39 @@ def _load_model(name_or_path: str, scale_to: float | None) -> Any:
     return ObjectModel.load(name_or_path, scale_to=scale_to)
 
 
+def _bench_global(args: argparse.Namespace, model: Any) -> int:
+    from .experiment.bench import global_update_latency
+
+    result = global_update_latency(model, repetitions=args.repetitions, seed=args.seed)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(
+        f"per-touch hypotheses update on {result['object']}, orientation unknown (±{result['half_extent_m']} m "
+        f"box) beside the ±30 deg prior, ray backend {result['ray_backend']}, {result['acceleration']}; "
+        f"{result['repetitions']} runs each"
+    )
+    print("| prior | contacts | median | worst |")
+    print("|---|---|---|---|")
+    for kind, label in (("global", "unknown orientation"), ("local", "±30 deg")):
+        rows = result["results"][kind]
+        for n, row in rows.items():
+            if n != "worst_s":
+                print(f"| {label} | {n} | {row['median_s'] * 1e3:.1f} ms | {row['worst_s'] * 1e3:.1f} ms |")
+        print(f"| {label} | any | | {rows['worst_s'] * 1e3:.1f} ms |")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .experiment.bench import decision_latency, update_latency
 
     if args.repetitions < 1:
         raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")
     model = _load_model(args.object, args.scale_to)
+    if args.global_search:
+        if args.estimator is None:
+            raise InputError("--global times the estimator's update: add --estimator hypotheses")
+        return _bench_global(args, model)
     if args.estimator is not None:
         result = update_latency(model, args.contacts, repetitions=args.repetitions, seed=args.seed)
         if args.json:
@@ -716,6 +743,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="time the per-touch estimator update instead (hypotheses against tiqf, same run)",
     )
     bench.add_argument("--contacts", type=int, default=15, help="contacts at the timed update (default 15)")
+    bench.add_argument(
+        "--global",
+        dest="global_search",
+        action="store_true",
+        help="with --estimator: the update with an unknown orientation (±50 mm box) at 5, 15 and 30 "
+        "contacts, beside the ±30 deg prior in the same run",
+    )
     bench.add_argument("--repetitions", type=int, default=30)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")

@@ -338,3 +338,78 @@ def update_latency(
         "acceleration": acceleration(),
         "machine": platform.machine(),
     }
+
+
+def global_update_latency(
+    model: ObjectModel,
+    contacts: tuple[int, ...] = (5, 15, 30),
+    *,
+    repetitions: int = 10,
+    seed: int = 0,
+    noise: float = 0.005,
+    half_extent: float = 0.05,
+) -> dict[str, Any]:
+    """Per-touch ``hypotheses`` update with an unknown orientation beside the ±30 deg prior, same run.
+
+    Each repetition draws a true pose and runs two banks on their own random
+    touches aimed where their prior lets the object be: one with
+    :meth:`PosePrior.unknown_orientation` (the centroid uniform in
+    ``± half_extent``), one with the paper's ±30 deg / ±50 mm Gaussian. Every
+    update from the third contact on is timed; the report has, per prior, the
+    median and the worst update at each of ``contacts``, and the worst of all.
+    """
+    from ..estimation.hypotheses import HypothesisFilter
+    from ..estimation.log import EvidenceLog
+    from ..estimation.prior import PosePrior
+    from ..planning.candidates import CandidateSampler
+    from .sensor import SimulatedSensor, random_touch
+
+    if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+        from ..errors import InputError
+
+        raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
+    last = max(contacts)
+    times: dict[str, dict[int, list[float]]] = {k: {n: [] for n in contacts} for k in ("global", "local")}
+    worst = {"global": 0.0, "local": 0.0}
+    for rep in range(repetitions):
+        rng = np.random.default_rng([seed, rep])
+        truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed + rep)), np.zeros(3))
+        centroid = truth.rotation @ model.centroid
+        error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
+        initial = Pose(
+            quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+            rng.uniform(-0.05, 0.05, 3),
+        )
+        priors = {
+            "global": PosePrior.unknown_orientation(centroid + rng.uniform(-1, 1, 3) * half_extent, half_extent),
+            "local": PosePrior.uniform(initial, math.radians(30), 0.05),
+        }
+        for kind, prior in priors.items():
+            run_rng = np.random.default_rng([seed, rep, len(kind)])
+            sensor, sampler, log = SimulatedSensor(model, truth, noise, run_rng), CandidateSampler(model, 1), EvidenceLog()
+            bank = HypothesisFilter(model, prior, seed=rep)
+            while len(log.contacts) < last:
+                if random_touch(sensor, sampler, prior, run_rng, log) is None or len(log.contacts) < 3:
+                    continue
+                touches = log.touches(noise)
+                start = time.perf_counter()
+                bank.update(touches)
+                elapsed = time.perf_counter() - start
+                worst[kind] = max(worst[kind], elapsed)
+                if len(log.contacts) in times[kind]:
+                    times[kind][len(log.contacts)].append(elapsed)
+    return {
+        "object": model.name,
+        "repetitions": repetitions,
+        "half_extent_m": half_extent,
+        "results": {
+            kind: {
+                str(n): {"median_s": float(np.median(v)), "worst_s": float(np.max(v))} for n, v in rows.items()
+            }
+            | {"worst_s": worst[kind]}
+            for kind, rows in times.items()
+        },
+        "ray_backend": model.ray_backend,
+        "acceleration": acceleration(),
+        "machine": platform.machine(),
+    }

@@ -83,6 +83,11 @@ class ExperimentConfig:
         TIQF options (:class:`~activetouch.estimation.tiqf.TIQFOptions` fields).
     hypotheses : dict
         Hypothesis estimator options (:class:`~activetouch.estimation.hypotheses.HypothesesOptions` fields).
+    symmetry : bool
+        Errors (rotation, position, ADD, NEES) to the nearest symmetric equivalent
+        of the true pose where the mesh maps onto itself
+        (:func:`~activetouch.objects.symmetry.symmetries`); a mesh with no symmetry
+        is unaffected.
     belief : {"auto", "tiqf", "6d"}
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
@@ -109,6 +114,7 @@ class ExperimentConfig:
     options: dict[str, Any] = field(default_factory=dict)
     hypotheses: dict[str, Any] = field(default_factory=dict)
     belief: str = "auto"
+    symmetry: bool = True
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):

@@ -16,6 +16,7 @@ run, so serial, multi-process and Dask sweeps write identical files.
 
 from __future__ import annotations
 
+import functools
 import time
 import zlib
 from enum import IntEnum
@@ -33,6 +34,7 @@ from ..estimation.tiqf import TIQFOptions
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
+from ..objects.symmetry import nearest_equivalent, symmetries
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import MIXTURE_CRITERION, RandomTouch, make_planner
@@ -184,6 +186,12 @@ class _Track:
         return estimate
 
 
+@functools.lru_cache(maxsize=8)
+def _symmetries(model: ObjectModel) -> np.ndarray:
+    """The mesh's symmetries, found once per model and process."""
+    return symmetries(model)
+
+
 def _seed_int(config: ExperimentConfig, run: int) -> int:
     return int(_stream(config, run, Stream.BANK).integers(SEED_BOUND))
 
@@ -228,6 +236,7 @@ class _Episode:
         self.plan_prior = self.track.prior if self.track.planning_belief in ("6d", "mixture") else None
         self.compare = COMPARED if self.track.planning_belief == "6d" else ()
         self.points = metric_points(model, config.metric_points)
+        self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
         self.sensor = SimulatedSensor(
             model, self.truth, config.noise, _stream(config, run, Stream.FIRST_TOUCHES)
         )
@@ -286,10 +295,11 @@ class _Episode:
     def _record(
         self, estimate: Any, decision_time: float, *, misses: int, fallback: bool, choices: str
     ) -> None:
-        truth, points, model = self.truth, self.points, self.model
+        points, model = self.points, self.model
         pose = estimate.pose
+        truth = nearest_equivalent(pose, self.truth, self.symmetric, model.centroid)
         belief = self.track.belief
-        crb_rotation, crb_position = self.track.floor(truth)
+        crb_rotation, crb_position = self.track.floor(self.truth)
         self.rows.append(
             {
                 "object": model.name,

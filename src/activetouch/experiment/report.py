@@ -785,11 +785,17 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
     lines = [f"# Results: {', '.join(results.objects)}", ""]
     if config:
         c = config.get("config", config)
+        if float(c.get("init_rotation_deg", 0)) >= 180:
+            start = (
+                f"orientation unknown (uniform on SO(3)), centroid uniform in ±{c.get('init_translation_m')} m, "
+                f"{c.get('random_touches')} random touches first"
+            )
+        else:
+            start = f"initial error ±{c.get('init_rotation_deg')} deg / ±{c.get('init_translation_m')} m"
         lines += [
             f"{_count(c.get('runs', 0), 'run')} per policy, {c.get('touches')} touches, "
             f"{c.get('candidates')} candidates, "
-            f"noise {c.get('noise')} m, initial error ±{c.get('init_rotation_deg')} deg / "
-            f"±{c.get('init_translation_m')} m, seed {c.get('seed')}; estimators "
+            f"noise {c.get('noise')} m, {start}, seed {c.get('seed')}; estimators "
             f"{', '.join(results.estimators)}.",
             "",
         ]
