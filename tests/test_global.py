@@ -220,3 +220,75 @@ def test_episode_errors_go_to_the_nearest_symmetric_equivalent(tmp_path: Path) -
     assert np.all(a <= b + 1e-9) and np.any(a < b - 90.0)  # some estimate was a half turn away
     # No rotation is farther than 120 deg from all four: max_i |q_i| >= 1/2 for a unit quaternion.
     assert np.max(a) <= 120.0 + 1e-6
+
+
+def _global_session_scene() -> tuple[at.Pose, PosePrior]:
+    truth = at.Pose.from_rotvec([2.1, -0.7, 1.4], [0.02, -0.03, 0.1])
+    return truth, PosePrior.unknown_orientation([0.03, -0.02, 0.12], 0.05)
+
+
+def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
+    potato: at.ObjectModel, tmp_path: Path
+) -> None:
+    truth, prior = _global_session_scene()
+    centroid = truth.translation + truth.rotation @ potato.centroid
+    assert np.all(np.abs(centroid - prior.centre) <= prior.half_extent)
+    session = at.TouchSession(potato, None, prior=prior, criterion="mi", seed=2)
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(3))
+    while len(session.contacts) < 20:
+        touch = session.propose()
+        contact = sensor.touch(touch.origin, touch.direction)
+        if contact is None:
+            session.add_miss(touch.origin, touch.direction)
+        else:
+            session.add_contact(contact, 0.001, origin=touch.origin, direction=touch.direction)
+    estimate = session.estimate
+    assert metrics.rotation_error_deg(estimate.pose, truth) < 2.0
+    assert estimate.confidence > 0.5
+    path = session.save(tmp_path / "global.json")
+    assert json.loads(path.read_text())["initial_pose"] is None
+    again = at.TouchSession.load(path, potato)
+    assert not again.prior.orientation_known
+    np.testing.assert_array_equal(again.estimate.quaternion, estimate.quaternion)
+    np.testing.assert_array_equal(again.propose().origin, session.propose().origin)
+
+
+def test_a_session_names_what_an_unknown_orientation_excludes(potato: at.ObjectModel) -> None:
+    truth, prior = _global_session_scene()
+    with pytest.raises(InputError, match="pass initial_pose=None"):
+        at.TouchSession(potato, truth, prior=prior)
+    with pytest.raises(InputError, match="initial_pose is needed"):
+        at.TouchSession(potato, None)
+    with pytest.raises(InputError, match="needs the hypotheses estimator"):
+        at.TouchSession(potato, None, prior=prior, estimator="tiqf")
+    session = at.TouchSession(potato, None, prior=prior)
+    with pytest.raises(InputError, match="beyond the prior's box"):
+        session.add_contact([3.0, 0.0, 0.1])
+
+
+def test_the_command_line_estimates_inside_a_box(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from activetouch.cli import main
+
+    truth, prior = _global_session_scene()
+    rng = np.random.default_rng(5)
+    sensor, sampler, log = SimulatedSensor(potato, truth, 0.001, rng), CandidateSampler(potato, 1), EvidenceLog()
+    while len(log.contacts) < 20:
+        random_touch(sensor, sampler, prior, rng, log)
+    rays = log.rays
+    table = np.hstack([log.contacts, rays])
+    contacts = tmp_path / "contacts.csv"
+    np.savetxt(contacts, table, delimiter=",", header="x,y,z,ox,oy,oz,dx,dy,dz", comments="", fmt="%.17g")
+    box = ",".join(str(v) for v in [*prior.centre, 0.05])
+    capsys.readouterr()
+    assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", box, "--json"]) == 0
+    reply = json.loads(capsys.readouterr().out)
+    pose = at.Pose(np.array(reply["pose"]["quaternion"]), np.array(reply["pose"]["translation"]))
+    assert metrics.rotation_error_deg(pose, truth) < 5.0
+    # Both or neither of --box and --initial-pose is refused in one line.
+    assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts)]) == 2
+    assert "--box" in capsys.readouterr().err
+    far = ",".join(str(v) for v in [*(prior.centre + [2.0, 0.0, 0.0]), 0.05])
+    assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", far]) == 2
+    assert "beyond the prior's box" in capsys.readouterr().err

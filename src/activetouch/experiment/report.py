@@ -55,7 +55,7 @@ __all__ = [
     "write_report",
 ]
 
-SUMMARY_TOUCHES = (5, 10, 15, 30)
+SUMMARY_TOUCHES = (5, 10, 15, 30, 50)
 RUN_STRIDE = 10**6
 METRICS = (
     ("position_error_m", "position error", "mm", 1e3),
@@ -630,7 +630,7 @@ def _floor_lines(results: Results, available: set[int]) -> list[str]:
     return [*lines, ""]
 
 
-CALIBRATION_TOUCHES = (10, 15, 30)
+CALIBRATION_TOUCHES = (10, 15, 30, 50)
 #: The decision rule the calibration report judges: act on an estimate whose confidence is at least this.
 CONFIDENT = 0.9
 #: An estimate this far off (degrees) is a failure the rule must not call confident.
