@@ -66,7 +66,9 @@ def test_uniform_rotations_keep_the_spacing_and_differ_by_seed() -> None:
     np.testing.assert_allclose(a @ np.swapaxes(a, 1, 2), np.broadcast_to(np.eye(3), a.shape), atol=1e-12)
     qa, qb = quaternion_from_matrix(a), quaternion_from_matrix(b)
     np.testing.assert_allclose(
-        np.sort(_nearest_neighbour_angles(qa)), np.sort(_nearest_neighbour_angles(super_fibonacci(512))), atol=1e-9
+        np.sort(_nearest_neighbour_angles(qa)),
+        np.sort(_nearest_neighbour_angles(super_fibonacci(512))),
+        atol=1e-9,
     )
     assert not np.allclose(qa, qb)
 
@@ -83,7 +85,7 @@ def test_unknown_orientation_prior_cost_samples_and_round_trip() -> None:
     # Flat inside, a Gaussian wall of BOX_WALL outside: closed form at 4 mm beyond +x.
     inside = u[:3] - rot[:3] @ centroid
     np.testing.assert_allclose(prior.cost(rot[:3], inside, centroid), 0.0)
-    outside_u = prior.centre + [0.054, 0.0, 0.0]
+    outside_u = prior.centre + np.array([0.054, 0.0, 0.0])
     cost = prior.cost(rot[:1], (outside_u - rot[0] @ centroid)[None], centroid)
     assert cost[0] == pytest.approx(0.5 * (0.004 / BOX_WALL) ** 2)
     again = PosePrior.from_dict(json.loads(json.dumps(prior.to_dict())))
@@ -154,10 +156,13 @@ def test_a_symmetric_object_keeps_several_modes_and_no_false_confidence() -> Non
         for mode in belief.modes:
             rel = truth.rotation.T @ mode.pose.rotation
             assert np.allclose(np.abs(rel), np.round(np.abs(rel)), atol=0.05)
-            assert np.linalg.norm(
-                (mode.pose.translation + mode.pose.rotation @ model.centroid)
-                - (truth.translation + truth.rotation @ model.centroid)
-            ) < 0.01
+            assert (
+                np.linalg.norm(
+                    (mode.pose.translation + mode.pose.rotation @ model.centroid)
+                    - (truth.translation + truth.rotation @ model.centroid)
+                )
+                < 0.01
+            )
 
 
 def test_a_global_episode_records_its_prior_and_refuses_tiqf(potato: at.ObjectModel, tmp_path: Path) -> None:
@@ -273,7 +278,11 @@ def test_the_command_line_estimates_inside_a_box(
 
     truth, prior = _global_session_scene()
     rng = np.random.default_rng(5)
-    sensor, sampler, log = SimulatedSensor(potato, truth, 0.001, rng), CandidateSampler(potato, 1), EvidenceLog()
+    sensor, sampler, log = (
+        SimulatedSensor(potato, truth, 0.001, rng),
+        CandidateSampler(potato, 1),
+        EvidenceLog(),
+    )
     while len(log.contacts) < 20:
         random_touch(sensor, sampler, prior, rng, log)
     rays = log.rays
@@ -289,6 +298,6 @@ def test_the_command_line_estimates_inside_a_box(
     # Both or neither of --box and --initial-pose is refused in one line.
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts)]) == 2
     assert "--box" in capsys.readouterr().err
-    far = ",".join(str(v) for v in [*(prior.centre + [2.0, 0.0, 0.0]), 0.05])
+    far = ",".join(str(v) for v in [*(prior.centre + np.array([2.0, 0.0, 0.0])), 0.05])
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", far]) == 2
     assert "beyond the prior's box" in capsys.readouterr().err

@@ -279,8 +279,8 @@ def _prior_of_kind(kind: str, truth: at.Pose, centroid: np.ndarray) -> PosePrior
     if kind == "gaussian":
         return PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
     if kind == "box":
-        return PosePrior.unknown_orientation(u + [0.025, 0.0, -0.01], [0.02, 0.05, 0.03])
-    return PosePrior.unknown_orientation(u + [0.01, -0.02, 0.0], translation_sd=[0.02, 0.03, 0.01])
+        return PosePrior.unknown_orientation(u + np.array([0.025, 0.0, -0.01]), [0.02, 0.05, 0.03])
+    return PosePrior.unknown_orientation(u + np.array([0.01, -0.02, 0.0]), translation_sd=[0.02, 0.03, 0.01])
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "box", "position_sd"])

@@ -290,3 +290,25 @@ def test_concurrent_sessions_all_answer(server: Server) -> None:
     assert statuses.count(201) == 4 and statuses.count(200) == 20
     health = httpx.get(f"{server.url}/v1/health", timeout=10).json()
     assert health["sessions"] == 4 and health["meshes"] == 1  # the mesh loaded once
+
+
+def test_a_session_with_an_unknown_orientation_over_http(server: Server) -> None:
+    model = at.ObjectModel.load("potato")
+    centroid = TRUTH.translation + TRUTH.rotation @ model.centroid
+    spec = {
+        "mesh": "potato",
+        "prior": {"orientation": "unknown", "centre": (centroid + 0.01).tolist(), "half_extent": 0.05},
+        "criterion": "mi",
+        "seed": 1,
+    }
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(2))
+    with httpx.Client(timeout=60) as client:
+        created = client.post(f"{server.url}/v1/sessions", json=spec)
+        assert created.status_code == 201, created.text
+        url = f"{server.url}/v1/sessions/{created.json()['id']}"
+        for _ in range(8):
+            reply = _touch(client, url, sensor)
+        assert 0.0 <= reply["estimate"]["confidence"] <= 1.0 and reply["estimate"]["modes"]
+        bad = dict(spec, prior={"rotation_sd": 0.2, "translation_sd": 0.02})
+        refused = client.post(f"{server.url}/v1/sessions", json=bad)
+        assert refused.status_code == 400 and "initial_pose" in refused.json()["error"]

@@ -44,7 +44,8 @@ def _bench_global(args: argparse.Namespace, model: Any) -> int:
         print(json.dumps(result, indent=2))
         return 0
     print(
-        f"per-touch hypotheses update on {result['object']}, orientation unknown (±{result['half_extent_m']} m "
+        f"per-touch hypotheses update on {result['object']}, "
+        f"orientation unknown (±{result['half_extent_m']} m "
         f"box) beside the ±30 deg prior, ray backend {result['ray_backend']}, {result['acceleration']}; "
         f"{result['repetitions']} runs each"
     )
@@ -533,7 +534,10 @@ def _cmd_next_touch(args: argparse.Namespace) -> int:
     if session.estimate is not None:
         _print_estimate(session)
     else:
-        print(f"contacts       {len(session.contacts)} (fewer than 3: a random touch aimed where the prior lets the object be)")
+        print(
+            f"contacts       {len(session.contacts)} "
+            "(fewer than 3: a random touch aimed where the prior lets the object be)"
+        )
     o, d, c = proposal.origin, proposal.direction, proposal.predicted_contact
     print(f"next touch     from [{o[0]: .6f} {o[1]: .6f} {o[2]: .6f}] m")
     print(f"  direction    [{d[0]: .6f} {d[1]: .6f} {d[2]: .6f}]")

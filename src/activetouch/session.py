@@ -178,11 +178,11 @@ class TouchSession:
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         if prior is not None and not prior.orientation_known:
             if initial_pose is not None:
-                raise InputError(
-                    "an unknown-orientation prior has no initial pose: pass initial_pose=None"
-                )
+                raise InputError("an unknown-orientation prior has no initial pose: pass initial_pose=None")
             if estimator != "hypotheses":
-                raise InputError("an unknown orientation needs the hypotheses estimator (tiqf starts from a pose)")
+                raise InputError(
+                    "an unknown orientation needs the hypotheses estimator (tiqf starts from a pose)"
+                )
             initial_pose = prior.pose
         elif initial_pose is None:
             raise InputError(
@@ -190,7 +190,9 @@ class TouchSession:
                 "(prior=PosePrior.unknown_orientation(centre, half_extent))"
             )
         if not isinstance(initial_pose, Pose):
-            raise InputError(f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}")
+            raise InputError(
+                f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}"
+            )
         self.initial_pose = initial_pose
         if prior is None:
             prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)

@@ -172,7 +172,14 @@ class HypothesesOptions:
     def __post_init__(self) -> None:
         for name in ("initial_hypotheses", "keep", "max_modes", "global_start", "global_survivors"):
             as_positive_int(getattr(self, name), name)
-        for name in ("fresh", "prefit_iterations", "iterations", "global_hypotheses", "global_fresh", "local_draws"):
+        for name in (
+            "fresh",
+            "prefit_iterations",
+            "iterations",
+            "global_hypotheses",
+            "global_fresh",
+            "local_draws",
+        ):
             as_positive_int(getattr(self, name), name, minimum=0)
         for name in (
             "miss_penalty",
@@ -469,7 +476,9 @@ class HypothesisFilter:
             near_rot = so3.exp(phi) @ mode_rot[which]
             near_u = mode_u[which] + du
             if opts.prefit_iterations:
-                near_rot, near_u, _, _ = _refine(like, near_rot, near_u, opts.prefit_iterations, use_rays=False)
+                near_rot, near_u, _, _ = _refine(
+                    like, near_rot, near_u, opts.prefit_iterations, use_rays=False
+                )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
 

@@ -497,9 +497,7 @@ def _gaussian_prior(
     for x in range(3):
         for y in range(3):
             rel[x, y] = (
-                r_mat[x, 0] * prior_rot[y, 0]
-                + r_mat[x, 1] * prior_rot[y, 1]
-                + r_mat[x, 2] * prior_rot[y, 2]
+                r_mat[x, 0] * prior_rot[y, 0] + r_mat[x, 1] * prior_rot[y, 1] + r_mat[x, 2] * prior_rot[y, 2]
             )
     e_rot = _log_rotation(rel)
     theta = np.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)

@@ -157,7 +157,9 @@ class PosePrior:
             raise InputError(f"the prior's centre must have shape (3,); received shape {c.shape}")
         check_finite(c, "centre of the prior's position")
         if (half_extent is None) == (translation_sd is None):
-            raise InputError("give the unknown-orientation prior either half_extent or translation_sd (metres)")
+            raise InputError(
+                "give the unknown-orientation prior either half_extent or translation_sd (metres)"
+            )
         name = "half_extent" if translation_sd is None else "translation_sd"
         spread = np.broadcast_to(
             as_float_array(half_extent if translation_sd is None else translation_sd, name), (3,)
@@ -222,7 +224,9 @@ class PosePrior:
                 f"centre and half_extent or translation_sd; {exc}"
             ) from None
 
-    def sample(self, rng: np.random.Generator, count: int, centroid: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def sample(
+        self, rng: np.random.Generator, count: int, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """Draw ``count`` poses: rotations ``(count, 3, 3)`` and centroid positions ``(count, 3)``.
 
         ``centroid`` (3,) is the model's area centroid in the object frame. An

@@ -381,12 +381,18 @@ def global_update_latency(
             rng.uniform(-0.05, 0.05, 3),
         )
         priors = {
-            "global": PosePrior.unknown_orientation(centroid + rng.uniform(-1, 1, 3) * half_extent, half_extent),
+            "global": PosePrior.unknown_orientation(
+                centroid + rng.uniform(-1, 1, 3) * half_extent, half_extent
+            ),
             "local": PosePrior.uniform(initial, math.radians(30), 0.05),
         }
         for kind, prior in priors.items():
             run_rng = np.random.default_rng([seed, rep, len(kind)])
-            sensor, sampler, log = SimulatedSensor(model, truth, noise, run_rng), CandidateSampler(model, 1), EvidenceLog()
+            sensor, sampler, log = (
+                SimulatedSensor(model, truth, noise, run_rng),
+                CandidateSampler(model, 1),
+                EvidenceLog(),
+            )
             bank = HypothesisFilter(model, prior, seed=rep)
             while len(log.contacts) < last:
                 if random_touch(sensor, sampler, prior, run_rng, log) is None or len(log.contacts) < 3:
@@ -404,7 +410,8 @@ def global_update_latency(
         "half_extent_m": half_extent,
         "results": {
             kind: {
-                str(n): {"median_s": float(np.median(v)), "worst_s": float(np.max(v))} for n, v in rows.items()
+                str(n): {"median_s": float(np.median(v)), "worst_s": float(np.max(v))}
+                for n, v in rows.items()
             }
             | {"worst_s": worst[kind]}
             for kind, rows in times.items()

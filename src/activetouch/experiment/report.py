@@ -10,7 +10,7 @@
 * ``success_rate.png/.pdf``: share of runs with rotation < 5 deg and position
   < 5 mm against touches;
 * ``summary.md``: medians and interquartile ranges per estimator and policy at 5,
-  10, 15 and 30 touches, success rates, paired Wilcoxon signed-rank tests over runs
+  10, 15, 30 and 50 touches, success rates, paired Wilcoxon signed-rank tests over runs
   of rotation error between every two policies of one estimator (Holm-corrected
   per estimator and touch count), the estimators against each other per policy,
   and the calibration (NEES) and ambiguity flag of the ``hypotheses`` estimator.
@@ -787,7 +787,8 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
         c = config.get("config", config)
         if float(c.get("init_rotation_deg", 0)) >= 180:
             start = (
-                f"orientation unknown (uniform on SO(3)), centroid uniform in ±{c.get('init_translation_m')} m, "
+                "orientation unknown (uniform on SO(3)), "
+                f"centroid uniform in ±{c.get('init_translation_m')} m, "
                 f"{c.get('random_touches')} random touches first"
             )
         else:

@@ -173,7 +173,7 @@ class CandidateSampler:
         return keep
 
     def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> Candidates:
-        """``count`` rays aimed where the prior lets the object be, each hitting the mesh at its own prior draw.
+        """``count`` rays aimed where the prior lets the object be, each hitting the mesh at its own draw.
 
         Each ray is drawn on the enlarged bounding box of a pose drawn from
         ``prior``, and kept where it hits the mesh at that pose and obeys the
