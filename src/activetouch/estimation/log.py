@@ -37,6 +37,8 @@ class EvidenceLog:
         self._rays: list[list[float] | None] = []
         self._misses: list[list[float]] = []
         self._events: list[str] = []
+        # The evidence validated so far, and the default noise it was validated with.
+        self._validated: tuple[float, Touches] | None = None
 
     def __len__(self) -> int:
         """Number of events (contacts and misses)."""
@@ -94,18 +96,37 @@ class EvidenceLog:
         return self._events[-1] if self._events else None
 
     def touches(self, default_noise: float) -> Touches:
-        """All the evidence as validated :class:`Touches` (rays of NaN where unknown)."""
+        """All the evidence as validated :class:`Touches` (rays of NaN where unknown).
+
+        Validation is per row, so only the rows added since the last call (with the
+        same ``default_noise``) are validated again; the result is the same.
+        """
         rays = self.rays
         misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
-        sd = self.noise(default_noise)
-        return make_touches(
-            self.contacts,
-            rays[:, :3],
-            rays[:, 3:],
-            noise=default_noise if sd is None else sd,
-            miss_origins=misses[:, :3],
-            miss_directions=misses[:, 3:],
+        given = self.noise(default_noise)
+        sd = np.full(len(rays), float(default_noise)) if given is None else np.asarray(given, dtype=np.float64)
+        done = self._validated if self._validated is not None and self._validated[0] == default_noise else None
+        n0, m0 = (len(done[1]), len(done[1].miss_origins)) if done is not None else (0, 0)
+        new = make_touches(
+            self.contacts[n0:],
+            rays[n0:, :3],
+            rays[n0:, 3:],
+            noise=sd[n0:],
+            miss_origins=misses[m0:, :3],
+            miss_directions=misses[m0:, 3:],
         )
+        if done is not None:
+            old = done[1]
+            new = Touches(
+                np.concatenate([old.contacts, new.contacts]),
+                np.concatenate([old.origins, new.origins]),
+                np.concatenate([old.directions, new.directions]),
+                np.concatenate([old.noise, new.noise]),
+                np.concatenate([old.miss_origins, new.miss_origins]),
+                np.concatenate([old.miss_directions, new.miss_directions]),
+            )
+        self._validated = (default_noise, new)
+        return new
 
     # persistence ---------------------------------------------------------------------
 

@@ -20,6 +20,7 @@ integral uses a fixed set of scrambled-Sobol normal draws, so it is deterministi
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -119,17 +120,17 @@ def find_modes(
     """
     order = np.argsort(cost, kind="stable")
     reps: list[int] = []
+    member = np.zeros(len(cost), dtype=bool)
     for i in order:
-        member = False
-        for r in reps:
-            delta = np.concatenate([so3.log(rot[i] @ rot[r].T), u[i] - u[r]])
-            if float(delta @ information[r] @ delta) < threshold:
-                member = True
-                break
-        if not member:
-            reps.append(int(i))
-            if len(reps) == max_modes:
-                break
+        if member[i]:
+            continue
+        reps.append(int(i))
+        if len(reps) == max_modes:
+            break
+        # Every hypothesis within the threshold of this mode's best belongs to it (a
+        # worse one; the better ones are decided already).
+        delta = np.concatenate([so3.log(rot @ rot[i].T), u - u[i]], axis=1)
+        member |= np.einsum("hi,ij,hj->h", delta, information[i], delta) < threshold
     cov = laplace_covariances(information[reps])
     sign, logdet = np.linalg.slogdet(cov)
     logdet = np.where(sign > 0, logdet, -np.inf)
@@ -148,12 +149,18 @@ def find_modes(
     return modes, reps
 
 
+@functools.lru_cache(maxsize=4)
 def gaussian_draws(count: int = CONFIDENCE_DRAWS, dimension: int = 6) -> FloatArray:
-    """Fixed quasi-random standard-normal draws ``(count, dimension)``: scrambled Sobol, seed 0."""
+    """Fixed quasi-random standard-normal draws ``(count, dimension)``: scrambled Sobol, seed 0.
+
+    Computed once per process (read-only): every update integrates with the same draws.
+    """
     from scipy.stats import norm, qmc
 
     points = qmc.Sobol(d=dimension, scramble=True, seed=0).random(count)
-    return np.asarray(norm.ppf(points), dtype=np.float64)
+    draws = np.asarray(norm.ppf(points), dtype=np.float64)
+    draws.flags.writeable = False
+    return draws
 
 
 def confidence(
@@ -191,8 +198,9 @@ def confidence(
         values, vectors = np.linalg.eigh(mode.covariance)
         root = vectors * np.sqrt(np.maximum(values, 0.0))
         e = z @ root.T
-        rot = so3.exp(e[:, :3]) @ mode.pose.rotation
-        u = mode.translation + mode.pose.rotation @ centroid + e[:, 3:]
+        mode_rot = mode.pose.rotation
+        rot = so3.exp(e[:, :3]) @ mode_rot
+        u = mode.translation + mode_rot @ centroid + e[:, 3:]
         trans = u - rot @ centroid
         inside = (so3.angle(rot @ r_hat.T) < tolerance_rotation) & (
             np.linalg.norm(trans - t_hat, axis=1) < tolerance_translation
