@@ -119,13 +119,14 @@ def fit_test(
     max_distance_sd : float
         Largest median distance of the contacts to the surface, in noise s.d.
     """
-    from scipy.stats import chi2
+    # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
+    from scipy.special import chdtrc
 
     r, distance = residuals(model, touches, pose, min_cos)
     z = r / touches.noise
     statistic = float(z @ z)
     dof = len(z)
-    p_value = float(chi2.sf(statistic, dof))
+    p_value = float(chdtrc(dof, statistic))
     median_sd = float(np.median(distance / touches.noise))
     problems = []
     if median_sd > max_distance_sd:

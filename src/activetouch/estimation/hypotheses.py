@@ -515,17 +515,20 @@ def _distinct_best(
     """Indices of the hypotheses to keep, best first: the ``carried`` ones (the modes'
     best), then the best others up to ``keep``, skipping near-duplicates of better ones."""
     order = np.argsort(cost, kind="stable")
-    angle = so3.angle(rot[:, None] @ np.swapaxes(rot, 1, 2)[None])
-    dist = np.linalg.norm(u[:, None] - u[None], axis=-1)
-    same = (angle < opts.duplicate_rotation) & (dist < opts.duplicate_translation)
     # The modes' best hypotheses first (they are distinct by construction), then the others.
     kept = list(carried)
     budget = max(opts.keep, len(carried))
     for i in order:
         if len(kept) >= budget:
             break
-        if int(i) in kept or np.any(same[i, kept]):
+        if int(i) in kept:
             continue
+        if kept:
+            # Only against the kept ones: near-duplicates of a better kept hypothesis are dropped.
+            angle = so3.angle(rot[i][None] @ np.swapaxes(rot[kept], 1, 2))
+            dist = np.linalg.norm(u[i][None] - u[kept], axis=-1)
+            if np.any((angle < opts.duplicate_rotation) & (dist < opts.duplicate_translation)):
+                continue
         kept.append(int(i))
     rank = {int(i): r for r, i in enumerate(order)}
     kept.sort(key=rank.__getitem__)

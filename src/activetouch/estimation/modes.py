@@ -67,9 +67,9 @@ class Mode:
     log_evidence: float
     weight: float
 
-    @property
+    @functools.cached_property
     def pose(self) -> Pose:
-        """The mode's best pose."""
+        """The mode's best pose (built once: a pose validates its quaternion)."""
         return Pose(self.quaternion, self.translation)
 
 
