@@ -58,3 +58,48 @@ def test_bench_mi_against_dopt_in_the_same_run(capsys: pytest.CaptureFixture[str
     row = report["results"]["20"]
     assert row["ratio"] == pytest.approx(row["mi_median_s"] / row["dopt_median_s"])
     assert report["modes"] >= 1
+
+
+def test_ray_accounting_counts_the_rays_and_the_bare_cast_agrees(capsys: pytest.CaptureFixture[str]) -> None:
+    import numpy as np
+
+    import activetouch as at
+    from activetouch.experiment.bench import BareEmbree, RayRecorder
+
+    model = at.ObjectModel.load("potato")
+    rng = np.random.default_rng(0)
+    origins = rng.uniform(-0.1, 0.1, (200, 3)) + [0.0, 0.0, 0.3]
+    directions = rng.normal(size=(200, 3)) * [0.2, 0.2, 1.0] - [0.0, 0.0, 3.0]
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    pose = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.01, 0.0, 0.02])
+    with RayRecorder(model) as recorder:
+        hits = model.cast(origins, directions, pose)
+        model.first_triangles(origins[:50], directions[:50])
+    assert recorder.rays("cast") == 200 and recorder.rays("first_triangles") == 50 and recorder.rays() == 250
+    assert "cast" not in vars(model)  # the model's own methods are back
+    # The bare scene and the model's caster agree on the recorded (object-frame) rays.
+    ((local_o, local_d),) = recorder.batches["cast"]
+    bare = BareEmbree(model).first_triangles(local_o, local_d)
+    assert np.mean(bare == hits.triangles) > 0.99 and np.count_nonzero(hits.hit) > 20
+    # The benches report them.
+    argv = [
+        "bench",
+        "--object",
+        "potato",
+        "--estimator",
+        "hypotheses",
+        "--contacts",
+        "6",
+        "--repetitions",
+        "2",
+    ]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["rays_per_update"] > 0 and report["bare_embree_median_s"] > 0
+    assert report["bare_ratio"] == pytest.approx(
+        report["hypotheses_median_s"] / report["bare_embree_median_s"]
+    )
+    argv = ["bench", "--object", "potato", "--criterion", "dopt", "--candidates", "50", "--repetitions", "2"]
+    assert main([*argv, "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)["results"]["50"]
+    assert row["raycast_rays"] >= 50 and row["raycast_bare_s"] > 0

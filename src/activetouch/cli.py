@@ -84,6 +84,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(
             f"tiqf        {result['tiqf_median_s'] * 1e3:.2f} ms  (hypotheses / tiqf = {result['ratio']:.1f})"
         )
+        if "rays_per_update" in result:
+            print(
+                f"rays        {result['rays_per_update']:.0f} per update in {result['ray_calls_per_update']:.0f} "
+                f"calls; a bare Embree cast of them {result['bare_embree_median_s'] * 1e3:.2f} ms "
+                f"(update / bare = {result['bare_ratio']:.1f})"
+            )
         return 0
     from tqdm import tqdm
 
@@ -140,6 +146,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             f"{row['speedup']:.0f}x",
         ]
         print("| " + " | ".join(cells) + " |")
+    rays = [(count, row) for count, row in report["results"].items() if "raycast_rays" in row]
+    if rays:
+        print()
+        print("rays each phase casts, and a bare Embree cast of the same batches (the limit):")
+        print("| candidates | raycast: rays | phase / bare | hits: rays | phase / bare |")
+        print("|---|---|---|---|---|")
+        for count, row in rays:
+            cells = [count]
+            for phase in ("raycast", "hits"):
+                bare = row[f"{phase}_bare_s"]
+                ratio = f"{row[f'{phase}_median_s'] / bare:.1f} ({bare * 1e3:.2f} ms bare)" if bare else "–"
+                cells += [str(row[f"{phase}_rays"]), ratio]
+            print("| " + " | ".join(cells) + " |")
     return 0
 
 

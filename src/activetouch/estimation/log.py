@@ -104,8 +104,12 @@ class EvidenceLog:
         rays = self.rays
         misses = np.array(self._misses, dtype=np.float64).reshape(-1, 6)
         given = self.noise(default_noise)
-        sd = np.full(len(rays), float(default_noise)) if given is None else np.asarray(given, dtype=np.float64)
-        done = self._validated if self._validated is not None and self._validated[0] == default_noise else None
+        sd = (
+            np.full(len(rays), float(default_noise)) if given is None else np.asarray(given, dtype=np.float64)
+        )
+        done = (
+            self._validated if self._validated is not None and self._validated[0] == default_noise else None
+        )
         n0, m0 = (len(done[1]), len(done[1].miss_origins)) if done is not None else (0, 0)
         new = make_touches(
             self.contacts[n0:],

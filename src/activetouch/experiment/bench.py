@@ -7,6 +7,7 @@ look-ahead and scoring done by a plain Python loop over candidates.
 
 from __future__ import annotations
 
+import copy
 import math
 import platform
 import time
@@ -31,7 +32,87 @@ from ..planning.criteria import get_criterion
 from ..planning.hits import hit_probability
 from ..planning.planner import PHASES, NextBestTouch
 
-__all__ = ["decision_latency", "loop_decision", "mixture_latency", "update_latency"]
+__all__ = [
+    "BareEmbree",
+    "RayRecorder",
+    "decision_latency",
+    "global_update_latency",
+    "loop_decision",
+    "mixture_latency",
+    "update_latency",
+]
+
+
+class RayRecorder:
+    """Records every ray batch a model casts, by entry point, while in a ``with`` block.
+
+    ``cast`` batches (the candidates' first hits, the test of fit) are kept in the
+    object frame, as the ray caster sees them; ``first_triangles`` batches (the
+    estimator's hypotheses, the hit probabilities) already are.
+    """
+
+    def __init__(self, model: ObjectModel) -> None:
+        self.model = model
+        self.batches: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {"cast": [], "first_triangles": []}
+
+    def __enter__(self) -> RayRecorder:
+        model, cast, first = self.model, self.model.cast, self.model.first_triangles
+
+        def record_cast(origins: np.ndarray, directions: np.ndarray, pose: Pose | None = None) -> Any:
+            if pose is None:
+                self.batches["cast"].append((origins.copy(), directions.copy()))
+            else:
+                rot = pose.rotation
+                self.batches["cast"].append(((origins - pose.translation) @ rot, directions @ rot))
+            return cast(origins, directions, pose)
+
+        def record_first(origins: np.ndarray, directions: np.ndarray) -> Any:
+            self.batches["first_triangles"].append((origins.copy(), directions.copy()))
+            return first(origins, directions)
+
+        model.cast = record_cast  # type: ignore[method-assign]
+        model.first_triangles = record_first  # type: ignore[method-assign]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        del self.model.cast, self.model.first_triangles
+
+    def clear(self) -> None:
+        """Forget the batches recorded so far."""
+        for batches in self.batches.values():
+            batches.clear()
+
+    def rays(self, kind: str | None = None) -> int:
+        """Rays recorded (of one entry point, or all)."""
+        kinds = [kind] if kind is not None else list(self.batches)
+        return sum(len(o) for k in kinds for o, _ in self.batches[k])
+
+
+class BareEmbree:
+    """The mesh in an Embree scene of its own: the cost of a ray cast with nothing around it.
+
+    ``seconds(batches)`` casts the same batches, in the same calls, with nothing but
+    the float32 conversion Embree needs: the limit a phase's ray casting is
+    measured against.
+    """
+
+    def __init__(self, model: ObjectModel) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(self.scene, model.vertices[model.faces].astype(np.float32))
+
+    def first_triangles(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """The first triangle each object-frame ray hits (-1: none), shape (n,)."""
+        return np.asarray(self.scene.run(origins.astype(np.float32), directions.astype(np.float32)))
+
+    def seconds(self, batches: list[tuple[np.ndarray, np.ndarray]]) -> float:
+        """Wall time of casting ``batches`` (object frame), one Embree call each."""
+        start = time.perf_counter()
+        for origins, directions in batches:
+            self.first_triangles(origins, directions)
+        return time.perf_counter() - start
 
 
 def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[RegistrationResult, np.ndarray]:
@@ -114,6 +195,26 @@ def _loop_decision_6d(
     return rule.choose(short, values[short], probability)[0]
 
 
+def _decision_rays(
+    model: ObjectModel, planner: NextBestTouch, estimate: Any, points: np.ndarray, seed: int, prior: Any
+) -> dict[str, Any]:
+    """Rays of one (untimed) decision per phase, and a bare Embree cast of the same batches."""
+    if model.ray_backend != "embree":
+        return {}
+    with RayRecorder(model) as recorder:
+        planner.propose(estimate, points, np.random.default_rng(seed), prior=prior)
+    bare = BareEmbree(model)
+    out: dict[str, Any] = {}
+    # The candidates' first hits go through cast, the hit probabilities through first_triangles.
+    for phase, kind in (("raycast", "cast"), ("hits", "first_triangles")):
+        batches = recorder.batches[kind]
+        out[f"{phase}_rays"] = recorder.rays(kind)
+        out[f"{phase}_bare_s"] = (
+            float(np.median([bare.seconds(batches) for _ in range(5)])) if batches else 0.0
+        )
+    return out
+
+
 def decision_latency(
     model: ObjectModel,
     candidate_counts: list[int],
@@ -177,6 +278,7 @@ def decision_latency(
             loops.append(time.perf_counter() - start)
         median = float(np.median(totals))
         entry: dict[str, Any] = {"median_s": median}
+        entry.update(_decision_rays(model, planner, estimate, points, seed, prior))
         entry.update({f"{name}_median_s": float(np.median(phases[name])) for name in PHASES})
         entry.update(
             {
@@ -301,6 +403,10 @@ def update_latency(
 
         raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
     bank_times, tiqf_times = [], []
+    rays: list[int] = []
+    calls: list[int] = []
+    bare_times: list[float] = []
+    bare = BareEmbree(model) if model.ray_backend == "embree" else None
     for rep in range(repetitions):
         rng = np.random.default_rng([seed, rep])
         truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed + rep)), np.zeros(3))
@@ -318,15 +424,30 @@ def update_latency(
             if random_touch(sensor, sampler, pose, rng, log) is None or len(log.contacts) < 3:
                 continue
             touches = log.touches(noise)
+            twin = copy.copy(bank)  # the same update again, untimed, for its rays
             start = time.perf_counter()
             bank.update(touches)
             if len(log.contacts) == contacts:
                 bank_times.append(time.perf_counter() - start)
+                if bare is not None:
+                    with RayRecorder(model) as recorder:
+                        twin.update(touches)
+                    rays.append(recorder.rays())
+                    calls.append(sum(len(b) for b in recorder.batches.values()))
+                    bare_times.append(bare.seconds([b for v in recorder.batches.values() for b in v]))
         points = log.contacts
         start = time.perf_counter()
         register_to_model(model, points, initial)
         tiqf_times.append(time.perf_counter() - start)
     h, t = float(np.median(bank_times)), float(np.median(tiqf_times))
+    rays_cast: dict[str, Any] = {}
+    if bare_times:
+        rays_cast = {
+            "rays_per_update": float(np.median(rays)),
+            "ray_calls_per_update": float(np.median(calls)),
+            "bare_embree_median_s": float(np.median(bare_times)),
+            "bare_ratio": h / float(np.median(bare_times)),
+        }
     return {
         "object": model.name,
         "contacts": contacts,
@@ -334,6 +455,7 @@ def update_latency(
         "hypotheses_median_s": h,
         "tiqf_median_s": t,
         "ratio": h / t,
+        **rays_cast,
         "ray_backend": model.ray_backend,
         "acceleration": acceleration(),
         "machine": platform.machine(),
