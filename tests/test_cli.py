@@ -68,7 +68,7 @@ def test_ray_accounting_counts_the_rays_and_the_bare_cast_agrees(capsys: pytest.
 
     model = at.ObjectModel.load("potato")
     rng = np.random.default_rng(0)
-    origins = rng.uniform(-0.1, 0.1, (200, 3)) + [0.0, 0.0, 0.3]
+    origins = rng.uniform(-0.1, 0.1, (200, 3)) + np.array([0.0, 0.0, 0.3])
     directions = rng.normal(size=(200, 3)) * [0.2, 0.2, 1.0] - [0.0, 0.0, 3.0]
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     pose = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.01, 0.0, 0.02])

@@ -86,8 +86,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         )
         if "rays_per_update" in result:
             print(
-                f"rays        {result['rays_per_update']:.0f} per update in {result['ray_calls_per_update']:.0f} "
-                f"calls; a bare Embree cast of them {result['bare_embree_median_s'] * 1e3:.2f} ms "
+                f"rays        {result['rays_per_update']:.0f} per update "
+                f"in {result['ray_calls_per_update']:.0f} calls; "
+                f"a bare Embree cast of them {result['bare_embree_median_s'] * 1e3:.2f} ms "
                 f"(update / bare = {result['bare_ratio']:.1f})"
             )
         return 0
