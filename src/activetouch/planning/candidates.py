@@ -33,8 +33,6 @@ DRAWS_PER_CANDIDATE = 50
 MIN_BATCH = 16
 #: Rays drawn per missing candidate are ``HEADROOM / hit rate`` (10 % more than expected).
 HEADROOM = 1.1
-#: Rays aimed at the prior, and prior draws that rank them by their chance of a contact.
-AIM_POOL, AIM_DRAWS = 16, 64
 #: The hit rate assumed before the first batch, and the lowest one assumed after.
 FIRST_HIT_RATE, MIN_HIT_RATE = 0.5, 0.05
 
@@ -179,20 +177,17 @@ class CandidateSampler:
 
         Each ray is drawn on the enlarged bounding box of a pose drawn from
         ``prior``, and kept where it hits the mesh at that pose and obeys the
-        limits: a random touch that needs no estimate (rays drawn at one guessed
-        pose all miss a thin part that lies a few centimetres away). Of
-        ``AIM_POOL`` such rays the ``count`` that hit at the most of ``AIM_DRAWS``
-        further prior draws are returned, so that a robot wastes fewer motions on
-        misses. The candidates' contacts and normals are those at each ray's own
-        draw.
+        limits: a random touch that needs no estimate, whose chance of touching the
+        object is the prior's own (rays drawn at one guessed pose all miss a thin
+        part that lies a few centimetres away). The candidates' contacts and normals
+        are those at each ray's own draw.
 
         Raises
         ------
         PlanningError
             Too few rays hit within ``max_draws``.
         """
-        chosen = as_positive_int(count, "count")
-        wanted = max(chosen, AIM_POOL)
+        wanted = as_positive_int(count, "count")
         limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
         box = np.stack([self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin])
         centroid = self.model.centroid
@@ -234,14 +229,7 @@ class CandidateSampler:
             hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
             found += int(np.count_nonzero(valid))
         o, d, s, m, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(5))
-        # The share of further prior draws at which each ray hits: its chance of a contact.
-        rot, u = prior.sample(rng, AIM_DRAWS, centroid)
-        trans = u - rot @ centroid
-        local_o = np.matmul(o[None] - trans[:, None], rot).reshape(-1, 3)
-        local_d = np.matmul(np.broadcast_to(d, (AIM_DRAWS, *d.shape)), rot).reshape(-1, 3)
-        share = (self.model.first_triangles(local_o, local_d) >= 0).reshape(AIM_DRAWS, -1).mean(axis=0)
-        best = np.argsort(-share, kind="stable")[:chosen]
-        return Candidates(o[best], d[best], s[best], m[best], n[best], drawn)
+        return Candidates(o, d, s, m, n, drawn)
 
     def draw(
         self,
