@@ -1,8 +1,9 @@
 """The same seed gives the same rows as before: short episodes against rows saved in tests/data/rows.
 
-The files were written by commit c662dbe with its change to the first touches undone (the code before the update's overheads were cut)
-with the configurations below; an optimisation that changes a single bit of any
-column but the wall-clock ``decision_time_s`` fails here. A change of method must
+The files were written by the code before the update's overheads were cut (commit
+c662dbe with its change to the first touches undone), with the configurations
+below; an optimisation that changes a single bit of any column but the wall-clock
+``decision_time_s`` fails here. A change of method must
 regenerate them and say so.
 """
 
