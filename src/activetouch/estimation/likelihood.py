@@ -119,7 +119,7 @@ class Likelihood:
             zero if prior.centre is None else prior.centre,
             zero if prior.half_extent is None else prior.half_extent,
             zero if prior.wall is None else prior.wall,
-            np.sqrt(np.diag(prior.whitening.T @ prior.whitening)),
+            prior.flat_information_root,
         )
         self._costs = kernels.CostOptions(
             float(options.min_cos), float(options.miss_penalty), float(options.cost_cap)

@@ -178,6 +178,12 @@ class PosePrior:
         return prior
 
     @property
+    def flat_information_root(self) -> FloatArray:
+        """Square roots (6,) of the information the normal equations carry where an
+        unknown orientation's cost is flat: one over the moment-matched s.d.s."""
+        return np.sqrt(np.diag(self.whitening.T @ self.whitening))
+
+    @property
     def is_box(self) -> bool:
         """Whether the centroid is uniform in a box (an unknown-orientation prior with ``half_extent``)."""
         return self.half_extent is not None and bool(np.all(self.half_extent > 0))
@@ -297,7 +303,7 @@ class PosePrior:
         count = rot.shape[0]
         res = np.zeros((count, 6))
         res[:, 3:] = np.sign(d) * excess / self.wall
-        floor = np.sqrt(np.diag(self.whitening.T @ self.whitening))
+        floor = self.flat_information_root
         jac = np.zeros((count, 6, 6))
         jac[:, [0, 1, 2], [0, 1, 2]] = floor[:3]
         jac[:, [3, 4, 5], [3, 4, 5]] = np.where(outside, 1.0 / self.wall, floor[3:])

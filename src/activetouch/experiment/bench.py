@@ -115,6 +115,17 @@ class BareEmbree:
         return time.perf_counter() - start
 
 
+def _paper_start(truth_seed: int, rng: np.random.Generator) -> tuple[Pose, Pose]:
+    """A uniform true orientation at the origin and the paper's ±30 deg / ±50 mm initial estimate."""
+    truth = Pose(quaternion_from_rotation(Rotation.random(random_state=truth_seed)), np.zeros(3))
+    error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
+    initial = Pose(
+        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
+        rng.uniform(-0.05, 0.05, 3),
+    )
+    return truth, initial
+
+
 def _situation(model: ObjectModel, contacts: int, seed: int) -> tuple[RegistrationResult, np.ndarray]:
     """A registration mid-episode: noisy contacts from a perturbed start."""
     rng = np.random.default_rng(seed)
@@ -328,12 +339,7 @@ def mixture_latency(
     from .sensor import SimulatedSensor, random_touch
 
     rng = np.random.default_rng(seed)
-    truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed)), np.zeros(3))
-    error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
-    initial = Pose(
-        quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
-        rng.uniform(-0.05, 0.05, 3),
-    )
+    truth, initial = _paper_start(seed, rng)
     prior = PosePrior.uniform(initial, math.radians(30), 0.05)
     bank = HypothesisFilter(model, prior, seed=seed)
     sensor, sampler, log = (
@@ -409,12 +415,7 @@ def update_latency(
     bare = BareEmbree(model) if model.ray_backend == "embree" else None
     for rep in range(repetitions):
         rng = np.random.default_rng([seed, rep])
-        truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed + rep)), np.zeros(3))
-        error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
-        initial = Pose(
-            quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
-            rng.uniform(-0.05, 0.05, 3),
-        )
+        truth, initial = _paper_start(seed + rep, rng)
         sensor = SimulatedSensor(model, truth, noise, rng)
         sampler = CandidateSampler(model, 1)
         bank = HypothesisFilter(model, PosePrior.uniform(initial, math.radians(30), 0.05), seed=rep)
@@ -495,13 +496,8 @@ def global_update_latency(
     worst = {"global": 0.0, "local": 0.0}
     for rep in range(repetitions):
         rng = np.random.default_rng([seed, rep])
-        truth = Pose(quaternion_from_rotation(Rotation.random(random_state=seed + rep)), np.zeros(3))
+        truth, initial = _paper_start(seed + rep, rng)
         centroid = truth.rotation @ model.centroid
-        error = Rotation.from_euler("xyz", rng.uniform(-30, 30, 3), degrees=True)
-        initial = Pose(
-            quaternion_from_rotation(error * rotation_from_quaternion(truth.quaternion)),
-            rng.uniform(-0.05, 0.05, 3),
-        )
         priors = {
             "global": PosePrior.unknown_orientation(
                 centroid + rng.uniform(-1, 1, 3) * half_extent, half_extent

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -172,6 +172,38 @@ class CandidateSampler:
             keep &= np.all((origins >= lo) & (origins <= hi), axis=1)
         return keep
 
+    def _until_enough(
+        self,
+        wanted: int,
+        batch_of: Callable[[int], tuple[tuple[FloatArray, ...], int]],
+        message: Callable[[int, int], str],
+    ) -> tuple[list[tuple[FloatArray, ...]], int]:
+        """Draw batches until ``wanted`` valid rays are found: the parts and the rays drawn.
+
+        Each batch is sized from the hit rate of the one before (``HEADROOM`` over
+        the expected need, at least ``MIN_BATCH``); ``batch_of(size)`` returns its
+        valid rays and how many there are.
+
+        Raises
+        ------
+        PlanningError
+            ``message(found, drawn)``, when ``max_draws`` rays found too few.
+        """
+        limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
+        parts: list[tuple[FloatArray, ...]] = []
+        found = drawn = 0
+        hit_rate = FIRST_HIT_RATE
+        while found < wanted:
+            if drawn >= limit:
+                raise PlanningError(message(found, drawn))
+            batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
+            part, valid = batch_of(batch)
+            parts.append(part)
+            drawn += batch
+            hit_rate = max(MIN_HIT_RATE, valid / batch)
+            found += valid
+        return parts, drawn
+
     def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> Candidates:
         """``count`` rays aimed where the prior lets the object be, each hitting the mesh at its own draw.
 
@@ -188,24 +220,15 @@ class CandidateSampler:
             Too few rays hit within ``max_draws``.
         """
         wanted = as_positive_int(count, "count")
-        limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
         box = np.stack([self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin])
         centroid = self.model.centroid
-        parts: list[tuple[FloatArray, ...]] = []
-        found = drawn = 0
-        hit_rate = FIRST_HIT_RATE
-        while found < wanted:
-            if drawn >= limit:
-                raise PlanningError(
-                    f"only {found} of {wanted} rays aimed at the prior hit {self.model.name!r} at their own "
-                    f"draw after {drawn} draws; relax forbidden_directions/workspace or increase max_draws"
-                )
-            batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
-            rot, u = prior.sample(rng, batch, centroid)
+
+        def batch_of(size: int) -> tuple[tuple[FloatArray, ...], int]:
+            rot, u = prior.sample(rng, size, centroid)
             trans = u - rot @ centroid
             # Box rays in the object frame, then each moved by its own pose: whether a ray
             # hits is decided in the object frame, where the pose does not enter.
-            local_o, local_d = box_rays(box, 0.0, Pose.identity(), batch, rng)
+            local_o, local_d = box_rays(box, 0.0, Pose.identity(), size, rng)
             origins = _rotate(rot, local_o) + trans
             directions = _rotate(rot, local_d)
             keep = self._allowed(origins, directions)
@@ -216,18 +239,23 @@ class CandidateSampler:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", local_n, local_d[keep])) >= self._min_cos)
             r, t = rot[keep][valid], trans[keep][valid]
             points = hits.locations[valid]
-            parts.append(
-                (
-                    origins[keep][valid],
-                    directions[keep][valid],
-                    _rotate(r, points) + t,
-                    points,
-                    _rotate(r, local_n[valid]),
-                )
+            part = (
+                origins[keep][valid],
+                directions[keep][valid],
+                _rotate(r, points) + t,
+                points,
+                _rotate(r, local_n[valid]),
             )
-            drawn += batch
-            hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
-            found += int(np.count_nonzero(valid))
+            return part, int(np.count_nonzero(valid))
+
+        parts, drawn = self._until_enough(
+            wanted,
+            batch_of,
+            lambda found, drawn: (
+                f"only {found} of {wanted} rays aimed at the prior hit {self.model.name!r} at their own "
+                f"draw after {drawn} draws; relax forbidden_directions/workspace or increase max_draws"
+            ),
+        )
         o, d, s, m, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(5))
         return Candidates(o, d, s, m, n, drawn)
 
@@ -253,20 +281,10 @@ class CandidateSampler:
         clock.setdefault("sampling", 0.0)
         clock.setdefault("raycast", 0.0)
         wanted = self.n_candidates if count is None else as_positive_int(count, "count")
-        limit = self.max_draws if self.max_draws is not None else DRAWS_PER_CANDIDATE * wanted
-        parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
-        found = drawn = 0
-        hit_rate = FIRST_HIT_RATE
-        while found < wanted:
-            if drawn >= limit:
-                raise PlanningError(
-                    f"only {found} of {wanted} candidate rays hit {self.model.name!r} at the estimated pose "
-                    f"after {drawn} draws; relax forbidden_directions/workspace, increase max_draws, or "
-                    "check that the estimated pose places the object inside the workspace"
-                )
-            batch = min(max(math.ceil(HEADROOM * (wanted - found) / hit_rate), MIN_BATCH), limit - drawn)
+
+        def batch_of(size: int) -> tuple[tuple[FloatArray, ...], int]:
             start = time.perf_counter()
-            origins, directions = box_rays(self.model.bounds, self.margin, pose, batch, rng)
+            origins, directions = box_rays(self.model.bounds, self.margin, pose, size, rng)
             keep = self._allowed(origins, directions)
             origins, directions = origins[keep], directions[keep]
             middle = time.perf_counter()
@@ -277,21 +295,24 @@ class CandidateSampler:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
             clock["sampling"] += middle - start
             clock["raycast"] += time.perf_counter() - middle
-            drawn += batch
-            hit_rate = max(MIN_HIT_RATE, float(np.count_nonzero(valid)) / batch)
-            parts.append((origins[valid], directions[valid], hits.locations[valid], normals[valid]))
-            found += int(np.count_nonzero(valid))
+            part = (origins[valid], directions[valid], hits.locations[valid], normals[valid])
+            return part, int(np.count_nonzero(valid))
+
+        parts, drawn = self._until_enough(
+            wanted,
+            batch_of,
+            lambda found, drawn: (
+                f"only {found} of {wanted} candidate rays hit {self.model.name!r} at the estimated pose "
+                f"after {drawn} draws; relax forbidden_directions/workspace, increase max_draws, or "
+                "check that the estimated pose places the object inside the workspace"
+            ),
+        )
         o, d, s, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(4))
         return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
 
 
 def _rotate(rot: FloatArray, v: FloatArray) -> FloatArray:
-    """``R_h v_h`` for rotations (H, 3, 3) and vectors (H, 3), as three explicit products.
-
-    Not einsum: its SIMD paths depend on the arrays' alignment, so one process can
-    differ from another in the last bit, and a reloaded session must propose the
-    same ray.
-    """
+    """``R_h v_h`` for rotations (H, 3, 3) and vectors (H, 3), as three elementwise products."""
     return rot[:, :, 0] * v[:, None, 0] + rot[:, :, 1] * v[:, None, 1] + rot[:, :, 2] * v[:, None, 2]
 
 
