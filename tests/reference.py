@@ -136,3 +136,24 @@ def lm_proposal(
     du = du * np.minimum(1.0, max_translation_step / np.maximum(np.linalg.norm(du, axis=1), 1e-300))[:, None]
     size = np.linalg.norm(phi, axis=1) + 100.0 * np.linalg.norm(du, axis=1)
     return so3.exp(phi) @ rot, u + du, size
+
+
+def mass_within(
+    z: FloatArray,
+    root: FloatArray,
+    mode_rot: FloatArray,
+    mode_u: FloatArray,
+    centroid: FloatArray,
+    reported_rot: FloatArray,
+    reported_t: FloatArray,
+    tolerance_rotation: float,
+    tolerance_translation: float,
+) -> int:
+    """The draws of a mode within the tolerance of a reported pose, batched in NumPy."""
+    e = z @ root.T
+    rot = so3.exp(e[:, :3]) @ mode_rot
+    trans = mode_u + e[:, 3:] - rot @ centroid
+    inside = (so3.angle(rot @ reported_rot.T) < tolerance_rotation) & (
+        np.linalg.norm(trans - reported_t, axis=1) < tolerance_translation
+    )
+    return int(np.count_nonzero(inside))

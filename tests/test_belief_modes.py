@@ -12,14 +12,16 @@ from scipy.stats import chi2
 
 import activetouch as at
 from activetouch.cli import main
+from activetouch.estimation import kernels
 from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.fit import fit_test
-from activetouch.estimation.modes import Mode, confidence, find_modes
+from activetouch.estimation.modes import Mode, confidence, find_modes, gaussian_draws
 from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
 
+from . import reference
 from .test_hypotheses import _lopsided_box, _pose, _touch
 
 
@@ -59,6 +61,37 @@ def test_confidence_is_the_exact_mass_of_a_product_and_a_mixture() -> None:
         0.005,
     )
     assert mixed == pytest.approx(0.7 * exact, abs=5e-3)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
+    # A full covariance, a centroid off the origin and a reported pose a few degrees
+    # and millimetres away, so that both tests of the tolerance cut the draws.
+    rng = np.random.default_rng(seed)
+    spread = rng.normal(size=(6, 6)) * np.array([0.05] * 3 + [0.004] * 3)[:, None]
+    cov = spread @ spread.T
+    values, vectors = np.linalg.eigh(cov)
+    root = vectors * np.sqrt(values)
+    mode = at.Pose.from_rotvec(rng.normal(size=3)) if seed else at.Pose.identity()
+    centroid = rng.normal(scale=0.05, size=3)
+    turn = at.Pose.from_rotvec(rng.normal(scale=0.05, size=3)).rotation
+    reported_rot = turn @ mode.rotation
+    reported_t = mode.translation + rng.normal(scale=0.003, size=3)
+    z = gaussian_draws()
+    args = (
+        z,
+        root,
+        mode.rotation,
+        mode.translation + mode.rotation @ centroid,
+        centroid,
+        reported_rot,
+        reported_t,
+        math.radians(5.0),
+        0.005,
+    )
+    count = kernels.mass_within(*args)
+    assert 0 < count < len(z)
+    assert count == reference.mass_within(*args)
 
 
 def test_two_equal_modes_are_found_and_share_the_weight() -> None:

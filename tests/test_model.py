@@ -105,6 +105,30 @@ def test_both_backends_give_the_same_hits(name: str, rng: np.random.Generator) -
     assert close.mean() > 0.995
 
 
+@pytest.mark.skipif("embree" not in raycast.available_backends(), reason="embreex not installed here")
+@pytest.mark.parametrize("name", ["potato", "crystal"])
+def test_direct_embree_calls_pick_trimeshs_triangles(name: str, rng: np.random.Generator) -> None:
+    # The caster calls embreex without trimesh's wrapper; trimesh's own Embree
+    # intersector is the independent reference, bit for bit: the estimates' rows
+    # depend on every triangle.
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    model = at.ObjectModel.load(name, ray_backend="embree", n_samples=1000)
+    caster = raycast.make_intersector(model.mesh, "embree")
+    assert isinstance(caster, raycast.EmbreeCaster)
+    reference = RayMeshIntersector(model.mesh)
+    centre = model.vertices.mean(axis=0)
+    origins = centre + rng.normal(scale=0.2, size=(50_000, 3))
+    aims = model.vertices[rng.integers(0, len(model.vertices), 50_000)]
+    aims = aims + rng.normal(scale=0.003, size=aims.shape)
+    directions = aims - origins
+    directions[:10] *= 7.0  # not unit: both normalise
+    ours = caster.intersects_first(origins, directions)
+    theirs = reference.intersects_first(origins, directions)
+    assert 0.5 < np.mean(theirs >= 0) < 0.99
+    assert np.array_equal(ours, theirs)
+
+
 def test_requested_backend_that_is_missing_names_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(raycast, "available_backends", lambda: ("triangle",))
     with pytest.raises(at.BackendError, match="pip install embreex"):

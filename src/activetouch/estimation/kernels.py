@@ -9,6 +9,8 @@ correspondences); ``tests/test_kernels.py`` checks that the two agree.
 ``bank_objective`` (the hypothesis objective and its normal equations) and
 ``lm_proposal`` (its damped Gauss-Newton step) have NumPy references in
 ``tests/reference.py``; the tests compare them, finite differences included.
+``mass_within`` counts the draws of the confidence integral (the belief's modes)
+that fall within the success tolerance.
 Compiled code is cached on disk (``cache=True``), so only the first run on a
 machine compiles.
 """
@@ -30,6 +32,7 @@ __all__ = [
     "RayEvidence",
     "bank_objective",
     "lm_proposal",
+    "mass_within",
     "tiqf_loop",
 ]
 
@@ -641,3 +644,65 @@ def lm_proposal(
             for y in range(3):
                 out_rot[h, x, y] = e[x, 0] * rot[h, 0, y] + e[x, 1] * rot[h, 1, y] + e[x, 2] * rot[h, 2, y]
     return out_rot, out_u, size, ok
+
+
+@jit
+def mass_within(
+    z: FloatArray,
+    root: FloatArray,
+    mode_rot: FloatArray,
+    mode_u: FloatArray,
+    centroid: FloatArray,
+    reported_rot: FloatArray,
+    reported_t: FloatArray,
+    tolerance_rotation: float,
+    tolerance_translation: float,
+) -> int:
+    """How many of a mode's draws lie within the tolerance of a reported pose.
+
+    Draw ``k`` is ``δ = root @ z[k]`` (``z`` (N, 6) standard normal, ``root`` a
+    square root of the mode's covariance), the pose ``R = exp([φ]_x) R_mode``,
+    ``u = u_mode + δu`` (centroid coordinates, ``u_mode`` the mode's centroid in
+    the world); it counts when ``angle(R R̂^T) < tolerance_rotation`` and its frame
+    origin ``u - R c`` is closer than ``tolerance_translation`` to ``reported_t``.
+    The NumPy computation is in ``tests/reference.py``; the tests compare them.
+    """
+    inside = 0
+    e = np.empty(6)
+    for k in range(z.shape[0]):
+        for x in range(6):
+            acc = 0.0
+            for y in range(6):
+                acc += root[x, y] * z[k, y]
+            e[x] = acc
+        p0, p1, p2 = e[0], e[1], e[2]
+        ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if ang < 1e-8:
+            c1, c2 = 1.0, 0.5
+        else:
+            c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
+        # exp([p]_x) = I + c1 K + c2 K^2, then R = exp R_mode and trace(R R̂^T).
+        kk00, kk11, kk22 = -(p1 * p1 + p2 * p2), -(p0 * p0 + p2 * p2), -(p0 * p0 + p1 * p1)
+        kk01, kk02, kk12 = p0 * p1, p0 * p2, p1 * p2
+        g00, g01, g02 = 1.0 + c2 * kk00, -c1 * p2 + c2 * kk01, c1 * p1 + c2 * kk02
+        g10, g11, g12 = c1 * p2 + c2 * kk01, 1.0 + c2 * kk11, -c1 * p0 + c2 * kk12
+        g20, g21, g22 = -c1 * p1 + c2 * kk02, c1 * p0 + c2 * kk12, 1.0 + c2 * kk22
+        trace = 0.0
+        rc0 = rc1 = rc2 = 0.0
+        for y in range(3):
+            r0 = g00 * mode_rot[0, y] + g01 * mode_rot[1, y] + g02 * mode_rot[2, y]
+            r1 = g10 * mode_rot[0, y] + g11 * mode_rot[1, y] + g12 * mode_rot[2, y]
+            r2 = g20 * mode_rot[0, y] + g21 * mode_rot[1, y] + g22 * mode_rot[2, y]
+            trace += r0 * reported_rot[0, y] + r1 * reported_rot[1, y] + r2 * reported_rot[2, y]
+            rc0 += r0 * centroid[y]
+            rc1 += r1 * centroid[y]
+            rc2 += r2 * centroid[y]
+        cos = min(max(0.5 * (trace - 1.0), -1.0), 1.0)
+        if np.arccos(cos) >= tolerance_rotation:
+            continue
+        d0 = mode_u[0] + e[3] - rc0 - reported_t[0]
+        d1 = mode_u[1] + e[4] - rc1 - reported_t[1]
+        d2 = mode_u[2] + e[5] - rc2 - reported_t[2]
+        if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < tolerance_translation:
+            inside += 1
+    return inside

@@ -31,6 +31,7 @@ from ..geometry import so3
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
+from . import kernels
 
 __all__ = ["Mode", "confidence", "find_modes", "gaussian_draws"]
 
@@ -197,13 +198,17 @@ def confidence(
         # information left a direction unmeasured (then no spread along it).
         values, vectors = np.linalg.eigh(mode.covariance)
         root = vectors * np.sqrt(np.maximum(values, 0.0))
-        e = z @ root.T
         mode_rot = mode.pose.rotation
-        rot = so3.exp(e[:, :3]) @ mode_rot
-        u = mode.translation + mode_rot @ centroid + e[:, 3:]
-        trans = u - rot @ centroid
-        inside = (so3.angle(rot @ r_hat.T) < tolerance_rotation) & (
-            np.linalg.norm(trans - t_hat, axis=1) < tolerance_translation
+        inside = kernels.mass_within(
+            z,
+            root,
+            mode_rot,
+            mode.translation + mode_rot @ centroid,
+            centroid,
+            r_hat,
+            t_hat,
+            float(tolerance_rotation),
+            float(tolerance_translation),
         )
-        total += mode.weight * float(np.mean(inside))
+        total += mode.weight * (inside / len(z))
     return float(min(max(total, 0.0), 1.0))

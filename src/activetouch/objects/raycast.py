@@ -1,10 +1,10 @@
 """Ray casting against a triangle mesh, with two interchangeable backends.
 
-``"embree"`` uses Intel Embree through trimesh and ``embreex`` (x86_64 wheels);
-``"triangle"`` uses trimesh's pure NumPy intersector with an R-tree. Both only
-choose the first triangle a ray hits; the hit location and distance are then
-computed here in float64 from that triangle's plane, so the two backends return
-the same numbers wherever they pick the same triangle.
+``"embree"`` calls Intel Embree through ``embreex`` (x86_64 wheels) directly
+(:class:`EmbreeCaster`); ``"triangle"`` uses trimesh's pure NumPy intersector with
+an R-tree. Both only choose the first triangle a ray hits; the hit location and
+distance are then computed here in float64 from that triangle's plane, so the two
+backends return the same numbers wherever they pick the same triangle.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..errors import BackendError, InputError
 
-__all__ = ["BACKENDS", "RayHits", "available_backends", "resolve_backend"]
+__all__ = ["BACKENDS", "EmbreeCaster", "RayHits", "available_backends", "resolve_backend"]
 
 FloatArray = NDArray[np.float64]
 BACKENDS = ("embree", "triangle")
@@ -81,12 +81,66 @@ def resolve_backend(requested: str) -> str:
     return requested
 
 
-def make_intersector(mesh: Any, backend: str) -> Any:
-    """A trimesh ray intersector of the given backend for ``mesh``."""
-    if backend == "embree":
-        from trimesh.ray.ray_pyembree import RayMeshIntersector as EmbreeIntersector
+class EmbreeCaster:
+    """Embree's first-hit query on one mesh, called without a wrapper in between.
 
-        return EmbreeIntersector(mesh)
+    The mesh is moved to start at the origin and scaled to a box of about 100
+    units before Embree rounds it to float32 (``scale`` is ``100 /`` the length
+    of the mesh's bounding-box diagonal), so that its single precision resolves
+    small and large meshes alike; ray origins are moved and scaled the same way.
+    Directions are rounded to float32 and renormalised there, so Embree always
+    receives unit vectors. These are the numbers trimesh's Embree intersector
+    gives Embree, so both pick the same triangles (``tests/test_model.py``); a
+    call costs the conversions and Embree, without trimesh's per-call cache checks.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (v, 3)
+        Object frame, metres.
+    faces : ndarray of int, shape (f, 3)
+    scale : float
+        Factor applied after moving the lowest corner to the origin.
+    """
+
+    def __init__(self, vertices: FloatArray, faces: NDArray[np.int64], scale: float) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self._origin = np.asarray(vertices, dtype=np.float64).min(axis=0)
+        self._scale = float(scale)
+        scaled = (np.asarray(vertices, dtype=np.float64) - self._origin) * self._scale
+        self._scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(
+            scene=self._scene, vertices=scaled.astype(np.float32), indices=np.asarray(faces).astype(np.int32)
+        )
+
+    def intersects_first(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.int32]:
+        """Index of the first triangle each ray hits, -1 for none, shape (n,).
+
+        ``origins`` and ``directions`` (n, 3) are in the mesh's frame; directions
+        need not be unit.
+        """
+        o = (origins.astype(np.float32).astype(np.float64) - self._origin) * self._scale
+        d = directions.astype(np.float32)
+        length = np.sqrt(np.dot(d * d, _ONES))
+        inverse = np.zeros_like(length)
+        np.divide(1.0, length, out=inverse, where=length > _ZERO_LENGTH)
+        unit = d * inverse[:, None]
+        return np.asarray(self._scene.run(o.astype(np.float32), unit.astype(np.float32)))
+
+
+_ONES = np.ones(3)
+#: Directions shorter than this are passed on unscaled (and then miss).
+_ZERO_LENGTH = 1e-12
+
+
+def make_intersector(mesh: Any, backend: str) -> Any:
+    """A ray intersector of the given backend for the trimesh ``mesh``.
+
+    Both answer ``intersects_first(origins, directions)``.
+    """
+    if backend == "embree":
+        return EmbreeCaster(mesh.vertices, mesh.faces, 100.0 / float(mesh.scale))
     from trimesh.ray.ray_triangle import RayMeshIntersector as TriangleIntersector
 
     return TriangleIntersector(mesh)
