@@ -255,25 +255,16 @@ class ObjectModel:
             self._tree = cKDTree(self.surface_points)
         return self._tree
 
-    def nearest_vertex_distance(
-        self, points: FloatArray, near: NDArray[np.int64] | None = None
-    ) -> FloatArray:
+    def nearest_vertex_distance(self, points: FloatArray) -> FloatArray:
         """Distance (m) from object-frame points ``(n, 3)`` to the nearest mesh vertex.
 
         Exact, through the compiled k-d tree (several times faster than SciPy's for
-        points far from the object). ``near`` (n,), optional: the index of a vertex
-        close to each point. It only bounds the search (the distance is exact
-        either way), which is then much shorter: ADI's points are vertices moved by
-        a small pose error.
+        points far from the object).
         """
         if self._vertex_tree is None:
-            tree = kdtree.build_tree(self.vertices, np.zeros_like(self.vertices))
-            position = np.empty_like(tree.order)
-            position[tree.order] = np.arange(len(tree.order))
-            self._vertex_tree = (tree, position)
-        tree, position = self._vertex_tree
-        guess = np.full(len(points), -1, dtype=np.int64) if near is None else position[near]
-        _, dist2 = kdtree.nearest(points, tree, guess)
+            self._vertex_tree = kdtree.build_tree(self.vertices, np.zeros_like(self.vertices))
+        guess = np.full(len(points), -1, dtype=np.int64)
+        _, dist2 = kdtree.nearest(points, self._vertex_tree, guess)
         return np.sqrt(dist2)
 
     @property
