@@ -48,7 +48,7 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     face_normals = model.face_normals
     origins = np.matmul(like.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
     directions = np.matmul(np.broadcast_to(like.ray_directions, (count, *like.ray_directions.shape)), rot)
-    hits = raycast.first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
+    hits = first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
     hit = hits.hit.reshape(count, -1)
     miss_penalty = opts.miss_penalty * np.count_nonzero(hit[:, k:], axis=1)
     hit_t = hit[:, :k]
@@ -157,3 +157,24 @@ def mass_within(
         np.linalg.norm(trans - reported_t, axis=1) < tolerance_translation
     )
     return int(np.count_nonzero(inside))
+
+
+def first_hits(
+    intersector: object,
+    triangles: FloatArray,
+    normals: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
+) -> raycast.RayHits:
+    """First hits of unit-direction rays, in NumPy: the caster's triangles, then each one's plane."""
+    n = origins.shape[0]
+    tri = np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)  # type: ignore[attr-defined]
+    hit = tri >= 0
+    distances = np.full(n, np.inf)
+    locations = np.full((n, 3), np.nan)
+    nrm = normals[tri[hit]]
+    denom = np.einsum("ij,ij->i", nrm, directions[hit])
+    dist = np.einsum("ij,ij->i", nrm, triangles[tri[hit], 0] - origins[hit]) / denom
+    distances[hit] = dist
+    locations[hit] = origins[hit] + dist[:, None] * directions[hit]
+    return raycast.RayHits(hit, locations, tri, distances)

@@ -77,6 +77,24 @@ def test_nearest_vertex_distance_is_scipys(
     assert np.mean(exact > 0) > 0.9
 
 
+@pytest.mark.parametrize("name", ["potato", "crystal"])
+def test_compiled_hit_geometry_is_numpys_bit_for_bit(name: str, rng: np.random.Generator) -> None:
+    # The estimators' rows depend on every bit of every predicted contact.
+    from .reference import first_hits
+
+    model = at.ObjectModel.load(name, n_samples=1000)
+    intersector, triangles, normals = model._ray_data()
+    origins = model.centroid + rng.normal(scale=0.3, size=(20_000, 3))
+    directions = model.vertices[rng.integers(0, len(model.vertices), 20_000)] - origins
+    directions /= np.linalg.norm(directions, axis=1)[:, None]
+    ours = model.cast(origins, directions)
+    theirs = first_hits(intersector, triangles, normals, origins, directions)
+    assert 0.5 < ours.hit.mean() < 1.0
+    assert np.array_equal(ours.triangles, theirs.triangles)
+    assert np.array_equal(ours.distances, theirs.distances)
+    assert np.array_equal(ours.locations, theirs.locations, equal_nan=True)
+
+
 def test_box_hits_are_exact_and_in_ray_order() -> None:
     model = _box_model()
     origins = np.array([[0.0, 0.0, 1.0], [0.5, 0.5, 1.0], [0.05, 0.02, -1.0], [1.0, 0.01, 0.0]])

@@ -378,12 +378,12 @@ class ObjectModel:
         No validation and no normalisation, for the batched inner loops of the
         planner and the estimators; everything else should call :meth:`intersect`.
         """
-        intersector, triangles, normals = self._ray_data()
+        intersector, _, normals = self._ray_data()
         if pose is None:
-            return raycast.first_hits(intersector, triangles, normals, origins, directions)
+            return raycast.first_hits(intersector, self.face_origins, normals, origins, directions)
         rot = pose.rotation
         local = raycast.first_hits(
-            intersector, triangles, normals, (origins - pose.translation) @ rot, directions @ rot
+            intersector, self.face_origins, normals, (origins - pose.translation) @ rot, directions @ rot
         )
         return RayHits(
             local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances

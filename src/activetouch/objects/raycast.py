@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from ..errors import BackendError, InputError
 
 __all__ = ["BACKENDS", "EmbreeCaster", "RayHits", "available_backends", "resolve_backend"]
@@ -147,15 +148,20 @@ def make_intersector(mesh: Any, backend: str) -> Any:
 
 
 def first_hits(
-    intersector: Any, triangles: FloatArray, normals: FloatArray, origins: FloatArray, directions: FloatArray
+    intersector: Any,
+    face_origins: FloatArray,
+    normals: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
 ) -> RayHits:
     """First hits of unit-direction rays, locations recomputed in float64.
 
     Parameters
     ----------
-    intersector : trimesh ray intersector
-    triangles : ndarray, shape (m, 3, 3)
-        Triangle vertices of the mesh.
+    intersector : ray intersector
+        Answers ``intersects_first(origins, directions)`` (see :func:`make_intersector`).
+    face_origins : ndarray, shape (m, 3)
+        First vertex of every triangle of the mesh, contiguous.
     normals : ndarray, shape (m, 3)
         Unit face normals.
     origins, directions : ndarray, shape (n, 3)
@@ -165,13 +171,36 @@ def first_hits(
     if n == 0:
         return RayHits(np.zeros(0, bool), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0))
     tri = np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)
-    hit = tri >= 0
+    distances, locations = _plane_hits(tri, face_origins, normals, origins, directions)
+    return RayHits(tri >= 0, locations, tri, distances)
+
+
+@jit
+def _plane_hits(
+    tri: NDArray[np.int64],
+    face_origins: FloatArray,
+    normals: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Distance and point where each ray meets the plane of its triangle (inf and NaN where none)."""
+    n = tri.shape[0]
     distances = np.full(n, np.inf)
     locations = np.full((n, 3), np.nan)
-    if np.any(hit):
-        nrm = normals[tri[hit]]
-        denom = np.einsum("ij,ij->i", nrm, directions[hit])
-        dist = np.einsum("ij,ij->i", nrm, triangles[tri[hit], 0] - origins[hit]) / denom
-        distances[hit] = dist
-        locations[hit] = origins[hit] + dist[:, None] * directions[hit]
-    return RayHits(hit, locations, tri, distances)
+    for i in range(n):
+        f = tri[i]
+        if f < 0:
+            continue
+        nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
+        ox, oy, oz = origins[i, 0], origins[i, 1], origins[i, 2]
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        # Summed as (x + z) + y, the order of NumPy's einsum over three products, so
+        # that the hits are those of the NumPy computation bit for bit (tests).
+        along = (nx * dx + nz * dz) + ny * dy
+        wx, wy, wz = face_origins[f, 0] - ox, face_origins[f, 1] - oy, face_origins[f, 2] - oz
+        dist = ((nx * wx + nz * wz) + ny * wy) / along
+        distances[i] = dist
+        locations[i, 0] = ox + dist * dx
+        locations[i, 1] = oy + dist * dy
+        locations[i, 2] = oz + dist * dz
+    return distances, locations
