@@ -27,45 +27,6 @@ def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -
     assert np.array_equal(index2, index)
 
 
-@pytest.mark.parametrize("scale", [1e-5, 3e-4, 2e-3])
-def test_tree_search_from_a_near_guess_is_exact(
-    bunny: at.ObjectModel, rng: np.random.Generator, scale: float
-) -> None:
-    # Guesses as an iterative fit gives them (the match of a nearby query): most
-    # searches then scan the guess's leaf alone, which must change nothing.
-    tree = bunny.point_tree
-    queries = bunny.surface_points[rng.choice(len(bunny.surface_points), 2000)]
-    queries = queries + rng.normal(scale=scale, size=queries.shape)
-    exact, _ = kdtree.nearest(queries, tree, np.full(len(queries), -1))
-    moved = queries + rng.normal(scale=scale / 3, size=queries.shape)
-    full, full_d2 = kdtree.nearest(moved, tree, np.full(len(moved), -1))
-    hinted, hinted_d2 = kdtree.nearest(moved, tree, exact)
-    assert np.array_equal(hinted, full) and np.array_equal(hinted_d2, full_d2)
-    shortcut = [
-        kdtree._inside_cell(*q, d2, tree.cell_lo, tree.cell_hi, tree.leaf_of[g])
-        for q, d2, g in zip(moved, np.sum((tree.points[exact] - moved) ** 2, axis=1), exact, strict=True)
-    ]
-    assert np.mean(shortcut) > (0.3 if scale < 1e-3 else 0.01)
-
-
-def test_tree_cells_hold_their_points_and_ties_go_to_the_lowest_index() -> None:
-    rng = np.random.default_rng(3)
-    # A grid: many points at equal distances from the cell centres.
-    grid = np.stack(np.meshgrid(*[np.arange(12.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    tree = kdtree.build_tree(grid, np.zeros_like(grid), leaf_size=8)
-    leaves = tree.left < 0
-    for node in np.flatnonzero(leaves)[:50]:
-        pts = tree.points[tree.start[node] : tree.stop[node]]
-        assert np.all(pts >= tree.cell_lo[node]) and np.all(pts <= tree.cell_hi[node])
-    assert np.array_equal(np.flatnonzero(leaves), np.unique(tree.leaf_of))
-    queries = grid[rng.choice(len(grid), 500)] + 0.5  # equidistant from 8 grid points
-    full, _ = kdtree.nearest(queries, tree, np.full(len(queries), -1))
-    for guess in (full, np.zeros(len(queries), dtype=np.int64), rng.integers(0, len(grid), len(queries))):
-        assert np.array_equal(kdtree.nearest(queries, tree, guess)[0], full)
-    ties = np.sum((tree.points[None] - queries[:20, None]) ** 2, axis=-1)
-    assert np.array_equal(full[:20], [int(np.flatnonzero(t == t.min()).min()) for t in ties])
-
-
 def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
     for _ in range(50):
         a = rng.normal(size=(4, 4))

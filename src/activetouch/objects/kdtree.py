@@ -2,7 +2,7 @@
 
 The estimators' closest-point searches run inside compiled loops, where SciPy's
 tree cannot be called; this tree is built once per model in NumPy and searched in
-numba (``nearest``). ``tests/test_kernels.py`` checks it against SciPy's.
+numba (``nearest``). ``tests/test_kdtree.py`` checks it against SciPy's.
 """
 
 from __future__ import annotations
@@ -37,11 +37,6 @@ class PointTree(NamedTuple):
         Indices into the sample, in tree order.
     points, normals : ndarray, shape (n, 3)
         ``sample[order]`` and the unit surface normals there, contiguous.
-    cell_lo, cell_hi : ndarray, shape (nodes, 3)
-        The node's cell: the part of space its split planes give it (±inf at the
-        root). Every point outside a leaf's cell belongs to another leaf.
-    leaf_of : ndarray of int, shape (n,)
-        The leaf that holds each point (tree order).
     """
 
     lo: FloatArray
@@ -53,9 +48,6 @@ class PointTree(NamedTuple):
     order: IntArray
     points: FloatArray
     normals: FloatArray
-    cell_lo: FloatArray
-    cell_hi: FloatArray
-    leaf_of: IntArray
 
 
 def build_tree(points: FloatArray, normals: FloatArray, leaf_size: int = 12) -> PointTree:
@@ -63,22 +55,17 @@ def build_tree(points: FloatArray, normals: FloatArray, leaf_size: int = 12) -> 
     order = np.arange(len(points), dtype=np.int64)
     lo: list[FloatArray] = []
     hi: list[FloatArray] = []
-    cell_lo: list[FloatArray] = []
-    cell_hi: list[FloatArray] = []
     left: list[int] = []
     right: list[int] = []
     start: list[int] = []
     stop: list[int] = []
-    leaf_of = np.empty(len(points), dtype=np.int64)
-    stack = [(0, len(points), -1, 0, np.full(3, -np.inf), np.full(3, np.inf))]
+    stack = [(0, len(points), -1, 0)]
     while stack:
-        begin, end, parent, side, below, above = stack.pop()
+        begin, end, parent, side = stack.pop()
         node = len(lo)
         chunk = points[order[begin:end]]
         lo.append(chunk.min(axis=0))
         hi.append(chunk.max(axis=0))
-        cell_lo.append(below)
-        cell_hi.append(above)
         left.append(-1)
         right.append(-1)
         start.append(begin)
@@ -90,15 +77,8 @@ def build_tree(points: FloatArray, normals: FloatArray, leaf_size: int = 12) -> 
             mid = (end - begin) // 2
             part = np.argpartition(chunk[:, axis], mid)
             order[begin:end] = order[begin:end][part]
-            # The left half lies at or below the median's coordinate, the right at or above.
-            split = chunk[part[mid], axis]
-            left_above, right_below = above.copy(), below.copy()
-            left_above[axis] = split
-            right_below[axis] = split
-            stack.append((begin + mid, end, node, 1, right_below, above))
-            stack.append((begin, begin + mid, node, 0, below, left_above))
-        else:
-            leaf_of[begin:end] = node
+            stack.append((begin + mid, end, node, 1))
+            stack.append((begin, begin + mid, node, 0))
     return PointTree(
         np.array(lo),
         np.array(hi),
@@ -109,9 +89,6 @@ def build_tree(points: FloatArray, normals: FloatArray, leaf_size: int = 12) -> 
         order,
         np.ascontiguousarray(points[order]),
         np.ascontiguousarray(normals[order]),
-        np.array(cell_lo),
-        np.array(cell_hi),
-        leaf_of,
     )
 
 
@@ -140,34 +117,6 @@ def _box_dist2(q0: float, q1: float, q2: float, lo: FloatArray, hi: FloatArray, 
 
 
 @jit
-def _inside_cell(
-    q0: float, q1: float, q2: float, r2: float, cell_lo: FloatArray, cell_hi: FloatArray, node: int
-) -> bool:
-    """Whether the ball of squared radius ``r2`` about the query lies strictly inside the node's cell.
-
-    Strictly: a point on or beyond a wall is then farther than ``r2`` in floating
-    point too (rounding is monotone), so it can neither win nor tie.
-    """
-    v = q0 - cell_lo[node, 0]
-    if v <= 0.0 or v * v <= r2:
-        return False
-    v = cell_hi[node, 0] - q0
-    if v <= 0.0 or v * v <= r2:
-        return False
-    v = q1 - cell_lo[node, 1]
-    if v <= 0.0 or v * v <= r2:
-        return False
-    v = cell_hi[node, 1] - q1
-    if v <= 0.0 or v * v <= r2:
-        return False
-    v = q2 - cell_lo[node, 2]
-    if v <= 0.0 or v * v <= r2:
-        return False
-    v = cell_hi[node, 2] - q2
-    return v > 0.0 and v * v > r2
-
-
-@jit
 def nearest_one(
     q0: float, q1: float, q2: float, tree: PointTree, g: int, stack: IntArray
 ) -> tuple[int, float]:
@@ -189,16 +138,6 @@ def nearest_one(
     if g >= 0:
         best = (pts[g, 0] - q0) ** 2 + (pts[g, 1] - q1) ** 2 + (pts[g, 2] - q2) ** 2
         best_i = g
-        leaf = tree.leaf_of[g]
-        if _inside_cell(q0, q1, q2, best, tree.cell_lo, tree.cell_hi, leaf):
-            # The ball through the guess lies inside the guess's leaf cell: every point
-            # of another leaf is farther, so this leaf alone holds the answer.
-            for k in range(start[leaf], stop[leaf]):
-                d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
-                if d < best or (d == best and k < best_i):
-                    best = d
-                    best_i = k
-            return best_i, best
     stack[0] = 0
     top = 1
     while top > 0:
@@ -232,9 +171,7 @@ def nearest(queries: FloatArray, tree: PointTree, guess: IntArray) -> tuple[IntA
 
     Depth-first, nearer child first, pruning nodes whose box is farther than the
     best point found so far. ``guess`` (index per query, or -1) seeds the best
-    distance: the previous iteration's match prunes most of the tree at once, and
-    where the ball through it lies inside its leaf's cell, that leaf is the whole
-    search. Ties go to the lowest tree index, with or without a guess.
+    distance: the previous iteration's match prunes most of the tree at once.
     """
     n = queries.shape[0]
     index = np.empty(n, dtype=np.int64)
