@@ -27,6 +27,19 @@ def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -
     assert np.array_equal(index2, index)
 
 
+def test_tree_ties_go_to_the_lowest_index_with_any_guess() -> None:
+    rng = np.random.default_rng(3)
+    # A grid queried at cell centres: every query is equidistant from 8 points.
+    grid = np.stack(np.meshgrid(*[np.arange(12.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    tree = kdtree.build_tree(grid, np.zeros_like(grid), leaf_size=8)
+    queries = grid[rng.choice(len(grid), 500)] + 0.5
+    full, _ = kdtree.nearest(queries, tree, np.full(len(queries), -1))
+    for guess in (full, np.zeros(len(queries), dtype=np.int64), rng.integers(0, len(grid), len(queries))):
+        assert np.array_equal(kdtree.nearest(queries, tree, guess)[0], full)
+    ties = np.sum((tree.points[None] - queries[:20, None]) ** 2, axis=-1)
+    assert np.array_equal(full[:20], [int(np.flatnonzero(t == t.min()).min()) for t in ties])
+
+
 def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
     for _ in range(50):
         a = rng.normal(size=(4, 4))
