@@ -86,6 +86,10 @@ class HypothesesOptions:
         basin) before the ray likelihood.
     iterations : int
         Levenberg-Marquardt steps on the ray likelihood per update.
+    patience : int
+        A hypothesis whose last ``patience`` steps were all rejected is settled for
+        the rest of the update (pre-fit and refinement alike): its damping has grown
+        64-fold at 3, and its next steps would move it by slivers. ``0``: never.
     min_cos : float
         ``|cos|`` of the angle between ray and surface normal below which a
         predicted hit counts as grazing and the point-to-plane residual is used.
@@ -145,6 +149,7 @@ class HypothesesOptions:
     fresh: int = 16
     prefit_iterations: int = 5
     iterations: int = 10
+    patience: int = 3
     min_cos: float = 0.3
     miss_penalty: float = 12.5
     cost_cap: float = 50.0
@@ -176,6 +181,7 @@ class HypothesesOptions:
             "fresh",
             "prefit_iterations",
             "iterations",
+            "patience",
             "global_hypotheses",
             "global_fresh",
             "local_draws",
@@ -302,9 +308,14 @@ class PoseBelief:
 
 
 def _refine(
-    like: Likelihood, rot: FloatArray, u: FloatArray, iterations: int, use_rays: bool
+    like: Likelihood, rot: FloatArray, u: FloatArray, iterations: int, use_rays: bool, patience: int = 0
 ) -> tuple[FloatArray, FloatArray, NormalEquations, FloatArray]:
     """Batched Levenberg-Marquardt that accepts a step only where it lowers the objective.
+
+    A hypothesis whose last ``patience`` proposals were all rejected is settled (its
+    damping has grown ``DAMPING_UP ** patience``-fold, its steps to a sliver of a
+    Gauss-Newton step) and is not evaluated again; ``0``: every hypothesis runs
+    every iteration.
 
     Returns the refined hypotheses, their linearisation and the length of each
     one's last proposed step (radians plus 100 times metres), accepted or not: small
@@ -314,18 +325,32 @@ def _refine(
     rot, u = rot.copy(), u.copy()
     damping = np.full(len(u), INITIAL_DAMPING)
     last_step = np.full(len(u), np.inf)
+    rejected = np.zeros(len(u), dtype=np.int64)
     for _ in range(iterations):
+        active = np.flatnonzero(rejected < patience) if patience else np.arange(len(u))
+        if len(active) == 0:
+            break
         trial_rot, trial_u, size = lm_proposal(
-            rot, u, lin.a, lin.b, damping, like.opts.max_rotation_step, like.opts.max_translation_step
+            rot[active],
+            u[active],
+            lin.a[active],
+            lin.b[active],
+            damping[active],
+            like.opts.max_rotation_step,
+            like.opts.max_translation_step,
         )
-        trial = like.system(trial_rot, trial_u, use_rays, lin.matches)
-        better = trial.cost < lin.cost
-        rot[better], u[better] = trial_rot[better], trial_u[better]
-        lin.cost[better], lin.a[better], lin.b[better] = trial.cost[better], trial.a[better], trial.b[better]
-        lin.matches[better] = trial.matches[better]
-        last_step = size
-        damping = np.clip(
-            np.where(better, damping / DAMPING_DOWN, damping * DAMPING_UP), MIN_DAMPING, MAX_DAMPING
+        trial = like.system(trial_rot, trial_u, use_rays, lin.matches[active])
+        better = trial.cost < lin.cost[active]
+        moved = active[better]
+        rot[moved], u[moved] = trial_rot[better], trial_u[better]
+        lin.cost[moved], lin.a[moved], lin.b[moved] = trial.cost[better], trial.a[better], trial.b[better]
+        lin.matches[moved] = trial.matches[better]
+        last_step[active] = size
+        rejected[active] = np.where(better, 0, rejected[active] + 1)
+        damping[active] = np.clip(
+            np.where(better, damping[active] / DAMPING_DOWN, damping[active] * DAMPING_UP),
+            MIN_DAMPING,
+            MAX_DAMPING,
         )
         if not np.all(np.isfinite(lin.cost)):
             raise NumericalError("the hypothesis objective became non-finite")
@@ -422,7 +447,7 @@ class HypothesisFilter:
             rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
-        rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True)
+        rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True, patience=opts.patience)
         modes, reps = find_modes(
             rot, u, lin.cost, lin.a, centroid, threshold=opts.mode_threshold, max_modes=opts.max_modes
         )
@@ -444,7 +469,9 @@ class HypothesisFilter:
         else:
             rot, u = self.prior.sample(rng, opts.fresh, centroid)
         if len(u) and opts.prefit_iterations:
-            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+            rot, u, _, _ = _refine(
+                like, rot, u, opts.prefit_iterations, use_rays=False, patience=opts.patience
+            )
         return rot, u
 
     def _global_draws(
@@ -461,7 +488,9 @@ class HypothesisFilter:
             count = 0
         rot, u = self.prior.sample(rng, count, centroid)
         if count and opts.prefit_iterations:
-            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+            rot, u, _, _ = _refine(
+                like, rot, u, opts.prefit_iterations, use_rays=False, patience=opts.patience
+            )
         if count > opts.global_survivors:
             # One evaluation of the full objective ranks the pre-fitted draws; only the
             # best pay for the ray likelihood's iterations.
@@ -477,7 +506,7 @@ class HypothesisFilter:
             near_u = mode_u[which] + du
             if opts.prefit_iterations:
                 near_rot, near_u, _, _ = _refine(
-                    like, near_rot, near_u, opts.prefit_iterations, use_rays=False
+                    like, near_rot, near_u, opts.prefit_iterations, use_rays=False, patience=opts.patience
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
