@@ -86,10 +86,12 @@ class HypothesesOptions:
         basin) before the ray likelihood.
     iterations : int
         Levenberg-Marquardt steps on the ray likelihood per update.
-    patience : int
-        A hypothesis whose last ``patience`` steps were all rejected is settled for
-        the rest of the update (pre-fit and refinement alike): its damping has grown
-        64-fold at 3, and its next steps would move it by slivers. ``0``: never.
+    patience, settle_nats : int, float
+        A hypothesis whose last ``patience`` steps were all rejected while its
+        objective is more than ``settle_nats`` above the best is settled for the rest
+        of the update (pre-fit and refinement alike): its weight is below
+        ``exp(-settle_nats)``, and its damping has grown 64-fold at 3, so that its
+        next steps would move it by slivers. ``patience=0``: never.
     min_cos : float
         ``|cos|`` of the angle between ray and surface normal below which a
         predicted hit counts as grazing and the point-to-plane residual is used.
@@ -150,6 +152,7 @@ class HypothesesOptions:
     prefit_iterations: int = 5
     iterations: int = 10
     patience: int = 3
+    settle_nats: float = 20.0
     min_cos: float = 0.3
     miss_penalty: float = 12.5
     cost_cap: float = 50.0
@@ -194,6 +197,7 @@ class HypothesesOptions:
             "max_translation_step",
             "duplicate_rotation",
             "duplicate_translation",
+            "settle_nats",
             "mode_threshold",
             "min_mode_weight",
             "tolerance_rotation",
@@ -308,14 +312,21 @@ class PoseBelief:
 
 
 def _refine(
-    like: Likelihood, rot: FloatArray, u: FloatArray, iterations: int, use_rays: bool, patience: int = 0
+    like: Likelihood,
+    rot: FloatArray,
+    u: FloatArray,
+    iterations: int,
+    use_rays: bool,
+    patience: int = 0,
+    settle_nats: float = np.inf,
 ) -> tuple[FloatArray, FloatArray, NormalEquations, FloatArray]:
     """Batched Levenberg-Marquardt that accepts a step only where it lowers the objective.
 
-    A hypothesis whose last ``patience`` proposals were all rejected is settled (its
-    damping has grown ``DAMPING_UP ** patience``-fold, its steps to a sliver of a
-    Gauss-Newton step) and is not evaluated again; ``0``: every hypothesis runs
-    every iteration.
+    A hypothesis is settled, and not evaluated again, once its last ``patience``
+    proposals were all rejected while its objective is more than ``settle_nats``
+    above the best one's: its weight is then below ``exp(-settle_nats)``, so its
+    further slivers of steps (the damping has grown ``DAMPING_UP ** patience``-fold)
+    cannot change the belief. ``patience=0``: every hypothesis runs every iteration.
 
     Returns the refined hypotheses, their linearisation and the length of each
     one's last proposed step (radians plus 100 times metres), accepted or not: small
@@ -327,7 +338,10 @@ def _refine(
     last_step = np.full(len(u), np.inf)
     rejected = np.zeros(len(u), dtype=np.int64)
     for _ in range(iterations):
-        active = np.flatnonzero(rejected < patience) if patience else np.arange(len(u))
+        if patience:
+            active = np.flatnonzero((rejected < patience) | (lin.cost <= lin.cost.min() + settle_nats))
+        else:
+            active = np.arange(len(u))
         if len(active) == 0:
             break
         trial_rot, trial_u, size = lm_proposal(
@@ -447,7 +461,9 @@ class HypothesisFilter:
             rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
-        rot, u, lin, step = _refine(like, rot, u, opts.iterations, use_rays=True, patience=opts.patience)
+        rot, u, lin, step = _refine(
+            like, rot, u, opts.iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
+        )
         modes, reps = find_modes(
             rot, u, lin.cost, lin.a, centroid, threshold=opts.mode_threshold, max_modes=opts.max_modes
         )
@@ -506,7 +522,13 @@ class HypothesisFilter:
             near_u = mode_u[which] + du
             if opts.prefit_iterations:
                 near_rot, near_u, _, _ = _refine(
-                    like, near_rot, near_u, opts.prefit_iterations, use_rays=False, patience=opts.patience
+                    like,
+                    near_rot,
+                    near_u,
+                    opts.prefit_iterations,
+                    use_rays=False,
+                    patience=opts.patience,
+                    settle_nats=opts.settle_nats,
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
