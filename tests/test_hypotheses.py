@@ -203,6 +203,40 @@ def test_incremental_replay_is_exact_and_agrees_with_a_fresh_bank_in_one_basin(
     assert not a.ambiguous
 
 
+def test_settled_hypotheses_stop_costing_and_leave_the_estimate_alone(
+    potato: at.ObjectModel, scene: tuple, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Each hypothesis' refinement depends on itself alone, and the ones within
+    # settle_nats of the best never settle: one estimate is the same pose with or
+    # without settling, at a fraction of the evaluations.
+    truth, (contacts, origins, directions, misses) = scene
+    miss_o, miss_d = (np.array([m[k] for m in misses]).reshape(-1, 3) for k in (0, 1))
+    touches = make_touches(
+        contacts, origins, directions, noise=0.003, miss_origins=miss_o, miss_directions=miss_d
+    )
+    prior = PosePrior(_pose([0.5, -0.4, 0.7], [0.12, 0.17, 0.07]), 0.4, 0.05)
+    evaluated: list[int] = []
+    system = Likelihood.system
+
+    def counting(self, rot, u, use_rays, guess=None):  # type: ignore[no-untyped-def]
+        evaluated.append(len(u))
+        return system(self, rot, u, use_rays, guess)
+
+    monkeypatch.setattr(Likelihood, "system", counting)
+    beliefs, costs = [], []
+    for patience in (0, 3):
+        evaluated.clear()
+        options = HypothesesOptions(patience=patience, initial_hypotheses=128)
+        beliefs.append(estimate_pose(potato, touches, prior, options, seed=4))
+        costs.append(sum(evaluated))
+    full, settled = beliefs
+    assert metrics.rotation_error_deg(full.pose, truth) < 15.0  # found the object
+    assert np.array_equal(settled.quaternion, full.quaternion)
+    assert np.array_equal(settled.translation, full.translation)
+    assert settled.scores[0] == full.scores[0]
+    assert costs[1] < 0.9 * costs[0], costs
+
+
 def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
     # A consistent 6-D covariance makes the NEES chi-squared(6): the sum over 24 independent
     # runs is chi-squared(144), so the mean lies in its 99 % interval (4.32 to 8.05).

@@ -1,15 +1,18 @@
 """The same seed gives the same rows as before: short episodes against rows saved in tests/data/rows.
 
-The files were written by the code before the update's overheads were cut (commit
-c662dbe with its change to the first touches undone), with the configurations
-below; an optimisation that changes a single bit of any column but the wall-clock
-``decision_time_s`` fails here. A change of method must
-regenerate them and say so.
+An optimisation that changes a single bit of any column but the wall-clock
+``decision_time_s`` fails here; a change of method must regenerate the rows it
+changes and say so. ``tiqf.csv`` was written by the code before the update's
+overheads were cut (commit c662dbe with its change to the first touches undone);
+``local.csv`` and ``global.csv`` were regenerated when the bank's refinement began
+to settle hypotheses (``HypothesesOptions.patience``), the only change of method
+since; with ``patience=0`` the code gives the earlier rows (``*_unsettled.csv``) bit for bit.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 from pathlib import Path
 
@@ -61,3 +64,14 @@ def test_the_same_seed_gives_the_rows_saved_before(potato: at.ObjectModel, name:
     saved = _rows((ROWS / f"{name}.csv").read_text())
     assert len(saved) > 3
     assert _rows(csv_block(rows, header=True)) == saved
+
+
+@pytest.mark.parametrize("name", ["local", "global"])
+def test_without_settling_the_rows_are_those_before_it(potato: at.ObjectModel, name: str) -> None:
+    # Settling hypotheses is the one change of method since the first rows were saved.
+    config, estimator = CONFIGS[name]
+    config = dataclasses.replace(config, hypotheses={"patience": 0})
+    rows = [r for policy in config.policies for r in run_episode(potato, config, policy, 0, estimator)]
+    saved = _rows((ROWS / f"{name}_unsettled.csv").read_text())
+    assert _rows(csv_block(rows, header=True)) == saved
+    assert saved != _rows((ROWS / f"{name}.csv").read_text())
