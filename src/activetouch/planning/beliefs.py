@@ -16,6 +16,7 @@ be compared on the same candidates with one look-ahead.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 from typing import Protocol
 
@@ -166,12 +167,22 @@ class TIQFBelief:
 
 @dataclass(frozen=True)
 class PoseLookahead:
-    """6-D beliefs: information and covariance now (6, 6), after each candidate (B, 6, 6), ``γ = gᵀ Σ g``."""
+    """6-D beliefs: information and covariance now (6, 6), ``Σg`` (B, 6) and ``γ = gᵀ Σ g`` per candidate.
+
+    :attr:`post`, the covariances after each candidate (B, 6, 6), is built on first
+    use: dopt's closed form needs only ``γ``.
+    """
 
     info: FloatArray
     cov: FloatArray
-    post: FloatArray
+    sg: FloatArray
     gamma: FloatArray
+
+    @functools.cached_property
+    def post(self) -> FloatArray:
+        """``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` per candidate (Sherman-Morrison), shape (B, 6, 6)."""
+        sg = self.sg
+        return self.cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + self.gamma)[:, None, None]
 
     def scores(self, criterion: str, alpha: float) -> FloatArray:
         """Criterion values per candidate; equal means, so only the covariances differ."""
@@ -232,9 +243,7 @@ class PoseBelief6D:
         g = self.candidate_rows(pose, candidates)
         cov = symmetrize(np.linalg.inv(info))
         sg = g @ cov
-        gamma = np.einsum("bi,bi->b", sg, g)
-        post = cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + gamma)[:, None, None]
-        return PoseLookahead(info, cov, post, gamma)
+        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g))
 
 
 def _tangent_basis(x: FloatArray) -> FloatArray:
