@@ -62,18 +62,21 @@ def test_closest_points_methods_agree(potato: at.ObjectModel, rng: np.random.Gen
     assert np.median(np.abs(plane - exact)) < 0.1 * np.median(sample - exact)
 
 
-@pytest.mark.parametrize("error_m", [0.0005, 0.005, 0.05])
+@pytest.mark.parametrize("error_m", [0.0002, 0.002, 0.01, 0.05])
 def test_nearest_vertex_distance_is_scipys(
     bunny: at.ObjectModel, rng: np.random.Generator, error_m: float
 ) -> None:
-    # ADI's search: vertices moved by small, large and absurd pose errors.
+    # ADI's search: vertices moved by small, large and absurd pose errors, with and
+    # without the vertices they moved from (then most are settled by their neighbours).
     from scipy.spatial import cKDTree
 
-    index = rng.choice(len(bunny.vertices), 3000, replace=False)
-    pose = at.Pose.from_rotvec(rng.normal(scale=error_m * 10, size=3), rng.normal(scale=error_m, size=3))
+    index = np.sort(rng.choice(len(bunny.vertices), 3000, replace=False))
+    pose = at.Pose.from_rotvec(rng.normal(scale=error_m * 5, size=3), rng.normal(scale=error_m, size=3))
     moved = pose.apply(bunny.vertices[index])
     exact = cKDTree(bunny.vertices).query(moved)[0]
-    assert np.allclose(bunny.nearest_vertex_distance(moved), exact, rtol=0, atol=1e-12)
+    plain = bunny.nearest_vertex_distance(moved)
+    assert np.allclose(plain, exact, rtol=0, atol=1e-12)
+    assert np.array_equal(bunny.nearest_vertex_distance(moved, moved_from=index), plain)
     assert np.mean(exact > 0) > 0.9
 
 
