@@ -566,6 +566,10 @@ def _distinct_best(
     """Indices of the hypotheses to keep, best first: the ``carried`` ones (the modes'
     best), then the best others up to ``keep``, skipping near-duplicates of better ones."""
     order = np.argsort(cost, kind="stable")
+    # Every pair at once: tr(R_i R_j^T) is the dot product of the flattened matrices.
+    flat = rot.reshape(len(rot), 9)
+    angle = np.arccos(np.clip(0.5 * (flat @ flat.T - 1.0), -1.0, 1.0))
+    near = angle < opts.duplicate_rotation
     # The modes' best hypotheses first (they are distinct by construction), then the others.
     kept = list(carried)
     budget = max(opts.keep, len(carried))
@@ -574,12 +578,12 @@ def _distinct_best(
             break
         if int(i) in kept:
             continue
-        if kept:
-            # Only against the kept ones: near-duplicates of a better kept hypothesis are dropped.
-            angle = so3.angle(rot[i][None] @ np.swapaxes(rot[kept], 1, 2))
-            dist = np.linalg.norm(u[i][None] - u[kept], axis=-1)
-            if np.any((angle < opts.duplicate_rotation) & (dist < opts.duplicate_translation)):
-                continue
+        # Only against the kept ones: near-duplicates of a better kept hypothesis are dropped.
+        close = np.flatnonzero(near[i, kept])
+        if len(close) and np.any(
+            np.linalg.norm(u[i] - u[[kept[k] for k in close]], axis=-1) < opts.duplicate_translation
+        ):
+            continue
         kept.append(int(i))
     rank = {int(i): r for r, i in enumerate(order)}
     kept.sort(key=rank.__getitem__)
