@@ -224,3 +224,19 @@ def test_the_summary_reports_the_calibration_of_the_confidence(tmp_path: Path) -
     )
     assert "| dopt | 30 | 0.9-1.0 | 4 | 0.95 | 1.00 | -0.05 |" in summary
     assert (tmp_path / "reliability.png").is_file()
+
+
+def test_a_report_drawn_in_two_processes_is_the_serial_one(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.01, 0.03, 8)
+    for name in ("serial", "parallel"):
+        (tmp_path / name).mkdir()
+        _table(tmp_path / name / "results.csv", {"dopt": base * 0.6, "random": base})
+    serial = write_report(tmp_path / "serial")
+    parallel = write_report(tmp_path / "parallel", workers=2)
+    assert [p.name for p in serial] == [p.name for p in parallel]
+    # Five figures as PNG and PDF (no reliability figure without confidences), then the summary.
+    assert len(serial) == 5 * 2 + 1 and serial[-1].name == "summary.md"
+    for a, b in zip(serial, parallel, strict=True):
+        if a.suffix != ".pdf":  # a PDF carries its creation time
+            assert a.read_bytes() == b.read_bytes(), a.name

@@ -299,7 +299,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    paths = write_report(args.out)
+    paths = write_report(args.out, workers=min(args.workers or os.cpu_count() or 1, os.cpu_count() or 1))
     print(
         f"{report.episodes} episodes run ({report.skipped} resumed) on {report.backend} in "
         f"{time.perf_counter() - start:.1f} s; wrote {args.out}/results.csv, config.json, summary.md "
@@ -332,9 +332,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    import os
+
     from .experiment.report import write_report
 
-    paths = write_report(args.folder)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be at least 1; received {args.workers}")
+    paths = write_report(args.folder, workers=args.workers or os.cpu_count() or 1)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -834,6 +838,9 @@ def build_parser() -> argparse.ArgumentParser:
     srv.set_defaults(run=_cmd_serve)
     plot = sub.add_parser("plot", help="redraw the figures and summary.md from DIR/results.csv")
     plot.add_argument("folder", metavar="DIR")
+    plot.add_argument(
+        "--workers", type=int, default=None, help="processes drawing the figures (default: one per core)"
+    )
     plot.set_defaults(run=_cmd_plot)
 
     est = sub.add_parser("estimate", help="estimate the object's pose from contact points")

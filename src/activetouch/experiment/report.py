@@ -24,10 +24,11 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -876,21 +877,58 @@ def _save(fig: Any, out: Path, stem: str) -> list[Path]:
     return paths
 
 
-def write_figures(results: Results, out: Path) -> list[Path]:
-    """Write the figures as PNG and PDF (one row of panels per estimator): five of them."""
+def write_figures(results: Results, out: Path, workers: int = 1) -> list[Path]:
+    """Write the figures as PNG and PDF (one row of panels per estimator), ``workers`` at a time.
+
+    Each figure is drawn by its own function (:data:`FIGURES`); with ``workers > 1``
+    they run in that many processes, since matplotlib draws in one thread.
+    """
+    parts = _in_processes([partial(draw, results, out) for draw in FIGURES], workers)
+    return [path for part in parts for path in part]
+
+
+def _in_processes(jobs: list[Callable[[], Any]], workers: int) -> list[Any]:
+    """The jobs' results in order: here, or in up to ``workers`` processes."""
+    if workers <= 1:
+        return [job() for job in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return [future.result() for future in [pool.submit(job) for job in jobs]]
+
+
+class _Style(NamedTuple):
+    """What the figures share: pyplot (on Agg), the touch counts, a colour per policy, a
+    row of panels per estimator, and the policies whose spread is shaded."""
+
+    plt: Any
+    touches: NDArray[np.int64]
+    colours: dict[str, Any]
+    rows: int
+    banded: list[str]
+
+
+def _figure_setup(results: Results) -> _Style:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter, LogLocator
 
-    touches = results.touches
     palette = plt.get_cmap("tab10")
     colours = {policy: palette(i % 10) for i, policy in enumerate(results.policies)}
-    rows = len(results.estimators)
-    written: list[Path] = []
+    touches = results.touches
+    return _Style(plt, touches, colours, len(results.estimators), _banded_policies(results, touches))
 
-    banded = _banded_policies(results, touches)
+
+def _errors_figure(results: Results, out: Path) -> list[Path]:
+    """``fig1_errors``: median errors against touches, interquartile bands, the median floor."""
+    shared = _figure_setup(results)
+    plt, touches, colours, rows, banded = (
+        shared.plt,
+        shared.touches,
+        shared.colours,
+        shared.rows,
+        shared.banded,
+    )
+    written: list[Path] = []
     fig, axes = plt.subplots(rows, 3, figsize=(15, 4.2 * rows), squeeze=False)
     for line, estimator in zip(axes, results.estimators, strict=True):
         for ax, (column, label, units, scale) in zip(line, METRICS[:3], strict=False):
@@ -921,7 +959,14 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "fig1_errors")
     plt.close(fig)
+    return written
 
+
+def _adi_figure(results: Results, out: Path) -> list[Path]:
+    """``fig2_adi_boxes``: ADI per policy at the summary touch counts."""
+    shared = _figure_setup(results)
+    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    written: list[Path] = []
     selected = [t for t in SUMMARY_TOUCHES if t in set(touches.tolist())] or [int(touches[-1])]
     fig, axes = plt.subplots(
         rows, len(selected), figsize=(4.2 * len(selected), 4.2 * rows), squeeze=False, sharey="row"
@@ -942,7 +987,14 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "fig2_adi_boxes")
     plt.close(fig)
+    return written
 
+
+def _success_figure(results: Results, out: Path) -> list[Path]:
+    """``success_rate``: the success rate against touches."""
+    shared = _figure_setup(results)
+    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    written: list[Path] = []
     fig, axes = plt.subplots(1, rows, figsize=(6 * rows, 4.2), squeeze=False)
     for ax, estimator in zip(axes[0], results.estimators, strict=True):
         for policy in results.policies:
@@ -964,8 +1016,20 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "success_rate")
     plt.close(fig)
+    return written
 
-    # Success against touches per object, with Wilson 95 % bands.
+
+def _success_by_object_figure(results: Results, out: Path) -> list[Path]:
+    """``success_by_object``: success against touches per object, with Wilson 95 % bands."""
+    shared = _figure_setup(results)
+    plt, touches, colours, rows, banded = (
+        shared.plt,
+        shared.touches,
+        shared.colours,
+        shared.rows,
+        shared.banded,
+    )
+    written: list[Path] = []
     objects = results.objects
     fig, axes = plt.subplots(
         rows, len(objects), figsize=(4.2 * len(objects), 3.8 * rows), squeeze=False, sharey=True
@@ -997,8 +1061,16 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "success_by_object")
     plt.close(fig)
+    return written
 
-    # Error against the floor of the touches taken, pooled over objects.
+
+def _floor_figure(results: Results, out: Path) -> list[Path]:
+    """``error_floor``: the error against the floor of the touches taken, pooled over objects."""
+    shared = _figure_setup(results)
+    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    written: list[Path] = []
     fig, axes = plt.subplots(1, rows, figsize=(6 * rows, 4.2), squeeze=False)
     for ax, estimator in zip(axes[0], results.estimators, strict=True):
         for policy in results.policies:
@@ -1025,8 +1097,14 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     fig.tight_layout()
     written += _save(fig, out, "error_floor")
     plt.close(fig)
+    return written
 
-    # Reliability of the confidence: deciles against the observed success rate.
+
+def _reliability_figure(results: Results, out: Path) -> list[Path]:
+    """``reliability``: the confidence's deciles against the observed success rate (none without one)."""
+    shared = _figure_setup(results)
+    plt, colours = shared.plt, shared.colours
+    written: list[Path] = []
     groups = calibration_groups(results)
     touches_with = [t for t in CALIBRATION_TOUCHES if any(k[2] == t for k in groups)]
     if touches_with:
@@ -1059,6 +1137,17 @@ def write_figures(results: Results, out: Path) -> list[Path]:
     return written
 
 
+#: The figures of a report, in the order their files are listed.
+FIGURES: tuple[Callable[[Results, Path], list[Path]], ...] = (
+    _errors_figure,
+    _adi_figure,
+    _success_figure,
+    _success_by_object_figure,
+    _floor_figure,
+    _reliability_figure,
+)
+
+
 def quartile_series(results: Results, column: str, policy: str, estimator: str) -> NDArray[np.float64]:
     """First quartile, median and third quartile of ``column`` over runs at every touch count, (3, T).
 
@@ -1089,10 +1178,16 @@ def _banded_policies(results: Results, touches: NDArray[np.int64]) -> list[str]:
     return chosen + (["random"] if "random" in results.policies else [])
 
 
-def write_report(folder: str | Path) -> list[Path]:
-    """Figures and ``summary.md`` from ``folder/results.csv`` (and ``config.json`` if there)."""
+def write_report(folder: str | Path, workers: int = 1) -> list[Path]:
+    """Figures and ``summary.md`` from ``folder/results.csv`` (and ``config.json`` if there).
+
+    ``workers``: processes drawing the figures and writing the summary, side by side
+    (see :func:`write_figures`); the files are the same for any number.
+    """
     out = Path(folder)
     results = load_results(out)
     config_path = out / "config.json"
     config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.is_file() else None
-    return [*write_figures(results, out), write_summary(results, out, config)]
+    jobs = [partial(draw, results, out) for draw in FIGURES]
+    *figures, summary = _in_processes([*jobs, partial(write_summary, results, out, config)], workers)
+    return [*(path for part in figures for path in part), summary]
