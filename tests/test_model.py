@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 import activetouch as at
 from activetouch.geometry.quaternion import quaternion_from_rotation
-from activetouch.objects import raycast
+from activetouch.objects import grid, kdtree, raycast
 
 
 def _box_model(**kwargs: object) -> at.ObjectModel:
@@ -66,17 +66,21 @@ def test_closest_points_methods_agree(potato: at.ObjectModel, rng: np.random.Gen
 def test_nearest_vertex_distance_is_scipys(
     bunny: at.ObjectModel, rng: np.random.Generator, error_m: float
 ) -> None:
-    # ADI's search: vertices moved by small, large and absurd pose errors, with and
-    # without the vertices they moved from (then most are settled by their neighbours).
+    # ADI's search: vertices moved by small, large and absurd pose errors (the grid
+    # answers most of the first, the tree the others), and points far outside.
     from scipy.spatial import cKDTree
 
     index = np.sort(rng.choice(len(bunny.vertices), 3000, replace=False))
     pose = at.Pose.from_rotvec(rng.normal(scale=error_m * 5, size=3), rng.normal(scale=error_m, size=3))
     moved = pose.apply(bunny.vertices[index])
+    moved[:20] = rng.uniform(-1.0, 1.0, size=(20, 3))
     exact = cKDTree(bunny.vertices).query(moved)[0]
-    plain = bunny.nearest_vertex_distance(moved)
-    assert np.allclose(plain, exact, rtol=0, atol=1e-12)
-    assert np.array_equal(bunny.nearest_vertex_distance(moved, moved_from=index), plain)
+    found = bunny.nearest_vertex_distance(moved)
+    assert np.allclose(found, exact, rtol=0, atol=1e-12)
+    # Bit for bit the k-d tree's own answer, wherever the grid took it.
+    tree = kdtree.build_tree(bunny.vertices, np.zeros_like(bunny.vertices))
+    by_grid = grid.nearest_distance2(moved, grid.build_grid(bunny.vertices), tree)
+    assert np.array_equal(by_grid, kdtree.nearest(moved, tree, np.full(len(moved), -1))[1])
     assert np.mean(exact > 0) > 0.9
 
 
@@ -267,3 +271,20 @@ def test_first_use_from_many_threads_builds_the_ray_caster_once() -> None:
         t.join()
     assert failures == [] and len(results) == 8
     assert all(np.array_equal(r, results[0]) for r in results)
+
+
+@pytest.mark.parametrize("shape", ["plane", "needle", "eight", "cloud"])
+def test_grid_distances_are_the_trees_on_awkward_point_sets(shape: str, rng: np.random.Generator) -> None:
+    # Degenerate extents (no thickness, one long axis, a handful of points) and a
+    # volume: the grid's cell sizing must keep every answer exact.
+    points = {
+        "plane": np.c_[rng.uniform(0, 0.1, (3000, 2)), np.zeros(3000)],
+        "needle": np.c_[rng.uniform(0, 0.2, 500), np.zeros((500, 2))],
+        "eight": np.array([[x, y, z] for x in (0, 0.1) for y in (0, 0.05) for z in (0, 0.02)]),
+        "cloud": rng.normal(scale=0.05, size=(5000, 3)),
+    }[shape]
+    queries = points[rng.integers(0, len(points), 3000)] + rng.normal(scale=0.004, size=(3000, 3))
+    queries[:300] = rng.uniform(-0.5, 0.5, size=(300, 3))
+    tree = kdtree.build_tree(points, np.zeros_like(points))
+    expected = kdtree.nearest(queries, tree, np.full(len(queries), -1))[1]
+    assert np.array_equal(grid.nearest_distance2(queries, grid.build_grid(points), tree), expected)

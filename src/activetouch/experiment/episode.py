@@ -42,7 +42,7 @@ from . import metrics
 from .config import ExperimentConfig
 from .sensor import SimulatedSensor, random_touch
 
-__all__ = ["EpisodeError", "episode_poses", "metric_vertices", "run_episode"]
+__all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
 
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
@@ -106,11 +106,12 @@ def episode_poses(config: ExperimentConfig, run: int) -> tuple[Pose, Pose]:
     return truth, initial
 
 
-def metric_vertices(model: ObjectModel, count: int) -> np.ndarray:
-    """Indices of the vertices ADD and ADI average over: a fixed seeded subset of ``count`` (0: all)."""
+def metric_points(model: ObjectModel, count: int) -> np.ndarray:
+    """The vertices ADD and ADI average over: a fixed seeded subset of ``count`` (0: all)."""
     if count == 0 or count >= len(model.vertices):
-        return np.arange(len(model.vertices))
-    return np.sort(np.random.default_rng(0).choice(len(model.vertices), count, replace=False))
+        return model.vertices
+    index = np.sort(np.random.default_rng(0).choice(len(model.vertices), count, replace=False))
+    return model.vertices[index]
 
 
 class _Track:
@@ -234,8 +235,7 @@ class _Episode:
         self.fallback_planner = RandomTouch(model, config.candidates, **kwargs)
         self.plan_prior = self.track.prior if self.track.planning_belief in ("6d", "mixture") else None
         self.compare = COMPARED if self.track.planning_belief == "6d" else ()
-        self.metric_index = metric_vertices(model, config.metric_points)
-        self.points = model.vertices[self.metric_index]
+        self.points = metric_points(model, config.metric_points)
         self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
         self.sensor = SimulatedSensor(
             model, self.truth, config.noise, _stream(config, run, Stream.FIRST_TOUCHES)
@@ -311,12 +311,7 @@ class _Episode:
                 "position_error_m": metrics.position_error(pose, truth),
                 "rotation_error_deg": metrics.rotation_error_deg(pose, truth),
                 "add_m": metrics.add(points, pose, truth),
-                "adi_m": metrics.adi(
-                    points,
-                    pose,
-                    truth,
-                    lambda q: model.nearest_vertex_distance(q, moved_from=self.metric_index),
-                ),
+                "adi_m": metrics.adi(points, pose, truth, model.nearest_vertex_distance),
                 "decision_time_s": decision_time,
                 "missed_rays": misses,
                 "fallback": fallback,

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from .._jit import jit
 
-__all__ = ["PointTree", "build_tree", "nearest", "nearest_moved", "nearest_one"]
+__all__ = ["PointTree", "build_tree", "nearest", "nearest_one"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -180,41 +180,3 @@ def nearest(queries: FloatArray, tree: PointTree, guess: IntArray) -> tuple[IntA
     for a in range(n):
         index[a], dist2[a] = nearest_one(queries[a, 0], queries[a, 1], queries[a, 2], tree, guess[a], stack)
     return index, dist2
-
-
-@jit
-def nearest_moved(
-    queries: FloatArray, starts: FloatArray, neighbours: IntArray, radius: FloatArray, tree: PointTree
-) -> FloatArray:
-    """Exact squared distance from each query to the nearest tree point, for points that moved a little.
-
-    Query ``i`` started at ``starts[i]``, whose nearest tree points are
-    ``neighbours[i]`` (tree order), all within ``radius[i]`` and every other point
-    at least that far. A point outside that list is, by the triangle inequality, at
-    least ``radius[i] - |query - start|`` from the query; when the best of the list
-    is nearer than that (with a margin far above rounding), it is the nearest of
-    all. Otherwise the query is searched in the whole tree, from the list's best (or
-    the start's nearest point, when it moved farther than ``radius[i]``). Either way
-    the value is the one :func:`nearest` returns.
-    """
-    n = queries.shape[0]
-    pts = tree.points
-    dist2 = np.empty(n)
-    stack = np.empty(128, dtype=np.int64)
-    for a in range(n):
-        q0, q1, q2 = queries[a, 0], queries[a, 1], queries[a, 2]
-        moved = np.sqrt((q0 - starts[a, 0]) ** 2 + (q1 - starts[a, 1]) ** 2 + (q2 - starts[a, 2]) ** 2)
-        guess = neighbours[a, 0]
-        if moved < radius[a]:
-            best = np.inf
-            for k in neighbours[a]:
-                d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
-                if d < best:
-                    best = d
-                    guess = k
-            if np.sqrt(best) < (radius[a] - moved) * (1.0 - 1e-9):
-                dist2[a] = best
-                continue
-        # The list cannot vouch for its best: search the tree, bounded by it.
-        dist2[a] = nearest_one(q0, q1, q2, tree, guess, stack)[1]
-    return dist2

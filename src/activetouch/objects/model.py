@@ -15,16 +15,13 @@ from scipy.spatial import cKDTree
 from .._validation import as_float_array, as_points, as_positive, as_positive_int
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
-from . import kdtree, raycast, shapes
+from . import grid, kdtree, raycast, shapes
 from .data import NAMED_MESHES, bunny_path, file_sha256, named_mesh_path
 from .raycast import RayHits
 
 __all__ = ["ObjectModel"]
 
 FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-#: Nearest vertices kept per moved vertex by :meth:`ObjectModel.nearest_vertex_distance`.
-MOVED_NEIGHBOURS = 64
 log = logging.getLogger(__name__)
 
 BUNNY_NAMES = ("bunny", "stanford-bunny")
@@ -109,8 +106,7 @@ class ObjectModel:
     def _reset_caches(self) -> None:
         self._tree: cKDTree | None = None
         self._point_tree: kdtree.PointTree | None = None
-        self._vertex_tree: Any = None
-        self._vertex_neighbours: tuple[bytes, IntArray, FloatArray] | None = None
+        self._vertex_search: tuple[grid.PointGrid, kdtree.PointTree] | None = None
         self._mesh: Any = None
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
         self._lock = threading.Lock()
@@ -121,8 +117,7 @@ class ObjectModel:
         for key in (
             "_tree",
             "_point_tree",
-            "_vertex_tree",
-            "_vertex_neighbours",
+            "_vertex_search",
             "_mesh",
             "_ray_cache",
             "_face_origins",
@@ -260,36 +255,21 @@ class ObjectModel:
             self._tree = cKDTree(self.surface_points)
         return self._tree
 
-    def nearest_vertex_distance(self, points: FloatArray, moved_from: IntArray | None = None) -> FloatArray:
+    def nearest_vertex_distance(self, points: FloatArray) -> FloatArray:
         """Distance (m) from object-frame points ``(n, 3)`` to the nearest mesh vertex.
 
-        Exact, through the compiled k-d tree (several times faster than SciPy's for
-        points far from the object). ``moved_from`` (n,), optional: the vertex each
-        point is a slightly moved copy of (ADI's points). Each point is then first
-        compared with that vertex's ``MOVED_NEIGHBOURS`` nearest vertices, which
-        settles it exactly while it moved less than their spread; the others are
-        searched in the tree. The distances are the same either way, bit for bit.
-        The neighbour lists of the last ``moved_from`` are kept.
+        Exact: a uniform grid over the vertices answers the points that lie within a
+        cell side (about 3 mm on the bunny) of a vertex, the compiled k-d tree the
+        others (:mod:`activetouch.objects.grid`); both several times faster than
+        SciPy's tree on ADI's points.
         """
-        if self._vertex_tree is None:
-            self._vertex_tree = kdtree.build_tree(self.vertices, np.zeros_like(self.vertices))
-        tree = self._vertex_tree
-        if moved_from is None:
-            _, dist2 = kdtree.nearest(points, tree, np.full(len(points), -1, dtype=np.int64))
-            return np.sqrt(dist2)
-        key = np.asarray(moved_from, dtype=np.int64).tobytes()
-        if self._vertex_neighbours is None or self._vertex_neighbours[0] != key:
-            count = min(MOVED_NEIGHBOURS, len(self.vertices))
-            radius, index = cKDTree(self.vertices).query(self.vertices[moved_from], k=count)
-            position = np.empty_like(tree.order)
-            position[tree.order] = np.arange(len(tree.order))
-            self._vertex_neighbours = (
-                key,
-                position[index.reshape(len(moved_from), count)],
-                radius.reshape(len(moved_from), count)[:, -1],
+        if self._vertex_search is None:
+            self._vertex_search = (
+                grid.build_grid(self.vertices),
+                kdtree.build_tree(self.vertices, np.zeros_like(self.vertices)),
             )
-        _, neighbours, radius = self._vertex_neighbours
-        return np.sqrt(kdtree.nearest_moved(points, self.vertices[moved_from], neighbours, radius, tree))
+        points_grid, tree = self._vertex_search
+        return np.sqrt(grid.nearest_distance2(points, points_grid, tree))
 
     @property
     def point_tree(self) -> kdtree.PointTree:
