@@ -53,7 +53,8 @@ def test_session_round_trip(potato: at.ObjectModel, tmp_path: Path) -> None:
         if contact is None:
             session.add_miss(proposal.origin, proposal.direction)
         elif len(session.contacts) == 4:
-            session.add_contact(contact, noise=0.001)  # one contact without its ray
+            with pytest.warns(at.RayFallbackWarning, match="without their ray"):
+                session.add_contact(contact, noise=0.001)  # one contact without its ray
             session.add_miss(
                 truth.translation + np.array([0.5, 0, 0]), [1.0, 0, 0]
             )  # a ray away from the object
@@ -62,8 +63,9 @@ def test_session_round_trip(potato: at.ObjectModel, tmp_path: Path) -> None:
             session.add_contact(contact, noise=noise, origin=proposal.origin, direction=proposal.direction)
 
     path = session.save(tmp_path / "session.json")
-    again = TouchSession.load(path)
-    assert again.estimate is not None and session.estimate is not None
+    with pytest.warns(at.RayFallbackWarning, match="without their ray"):  # the replay says it again
+        again = TouchSession.load(path)
+        assert again.estimate is not None and session.estimate is not None
     assert np.array_equal(again.estimate.quaternion, session.estimate.quaternion)
     assert np.array_equal(again.estimate.covariance, session.estimate.covariance)
     a, b = session.propose(), again.propose()
