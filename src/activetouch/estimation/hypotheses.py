@@ -338,12 +338,11 @@ def _refine(
     last_step = np.full(len(u), np.inf)
     rejected = np.zeros(len(u), dtype=np.int64)
     for _ in range(iterations):
+        # The best hypothesis is always active, so a settled bank still has one to refine.
         if patience:
             active = np.flatnonzero((rejected < patience) | (lin.cost <= lin.cost.min() + settle_nats))
         else:
             active = np.arange(len(u))
-        if len(active) == 0:
-            break
         trial_rot, trial_u, size = lm_proposal(
             rot[active],
             u[active],
