@@ -568,6 +568,28 @@ def _box_prior(
 
 
 @jit
+def _exp_so3(p0: float, p1: float, p2: float) -> FloatArray:
+    """``exp([p]_x)`` (3, 3) by Rodrigues, ``I + (sin a / a) K + ((1 - cos a) / a^2) K^2``.
+
+    The NumPy counterpart is ``geometry.so3.exp``; both kernels that turn a rotation
+    vector into a matrix call this one.
+    """
+    ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if ang < 1e-8:
+        c1, c2 = 1.0, 0.5
+    else:
+        c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -p2, p1, p2, -p0, -p1, p0
+    e = np.empty((3, 3))
+    for x in range(3):
+        for y in range(3):
+            kk = k[x, 0] * k[0, y] + k[x, 1] * k[1, y] + k[x, 2] * k[2, y]
+            e[x, y] = (1.0 if x == y else 0.0) + c1 * k[x, y] + c2 * kk
+    return e
+
+
+@jit
 def lm_proposal(
     rot: FloatArray,
     u: FloatArray,
@@ -627,19 +649,7 @@ def lm_proposal(
         size[h] = nr * sr + STEP_METRE_WEIGHT * nt * st
         for x in range(3):
             out_u[h, x] = u[h, x] + step[3 + x] * st
-        # Rodrigues: exp([p]_x) = I + (sin a / a) K + ((1 - cos a) / a^2) K^2.
-        ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        if ang < 1e-8:
-            c1, c2 = 1.0, 0.5
-        else:
-            c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
-        k = np.zeros((3, 3))
-        k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -p2, p1, p2, -p0, -p1, p0
-        e = np.empty((3, 3))
-        for x in range(3):
-            for y in range(3):
-                kk = k[x, 0] * k[0, y] + k[x, 1] * k[1, y] + k[x, 2] * k[2, y]
-                e[x, y] = (1.0 if x == y else 0.0) + c1 * k[x, y] + c2 * kk
+        e = _exp_so3(p0, p1, p2)
         for x in range(3):
             for y in range(3):
                 out_rot[h, x, y] = e[x, 0] * rot[h, 0, y] + e[x, 1] * rot[h, 1, y] + e[x, 2] * rot[h, 2, y]
@@ -675,24 +685,14 @@ def mass_within(
             for y in range(6):
                 acc += root[x, y] * z[k, y]
             e[x] = acc
-        p0, p1, p2 = e[0], e[1], e[2]
-        ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        if ang < 1e-8:
-            c1, c2 = 1.0, 0.5
-        else:
-            c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
-        # exp([p]_x) = I + c1 K + c2 K^2, then R = exp R_mode and trace(R R̂^T).
-        kk00, kk11, kk22 = -(p1 * p1 + p2 * p2), -(p0 * p0 + p2 * p2), -(p0 * p0 + p1 * p1)
-        kk01, kk02, kk12 = p0 * p1, p0 * p2, p1 * p2
-        g00, g01, g02 = 1.0 + c2 * kk00, -c1 * p2 + c2 * kk01, c1 * p1 + c2 * kk02
-        g10, g11, g12 = c1 * p2 + c2 * kk01, 1.0 + c2 * kk11, -c1 * p0 + c2 * kk12
-        g20, g21, g22 = -c1 * p1 + c2 * kk02, c1 * p0 + c2 * kk12, 1.0 + c2 * kk22
+        g = _exp_so3(e[0], e[1], e[2])
+        # R = exp([phi]_x) R_mode, its trace against R̂ and R c, row by row.
         trace = 0.0
         rc0 = rc1 = rc2 = 0.0
         for y in range(3):
-            r0 = g00 * mode_rot[0, y] + g01 * mode_rot[1, y] + g02 * mode_rot[2, y]
-            r1 = g10 * mode_rot[0, y] + g11 * mode_rot[1, y] + g12 * mode_rot[2, y]
-            r2 = g20 * mode_rot[0, y] + g21 * mode_rot[1, y] + g22 * mode_rot[2, y]
+            r0 = g[0, 0] * mode_rot[0, y] + g[0, 1] * mode_rot[1, y] + g[0, 2] * mode_rot[2, y]
+            r1 = g[1, 0] * mode_rot[0, y] + g[1, 1] * mode_rot[1, y] + g[1, 2] * mode_rot[2, y]
+            r2 = g[2, 0] * mode_rot[0, y] + g[2, 1] * mode_rot[1, y] + g[2, 2] * mode_rot[2, y]
             trace += r0 * reported_rot[0, y] + r1 * reported_rot[1, y] + r2 * reported_rot[2, y]
             rc0 += r0 * centroid[y]
             rc1 += r1 * centroid[y]

@@ -920,14 +920,7 @@ def _figure_setup(results: Results) -> _Style:
 
 def _errors_figure(results: Results, out: Path) -> list[Path]:
     """``fig1_errors``: median errors against touches, interquartile bands, the median floor."""
-    shared = _figure_setup(results)
-    plt, touches, colours, rows, banded = (
-        shared.plt,
-        shared.touches,
-        shared.colours,
-        shared.rows,
-        shared.banded,
-    )
+    plt, touches, colours, rows, banded = _figure_setup(results)
     written: list[Path] = []
     fig, axes = plt.subplots(rows, 3, figsize=(15, 4.2 * rows), squeeze=False)
     for line, estimator in zip(axes, results.estimators, strict=True):
@@ -964,8 +957,7 @@ def _errors_figure(results: Results, out: Path) -> list[Path]:
 
 def _adi_figure(results: Results, out: Path) -> list[Path]:
     """``fig2_adi_boxes``: ADI per policy at the summary touch counts."""
-    shared = _figure_setup(results)
-    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    plt, touches, colours, rows, _ = _figure_setup(results)
     written: list[Path] = []
     selected = [t for t in SUMMARY_TOUCHES if t in set(touches.tolist())] or [int(touches[-1])]
     fig, axes = plt.subplots(
@@ -992,8 +984,7 @@ def _adi_figure(results: Results, out: Path) -> list[Path]:
 
 def _success_figure(results: Results, out: Path) -> list[Path]:
     """``success_rate``: the success rate against touches."""
-    shared = _figure_setup(results)
-    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    plt, touches, colours, rows, _ = _figure_setup(results)
     written: list[Path] = []
     fig, axes = plt.subplots(1, rows, figsize=(6 * rows, 4.2), squeeze=False)
     for ax, estimator in zip(axes[0], results.estimators, strict=True):
@@ -1021,14 +1012,7 @@ def _success_figure(results: Results, out: Path) -> list[Path]:
 
 def _success_by_object_figure(results: Results, out: Path) -> list[Path]:
     """``success_by_object``: success against touches per object, with Wilson 95 % bands."""
-    shared = _figure_setup(results)
-    plt, touches, colours, rows, banded = (
-        shared.plt,
-        shared.touches,
-        shared.colours,
-        shared.rows,
-        shared.banded,
-    )
+    plt, touches, colours, rows, banded = _figure_setup(results)
     written: list[Path] = []
     objects = results.objects
     fig, axes = plt.subplots(
@@ -1066,8 +1050,7 @@ def _success_by_object_figure(results: Results, out: Path) -> list[Path]:
 
 def _floor_figure(results: Results, out: Path) -> list[Path]:
     """``error_floor``: the error against the floor of the touches taken, pooled over objects."""
-    shared = _figure_setup(results)
-    plt, touches, colours, rows = shared.plt, shared.touches, shared.colours, shared.rows
+    plt, touches, colours, rows, _ = _figure_setup(results)
     from matplotlib.ticker import FuncFormatter, LogLocator
 
     written: list[Path] = []
@@ -1102,8 +1085,7 @@ def _floor_figure(results: Results, out: Path) -> list[Path]:
 
 def _reliability_figure(results: Results, out: Path) -> list[Path]:
     """``reliability``: the confidence's deciles against the observed success rate (none without one)."""
-    shared = _figure_setup(results)
-    plt, colours = shared.plt, shared.colours
+    plt, _, colours, _, _ = _figure_setup(results)
     written: list[Path] = []
     groups = calibration_groups(results)
     touches_with = [t for t in CALIBRATION_TOUCHES if any(k[2] == t for k in groups)]
