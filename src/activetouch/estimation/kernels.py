@@ -392,6 +392,7 @@ def bank_objective(
     a_out = np.zeros((count, 6, 6))
     b_out = np.zeros((count, 6))
     stack = np.empty(128, dtype=np.int64)
+    bounds = np.empty(128)
     jac = np.empty(6)
     for h in range(count):
         r_mat = rot[h]
@@ -442,7 +443,7 @@ def bank_objective(
                 # R^T (s - t), the contact in the object frame.
                 e0, e1, e2 = s0 - t0, s1 - t1, s2 - t2
                 l0, l1, l2 = _rotate_back(r_mat, e0, e1, e2)
-                idx, _ = nearest_one(l0, l1, l2, tree, matches[h, i], stack)
+                idx, _ = nearest_one(l0, l1, l2, tree, matches[h, i], stack, bounds)
                 matches[h, i] = idx
                 nl = tree.normals[idx]
                 pt = tree.points[idx]

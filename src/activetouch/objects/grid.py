@@ -95,6 +95,7 @@ def nearest_distance2(queries: FloatArray, grid: PointGrid, tree: PointTree) -> 
     n = queries.shape[0]
     out = np.empty(n)
     stack = np.empty(128, dtype=np.int64)
+    bounds = np.empty(128)
     side, origin, shape, start, pts = grid.side, grid.origin, grid.shape, grid.start, grid.points
     s0, s1, s2 = shape[0], shape[1], shape[2]
     for a in range(n):
@@ -122,5 +123,5 @@ def nearest_distance2(queries: FloatArray, grid: PointGrid, tree: PointTree) -> 
                     break
                 if best > (RINGS * side) ** 2:
                     break  # nothing within reach: the rings cannot vouch for it
-        out[a] = best if found else nearest_one(q0, q1, q2, tree, -1, stack)[1]
+        out[a] = best if found else nearest_one(q0, q1, q2, tree, -1, stack, bounds)[1]
     return out

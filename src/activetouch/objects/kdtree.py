@@ -118,11 +118,12 @@ def _box_dist2(q0: float, q1: float, q2: float, lo: FloatArray, hi: FloatArray, 
 
 @jit
 def nearest_one(
-    q0: float, q1: float, q2: float, tree: PointTree, g: int, stack: IntArray
+    q0: float, q1: float, q2: float, tree: PointTree, g: int, stack: IntArray, bounds: FloatArray
 ) -> tuple[int, float]:
     """Exact nearest tree point of one query, seeded with the guess ``g`` (or -1).
 
-    ``stack`` is scratch space of at least twice the tree's depth.
+    ``stack`` (int) and ``bounds`` (float) are scratch space of at least the tree's
+    depth: the nodes left to search and their boxes' squared distances.
     """
     lo, hi, left, right, start, stop, pts = (
         tree.lo,
@@ -139,29 +140,38 @@ def nearest_one(
         best = (pts[g, 0] - q0) ** 2 + (pts[g, 1] - q1) ** 2 + (pts[g, 2] - q2) ** 2
         best_i = g
     stack[0] = 0
+    bounds[0] = _box_dist2(q0, q1, q2, lo, hi, 0)
     top = 1
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_dist2(q0, q1, q2, lo, hi, node) > best:
+        # A box's distance is kept with it: the best may have shrunk since it was pushed.
+        if bounds[top] > best:
             continue
-        if left[node] < 0:
-            for k in range(start[node], stop[node]):
-                d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
-                if d < best or (d == best and k < best_i):
-                    best = d
-                    best_i = k
+        # Down the nearer child, leaving the farther one for later unless it is out of reach.
+        while left[node] >= 0:
+            dl = _box_dist2(q0, q1, q2, lo, hi, left[node])
+            dr = _box_dist2(q0, q1, q2, lo, hi, right[node])
+            if dl < dr:
+                near, far, d_near, d_far = left[node], right[node], dl, dr
+            else:
+                near, far, d_near, d_far = right[node], left[node], dr, dl
+            if d_far <= best:
+                stack[top] = far
+                bounds[top] = d_far
+                top += 1
+            if d_near > best:
+                node = -1
+                break
+            node = near
+        if node < 0:
             continue
-        dl = _box_dist2(q0, q1, q2, lo, hi, left[node])
-        dr = _box_dist2(q0, q1, q2, lo, hi, right[node])
-        # Push the farther child first so the nearer one is searched first.
-        if dl < dr:
-            stack[top] = right[node]
-            stack[top + 1] = left[node]
-        else:
-            stack[top] = left[node]
-            stack[top + 1] = right[node]
-        top += 2
+        for k in range(start[node], stop[node]):
+            d = (pts[k, 0] - q0) ** 2 + (pts[k, 1] - q1) ** 2 + (pts[k, 2] - q2) ** 2
+            # Ties go to the lower tree index, whatever order the leaves are visited in.
+            if d < best or (d == best and k < best_i):
+                best = d
+                best_i = k
     return best_i, best
 
 
@@ -177,6 +187,9 @@ def nearest(queries: FloatArray, tree: PointTree, guess: IntArray) -> tuple[IntA
     index = np.empty(n, dtype=np.int64)
     dist2 = np.empty(n)
     stack = np.empty(128, dtype=np.int64)
+    bounds = np.empty(128)
     for a in range(n):
-        index[a], dist2[a] = nearest_one(queries[a, 0], queries[a, 1], queries[a, 2], tree, guess[a], stack)
+        index[a], dist2[a] = nearest_one(
+            queries[a, 0], queries[a, 1], queries[a, 2], tree, guess[a], stack, bounds
+        )
     return index, dist2
