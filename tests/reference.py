@@ -178,3 +178,15 @@ def first_hits(
     distances[hit] = dist
     locations[hit] = origins[hit] + dist[:, None] * directions[hit]
     return raycast.RayHits(hit, locations, tri, distances)
+
+
+def embree_rays(
+    origins: FloatArray, directions: FloatArray, shift: FloatArray, scale: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The float32 rays handed to Embree, in NumPy, as trimesh's Embree intersector prepares them."""
+    o = (origins.astype(np.float32).astype(np.float64) - shift) * scale
+    d = directions.astype(np.float32)
+    length = np.sqrt(np.dot(d * d, np.ones(3)))
+    inverse = np.zeros_like(length)
+    np.divide(1.0, length, out=inverse, where=length > 1e-12)
+    return o.astype(np.float32), (d * inverse[:, None]).astype(np.float32)

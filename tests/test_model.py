@@ -169,6 +169,29 @@ def test_direct_embree_calls_pick_trimeshs_triangles(name: str, rng: np.random.G
     assert np.array_equal(ours, theirs)
 
 
+def test_rays_reach_embree_as_trimesh_prepares_them(rng: np.random.Generator) -> None:
+    # The compiled conversion, bit for bit NumPy's: unit, long, axis-aligned (with
+    # rounding noise), tiny and zero directions.
+    from .reference import embree_rays
+
+    n = 50_000
+    origins = rng.normal(scale=0.3, size=(n, 3))
+    directions = rng.normal(size=(n, 3))
+    directions /= np.linalg.norm(directions, axis=1)[:, None]
+    directions[:1000] *= rng.uniform(0.0, 10.0, (1000, 1))
+    axis = np.eye(3)[rng.integers(0, 3, 1000)] * rng.choice([-1.0, 1.0], (1000, 1))
+    directions[1000:2000] = axis + rng.normal(scale=1e-17, size=(1000, 3))
+    directions[2000:2100] = rng.normal(scale=1e-7, size=(100, 3))
+    directions[2100:2110] = 0.0
+    directions[2110:3000, 0] = rng.normal(scale=1e-20, size=890)
+    shift, scale = np.array([-0.07, 0.05, -0.06]), 100.0 / 0.21
+    ours = raycast._embree_rays(origins, directions, shift, scale)
+    theirs = embree_rays(origins, directions, shift, scale)
+    for a, b in zip(ours, theirs, strict=True):
+        assert a.dtype == b.dtype == np.float32
+        assert np.array_equal(a, b)
+
+
 def test_requested_backend_that_is_missing_names_the_install(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(raycast, "available_backends", lambda: ("triangle",))
     with pytest.raises(at.BackendError, match="pip install embreex"):

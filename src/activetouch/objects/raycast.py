@@ -121,18 +121,46 @@ class EmbreeCaster:
         ``origins`` and ``directions`` (n, 3) are in the mesh's frame; directions
         need not be unit.
         """
-        o = (origins.astype(np.float32).astype(np.float64) - self._origin) * self._scale
-        d = directions.astype(np.float32)
-        length = np.sqrt(np.dot(d * d, _ONES))
-        inverse = np.zeros_like(length)
-        np.divide(1.0, length, out=inverse, where=length > _ZERO_LENGTH)
-        unit = d * inverse[:, None]
-        return np.asarray(self._scene.run(o.astype(np.float32), unit.astype(np.float32)))
+        o, d = _embree_rays(
+            np.ascontiguousarray(origins, dtype=np.float64),
+            np.ascontiguousarray(directions, dtype=np.float64),
+            self._origin,
+            self._scale,
+        )
+        return np.asarray(self._scene.run(o, d))
 
 
-_ONES = np.ones(3)
 #: Directions shorter than this are passed on unscaled (and then miss).
 _ZERO_LENGTH = 1e-12
+
+
+@jit
+def _embree_rays(
+    origins: FloatArray, directions: FloatArray, shift: FloatArray, scale: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The rays as Embree receives them, float32: origins moved and scaled, directions unit.
+
+    trimesh's conversions in one pass, operation for operation (``tests/reference.py``
+    has them in NumPy and the tests compare the bits): origins rounded to float32,
+    moved by ``shift`` and scaled in float64; directions rounded to float32, their
+    float32 squares summed in float64, and divided by that length unless it is
+    below ``_ZERO_LENGTH``.
+    """
+    n = origins.shape[0]
+    o = np.empty((n, 3), dtype=np.float32)
+    d = np.empty((n, 3), dtype=np.float32)
+    for i in range(n):
+        for k in range(3):
+            o[i, k] = np.float32((np.float64(np.float32(origins[i, k])) - shift[k]) * scale)
+        x = np.float32(directions[i, 0])
+        y = np.float32(directions[i, 1])
+        z = np.float32(directions[i, 2])
+        length = np.sqrt((np.float64(x * x) + np.float64(y * y)) + np.float64(z * z))
+        inverse = 1.0 / length if length > _ZERO_LENGTH else 0.0
+        d[i, 0] = np.float32(np.float64(x) * inverse)
+        d[i, 1] = np.float32(np.float64(y) * inverse)
+        d[i, 2] = np.float32(np.float64(z) * inverse)
+    return o, d
 
 
 def make_intersector(mesh: Any, backend: str) -> Any:
