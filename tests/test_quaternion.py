@@ -89,3 +89,15 @@ def test_check_quaternion_rejects(value: list[float], fragment: str) -> None:
         InputError, match=fragment.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")
     ):
         Q.check_quaternion(value)
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-15, 1e-14, 1e-12, 1e-9])
+def test_matrix_conversion_is_scipys_full_one_bit_for_bit(noise: float, rng: np.random.Generator) -> None:
+    # The conversion skips SciPy's checks only where they would change nothing: at
+    # 1e-12 and above SciPy re-orthonormalises, and so must the conversion.
+    matrices = Rotation.random(500, random_state=4).as_matrix() + rng.normal(scale=noise, size=(500, 3, 3))
+    expected = Q.quaternion_from_rotation(Rotation.from_matrix(matrices))
+    assert np.array_equal(Q.quaternion_from_matrix(matrices), expected)
+    assert np.array_equal(Q.quaternion_from_matrix(matrices[7]), expected[7])
+    with pytest.raises(ValueError, match="determinant"):
+        Q.quaternion_from_matrix(-matrices[:3])

@@ -162,14 +162,28 @@ def quaternion_from_rotation(rotation: Rotation) -> FloatArray:
     return q
 
 
+#: Largest deviation of ``M M^T`` from the identity of a matrix taken as a rotation as it is.
+_ORTHONORMAL = 1e-13
+
+
 def quaternion_from_euler(seq: str, angles: FloatArray, *, degrees: bool = False) -> FloatArray:
     """Unit quaternion ``(w, x, y, z)`` of Euler angles in SciPy's convention (``Rotation.from_euler``)."""
     return quaternion_from_rotation(Rotation.from_euler(seq, angles, degrees=degrees))
 
 
 def quaternion_from_matrix(matrix: FloatArray) -> FloatArray:
-    """Unit quaternions ``(..., 4)``, ``w >= 0``, of rotation matrices ``(..., 3, 3)``."""
-    return quaternion_from_rotation(Rotation.from_matrix(matrix))
+    """Unit quaternions ``(..., 4)``, ``w >= 0``, of rotation matrices ``(..., 3, 3)``.
+
+    A matrix that is not orthonormal to 1e-12 is first replaced by the nearest
+    rotation (SciPy's ``from_matrix``).
+    """
+    m = np.asarray(matrix, dtype=np.float64)
+    # SciPy re-orthonormalises only where ``M M^T`` is off the identity by more than
+    # 1e-12; checked here more strictly, and its slower checks skipped where all pass
+    # (the answer is the same, bit for bit).
+    gram = m @ np.swapaxes(m, -1, -2)
+    valid = bool(np.all(np.abs(gram - np.eye(3)) <= _ORTHONORMAL)) and bool(np.all(np.linalg.det(m) > 0))
+    return quaternion_from_rotation(Rotation.from_matrix(m, assume_valid=valid))
 
 
 def geodesic_angle(p: FloatArray, q: FloatArray) -> FloatArray:
