@@ -190,3 +190,24 @@ def embree_rays(
     inverse = np.zeros_like(length)
     np.divide(1.0, length, out=inverse, where=length > 1e-12)
     return o.astype(np.float32), (d * inverse[:, None]).astype(np.float32)
+
+
+def lm_accept(
+    active: NDArray[np.int64],
+    trial: dict[str, FloatArray],
+    state: dict[str, FloatArray],
+    schedule: tuple[float, float, float, float, int, float],
+) -> NDArray[np.int64]:
+    """The refinement's bookkeeping in NumPy, on dicts of arrays (in place); the next active indices."""
+    down, up, lowest, highest, patience, settle = schedule
+    better = trial["cost"] < state["cost"][active]
+    moved = active[better]
+    for key in ("rot", "u", "cost", "a", "b", "matches"):
+        state[key][moved] = trial[key][better]
+    state["last_step"][active] = trial["size"]
+    state["rejected"][active] = np.where(better, 0, state["rejected"][active] + 1)
+    damping = state["damping"][active]
+    state["damping"][active] = np.clip(np.where(better, damping / down, damping * up), lowest, highest)
+    if patience == 0:
+        return np.arange(len(state["cost"]))
+    return np.flatnonzero((state["rejected"] < patience) | (state["cost"] <= state["cost"].min() + settle))

@@ -121,3 +121,44 @@ def _numpy_registration(
     x, t, cov, matched, iterations, converged = tiqf._run(scene, initial, correspond, options)
     residual = float(np.mean(correspond(x, t)[1]))
     return at.RegistrationResult(x, t, cov, iterations, converged, residual, matched)
+
+
+@pytest.mark.parametrize("patience", [0, 2])
+def test_refinement_bookkeeping_matches_numpy(patience: int, rng: np.random.Generator) -> None:
+    from .reference import lm_accept
+
+    count, n = 40, 7
+
+    def bank(size: int) -> dict[str, np.ndarray]:
+        return {
+            "rot": rng.normal(size=(size, 3, 3)),
+            "u": rng.normal(size=(size, 3)),
+            "cost": rng.uniform(0.0, 60.0, size),
+            "a": rng.normal(size=(size, 6, 6)),
+            "b": rng.normal(size=(size, 6)),
+            "matches": rng.integers(0, 100, (size, n)),
+        }
+
+    ours = bank(count) | {
+        "damping": 10.0 ** rng.uniform(-10, 10, count),
+        "rejected": rng.integers(0, 4, count),
+        "last_step": rng.uniform(size=count),
+    }
+    schedule = kernels.DampingSchedule(3.0, 4.0, 1e-9, 1e9, patience, 20.0)
+    active = np.sort(rng.choice(count, 25, replace=False))
+    trial = bank(len(active)) | {"size": rng.uniform(size=len(active))}
+    theirs = {key: value.copy() for key, value in ours.items()}
+    state = kernels.LMState(*(ours[key] for key in kernels.LMState._fields))
+    got, finite = kernels.lm_accept(
+        active,
+        *(trial[key] for key in ("rot", "u", "cost", "a", "b", "matches", "size")),
+        state,
+        schedule,
+    )
+    expected = lm_accept(active, trial, theirs, tuple(schedule))
+    assert finite and np.array_equal(got, expected)
+    assert 0 < len(expected) < count if patience else len(expected) == count
+    for key in kernels.LMState._fields:
+        assert np.array_equal(ours[key], theirs[key]), key
+    ours["cost"][3] = np.nan
+    assert not kernels.lm_accept(active[:0], *(trial[key][:0] for key in trial), state, schedule)[1]

@@ -31,7 +31,7 @@ from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import matrix_from_quaternion, pseudo_measurement_matrix, quaternion_from_matrix
 from ..objects.model import ObjectModel
-from . import quaternion_filter
+from . import kernels, quaternion_filter
 from .evidence import Touches
 from .fit import Fit, fit_test
 from .likelihood import Likelihood, NormalEquations, lm_proposal
@@ -333,41 +333,39 @@ def _refine(
     when the refinement has settled, whatever the damping did.
     """
     lin = like.system(rot, u, use_rays)
-    rot, u = rot.copy(), u.copy()
-    damping = np.full(len(u), INITIAL_DAMPING)
-    last_step = np.full(len(u), np.inf)
-    rejected = np.zeros(len(u), dtype=np.int64)
+    state = kernels.LMState(
+        rot.copy(),
+        u.copy(),
+        lin.cost,
+        lin.a,
+        lin.b,
+        lin.matches,
+        np.full(len(u), INITIAL_DAMPING),
+        np.zeros(len(u), dtype=np.int64),
+        np.full(len(u), np.inf),
+    )
+    schedule = kernels.DampingSchedule(
+        DAMPING_DOWN, DAMPING_UP, MIN_DAMPING, MAX_DAMPING, int(patience), float(settle_nats)
+    )
+    # The best hypothesis is always active, so a settled bank still has one to refine.
+    active = np.arange(len(u))
     for _ in range(iterations):
-        # The best hypothesis is always active, so a settled bank still has one to refine.
-        if patience:
-            active = np.flatnonzero((rejected < patience) | (lin.cost <= lin.cost.min() + settle_nats))
-        else:
-            active = np.arange(len(u))
         trial_rot, trial_u, size = lm_proposal(
-            rot[active],
-            u[active],
+            state.rot[active],
+            state.u[active],
             lin.a[active],
             lin.b[active],
-            damping[active],
+            state.damping[active],
             like.opts.max_rotation_step,
             like.opts.max_translation_step,
         )
         trial = like.system(trial_rot, trial_u, use_rays, lin.matches[active])
-        better = trial.cost < lin.cost[active]
-        moved = active[better]
-        rot[moved], u[moved] = trial_rot[better], trial_u[better]
-        lin.cost[moved], lin.a[moved], lin.b[moved] = trial.cost[better], trial.a[better], trial.b[better]
-        lin.matches[moved] = trial.matches[better]
-        last_step[active] = size
-        rejected[active] = np.where(better, 0, rejected[active] + 1)
-        damping[active] = np.clip(
-            np.where(better, damping[active] / DAMPING_DOWN, damping[active] * DAMPING_UP),
-            MIN_DAMPING,
-            MAX_DAMPING,
+        active, finite = kernels.lm_accept(
+            active, trial_rot, trial_u, trial.cost, trial.a, trial.b, trial.matches, size, state, schedule
         )
-        if not np.all(np.isfinite(lin.cost)):
+        if not finite:
             raise NumericalError("the hypothesis objective became non-finite")
-    return rot, u, lin, last_step
+    return state.rot, state.u, lin, state.last_step
 
 
 # --- the estimator ---------------------------------------------------------------------------

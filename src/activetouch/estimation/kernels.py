@@ -27,10 +27,13 @@ from ..objects.kdtree import PointTree, nearest, nearest_one
 
 __all__ = [
     "CostOptions",
+    "DampingSchedule",
+    "LMState",
     "MeshData",
     "PriorData",
     "RayEvidence",
     "bank_objective",
+    "lm_accept",
     "lm_proposal",
     "mass_within",
     "tiqf_loop",
@@ -86,6 +89,38 @@ class PriorData(NamedTuple):
     half_extent: FloatArray
     wall: FloatArray
     floor: FloatArray
+
+
+class LMState(NamedTuple):
+    """A bank's refinement state for :func:`lm_accept`, updated in place.
+
+    Hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3); their objective ``cost`` (H,),
+    normal equations ``a`` (H, 6, 6), ``b`` (H, 6) and closest-point ``matches``
+    (H, n); each one's damping, run of rejected steps and last step size (H,).
+    """
+
+    rot: FloatArray
+    u: FloatArray
+    cost: FloatArray
+    a: FloatArray
+    b: FloatArray
+    matches: IntArray
+    damping: FloatArray
+    rejected: IntArray
+    last_step: FloatArray
+
+
+class DampingSchedule(NamedTuple):
+    """Levenberg-Marquardt damping: divided by ``down`` after an accepted step, times ``up``
+    after a rejected one, within ``[lowest, highest]``; and when a hypothesis settles
+    (``patience`` rejections in a row, more than ``settle_nats`` above the best)."""
+
+    down: float
+    up: float
+    lowest: float
+    highest: float
+    patience: int
+    settle_nats: float
 
 
 class CostOptions(NamedTuple):
@@ -655,6 +690,65 @@ def lm_proposal(
             for y in range(3):
                 out_rot[h, x, y] = e[x, 0] * rot[h, 0, y] + e[x, 1] * rot[h, 1, y] + e[x, 2] * rot[h, 2, y]
     return out_rot, out_u, size, ok
+
+
+@jit
+def lm_accept(
+    active: IntArray,
+    trial_rot: FloatArray,
+    trial_u: FloatArray,
+    trial_cost: FloatArray,
+    trial_a: FloatArray,
+    trial_b: FloatArray,
+    trial_matches: IntArray,
+    size: FloatArray,
+    state: LMState,
+    schedule: DampingSchedule,
+) -> tuple[IntArray, bool]:
+    """One Levenberg-Marquardt bookkeeping step, in place: accept the trials that lower the objective.
+
+    The trials (``trial_*``, one per index in ``active``) replace their hypotheses
+    where their cost is lower; each active hypothesis' damping is divided by
+    ``schedule.down`` after an acceptance, multiplied by ``schedule.up`` after a
+    rejection, and clipped to ``[schedule.lowest, schedule.highest]``; its run of
+    rejections and last step size are recorded. Returns the hypotheses active in the
+    next step (fewer than ``schedule.patience`` rejections in a row, or within
+    ``schedule.settle_nats`` of the best; all when ``patience`` is 0) and whether
+    every objective is finite.
+    """
+    cost = state.cost
+    for k in range(active.shape[0]):
+        h = active[k]
+        state.last_step[h] = size[k]
+        if trial_cost[k] < cost[h]:
+            state.rot[h] = trial_rot[k]
+            state.u[h] = trial_u[k]
+            cost[h] = trial_cost[k]
+            state.a[h] = trial_a[k]
+            state.b[h] = trial_b[k]
+            state.matches[h] = trial_matches[k]
+            state.rejected[h] = 0
+            damping = state.damping[h] / schedule.down
+        else:
+            state.rejected[h] += 1
+            damping = state.damping[h] * schedule.up
+        state.damping[h] = min(max(damping, schedule.lowest), schedule.highest)
+    finite = True
+    best = np.inf
+    for h in range(cost.shape[0]):
+        if not np.isfinite(cost[h]):
+            finite = False
+        best = min(best, cost[h])
+    if schedule.patience == 0:
+        return np.arange(cost.shape[0]), finite
+    limit = best + schedule.settle_nats
+    keep = np.empty(cost.shape[0], dtype=np.int64)
+    count = 0
+    for h in range(cost.shape[0]):
+        if state.rejected[h] < schedule.patience or cost[h] <= limit:
+            keep[count] = h
+            count += 1
+    return keep[:count], finite
 
 
 @jit
