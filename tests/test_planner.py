@@ -43,6 +43,24 @@ def test_box_rays_start_on_the_faces_and_point_inwards(rng: np.random.Generator)
     assert np.allclose(freq, expected, atol=4 * np.sqrt(expected * (1 - expected) / len(axis)))
 
 
+def test_box_faces_are_numpys_choice_from_the_same_stream() -> None:
+    # box_rays spells out Generator.choice with face areas as p: the same faces and
+    # the same stream afterwards, so candidates (and rows) do not depend on it.
+    bounds = np.array([[-0.1, -0.05, -0.02], [0.1, 0.05, 0.02]])
+    lo, hi = bounds[0] - 0.005, bounds[1] + 0.005
+    size = hi - lo
+    areas = np.repeat([size[1] * size[2], size[0] * size[2], size[0] * size[1]], 2)
+    for count in (1, 5, 2200):
+        ours, theirs = np.random.default_rng(count), np.random.default_rng(count)
+        _, directions = box_rays(bounds, 0.005, at.Pose.identity(), count, ours)
+        face = theirs.choice(6, size=count, p=areas / areas.sum())
+        theirs.random((count, 3))
+        axis = np.argmax(np.abs(directions), axis=1)
+        positive = directions[np.arange(count), axis] < 0
+        assert np.array_equal(2 * axis + positive, face)
+        assert ours.random() == theirs.random()
+
+
 def test_candidates_hit_the_mesh_at_the_estimate(potato: at.ObjectModel, situation: tuple) -> None:
     estimate, _ = situation
     planner = NextBestTouch(potato, n_candidates=300)

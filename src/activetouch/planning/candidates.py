@@ -92,7 +92,11 @@ def box_rays(
     size = hi - lo
     # Faces in the order -x, +x, -y, +y, -z, +z; face k is normal to axis k // 2.
     areas = np.repeat([size[1] * size[2], size[0] * size[2], size[0] * size[1]], 2)
-    face = rng.choice(6, size=count, p=areas / areas.sum())
+    # rng.choice(6, size=count, p=...) spelled out, as NumPy draws it (the same faces from
+    # the same stream), without its checks of a p that is valid by construction.
+    cdf = np.cumsum(areas / areas.sum())
+    cdf /= cdf[-1]
+    face = np.searchsorted(cdf, rng.random(count), side="right")
     local = lo + rng.random((count, 3)) * size
     axis = face // 2
     positive = face % 2 == 1
