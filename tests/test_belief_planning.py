@@ -166,3 +166,11 @@ def test_cramer_rao_is_the_inverse_of_a_finite_difference_fisher_information() -
     prior = at.PosePrior(pose, math.radians(10), 0.01)
     with_prior = cramer_rao(model, pose, origins, directions, sigma, prior)
     assert np.all(np.linalg.eigvalsh(bound - with_prior) > -1e-15)
+
+
+def test_measurement_rows_are_numpys_cross_product_bit_for_bit(rng: np.random.Generator) -> None:
+    from activetouch.estimation.information import information_rows
+
+    points, normals, centre = rng.normal(size=(5000, 3)), rng.normal(size=(5000, 3)), rng.normal(size=3)
+    expected = np.concatenate([np.cross(points - centre, normals), normals], axis=1)
+    assert np.array_equal(information_rows(points, normals, centre), expected)

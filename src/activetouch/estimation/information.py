@@ -43,7 +43,15 @@ def information_rows(points: FloatArray, normals: FloatArray, centre: FloatArray
     centre : ndarray, shape (3,)
         World position ``u`` of the model's area centroid at the pose, metres.
     """
-    return np.concatenate([np.cross(points - centre, normals), normals], axis=1)
+    r = points - centre
+    rows = np.empty((len(r), 6))
+    # The cross product spelled out, with np.cross's products and differences (its bits
+    # exactly), without its axis handling, a third of a decision's look-ahead.
+    rows[:, 0] = r[:, 1] * normals[:, 2] - r[:, 2] * normals[:, 1]
+    rows[:, 1] = r[:, 2] * normals[:, 0] - r[:, 0] * normals[:, 2]
+    rows[:, 2] = r[:, 0] * normals[:, 1] - r[:, 1] * normals[:, 0]
+    rows[:, 3:] = normals
+    return rows
 
 
 def contact_information(
