@@ -104,6 +104,21 @@ def test_bad_results_files(tmp_path: Path) -> None:
         load_results(tmp_path)
 
 
+def test_wilson_interval_is_scipys(rng: np.random.Generator) -> None:
+    from scipy.stats import binomtest
+
+    from activetouch.experiment.report import wilson_interval
+
+    cases = [(0, 1), (1, 1), (0, 30), (30, 30), (1, 2), (7, 300)]
+    cases += [(int(k), int(n)) for n in rng.integers(1, 500, 40) for k in (0, rng.integers(0, n + 1), n)]
+    for confidence in (0.8, 0.95, 0.99):
+        for k, n in cases:
+            ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+            rate, lo, hi = wilson_interval(k, n, confidence)
+            assert rate == k / n
+            assert lo == pytest.approx(ci.low, abs=1e-13) and hi == pytest.approx(ci.high, abs=1e-13)
+
+
 def test_wilson_interval_matches_a_hand_computation() -> None:
     from activetouch.experiment.report import wilson_interval
 

@@ -26,7 +26,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from functools import partial
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -90,18 +90,33 @@ class Results:
         ids ``object index * 10**6 + run`` so that pairing stays within an object.
         """
         chosen = self.estimators[0] if estimator is None else estimator
-        mask = (
-            (self.columns["policy"] == policy)
-            & (self.columns["touch"] == touch)
-            & (self.columns["estimator"] == chosen)
-        )
+        rows = self._groups.get((chosen, policy, float(touch)), np.zeros(0, dtype=np.int64))
         if obj is not None:
-            mask &= self.columns["object"] == obj
-        index = {o: i for i, o in enumerate(self.objects)}
-        offsets = np.array([index[o] for o in self.columns["object"][mask]], dtype=np.int64)
-        runs = self.columns["run"][mask].astype(np.int64) + RUN_STRIDE * offsets
+            rows = rows[self.columns["object"][rows] == obj]
+        runs = self.columns["run"][rows].astype(np.int64) + RUN_STRIDE * self._object_index[rows]
         order = np.argsort(runs)
-        return runs[order], self.columns[column][mask][order].astype(np.float64)
+        return runs[order], self.columns[column][rows][order].astype(np.float64)
+
+    @cached_property
+    def _groups(self) -> dict[tuple[str, str, float], NDArray[np.int64]]:
+        """Row indices of every (estimator, policy, touch), in row order: the report selects
+        thousands of times from one table."""
+        groups: dict[tuple[str, str, float], list[int]] = {}
+        keys = zip(
+            self.columns["estimator"].tolist(),
+            self.columns["policy"].tolist(),
+            self.columns["touch"].astype(np.float64).tolist(),
+            strict=True,
+        )
+        for row, key in enumerate(keys):
+            groups.setdefault(key, []).append(row)
+        return {key: np.array(rows, dtype=np.int64) for key, rows in groups.items()}
+
+    @cached_property
+    def _object_index(self) -> NDArray[np.int64]:
+        """Each row's object, as its index in :attr:`objects`."""
+        index = {o: i for i, o in enumerate(self.objects)}
+        return np.array([index[o] for o in self.columns["object"].tolist()], dtype=np.int64)
 
     @property
     def touches(self) -> NDArray[np.int64]:
@@ -311,13 +326,27 @@ def median_interval(values: NDArray[np.float64], confidence: float = 0.95) -> tu
 
 
 def wilson_interval(successes: int, total: int, confidence: float = 0.95) -> tuple[float, float, float]:
-    """Success rate and its Wilson score interval (``scipy.stats.binomtest``)."""
-    from scipy.stats import binomtest
+    """Success rate and its Wilson score interval (Wilson 1927; Newcombe 1998, method 3).
+
+    The interval holds the rates ``p`` whose score test does not reject
+    ``successes`` of ``total``: centre ``(p̂ + z²/2n) / (1 + z²/n)``, half-width
+    ``z / (1 + z²/n) · sqrt(p̂(1 - p̂)/n + z²/4n²)``, with the ends at 0 and 1 exact
+    when no trial, or every trial, succeeded. In closed form here: SciPy's
+    ``binomtest(...).proportion_ci(method="wilson")`` gives the same to rounding
+    (tests) at a thousand times the cost, and the report draws thousands.
+    """
+    from scipy.special import ndtri
 
     if total == 0:
         return math.nan, math.nan, math.nan
-    ci = binomtest(successes, total).proportion_ci(confidence_level=confidence, method="wilson")
-    return successes / total, float(ci.low), float(ci.high)
+    rate, n = successes / total, float(total)
+    z = float(ndtri(0.5 + 0.5 * confidence))
+    shrink = 1.0 + z * z / n
+    centre = (rate + z * z / (2.0 * n)) / shrink
+    half = z / shrink * math.sqrt(rate * (1.0 - rate) / n + z * z / (4.0 * n * n))
+    low = 0.0 if successes == 0 else centre - half
+    high = 1.0 if successes == total else centre + half
+    return rate, low, high
 
 
 def interval_rows(results: Results, touches: tuple[int, ...] = SUMMARY_TOUCHES) -> list[dict[str, Any]]:
