@@ -15,7 +15,7 @@ from activetouch.cli import main
 from activetouch.estimation import kernels
 from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.fit import fit_test
-from activetouch.estimation.modes import Mode, confidence, find_modes, gaussian_draws
+from activetouch.estimation.modes import Mode, confidence, find_modes, gaussian_draws, sobol_normal_draws
 from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
@@ -263,3 +263,11 @@ def test_mi_is_a_policy_and_needs_the_bank() -> None:
         at.experiment.ExperimentConfig(object="potato", policies=("mi",), estimators=("tiqf", "hypotheses"))
     with pytest.raises(at.InputError, match="scored by 'mi'"):
         NextBestTouch(model, "kl", 10, belief="mixture")
+
+
+def test_the_packaged_confidence_draws_are_the_sobol_draws_bit_for_bit() -> None:
+    # Read from the package to spare each process the import of scipy.stats.
+    packaged = gaussian_draws()
+    assert packaged.shape == (1024, 6) and not packaged.flags.writeable
+    assert np.array_equal(packaged, sobol_normal_draws(1024, 6))
+    assert abs(packaged.mean()) < 0.01 and abs(packaged.std() - 1.0) < 0.01

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,13 +34,15 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
 from . import kernels
 
-__all__ = ["Mode", "confidence", "find_modes", "gaussian_draws"]
+__all__ = ["Mode", "confidence", "find_modes", "gaussian_draws", "sobol_normal_draws"]
 
 FloatArray = NDArray[np.float64]
 
 #: Quasi-random standard-normal draws per mode for the confidence integral (a power of
 #: two, as Sobol points want): about 1e-3 absolute error on a smooth mass.
 CONFIDENCE_DRAWS = 1024
+#: The default draws of :func:`gaussian_draws`, next to this module.
+_DRAWS_FILE = "confidence_draws.npy"
 
 
 @dataclass(frozen=True)
@@ -150,16 +153,28 @@ def find_modes(
     return modes, reps
 
 
-@functools.lru_cache(maxsize=4)
-def gaussian_draws(count: int = CONFIDENCE_DRAWS, dimension: int = 6) -> FloatArray:
-    """Fixed quasi-random standard-normal draws ``(count, dimension)``: scrambled Sobol, seed 0.
-
-    Computed once per process (read-only): every update integrates with the same draws.
-    """
+def sobol_normal_draws(count: int, dimension: int) -> FloatArray:
+    """Quasi-random standard-normal draws ``(count, dimension)``: SciPy's scrambled Sobol
+    points (seed 0) through the normal quantile."""
     from scipy.stats import norm, qmc
 
     points = qmc.Sobol(d=dimension, scramble=True, seed=0).random(count)
-    draws = np.asarray(norm.ppf(points), dtype=np.float64)
+    return np.asarray(norm.ppf(points), dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=4)
+def gaussian_draws(count: int = CONFIDENCE_DRAWS, dimension: int = 6) -> FloatArray:
+    """Fixed quasi-random standard-normal draws ``(count, dimension)``: :func:`sobol_normal_draws`.
+
+    Once per process (read-only): every update integrates with the same draws. The
+    default ones are read from the package, saved there by ``sobol_normal_draws``
+    (a test checks they are its output bit for bit), since importing ``scipy.stats``
+    costs a process most of a second.
+    """
+    if (count, dimension) == (CONFIDENCE_DRAWS, 6):
+        draws = np.load(Path(__file__).with_name(_DRAWS_FILE))
+    else:
+        draws = sobol_normal_draws(count, dimension)
     draws.flags.writeable = False
     return draws
 
