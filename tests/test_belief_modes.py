@@ -63,6 +63,38 @@ def test_confidence_is_the_exact_mass_of_a_product_and_a_mixture() -> None:
     assert mixed == pytest.approx(0.7 * exact, abs=5e-3)
 
 
+def test_a_mode_too_light_to_move_the_confidence_changes_no_bit() -> None:
+    # Skipped, since its term would round away; a light mode that does count is kept.
+    sd_r, sd_t = math.radians(3.0), 0.004
+    cov = np.diag([sd_r**2] * 3 + [sd_t**2] * 3)
+    near = at.Pose.from_rotvec([0.01, 0.0, 0.0], [0.001, 0.0, 0.0])
+    args = (at.Pose.identity(), np.zeros(3), math.radians(5), 0.005)
+    alone = confidence([_mode(at.Pose.identity(), cov, 0.75)], *args)
+    for light in (1e-30, 1e-17, 1e-15):
+        both = confidence([_mode(at.Pose.identity(), cov, 0.75), _mode(near, cov, light)], *args)
+        z = gaussian_draws()
+        values, vectors = np.linalg.eigh(cov)  # the square root the confidence takes
+        inside = [
+            reference.mass_within(
+                z,
+                vectors * np.sqrt(values),
+                m.rotation,
+                m.translation + m.rotation @ np.zeros(3),
+                np.zeros(3),
+                np.eye(3),
+                np.zeros(3),
+                math.radians(5),
+                0.005,
+            )
+            for m in (at.Pose.identity(), near)
+        ]
+        assert min(inside) > 0
+        expected = 0.75 * (inside[0] / len(z)) + light * (inside[1] / len(z))
+        assert both == expected and (both == alone) == (light < 0.5 * np.spacing(alone))
+    heavier = confidence([_mode(at.Pose.identity(), cov, 0.75), _mode(near, cov, 1e-3)], *args)
+    assert heavier > alone
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
     # A full covariance, a centroid off the origin and a reported pose a few degrees

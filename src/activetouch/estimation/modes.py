@@ -207,7 +207,9 @@ def confidence(
     total = 0.0
     r_hat, t_hat = reported.rotation, reported.translation
     for mode in modes:
-        if mode.weight == 0.0:
+        # A mode lighter than half a unit in the last place of the total cannot move it
+        # (its term, weight times a share, would round away): its integral is skipped.
+        if mode.weight == 0.0 or mode.weight < 0.5 * np.spacing(total):
             continue
         # A symmetric square root: a Laplace covariance may be singular where the
         # information left a direction unmeasured (then no spread along it).
