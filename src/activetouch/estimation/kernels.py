@@ -6,8 +6,9 @@ overhead, compiled it costs a few µs. ``tiqf_loop`` is the same algorithm as
 :func:`activetouch.estimation.tiqf._run` (information form, "sample" or "plane"
 correspondences); ``tests/test_kernels.py`` checks that the two agree.
 
-``bank_objective`` (the hypothesis objective and its normal equations) and
-``lm_proposal`` (its damped Gauss-Newton step) have NumPy references in
+``bank_objective`` (the hypothesis objective and its normal equations),
+``lm_proposal`` (its damped Gauss-Newton step) and ``lm_accept`` (the step's
+acceptance and the damping schedule) have NumPy references in
 ``tests/reference.py``; the tests compare them, finite differences included.
 ``mass_within`` counts the draws of the confidence integral (the belief's modes)
 that fall within the success tolerance.

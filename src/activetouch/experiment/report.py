@@ -333,7 +333,7 @@ def wilson_interval(successes: int, total: int, confidence: float = 0.95) -> tup
     ``z / (1 + z²/n) · sqrt(p̂(1 - p̂)/n + z²/4n²)``, with the ends at 0 and 1 exact
     when no trial, or every trial, succeeded. In closed form here: SciPy's
     ``binomtest(...).proportion_ci(method="wilson")`` gives the same to rounding
-    (tests) at a thousand times the cost, and the report draws thousands.
+    (tests) at hundreds of times the cost, and the report draws thousands.
     """
     from scipy.special import ndtri
 

@@ -162,13 +162,13 @@ def quaternion_from_rotation(rotation: Rotation) -> FloatArray:
     return q
 
 
-#: Largest deviation of ``M M^T`` from the identity of a matrix taken as a rotation as it is.
-_ORTHONORMAL = 1e-13
-
-
 def quaternion_from_euler(seq: str, angles: FloatArray, *, degrees: bool = False) -> FloatArray:
     """Unit quaternion ``(w, x, y, z)`` of Euler angles in SciPy's convention (``Rotation.from_euler``)."""
     return quaternion_from_rotation(Rotation.from_euler(seq, angles, degrees=degrees))
+
+
+#: Largest deviation of ``M M^T`` from the identity of a matrix taken as a rotation as it is.
+_ORTHONORMAL = 1e-13
 
 
 def quaternion_from_matrix(matrix: FloatArray) -> FloatArray:
