@@ -280,15 +280,23 @@ def tiqf_loop(
             h[2, 1], h[2, 2], h[2, 3] = p2, 0.0, -p0
             h[3, 1], h[3, 2], h[3, 3] = -p1, p0, 0.0
             # info += h^T W h, spelled out: small matmuls allocate and dominate otherwise.
+            # Each entry sums (h[u, r] W[u, v]) h[v, c] over u, then v; the four entries of
+            # a row share the first product, formed once.
             for r in range(4):
-                for c in range(4):
-                    acc = 0.0
-                    for u in range(4):
-                        hu_r = h[u, r]
-                        if hu_r != 0.0:
-                            for v in range(4):
-                                acc += hu_r * weight[u, v] * h[v, c]
-                    info[r, c] += acc
+                a0 = a1 = a2 = a3 = 0.0
+                for u in range(4):
+                    hu_r = h[u, r]
+                    if hu_r != 0.0:
+                        for v in range(4):
+                            hw = hu_r * weight[u, v]
+                            a0 += hw * h[v, 0]
+                            a1 += hw * h[v, 1]
+                            a2 += hw * h[v, 2]
+                            a3 += hw * h[v, 3]
+                info[r, 0] += a0
+                info[r, 1] += a1
+                info[r, 2] += a2
+                info[r, 3] += a3
         prior_info = _inv4(base)
         prior_info = 0.5 * (prior_info + prior_info.T)
         post_info = prior_info + 0.5 * (info + info.T)
