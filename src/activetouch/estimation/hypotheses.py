@@ -89,7 +89,8 @@ class HypothesesOptions:
     patience, settle_nats : int, float
         A hypothesis whose last ``patience`` steps were all rejected while its
         objective is more than ``settle_nats`` above the best is settled for the rest
-        of the update (pre-fit and refinement alike): its weight is below
+        of the refinement (and of the pre-fit of draws near the previous modes; fresh
+        draws from the prior are all pre-fitted in full): its weight is below
         ``exp(-settle_nats)``, and its damping has grown 64-fold at 3, so that its
         next steps would move it by slivers. ``patience=0``: never.
     min_cos : float
@@ -482,9 +483,7 @@ class HypothesisFilter:
         else:
             rot, u = self.prior.sample(rng, opts.fresh, centroid)
         if len(u) and opts.prefit_iterations:
-            rot, u, _, _ = _refine(
-                like, rot, u, opts.prefit_iterations, use_rays=False, patience=opts.patience
-            )
+            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
         return rot, u
 
     def _global_draws(
@@ -501,9 +500,7 @@ class HypothesisFilter:
             count = 0
         rot, u = self.prior.sample(rng, count, centroid)
         if count and opts.prefit_iterations:
-            rot, u, _, _ = _refine(
-                like, rot, u, opts.prefit_iterations, use_rays=False, patience=opts.patience
-            )
+            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
         if count > opts.global_survivors:
             # One evaluation of the full objective ranks the pre-fitted draws; only the
             # best pay for the ray likelihood's iterations.
