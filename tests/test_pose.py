@@ -60,3 +60,19 @@ def test_from_matrix_round_trip() -> None:
 def test_bad_input_is_named(call, message: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(at.InputError, match=message):
         call()
+
+
+def test_the_rotation_is_computed_once_and_cannot_go_stale() -> None:
+    quaternion = np.array([0.9, 0.1, -0.3, 0.2])
+    pose = at.Pose(quaternion, [0.0, 0.0, 0.0])
+    assert pose.rotation is pose.rotation
+    k = quaternion / np.linalg.norm(quaternion)
+    w, v = k[0], k[1:]
+    cross = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    np.testing.assert_allclose(pose.rotation, np.eye(3) + 2 * w * cross + 2 * cross @ cross, atol=1e-15)
+    # The pose owns its quaternion: the caller's array stays writable, the pose's are not.
+    quaternion[0] = 0.0
+    assert pose.quaternion[0] == pytest.approx(k[0])
+    for array in (pose.quaternion, pose.rotation):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 1.0

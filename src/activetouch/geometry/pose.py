@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +43,8 @@ class Pose:
         q = check_quaternion(self.quaternion, "Pose.quaternion")
         if q.shape != (4,):
             raise InputError(f"Pose.quaternion must have shape (4,); received {q.shape}")
+        # The pose's own normalised copy, read-only: the rotation below is computed from it once.
+        q.flags.writeable = False
         object.__setattr__(self, "quaternion", q)
         object.__setattr__(self, "translation", as_vector(self.translation, "Pose.translation", 3))
 
@@ -103,10 +106,12 @@ class Pose:
             quaternion_from_euler(seq, values, degrees=degrees), as_vector(translation, "translation", 3)
         )
 
-    @property
+    @functools.cached_property
     def rotation(self) -> FloatArray:
-        """Rotation matrix, shape (3, 3)."""
-        return matrix_from_quaternion(self.quaternion)
+        """Rotation matrix, shape (3, 3), read-only (computed on first use)."""
+        rot = matrix_from_quaternion(self.quaternion)
+        rot.flags.writeable = False
+        return rot
 
     @property
     def matrix(self) -> FloatArray:
