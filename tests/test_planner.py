@@ -61,6 +61,21 @@ def test_box_faces_are_numpys_choice_from_the_same_stream() -> None:
         assert ours.random() == theirs.random()
 
 
+def test_the_shortlist_is_the_head_of_a_stable_sort() -> None:
+    from activetouch.planning.hits import HitRule
+
+    rng = np.random.default_rng(3)
+    for trial in range(400):
+        rule = HitRule(shortlist=int(rng.integers(1, 40)))
+        n = int(rng.integers(1, 120))
+        # Heavy ties (a few distinct values) in half the trials, -inf scores in some.
+        scores = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.normal(size=n)
+        if trial % 3 == 0:
+            scores[rng.random(n) < 0.3] = -np.inf
+        expected = np.argsort(-scores, kind="stable")[: rule.shortlist]
+        np.testing.assert_array_equal(rule.shortlisted(scores), expected)
+
+
 def test_candidates_hit_the_mesh_at_the_estimate(potato: at.ObjectModel, situation: tuple) -> None:
     estimate, _ = situation
     planner = NextBestTouch(potato, n_candidates=300)

@@ -35,7 +35,7 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import align_sign, pseudo_measurement_matrix
 from ..objects.model import ObjectModel
 from .candidates import Candidates
-from .criteria import get_criterion
+from .criteria import get_criterion, rank_one_scores
 
 __all__ = ["BELIEFS", "Lookahead", "PoseBelief6D", "PoseLookahead", "QuaternionLookahead", "TIQFBelief"]
 
@@ -167,16 +167,18 @@ class TIQFBelief:
 
 @dataclass(frozen=True)
 class PoseLookahead:
-    """6-D beliefs: information and covariance now (6, 6), ``Σg`` (B, 6) and ``γ = gᵀ Σ g`` per candidate.
+    """6-D beliefs: information and covariance now (6, 6); ``Σg`` (B, 6), ``γ = gᵀ Σ g`` and ``‖g‖²`` (B,).
 
     :attr:`post`, the covariances after each candidate (B, 6, 6), is built on first
-    use: dopt's closed form needs only ``γ``.
+    use: the built-in criteria but W2 have closed forms in ``γ`` and ``‖g‖²``
+    (:func:`~.criteria.rank_one_scores`).
     """
 
     info: FloatArray
     cov: FloatArray
     sg: FloatArray
     gamma: FloatArray
+    g2: FloatArray
 
     @functools.cached_property
     def post(self) -> FloatArray:
@@ -186,9 +188,9 @@ class PoseLookahead:
 
     def scores(self, criterion: str, alpha: float) -> FloatArray:
         """Criterion values per candidate; equal means, so only the covariances differ."""
-        if criterion == "dopt":
-            # The closed form of dopt after a rank-1 update; equal to the registry's log-det ratio.
-            scores = 0.5 * np.log1p(self.gamma)
+        closed = rank_one_scores(criterion, self.gamma, self.g2, alpha)
+        if closed is not None:
+            scores = closed
         else:
             fn = get_criterion(criterion, alpha=alpha)
             zero = np.zeros(6)
@@ -243,7 +245,7 @@ class PoseBelief6D:
         g = self.candidate_rows(pose, candidates)
         cov = symmetrize(np.linalg.inv(info))
         sg = g @ cov
-        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g))
+        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g), np.einsum("bi,bi->b", g, g))
 
 
 def _tangent_basis(x: FloatArray) -> FloatArray:

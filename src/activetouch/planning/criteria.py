@@ -41,6 +41,7 @@ __all__ = [
     "fisher",
     "get_criterion",
     "kl",
+    "rank_one_scores",
     "register_criterion",
     "renyi",
     "wasserstein",
@@ -180,6 +181,48 @@ def dopt(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q: Float
     ``½ ln(1 + gᵀ Σ_q g)``. Scale-invariant: scaling both covariances leaves it unchanged.
     """
     return np.asarray(0.5 * (_logdet(symmetrize(cov_q)) - _logdet(symmetrize(cov_p))), dtype=np.float64)
+
+
+def rank_one_scores(name: str, gamma: FloatArray, g2: FloatArray, alpha: float = 0.3) -> FloatArray | None:
+    """A built-in criterion after a rank-1 information update with equal means, or ``None``.
+
+    The look-ahead posterior ``p`` of the 6-D belief adds ``g gᵀ`` to the information of
+    ``q``: ``Σ_p = Σ_q - Σ_q g gᵀ Σ_q / (1 + γ)``, ``γ = gᵀ Σ_q g``. Whitened by ``Σ_q``,
+    ``Σ_p`` is the identity but for one eigenvalue ``1 / (1 + γ)``, so the affine-invariant
+    criteria are functions of ``γ`` alone:
+
+    * dopt ``½ ln(1 + γ)``;
+    * KL ``½ [ln(1 + γ) - γ / (1 + γ)]``;
+    * Rényi ``[ln(1 + αγ) - α ln(1 + γ)] / (2 (1 - α))``;
+    * Bhattacharyya ``½ [ln(1 + γ/2) - ½ ln(1 + γ)]``.
+
+    The Fisher divergence's ``tr(Σ_q⁻² D Σ_p⁻¹ D)``, with ``D = -Σ_q g gᵀ Σ_q / (1 + γ)``,
+    is ``γ ‖g‖² / (1 + γ)``. The 2-Wasserstein distance has no such form, nor has a
+    criterion registered under a built-in's name: for those the answer is ``None``.
+
+    Parameters
+    ----------
+    name : str
+    gamma : ndarray, shape (B,)
+        ``gᵀ Σ_q g`` per candidate.
+    g2 : ndarray, shape (B,)
+        ``‖g‖²`` per candidate (Fisher only).
+    alpha : float
+        Rényi's order.
+    """
+    function = CRITERIA.get(name)
+    log1p = np.log1p(gamma)
+    if function is dopt:
+        return np.asarray(0.5 * log1p, dtype=np.float64)
+    if function is kl:
+        return np.asarray(0.5 * (log1p - gamma / (1.0 + gamma)), dtype=np.float64)
+    if function is renyi:
+        return np.asarray((np.log1p(alpha * gamma) - alpha * log1p) / (2.0 * (1.0 - alpha)), dtype=np.float64)
+    if function is bhattacharyya:
+        return np.asarray(0.5 * (np.log1p(0.5 * gamma) - 0.5 * log1p), dtype=np.float64)
+    if function is fisher:
+        return np.asarray(gamma * g2 / (1.0 + gamma), dtype=np.float64)
+    return None
 
 
 CRITERIA: dict[str, Criterion] = {

@@ -133,8 +133,18 @@ class HitRule:
         return self.choose(short, scores[short], hits(short))
 
     def shortlisted(self, scores: FloatArray) -> NDArray[np.intp]:
-        """Indices of the ``shortlist`` best scores, best first (ties in candidate order)."""
-        return np.argsort(-scores, kind="stable")[: self.shortlist]
+        """Indices of the ``shortlist`` best scores, best first (ties in candidate order).
+
+        The first ``shortlist`` of a stable sort of all the scores, found by sorting
+        only the scores no lower than the ``shortlist``-th best: every higher score is
+        among them, and those equal to it keep their candidate order.
+        """
+        k = self.shortlist
+        if len(scores) <= k:
+            return np.argsort(-scores, kind="stable")
+        cut = -np.partition(-scores, k - 1)[k - 1]
+        top = np.flatnonzero(scores >= cut)
+        return top[np.argsort(-scores[top], kind="stable")][:k]
 
     def choose(
         self, short: NDArray[np.intp], scores: FloatArray, probability: FloatArray
