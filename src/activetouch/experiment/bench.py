@@ -207,22 +207,41 @@ def _loop_decision_6d(
 
 
 def _decision_rays(
-    model: ObjectModel, planner: NextBestTouch, estimate: Any, points: np.ndarray, seed: int, prior: Any
+    model: ObjectModel,
+    planner: NextBestTouch,
+    estimate: Any,
+    points: np.ndarray,
+    seed: int,
+    prior: Any,
+    decisions: int = 10,
 ) -> dict[str, Any]:
-    """Rays of one (untimed) decision per phase, and a bare Embree cast of the same batches."""
+    """Rays per phase of a few (untimed) decisions, and a bare Embree cast of the same batches.
+
+    The decisions' batches are cast in turn, once to warm the scene, then once more
+    timed: each timed cast follows a different batch, as in the planner. Replaying
+    one batch over and over would find the tree nodes its rays visit still in the
+    core's cache, which no decision does: on the bunny a replayed batch of 2,200
+    candidate rays took about 0.3 ms, a batch cast in turn about 0.45 ms.
+    """
     if model.ray_backend != "embree":
         return {}
-    with RayRecorder(model) as recorder:
-        planner.propose(estimate, points, np.random.default_rng(seed), prior=prior)
+    recorded = []
+    for k in range(decisions):
+        with RayRecorder(model) as recorder:
+            planner.propose(estimate, points, np.random.default_rng(seed + k), prior=prior)
+        recorded.append({kind: list(batches) for kind, batches in recorder.batches.items()})
     bare = BareEmbree(model)
     out: dict[str, Any] = {}
     # The candidates' first hits go through cast, the hit probabilities through first_triangles.
     for phase, kind in (("raycast", "cast"), ("hits", "first_triangles")):
-        batches = recorder.batches[kind]
-        out[f"{phase}_rays"] = recorder.rays(kind)
-        out[f"{phase}_bare_s"] = (
-            float(np.median([bare.seconds(batches) for _ in range(5)])) if batches else 0.0
-        )
+        rays = [sum(len(o) for o, _ in batches[kind]) for batches in recorded]
+        out[f"{phase}_rays"] = int(np.median(rays))
+        if not rays[0]:
+            out[f"{phase}_bare_s"] = 0.0
+            continue
+        for batches in recorded:
+            bare.seconds(batches[kind])
+        out[f"{phase}_bare_s"] = float(np.median([bare.seconds(batches[kind]) for batches in recorded]))
     return out
 
 
