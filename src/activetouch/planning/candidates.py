@@ -260,7 +260,7 @@ class CandidateSampler:
                 f"draw after {drawn} draws; relax forbidden_directions/workspace or increase max_draws"
             ),
         )
-        o, d, s, m, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(5))
+        o, d, s, m, n = (_joined([p[k] for p in parts], wanted) for k in range(5))
         return Candidates(o, d, s, m, n, drawn)
 
     def draw(
@@ -290,7 +290,8 @@ class CandidateSampler:
             start = time.perf_counter()
             origins, directions = box_rays(self.model.bounds, self.margin, pose, size, rng)
             keep = self._allowed(origins, directions)
-            origins, directions = origins[keep], directions[keep]
+            if not keep.all():
+                origins, directions = origins[keep], directions[keep]
             middle = time.perf_counter()
             hits = self.model.cast(origins, directions, pose)
             valid = hits.hit
@@ -311,8 +312,13 @@ class CandidateSampler:
                 "check that the estimated pose places the object inside the workspace"
             ),
         )
-        o, d, s, n = (np.concatenate([p[k] for p in parts])[:wanted] for k in range(4))
+        o, d, s, n = (_joined([p[k] for p in parts], wanted) for k in range(4))
         return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
+
+
+def _joined(parts: list[FloatArray], wanted: int) -> FloatArray:
+    """The first ``wanted`` rows of the batches' parts, in order (no copy when one batch sufficed)."""
+    return parts[0][:wanted] if len(parts) == 1 else np.concatenate(parts)[:wanted]
 
 
 def _rotate(rot: FloatArray, v: FloatArray) -> FloatArray:

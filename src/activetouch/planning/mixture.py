@@ -176,11 +176,16 @@ class MixtureBelief:
         for k, mode in enumerate(modes):
             at_mode = candidates if k == 0 else self._candidates_at(mode.pose, candidates)
             hit = np.all(np.isfinite(at_mode.contacts), axis=1)
-            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, hit))
+            # Every ray hits at the estimate, which the candidates were drawn at: no subset to copy.
+            every = bool(hit.all())
+            rows = slice(None) if every else hit
+            look = self.pose_belief.lookahead(
+                mode.pose, contacts, prior, at_mode if every else _subset(at_mode, hit)
+            )
             hits[:, k] = hit
-            gamma[hit, k] = look.gamma
-            lam[hit, k] = np.einsum(
-                "ij,ij->i", at_mode.contacts[hit] - candidates.origins[hit], candidates.directions[hit]
+            gamma[rows, k] = look.gamma
+            lam[rows, k] = np.einsum(
+                "ij,ij->i", at_mode.contacts[rows] - candidates.origins[rows], candidates.directions[rows]
             )
         return MixtureLookahead(weights, hits, lam, noise**2 * (1.0 + gamma), gamma)
 
