@@ -7,6 +7,7 @@ are the independent computation the tests check them against.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -211,3 +212,23 @@ def lm_accept(
     if patience == 0:
         return np.arange(len(state["cost"]))
     return np.flatnonzero((state["rejected"] < patience) | (state["cost"] <= state["cost"].min() + settle))
+
+
+def box_rays(
+    bounds: FloatArray, margin: float, rotation: FloatArray, translation: FloatArray, count: int, rng: Any
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`activetouch.planning.candidates.box_rays` in NumPy: faces drawn by area, inward normals."""
+    lo, hi = bounds[0] - margin, bounds[1] + margin
+    size = hi - lo
+    areas = np.repeat([size[1] * size[2], size[0] * size[2], size[0] * size[1]], 2)
+    cdf = np.cumsum(areas / areas.sum())
+    cdf /= cdf[-1]
+    face = np.searchsorted(cdf, rng.random(count), side="right")
+    local = lo + rng.random((count, 3)) * size
+    axis = face // 2
+    positive = face % 2 == 1
+    rows = np.arange(count)
+    local[rows, axis] = np.where(positive, hi[axis], lo[axis])
+    normal = np.zeros((count, 3))
+    normal[rows, axis] = np.where(positive, -1.0, 1.0)
+    return local @ rotation.T + translation, normal @ rotation.T

@@ -61,6 +61,21 @@ def test_box_faces_are_numpys_choice_from_the_same_stream() -> None:
         assert ours.random() == theirs.random()
 
 
+def test_box_rays_are_the_numpy_expressions_bit_for_bit() -> None:
+    from . import reference
+
+    flat = np.array([[-0.1, -0.05, 0.0], [0.1, 0.05, 0.0]])  # a face of zero area without margin
+    for trial, bounds in enumerate([np.array([[-0.1, -0.05, -0.02], [0.1, 0.05, 0.02]]), flat] * 3):
+        pose = at.Pose.from_rotvec([0.3 * trial, -0.2, 0.1], [0.01, -0.02, 0.3])
+        margin = 0.0 if trial < 2 else 0.005
+        for count in (1, 7, 2200):
+            ours, theirs = np.random.default_rng([trial, count]), np.random.default_rng([trial, count])
+            o, d = box_rays(bounds, margin, pose, count, ours)
+            o_ref, d_ref = reference.box_rays(bounds, margin, pose.rotation, pose.translation, count, theirs)
+            assert np.array_equal(o, o_ref) and np.array_equal(d, d_ref)
+            assert ours.random() == theirs.random()
+
+
 def test_the_shortlist_is_the_head_of_a_stable_sort() -> None:
     from activetouch.planning.hits import HitRule
 

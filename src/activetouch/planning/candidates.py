@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from .._validation import as_float_array, as_positive_int, check_finite
 from ..errors import InputError, PlanningError
 from ..estimation.prior import PosePrior
@@ -96,16 +97,40 @@ def box_rays(
     # the same stream), without its checks of a p that is valid by construction.
     cdf = np.cumsum(areas / areas.sum())
     cdf /= cdf[-1]
-    face = np.searchsorted(cdf, rng.random(count), side="right")
-    local = lo + rng.random((count, 3)) * size
-    axis = face // 2
-    positive = face % 2 == 1
-    rows = np.arange(count)
-    local[rows, axis] = np.where(positive, hi[axis], lo[axis])
-    normal = np.zeros((count, 3))
-    normal[rows, axis] = np.where(positive, -1.0, 1.0)
+    local, normal = _faces(cdf, rng.random(count), rng.random((count, 3)), lo, hi)
     rot = pose.rotation
     return local @ rot.T + pose.translation, normal @ rot.T
+
+
+@jit
+def _faces(
+    cdf: FloatArray, pick: FloatArray, uniform: FloatArray, lo: FloatArray, hi: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Box-frame origins and inward normals of the rays, shapes (n, 3).
+
+    Ray ``i`` starts on face ``searchsorted(cdf, pick[i], "right")`` at
+    ``lo + uniform[i] (hi - lo)``, its face's coordinate set to the face: the
+    operations of the NumPy expressions, element for element (``tests/reference.py``
+    has them, and the tests compare the bits).
+    """
+    n = pick.shape[0]
+    size = hi - lo
+    local = np.empty((n, 3))
+    normal = np.zeros((n, 3))
+    for i in range(n):
+        face = 0
+        while face < 5 and cdf[face] <= pick[i]:
+            face += 1
+        for k in range(3):
+            local[i, k] = lo[k] + uniform[i, k] * size[k]
+        axis = face // 2
+        if face % 2 == 1:
+            local[i, axis] = hi[axis]
+            normal[i, axis] = -1.0
+        else:
+            local[i, axis] = lo[axis]
+            normal[i, axis] = 1.0
+    return local, normal
 
 
 class CandidateSampler:
