@@ -301,3 +301,27 @@ def test_the_command_line_estimates_inside_a_box(
     far = ",".join(str(v) for v in [*(prior.centre + np.array([2.0, 0.0, 0.0])), 0.05])
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", far]) == 2
     assert "beyond the prior's box" in capsys.readouterr().err
+
+
+def test_the_chunked_symmetry_check_decides_as_the_whole_percentile(potato: at.ObjectModel) -> None:
+    """Stopping once too many samples are off the surface gives the full 99th-percentile rule's answer."""
+    from scipy.spatial import cKDTree
+
+    from activetouch.objects import symmetry
+
+    cylinder = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=12)
+    shapes = [potato, at.ObjectModel(np.asarray(cylinder.vertices), np.asarray(cylinder.faces), name="prism")]
+    rng = np.random.default_rng(4)
+    for model in shapes:
+        points = model.surface_points[rng.choice(len(model.surface_points), 4000, replace=False)]
+        tree = cKDTree(model.surface_points)
+        tolerance = symmetry.RELATIVE_TOLERANCE * float(np.max(model.extents))
+        axes = np.linalg.eigh(symmetry._surface_moment(model))[1].T
+        turns = [so3.exp(2 * math.pi / k * a) for a in axes for k in symmetry.ORDERS]
+        turns += [so3.exp(v) for v in rng.normal(scale=[[0.01], [0.05], [0.3]], size=(3, 3))]
+        for rot in turns:
+            moved = (points - model.centroid) @ rot.T + model.centroid
+            _, index = tree.query(moved)
+            offsets = np.einsum("ij,ij->i", moved - model.surface_points[index], model.surface_normals[index])
+            expected = bool(np.quantile(np.abs(offsets), symmetry.QUANTILE) < tolerance)
+            assert symmetry._maps_onto_itself(model, points, rot, tolerance) == expected

@@ -33,8 +33,11 @@ ORDERS = (2, 3, 4, 5, 6, 8)
 #: A rotation is a symmetry when 99 % of the surface samples land within this share of
 #: the mesh's longest side of the surface (0.5 %: 0.75 mm at 0.15 m, below a touch's noise).
 RELATIVE_TOLERANCE = 0.005
-#: Surface samples checked per rotation.
+#: Surface samples checked per rotation, and how many are searched at a time.
 CHECK_POINTS = 4000
+CHUNK = 500
+#: The share of the checked samples that must lie within the tolerance.
+QUANTILE = 0.99
 
 
 def symmetries(model: ObjectModel, tolerance: float | None = None) -> FloatArray:
@@ -80,10 +83,27 @@ def _surface_moment(model: ObjectModel) -> FloatArray:
 
 
 def _maps_onto_itself(model: ObjectModel, points: FloatArray, rot: FloatArray, tolerance: float) -> bool:
+    """Whether the 99th percentile of the moved samples' distances to the surface is below ``tolerance``.
+
+    The distance is to the nearest sample's tangent plane: free of the samples'
+    spacing. The samples are searched a chunk at a time: once ``n - j`` of them lie
+    beyond the tolerance, with ``j = floor(0.99 (n - 1))``, the two order statistics
+    that the percentile interpolates between lie beyond it too, so the rotation fails
+    without searching the rest (most rotations tried are no symmetry).
+    """
     c = model.centroid
     moved = (points - c) @ rot.T + c
-    # The distance to the nearest sample's tangent plane: free of the samples' spacing.
-    return bool(np.quantile(model.distance_to_surface(moved, method="plane"), 0.99) < tolerance)
+    n = len(moved)
+    beyond_allowed = n - math.floor(QUANTILE * (n - 1))
+    distances = np.empty(n)
+    beyond = 0
+    for begin in range(0, n, CHUNK):
+        part = np.abs(model.plane_offsets(moved[begin : begin + CHUNK]))
+        distances[begin : begin + CHUNK] = part
+        beyond += int(np.count_nonzero(part >= tolerance))
+        if beyond >= beyond_allowed:
+            return False
+    return bool(np.quantile(distances, QUANTILE) < tolerance)
 
 
 def _contains(group: list[FloatArray], rot: FloatArray) -> bool:
