@@ -320,13 +320,17 @@ class CandidateSampler:
             middle = time.perf_counter()
             hits = self.model.cast(origins, directions, pose)
             valid = hits.hit
-            normals = self.model.face_normals[np.where(valid, hits.triangles, 0)] @ pose.rotation.T
+            # Rows gathered with take: the same rows as fancy or boolean indexing, a third of the time.
+            normals = (
+                np.take(self.model.face_normals, np.where(valid, hits.triangles, 0), axis=0) @ pose.rotation.T
+            )
             if self._min_cos > -1.0:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
             clock["sampling"] += middle - start
             clock["raycast"] += time.perf_counter() - middle
-            part = (origins[valid], directions[valid], hits.locations[valid], normals[valid])
-            return part, int(np.count_nonzero(valid))
+            rows = np.flatnonzero(valid)
+            part = tuple(np.take(a, rows, axis=0) for a in (origins, directions, hits.locations, normals))
+            return part, len(rows)
 
         parts, drawn = self._until_enough(
             wanted,
