@@ -214,16 +214,15 @@ def test_rank_one_closed_forms_equal_the_general_divergences(d: int) -> None:
         # The posterior from the information, by inversion: independent of Sherman-Morrison.
         post = np.linalg.inv(np.linalg.inv(prior)[None] + g[:, :, None] * g[:, None, :])
         gamma = np.einsum("bi,ij,bj->b", g, prior, g)
-        g2 = np.einsum("bi,bi->b", g, g)
         for name in ("dopt", "kl", "renyi", "bhattacharyya", "fisher"):
-            closed = D.rank_one_scores(name, gamma, g2, alpha=0.4)
+            closed = D.rank_one_scores(name, gamma, g, alpha=0.4)
             general = D.get_criterion(name, alpha=0.4)(np.zeros((15, d)), post, np.zeros(d), prior)
             np.testing.assert_allclose(closed, general, rtol=1e-8, err_msg=name)
-    assert D.rank_one_scores("wasserstein", gamma, g2) is None
+    assert D.rank_one_scores("wasserstein", gamma, g) is None
     # A criterion registered under a built-in's name is the one that scores.
     saved = D.CRITERIA["kl"]
     D.register_criterion("kl", lambda mp, cp, mq, cq: np.zeros(cp.shape[:-2]))
     try:
-        assert D.rank_one_scores("kl", gamma, g2) is None
+        assert D.rank_one_scores("kl", gamma, g) is None
     finally:
         D.CRITERIA["kl"] = saved

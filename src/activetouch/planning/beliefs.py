@@ -167,10 +167,10 @@ class TIQFBelief:
 
 @dataclass(frozen=True)
 class PoseLookahead:
-    """6-D beliefs: information and covariance now (6, 6); ``Σg`` (B, 6), ``γ = gᵀ Σ g`` and ``‖g‖²`` (B,).
+    """6-D beliefs: information and covariance now (6, 6); rows ``g`` and ``Σg`` (B, 6); ``γ = gᵀ Σ g`` (B,).
 
     :attr:`post`, the covariances after each candidate (B, 6, 6), is built on first
-    use: the built-in criteria but W2 have closed forms in ``γ`` and ``‖g‖²``
+    use: the built-in criteria but W2 have closed forms in ``γ`` (and ``‖g‖²``)
     (:func:`~.criteria.rank_one_scores`).
     """
 
@@ -178,7 +178,7 @@ class PoseLookahead:
     cov: FloatArray
     sg: FloatArray
     gamma: FloatArray
-    g2: FloatArray
+    rows: FloatArray
 
     @functools.cached_property
     def post(self) -> FloatArray:
@@ -188,7 +188,7 @@ class PoseLookahead:
 
     def scores(self, criterion: str, alpha: float) -> FloatArray:
         """Criterion values per candidate; equal means, so only the covariances differ."""
-        closed = rank_one_scores(criterion, self.gamma, self.g2, alpha)
+        closed = rank_one_scores(criterion, self.gamma, self.rows, alpha)
         if closed is not None:
             scores = closed
         else:
@@ -245,7 +245,7 @@ class PoseBelief6D:
         g = self.candidate_rows(pose, candidates)
         cov = symmetrize(np.linalg.inv(info))
         sg = g @ cov
-        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g), np.einsum("bi,bi->b", g, g))
+        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g), g)
 
 
 def _tangent_basis(x: FloatArray) -> FloatArray:

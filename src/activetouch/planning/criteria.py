@@ -183,7 +183,7 @@ def dopt(mean_p: FloatArray, cov_p: FloatArray, mean_q: FloatArray, cov_q: Float
     return np.asarray(0.5 * (_logdet(symmetrize(cov_q)) - _logdet(symmetrize(cov_p))), dtype=np.float64)
 
 
-def rank_one_scores(name: str, gamma: FloatArray, g2: FloatArray, alpha: float = 0.3) -> FloatArray | None:
+def rank_one_scores(name: str, gamma: FloatArray, rows: FloatArray, alpha: float = 0.3) -> FloatArray | None:
     """A built-in criterion after a rank-1 information update with equal means, or ``None``.
 
     The look-ahead posterior ``p`` of the 6-D belief adds ``g gᵀ`` to the information of
@@ -205,8 +205,8 @@ def rank_one_scores(name: str, gamma: FloatArray, g2: FloatArray, alpha: float =
     name : str
     gamma : ndarray, shape (B,)
         ``gᵀ Σ_q g`` per candidate.
-    g2 : ndarray, shape (B,)
-        ``‖g‖²`` per candidate (Fisher only).
+    rows : ndarray, shape (B, d)
+        ``g`` per candidate (only Fisher reads them, for ``‖g‖²``).
     alpha : float
         Rényi's order.
     """
@@ -221,7 +221,7 @@ def rank_one_scores(name: str, gamma: FloatArray, g2: FloatArray, alpha: float =
     if function is bhattacharyya:
         return np.asarray(0.5 * (np.log1p(0.5 * gamma) - 0.5 * log1p), dtype=np.float64)
     if function is fisher:
-        return np.asarray(gamma * g2 / (1.0 + gamma), dtype=np.float64)
+        return np.asarray(gamma * np.einsum("bi,bi->b", rows, rows) / (1.0 + gamma), dtype=np.float64)
     return None
 
 

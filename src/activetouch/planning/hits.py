@@ -68,7 +68,8 @@ def hit_probability(
     local_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
     local_d = np.matmul(np.broadcast_to(directions, (len(rot), *directions.shape)), rot).reshape(-1, 3)
     hit = model.first_triangles(local_o, local_d) >= 0
-    return np.asarray(hit.reshape(len(rot), -1).mean(axis=0), dtype=np.float64)
+    # The count over the draws, divided: exactly the mean of the 0/1 outcomes.
+    return np.count_nonzero(hit.reshape(len(rot), -1), axis=0) / len(rot)
 
 
 def sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
