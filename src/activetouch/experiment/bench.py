@@ -221,7 +221,7 @@ def _decision_rays(
     timed: each timed cast follows a different batch, as in the planner. Replaying
     one batch over and over would find the tree nodes its rays visit still in the
     core's cache, which no decision does: on the bunny a replayed batch of 2,200
-    candidate rays took about 0.3 ms, a batch cast in turn about 0.45 ms.
+    candidate rays took about 0.36 ms, a different batch each time about 0.48 ms.
     """
     if model.ray_backend != "embree":
         return {}

@@ -33,8 +33,9 @@ ORDERS = (2, 3, 4, 5, 6, 8)
 #: A rotation is a symmetry when 99 % of the surface samples land within this share of
 #: the mesh's longest side of the surface (0.5 %: 0.75 mm at 0.15 m, below a touch's noise).
 RELATIVE_TOLERANCE = 0.005
-#: Surface samples checked per rotation, and how many are searched at a time.
+#: Surface samples checked per rotation.
 CHECK_POINTS = 4000
+#: Samples searched at a time: a rotation that is no symmetry fails within the first chunk.
 CHUNK = 500
 #: The share of the checked samples that must lie within the tolerance.
 QUANTILE = 0.99
