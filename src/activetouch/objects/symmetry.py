@@ -35,7 +35,7 @@ ORDERS = (2, 3, 4, 5, 6, 8)
 RELATIVE_TOLERANCE = 0.005
 #: Surface samples checked per rotation.
 CHECK_POINTS = 4000
-#: Samples searched at a time: a rotation that is no symmetry fails within the first chunk.
+#: Samples searched at a time: most rotations that are no symmetry fail within the first chunk.
 CHUNK = 500
 #: The share of the checked samples that must lie within the tolerance.
 QUANTILE = 0.99
