@@ -211,6 +211,8 @@ def rank_one_scores(name: str, gamma: FloatArray, rows: FloatArray, alpha: float
         Rényi's order.
     """
     function = CRITERIA.get(name)
+    if function not in (dopt, kl, renyi, bhattacharyya, fisher):
+        return None
     log1p = np.log1p(gamma)
     if function is dopt:
         return np.asarray(0.5 * log1p, dtype=np.float64)
@@ -220,9 +222,7 @@ def rank_one_scores(name: str, gamma: FloatArray, rows: FloatArray, alpha: float
         return np.asarray((np.log1p(alpha * gamma) - alpha * log1p) / (2.0 * (1.0 - alpha)), dtype=np.float64)
     if function is bhattacharyya:
         return np.asarray(0.5 * (np.log1p(0.5 * gamma) - 0.5 * log1p), dtype=np.float64)
-    if function is fisher:
-        return np.asarray(gamma * np.einsum("bi,bi->b", rows, rows) / (1.0 + gamma), dtype=np.float64)
-    return None
+    return np.asarray(gamma * np.einsum("bi,bi->b", rows, rows) / (1.0 + gamma), dtype=np.float64)
 
 
 CRITERIA: dict[str, Criterion] = {

@@ -176,12 +176,10 @@ class MixtureBelief:
         for k, mode in enumerate(modes):
             at_mode = candidates if k == 0 else self._candidates_at(mode.pose, candidates)
             hit = np.all(np.isfinite(at_mode.contacts), axis=1)
-            # Every ray hits at the estimate, which the candidates were drawn at: no subset to copy.
-            every = bool(hit.all())
-            rows = slice(None) if every else hit
-            look = self.pose_belief.lookahead(
-                mode.pose, contacts, prior, at_mode if every else _subset(at_mode, hit)
-            )
+            # Every ray hits at the estimate, which the candidates were drawn at: then the
+            # rows are all of them, as views, not copies.
+            rows = slice(None) if hit.all() else hit
+            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows))
             hits[:, k] = hit
             gamma[rows, k] = look.gamma
             lam[rows, k] = np.einsum(
@@ -217,7 +215,7 @@ class MixtureBelief:
         )
 
 
-def _subset(candidates: Candidates, keep: NDArray[np.bool_]) -> Candidates:
+def _subset(candidates: Candidates, keep: NDArray[np.bool_] | slice) -> Candidates:
     return Candidates(
         candidates.origins[keep],
         candidates.directions[keep],
