@@ -160,6 +160,23 @@ def mass_within(
     return int(np.count_nonzero(inside))
 
 
+def rays_at_draws(
+    e: FloatArray,
+    rot: FloatArray,
+    translation: FloatArray,
+    centroid: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """World rays ``(B, 3)`` in the object frame of each pose drawn as ``e`` (S, 6), batched in NumPy."""
+    draws = so3.exp(e[:, :3]) @ rot
+    u = translation + rot @ centroid + e[:, 3:]
+    trans = u - draws @ centroid
+    local_o = np.matmul(origins[None] - trans[:, None], draws).reshape(-1, 3)
+    local_d = np.matmul(np.broadcast_to(directions, (len(draws), *directions.shape)), draws).reshape(-1, 3)
+    return local_o, local_d
+
+
 def first_hits(
     intersector: object,
     triangles: FloatArray,

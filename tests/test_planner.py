@@ -91,6 +91,38 @@ def test_the_shortlist_is_the_head_of_a_stable_sort() -> None:
         np.testing.assert_array_equal(rule.shortlisted(scores), expected)
 
 
+def test_the_hit_test_casts_the_rays_numpy_moves_and_gets_their_hits(potato: at.ObjectModel) -> None:
+    from activetouch.geometry.linalg import symmetrize
+    from activetouch.planning import hits
+
+    from . import reference
+
+    rng = np.random.default_rng(5)
+    pose = at.Pose(np.array([0.8, -0.2, 0.5, 0.1]), np.array([0.3, -0.1, 0.2]))
+    origins, directions = box_rays(potato.bounds, 0.01, pose, 40, rng)
+    args = (pose.rotation, pose.translation, potato.centroid, origins, directions)
+    partial = 0
+    for _ in range(60):
+        # Rotation s.d. up to 30 deg, position up to 30 mm, correlated.
+        scale = np.repeat([rng.uniform(0.01, 0.5), rng.uniform(1e-4, 0.03)], 3)[:, None]
+        root = rng.normal(size=(6, 6)) * scale
+        cov = root @ root.T
+        samples = int(rng.integers(1, 24))
+        e = rng.normal(size=(samples, 6)) @ np.linalg.cholesky(cov).T
+        expected = reference.rays_at_draws(e, *args)
+        for ours, theirs in zip(hits._rays_at_draws(e, *args), expected, strict=True):
+            np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-14)
+        # The whole test against the NumPy chain from the same draws: the same share of hits.
+        key = np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes()
+        chol = np.linalg.cholesky(symmetrize(cov) + hits.CHOLESKY_JITTER * np.eye(6))
+        drawn = np.random.default_rng(np.frombuffer(key, np.uint32)).standard_normal((samples, 6)) @ chol.T
+        hit = potato.first_triangles(*reference.rays_at_draws(drawn, *args)) >= 0
+        q = hits.hit_probability(potato, pose, cov, origins, directions, samples)
+        np.testing.assert_array_equal(q, hit.reshape(samples, -1).mean(axis=0))
+        partial += int(np.count_nonzero((q > 0) & (q < 1)))
+    assert partial > 100  # many rays hit at some draws and miss at others
+
+
 def test_candidates_hit_the_mesh_at_the_estimate(potato: at.ObjectModel, situation: tuple) -> None:
     estimate, _ = situation
     planner = NextBestTouch(potato, n_candidates=300)

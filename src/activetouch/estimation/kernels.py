@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
+from ..geometry.so3 import exp_matrix
 from ..objects.kdtree import PointTree, nearest, nearest_one
 
 __all__ = [
@@ -613,28 +614,6 @@ def _box_prior(
 
 
 @jit
-def _exp_so3(p0: float, p1: float, p2: float) -> FloatArray:
-    """``exp([p]_x)`` (3, 3) by Rodrigues, ``I + (sin a / a) K + ((1 - cos a) / a^2) K^2``.
-
-    The NumPy counterpart is ``geometry.so3.exp``; both kernels that turn a rotation
-    vector into a matrix call this one.
-    """
-    ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-    if ang < 1e-8:
-        c1, c2 = 1.0, 0.5
-    else:
-        c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
-    k = np.zeros((3, 3))
-    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -p2, p1, p2, -p0, -p1, p0
-    e = np.empty((3, 3))
-    for x in range(3):
-        for y in range(3):
-            kk = k[x, 0] * k[0, y] + k[x, 1] * k[1, y] + k[x, 2] * k[2, y]
-            e[x, y] = (1.0 if x == y else 0.0) + c1 * k[x, y] + c2 * kk
-    return e
-
-
-@jit
 def lm_proposal(
     rot: FloatArray,
     u: FloatArray,
@@ -694,7 +673,7 @@ def lm_proposal(
         size[h] = nr * sr + STEP_METRE_WEIGHT * nt * st
         for x in range(3):
             out_u[h, x] = u[h, x] + step[3 + x] * st
-        e = _exp_so3(p0, p1, p2)
+        e = exp_matrix(p0, p1, p2)
         for x in range(3):
             for y in range(3):
                 out_rot[h, x, y] = e[x, 0] * rot[h, 0, y] + e[x, 1] * rot[h, 1, y] + e[x, 2] * rot[h, 2, y]
@@ -789,7 +768,7 @@ def mass_within(
             for y in range(6):
                 acc += root[x, y] * z[k, y]
             e[x] = acc
-        g = _exp_so3(e[0], e[1], e[2])
+        g = exp_matrix(e[0], e[1], e[2])
         # R = exp([phi]_x) R_mode, its trace against R̂ and R c, row by row.
         trace = 0.0
         rc0 = rc1 = rc2 = 0.0

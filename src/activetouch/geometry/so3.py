@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
+
 FloatArray = NDArray[np.float64]
 
 _SMALL = 1e-8
@@ -32,6 +34,29 @@ def exp(phi: FloatArray) -> FloatArray:
     a = np.where(small, 1.0, np.sin(safe) / safe)
     b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
     return np.eye(3) + a * k + b * (k @ k)
+
+
+@jit
+def exp_matrix(p0: float, p1: float, p2: float) -> FloatArray:
+    """``exp([p]_x)`` (3, 3) of one rotation vector, compiled: :func:`exp` for kernels.
+
+    The same Rodrigues formula, ``I + (sin a / a) K + ((1 - cos a) / a^2) K^2``,
+    element by element; every compiled kernel that turns a rotation vector into a
+    matrix calls this one.
+    """
+    ang = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if ang < _SMALL:
+        c1, c2 = 1.0, 0.5
+    else:
+        c1, c2 = np.sin(ang) / ang, (1.0 - np.cos(ang)) / (ang * ang)
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2], k[1, 0], k[1, 2], k[2, 0], k[2, 1] = -p2, p1, p2, -p0, -p1, p0
+    e = np.empty((3, 3))
+    for x in range(3):
+        for y in range(3):
+            kk = k[x, 0] * k[0, y] + k[x, 1] * k[1, y] + k[x, 2] * k[2, y]
+            e[x, y] = (1.0 if x == y else 0.0) + c1 * k[x, y] + c2 * kk
+    return e
 
 
 def angle(rot: FloatArray) -> FloatArray:

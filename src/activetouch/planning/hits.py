@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import jit
 from .._validation import as_positive_int
 from ..errors import InputError
 from ..estimation.hypotheses import PoseBelief
@@ -62,14 +63,53 @@ def hit_probability(
     rng = np.random.default_rng(key)
     chol = np.linalg.cholesky(symmetrize(cov) + CHOLESKY_JITTER * np.eye(6))
     e = rng.standard_normal((samples, 6)) @ chol.T
-    rot = so3.exp(e[:, :3]) @ pose.rotation
-    u = pose.translation + pose.rotation @ model.centroid + e[:, 3:]
-    trans = u - rot @ model.centroid
-    local_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
-    local_d = np.matmul(np.broadcast_to(directions, (len(rot), *directions.shape)), rot).reshape(-1, 3)
+    local_o, local_d = _rays_at_draws(e, pose.rotation, pose.translation, model.centroid, origins, directions)
     hit = model.first_triangles(local_o, local_d) >= 0
     # The count over the draws, divided: exactly the mean of the 0/1 outcomes.
-    return np.count_nonzero(hit.reshape(len(rot), -1), axis=0) / len(rot)
+    return np.count_nonzero(hit.reshape(samples, -1), axis=0) / samples
+
+
+@jit
+def _rays_at_draws(
+    e: FloatArray,
+    rot: FloatArray,
+    translation: FloatArray,
+    centroid: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """World rays ``(B, 3)`` in the object frame of each drawn pose, ``(S * B, 3)``, draw by draw.
+
+    Draw ``k`` of ``e`` (S, 6) is ``R_k = exp([e_k[:3]]_x) R`` with its centroid at
+    ``t + R c + e_k[3:]``, so its frame origin is ``t_k = t + R c + e_k[3:] - R_k c``;
+    a ray becomes ``(R_k^T (o - t_k), R_k^T d)``. One pass instead of a dozen NumPy
+    calls: these rays only decide hits, and their float64 rounding differs from
+    NumPy's products (``tests/reference.py``) far below the float32 Embree works in.
+    """
+    count, n = e.shape[0], origins.shape[0]
+    local_o = np.empty((count * n, 3))
+    local_d = np.empty((count * n, 3))
+    rc = np.empty(3)
+    for x in range(3):
+        rc[x] = rot[x, 0] * centroid[0] + rot[x, 1] * centroid[1] + rot[x, 2] * centroid[2]
+    r = np.empty((3, 3))
+    t = np.empty(3)
+    for k in range(count):
+        g = so3.exp_matrix(e[k, 0], e[k, 1], e[k, 2])
+        for x in range(3):
+            for y in range(3):
+                r[x, y] = g[x, 0] * rot[0, y] + g[x, 1] * rot[1, y] + g[x, 2] * rot[2, y]
+        for x in range(3):
+            moved = r[x, 0] * centroid[0] + r[x, 1] * centroid[1] + r[x, 2] * centroid[2]
+            t[x] = translation[x] + rc[x] + e[k, 3 + x] - moved
+        for i in range(n):
+            w0, w1, w2 = origins[i, 0] - t[0], origins[i, 1] - t[1], origins[i, 2] - t[2]
+            d0, d1, d2 = directions[i, 0], directions[i, 1], directions[i, 2]
+            row = k * n + i
+            for y in range(3):
+                local_o[row, y] = w0 * r[0, y] + w1 * r[1, y] + w2 * r[2, y]
+                local_d[row, y] = d0 * r[0, y] + d1 * r[1, y] + d2 * r[2, y]
+    return local_o, local_d
 
 
 def sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
