@@ -126,6 +126,25 @@ def test_posed_rays_equal_a_transformed_mesh(potato: at.ObjectModel, rng: np.ran
     assert np.allclose(a.locations[a.hit], b.locations[b.hit], atol=1e-6)
 
 
+def test_rays_in_many_frames_are_numpys_products_and_hit_the_same_triangles(
+    potato: at.ObjectModel, rng: np.random.Generator
+) -> None:
+    rot = Rotation.random(40, random_state=4).as_matrix()
+    u = potato.centroid + rng.normal(scale=0.01, size=(40, 3))
+    origins = potato.centroid + Rotation.random(250, random_state=6).apply([0.2, 0, 0])
+    directions = potato.centroid + rng.normal(scale=0.02, size=(250, 3)) - origins
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    local_o, local_d = raycast.rays_in_frames(rot, u, potato.centroid, origins, directions)
+    trans = u - rot @ potato.centroid
+    expected_o = np.matmul(origins[None] - trans[:, None], rot).reshape(-1, 3)
+    expected_d = np.matmul(np.broadcast_to(directions, (40, 250, 3)), rot).reshape(-1, 3)
+    np.testing.assert_allclose(local_o, expected_o, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(local_d, expected_d, rtol=0, atol=1e-15)
+    tri = potato.first_triangles(local_o, local_d)
+    assert 0.3 < np.mean(tri >= 0) < 0.95
+    np.testing.assert_array_equal(tri, potato.first_triangles(expected_o, expected_d))
+
+
 @pytest.mark.skipif("embree" not in raycast.available_backends(), reason="embreex not installed here")
 @pytest.mark.parametrize("name", ["potato", "crystal"])
 def test_both_backends_give_the_same_hits(name: str, rng: np.random.Generator) -> None:

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import NumericalError
+from ..objects import raycast
 from ..objects.model import ObjectModel
 from . import kernels
 from .evidence import Touches
@@ -138,11 +139,11 @@ class Likelihood:
         search with the matches of a nearby hypothesis.
         """
         count, n = u.shape[0], len(self.data)
-        trans = u - rot @ self.centroid
         k_all = len(self.ray_origins)
         if use_rays and k_all:
-            origins = np.matmul(self.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
-            directions = np.matmul(self.ray_directions[None], rot).reshape(-1, 3)
+            origins, directions = raycast.rays_in_frames(
+                rot, u, self.centroid, self.ray_origins, self.ray_directions
+            )
             tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)

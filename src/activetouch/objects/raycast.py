@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .._jit import jit
 from ..errors import BackendError, InputError
 
-__all__ = ["BACKENDS", "EmbreeCaster", "RayHits", "available_backends", "resolve_backend"]
+__all__ = ["BACKENDS", "EmbreeCaster", "RayHits", "available_backends", "rays_in_frames", "resolve_backend"]
 
 FloatArray = NDArray[np.float64]
 BACKENDS = ("embree", "triangle")
@@ -161,6 +161,36 @@ def _embree_rays(
         d[i, 1] = np.float32(np.float64(y) * inverse)
         d[i, 2] = np.float32(np.float64(z) * inverse)
     return o, d
+
+
+@jit
+def rays_in_frames(
+    rot: FloatArray, u: FloatArray, centroid: FloatArray, origins: FloatArray, directions: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """World rays ``(k, 3)`` in the object frame of each of ``H`` poses, ``(H * k, 3)`` each, pose by pose.
+
+    Pose ``h`` is the rotation ``rot[h]`` with the model's ``centroid`` at ``u[h]``
+    (centroid coordinates, metres), so its frame origin is ``t = u - R c`` and a ray
+    ``(o, d)`` becomes ``(R^T (o - t), R^T d)``. For rays that only ask which
+    triangle they hit: one pass instead of NumPy's broadcast products, whose float64
+    rounding it does not repeat bit for bit (Embree rounds the rays to float32).
+    """
+    count, k = u.shape[0], origins.shape[0]
+    local_o = np.empty((count * k, 3))
+    local_d = np.empty((count * k, 3))
+    for h in range(count):
+        r = rot[h]
+        t0 = u[h, 0] - (r[0, 0] * centroid[0] + r[0, 1] * centroid[1] + r[0, 2] * centroid[2])
+        t1 = u[h, 1] - (r[1, 0] * centroid[0] + r[1, 1] * centroid[1] + r[1, 2] * centroid[2])
+        t2 = u[h, 2] - (r[2, 0] * centroid[0] + r[2, 1] * centroid[1] + r[2, 2] * centroid[2])
+        for i in range(k):
+            w0, w1, w2 = origins[i, 0] - t0, origins[i, 1] - t1, origins[i, 2] - t2
+            d0, d1, d2 = directions[i, 0], directions[i, 1], directions[i, 2]
+            row = h * k + i
+            for y in range(3):
+                local_o[row, y] = w0 * r[0, y] + w1 * r[1, y] + w2 * r[2, y]
+                local_d[row, y] = d0 * r[0, y] + d1 * r[1, y] + d2 * r[2, y]
+    return local_o, local_d
 
 
 def make_intersector(mesh: Any, backend: str) -> Any:

@@ -21,6 +21,7 @@ from ..estimation.hypotheses import PoseBelief
 from ..geometry import so3
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
+from ..objects import raycast
 from ..objects.model import ObjectModel
 from .candidates import Candidates
 
@@ -81,35 +82,21 @@ def _rays_at_draws(
     """World rays ``(B, 3)`` in the object frame of each drawn pose, ``(S * B, 3)``, draw by draw.
 
     Draw ``k`` of ``e`` (S, 6) is ``R_k = exp([e_k[:3]]_x) R`` with its centroid at
-    ``t + R c + e_k[3:]``, so its frame origin is ``t_k = t + R c + e_k[3:] - R_k c``;
-    a ray becomes ``(R_k^T (o - t_k), R_k^T d)``. One pass instead of a dozen NumPy
-    calls: these rays only decide hits, and their float64 rounding differs from
-    NumPy's products (``tests/reference.py``) far below the float32 Embree works in.
+    ``t + R c + e_k[3:]`` (:func:`~activetouch.objects.raycast.rays_in_frames` moves
+    the rays). Compiled, these poses cost microseconds instead of a dozen NumPy
+    calls; they only decide hits (``tests/reference.py`` has the NumPy chain).
     """
-    count, n = e.shape[0], origins.shape[0]
-    local_o = np.empty((count * n, 3))
-    local_d = np.empty((count * n, 3))
-    rc = np.empty(3)
-    for x in range(3):
-        rc[x] = rot[x, 0] * centroid[0] + rot[x, 1] * centroid[1] + rot[x, 2] * centroid[2]
-    r = np.empty((3, 3))
-    t = np.empty(3)
+    count = e.shape[0]
+    rots = np.empty((count, 3, 3))
+    u = np.empty((count, 3))
     for k in range(count):
         g = so3.exp_matrix(e[k, 0], e[k, 1], e[k, 2])
         for x in range(3):
             for y in range(3):
-                r[x, y] = g[x, 0] * rot[0, y] + g[x, 1] * rot[1, y] + g[x, 2] * rot[2, y]
-        for x in range(3):
-            moved = r[x, 0] * centroid[0] + r[x, 1] * centroid[1] + r[x, 2] * centroid[2]
-            t[x] = translation[x] + rc[x] + e[k, 3 + x] - moved
-        for i in range(n):
-            w0, w1, w2 = origins[i, 0] - t[0], origins[i, 1] - t[1], origins[i, 2] - t[2]
-            d0, d1, d2 = directions[i, 0], directions[i, 1], directions[i, 2]
-            row = k * n + i
-            for y in range(3):
-                local_o[row, y] = w0 * r[0, y] + w1 * r[1, y] + w2 * r[2, y]
-                local_d[row, y] = d0 * r[0, y] + d1 * r[1, y] + d2 * r[2, y]
-    return local_o, local_d
+                rots[k, x, y] = g[x, 0] * rot[0, y] + g[x, 1] * rot[1, y] + g[x, 2] * rot[2, y]
+            moved = rot[x, 0] * centroid[0] + rot[x, 1] * centroid[1] + rot[x, 2] * centroid[2]
+            u[k, x] = translation[x] + moved + e[k, 3 + x]
+    return raycast.rays_in_frames(rots, u, centroid, origins, directions)
 
 
 def sampling_covariance(estimate: Any, info: FloatArray) -> FloatArray:
