@@ -1,5 +1,7 @@
 """Rotation vectors: exponential and logarithm maps of SO(3), batched over leading axes.
 
+:func:`exp_matrix` is the exponential of one vector, compiled, for the kernels.
+
 A rotation vector ``phi`` (radians, axis times angle) acts on the left of a rotation,
 ``R <- exp([phi]_x) R``; this is the perturbation the hypothesis estimator uses.
 """

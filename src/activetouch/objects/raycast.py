@@ -172,8 +172,10 @@ def rays_in_frames(
     Pose ``h`` is the rotation ``rot[h]`` with the model's ``centroid`` at ``u[h]``
     (centroid coordinates, metres), so its frame origin is ``t = u - R c`` and a ray
     ``(o, d)`` becomes ``(R^T (o - t), R^T d)``. For rays that only ask which
-    triangle they hit: one pass instead of NumPy's broadcast products, whose float64
-    rounding it does not repeat bit for bit (Embree rounds the rays to float32).
+    triangle they hit: one pass instead of NumPy's broadcast products. It does not
+    round as those products do, bit for bit, but the triangles are the same: Embree
+    rounds the rays to float32, and the NumPy backend could differ only for a ray
+    that passes through an edge to within rounding (``tests/test_model.py``).
     """
     count, k = u.shape[0], origins.shape[0]
     local_o = np.empty((count * k, 3))

@@ -82,20 +82,25 @@ def _rays_at_draws(
     """World rays ``(B, 3)`` in the object frame of each drawn pose, ``(S * B, 3)``, draw by draw.
 
     Draw ``k`` of ``e`` (S, 6) is ``R_k = exp([e_k[:3]]_x) R`` with its centroid at
-    ``t + R c + e_k[3:]`` (:func:`~activetouch.objects.raycast.rays_in_frames` moves
-    the rays). Compiled, these poses cost microseconds instead of a dozen NumPy
-    calls; they only decide hits (``tests/reference.py`` has the NumPy chain).
+    ``t + R c + e_k[3:]``; :func:`~activetouch.objects.raycast.rays_in_frames` moves
+    the rays. Microseconds instead of a dozen NumPy calls. The rays only decide hits,
+    which Embree finds in float32, so rounding the products differently from NumPy
+    (``tests/reference.py``, the chain this replaces) leaves the hits as they were.
     """
     count = e.shape[0]
     rots = np.empty((count, 3, 3))
     u = np.empty((count, 3))
+    # The estimate's centroid, t + R c, which each draw moves by e_k[3:].
+    mean = np.empty(3)
+    for x in range(3):
+        moved = rot[x, 0] * centroid[0] + rot[x, 1] * centroid[1] + rot[x, 2] * centroid[2]
+        mean[x] = translation[x] + moved
     for k in range(count):
         g = so3.exp_matrix(e[k, 0], e[k, 1], e[k, 2])
         for x in range(3):
             for y in range(3):
                 rots[k, x, y] = g[x, 0] * rot[0, y] + g[x, 1] * rot[1, y] + g[x, 2] * rot[2, y]
-            moved = rot[x, 0] * centroid[0] + rot[x, 1] * centroid[1] + rot[x, 2] * centroid[2]
-            u[k, x] = translation[x] + moved + e[k, 3 + x]
+            u[k, x] = mean[x] + e[k, 3 + x]
     return raycast.rays_in_frames(rots, u, centroid, origins, directions)
 
 
