@@ -320,10 +320,7 @@ class CandidateSampler:
             middle = time.perf_counter()
             hits = self.model.cast(origins, directions, pose)
             valid = hits.hit
-            # Rows gathered with take: the same rows as fancy or boolean indexing, a third of the time.
-            normals = (
-                np.take(self.model.face_normals, np.where(valid, hits.triangles, 0), axis=0) @ pose.rotation.T
-            )
+            normals = self.model.hit_normals(hits, pose)
             if self._min_cos > -1.0:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
             clock["sampling"] += middle - start

@@ -201,9 +201,7 @@ class MixtureBelief:
     def _candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
         """The same rays' first hits at another pose (NaN rows where they miss)."""
         hits = self.model.cast(candidates.origins, candidates.directions, pose)
-        normals = (
-            np.take(self.model.face_normals, np.where(hits.hit, hits.triangles, 0), axis=0) @ pose.rotation.T
-        )
+        normals = self.model.hit_normals(hits, pose)
         normals[~hits.hit] = np.nan
         return Candidates(
             candidates.origins,
