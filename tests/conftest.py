@@ -2,8 +2,8 @@
 
 Every test runs from a fresh clone with nothing outside the repository: the named
 reference meshes (``spot``, ``teapot``) are found in ``tests/data`` through
-``ACTIVETOUCH_DATA_DIR``, and the bunny is the decimated copy there
-(``tests/data/README.md``).
+``ACTIVETOUCH_DATA_DIR``, and the bunny is the decimated copy the package ships
+(``ObjectModel.load("bunny")``, ``src/activetouch/objects/meshes/README.md``).
 """
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 import activetouch as at
+from activetouch.objects.data import SHIPPED_BUNNY
 
 DATA = Path(__file__).resolve().parent / "data"
-#: The decimated Stanford bunny shipped for the tests (not the original bun_zipper.ply).
-BUNNY = DATA / "bunny.ply"
+#: The decimated Stanford bunny the package ships (not the original bun_zipper.ply).
+BUNNY = SHIPPED_BUNNY
 
 os.environ["ACTIVETOUCH_DATA_DIR"] = str(DATA)
 
@@ -32,8 +33,8 @@ def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytes
 
 @pytest.fixture(scope="session")
 def bunny() -> at.ObjectModel:
-    """The Stanford bunny, decimated to 20,834 faces (tests/data/bunny.ply)."""
-    return at.ObjectModel.load(BUNNY, name="bunny")
+    """The Stanford bunny, decimated to 20,834 faces (shipped in the package)."""
+    return at.ObjectModel.load("bunny")
 
 
 @pytest.fixture(scope="session")

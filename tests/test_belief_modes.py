@@ -195,7 +195,11 @@ def test_contacts_far_from_the_mesh_and_a_one_triangle_mesh_get_no_confidence(po
     with pytest.warns(at.RayFallbackWarning, match="scored point-to-plane"):
         for point in _far_contacts(potato):
             session.add_contact(point, noise=0.002)
-    assert session.estimate.confidence < 0.1 and session.estimate.ambiguous
+    assert session.estimate.confidence < 0.1 and not session.estimate.confident
+    # Ambiguous means "other modes weigh": never with one mode.
+    assert session.estimate.ambiguous == (
+        len(session.estimate.modes) > 1 and session.estimate.ambiguity > 0.1
+    )
     assert not session.estimate.fit.ok and "wrong mesh, units or frame" in session.estimate.fit.reason
     triangle = at.ObjectModel(np.array([[0.0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]), np.array([[0, 1, 2]]))
     flat = at.TouchSession(triangle, at.Pose.identity(), check_units=False)
@@ -213,11 +217,12 @@ def test_the_cli_says_why_it_does_not_trust_the_fit(
     pose = tmp_path / "p.json"
     pose.write_text(json.dumps({"translation": [0, 0, 0], "quaternion": [1, 0, 0, 0]}))
     argv = ["estimate", "--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(pose)]
-    assert main([*argv, "--no-unit-check", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["confidence"] < 0.1 and out["ambiguous"] and not out["fit"]["ok"]
+    # A failed test of fit has its own exit status, 3, with the answer still printed.
+    assert main([*argv, "--no-unit-check", "--json"]) == 3
+    out = json.loads(capsys.readouterr().out)["estimate"]
+    assert out["confidence"] < 0.1 and not out["confident"] and not out["fit"]["ok"]
     assert "wrong mesh, units or frame" in out["fit"]["reason"] and len(out["modes"]) >= 1
-    assert main([*argv, "--no-unit-check"]) == 0
+    assert main([*argv, "--no-unit-check"]) == 3
     text = capsys.readouterr().out
     assert "confidence     0.00" in text and "fit            FAILED" in text
 

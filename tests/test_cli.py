@@ -22,7 +22,10 @@ def test_bench_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
         ):
             assert row[key] > 0
         assert row["loop_median_s"] > 0 and row["loop_repetitions"] >= 3
-        assert row["median_s"] >= row["lookahead_median_s"] + row["scoring_median_s"]
+        # Each phase is part of its decision, so its median cannot exceed the decisions' median
+        # (the sum of the medians can: a median is not additive).
+        for key in ("sampling", "raycast", "lookahead", "scoring", "hits"):
+            assert row[f"{key}_median_s"] <= row["median_s"]
 
 
 def test_bench_table(capsys: pytest.CaptureFixture[str]) -> None:

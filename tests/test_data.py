@@ -118,8 +118,8 @@ def test_data_dir_and_cache_are_searched(tmp_path: Path, monkeypatch: pytest.Mon
     shutil.copy(BUNNY, folder / "stanford-bunny.ply")
     monkeypatch.setenv("ACTIVETOUCH_DATA_DIR", str(folder))
     assert data.bunny_path() == folder / "stanford-bunny.ply"
-    model = at.ObjectModel.load("bunny")
-    assert model.name == "bunny" and model.source["mesh"] == "bunny"
+    model = at.ObjectModel.load("stanford-bunny")
+    assert model.name == "stanford-bunny" and model.source["mesh"] == "stanford-bunny"
     monkeypatch.delenv("ACTIVETOUCH_DATA_DIR")
     shutil.copy(BUNNY, data.cache_dir() / "bun_zipper.ply")
     assert data.bunny_path(download=False) == data.cache_dir() / "bun_zipper.ply"
@@ -130,3 +130,19 @@ def test_a_wrong_local_file_is_refused(tmp_path: Path, monkeypatch: pytest.Monke
     monkeypatch.setenv("ACTIVETOUCH_DATA_DIR", str(tmp_path))
     with pytest.raises(at.DataError, match=r"not the expected bun_zipper\.ply"):
         data.bunny_path()
+
+
+def test_the_shipped_bunny_needs_no_network_no_data_folder_and_no_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # An empty data folder and cache, and a download address that cannot answer: "bunny" still loads,
+    # from the package, and says which file it is.
+    monkeypatch.setenv("ACTIVETOUCH_DATA_DIR", str(tmp_path / "nothing"))
+    model = at.ObjectModel.load("bunny")
+    assert model.source["mesh"] == "bunny"
+    assert model.source["sha256"] == data.file_sha256(data.SHIPPED_BUNNY)
+    assert len(model.faces) == 20834
+    assert not list(data.cache_dir().iterdir())
+    # The full scan is a different file, and without network it says how to get it.
+    with pytest.raises(at.DataError, match="could not download"):
+        at.ObjectModel.load("stanford-bunny")

@@ -137,7 +137,7 @@ def test_ctrl_c_then_resume_gives_the_same_rows(serial_run: Path, tmp_path: Path
     cmd = [
         sys.executable,
         "-m",
-        "activetouch.cli",
+        "activetouch",
         "reproduce",
         "--object",
         "potato",

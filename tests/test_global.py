@@ -251,7 +251,7 @@ def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
     assert metrics.rotation_error_deg(estimate.pose, truth) < 2.0
     assert estimate.confidence > 0.5
     path = session.save(tmp_path / "global.json")
-    assert json.loads(path.read_text())["initial_pose"] is None
+    assert json.loads(path.read_text())["spec"]["initial_pose"] is None
     again = at.TouchSession.load(path, potato)
     assert not again.prior.orientation_known
     np.testing.assert_array_equal(again.estimate.quaternion, estimate.quaternion)
@@ -260,7 +260,7 @@ def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
 
 def test_a_session_names_what_an_unknown_orientation_excludes(potato: at.ObjectModel) -> None:
     truth, prior = _global_session_scene()
-    with pytest.raises(InputError, match="pass initial_pose=None"):
+    with pytest.raises(InputError, match="has no initial pose"):
         at.TouchSession(potato, truth, prior=prior)
     with pytest.raises(InputError, match="initial_pose is needed"):
         at.TouchSession(potato, None)
@@ -293,7 +293,7 @@ def test_the_command_line_estimates_inside_a_box(
     capsys.readouterr()
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", box, "--json"]) == 0
     reply = json.loads(capsys.readouterr().out)
-    pose = at.Pose(np.array(reply["pose"]["quaternion"]), np.array(reply["pose"]["translation"]))
+    pose = at.Pose.from_dict(reply["estimate"]["pose"])
     assert metrics.rotation_error_deg(pose, truth) < 5.0
     # Both or neither of --box and --initial-pose is refused in one line.
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts)]) == 2

@@ -53,7 +53,7 @@ class Server:
         self.process: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Server:
-        argv = [sys.executable, "-m", "activetouch.cli", "serve", "--port", str(self.port)]
+        argv = [sys.executable, "-m", "activetouch", "serve", "--port", str(self.port)]
         argv += ["--state-dir", str(self.state), *self.extra]
         self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 120
@@ -129,11 +129,9 @@ def test_the_service_equals_the_library(server: Server) -> None:
         local, sensor = _library(), SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
         for _ in range(8):
             _library_touch(local, sensor)
-        estimate = reply["estimate"]
-        assert estimate["quaternion"] == local.estimate.pose.quaternion.tolist()
-        assert estimate["translation"] == local.estimate.pose.translation.tolist()
-        assert estimate["covariance"] == local.estimate.covariance.tolist()
-        assert estimate["confidence"] == local.estimate.confidence
+        # The service answers the library's own JSON: the same keys and the same numbers.
+        assert reply == local.summary()
+        assert reply["estimate"]["pose"]["quaternion"] == local.estimate.quaternion.tolist()
         ray = client.get(f"{url}/next-touch").json()
         assert ray["origin"] == local.propose().origin.tolist()
         assert client.get(f"{server.url}/v1/health").json()["sessions"] == 1
@@ -163,7 +161,7 @@ def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
     for _ in range(30):
         _library_touch(local, local_sensor)
     assert len(evidence["events"]) == 30 and evidence["contacts"] == local.contacts.tolist()
-    assert reply["estimate"]["quaternion"] == local.estimate.pose.quaternion.tolist()
+    assert reply["estimate"]["pose"]["quaternion"] == local.estimate.quaternion.tolist()
 
 
 def test_a_truncated_log_line_is_cut_with_a_warning(tmp_path: Path) -> None:
@@ -229,7 +227,7 @@ def test_the_token_guards_every_route_but_health(tmp_path: Path) -> None:
     finally:
         guarded.stop()
     refused = subprocess.run(
-        [sys.executable, "-m", "activetouch.cli", "serve", "--host", "0.0.0.0", "--state-dir", str(tmp_path)],
+        [sys.executable, "-m", "activetouch", "serve", "--host", "0.0.0.0", "--state-dir", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,

@@ -145,9 +145,10 @@ def test_scripted_robot_loop_through_the_cli(
         else:
             assert main(args) == 0
             reply = json.loads(capsys.readouterr().out)
-            origin, direction = np.array(reply["ray"]["origin"]), np.array(reply["ray"]["direction"])
-            if reply.get("pose"):
-                estimate = read_pose_dict(reply["pose"])
+            touch = reply["proposal"]
+            origin, direction = np.array(touch["origin"]), np.array(touch["direction"])
+            if reply["estimate"] is not None:
+                estimate = read_pose_dict(reply["estimate"]["pose"])
                 errors.append(rotation_error_deg(estimate, truth))
         contact = sensor.touch(origin, direction)
         if contact is not None:
@@ -155,7 +156,7 @@ def test_scripted_robot_loop_through_the_cli(
     _write_contacts(tmp_path / "contacts.csv", np.array(contacts))
     assert main(["estimate", *common, "--contacts", str(tmp_path / "contacts.csv")]) == 0
     final = json.loads(capsys.readouterr().out)
-    final_error = rotation_error_deg(read_pose_dict(final["pose"]), truth)
+    final_error = rotation_error_deg(read_pose_dict(final["estimate"]["pose"]), truth)
     assert len(errors) > 5
     assert final_error < 0.5 * errors[0], (errors, final_error)
 
@@ -262,19 +263,21 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert main(["estimate", *base, "--misses", str(misses), "--json"]) == 0
     captured = capsys.readouterr()
     out = json.loads(captured.out)
-    assert out["estimator"] == "hypotheses" and out["misses"] == 1
-    assert np.array(out["covariance"]).shape == (6, 6) and isinstance(out["ambiguous"], bool)
-    assert out["hypotheses"] >= 1
+    estimate = out["estimate"]
+    assert estimate["estimator"] == "hypotheses" and out["misses"] == 1 and out["contacts"] == 8
+    assert np.array(estimate["covariance"]).shape == (6, 6) and isinstance(estimate["ambiguous"], bool)
+    assert len(estimate["hypotheses"]["scores"]) >= 1
     assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
-    estimate = at.Pose(np.array(out["quaternion"]), np.array(out["translation_m"]))
-    assert at.experiment.metrics.rotation_error_deg(estimate, truth) < 3
+    pose = at.Pose.from_dict(estimate["pose"])
+    assert at.experiment.metrics.rotation_error_deg(pose, truth) < 3
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
-    assert np.array(json.loads(capsys.readouterr().out)["quaternion_covariance"]).shape == (4, 4)
+    tiqf = json.loads(capsys.readouterr().out)["estimate"]
+    assert np.array(tiqf["quaternion_covariance"]).shape == (4, 4) and len(tiqf["rotation_sd"]) == 3
     assert main(["next-touch", *base, "--misses", str(misses), "--json"]) == 0
-    assert len(json.loads(capsys.readouterr().out)["ray"]["direction"]) == 3
-    assert main(["next-touch", *base, "--criterion", "dopt", "--json"]) == 0
-    proposal = json.loads(capsys.readouterr().out)
-    assert 0.0 <= proposal["hit_probability"] <= 1.0 and proposal["criterion"] == "dopt"
+    assert len(json.loads(capsys.readouterr().out)["proposal"]["direction"]) == 3
+    assert main(["next-touch", *base, "--criterion", "kl", "--json"]) == 0
+    proposal = json.loads(capsys.readouterr().out)["proposal"]
+    assert 0.0 <= proposal["hit_probability"] <= 1.0 and proposal["criterion"] == "kl"
     assert proposal["score"] > 0
 
 
@@ -433,7 +436,18 @@ def test_damaged_session_files_are_named(tmp_path: Path) -> None:
     potato = at.ObjectModel.load("potato")
     session = TouchSession(potato, at.Pose.identity())
     data = session.to_dict()
-    for key in ("criterion", "initial_pose", "model"):
+    broken_specs = (
+        {k: v for k, v in data["spec"].items() if k != "initial_pose"},
+        {**data["spec"], "criterion": "entropy"},
+        {**data["spec"], "colour": "red"},
+    )
+    for spec, message in zip(
+        broken_specs, ("initial_pose is needed", "unknown criterion", "colour"), strict=True
+    ):
+        (tmp_path / "s.json").write_text(json.dumps({**data, "spec": spec}))
+        with pytest.raises(at.InputError, match=message):
+            TouchSession.load(tmp_path / "s.json", model=potato)
+    for key in ("spec", "model"):
         broken = {k: v for k, v in data.items() if k != key}
         (tmp_path / "s.json").write_text(json.dumps(broken))
         with pytest.raises(at.InputError, match=r"damaged session file|does not say which mesh"):

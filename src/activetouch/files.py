@@ -247,18 +247,17 @@ def read_pose(path: str | Path) -> Pose:
 
 def pose_from_dict(data: Any, where: str = "pose") -> Pose:
     """A pose from parsed JSON (translation + quaternion, matrix, or a 4x4 list)."""
+    if isinstance(data, dict) and "units" not in data:
+        return Pose.from_dict(data, where)
     try:
         if isinstance(data, list):
             return Pose.from_matrix(data)
-        # The quaternion wins over a matrix written beside it: it round-trips exactly.
-        if isinstance(data, dict) and "quaternion" in data:
-            scale = _unit(data.get("units", "m"), where)
+        if isinstance(data, dict) and "quaternion" in data and "units" in data:
+            scale = _unit(data["units"], where)
             return Pose(
                 np.asarray(data["quaternion"], dtype=float),
                 np.asarray(data.get("translation", [0, 0, 0]), dtype=float) * scale,
             )
-        if isinstance(data, dict) and "matrix" in data:
-            return Pose.from_matrix(data["matrix"])
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
     except (TypeError, ValueError):
@@ -270,9 +269,5 @@ def pose_from_dict(data: Any, where: str = "pose") -> Pose:
 
 
 def pose_to_dict(pose: Pose) -> dict[str, Any]:
-    """JSON-ready form of a pose: translation (m), quaternion (w, x, y, z) and matrix."""
-    return {
-        "translation": pose.translation.tolist(),
-        "quaternion": pose.quaternion.tolist(),
-        "matrix": pose.matrix.tolist(),
-    }
+    """JSON-ready form of a pose (:meth:`Pose.to_dict`): translation (m), quaternion (w, x, y, z), matrix."""
+    return pose.to_dict()

@@ -7,40 +7,57 @@ hypotheses. Every accepted contact or miss is appended to the session's log unde
 ``--state-dir`` and fsynced before the reply; a restarted server replays the logs
 and has every session with the same estimate and the same next touch, bit for bit.
 
+The JSON is the library's own: a session is created from a
+:class:`~activetouch.spec.SessionSpec` (``SessionSpec.to_dict()``'s keys, every one
+but ``mesh`` optional), the estimate routes answer
+:meth:`TouchSession.summary <activetouch.session.TouchSession.summary>` and the next
+touch is :meth:`Proposal.to_dict <activetouch.planning.planner.Proposal.to_dict>`.
+Every answer that is not 2xx is ``{"error": "<one line>"}``.
+
+The server cannot be worn down: a body that arrives slower than ``read_timeout_s``
+gets 408 and its connection is closed; at most ``max_sessions`` sessions are held in
+memory (503 beyond); a session unused for ``idle_timeout_s`` leaves memory, its log
+stays on disk, and the next request naming it reopens it from the log.
+
 Needs the ``serve`` extra (FastAPI and uvicorn): ``pip install "activetouch[serve]"``.
 """
 
 # No ``from __future__ import annotations`` here: FastAPI reads the routes' annotations at
 # run time, and ``Request`` is imported inside ``create_app`` (the extra is optional).
+import asyncio
 import hmac
 import json
 import math
 import os
+import re
+import sys
 import threading
+import time
 import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
-from .estimation.hypotheses import PoseBelief
-from .estimation.prior import PosePrior
-from .files import pose_from_dict, pose_to_dict
-from .geometry.quaternion import matrix_from_quaternion
-from .geometry.so3 import skew
+from .estimation.hypotheses import pose_with_covariance
 from .objects.model import ObjectModel
 from .session import TouchSession
+from .spec import SessionSpec
 
-__all__ = ["ServiceError", "SessionStore", "create_app", "pose_with_covariance"]
+__all__ = ["ServiceError", "ServiceLimits", "SessionStore", "create_app", "pose_with_covariance", "serve"]
 
-FloatArray = NDArray[np.float64]
 #: Largest request body, bytes: a contact is a few hundred.
 MAX_BODY = 64 * 1024
+#: Defaults of :class:`ServiceLimits` (and of ``activetouch serve``'s options).
+MAX_SESSIONS = 256
+IDLE_TIMEOUT_S = 3600.0
+READ_TIMEOUT_S = 10.0
+#: A session id: 32 hex digits (uuid4), which also keeps a request from naming a path.
+_SESSION_ID = re.compile(r"[0-9a-f]{32}")
+#: The named meshes a session may use without a data folder.
+_NAMED = ("bunny", "stanford-bunny", "spot", "teapot")
 
 
 class ServiceError(ActiveTouchError):
@@ -51,56 +68,41 @@ class ServiceError(ActiveTouchError):
         self.status = status
 
 
-def pose_with_covariance(belief: PoseBelief) -> dict[str, Any]:
-    """The estimate as ROS ``geometry_msgs/PoseWithCovariance``: pose and a row-major 6x6.
+@dataclass(frozen=True)
+class ServiceLimits:
+    """What keeps a server from being worn down.
 
-    ROS orders the covariance as the position of the frame origin (x, y, z), then
-    rotations about the fixed x, y and z axes. The estimator's covariance is on
-    ``δ = (φ, δu)``: a left (world-frame) rotation vector and the world position of
-    the area centroid ``u = t + R c``. The frame origin moves by
-    ``δt = δu + [R c]× φ`` and the fixed-axis rotation by ``φ`` (to first order), so
-    the covariance is ``J Σ Jᵀ`` with ``J = [[[R c]×, I], [I, 0]]``.
+    Attributes
+    ----------
+    max_sessions : int
+        Sessions held in memory at most; creating or reopening one more is refused
+        with 503.
+    idle_timeout_s : float
+        Seconds after its last request at which a session leaves memory (its log
+        stays on disk; the next request naming it reopens it).
+    read_timeout_s : float
+        Seconds a request body may take to arrive; a slower one gets 408 and its
+        connection is closed.
+    max_body : int
+        Largest request body, bytes (413 beyond).
     """
-    rc = matrix_from_quaternion(belief.quaternion) @ belief.centroid
-    jac = np.zeros((6, 6))
-    jac[:3, :3] = skew(rc)
-    jac[:3, 3:] = np.eye(3)
-    jac[3:, :3] = np.eye(3)
-    cov = jac @ belief.covariance @ jac.T
-    w, x, y, z = belief.quaternion.tolist()
-    return {
-        "pose": {
-            "position": dict(zip("xyz", belief.translation.tolist(), strict=True)),
-            "orientation": {"x": x, "y": y, "z": z, "w": w},
-        },
-        "covariance": (0.5 * (cov + cov.T)).ravel().tolist(),
-    }
 
+    max_sessions: int = MAX_SESSIONS
+    idle_timeout_s: float = IDLE_TIMEOUT_S
+    read_timeout_s: float = READ_TIMEOUT_S
+    max_body: int = MAX_BODY
 
-def _estimate(session: TouchSession) -> dict[str, Any]:
-    estimate = session.estimate
-    out: dict[str, Any] = {"contacts": len(session.contacts), "misses": session.misses, "estimate": None}
-    if estimate is None:
-        return out
-    body: dict[str, Any] = {
-        **pose_to_dict(estimate.pose),
-        "residual_m": estimate.residual,
-        "converged": estimate.converged,
-    }
-    if isinstance(estimate, PoseBelief):
-        body.update(
-            covariance=estimate.covariance.tolist(),
-            covariance_coordinates="left rotation vector (rad), then the area centroid's position (m)",
-            confidence=estimate.confidence,
-            ambiguous=estimate.ambiguous,
-            fit=estimate.fit.to_dict(),
-            modes=[{"weight": m.weight, **pose_to_dict(m.pose)} for m in estimate.modes],
-            pose_with_covariance=pose_with_covariance(estimate),
-        )
-    else:
-        body["quaternion_covariance"] = estimate.quaternion_covariance.tolist()
-    out["estimate"] = body
-    return out
+    def __post_init__(self) -> None:
+        if (
+            isinstance(self.max_sessions, bool)
+            or not isinstance(self.max_sessions, int)
+            or self.max_sessions < 1
+        ):
+            raise InputError(f"--max-sessions must be a positive integer; received {self.max_sessions!r}")
+        for name, flag in (("idle_timeout_s", "--idle-timeout"), ("read_timeout_s", "--read-timeout")):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"{flag} must be a positive number of seconds; received {value!r}")
 
 
 @dataclass
@@ -109,6 +111,7 @@ class _Entry:
     log: Path
     spec: dict[str, Any]
     lock: threading.Lock = field(default_factory=threading.Lock)
+    used: float = field(default_factory=time.monotonic)
 
 
 class SessionStore:
@@ -121,16 +124,25 @@ class SessionStore:
         accepted contact and miss, in order.
     data_dir : Path, optional
         Mesh files a session may name (no path outside it is accepted).
+    limits : ServiceLimits, optional
+        The session cap and the idle timeout.
     """
 
-    def __init__(self, state_dir: Path, data_dir: Path | None = None) -> None:
+    def __init__(
+        self, state_dir: Path, data_dir: Path | None = None, limits: ServiceLimits | None = None
+    ) -> None:
         self.state_dir = Path(state_dir)
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self.data_dir = None if data_dir is None else Path(data_dir).resolve()
+        self.limits = limits if limits is not None else ServiceLimits()
         self._sessions: dict[str, _Entry] = {}
         self._models: dict[tuple[str, float | None], ObjectModel] = {}
         self._lock = threading.Lock()
-        self._replay()
+        # A restarted server holds its sessions again: the most recently used first, up to the cap.
+        logs = sorted(self.state_dir.glob("*.jsonl"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for log in logs[: self.limits.max_sessions]:
+            if _SESSION_ID.fullmatch(log.stem):
+                self._open(log.stem)
 
     def __len__(self) -> int:
         return len(self._sessions)
@@ -139,6 +151,11 @@ class SessionStore:
     def meshes(self) -> int:
         """Meshes loaded (each once, shared by its sessions)."""
         return len(self._models)
+
+    @property
+    def on_disk(self) -> int:
+        """Session logs under the state folder (live or expired)."""
+        return sum(1 for log in self.state_dir.glob("*.jsonl") if _SESSION_ID.fullmatch(log.stem))
 
     # meshes --------------------------------------------------------------------------
 
@@ -156,21 +173,28 @@ class SessionStore:
     def _mesh_source(self, mesh: str) -> str:
         from .objects import shapes
 
-        if mesh in shapes.BUILTIN or mesh in ("bunny", "spot", "teapot"):
+        if mesh in shapes.BUILTIN or mesh in _NAMED:
             return mesh
+        known = ", ".join((*_NAMED, *shapes.BUILTIN))
+        # The same input gets the same status with or without a data folder: 400, the body is wrong.
         if self.data_dir is None:
-            raise ServiceError(400, f"unknown mesh {mesh!r}: no --data-dir to look in")
+            raise ServiceError(
+                400, f"unknown mesh {mesh!r}: not one of {known}, and no --data-dir to look in"
+            )
         path = (self.data_dir / mesh).resolve()
         if not path.is_relative_to(self.data_dir):
             raise ServiceError(400, f"mesh {mesh!r} is outside the data folder")
         if not path.is_file():
-            raise ServiceError(404, f"unknown mesh {mesh!r}: no such file in the data folder")
+            raise ServiceError(
+                400, f"unknown mesh {mesh!r}: not one of {known}, nor a file in the data folder"
+            )
         return str(path)
 
     # sessions ------------------------------------------------------------------------
 
-    def create(self, spec: dict[str, Any]) -> str:
+    def create(self, spec: Any) -> str:
         """A new session from its specification; its log is written before the id is returned."""
+        self._make_room()
         session = self._build(spec)
         sid = uuid.uuid4().hex
         entry = _Entry(session, self.state_dir / f"{sid}.jsonl", spec)
@@ -179,38 +203,44 @@ class SessionStore:
             self._sessions[sid] = entry
         return sid
 
-    def _build(self, spec: dict[str, Any]) -> TouchSession:
+    def _build(self, spec: Any) -> TouchSession:
         if not isinstance(spec, dict):
             raise ServiceError(400, "the body must be a JSON object")
-        unknown = sorted(
-            set(spec) - {"mesh", "scale_to", "initial_pose", "prior", "estimator", "criterion", "seed"}
-        )
-        if unknown:
-            raise ServiceError(400, f"unknown field(s) {', '.join(unknown)}")
-        global_prior = isinstance(spec.get("prior"), dict) and spec["prior"].get("orientation") == "unknown"
-        if "initial_pose" not in spec and not global_prior:
-            raise ServiceError(
-                400,
-                "initial_pose is required: {translation: [x, y, z], quaternion: [w, x, y, z]}, unless "
-                "prior is {orientation: 'unknown', centre: [x, y, z], half_extent: h}",
-            )
-        model = self.model(spec.get("mesh"), spec.get("scale_to"))
-        initial = None if "initial_pose" not in spec else pose_from_dict(spec["initial_pose"], "initial_pose")
-        prior = _prior(spec.get("prior"), initial)
-        return TouchSession(
-            model,
-            initial,
-            prior=prior,
-            estimator=spec.get("estimator", "hypotheses"),
-            criterion=spec.get("criterion", "dopt"),
-            seed=spec.get("seed", 0),
-        )
+        contract = SessionSpec.from_dict(spec)
+        model = self.model(contract.mesh, contract.scale_to)
+        return TouchSession.from_spec(contract, model)
+
+    def _make_room(self) -> None:
+        """Let idle sessions go; refuse with 503 when the cap is still reached."""
+        self.expire()
+        with self._lock:
+            if len(self._sessions) >= self.limits.max_sessions:
+                raise ServiceError(
+                    503,
+                    f"the server holds {len(self._sessions)} live sessions, its cap (--max-sessions); "
+                    f"delete one, or retry once an idle one expires (--idle-timeout "
+                    f"{self.limits.idle_timeout_s:g} s)",
+                )
+
+    def expire(self, now: float | None = None) -> list[str]:
+        """Take the sessions idle for longer than the timeout out of memory (their logs stay)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            idle = [sid for sid, e in self._sessions.items() if now - e.used > self.limits.idle_timeout_s]
+            for sid in idle:
+                del self._sessions[sid]
+        return idle
 
     def entry(self, sid: str) -> _Entry:
+        """The live session ``sid``, reopened from its log if it expired."""
         with self._lock:
             found = self._sessions.get(sid)
         if found is None:
-            raise ServiceError(404, f"no session {sid!r}")
+            if not _SESSION_ID.fullmatch(sid) or not (self.state_dir / f"{sid}.jsonl").is_file():
+                raise ServiceError(404, f"no session {sid!r}")
+            self._make_room()
+            found = self._open(sid)
+        found.used = time.monotonic()
         return found
 
     def add(self, sid: str, kind: str, body: Any) -> dict[str, Any]:
@@ -221,52 +251,36 @@ class SessionStore:
         with entry.lock:
             _apply(entry.session, kind, body)
             _append(entry.log, {kind: body})
-            return _estimate(entry.session)
+            return entry.session.summary()
 
     def delete(self, sid: str) -> None:
+        """Forget a session and remove its log."""
         entry = self.entry(sid)
         with self._lock:
             self._sessions.pop(sid, None)
         entry.log.unlink(missing_ok=True)
 
-    def _replay(self) -> None:
-        """Rebuild every session from its log (a last line cut short by a crash is dropped)."""
-        for log in sorted(self.state_dir.glob("*.jsonl")):
-            text = log.read_text(encoding="utf-8")
-            lines = text.splitlines()
-            if text and not text.endswith("\n"):
-                warnings.warn(
-                    f"{log.name}: its last line was cut short by a crash and is dropped", stacklevel=2
-                )
-                lines = lines[:-1]
-                log.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
-            if not lines:
-                continue
-            events = [json.loads(line) for line in lines]
-            spec = events[0]["create"]
-            session = self._build(spec)
-            for event in events[1:]:
-                ((kind, body),) = event.items()
-                _apply(session, kind, body)
-            self._sessions[log.stem] = _Entry(session, log, spec)
-
-
-def _prior(value: Any, initial: Any) -> PosePrior | None:
-    if value is None:
-        return None
-    if not isinstance(value, dict):
-        raise ServiceError(
-            400,
-            "prior must be {rotation_sd, translation_sd}, {covariance}, or "
-            "{orientation: 'unknown', centre, half_extent | translation_sd}",
-        )
-    if value.get("orientation") == "unknown":
-        return PosePrior.from_dict(value)
-    if initial is None:
-        raise ServiceError(400, "a Gaussian prior needs initial_pose")
-    if "covariance" in value:
-        return PosePrior(initial, covariance=value["covariance"])
-    return PosePrior(initial, value.get("rotation_sd"), value.get("translation_sd"))
+    def _open(self, sid: str) -> _Entry:
+        """Rebuild a session from its log (a last line cut short by a crash is dropped)."""
+        log = self.state_dir / f"{sid}.jsonl"
+        text = log.read_text(encoding="utf-8")
+        lines = text.splitlines()
+        if text and not text.endswith("\n"):
+            warnings.warn(f"{log.name}: its last line was cut short by a crash and is dropped", stacklevel=2)
+            lines = lines[:-1]
+            log.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+        if not lines:
+            raise ServiceError(404, f"no session {sid!r}: its log is empty")
+        events = [json.loads(line) for line in lines]
+        spec = events[0]["create"]
+        session = self._build(spec)
+        for event in events[1:]:
+            ((kind, body),) = event.items()
+            _apply(session, kind, body)
+        entry = _Entry(session, log, spec)
+        with self._lock:
+            self._sessions[sid] = entry
+        return entry
 
 
 def _apply(session: TouchSession, kind: str, body: dict[str, Any]) -> None:
@@ -293,25 +307,29 @@ def _append(path: Path, record: dict[str, Any]) -> None:
         os.fsync(handle.fileno())
 
 
-def create_app(store: SessionStore, token: str | None = None, max_body: int = MAX_BODY) -> Any:
+def create_app(store: SessionStore, token: str | None = None) -> Any:
     """The FastAPI application of a store (every route JSON; metres, radians, ``w, x, y, z``)."""
     try:
         from fastapi import FastAPI, Request
         from fastapi.exceptions import RequestValidationError
         from fastapi.responses import JSONResponse
+        from starlette.exceptions import HTTPException
     except ImportError:
         raise BackendError('the service needs the serve extra: pip install "activetouch[serve]"') from None
 
     app = FastAPI(title="activetouch", version=__version__)
+    limits = store.limits
 
     def fail(status: int, message: str) -> Any:
-        return JSONResponse({"error": message.splitlines()[0]}, status_code=status)
+        # A refused request whose body may still be arriving (408, 413) ends its connection.
+        headers = {"connection": "close"} if status in (408, 413) else None
+        return JSONResponse({"error": message.splitlines()[0]}, status_code=status, headers=headers)
 
     @app.middleware("http")
     async def guard(request: Request, call_next: Any) -> Any:
         length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > max_body:
-            return fail(413, f"the body is larger than {max_body} bytes")
+        if length is not None and length.isdigit() and int(length) > limits.max_body:
+            return fail(413, f"the body is larger than {limits.max_body} bytes")
         if token is not None and request.url.path not in ("/v1/health",):
             given = request.headers.get("authorization", "")
             if not hmac.compare_digest(given.encode(), f"Bearer {token}".encode()):
@@ -333,10 +351,23 @@ def create_app(store: SessionStore, token: str | None = None, max_body: int = MA
     async def bad_json(request: Request, exc: RequestValidationError) -> Any:
         return fail(400, "the body is not valid JSON")
 
+    @app.exception_handler(HTTPException)
+    async def routing_error(request: Request, exc: HTTPException) -> Any:
+        words = {
+            404: f"no route {request.url.path}",
+            405: f"{request.method} is not allowed on {request.url.path}",
+        }
+        return fail(exc.status_code, words.get(exc.status_code, str(exc.detail)))
+
     async def body_of(request: Request) -> Any:
-        raw = await request.body()
-        if len(raw) > max_body:
-            raise ServiceError(413, f"the body is larger than {max_body} bytes")
+        try:
+            raw = await asyncio.wait_for(request.body(), limits.read_timeout_s)
+        except TimeoutError:
+            raise ServiceError(
+                408, f"the body did not arrive within {limits.read_timeout_s:g} s (--read-timeout)"
+            ) from None
+        if len(raw) > limits.max_body:
+            raise ServiceError(413, f"the body is larger than {limits.max_body} bytes")
         try:
             return json.loads(raw, parse_constant=_refuse_constant)
         except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
@@ -344,13 +375,21 @@ def create_app(store: SessionStore, token: str | None = None, max_body: int = MA
 
     @app.get("/v1/health")
     def health() -> dict[str, Any]:
-        return {"status": "ok", "version": __version__, "sessions": len(store), "meshes": store.meshes}
+        store.expire()
+        return {
+            "status": "ok",
+            "version": __version__,
+            "sessions": len(store),
+            "sessions_on_disk": store.on_disk,
+            "max_sessions": limits.max_sessions,
+            "meshes": store.meshes,
+        }
 
     @app.post("/v1/sessions", status_code=201)
     async def create(request: Request) -> dict[str, Any]:
         spec = await body_of(request)
         sid = await _off_loop(store.create, spec)
-        return {"id": sid, **_estimate(store.entry(sid).session)}
+        return {"id": sid, **store.entry(sid).session.summary()}
 
     @app.post("/v1/sessions/{sid}/contacts")
     async def contact(sid: str, request: Request) -> dict[str, Any]:
@@ -364,21 +403,13 @@ def create_app(store: SessionStore, token: str | None = None, max_body: int = MA
     def estimate(sid: str) -> dict[str, Any]:
         entry = store.entry(sid)
         with entry.lock:
-            return _estimate(entry.session)
+            return entry.session.summary()
 
     @app.get("/v1/sessions/{sid}/next-touch")
     def next_touch(sid: str) -> dict[str, Any]:
         entry = store.entry(sid)
         with entry.lock:
-            proposal = entry.session.propose()
-        return {
-            "origin": proposal.origin.tolist(),
-            "direction": proposal.direction.tolist(),
-            "predicted_contact": proposal.predicted_contact.tolist(),
-            "score": proposal.score,
-            "criterion": proposal.criterion,
-            "hit_probability": proposal.hit_probability,
-        }
+            return entry.session.propose().to_dict()
 
     @app.get("/v1/sessions/{sid}")
     def evidence(sid: str) -> dict[str, Any]:
@@ -386,7 +417,7 @@ def create_app(store: SessionStore, token: str | None = None, max_body: int = MA
         with entry.lock:
             data = entry.session.to_dict()
         return {
-            "spec": entry.spec,
+            "spec": data["spec"],
             "contacts": data["contacts"],
             "misses": data["misses"],
             "events": data["events"],
@@ -418,8 +449,15 @@ def check_bind(host: str, token: str | None) -> None:
         raise InputError(f"refusing to serve on {host} without a token: pass --token-file, or bind 127.0.0.1")
 
 
-def serve(host: str, port: int, state_dir: Path, data_dir: Path | None, token_file: Path | None) -> None:
-    """Run the server until interrupted."""
+def serve(
+    host: str,
+    port: int,
+    state_dir: Path,
+    data_dir: Path | None,
+    token_file: Path | None,
+    limits: ServiceLimits | None = None,
+) -> None:
+    """Run the server until interrupted; print one line with its URL once it listens."""
     try:
         import uvicorn
     except ImportError:
@@ -433,7 +471,22 @@ def serve(host: str, port: int, state_dir: Path, data_dir: Path | None, token_fi
         if not token:
             raise InputError(f"the token file {str(token_file)!r} is empty")
     check_bind(host, token)
-    if not math.isfinite(port) or not 0 < port < 65536:
-        raise InputError(f"--port must be in 1..65535; received {port}")
-    store = SessionStore(state_dir, data_dir)
-    uvicorn.run(create_app(store, token), host=host, port=port, log_level="warning")
+    if not math.isfinite(port) or not 0 <= port < 65536:
+        raise InputError(f"--port must be in 0..65535; received {port}")
+    store = SessionStore(state_dir, data_dir, limits)
+    config = uvicorn.Config(create_app(store, token), host=host, port=port, log_level="warning")
+
+    class _Announcing(uvicorn.Server):
+        async def startup(self, sockets: Any = None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                bound = self.servers[0].sockets[0].getsockname()
+                where = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
+                print(
+                    f"activetouch serve: listening on http://{where}:{bound[1]} "
+                    f"({len(store)} sessions from {state_dir}; Ctrl-C stops)",
+                    flush=True,
+                )
+
+    _Announcing(config).run()
+    print("activetouch serve: stopped", file=sys.stderr)

@@ -9,28 +9,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array, as_positive, check_finite, check_magnitude, check_seed
+from ._validation import as_float_array, as_positive, check_finite, check_magnitude
 from .errors import InputError
 from .estimation.estimators import make_estimator
 from .estimation.evidence import check_contact_on_ray, check_ray
-from .estimation.hypotheses import (
-    ESTIMATORS,
-    HypothesesOptions,
-    PoseBelief,
-    as_registration,
-)
+from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.log import EvidenceLog
 from .estimation.prior import PosePrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions
-from .files import pose_from_dict, pose_to_dict
+from .files import pose_from_dict
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
-from .planning.planner import NextBestTouch, Proposal, RandomTouch, make_planner
+from .planning.planner import DEFAULT_CRITERION, NextBestTouch, Proposal, RandomTouch, make_planner
+from .spec import DEFAULT_NOISE, SessionSpec
 
 __all__ = ["TouchSession", "check_contact_units"]
 
 FloatArray = NDArray[np.float64]
 FORMAT = "activetouch-session"
+#: Version 2 holds the session spec; version 1 files (the fields flat) still load.
+VERSION = 2
 
 
 def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, what: str = "contacts") -> None:
@@ -98,6 +96,11 @@ def check_contacts_in_box(
 class TouchSession:
     """State of one object being touched: contacts, estimate, next proposal.
 
+    Every keyword is a field of the session contract, :class:`~activetouch.spec.SessionSpec`
+    (documented there); :meth:`from_spec` builds a session from one, and
+    :attr:`spec` gives it back. The command line and the service build their
+    sessions the same way.
+
     Parameters
     ----------
     model : ObjectModel
@@ -118,9 +121,9 @@ class TouchSession:
     hypotheses_options : HypothesesOptions, optional
         Options of the ``hypotheses`` estimator.
     criterion : str
-        Planner criterion (``"dopt"``, ``"kl"``, ..., or ``"random"``). With the
-        ``hypotheses`` estimator it scores the 6-D belief, with ``tiqf`` the paper's
-        4x4 quaternion belief (``planner_options={"belief": ...}`` overrides).
+        Planner criterion (default ``"dopt"``; ``"kl"``, ..., ``"mi"`` or ``"random"``).
+        With the ``hypotheses`` estimator it scores the 6-D belief, with ``tiqf`` the
+        paper's 4x4 quaternion belief (``planner_options={"belief": ...}`` overrides).
     n_candidates : int
         Candidate rays per proposal.
     seed : int
@@ -129,19 +132,19 @@ class TouchSession:
         proposes exactly the same ray, and a miss (:meth:`add_miss`) changes it.
         Also the seed of the ``hypotheses`` estimator's draws.
     default_noise : float
-        Standard deviation (m) assumed for contacts added without one, once any
-        contact has one.
+        Standard deviation (m) of a contact added without one (default 5 mm).
     check_units : bool
         Reject contacts far from the mesh at the initial pose (see
         :func:`check_contact_units`).
-    options : TIQFOptions, optional
-        Filter options.
+    tiqf_options : TIQFOptions, optional
+        Options of the ``tiqf`` estimator and of the TIQF belief.
     planner_options : dict, optional
         Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
     tolerance : (float, float), optional
         The tolerance of the estimate's :attr:`~activetouch.estimation.hypotheses.PoseBelief.confidence`,
         (rotation radians, frame-origin metres); default the success test, 5 degrees and 5 mm.
+        A shorthand for ``hypotheses_options``' ``tolerance_rotation`` and ``tolerance_translation``.
     evidence : EvidenceLog, optional
         Evidence to start from (values already validated), taken in its order as
         if it came one event at a time; :meth:`load` uses it.
@@ -159,41 +162,76 @@ class TouchSession:
         estimator: str = "hypotheses",
         prior: PosePrior | None = None,
         hypotheses_options: HypothesesOptions | None = None,
-        criterion: str = "kl",
+        criterion: str = DEFAULT_CRITERION,
         n_candidates: int = 100,
         seed: int = 0,
-        default_noise: float = 0.005,
+        default_noise: float = DEFAULT_NOISE,
         check_units: bool = True,
-        options: TIQFOptions | None = None,
+        tiqf_options: TIQFOptions | None = None,
         planner_options: dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
         evidence: EvidenceLog | None = None,
         tolerance: tuple[float, float] | None = None,
     ) -> None:
-        if estimator not in ESTIMATORS:
-            raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {estimator!r}")
-        self.model = model
-        self.estimator = estimator
-        if prior is not None and not isinstance(prior, PosePrior):
-            raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        options = hypotheses_options if hypotheses_options is not None else HypothesesOptions()
+        if tolerance is not None:
+            try:
+                rotation, translation = tolerance
+            except (TypeError, ValueError):
+                raise InputError("tolerance must be (radians, metres)") from None
+            options = HypothesesOptions.build(
+                options,
+                tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
+                tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
+            )
+        self.source = dict(source) if source else dict(model.source)
+        spec = SessionSpec(
+            mesh=str(self.source.get("mesh") or model.name),
+            scale_to=self.source.get("scale_to"),
+            initial_pose=initial_pose,
+            prior=prior,
+            estimator=estimator,
+            criterion=criterion,
+            n_candidates=n_candidates,
+            seed=seed,
+            default_noise=default_noise,
+            check_units=check_units,
+            hypotheses_options=options,
+            tiqf_options=tiqf_options if tiqf_options is not None else TIQFOptions(),
+            planner_options=planner_options or {},
+        )
+        self._start(model, spec, evidence)
+
+    @classmethod
+    def from_spec(
+        cls, spec: SessionSpec, model: ObjectModel | None = None, *, evidence: EvidenceLog | None = None
+    ) -> TouchSession:
+        """A session from its contract; the model is loaded from ``spec.mesh`` unless given."""
+        if not isinstance(spec, SessionSpec):
+            raise InputError(f"spec must be an activetouch.SessionSpec; received {type(spec).__name__}")
+        if model is None:
+            model = ObjectModel.load(spec.mesh, scale_to=spec.scale_to)
+        session = cls.__new__(cls)
+        session.source = {**model.source, "mesh": model.source.get("mesh") or spec.mesh}
+        cls._start(session, model, spec, evidence)
+        return session
+
+    @property
+    def spec(self) -> SessionSpec:
+        """The session's contract: everything that determines it but its evidence."""
+        return self._spec
+
+    def _start(self, model: ObjectModel, spec: SessionSpec, evidence: EvidenceLog | None) -> None:
+        initial_pose, prior = spec.initial_pose, spec.prior
         if prior is not None and not prior.orientation_known:
-            if initial_pose is not None:
-                raise InputError("an unknown-orientation prior has no initial pose: pass initial_pose=None")
-            if estimator != "hypotheses":
+            if spec.estimator != "hypotheses":
                 raise InputError(
                     "an unknown orientation needs the hypotheses estimator (tiqf starts from a pose)"
                 )
             initial_pose = prior.pose
-        elif initial_pose is None:
-            raise InputError(
-                "initial_pose is needed, unless the prior's orientation is unknown "
-                "(prior=PosePrior.unknown_orientation(centre, half_extent))"
-            )
-        if not isinstance(initial_pose, Pose):
-            raise InputError(
-                f"initial_pose must be an activetouch.Pose; received {type(initial_pose).__name__}"
-            )
-        self.initial_pose = initial_pose
+        assert initial_pose is not None  # the spec refuses a missing pose with a known orientation
         if prior is None:
             prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
         elif prior.orientation_known and not (
@@ -201,41 +239,32 @@ class TouchSession:
             and np.allclose(prior.pose.translation, initial_pose.translation)
         ):
             raise InputError("the prior's pose must be the session's initial_pose")
+        self._spec = spec
+        self.model = model
+        self.initial_pose = initial_pose
         self.prior = prior
-        self.hypotheses_options = (
-            hypotheses_options if hypotheses_options is not None else HypothesesOptions()
-        )
-        if tolerance is not None:
-            try:
-                rotation, translation = tolerance
-            except (TypeError, ValueError):
-                raise InputError("tolerance must be (radians, metres)") from None
-            self.hypotheses_options = HypothesesOptions.build(
-                self.hypotheses_options,
-                tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
-                tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
-            )
-        self.criterion = criterion
-        self.n_candidates = n_candidates
-        self.seed = check_seed(seed)
-        self.default_noise = as_positive(default_noise, "default_noise")
-        self.check_units = bool(check_units)
-        self.options = options if options is not None else TIQFOptions()
-        self.planner_options = dict(planner_options or {})
-        self.source = dict(source) if source else dict(model.source)
+        self.estimator = spec.estimator
+        self.hypotheses_options = spec.hypotheses_options
+        self.tiqf_options = spec.tiqf_options
+        self.criterion = spec.criterion
+        self.n_candidates = spec.n_candidates
+        self.seed = spec.seed
+        self.default_noise = spec.default_noise
+        self.check_units = spec.check_units
+        self.planner_options = dict(spec.planner_options)
         # The criterion scores the 6-D belief with the hypotheses estimator, the paper's
         # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
-        planning = {"belief": "6d" if estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
+        planning = {"belief": "6d" if spec.estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
         planning.update(self.planner_options)
         self.planner: NextBestTouch | RandomTouch = make_planner(
-            model, criterion, n_candidates, options=self.options, **planning
+            model, spec.criterion, spec.n_candidates, options=self.tiqf_options, **planning
         )
         self._log = EvidenceLog()
         self._estimator = make_estimator(
-            estimator,
+            spec.estimator,
             model,
             self.prior,
-            tiqf_options=self.options,
+            tiqf_options=self.tiqf_options,
             hypotheses_options=self.hypotheses_options,
             default_noise=self.default_noise,
             seed=self.seed,
@@ -265,6 +294,23 @@ class TouchSession:
         with ``tiqf``.
         """
         return self._estimate
+
+    def summary(self) -> dict[str, Any]:
+        """The session's state as JSON: ``contacts`` and ``misses`` (counts) and ``estimate``.
+
+        ``estimate`` is ``None`` before three usable contacts, otherwise the estimate's
+        own ``to_dict()`` (:meth:`PoseBelief.to_dict
+        <activetouch.estimation.hypotheses.PoseBelief.to_dict>` or
+        :meth:`RegistrationResult.to_dict
+        <activetouch.estimation.tiqf.RegistrationResult.to_dict>`). ``activetouch
+        estimate --json`` and the service's ``/estimate`` print exactly this.
+        """
+        estimate = self.estimate
+        return {
+            "contacts": len(self.contacts),
+            "misses": self.misses,
+            "estimate": None if estimate is None else estimate.to_dict(),
+        }
 
     @property
     def pose(self) -> Pose:
@@ -366,31 +412,20 @@ class TouchSession:
             )
         if isinstance(estimate, PoseBelief) and self.planner.belief == "tiqf":
             if self._planning is None:
-                self._planning = as_registration(self.model, estimate, self.contacts, self.options)
+                self._planning = as_registration(self.model, estimate, self.contacts, self.tiqf_options)
             estimate = self._planning
         return self.planner.propose(estimate, self.contacts, rng, prior=self.prior)
 
     # persistence ---------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready state (the estimate is recomputed on load, identically)."""
+        """JSON-ready state: the spec, the model's identity and the evidence (the estimate is
+        recomputed on load, identically)."""
         return {
             "format": FORMAT,
-            "version": 1,
+            "version": VERSION,
+            "spec": self.spec.to_dict(),
             "model": {**self.source, "name": self.model.name, "faces": len(self.model.faces)},
-            "initial_pose": pose_to_dict(self.initial_pose) if self.prior.orientation_known else None,
-            "estimator": self.estimator,
-            "prior": self.prior.to_dict(),
-            "hypotheses_options": {
-                k: getattr(self.hypotheses_options, k) for k in self.hypotheses_options.__dataclass_fields__
-            },
-            "criterion": self.criterion,
-            "n_candidates": self.n_candidates,
-            "seed": self.seed,
-            "default_noise": self.default_noise,
-            "check_units": self.check_units,
-            "options": {k: getattr(self.options, k) for k in self.options.__dataclass_fields__},
-            "planner_options": self.planner_options,
             **self._log.to_dict(),
         }
 
@@ -430,6 +465,7 @@ class TouchSession:
     @classmethod
     def _from_dict(cls, data: dict[str, Any], file: Path, model: ObjectModel | None) -> TouchSession:
         source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to", "sha256")}
+        spec = SessionSpec.from_dict(data["spec"]) if "spec" in data else _spec_of_version_1(data, file)
         if model is None:
             if "mesh" not in source:
                 raise InputError(f"{file}: the session does not say which mesh it used; pass the model")
@@ -446,27 +482,31 @@ class TouchSession:
                 f"{file}: the session used a mesh with {data['model']['faces']} faces, "
                 f"this one has {len(model.faces)}"
             )
-        initial = None if data["initial_pose"] is None else pose_from_dict(data["initial_pose"], str(file))
-        estimator = data.get("estimator", "tiqf")
-        prior = PosePrior.from_dict(data["prior"]) if "prior" in data else None
-        return cls(
-            model,
-            initial,
-            estimator=estimator,
-            prior=prior,
-            hypotheses_options=HypothesesOptions(
-                **_known(HypothesesOptions, data.get("hypotheses_options", {}))
-            ),
-            criterion=data["criterion"],
-            n_candidates=data["n_candidates"],
-            seed=data["seed"],
-            default_noise=data["default_noise"],
-            check_units=data["check_units"],
-            options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
-            planner_options=data["planner_options"],
-            source=source,
-            evidence=EvidenceLog.from_dict(data, str(file)),
-        )
+        session = cls.__new__(cls)
+        session.source = source
+        cls._start(session, model, spec, EvidenceLog.from_dict(data, str(file)))
+        return session
+
+
+def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
+    """The spec of a session file written before the contract (version 1, or none)."""
+    initial = None if data["initial_pose"] is None else pose_from_dict(data["initial_pose"], str(file))
+    return SessionSpec(
+        mesh=str(data["model"].get("mesh") or data["model"].get("name")),
+        scale_to=data["model"].get("scale_to"),
+        initial_pose=initial,
+        prior=PosePrior.from_dict(data["prior"]) if "prior" in data else None,
+        # Files from before the hypotheses estimator had TIQF only.
+        estimator=data.get("estimator", "tiqf"),
+        criterion=data["criterion"],
+        n_candidates=data["n_candidates"],
+        seed=data["seed"],
+        default_noise=data["default_noise"],
+        check_units=data["check_units"],
+        hypotheses_options=HypothesesOptions(**_known(HypothesesOptions, data.get("hypotheses_options", {}))),
+        tiqf_options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
+        planner_options=data["planner_options"],
+    )
 
 
 def _renamed(fields: dict[str, Any], renames: dict[str, str]) -> dict[str, Any]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,16 +58,29 @@ class Fit:
     ok: bool
     reason: str | None
 
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready form."""
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form; an infinite median distance (no contact hit) is ``null``."""
         return {
             "ok": self.ok,
             "reason": self.reason,
-            "chi2": self.statistic,
+            "chi2": self.statistic if math.isfinite(self.statistic) else None,
             "dof": self.dof,
             "p_value": self.p_value,
-            "median_distance_sd": self.median_distance_sd,
+            "median_distance_sd": self.median_distance_sd if math.isfinite(self.median_distance_sd) else None,
         }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Fit:
+        """Inverse of :meth:`to_dict`."""
+        chi2, distance = data["chi2"], data["median_distance_sd"]
+        return cls(
+            math.inf if chi2 is None else float(chi2),
+            int(data["dof"]),
+            float(data["p_value"]),
+            math.inf if distance is None else float(distance),
+            bool(data["ok"]),
+            data["reason"],
+        )
 
 
 def residuals(

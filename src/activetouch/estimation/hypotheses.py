@@ -49,6 +49,7 @@ __all__ = [
     "PoseBelief",
     "as_registration",
     "estimate_pose",
+    "pose_with_covariance",
 ]
 
 #: Estimator names: the paper's TIQF, and this module's bank of hypotheses.
@@ -249,8 +250,8 @@ class PoseBelief:
     ambiguity : float
         The weight of the modes other than the estimate's, ``1 - modes[0].weight``.
     ambiguous : bool
-        ``confidence`` below the options' ``confidence_threshold`` (0.9): the
-        estimate may be wrong; touch more before trusting it.
+        The touches leave more than one pose plausible: the other modes weigh more
+        than ``1 - confidence_threshold`` (0.1) together. Never true with one mode.
     residual : float
         Mean distance (m) of the contacts to the surface at the estimate.
     iterations : int
@@ -268,6 +269,11 @@ class PoseBelief:
     fit : Fit
         The test of fit at the estimate (:mod:`activetouch.estimation.fit`); its
         ``reason`` says what is wrong when it fails.
+    tolerance_rotation, tolerance_translation : float
+        The tolerance of ``confidence``: radians, and metres at the frame origin.
+    confident : bool
+        ``confidence`` at least the options' ``confidence_threshold`` (0.9): the
+        estimate can be trusted; otherwise touch more before trusting it.
     """
 
     quaternion: FloatArray
@@ -286,11 +292,93 @@ class PoseBelief:
     modes: tuple[Mode, ...] = field(repr=False)
     confidence: float
     fit: Fit = field(repr=False)
+    tolerance_rotation: float = field(repr=False)
+    tolerance_translation: float = field(repr=False)
+    confident: bool
 
     @property
     def pose(self) -> Pose:
         """The best hypothesis as a :class:`Pose`."""
         return Pose(self.quaternion, self.translation)
+
+    @property
+    def rotation_sd(self) -> FloatArray:
+        """Standard deviations of the rotation vector ``φ``, radians, shape (3,)."""
+        return np.sqrt(np.diag(self.covariance)[:3])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The estimate as JSON: what ``activetouch estimate --json``, the service and session tools print.
+
+        :meth:`from_dict` gives the same numbers back. Keys: ``estimator``
+        (``"hypotheses"``), ``pose`` (translation m, quaternion ``w, x, y, z``,
+        matrix), ``covariance`` (6x6 on ``(φ, δu)``, see ``covariance_coordinates``),
+        ``centroid`` (m, object frame), ``confidence`` with its ``tolerance``
+        (radians, metres) and ``confident``, ``ambiguous``, ``ambiguity``, ``modes``
+        (each with its weight, pose, covariance and its offset from the estimate),
+        ``fit``, ``residual`` (m), ``refinement`` (the last update's iterations, and
+        whether its last step was below the tolerance), ``hypotheses`` (the kept
+        bank) and ``pose_with_covariance`` (ROS order).
+        """
+        here = self.rotation
+        return {
+            "estimator": "hypotheses",
+            "pose": {**self.pose.to_dict(), "quaternion": self.quaternion.tolist()},
+            "covariance": self.covariance.tolist(),
+            "covariance_coordinates": COVARIANCE_COORDINATES,
+            "centroid": self.centroid.tolist(),
+            "confidence": self.confidence,
+            "tolerance": {"rotation": self.tolerance_rotation, "translation": self.tolerance_translation},
+            "confident": self.confident,
+            "ambiguous": self.ambiguous,
+            "ambiguity": self.ambiguity,
+            "modes": [
+                {
+                    **mode.to_dict(),
+                    "rotation_from_estimate": float(so3.angle(mode.pose.rotation @ here.T)),
+                    "translation_from_estimate": float(np.linalg.norm(mode.translation - self.translation)),
+                }
+                for mode in self.modes
+            ],
+            "fit": self.fit.to_dict(),
+            "residual": self.residual,
+            "refinement": {"iterations": self.iterations, "last_step_below_tolerance": self.converged},
+            "hypotheses": {
+                "quaternions": self.hypothesis_quaternions.tolist(),
+                "translations": self.hypothesis_translations.tolist(),
+                "scores": self.scores.tolist(),
+                "weights": self.weights.tolist(),
+            },
+            "pose_with_covariance": pose_with_covariance(self),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PoseBelief:
+        """Inverse of :meth:`to_dict` (derived keys are ignored)."""
+        try:
+            bank = data["hypotheses"]
+            return cls(
+                quaternion=np.asarray(data["pose"]["quaternion"], dtype=np.float64),
+                translation=np.asarray(data["pose"]["translation"], dtype=np.float64),
+                covariance=np.asarray(data["covariance"], dtype=np.float64),
+                centroid=np.asarray(data["centroid"], dtype=np.float64),
+                hypothesis_quaternions=np.asarray(bank["quaternions"], dtype=np.float64),
+                hypothesis_translations=np.asarray(bank["translations"], dtype=np.float64),
+                scores=np.asarray(bank["scores"], dtype=np.float64),
+                weights=np.asarray(bank["weights"], dtype=np.float64),
+                ambiguity=float(data["ambiguity"]),
+                ambiguous=bool(data["ambiguous"]),
+                residual=float(data["residual"]),
+                iterations=int(data["refinement"]["iterations"]),
+                converged=bool(data["refinement"]["last_step_below_tolerance"]),
+                modes=tuple(Mode.from_dict(m) for m in data["modes"]),
+                confidence=float(data["confidence"]),
+                fit=Fit.from_dict(data["fit"]),
+                tolerance_rotation=float(data["tolerance"]["rotation"]),
+                tolerance_translation=float(data["tolerance"]["translation"]),
+                confident=bool(data["confident"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"not a hypotheses estimate ({type(exc).__name__}: {exc})") from None
 
     @property
     def rotation(self) -> FloatArray:
@@ -632,14 +720,49 @@ def _belief(
         scores=scores,
         weights=weights,
         ambiguity=float(1.0 - modes[0].weight),
-        ambiguous=bool(conf < opts.confidence_threshold),
+        ambiguous=bool(1.0 - modes[0].weight > 1.0 - opts.confidence_threshold),
         residual=residual,
         iterations=opts.iterations,
         converged=bool(step[keep[0]] < STEP_TOLERANCE),
         modes=reported,
         confidence=conf,
         fit=fit,
+        tolerance_rotation=opts.tolerance_rotation,
+        tolerance_translation=opts.tolerance_translation,
+        confident=bool(conf >= opts.confidence_threshold),
     )
+
+
+#: What the 6x6 ``covariance`` of an estimate is a covariance of.
+COVARIANCE_COORDINATES = (
+    "6x6: left rotation vector (rad), then world position of the model's area centroid (m)"
+)
+
+
+def pose_with_covariance(belief: PoseBelief) -> dict[str, Any]:
+    """The estimate as ROS ``geometry_msgs/PoseWithCovariance``: pose and a row-major 6x6.
+
+    ROS orders the covariance as the position of the frame origin (x, y, z), then
+    rotations about the fixed x, y and z axes. The estimator's covariance is on
+    ``δ = (φ, δu)``: a left (world-frame) rotation vector and the world position of
+    the area centroid ``u = t + R c``. The frame origin moves by
+    ``δt = δu + [R c]× φ`` and the fixed-axis rotation by ``φ`` (to first order), so
+    the covariance is ``J Σ Jᵀ`` with ``J = [[[R c]×, I], [I, 0]]``.
+    """
+    rc = matrix_from_quaternion(belief.quaternion) @ belief.centroid
+    jac = np.zeros((6, 6))
+    jac[:3, :3] = so3.skew(rc)
+    jac[:3, 3:] = np.eye(3)
+    jac[3:, :3] = np.eye(3)
+    cov = jac @ belief.covariance @ jac.T
+    w, x, y, z = belief.quaternion.tolist()
+    return {
+        "pose": {
+            "position": dict(zip("xyz", belief.translation.tolist(), strict=True)),
+            "orientation": {"x": x, "y": y, "z": z, "w": w},
+        },
+        "covariance": symmetrize(cov).ravel().tolist(),
+    }
 
 
 def as_registration(

@@ -24,6 +24,7 @@ import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +76,29 @@ class Mode:
     def pose(self) -> Pose:
         """The mode's best pose (built once: a pose validates its quaternion)."""
         return Pose(self.quaternion, self.translation)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (:meth:`from_dict` gives the same numbers back)."""
+        return {
+            "weight": self.weight,
+            "pose": {"translation": self.translation.tolist(), "quaternion": self.quaternion.tolist()},
+            "covariance": self.covariance.tolist(),
+            "score": self.score,
+            "log_evidence": self.log_evidence,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Mode:
+        """Inverse of :meth:`to_dict` (keys it does not know are ignored)."""
+        pose = data["pose"]
+        return cls(
+            np.asarray(pose["quaternion"], dtype=np.float64),
+            np.asarray(pose["translation"], dtype=np.float64),
+            np.asarray(data["covariance"], dtype=np.float64),
+            float(data["score"]),
+            float(data["log_evidence"]),
+            float(data["weight"]),
+        )
 
 
 def laplace_covariances(information: FloatArray) -> FloatArray:

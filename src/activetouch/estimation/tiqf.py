@@ -33,8 +33,10 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import (
     align_sign,
     check_quaternion,
+    conjugate,
     geodesic_angle,
     matrix_from_quaternion,
+    multiply,
     pseudo_measurement_matrix,
 )
 from . import kernels, quaternion_filter
@@ -190,6 +192,58 @@ class RegistrationResult:
     def pose(self) -> Pose:
         """The estimate as a :class:`Pose`."""
         return Pose(self.quaternion, self.translation)
+
+    @property
+    def rotation_covariance(self) -> FloatArray:
+        """The quaternion covariance as a covariance of the left rotation vector ``φ``, rad², (3, 3).
+
+        A small rotation ``φ`` applied on the left moves the quaternion by
+        ``δq = ½ (0, φ) ⊗ q``, so ``φ = 2 vec(δq ⊗ q*)``, a linear map ``J`` (3x4),
+        and the covariance is ``J Σ_q Jᵀ``.
+        """
+        q_conj = conjugate(self.quaternion)
+        jac = np.stack([2.0 * multiply(e, q_conj)[1:] for e in np.eye(4)], axis=1)
+        return jac @ self.quaternion_covariance @ jac.T
+
+    @property
+    def rotation_sd(self) -> FloatArray:
+        """Standard deviations of the rotation vector, radians, shape (3,) (TIQF's own, uncalibrated)."""
+        return np.sqrt(np.maximum(np.diag(self.rotation_covariance), 0.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The estimate as JSON (:meth:`from_dict` gives the same numbers back).
+
+        Keys: ``estimator`` (``"tiqf"``), ``pose``, ``quaternion_covariance`` (4x4),
+        ``rotation_sd`` (radians, from :attr:`rotation_covariance`), ``residual``
+        (m), ``iterations``, ``converged`` (the loop stopped before its iteration
+        cap) and ``model_points`` (object frame, m).
+        """
+        return {
+            "estimator": "tiqf",
+            "pose": {**self.pose.to_dict(), "quaternion": self.quaternion.tolist()},
+            "quaternion_covariance": self.quaternion_covariance.tolist(),
+            "rotation_sd": self.rotation_sd.tolist(),
+            "residual": self.residual,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "model_points": self.model_points.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RegistrationResult:
+        """Inverse of :meth:`to_dict` (derived keys are ignored)."""
+        try:
+            return cls(
+                np.asarray(data["pose"]["quaternion"], dtype=np.float64),
+                np.asarray(data["pose"]["translation"], dtype=np.float64),
+                np.asarray(data["quaternion_covariance"], dtype=np.float64),
+                int(data["iterations"]),
+                bool(data["converged"]),
+                float(data["residual"]),
+                np.asarray(data["model_points"], dtype=np.float64).reshape(-1, 3),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"not a tiqf estimate ({type(exc).__name__}: {exc})") from None
 
 
 def pair_indices(n: int, options: TIQFOptions) -> tuple[IntArray, IntArray]:

@@ -19,13 +19,12 @@ DEFAULT_ESTIMATORS = ESTIMATORS
 
 
 def object_name(spec: str) -> str:
-    """The name an object spec gets in results: ``"bunny"``, a built-in's name, or the file stem."""
+    """The name an object spec gets in results: a named object's name, or the file stem."""
     from ..objects import shapes
-    from ..objects.model import BUNNY_NAMES
+    from ..objects.data import NAMED_MESHES
+    from ..objects.model import FULL_BUNNY_NAME, SHIPPED_BUNNY_NAME
 
-    if spec in BUNNY_NAMES:
-        return "bunny"
-    if spec in shapes.BUILTIN:
+    if spec in (SHIPPED_BUNNY_NAME, FULL_BUNNY_NAME, *NAMED_MESHES) or spec in shapes.BUILTIN:
         return spec
     return Path(spec).stem
 

@@ -830,6 +830,17 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
             f"{', '.join(results.estimators)}.",
             "",
         ]
+        for name, mesh in config.get("meshes", {}).items():
+            digest = mesh.get("sha256")
+            where = f"`{Path(str(mesh.get('mesh'))).name}`" if digest else "built in"
+            lines.append(
+                f"Mesh `{name}`: {where}, {mesh.get('faces')} faces"
+                + (f", sha256 `{digest[:16]}`" if digest else "")
+                + (f", scaled to {mesh['scale_to']} m" if mesh.get("scale_to") else "")
+                + "."
+            )
+        if config.get("meshes"):
+            lines.append("")
     available = set(results.touches.tolist())
     lines += _headline(results, available)
     lines += [

@@ -151,13 +151,25 @@ def run_experiment(
     if model is not None and len(specs) > 1:
         raise InputError("pass model= only for a one-object sweep; several objects are loaded by name")
     obj = model if model is not None else ObjectModel.load(specs[0], scale_to=config.scale_to)
+    # Which file ran, by its sha256: "bunny" (shipped) and "stanford-bunny" (the scan) differ.
+    models = [obj] + [ObjectModel.load(spec, scale_to=config.scale_to) for spec in specs[1:]]
+    meshes = {
+        object_name(spec): {**m.source, "faces": len(m.faces)} for spec, m in zip(specs, models, strict=True)
+    }
     replace_text(
         config_path,
         json.dumps(
-            {"config": config.to_dict(), "versions": versions(), "ray_backend": obj.ray_backend}, indent=2
+            {
+                "config": config.to_dict(),
+                "versions": versions(),
+                "ray_backend": obj.ray_backend,
+                "meshes": meshes,
+            },
+            indent=2,
         )
         + "\n",
     )
+    del models
     first = obj if len(specs) == 1 else None
     _MODEL_SLOT.clear()
     _MODEL_SLOT[object_name(specs[0])] = obj

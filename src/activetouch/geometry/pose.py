@@ -48,6 +48,35 @@ class Pose:
         object.__setattr__(self, "quaternion", q)
         object.__setattr__(self, "translation", as_vector(self.translation, "Pose.translation", 3))
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: ``translation`` (m), ``quaternion`` (w, x, y, z) and the 4x4 ``matrix``."""
+        return {
+            "translation": self.translation.tolist(),
+            "quaternion": self.quaternion.tolist(),
+            "matrix": self.matrix.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "pose") -> Pose:
+        """Inverse of :meth:`to_dict`: ``{translation, quaternion}`` (the quaternion wins over a
+        matrix beside it, as it round-trips exactly) or ``{matrix}``; metres."""
+        try:
+            if isinstance(data, dict) and "quaternion" in data:
+                return cls(
+                    np.asarray(data["quaternion"], dtype=float),
+                    np.asarray(data.get("translation", [0.0, 0.0, 0.0]), dtype=float),
+                )
+            if isinstance(data, dict) and "matrix" in data:
+                return cls.from_matrix(data["matrix"])
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: pose values must be numbers") from None
+        raise InputError(
+            f'{where}: expected {{"translation": [x, y, z], "quaternion": [w, x, y, z]}} '
+            'or {"matrix": 4x4 list}'
+        )
+
     @classmethod
     def identity(cls) -> Pose:
         """The identity pose."""

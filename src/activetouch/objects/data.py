@@ -1,10 +1,15 @@
-"""Reference data: where the Stanford bunny comes from.
+"""Reference data: the bunny the package ships, and where the full scan comes from.
 
-``bunny_path()`` looks, in order, in the folder named by ``ACTIVETOUCH_DATA_DIR``,
-in the user cache (``ACTIVETOUCH_CACHE_DIR`` or the platform cache folder), and
-otherwise downloads the Stanford 3D Scanning Repository's ``bunny.tar.gz`` with
-pooch, extracts ``bunny/reconstruction/bun_zipper.ply`` into the cache and checks
-its sha256.
+``"bunny"`` is the copy inside the package (:data:`SHIPPED_BUNNY`): the Stanford
+bunny decimated to 20,834 faces, so that the main command runs on a machine with no
+network and no data folder (its source and licence: ``meshes/README.md`` beside it).
+
+``"stanford-bunny"`` is the full-resolution scan, ``bun_zipper.ply`` (69,451 faces).
+``bunny_path()`` looks for it, in order, in the folder named by
+``ACTIVETOUCH_DATA_DIR``, in the user cache (``ACTIVETOUCH_CACHE_DIR`` or the
+platform cache folder), and otherwise downloads the Stanford 3D Scanning
+Repository's ``bunny.tar.gz`` with pooch, extracts
+``bunny/reconstruction/bun_zipper.ply`` into the cache and checks its sha256.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ __all__ = [
     "BUNNY_SHA256",
     "BUNNY_URL",
     "NAMED_MESHES",
+    "SHIPPED_BUNNY",
     "bunny_path",
     "cache_dir",
     "fetch_archive_member",
@@ -32,6 +38,8 @@ BUNNY_URL = "http://graphics.stanford.edu/pub/3Dscanrep/bunny.tar.gz"
 BUNNY_MEMBER = "bunny/reconstruction/bun_zipper.ply"
 BUNNY_SHA256 = "442bdd8f35bf107005424bbd60100358cd57fa4711640766a5802a17d58f98ad"
 BUNNY_NAMES = ("bun_zipper.ply", "stanford-bunny.ply")
+#: The decimated bunny inside the package (binary PLY, metres, 20,834 faces).
+SHIPPED_BUNNY = Path(__file__).resolve().parent / "meshes" / "bunny.ply"
 
 
 def cache_dir() -> Path:

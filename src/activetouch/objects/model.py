@@ -16,7 +16,7 @@ from .._validation import as_float_array, as_points, as_positive, as_positive_in
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
 from . import grid, kdtree, raycast, shapes
-from .data import NAMED_MESHES, bunny_path, file_sha256, named_mesh_path
+from .data import NAMED_MESHES, SHIPPED_BUNNY, bunny_path, file_sha256, named_mesh_path
 from .raycast import RayHits
 
 __all__ = ["ObjectModel"]
@@ -24,7 +24,9 @@ __all__ = ["ObjectModel"]
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-BUNNY_NAMES = ("bunny", "stanford-bunny")
+#: The bunny the package ships (decimated; no download) and the full-resolution scan.
+SHIPPED_BUNNY_NAME = "bunny"
+FULL_BUNNY_NAME = "stanford-bunny"
 
 
 class ObjectModel:
@@ -187,17 +189,20 @@ class ObjectModel:
         Parameters
         ----------
         source : str or Path
-            ``"bunny"`` (the Stanford bunny, see :func:`activetouch.objects.data.bunny_path`),
-            a built-in procedural object (:data:`activetouch.objects.shapes.BUILTIN`), or a
-            mesh file.
+            ``"bunny"`` (the Stanford bunny decimated to 20,834 faces, shipped in the
+            package: no download), ``"stanford-bunny"`` (the full scan, 69,451 faces,
+            see :func:`activetouch.objects.data.bunny_path`), ``"spot"`` or ``"teapot"``
+            (found in the data folder), a built-in procedural object
+            (:data:`activetouch.objects.shapes.BUILTIN`), or a mesh file.
         scale_to : float, optional
             Longest side of the bounding box after rescaling, metres.
         """
         key = str(source)
-        if key in BUNNY_NAMES:
-            kwargs.setdefault("name", "bunny")
-            model = cls.from_file(bunny_path(), scale_to=scale_to, **kwargs)
-            model.source["mesh"] = "bunny"
+        if key in (SHIPPED_BUNNY_NAME, FULL_BUNNY_NAME):
+            kwargs.setdefault("name", key)
+            file = SHIPPED_BUNNY if key == SHIPPED_BUNNY_NAME else bunny_path()
+            model = cls.from_file(file, scale_to=scale_to, **kwargs)
+            model.source["mesh"] = key
             return model
         if key in NAMED_MESHES:
             kwargs.setdefault("name", key)
@@ -211,7 +216,7 @@ class ObjectModel:
             model.source = {"mesh": key, "scale_to": scale_to}
             return model
         if not Path(key).exists():
-            names = ", ".join((*BUNNY_NAMES[:1], *NAMED_MESHES, *shapes.BUILTIN))
+            names = ", ".join((SHIPPED_BUNNY_NAME, FULL_BUNNY_NAME, *NAMED_MESHES, *shapes.BUILTIN))
             raise MeshError(f"{key!r} is neither a known object ({names}) nor an existing mesh file")
         return cls.from_file(key, scale_to=scale_to, **kwargs)
 

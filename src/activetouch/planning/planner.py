@@ -35,8 +35,14 @@ from .mixture import RANKING_NODES, MixtureBelief
 
 #: The criterion of the mixture belief: the mutual information of the outcome and the pose.
 MIXTURE_CRITERION = "mi"
+#: The criterion a session uses unless told otherwise, in Python, the CLI and the service.
+#: D-optimal: on the 6-D belief KL, Rényi and Bhattacharyya rank every candidate as it
+#: does (a rank-1 update; docs/planning.md), it has the cheapest closed form, and its
+#: score reads directly as the information gained, in nats.
+DEFAULT_CRITERION = "dopt"
 
 __all__ = [
+    "DEFAULT_CRITERION",
     "MIXTURE_CRITERION",
     "PHASES",
     "NextBestTouch",
@@ -93,6 +99,23 @@ class Proposal:
     timings: dict[str, float] = field(default_factory=dict)
     hit_probability: float | None = None
     choices: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The touch to execute as JSON: what ``next-touch --json`` and the service print.
+
+        Keys: ``origin``, ``direction`` (world frame, m; unit), ``predicted_contact``
+        (m), ``score`` (the criterion's value), ``criterion``, ``hit_probability``
+        (``null`` where it was not weighed) and ``candidates`` (how many were weighed).
+        """
+        return {
+            "origin": self.origin.tolist(),
+            "direction": self.direction.tolist(),
+            "predicted_contact": self.predicted_contact.tolist(),
+            "score": self.score,
+            "criterion": self.criterion,
+            "hit_probability": self.hit_probability,
+            "candidates": len(self.candidates),
+        }
 
 
 class _Planner:

@@ -1,0 +1,371 @@
+"""``activetouch estimate`` and ``activetouch next-touch``: a robot's contacts in, a pose and a touch out.
+
+Both build a :class:`~activetouch.spec.SessionSpec` from the arguments, a
+:class:`~activetouch.session.TouchSession` from it, and add the file's contacts and
+misses. ``--json`` prints :meth:`TouchSession.summary
+<activetouch.session.TouchSession.summary>` (the same JSON as the service's
+``/estimate``) and, for ``next-touch``, the proposal's
+:meth:`~activetouch.planning.planner.Proposal.to_dict` under ``proposal``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..planning.planner import DEFAULT_CRITERION
+from ..spec import DEFAULT_NOISE
+from .common import EXIT_NO_FIT, EXIT_OK
+
+__all__ = ["add_parsers"]
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``estimate`` and ``next-touch`` to the subcommands."""
+    est = sub.add_parser(
+        "estimate",
+        help="estimate the object's pose from contact points",
+        epilog=_EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_arguments(est)
+    est.set_defaults(run=_cmd_estimate)
+    nxt = sub.add_parser(
+        "next-touch",
+        help="estimate the pose and propose the most informative next touch",
+        epilog=_EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_arguments(nxt)
+    nxt.add_argument(
+        "--criterion",
+        default=DEFAULT_CRITERION,
+        help=(
+            "dopt (default), mi (the mixture of modes), kl, renyi, fisher, bhattacharyya, wasserstein or "
+            "random (6-D belief with hypotheses)"
+        ),
+    )
+    nxt.set_defaults(run=_cmd_next_touch)
+
+
+_EXIT_CODES = (
+    "exit status: 0 the estimate (and touch) printed; 2 bad input (one line says what); "
+    "3 printed, but the touches fail the test of fit (wrong mesh, units or frame?)"
+)
+
+
+def _option(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE``, the value read as JSON (a bare word stays a string)."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return name.strip(), value
+
+
+def _box(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (4, 6):
+        raise argparse.ArgumentTypeError(f"expected CX,CY,CZ,H or CX,CY,CZ,HX,HY,HZ in metres; got {text!r}")
+    return values
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mesh", required=True, help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name")
+    parser.add_argument(
+        "--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres"
+    )
+    parser.add_argument("--contacts", required=True, help="CSV (x,y,z header; optional units, noise) or JSON")
+    parser.add_argument(
+        "--initial-pose", default=None, help="JSON: translation + quaternion (w,x,y,z), or matrix"
+    )
+    parser.add_argument(
+        "--box",
+        type=_box,
+        default=None,
+        metavar="CX,CY,CZ,H",
+        help=(
+            "instead of --initial-pose: the orientation is unknown and the object's centroid lies in the "
+            "box centre ± H metres per axis (or CX,CY,CZ,HX,HY,HZ)"
+        ),
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument(
+        "--plot", default=None, metavar="FILE", help="draw the scene to FILE.png or FILE.html"
+    )
+    parser.add_argument(
+        "--no-unit-check", action="store_true", help="accept contacts far from the mesh at the initial pose"
+    )
+    parser.add_argument(
+        "--estimator",
+        choices=("hypotheses", "tiqf"),
+        default="hypotheses",
+        help="hypotheses (default: bank of poses, ray likelihood, prior) or tiqf (the paper's registration)",
+    )
+    parser.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        help=f"s.d. of a contact in metres, where the file gives none (default {DEFAULT_NOISE})",
+    )
+    parser.add_argument(
+        "--prior-rotation-deg",
+        type=float,
+        default=30.0 / 3**0.5,
+        help="s.d. of the initial pose's rotation error per axis, degrees (default 17.3: uniform ±30)",
+    )
+    parser.add_argument(
+        "--prior-translation-m",
+        type=float,
+        default=0.05 / 3**0.5,
+        help="s.d. of the initial pose's translation error per axis, metres (default 0.0289: uniform ±0.05)",
+    )
+    parser.add_argument(
+        "--misses",
+        default=None,
+        metavar="FILE",
+        help="rays that touched nothing: CSV ox,oy,oz,dx,dy,dz or JSON",
+    )
+    parser.add_argument(
+        "--tolerance-deg",
+        type=float,
+        default=5.0,
+        help="confidence: the probability that the rotation is within this many degrees (default 5)",
+    )
+    parser.add_argument(
+        "--tolerance-m",
+        type=float,
+        default=0.005,
+        help="... and the frame origin within this many metres of the truth (default 0.005)",
+    )
+    parser.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the candidate rays and the draws")
+    parser.add_argument(
+        "--hypotheses-option",
+        type=_option,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any HypothesesOptions field (repeatable), e.g. keep=32",
+    )
+    parser.add_argument(
+        "--tiqf-option",
+        type=_option,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any TIQFOptions field (repeatable), e.g. max_iterations=50",
+    )
+
+
+def _spec(args: argparse.Namespace, criterion: str) -> Any:
+    """The session contract the arguments describe (nothing is loaded yet)."""
+    from .._validation import as_positive
+    from ..estimation.hypotheses import HypothesesOptions
+    from ..estimation.prior import PosePrior
+    from ..estimation.tiqf import TIQFOptions
+    from ..files import read_pose
+    from ..spec import SessionSpec
+
+    if (args.box is None) == (args.initial_pose is None):
+        raise InputError(
+            "give --initial-pose (a rough pose), or --box CX,CY,CZ,H when the orientation is unknown"
+        )
+    if args.box is not None and args.estimator != "hypotheses":
+        raise InputError("--box (orientation unknown) needs --estimator hypotheses")
+    if args.box is not None:
+        initial, prior = None, PosePrior.unknown_orientation(args.box[:3], args.box[3:])
+    else:
+        initial = read_pose(args.initial_pose)
+        prior = PosePrior(
+            initial,
+            math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
+            as_positive(args.prior_translation_m, "--prior-translation-m"),
+        )
+    hypotheses = dict(args.hypotheses_option)
+    hypotheses.setdefault(
+        "tolerance_rotation", math.radians(as_positive(args.tolerance_deg, "--tolerance-deg"))
+    )
+    hypotheses.setdefault("tolerance_translation", as_positive(args.tolerance_m, "--tolerance-m"))
+    return SessionSpec(
+        mesh=args.mesh,
+        scale_to=args.scale_to,
+        initial_pose=initial,
+        prior=prior,
+        estimator=args.estimator,
+        criterion=criterion,
+        n_candidates=args.candidates,
+        seed=args.seed,
+        default_noise=DEFAULT_NOISE if args.noise is None else as_positive(args.noise, "--noise"),
+        # The command checks the file's contacts all at once, with a message naming the file.
+        check_units=False,
+        hypotheses_options=HypothesesOptions.build(None, **hypotheses),
+        tiqf_options=TIQFOptions.build(None, **dict(args.tiqf_option)),
+    )
+
+
+def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
+    """The session with the file's evidence, and where its noise came from, in words."""
+    import warnings
+
+    from ..errors import RayFallbackWarning
+    from ..files import read_misses, read_touches
+    from ..session import TouchSession, check_contact_units, check_contacts_in_box
+    from .common import load_model
+
+    spec = _spec(args, criterion)
+    model = load_model(args.mesh, args.scale_to)
+    contacts, noise, rays = read_touches(args.contacts)
+    misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
+    if not args.no_unit_check:
+        what = f"the contacts of {args.contacts}"
+        if spec.initial_pose is None:
+            check_contacts_in_box(model, spec.prior, contacts, what=what)
+        else:
+            check_contact_units(model, spec.initial_pose, contacts, what=what)
+    session = TouchSession.from_spec(spec, model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RayFallbackWarning)  # said once below
+        for k, point in enumerate(contacts):
+            ray = rays[k]
+            known = bool(np.all(np.isfinite(ray)))
+            session.add_contact(
+                point,
+                None if noise is None else float(noise[k]),
+                origin=ray[:3] if known else None,
+                direction=ray[3:] if known else None,
+            )
+        for miss in misses:
+            session.add_miss(miss[:3], miss[3:])
+    without_ray = int(np.count_nonzero(~np.all(np.isfinite(rays), axis=1)))
+    if args.estimator == "hypotheses" and without_ray and session.estimate is not None:
+        _note(
+            args,
+            f"{without_ray} of {len(contacts)} contacts in {args.contacts} have no ray "
+            "(ox,oy,oz,dx,dy,dz columns): they are scored point-to-plane",
+        )
+    mm = f"{spec.default_noise * 1e3:g} mm"
+    if noise is not None:
+        source = f"the noise column of {args.contacts}"
+    elif args.noise is not None:
+        source = f"{mm} per contact, from --noise"
+    else:
+        source = f"{mm} per contact, the default: {args.contacts} gives no noise column and --noise is unset"
+        if session.estimate is not None:
+            _note(args, f"{args.contacts} gives no noise: assumed {mm} per contact (pass --noise)")
+    return session, source
+
+
+def _note(args: argparse.Namespace, text: str) -> None:
+    print(f"activetouch {args.command}: note: {text}", file=sys.stderr)
+
+
+def _print_estimate(session: Any, noise_source: str) -> None:
+    from ..estimation.hypotheses import PoseBelief
+
+    e = session.estimate
+    q, t = e.quaternion, e.translation
+    print(f"contacts       {len(session.contacts)}, misses {session.misses}")
+    print(f"noise          {noise_source}")
+    print(f"translation    [{t[0]: .6f} {t[1]: .6f} {t[2]: .6f}] m")
+    print(f"quaternion     [{q[0]: .6f} {q[1]: .6f} {q[2]: .6f} {q[3]: .6f}] (w, x, y, z)")
+    print(f"residual       {e.residual * 1e3:.3f} mm mean distance of the contacts to the surface")
+    if not isinstance(e, PoseBelief):
+        stop = "before its iteration cap" if e.converged else "at its iteration cap, still moving"
+        print(f"iterations     {e.iterations}: the registration stopped {stop}")
+        print(
+            f"uncertainty    rotation s.d. {np.array2string(np.degrees(e.rotation_sd), precision=2)} deg "
+            "(TIQF's own covariance: not calibrated, and no position uncertainty)"
+        )
+        return
+    sd = np.sqrt(np.diag(e.covariance))
+    print(
+        f"uncertainty    rotation s.d. {np.array2string(np.degrees(sd[:3]), precision=2)} deg, "
+        f"centroid s.d. {np.array2string(sd[3:] * 1e3, precision=2)} mm (of the estimate's mode)"
+    )
+    tolerance = f"{math.degrees(e.tolerance_rotation):g} deg / {e.tolerance_translation * 1e3:g} mm"
+    verdict = "confident: trust it" if e.confident else "not confident: touch more before trusting it"
+    print(f"confidence     {e.confidence:.2f} that the pose is within {tolerance} of the truth ({verdict})")
+    if not e.fit.ok:
+        print(f"fit            FAILED: {e.fit.reason}")
+    else:
+        print(
+            f"fit            ok (chi2 {e.fit.statistic:.1f} on {e.fit.dof} contacts, p = {e.fit.p_value:.2g})"
+        )
+    if len(e.modes) == 1:
+        print("modes          1: no other pose fits the touches")
+    else:
+        words = "ambiguous: other poses fit too" if e.ambiguous else "the others are unlikely"
+        weights = ", ".join(f"{m.weight:.2f}" for m in e.modes)
+        print(f"modes          {len(e.modes)}, weights {weights} ({words})")
+        for k, mode in enumerate(e.to_dict()["modes"][1:], start=2):
+            angle = math.degrees(mode["rotation_from_estimate"])
+            shift = mode["translation_from_estimate"] * 1e3
+            where = f"{angle:.1f} deg and {shift:.1f} mm from the estimate"
+            print(f"  mode {k}       {where}, weight {mode['weight']:.2f}")
+
+
+def _status(session: Any) -> int:
+    """Exit status: the test of fit failed, or not."""
+    fit = getattr(session.estimate, "fit", None)
+    return EXIT_NO_FIT if fit is not None and not fit.ok else EXIT_OK
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    session, noise_source = _session(args, "random")
+    if session.estimate is None:
+        raise InputError(
+            f"too few usable contacts in {args.contacts}: {len(session.contacts)}; "
+            "need at least 3 that are not collinear"
+        )
+    if args.plot:
+        from ..visualize import plot_session
+
+        plot_session(session.model, session.pose, session.contacts, None, args.plot)
+    if args.json:
+        print(json.dumps(session.summary(), indent=2))
+    else:
+        _print_estimate(session, noise_source)
+    return _status(session)
+
+
+def _cmd_next_touch(args: argparse.Namespace) -> int:
+    session, noise_source = _session(args, args.criterion)
+    proposal = session.propose()
+    if args.plot:
+        from ..visualize import plot_session
+
+        plot_session(session.model, session.pose, session.contacts, proposal, args.plot)
+    if args.json:
+        print(json.dumps({**session.summary(), "proposal": proposal.to_dict()}, indent=2))
+        return _status(session)
+    if session.estimate is not None:
+        _print_estimate(session, noise_source)
+    else:
+        print(
+            f"contacts       {len(session.contacts)} "
+            "(fewer than 3: a random touch aimed where the prior lets the object be)"
+        )
+    o, d, c = proposal.origin, proposal.direction, proposal.predicted_contact
+    print(f"next touch     from [{o[0]: .6f} {o[1]: .6f} {o[2]: .6f}] m")
+    print(f"  direction    [{d[0]: .6f} {d[1]: .6f} {d[2]: .6f}]")
+    print(f"  expect       contact at [{c[0]: .6f} {c[1]: .6f} {c[2]: .6f}] m")
+    print(
+        f"  score        {proposal.score:.6g} ({proposal.criterion}, "
+        f"best of {len(proposal.candidates)} candidates)"
+    )
+    if proposal.hit_probability is not None:
+        print(f"  hits         with probability {proposal.hit_probability:.0%} under the pose uncertainty")
+    return _status(session)
