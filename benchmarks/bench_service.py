@@ -36,7 +36,7 @@ def start_server() -> tuple[subprocess.Popen[bytes], str]:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     state = tempfile.mkdtemp(prefix="activetouch-bench-")
-    argv = [sys.executable, "-m", "activetouch.cli", "serve", "--port", str(port), "--state-dir", state]
+    argv = [sys.executable, "-m", "activetouch", "serve", "--port", str(port), "--state-dir", state]
     server = subprocess.Popen(argv)
     url = f"http://127.0.0.1:{port}"
     for _ in range(1200):

@@ -49,9 +49,12 @@ def main(touches: int = 12, seed: int = 3) -> list[float]:
             truth,
             model.centroid,
         )
+        # The floor bounds the rms error over many runs with these touches, not this run's error.
+        trust = "confident" if estimate.confident else "not yet confident"
         print(
-            f"touch {len(session.contacts):2d}: rotation error {errors[-1]:6.2f} deg (floor {floor:5.2f}), "
-            f"{session.misses} missed rays, {'ambiguous' if estimate.ambiguous else 'one pose stands out'}"
+            f"touch {len(session.contacts):2d}: rotation error {errors[-1]:6.2f} deg "
+            f"(rms bound over runs {floor:5.2f}), confidence {estimate.confidence:.2f} ({trust}), "
+            f"{len(estimate.modes)} mode(s), {session.misses} missed rays"
         )
     return errors
 

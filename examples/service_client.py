@@ -9,11 +9,9 @@ touching the built-in potato at a pose the service does not know.
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 import urllib.request
 from typing import Any
 
@@ -34,22 +32,17 @@ def call(method: str, url: str, body: dict[str, Any] | None = None) -> Any:
         return json.loads(reply.read())
 
 
-def start_server() -> tuple[subprocess.Popen[bytes], str]:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
+def start_server() -> tuple[subprocess.Popen[str], str]:
+    """``activetouch serve`` on any free loopback port; it prints its URL once it listens."""
     state = tempfile.mkdtemp(prefix="activetouch-state-")
-    argv = [sys.executable, "-m", "activetouch.cli", "serve", "--port", str(port), "--state-dir", state]
-    server = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(1200):
-        try:
-            call("GET", f"{url}/v1/health")
-            return server, url
-        except OSError:
-            time.sleep(0.1)
-    server.kill()
-    raise RuntimeError("the server did not start")
+    argv = [sys.executable, "-m", "activetouch", "serve", "--port", "0", "--state-dir", state]
+    server = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert server.stdout is not None
+    line = server.stdout.readline()  # "activetouch serve: listening on http://127.0.0.1:PORT (...)"
+    if "listening on" not in line:
+        server.kill()
+        raise RuntimeError(f"the server did not start: {line!r}")
+    return server, line.split()[4]
 
 
 def main(url: str | None = None, touches: int = 15) -> list[float]:
@@ -91,7 +84,7 @@ def main(url: str | None = None, touches: int = 15) -> list[float]:
             estimate = reply["estimate"]
             if estimate is None:
                 continue  # fewer than three contacts: no pose yet
-            pose = at.Pose(np.array(estimate["quaternion"]), np.array(estimate["translation"]))
+            pose = at.Pose.from_dict(estimate["pose"])
             errors.append(rotation_error_deg(pose, truth))
             print(
                 f"contact {reply['contacts']:2d}: rotation error {errors[-1]:6.2f} deg, "

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import activetouch as at
 
 PACKAGE = Path(at.__file__).resolve().parent
+ARCHITECTURE = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
+#: The layers in the order they may import: a module imports only from its own layer or below.
+ORDER = ("0", "1", "2", "3", "4", "5", "top")
 
 
 def _private(name: str) -> bool:
@@ -58,7 +62,117 @@ def test_the_check_catches_both_kinds(tmp_path: Path) -> None:
 
 
 def test_subpackages_keep_every_public_name_flat() -> None:
+    from activetouch import estimation, experiment
+
+    assert at.SimulatedSensor is experiment.sensor.SimulatedSensor
+    assert at.PosePrior is estimation.PosePrior
+    assert at.SessionSpec is at.TouchSession(at.ObjectModel.load("potato"), at.Pose.identity()).spec.__class__
+
+
+def _layer_table(text: str) -> dict[str, str]:
+    """Module (dotted, under the package) to layer, read from the table of docs/architecture.md."""
+    layers = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 3 or cells[0] not in ORDER:
+            continue
+        package = cells[1].strip("`")
+        prefix = "" if package == "activetouch" else f"{package}."
+        # Each entry opens with its module's name in backticks, then its idea in parentheses.
+        for name in re.findall(r"(?:^|\), )`(\w+)` \(", cells[2]):
+            layers[prefix + name] = cells[0]
+    return layers
+
+
+def _module_of(file: Path) -> str:
+    parts = list(file.relative_to(PACKAGE).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _layer_of(module: str, table: dict[str, str]) -> str | None:
+    """The layer of a module: its own row, or its subpackage's (``cli.robot`` is ``cli``'s)."""
+    while module:
+        if module in table:
+            return table[module]
+        first = module.split(".")[0]
+        rows = {m.split(".")[0]: layer for m, layer in table.items() if "." in m}
+        if first in rows:
+            return rows[first]
+        module = module.rpartition(".")[0]
+    return None
+
+
+def _imports(file: Path) -> list[tuple[int, str]]:
+    """The package modules a file imports, dotted under the package, with their lines."""
+    tree = ast.parse(file.read_text(encoding="utf-8"))
+    here = _module_of(file).split(".") if _module_of(file) else []
+    package = here if file.name == "__init__.py" else here[:-1]
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+                target = ".".join([*base, *(node.module.split(".") if node.module else [])])
+            elif (node.module or "").startswith("activetouch"):
+                target = node.module.removeprefix("activetouch").lstrip(".")  # type: ignore[union-attr]
+            else:
+                continue
+            names = [f"{target}.{a.name}" if target else a.name for a in node.names]
+            for name in names:
+                # "from . import kernels" names a module; "from .pose import Pose" a name in one.
+                found.append((node.lineno, name if _is_module_path(name) else target))
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.startswith("activetouch."):
+                    found.append((node.lineno, alias.name.removeprefix("activetouch.")))
+    return [(line, target) for line, target in found if target]
+
+
+def _is_module_path(dotted: str) -> bool:
+    path = PACKAGE.joinpath(*dotted.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+
+
+def _direction_problems(table: dict[str, str]) -> list[str]:
+    problems = []
+    for file in sorted(PACKAGE.rglob("*.py")):
+        module = _module_of(file)
+        if module in ("", "__main__"):
+            continue  # the package's face re-exports every layer
+        own = _layer_of(module, table)
+        if own is None:
+            problems.append(f"{module} is not in docs/architecture.md's table")
+            continue
+        for line, target in _imports(file):
+            layer = _layer_of(target, table)
+            if layer is None:
+                problems.append(f"{module}:{line} imports {target}, which the table does not list")
+            elif ORDER.index(layer) > ORDER.index(own):
+                problems.append(f"{module} (layer {own}):{line} imports {target} (layer {layer})")
+    return problems
+
+
+def test_imports_point_down_the_layers_of_docs_architecture() -> None:
+    table = _layer_table(ARCHITECTURE.read_text(encoding="utf-8"))
+    assert {"errors", "geometry.pose", "estimation.hypotheses", "spec", "cli"} <= set(table)
+    assert _direction_problems(table) == []
+
+
+def test_the_direction_check_fails_on_an_upward_import() -> None:
+    table = _layer_table(ARCHITECTURE.read_text(encoding="utf-8"))
+    # Moving the pose up to the planning layer makes every lower import of it an upward one.
+    moved = {**table, "geometry.pose": "4"}
+    problems = _direction_problems(moved)
+    assert any(p.startswith("objects.model (layer 2)") and "geometry.pose (layer 4)" in p for p in problems)
+    # A module left out of the table is named.
+    assert "spec is not in docs/architecture.md's table" in _direction_problems(
+        {k: v for k, v in table.items() if k != "spec"}
+    )
+
+
+def test_dir_shows_only_the_public_api() -> None:
+    assert sorted(dir(at)) == sorted(at.__all__)
     for name in at.__all__:
-        assert getattr(at, name) is not None
-    assert at.SimulatedSensor is at.experiment.sensor.SimulatedSensor
-    assert at.PosePrior is at.estimation.PosePrior
+        assert name in vars(at), name

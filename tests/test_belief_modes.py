@@ -152,16 +152,20 @@ def test_two_equal_modes_are_found_and_share_the_weight() -> None:
 
 
 def test_the_fit_test_passes_correct_touches_at_the_stated_rate(potato: at.ObjectModel) -> None:
-    # At the true pose the statistic is chi2(n): with alpha = 0.05, about 5 % of cases fail.
+    # At the true pose the statistic is chi2(n): its mean is n, and with alpha = 0.2 a fifth fail.
     rng = np.random.default_rng(0)
-    failures, cases = 0, 200
+    cases, n = 200, 10
+    statistics, failures = [], 0
     for seed in range(cases):
         truth = _pose(list(rng.normal(size=3)), [0.0, 0.0, 0.1])
-        contacts, origins, directions, _ = _touch(potato, truth, 10, 0.002, seed=1000 + seed)
+        contacts, origins, directions, _ = _touch(potato, truth, n, 0.002, seed=1000 + seed)
         touches = make_touches(contacts, origins, directions, noise=0.002)
-        failures += not fit_test(potato, touches, truth, alpha=0.05, max_distance_sd=50.0).ok
-    # Binomial(200, 0.05): mean 10, sd 3.1; the band is four sd wide either way.
-    assert 0 <= failures <= 23, failures
+        fit = fit_test(potato, touches, truth, alpha=0.2, max_distance_sd=50.0)
+        statistics.append(fit.statistic)
+        failures += not fit.ok
+    # Binomial(200, 0.2): mean 40, sd 5.7; the mean of 200 chi2(10): 10, sd 0.32; four sd either way.
+    assert 17 <= failures <= 63, failures
+    assert abs(np.mean(statistics) - n) < 4 * math.sqrt(2 * n / cases), np.mean(statistics)
 
 
 def test_the_fit_test_flags_contacts_moved_off_the_surface(potato: at.ObjectModel) -> None:

@@ -132,44 +132,33 @@ def test_resume_drops_unfinished_rows(serial_run: Path, tmp_path: Path, potato: 
 
 
 @pytest.mark.slow
-def test_ctrl_c_then_resume_gives_the_same_rows(serial_run: Path, tmp_path: Path) -> None:
+def test_ctrl_c_then_resume_gives_the_same_rows(
+    serial_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from activetouch.cli import main
+    from activetouch.experiment import sweep
+
     out = tmp_path / "interrupted"
-    cmd = [
-        sys.executable,
-        "-m",
-        "activetouch",
-        "reproduce",
-        "--object",
-        "potato",
-        "--policies",
-        "kl,random",
-        "--runs",
-        "3",
-        "--touches",
-        "8",
-        "--candidates",
-        "30",
-        "--seed",
-        "5",
-        "--workers",
-        "1",
-        "--out",
-        str(out),
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    argv = ["reproduce", "--object", "potato", "--policies", "kl,random", "--runs", "3", "--touches", "8"]
+    argv += ["--candidates", "30", "--seed", "5", "--workers", "1", "--out", str(out)]
     ledger = out / "episodes.jsonl"
-    deadline = time.time() + 120
-    while time.time() < deadline and (not ledger.exists() or len(ledger.read_text().splitlines()) < 2):
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    write = sweep.append_text
+
+    def append_then_ctrl_c(path: Path, text: str) -> None:
+        # A real SIGINT, sent when the second episode is on record: the same moment on any machine.
+        write(path, text)
+        if path == ledger and len(ledger.read_text().splitlines()) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(sweep, "append_text", append_then_ctrl_c)
+    assert main(argv) == 130
+    err = capsys.readouterr().err
     assert "--resume" in err and "Traceback" not in err
-    done = len(ledger.read_text().splitlines())
-    assert 2 <= done < 6
-    resumed = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
-    assert f"({done} resumed)" in resumed.stdout
+    # The episode in flight when the signal came is not saved; the two before it are.
+    assert len(ledger.read_text().splitlines()) == 2
+    monkeypatch.setattr(sweep, "append_text", write)
+    assert main([*argv, "--resume"]) == 0
+    assert "(2 resumed)" in capsys.readouterr().out
     assert _rows(out) == _rows(serial_run)
     assert (out / "summary.md").exists()
 

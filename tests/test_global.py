@@ -24,6 +24,8 @@ from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.geometry.sampling import super_fibonacci, uniform_rotations
 from activetouch.planning.candidates import CandidateSampler
 
+from .loop import touch_until
+
 
 def _nearest_neighbour_angles(q: np.ndarray) -> np.ndarray:
     dots = np.abs(q @ q.T)
@@ -240,13 +242,7 @@ def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
     assert np.all(np.abs(centroid - prior.centre) <= prior.half_extent)
     session = at.TouchSession(potato, None, prior=prior, criterion="mi", seed=2)
     sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(3))
-    while len(session.contacts) < 20:
-        touch = session.propose()
-        contact = sensor.touch(touch.origin, touch.direction)
-        if contact is None:
-            session.add_miss(touch.origin, touch.direction)
-        else:
-            session.add_contact(contact, 0.001, origin=touch.origin, direction=touch.direction)
+    touch_until(session, sensor, 20, noise=0.001)
     estimate = session.estimate
     assert metrics.rotation_error_deg(estimate.pose, truth) < 2.0
     assert estimate.confidence > 0.5

@@ -20,6 +20,7 @@ from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning.planner import RandomTouch
 
 from . import reference
+from .loop import touch_until
 
 
 def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
@@ -291,13 +292,7 @@ def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_pat
     )
     sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(5))
     session = at.TouchSession(potato, initial, seed=4, n_candidates=30, source={"mesh": "potato"})
-    while len(session.contacts) < 6:
-        p = session.propose()
-        contact = sensor.touch(p.origin, p.direction)
-        if contact is None:
-            session.add_miss(p.origin, p.direction)
-        else:
-            session.add_contact(contact, origin=p.origin, direction=p.direction)
+    touch_until(session, sensor, 6)
     session.add_miss(truth.translation + np.array([0.3, 0.0, 0.0]), [1.0, 0.0, 0.0])
     again = at.TouchSession.load(session.save(tmp_path / "s.json"))
     assert again.estimator == "hypotheses" and again.misses == session.misses

@@ -255,3 +255,35 @@ def test_a_report_drawn_in_two_processes_is_the_serial_one(tmp_path: Path) -> No
     for a, b in zip(serial, parallel, strict=True):
         if a.suffix != ".pdf":  # a PDF carries its creation time
             assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_the_statistics_need_no_figures() -> None:
+    # The numbers of the report are pure functions: importing them draws nothing and loads no plotting.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import activetouch.experiment.statistics, activetouch.experiment.summary; "
+        "sys.exit('matplotlib' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
+
+
+def test_the_efficient_ratio_of_error_to_floor() -> None:
+    from scipy.stats import chi2
+
+    from activetouch.experiment.statistics import EFFICIENT_MEDIAN_RATIO, EFFICIENT_MEDIAN_RATIO_1D, rms_ratio
+
+    # Closed forms: the median of chi_3 / sqrt(3), and of |z|.
+    assert pytest.approx(np.sqrt(chi2.ppf(0.5, 3) / 3), abs=1e-4) == EFFICIENT_MEDIAN_RATIO
+    assert pytest.approx(np.sqrt(chi2.ppf(0.5, 1)), abs=1e-4) == EFFICIENT_MEDIAN_RATIO_1D
+    # An efficient estimator, simulated: Gaussian rotation errors whose covariance is the bound.
+    rng = np.random.default_rng(0)
+    sigma = rng.uniform(0.5, 2.0, size=(20000, 1))
+    errors = np.linalg.norm(sigma * rng.normal(size=(20000, 3)), axis=1)
+    floors = np.sqrt(3.0) * sigma[:, 0]
+    assert np.median(errors / floors) == pytest.approx(EFFICIENT_MEDIAN_RATIO, abs=0.01)
+    assert rms_ratio(errors, floors) == pytest.approx(1.0, abs=0.02)
+    assert np.mean(errors / floors < 0.5) == pytest.approx(chi2.cdf(0.75, 3), abs=0.01)
+    # An estimator twice as far off is twice the ratio.
+    assert rms_ratio(2 * errors, floors) == pytest.approx(2 * rms_ratio(errors, floors))

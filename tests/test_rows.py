@@ -7,6 +7,9 @@ overheads were cut (commit c662dbe with its change to the first touches undone);
 ``local.csv`` and ``global.csv`` were regenerated when the bank's refinement began
 to settle hypotheses (``HypothesesOptions.patience``), the only change of method
 since; with ``patience=0`` the code gives the earlier rows (``*_unsettled.csv``) bit for bit.
+In version 0.2.0 the ``ambiguous`` column changed meaning on purpose (other modes weigh
+more than 0.1, where it was "confidence below 0.9", which contradicted a single mode):
+only that column was rewritten in these files, every other column is as it was.
 """
 
 from __future__ import annotations

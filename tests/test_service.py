@@ -22,6 +22,8 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.service import pose_with_covariance
 
+from .loop import touch_once
+
 httpx = pytest.importorskip("httpx")
 
 pytestmark = pytest.mark.slow
@@ -109,12 +111,7 @@ def _touch(client: httpx.Client, url: str, sensor: SimulatedSensor) -> dict:
 
 
 def _library_touch(session: at.TouchSession, sensor: SimulatedSensor) -> None:
-    proposal = session.propose()
-    contact = sensor.touch(proposal.origin, proposal.direction)
-    if contact is None:
-        session.add_miss(proposal.origin, proposal.direction)
-    else:
-        session.add_contact(contact, 0.002, origin=proposal.origin, direction=proposal.direction)
+    touch_once(session, sensor, 0.002)
 
 
 def test_the_service_equals_the_library(server: Server) -> None:
@@ -310,3 +307,105 @@ def test_a_session_with_an_unknown_orientation_over_http(server: Server) -> None
         bad = dict(spec, prior={"rotation_sd": 0.2, "translation_sd": 0.02})
         refused = client.post(f"{server.url}/v1/sessions", json=bad)
         assert refused.status_code == 400 and "initial_pose" in refused.json()["error"]
+
+
+def test_every_refusal_is_one_error_line_with_one_status(tmp_path: Path) -> None:
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    at.ObjectModel.load("potato").mesh.export(meshes / "part.stl")
+    plain, with_data = (
+        Server(tmp_path / "a").start(),
+        Server(tmp_path / "b", "--data-dir", str(meshes)).start(),
+    )
+    try:
+        with httpx.Client(timeout=60) as client:
+            for server in (plain, with_data):
+                refusals = [
+                    (client.get(f"{server.url}/v1/nowhere"), 404, "no route /v1/nowhere"),
+                    (client.delete(f"{server.url}/v1/health"), 405, "DELETE is not allowed"),
+                    (client.post(f"{server.url}/v1/sessions", json={**SPEC, "colour": 1}), 400, "colour"),
+                    (
+                        client.post(f"{server.url}/v1/sessions", json={**SPEC, "mesh": "nope.stl"}),
+                        400,
+                        "nope",
+                    ),
+                    (
+                        client.post(f"{server.url}/v1/sessions", json={**SPEC, "criterion": "x"}),
+                        400,
+                        "criterion",
+                    ),
+                    (client.get(f"{server.url}/v1/sessions/{'0' * 32}"), 404, "no session"),
+                ]
+                for reply, status, words in refusals:
+                    assert reply.status_code == status and list(reply.json()) == ["error"], reply.text
+                    assert words in reply.json()["error"] and "\n" not in reply.json()["error"]
+            # Only the server with the data folder has the file; the other names what it knows.
+            spec = {**SPEC, "mesh": "part.stl"}
+            assert client.post(f"{with_data.url}/v1/sessions", json=spec).status_code == 201
+            assert client.post(f"{plain.url}/v1/sessions", json=spec).status_code == 400
+    finally:
+        plain.stop()
+        with_data.stop()
+
+
+def test_a_body_that_arrives_too_slowly_gets_408_and_its_connection_closes(tmp_path: Path) -> None:
+    server = Server(tmp_path / "state", "--read-timeout", "1").start()
+    try:
+        with socket.create_connection(("127.0.0.1", server.port), timeout=20) as sock:
+            head = (
+                "POST /v1/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                "Content-Length: 200\r\n\r\n"
+            )
+            sock.sendall(head.encode() + b'{"mesh": ')  # and nothing more
+            start = time.monotonic()
+            received = b""
+            while time.monotonic() - start < 20:
+                chunk = sock.recv(4096)
+                if not chunk:  # the server closed the connection
+                    break
+                received += chunk
+            waited = time.monotonic() - start
+        assert received.startswith(b"HTTP/1.1 408") and b'"error"' in received, received
+        assert waited < 15  # not the 40 s a partial body used to hold its connection
+        assert httpx.get(f"{server.url}/v1/health", timeout=10).status_code == 200
+    finally:
+        server.stop()
+
+
+def test_the_session_cap_and_idle_sessions_that_reopen_from_their_logs(tmp_path: Path) -> None:
+    from activetouch.service import ServiceError, ServiceLimits, SessionStore
+
+    store = SessionStore(tmp_path, limits=ServiceLimits(max_sessions=2, idle_timeout_s=60.0))
+    first, second = store.create(SPEC), store.create(SPEC)
+    store.add(first, "contact", {"point": TRUTH.translation.tolist(), "noise": 0.002})
+    with pytest.raises(ServiceError, match="cap") as refused:
+        store.create(SPEC)
+    assert refused.value.status == 503 and len(store) == 2
+    before = store.entry(first).session.to_dict()
+    # An hour later nobody has asked: both leave memory, their logs stay.
+    assert sorted(store.expire(now=time.monotonic() + 120.0)) == sorted([first, second])
+    assert len(store) == 0 and store.on_disk == 2
+    # The next request naming one reopens it from its log, with the same evidence.
+    assert store.entry(first).session.to_dict() == before and len(store) == 1
+    third = store.create(SPEC)  # room again
+    assert len(store) == 2 and third not in (first, second)
+    with pytest.raises(ServiceError, match="cap"):
+        store.entry(second)  # reopening counts against the cap too
+    # A restarted server holds the most recent sessions, up to its cap.
+    assert len(SessionStore(tmp_path, limits=ServiceLimits(max_sessions=2))) == 2
+    with pytest.raises(at.InputError, match="--max-sessions"):
+        ServiceLimits(max_sessions=0)
+
+
+def test_serve_prints_one_line_with_its_url_when_ready(tmp_path: Path) -> None:
+    argv = [sys.executable, "-m", "activetouch", "serve", "--port", "0", "--state-dir", str(tmp_path)]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()  # blocks until the server says it listens
+        assert line.startswith("activetouch serve: listening on http://127.0.0.1:"), line
+        url = line.split()[4]
+        assert httpx.get(f"{url}/v1/health", timeout=10).json()["status"] == "ok"
+    finally:
+        process.terminate()
+        process.wait(timeout=30)

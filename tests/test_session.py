@@ -17,6 +17,8 @@ from activetouch.files import read_contacts, read_pose
 from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from activetouch.session import TouchSession
 
+from .loop import touch_until
+
 
 def _scene(seed: int = 3) -> tuple[at.Pose, at.Pose]:
     truth = at.Pose(quaternion_from_rotation(Rotation.random(random_state=seed)), np.array([0.3, -0.1, 0.05]))
@@ -416,13 +418,7 @@ def test_the_readme_robot_snippet_reloads_its_mesh(tmp_path: Path) -> None:
     truth = at.Pose(np.array([1.0, 0, 0, 0]), np.array([0.4, 0.0, 0.1]))
     session = TouchSession(model, truth, criterion="kl", seed=1)
     sensor = SimulatedSensor(model, truth, 0.001, np.random.default_rng(0))
-    while len(session.contacts) < 5:
-        touch = session.propose()
-        contact = sensor.touch(touch.origin, touch.direction)
-        if contact is None:
-            session.add_miss(touch.origin, touch.direction)
-        else:
-            session.add_contact(contact, noise=0.001, origin=touch.origin, direction=touch.direction)
+    touch_until(session, sensor, 5, noise=0.001)
     saved = session.save(tmp_path / "session.json")
     again = TouchSession.load(saved)  # no model argument, as in the README
     assert np.array_equal(again.estimate.quaternion, session.estimate.quaternion)

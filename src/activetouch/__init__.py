@@ -9,7 +9,7 @@ teaches the most.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
+from importlib import metadata as _metadata
 
 from ._jit import acceleration
 from .errors import (
@@ -36,10 +36,11 @@ from .objects.raycast import RayHits
 from .planning.criteria import register_criterion
 from .planning.planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
 from .session import TouchSession
+from .spec import SessionSpec
 
 try:
-    __version__ = version("activetouch")
-except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = _metadata.version("activetouch")
+except _metadata.PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
@@ -65,6 +66,7 @@ __all__ = [
     "RayFallbackWarning",
     "RayHits",
     "RegistrationResult",
+    "SessionSpec",
     "SimulatedSensor",
     "TIQFOptions",
     "TouchFilter",
@@ -80,3 +82,8 @@ __all__ = [
     "register_criterion",
     "register_to_model",
 ]
+
+
+def __dir__() -> list[str]:
+    # The public API only: not the submodules that importing them binds here, nor helpers.
+    return list(__all__)

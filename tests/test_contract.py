@@ -1,0 +1,155 @@
+"""The session contract: one spec, one JSON shape for an estimate and a proposal, old files still read."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import activetouch as at
+from activetouch.cli import main
+from activetouch.estimation.log import EvidenceLog
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.geometry.quaternion import multiply
+from activetouch.spec import SPEC_FIELDS, SessionSpec
+
+from .loop import touch_until
+
+DATA = Path(__file__).parent / "data"
+INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+
+
+def _session(potato: at.ObjectModel, **kwargs: object) -> at.TouchSession:
+    prior = at.PosePrior(INITIAL, math.radians(10.0), 0.02)
+    session = at.TouchSession(potato, INITIAL, prior=prior, seed=3, **kwargs)  # type: ignore[arg-type]
+    return touch_until(session, SimulatedSensor(potato, TRUTH, 0.002, np.random.default_rng(0)), 8, 0.002)
+
+
+def test_the_spec_round_trips_and_names_what_it_refuses(potato: at.ObjectModel) -> None:
+    session = _session(potato, hypotheses_options=at.HypothesesOptions(keep=12), tolerance=(0.05, 0.004))
+    spec = session.spec
+    assert spec.criterion == "dopt" and spec.hypotheses_options.keep == 12 and spec.tolerance == (0.05, 0.004)
+    data = json.loads(json.dumps(spec.to_dict()))
+    assert tuple(data) == SPEC_FIELDS
+    again = SessionSpec.from_dict(data)
+    assert again.to_dict() == spec.to_dict()
+    # A session built from the spec is the same session: same estimate after the same evidence.
+    evidence = EvidenceLog.from_dict(session.to_dict(), "the session")
+    rebuilt = at.TouchSession.from_spec(again, potato, evidence=evidence)
+    assert rebuilt.summary() == session.summary()
+    refusals = [
+        ({"initial_pose": data["initial_pose"]}, "needs mesh"),
+        ({**data, "colour": "red"}, "unknown session field"),
+        ({**data, "criterion": "entropy"}, "unknown criterion"),
+        ({**data, "hypotheses_options": {"kep": 3}}, "unknown hypotheses option"),
+        ({**data, "default_noise": -1}, "default_noise"),
+        ({**data, "initial_pose": None}, "initial_pose is needed"),
+        ({**data, "n_candidates": 0}, "n_candidates"),
+    ]
+    for body, words in refusals:
+        with pytest.raises(at.InputError, match=words):
+            SessionSpec.from_dict(body)
+
+
+def test_the_estimate_and_the_proposal_round_trip(potato: at.ObjectModel) -> None:
+    session = _session(potato)
+    belief = session.estimate
+    data = json.loads(json.dumps(belief.to_dict(), allow_nan=False))
+    again = at.PoseBelief.from_dict(data)
+    assert again.to_dict() == belief.to_dict()
+    np.testing.assert_array_equal(again.covariance, belief.covariance)
+    assert again.confident == (belief.confidence >= 0.9) and again.hypotheses == belief.hypotheses
+    # ambiguous and the modes never contradict each other.
+    assert belief.ambiguous == (len(belief.modes) > 1 and belief.ambiguity > 0.1)
+    tiqf = _session(potato, estimator="tiqf").estimate
+    tiqf_again = at.RegistrationResult.from_dict(json.loads(json.dumps(tiqf.to_dict())))
+    assert tiqf_again.to_dict() == tiqf.to_dict()
+    proposal = session.propose().to_dict()
+    assert set(proposal) == {
+        "origin",
+        "direction",
+        "predicted_contact",
+        "score",
+        "criterion",
+        "hit_probability",
+        "candidates",
+    }
+    assert proposal["criterion"] == "dopt" and math.isclose(np.linalg.norm(proposal["direction"]), 1.0)
+
+
+def test_the_cli_prints_the_librarys_json(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    session = _session(potato)
+    rays = np.array(session.to_dict()["rays"])
+    table = np.hstack([session.contacts, np.full((len(rays), 1), 0.002), rays])
+    contacts = tmp_path / "contacts.csv"
+    np.savetxt(
+        contacts, table, delimiter=",", header="x,y,z,noise,ox,oy,oz,dx,dy,dz", comments="", fmt="%.17g"
+    )
+    misses = tmp_path / "misses.csv"
+    np.savetxt(
+        misses,
+        np.array(session.to_dict()["misses"]).reshape(-1, 6),
+        delimiter=",",
+        header="ox,oy,oz,dx,dy,dz",
+        comments="",
+        fmt="%.17g",
+    )
+    pose = tmp_path / "pose.json"
+    pose.write_text(json.dumps(INITIAL.to_dict()))
+    argv = ["--mesh", "potato", "--contacts", str(contacts), "--initial-pose", str(pose), "--seed", "3"]
+    argv += ["--prior-rotation-deg", "10", "--prior-translation-m", "0.02", "--json"]
+    if session.misses:
+        argv += ["--misses", str(misses)]
+    assert main(["estimate", *argv]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    # Misses and contacts come in another order from files than from the robot: the same
+    # evidence, so the same estimate only when the misses come last; compare counts, then the
+    # estimate of the library fed in the files' order.
+    assert printed["contacts"] == len(session.contacts) and printed["misses"] == session.misses
+    fed = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, math.radians(10.0), 0.02), seed=3)
+    for point, ray in zip(session.contacts, rays, strict=True):
+        fed.add_contact(point, 0.002, origin=ray[:3], direction=ray[3:])
+    for ray in np.array(session.to_dict()["misses"]).reshape(-1, 6):
+        fed.add_miss(ray[:3], ray[3:])
+    assert printed == json.loads(json.dumps(fed.summary()))
+
+
+def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: Path) -> None:
+    # Written by activetouch 0.1.0 (flat fields, TIQF options under "options"), with its estimate then.
+    expected = json.loads((DATA / "session_v1_expected.json").read_text())
+    session = at.TouchSession.load(DATA / "session_v1.json", potato)
+    assert session.estimate.quaternion.tolist() == expected["quaternion"]
+    assert session.estimate.covariance.tolist() == expected["covariance"]
+    assert session.propose().origin.tolist() == expected["next_origin"]
+    # Saved again, it is a version-2 file with the same state.
+    again = at.TouchSession.load(session.save(tmp_path / "v2.json"), potato)
+    assert json.loads((tmp_path / "v2.json").read_text())["version"] == 2
+    assert again.summary() == session.summary()
+
+
+def test_tiqf_rotation_sd_against_sampled_quaternions() -> None:
+    # The closed-form map from the quaternion covariance to the rotation vector's, against a
+    # covariance estimated from quaternions perturbed by known rotation vectors.
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(0)
+    q = np.array([0.8, 0.2, -0.4, 0.4]) / np.linalg.norm([0.8, 0.2, -0.4, 0.4])
+    sd = np.array([0.01, 0.02, 0.005])
+    phi = rng.normal(size=(20000, 3)) * sd
+    dq = Rotation.from_rotvec(phi).as_quat()[:, [3, 0, 1, 2]]
+    samples = np.array([multiply(d, q) for d in dq])
+    result = at.RegistrationResult(q, np.zeros(3), np.cov(samples.T), 1, True, 0.0, np.zeros((0, 3)))
+    np.testing.assert_allclose(result.rotation_sd, sd, rtol=0.03)
+
+
+def test_dir_of_the_package_and_the_default_criterion() -> None:
+    from activetouch.planning.planner import DEFAULT_CRITERION
+
+    assert SessionSpec(mesh="potato", initial_pose=INITIAL).criterion == DEFAULT_CRITERION
+    assert "SessionSpec" in dir(at) and "annotations" not in dir(at) and "_jit" not in dir(at)
