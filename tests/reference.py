@@ -6,16 +6,19 @@ are the independent computation the tests check them against.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from activetouch.estimation.information import information_rows
 from activetouch.estimation.likelihood import Likelihood, NormalEquations
 from activetouch.geometry import so3
 from activetouch.objects import raycast
+from activetouch.objects.model import ObjectModel
 
 FloatArray = NDArray[np.float64]
 
@@ -30,10 +33,16 @@ class Linearisation:
     matches: NDArray[np.int64]  # (H, n) nearest sample point per contact (SciPy's order)
 
 
+@functools.cache
+def scipy_tree(model: ObjectModel) -> cKDTree:
+    """SciPy's k-d tree over the model's surface sample: the independent reference of the compiled one."""
+    return cKDTree(model.surface_points)
+
+
 def _surface(like: Likelihood, local: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
     """Tangent plane of the nearest sample point (SciPy's k-d tree): offsets, normals, indices."""
     model = like.model
-    _, index = model.tree.query(local)
+    _, index = scipy_tree(model).query(local)
     points, normals = model.surface_points[index], model.surface_normals[index]
     offset = np.einsum("ij,ij->i", local - points, normals)
     return offset, normals, np.asarray(index, dtype=np.int64)

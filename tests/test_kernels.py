@@ -10,6 +10,7 @@ from activetouch.estimation import kernels, tiqf
 from activetouch.geometry.quaternion import matrix_from_quaternion
 from activetouch.objects import kdtree
 
+from .reference import scipy_tree
 from .test_tiqf import _paper_case
 
 
@@ -19,7 +20,7 @@ def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -
     queries = queries + rng.normal(scale=0.02, size=queries.shape)
     queries[:50] = rng.uniform(-1, 1, size=(50, 3))  # far outside the object
     index, dist2 = kdtree.nearest(queries, tree, np.full(500, -1))
-    expected, nearest = bunny.tree.query(queries)
+    expected, nearest = scipy_tree(bunny).query(queries)
     assert np.allclose(np.sqrt(dist2), expected, rtol=0, atol=1e-15)
     assert np.array_equal(tree.order[index], nearest)
     # A guess (here: a wrong one) changes nothing but the search time.

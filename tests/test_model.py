@@ -232,7 +232,7 @@ def test_pickles_without_acceleration_structures(bunny: at.ObjectModel) -> None:
     )
     assert len(blob) < arrays + 100_000
     clone = pickle.loads(blob)
-    assert clone._tree is None and clone._ray_cache is None
+    assert clone._point_tree is None and clone._ray_cache is None
     origins, directions = np.array([[-0.02, 0.1, 0.5]]), np.array([[0.0, 0.0, -1.0]])
     assert np.array_equal(
         clone.intersect(origins, directions).locations, bunny.intersect(origins, directions).locations

@@ -6,6 +6,7 @@ import trimesh
 
 import activetouch as at
 from activetouch.estimation import quaternion_filter as _filter
+from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.planning import criteria
 from activetouch.planning.candidates import box_rays
 from activetouch.planning.planner import NextBestTouch, RandomTouch, make_planner
@@ -151,7 +152,7 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
     scores = []
     fn = criteria.get_criterion(criterion)
     for k in range(len(cands)):
-        h = at.geometry.quaternion.pseudo_measurement_matrix(
+        h = pseudo_measurement_matrix(
             cands.contacts[k] - contacts[partners], cands.model_points[k] - estimate.model_points[partners]
         )
         x, cov, _ = _filter.update_covariance(

@@ -8,6 +8,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from activetouch import InputError
+from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.geometry import quaternion as Q
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
@@ -19,7 +20,7 @@ def test_pseudo_measurement_null_vector_is_q_not_its_conjugate(rng: np.random.Ge
     q = Q.normalize(rng.normal(size=(1000, 4)))
     o = rng.normal(size=(1000, 3))
     s = np.einsum("nij,nj->ni", Q.matrix_from_quaternion(q), o)
-    h = Q.pseudo_measurement_matrix(s, o)
+    h = pseudo_measurement_matrix(s, o)
     assert np.max(np.abs(np.einsum("nij,nj->ni", h, q))) < 1e-12
     # The paper's sign slip makes the conjugate the null vector: that must not hold here.
     residual_conj = np.linalg.norm(np.einsum("nij,nj->ni", h, Q.conjugate(q)), axis=1)
@@ -73,7 +74,7 @@ def test_batched_shapes(rng: np.random.Generator) -> None:
     q = Q.normalize(rng.normal(size=(2, 5, 4)))
     assert Q.matrix_from_quaternion(q).shape == (2, 5, 3, 3)
     assert Q.multiply(q, q[0]).shape == (2, 5, 4)
-    assert Q.pseudo_measurement_matrix(rng.normal(size=(7, 3)), rng.normal(size=(7, 3))).shape == (7, 4, 4)
+    assert pseudo_measurement_matrix(rng.normal(size=(7, 3)), rng.normal(size=(7, 3))).shape == (7, 4, 4)
 
 
 @pytest.mark.parametrize(

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 import activetouch as at
 from activetouch.estimation import quaternion_filter as _filter
+from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.estimation.tiqf import TIQFOptions, pair_indices
 from activetouch.geometry import quaternion as Q
 
@@ -38,7 +39,7 @@ def test_covariance_and_information_forms_agree(seed: int, pairs: int, rho: floa
     x = Q.normalize(rng.normal(size=4))
     a = rng.normal(size=(4, 4))
     cov = a @ a.T + 0.1 * np.eye(4)
-    h = Q.pseudo_measurement_matrix(rng.normal(size=(pairs, 3)) * 0.1, rng.normal(size=(pairs, 3)) * 0.1)
+    h = pseudo_measurement_matrix(rng.normal(size=(pairs, 3)) * 0.1, rng.normal(size=(pairs, 3)) * 0.1)
     x1, c1, n1 = _filter.update_information(x, cov, h, rho)
     x2, c2, n2 = _filter.update_covariance(x, cov, h, rho)
     assert np.allclose(x1, x2, atol=1e-9, rtol=0)

@@ -29,7 +29,7 @@ from ..errors import InputError, NumericalError, RayFallbackWarning
 from ..geometry import so3
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
-from ..geometry.quaternion import matrix_from_quaternion, pseudo_measurement_matrix, quaternion_from_matrix
+from ..geometry.quaternion import matrix_from_quaternion, quaternion_from_matrix
 from ..objects.model import ObjectModel
 from . import kernels, quaternion_filter
 from .evidence import Touches
@@ -37,6 +37,7 @@ from .fit import Fit, fit_test
 from .likelihood import Likelihood, NormalEquations, lm_proposal
 from .modes import Mode, confidence, find_modes
 from .prior import PosePrior
+from .quaternion_filter import pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
 FloatArray = NDArray[np.float64]

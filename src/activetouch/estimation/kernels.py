@@ -625,7 +625,7 @@ def lm_proposal(
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
     """Damped Gauss-Newton steps of a batch of hypotheses, capped, applied on the left.
 
-    The same computation as ``hypotheses._lm_proposal`` in NumPy (its reference):
+    The same computation as ``tests/reference.lm_proposal`` in NumPy (its reference):
     solve ``(A + damping diag(A)) delta = -b``, scale the rotation and translation
     parts down to their caps, ``R <- exp([phi]_x) R``, ``u <- u + du``. Returns the
     trial rotations and positions, each step's size (radians plus 100 times metres)

@@ -13,11 +13,42 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry.linalg import symmetrize
+from ..geometry.so3 import skew
 
 FloatArray = NDArray[np.float64]
 
 #: Below this norm the unnormalised posterior mean has lost its direction.
 MIN_STATE_NORM = 1e-12
+
+
+def pseudo_measurement_matrix(s: FloatArray, o: FloatArray) -> FloatArray:
+    """TIQF pseudo-measurement matrix ``H(s, o)``.
+
+    For a scene difference vector ``s = R(q) o``, the pure-quaternion identity
+    ``s̃ ⊗ q - q ⊗ õ = 0`` reads ``H q = 0`` with::
+
+        H = [[0,      -(s - o)^T],
+             [s - o,  [s + o]_x ]]
+
+    This corrects the two typos of the matrix printed by Murali et al. (2022); with
+    ``-[s + o]_x`` the null vector would be the conjugate ``q*`` (docs/method.md §2).
+
+    Parameters
+    ----------
+    s, o : ndarray, shape (..., 3)
+        Scene and model difference vectors (metres); leading axes broadcast.
+
+    Returns
+    -------
+    ndarray, shape (..., 4, 4)
+    """
+    s, o = np.broadcast_arrays(s, o)
+    d = s - o
+    h = np.zeros((*s.shape[:-1], 4, 4))
+    h[..., 0, 1:] = -d
+    h[..., 1:, 0] = d
+    h[..., 1:, 1:] = skew(s + o)
+    return h
 
 
 def measurement_noise(x: FloatArray, cov: FloatArray, rho: float) -> FloatArray:

@@ -37,10 +37,10 @@ from ..geometry.quaternion import (
     geodesic_angle,
     matrix_from_quaternion,
     multiply,
-    pseudo_measurement_matrix,
 )
 from . import kernels, quaternion_filter
 from .log import EvidenceLog
+from .quaternion_filter import pseudo_measurement_matrix
 
 if TYPE_CHECKING:
     from ..objects.model import ObjectModel

@@ -19,11 +19,11 @@ from scipy.spatial.transform import Rotation
 from .._jit import acceleration
 from ..estimation import quaternion_filter
 from ..estimation.information import information_rows
+from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, register_to_model
 from ..geometry.pose import Pose
 from ..geometry.quaternion import (
     align_sign,
-    pseudo_measurement_matrix,
     quaternion_from_rotation,
     rotation_from_quaternion,
 )

@@ -48,8 +48,8 @@ class ExperimentConfig:
     estimators : tuple of str
         ``"tiqf"`` (the paper's registration, from the initial pose) and/or
         ``"hypotheses"`` (:mod:`activetouch.estimation.hypotheses`, with the moment-matched
-        Gaussian of the initial error as its prior). With ``"hypotheses"`` the
-        criteria score the TIQF belief at the bank's estimate.
+        Gaussian of the initial error as its prior). What the criteria score with
+        each is ``belief``'s to say (by default the 6-D belief with ``"hypotheses"``).
     runs, touches, candidates : int
         Runs per policy, touches per episode, valid candidates per decision.
     noise : float

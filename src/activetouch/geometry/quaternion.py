@@ -21,7 +21,6 @@ from scipy.spatial.transform import Rotation
 
 from .._validation import as_float_array, check_finite
 from ..errors import InputError
-from .so3 import skew
 
 __all__ = [
     "align_sign",
@@ -31,7 +30,6 @@ __all__ = [
     "matrix_from_quaternion",
     "multiply",
     "normalize",
-    "pseudo_measurement_matrix",
     "quaternion_from_euler",
     "quaternion_from_matrix",
     "quaternion_from_rotation",
@@ -204,33 +202,3 @@ def geodesic_angle(p: FloatArray, q: FloatArray) -> FloatArray:
     diff = np.linalg.norm(p - q, axis=-1)
     total = np.linalg.norm(p + q, axis=-1)
     return 4.0 * np.arctan2(np.minimum(diff, total), np.maximum(diff, total))
-
-
-def pseudo_measurement_matrix(s: FloatArray, o: FloatArray) -> FloatArray:
-    """TIQF pseudo-measurement matrix ``H(s, o)``.
-
-    For a scene difference vector ``s = R(q) o``, the pure-quaternion identity
-    ``s̃ ⊗ q - q ⊗ õ = 0`` reads ``H q = 0`` with::
-
-        H = [[0,      -(s - o)^T],
-             [s - o,  [s + o]_x ]]
-
-    This corrects the two typos of the matrix printed by Murali et al. (2022); with
-    ``-[s + o]_x`` the null vector would be the conjugate ``q*`` (docs/method.md §2).
-
-    Parameters
-    ----------
-    s, o : ndarray, shape (..., 3)
-        Scene and model difference vectors (metres); leading axes broadcast.
-
-    Returns
-    -------
-    ndarray, shape (..., 4, 4)
-    """
-    s, o = np.broadcast_arrays(s, o)
-    d = s - o
-    h = np.zeros((*s.shape[:-1], 4, 4))
-    h[..., 0, 1:] = -d
-    h[..., 1:, 0] = d
-    h[..., 1:, 1:] = skew(s + o)
-    return h

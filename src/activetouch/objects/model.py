@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from .._validation import as_float_array, as_points, as_positive, as_positive_int
 from ..errors import InputError, MeshError, UnitsWarning
@@ -106,7 +105,6 @@ class ObjectModel:
         self._reset_caches()
 
     def _reset_caches(self) -> None:
-        self._tree: cKDTree | None = None
         self._point_tree: kdtree.PointTree | None = None
         self._vertex_search: tuple[grid.PointGrid, kdtree.PointTree] | None = None
         self._mesh: Any = None
@@ -117,7 +115,6 @@ class ObjectModel:
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         for key in (
-            "_tree",
             "_point_tree",
             "_vertex_search",
             "_mesh",
@@ -253,13 +250,6 @@ class ObjectModel:
             self._mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
         return self._mesh
 
-    @property
-    def tree(self) -> cKDTree:
-        """k-d tree over :attr:`surface_points` (built on first use)."""
-        if self._tree is None:
-            self._tree = cKDTree(self.surface_points)
-        return self._tree
-
     def nearest_vertex_distance(self, points: FloatArray) -> FloatArray:
         """Distance (m) from object-frame points ``(n, 3)`` to the nearest mesh vertex.
 
@@ -313,13 +303,16 @@ class ObjectModel:
         closest : ndarray, shape (n, 3)
         distances : ndarray, shape (n,)
         """
-        if method == "sample":
-            distances, index = self.tree.query(points)
-            return self.surface_points[index], np.asarray(distances, dtype=np.float64)
-        if method == "plane":
-            _, index = self.tree.query(points)
-            normal = self.surface_normals[index]
-            offset = np.einsum("ij,ij->i", points - self.surface_points[index], normal)
+        if method in ("sample", "plane"):
+            # One k-d tree per model: the compiled one the estimators search (exact, ties to the
+            # lowest sample index, as SciPy's; the tests compare them).
+            tree = self.point_tree
+            index, dist2 = kdtree.nearest(points, tree, np.full(len(points), -1, dtype=np.int64))
+            nearest = tree.points[index]
+            if method == "sample":
+                return nearest, np.sqrt(dist2)
+            normal = tree.normals[index]
+            offset = np.einsum("ij,ij->i", points - nearest, normal)
             return points - offset[:, None] * normal, np.abs(offset)
         if method == "exact":
             import trimesh

@@ -29,10 +29,11 @@ from ..estimation import quaternion_filter
 from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.information import contact_information, information_rows
 from ..estimation.prior import PosePrior
+from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
-from ..geometry.quaternion import align_sign, pseudo_measurement_matrix
+from ..geometry.quaternion import align_sign
 from ..objects.model import ObjectModel
 from .candidates import Candidates
 from .criteria import get_criterion, rank_one_scores
