@@ -245,7 +245,7 @@ def test_mi_on_one_mode_is_dopt_times_the_hit_probability(potato: at.ObjectModel
     mi = make_planner(potato, "mi", 200, **kwargs).propose(
         one, contacts, np.random.default_rng(2), prior=prior
     )
-    dopt = NextBestTouch(potato, "dopt", 200, belief="6d", **kwargs).propose(
+    dopt = make_planner(potato, "dopt", 200, belief="6d", **kwargs).propose(
         one, contacts, np.random.default_rng(2), prior=prior
     )
     assert np.array_equal(mi.candidates.origins, dopt.candidates.origins)

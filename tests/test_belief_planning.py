@@ -13,7 +13,7 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning import criteria
 from activetouch.planning.floor import cramer_rao, floor_rms
-from activetouch.planning.planner import NextBestTouch
+from activetouch.planning.planner import NextBestTouch, PlannerOptions
 
 
 def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
@@ -36,7 +36,7 @@ def _estimate(pose: at.Pose) -> at.RegistrationResult:
 
 def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, prior = state
-    planner = NextBestTouch(potato, "dopt", 80, belief="6d", noise=0.003)
+    planner = NextBestTouch(potato, "dopt", 80, belief="6d", options=PlannerOptions(noise=0.003))
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(2), prior=prior)
     info = planner.pose_belief.information(pose, contacts, prior)
     cands = proposal.candidates
@@ -55,7 +55,7 @@ def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state:
 
 def test_information_6d_matches_the_point_to_plane_formula(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, prior = state
-    planner = NextBestTouch(potato, "dopt", 10, belief="6d", noise=0.003)
+    planner = NextBestTouch(potato, "dopt", 10, belief="6d", options=PlannerOptions(noise=0.003))
     info = planner.pose_belief.information(pose, contacts, prior)
     # Independent: exact closest points on the triangles and their normals.
     local = pose.inverse_apply(contacts)
@@ -82,7 +82,7 @@ def test_on_a_sphere_rotation_is_worthless_and_the_best_ray_is_the_analytic_argm
     pose = at.Pose.identity()
     # Translation uncertain mostly along x: the most informative touch pushes along x.
     prior = at.PosePrior(pose, covariance=np.diag([0.1, 0.1, 0.1, 0.05**2, 0.005**2, 0.005**2]))
-    planner = NextBestTouch(model, "dopt", 300, belief="6d", noise=0.002)
+    planner = NextBestTouch(model, "dopt", 300, belief="6d", options=PlannerOptions(noise=0.002))
     contacts = np.array([[0.0, 0.0, 0.05]])
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(0), prior=prior)
     g = planner.pose_belief.candidate_rows(pose, proposal.candidates)
@@ -103,7 +103,7 @@ def test_equal_mean_rank_one_criteria_rank_like_dopt(
     pose, contacts, prior = state
     scores = {}
     for name in (criterion, "dopt"):
-        planner = NextBestTouch(potato, name, 120, belief="6d", noise=0.003)
+        planner = NextBestTouch(potato, name, 120, belief="6d", options=PlannerOptions(noise=0.003))
         scores[name] = planner.propose(
             _estimate(pose), contacts, np.random.default_rng(5), prior=prior
         ).scores

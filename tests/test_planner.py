@@ -9,7 +9,7 @@ from activetouch.estimation import quaternion_filter as _filter
 from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.planning import criteria
 from activetouch.planning.candidates import box_rays
-from activetouch.planning.planner import NextBestTouch, RandomTouch, make_planner
+from activetouch.planning.planner import NextBestTouch, PlannerOptions, RandomTouch, make_planner
 
 from .test_tiqf import _paper_case
 
@@ -145,7 +145,7 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
 ) -> None:
     estimate, contacts = situation
     options = at.TIQFOptions(pairing=pairing)
-    planner = NextBestTouch(potato, criterion, n_candidates=60, options=options)
+    planner = NextBestTouch(potato, criterion, n_candidates=60, options=PlannerOptions(tiqf_options=options))
     proposal = planner.propose(estimate, contacts, np.random.default_rng(1))
     cands = proposal.candidates
     partners = [len(contacts) - 1] if pairing == "consecutive" else list(range(len(contacts)))
@@ -175,7 +175,7 @@ def test_iterated_lookahead_equals_per_candidate_registration(
     potato: at.ObjectModel, situation: tuple
 ) -> None:
     estimate, contacts = situation
-    planner = NextBestTouch(potato, "kl", n_candidates=12, lookahead_iterations=3)
+    planner = NextBestTouch(potato, "kl", n_candidates=12, options=PlannerOptions(lookahead_iterations=3))
     cands = planner.candidates(estimate.pose, np.random.default_rng(2))
     look = planner.tiqf_belief.lookahead(estimate, contacts, cands)
     means, covs = look.post_mean, look.post_cov
@@ -212,7 +212,9 @@ def test_scores_finite_when_nearly_converged(bunny: at.ObjectModel) -> None:
     estimate = at.register_to_model(bunny, contacts, true)
     for criterion in CRITERIA:
         for tangent in (False, True):
-            proposal = NextBestTouch(bunny, criterion, 200, tangent=tangent).propose(estimate, contacts, rng)
+            proposal = NextBestTouch(bunny, criterion, 200, options=PlannerOptions(tangent=tangent)).propose(
+                estimate, contacts, rng
+            )
             assert np.all(np.isfinite(proposal.scores)) and np.ptp(proposal.scores) > 0, (criterion, tangent)
 
 
@@ -229,18 +231,18 @@ def test_scores_finite_on_a_symmetric_object(rng: np.random.Generator) -> None:
 def test_constraints(potato: at.ObjectModel, situation: tuple) -> None:
     estimate, contacts = situation
     upward = [((0.0, 0.0, 1.0), np.pi / 2)]
-    planner = NextBestTouch(potato, n_candidates=100, forbidden_directions=upward)
+    planner = make_planner(potato, "dopt", 100, forbidden_directions=upward)
     cands = planner.candidates(estimate.pose, np.random.default_rng(0))
     assert np.all(cands.directions[:, 2] <= 1e-12)
     centre = estimate.translation
     box = (centre - np.array([1, 1, 0.0]), centre + np.array([1, 1, 1.0]))
-    cands = NextBestTouch(potato, n_candidates=50, workspace=box).candidates(
+    cands = make_planner(potato, "dopt", 50, workspace=box).candidates(
         estimate.pose, np.random.default_rng(0)
     )
     assert np.all(cands.origins[:, 2] >= centre[2])
     everything = [((1.0, 0, 0), np.pi)]
     with pytest.raises(at.PlanningError, match="only 0 of 10 candidate rays hit"):
-        NextBestTouch(potato, n_candidates=10, forbidden_directions=everything).propose(
+        make_planner(potato, "dopt", 10, forbidden_directions=everything).propose(
             estimate, contacts, np.random.default_rng(0)
         )
 
@@ -259,6 +261,28 @@ def test_bad_planner_input(potato: at.ObjectModel, situation: tuple) -> None:
     with pytest.raises(at.InputError, match="n_candidates must be an integer >= 1"):
         NextBestTouch(potato, n_candidates=0)
     with pytest.raises(at.InputError, match="workspace lo must be below hi"):
-        NextBestTouch(potato, workspace=(np.ones(3), np.zeros(3)))
+        make_planner(potato, "dopt", workspace=(np.ones(3), np.zeros(3)))
     with pytest.raises(at.InputError, match="half angle"):
-        NextBestTouch(potato, forbidden_directions=[((0, 0, 1), 4.0)])
+        make_planner(potato, "dopt", forbidden_directions=[((0, 0, 1), 4.0)])
+
+
+def test_the_planner_takes_its_sampler_and_options(potato: at.ObjectModel, situation: tuple) -> None:
+    estimate, contacts = situation
+    upward = [((0.0, 0.0, 1.0), np.pi / 2)]
+    sampler = at.CandidateSampler(potato, 40, forbidden_directions=upward)
+    planner = NextBestTouch(potato, "kl", 40, options=PlannerOptions(alpha=0.5), sampler=sampler)
+    assert planner.sampler is sampler and planner.alpha == 0.5
+    # make_planner's flat keywords build the same planner: the same proposal from the same stream.
+    flat = make_planner(potato, "kl", 40, alpha=0.5, forbidden_directions=upward)
+    a = planner.propose(estimate, contacts, np.random.default_rng(3))
+    b = flat.propose(estimate, contacts, np.random.default_rng(3))
+    assert np.array_equal(a.origin, b.origin) and a.score == b.score
+    other = at.ObjectModel.load("crystal")
+    with pytest.raises(at.InputError, match="sampler must be"):
+        NextBestTouch(potato, sampler=at.CandidateSampler(other, 100))
+    with pytest.raises(at.InputError, match="n_candidates is the sampler's"):
+        NextBestTouch(potato, n_candidates=10, sampler=sampler)
+    with pytest.raises(at.InputError, match="unknown planner option"):
+        make_planner(potato, "dopt", nois=0.002)
+    with pytest.raises(at.InputError, match="noise must be a positive"):
+        PlannerOptions(noise=-1.0)

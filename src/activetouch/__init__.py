@@ -33,8 +33,9 @@ from .experiment.sensor import SimulatedSensor
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
 from .objects.raycast import RayHits
+from .planning.candidates import CandidateSampler
 from .planning.criteria import register_criterion
-from .planning.planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
+from .planning.planner import Candidates, NextBestTouch, PlannerOptions, Proposal, RandomTouch, make_planner
 from .session import TouchSession
 from .spec import SessionSpec
 
@@ -46,6 +47,7 @@ except _metadata.PackageNotFoundError:  # running from a source tree that is not
 __all__ = [
     "ActiveTouchError",
     "BackendError",
+    "CandidateSampler",
     "Candidates",
     "CovarianceWarning",
     "DataError",
@@ -57,6 +59,7 @@ __all__ = [
     "NumericalError",
     "ObjectModel",
     "ObservabilityError",
+    "PlannerOptions",
     "PlanningError",
     "Pose",
     "PoseBelief",

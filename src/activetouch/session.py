@@ -257,7 +257,7 @@ class TouchSession:
         planning = {"belief": "6d" if spec.estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
         planning.update(self.planner_options)
         self.planner: NextBestTouch | RandomTouch = make_planner(
-            model, spec.criterion, spec.n_candidates, options=self.tiqf_options, **planning
+            model, spec.criterion, spec.n_candidates, tiqf_options=self.tiqf_options, **planning
         )
         self._log = EvidenceLog()
         self._estimator = make_estimator(

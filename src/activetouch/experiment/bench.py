@@ -159,7 +159,7 @@ def loop_decision(
             cands.contacts[k] - contacts[last], cands.model_points[k] - estimate.model_points[last]
         )[None]
         x, cov, _ = quaternion_filter.update_information(
-            estimate.quaternion, estimate.quaternion_covariance, h, planner.options.rho
+            estimate.quaternion, estimate.quaternion_covariance, h, planner.options.tiqf_options.rho
         )
         value = float(
             score(

@@ -37,7 +37,7 @@ from ..objects.model import ObjectModel
 from ..objects.symmetry import nearest_equivalent, symmetries
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import MIXTURE_CRITERION, RandomTouch, make_planner
+from ..planning.planner import MIXTURE_CRITERION, make_planner
 from . import metrics
 from .config import ExperimentConfig
 from .sensor import SimulatedSensor, random_touch
@@ -226,13 +226,13 @@ class _Episode:
         self.truth, self.initial = episode_poses(config, run)
         self.track = _Track(model, config, estimator, policy, run, self.truth, self.initial)
         kwargs: dict[str, Any] = {
-            "options": self.track.options,
+            "tiqf_options": self.track.options,
             "max_incidence_deg": config.max_incidence_deg,
         }
         self.first = CandidateSampler(model, 1, max_incidence_deg=config.max_incidence_deg)
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
-        self.fallback_planner = RandomTouch(model, config.candidates, **kwargs)
+        self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
         self.plan_prior = self.track.prior if self.track.planning_belief in ("6d", "mixture") else None
         self.compare = COMPARED if self.track.planning_belief == "6d" else ()
         self.points = metric_points(model, config.metric_points)

@@ -12,14 +12,13 @@ the same sampler: a uniformly random candidate.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_points
+from .._validation import as_points, build_options
 from ..errors import InputError
 from ..estimation.hypotheses import HypothesesOptions, PoseBelief
 from ..estimation.information import contact_information
@@ -46,6 +45,7 @@ __all__ = [
     "MIXTURE_CRITERION",
     "PHASES",
     "NextBestTouch",
+    "PlannerOptions",
     "Proposal",
     "RandomTouch",
     "make_planner",
@@ -54,8 +54,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 PHASES = ("sampling", "raycast", "lookahead", "scoring", "hits")
-#: Options that only a criterion uses; the random policy has no look-ahead of its own.
-CRITERION_ONLY = ("tangent", "lookahead_iterations")
 
 
 @dataclass(frozen=True)
@@ -118,6 +116,59 @@ class Proposal:
         }
 
 
+@dataclass(frozen=True)
+class PlannerOptions:
+    """How a planner weighs the candidates: everything but where they come from.
+
+    Where candidates may come from is the :class:`~.candidates.CandidateSampler`'s
+    (``margin``, ``forbidden_directions``, ``workspace``, ``max_draws``,
+    ``max_incidence_deg``), given to the planner as ``sampler=``.
+
+    Attributes
+    ----------
+    alpha : float
+        Order of the Rényi divergence.
+    noise : float
+        Contact noise standard deviation σ (m) of the 6-D look-ahead.
+    tangent, lookahead_iterations : bool, int
+        The TIQF belief's look-ahead: see :class:`~.beliefs.TIQFBelief`.
+    tiqf_options : TIQFOptions
+        Filter options (rho, pairing) of the TIQF look-ahead, as in the registration.
+    hypotheses_options : HypothesesOptions
+        Likelihood options (``min_cos``, ``cost_cap``) of the 6-D belief's
+        information, as in the estimator.
+    hit_samples, hit_shortlist, min_hit_probability : int, int, float or None
+        The hit rule: see :class:`~.hits.HitRule`.
+    """
+
+    alpha: float = 0.3
+    noise: float = 0.005
+    tangent: bool = False
+    lookahead_iterations: int = 0
+    tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
+    hypotheses_options: HypothesesOptions = field(default_factory=HypothesesOptions)
+    hit_samples: int = 16
+    hit_shortlist: int = 32
+    min_hit_probability: float | None = 0.7
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.noise, (int, float)) and np.isfinite(self.noise) and self.noise > 0):
+            raise InputError(f"noise must be a positive number of metres; received {self.noise!r}")
+        if not isinstance(self.tiqf_options, TIQFOptions):
+            raise InputError("tiqf_options must be an activetouch.TIQFOptions")
+        if not isinstance(self.hypotheses_options, HypothesesOptions):
+            raise InputError("hypotheses_options must be an activetouch.HypothesesOptions")
+
+    @classmethod
+    def build(cls, options: PlannerOptions | None = None, **overrides: Any) -> PlannerOptions:
+        """Options from an optional base and keyword overrides, with a clear error."""
+        return build_options(cls, options, overrides, "planner")
+
+
+#: The keywords of :func:`make_planner` that go to the candidate sampler.
+SAMPLER_KEYWORDS = ("margin", "forbidden_directions", "workspace", "max_draws", "max_incidence_deg")
+
+
 class _Planner:
     """What both planners share: the sampler, the 6-D belief (for hit weighting and ``compare``)."""
 
@@ -126,45 +177,34 @@ class _Planner:
         model: ObjectModel,
         n_candidates: int = 100,
         *,
-        alpha: float = 0.3,
-        margin: float = 0.005,
-        forbidden_directions: Sequence[tuple[Any, float]] = (),
-        workspace: tuple[Any, Any] | None = None,
-        max_draws: int | None = None,
-        max_incidence_deg: float | None = None,
-        options: TIQFOptions | None = None,
-        hypotheses_options: HypothesesOptions | None = None,
         belief: str = "tiqf",
-        noise: float = 0.005,
-        hit_samples: int = 16,
-        hit_shortlist: int = 32,
-        min_hit_probability: float | None = 0.7,
+        options: PlannerOptions | None = None,
+        sampler: CandidateSampler | None = None,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
-        self.sampler = CandidateSampler(
-            model,
-            n_candidates,
-            margin=margin,
-            forbidden_directions=forbidden_directions,
-            workspace=workspace,
-            max_draws=max_draws,
-            max_incidence_deg=max_incidence_deg,
-        )
+        if sampler is None:
+            sampler = CandidateSampler(model, n_candidates)
+        elif not isinstance(sampler, CandidateSampler) or sampler.model is not model:
+            raise InputError("sampler must be an activetouch CandidateSampler of the planner's model")
+        elif sampler.n_candidates != n_candidates:
+            raise InputError(
+                f"n_candidates is the sampler's ({sampler.n_candidates}); received {n_candidates}"
+            )
+        self.sampler = sampler
         self.model = model
-        self.alpha = alpha
-        self.options = options if options is not None else TIQFOptions()
-        self.hypotheses_options = (
-            hypotheses_options if hypotheses_options is not None else HypothesesOptions()
-        )
+        self.options = options if options is not None else PlannerOptions()
+        if not isinstance(self.options, PlannerOptions):
+            raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
         if belief not in (*BELIEFS, "mixture"):
             raise InputError(f"belief must be one of {', '.join(BELIEFS)}, mixture; received {belief!r}")
         self.belief = belief
-        if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise > 0):
-            raise InputError(f"noise must be a positive number of metres; received {noise!r}")
-        self.noise = float(noise)
-        self.pose_belief = PoseBelief6D(model, self.noise, self.hypotheses_options)
-        self.hit_rule = HitRule(hit_samples, hit_shortlist, min_hit_probability)
+        self.alpha = self.options.alpha
+        self.noise = float(self.options.noise)
+        self.pose_belief = PoseBelief6D(model, self.noise, self.options.hypotheses_options)
+        self.hit_rule = HitRule(
+            self.options.hit_samples, self.options.hit_shortlist, self.options.min_hit_probability
+        )
 
     @property
     def n_candidates(self) -> int:
@@ -229,7 +269,9 @@ class _Planner:
         """The chosen ray's probability of touching the object under the 6-D belief."""
         pose = estimate.pose
         if info is None:
-            info = contact_information(self.model, pose, points, self.noise, prior, self.hypotheses_options)
+            info = contact_information(
+                self.model, pose, points, self.noise, prior, self.options.hypotheses_options
+            )
         chosen = slice(index, index + 1)
         cov = sampling_covariance(estimate, info)
         return float(
@@ -251,85 +293,55 @@ class NextBestTouch(_Planner):
     model : ObjectModel
         The object.
     criterion : str
-        A name in :data:`activetouch.planning.criteria.CRITERIA` (``"kl"``,
-        ``"renyi"``, ``"fisher"``, ``"bhattacharyya"``, ``"wasserstein"``, ``"dopt"``,
-        or one added with :func:`~activetouch.planning.criteria.register_criterion`).
+        A name in :data:`activetouch.planning.criteria.CRITERIA` (``"dopt"``, the
+        default, ``"kl"``, ``"renyi"``, ``"fisher"``, ``"bhattacharyya"``,
+        ``"wasserstein"``, or one added with
+        :func:`~activetouch.planning.criteria.register_criterion`), or ``"mi"``.
     n_candidates : int
         Valid candidate rays to evaluate per decision.
-    alpha : float
-        Order of the Rényi divergence.
-    margin, forbidden_directions, workspace, max_draws, max_incidence_deg
-        Where candidates may come from: see :class:`~.candidates.CandidateSampler`.
-    tangent, lookahead_iterations
-        The TIQF belief's look-ahead: see :class:`~.beliefs.TIQFBelief`.
-    options : TIQFOptions, optional
-        Filter options (rho, pairing) for the TIQF look-ahead; as in the registration.
-    hypotheses_options : HypothesesOptions, optional
-        Likelihood options (``min_cos``, ``cost_cap``) of the 6-D belief's
-        information, as in the estimator.
     belief : {"tiqf", "6d"}
         ``"tiqf"`` (the paper): the criterion compares TIQF 4x4 quaternion beliefs.
         ``"6d"``: it compares Gaussian beliefs on the 6-D pose perturbation
         (:class:`~.beliefs.PoseBelief6D`), and the best ``hit_shortlist`` candidates
         are weighed by their probability of touching the object
         (:class:`~.hits.HitRule`). Needs the ``prior`` argument of :meth:`propose`.
-    noise : float
-        Contact noise standard deviation σ (m) of the 6-D look-ahead.
-    hit_samples, hit_shortlist, min_hit_probability
-        The hit rule: see :class:`~.hits.HitRule`.
+        ``"mi"`` always scores the mixture of modes.
+    options : PlannerOptions, optional
+        How the candidates are weighed (Rényi order, look-ahead noise, the TIQF
+        look-ahead, the hit rule).
+    sampler : CandidateSampler, optional
+        Where the candidates come from (default: ``CandidateSampler(model,
+        n_candidates)``, rays from the faces of the bounding box).
+
+    :func:`make_planner` builds a planner from flat keywords, as sessions and sweeps do.
     """
 
     def __init__(
         self,
         model: ObjectModel,
-        criterion: str = "kl",
+        criterion: str = DEFAULT_CRITERION,
         n_candidates: int = 100,
         *,
-        alpha: float = 0.3,
-        margin: float = 0.005,
-        tangent: bool = False,
-        lookahead_iterations: int = 0,
-        forbidden_directions: Sequence[tuple[Any, float]] = (),
-        workspace: tuple[Any, Any] | None = None,
-        max_draws: int | None = None,
-        max_incidence_deg: float | None = None,
-        options: TIQFOptions | None = None,
-        hypotheses_options: HypothesesOptions | None = None,
         belief: str = "tiqf",
-        noise: float = 0.005,
-        hit_samples: int = 16,
-        hit_shortlist: int = 32,
-        min_hit_probability: float | None = 0.7,
+        options: PlannerOptions | None = None,
+        sampler: CandidateSampler | None = None,
     ) -> None:
         if criterion == "random":
             raise InputError("the random policy is RandomTouch (or make_planner(model, 'random'))")
+        opts = options if options is not None else PlannerOptions()
         if criterion == MIXTURE_CRITERION:
             belief = "mixture"
         else:
-            get_criterion(criterion, alpha=alpha)  # an unknown name fails here
+            get_criterion(criterion, alpha=opts.alpha)  # an unknown name fails here
             if belief == "mixture":
                 raise InputError(
                     f"the mixture belief is scored by {MIXTURE_CRITERION!r}; received {criterion!r}"
                 )
         self.criterion = str(criterion)
-        super().__init__(
-            model,
-            n_candidates,
-            alpha=alpha,
-            margin=margin,
-            forbidden_directions=forbidden_directions,
-            workspace=workspace,
-            max_draws=max_draws,
-            max_incidence_deg=max_incidence_deg,
-            options=options,
-            hypotheses_options=hypotheses_options,
-            belief=belief,
-            noise=noise,
-            hit_samples=hit_samples,
-            hit_shortlist=hit_shortlist,
-            min_hit_probability=min_hit_probability,
+        super().__init__(model, n_candidates, belief=belief, options=opts, sampler=sampler)
+        self.tiqf_belief = TIQFBelief(
+            model, self.options.tiqf_options, self.options.lookahead_iterations, self.options.tangent
         )
-        self.tiqf_belief = TIQFBelief(model, self.options, lookahead_iterations, tangent)
         self.mixture_belief = MixtureBelief(model, self.pose_belief, self.hit_rule.samples)
 
     def propose(
@@ -471,8 +483,8 @@ class NextBestTouch(_Planner):
 class RandomTouch(_Planner):
     """The baseline: a uniformly random valid candidate, with the planner's interface.
 
-    It takes the candidate, belief and hit options of :class:`NextBestTouch` (not
-    ``criterion``, ``tangent``, ``lookahead_iterations``); on the 6-D belief
+    It takes the sampler, belief and options of :class:`NextBestTouch` (the look-ahead
+    options go unused); on the 6-D belief
     ``compare=`` still reports the criteria's choices among the same candidates, and
     with a prior the proposal carries the chosen ray's hit probability.
     """
@@ -524,19 +536,21 @@ class RandomTouch(_Planner):
 def make_planner(
     model: ObjectModel, policy: str, n_candidates: int = 100, **kwargs: Any
 ) -> NextBestTouch | RandomTouch:
-    """A planner for a policy name: a criterion, or ``"random"``.
+    """A planner for a policy name (a criterion, ``"mi"`` or ``"random"``) from flat keywords.
 
-    Options that only a criterion's look-ahead uses (``tangent``,
-    ``lookahead_iterations``) do not apply to the random policy and are left out.
+    ``belief``; the sampler's keywords (:data:`SAMPLER_KEYWORDS`); every other keyword
+    is a :class:`PlannerOptions` field. Sessions (``planner_options``) and sweeps build
+    their planners here.
     """
+    belief = kwargs.pop("belief", "tiqf")
+    sampling = {k: kwargs.pop(k) for k in SAMPLER_KEYWORDS if k in kwargs}
+    options = PlannerOptions.build(None, **kwargs)
+    sampler = CandidateSampler(model, n_candidates, **sampling)
     if policy == "random":
-        shared = {k: v for k, v in kwargs.items() if k not in CRITERION_ONLY}
-        return RandomTouch(model, n_candidates, **shared)
-    if policy == MIXTURE_CRITERION:
-        return NextBestTouch(model, policy, n_candidates, **{**kwargs, "belief": "mixture"})
-    if policy not in CRITERIA:
+        return RandomTouch(model, n_candidates, belief=belief, options=options, sampler=sampler)
+    if policy not in CRITERIA and policy != MIXTURE_CRITERION:
         raise InputError(f"unknown policy {policy!r}; known: {', '.join(policy_names())}")
-    return NextBestTouch(model, policy, n_candidates, **kwargs)
+    return NextBestTouch(model, policy, n_candidates, belief=belief, options=options, sampler=sampler)
 
 
 def policy_names() -> list[str]:
