@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from ._validation import as_float_array, as_positive, check_finite, check_magnitude
 from .errors import InputError
-from .estimation.estimators import make_estimator
+from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import check_contact_on_ray, check_ray
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.log import EvidenceLog
@@ -225,12 +225,9 @@ class TouchSession:
 
     def _start(self, model: ObjectModel, spec: SessionSpec, evidence: EvidenceLog | None) -> None:
         initial_pose, prior = spec.initial_pose, spec.prior
+        info = estimator_info(spec.estimator)
         if prior is not None and not prior.orientation_known:
-            if spec.estimator != "hypotheses":
-                raise InputError(
-                    "an unknown orientation needs the hypotheses estimator (tiqf starts from a pose)"
-                )
-            initial_pose = prior.pose
+            initial_pose = prior.pose  # a placeholder: make_estimator refuses one that needs a real pose
         assert initial_pose is not None  # the spec refuses a missing pose with a known orientation
         if prior is None:
             prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
@@ -254,7 +251,7 @@ class TouchSession:
         self.planner_options = dict(spec.planner_options)
         # The criterion scores the 6-D belief with the hypotheses estimator, the paper's
         # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
-        planning = {"belief": "6d" if spec.estimator == "hypotheses" else "tiqf", "noise": self.default_noise}
+        planning = {"belief": info.belief, "noise": self.default_noise}
         planning.update(self.planner_options)
         self.planner: NextBestTouch | RandomTouch = make_planner(
             model, spec.criterion, spec.n_candidates, tiqf_options=self.tiqf_options, **planning

@@ -22,7 +22,8 @@ from typing import Any
 
 from ._validation import as_positive, as_positive_int, check_seed
 from .errors import InputError
-from .estimation.hypotheses import ESTIMATORS, HypothesesOptions
+from .estimation.estimators import ESTIMATORS
+from .estimation.hypotheses import HypothesesOptions
 from .estimation.prior import PosePrior
 from .estimation.tiqf import TIQFOptions
 from .geometry.pose import Pose

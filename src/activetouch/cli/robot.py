@@ -183,7 +183,9 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         raise InputError(
             "give --initial-pose (a rough pose), or --box CX,CY,CZ,H when the orientation is unknown"
         )
-    if args.box is not None and args.estimator != "hypotheses":
+    from ..estimation.estimators import estimator_info
+
+    if args.box is not None and not estimator_info(args.estimator).global_search:
         raise InputError("--box (orientation unknown) needs --estimator hypotheses")
     if args.box is not None:
         initial, prior = None, PosePrior.unknown_orientation(args.box[:3], args.box[3:])
@@ -250,7 +252,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
         for miss in misses:
             session.add_miss(miss[:3], miss[3:])
     without_ray = int(np.count_nonzero(~np.all(np.isfinite(rays), axis=1)))
-    if args.estimator == "hypotheses" and without_ray and session.estimate is not None:
+    if session.estimate is not None and without_ray and args.estimator != "tiqf":
         _note(
             args,
             f"{without_ray} of {len(contacts)} contacts in {args.contacts} have no ray "

@@ -72,7 +72,7 @@ def _config_default(name: str) -> Any:
 
 
 def _estimators(text: str) -> tuple[str, ...]:
-    from ..estimation.hypotheses import ESTIMATORS
+    from ..estimation.estimators import ESTIMATORS
 
     names = tuple(part.strip() for part in text.split(",") if part.strip())
     unknown = [n for n in names if n not in ESTIMATORS]

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from .estimators import ESTIMATORS
 from .evidence import Touches, make_touches
-from .hypotheses import ESTIMATORS, HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
 from .information import contact_information, information_rows
 from .prior import PosePrior
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model

@@ -1,24 +1,37 @@
-"""Estimator adapters: one ``update(log)`` for each estimator, from an :class:`EvidenceLog`.
+"""The estimators: a registry of what each is, and one ``update(log)`` adapter for each.
 
 ``tiqf`` registers every contact from the initial pose (the paper; misses carry no
 information for it), ``hypotheses`` updates its bank incrementally with every event,
 missed rays included. A session and a simulated episode both drive their estimator
-through this interface.
+through this interface, and ask the registry (:data:`ESTIMATOR_REGISTRY`,
+:func:`estimator_info`) what belief the planner scores with it, which options type it
+takes and whether it can start from an unknown orientation, instead of comparing names.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 from ..errors import InputError, ObservabilityError
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .hypotheses import ESTIMATORS, HypothesesOptions, HypothesisFilter, PoseBelief
+from .hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief
 from .log import EvidenceLog
 from .prior import PosePrior
 from .tiqf import RegistrationResult, TIQFOptions, check_observable, register_to_model
 
-__all__ = ["BankEstimator", "Estimator", "TIQFEstimator", "make_estimator"]
+__all__ = [
+    "ESTIMATORS",
+    "ESTIMATOR_REGISTRY",
+    "BankEstimator",
+    "Estimator",
+    "EstimatorInfo",
+    "TIQFEstimator",
+    "estimator_info",
+    "make_estimator",
+]
 
 
 class Estimator(Protocol):
@@ -87,6 +100,72 @@ class BankEstimator:
         return self.bank.update(log.touches(self.default_noise))
 
 
+@dataclass(frozen=True)
+class EstimatorInfo:
+    """What an estimator is, for the layers that choose one by name.
+
+    Attributes
+    ----------
+    name : str
+    belief : str
+        The belief the planner's criteria score with it by default: ``"tiqf"`` (the
+        paper's 4x4 quaternion belief) or ``"6d"`` (a Gaussian on the 6-D pose).
+    options_type : type
+        Its options dataclass (:class:`TIQFOptions`, :class:`HypothesesOptions`).
+    global_search : bool
+        Whether it can start from an unknown orientation (no initial pose).
+    modes : bool
+        Whether its estimate has modes (a :class:`PoseBelief`), which ``mi`` plans on.
+    uses_misses : bool
+        Whether a missed ray changes its estimate.
+    """
+
+    name: str
+    belief: str
+    options_type: type
+    global_search: bool
+    modes: bool
+    uses_misses: bool
+    build: Callable[..., Any]
+
+
+#: Every estimator, by name: the paper's TIQF first, then the bank of hypotheses.
+ESTIMATOR_REGISTRY: dict[str, EstimatorInfo] = {
+    "tiqf": EstimatorInfo(
+        "tiqf",
+        "tiqf",
+        TIQFOptions,
+        global_search=False,
+        modes=False,
+        uses_misses=False,
+        build=lambda model, prior, tiqf, hypotheses, noise, seed: TIQFEstimator(
+            model, prior.pose, tiqf, noise
+        ),
+    ),
+    "hypotheses": EstimatorInfo(
+        "hypotheses",
+        "6d",
+        HypothesesOptions,
+        global_search=True,
+        modes=True,
+        uses_misses=True,
+        build=lambda model, prior, tiqf, hypotheses, noise, seed: BankEstimator(
+            model, prior, hypotheses, noise, seed
+        ),
+    ),
+}
+#: Estimator names, in the order sweeps run them.
+ESTIMATORS = tuple(ESTIMATOR_REGISTRY)
+
+
+def estimator_info(name: str) -> EstimatorInfo:
+    """The registry's entry for ``name``; :class:`InputError` naming the known ones otherwise."""
+    try:
+        return ESTIMATOR_REGISTRY[name]
+    except (KeyError, TypeError):
+        raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {name!r}") from None
+
+
 def make_estimator(
     name: str,
     model: ObjectModel,
@@ -98,8 +177,10 @@ def make_estimator(
     seed: int,
 ) -> TIQFEstimator | BankEstimator:
     """The adapter of estimator ``name`` (``"tiqf"`` or ``"hypotheses"``)."""
-    if name == "tiqf":
-        return TIQFEstimator(model, prior.pose, tiqf_options, default_noise)
-    if name == "hypotheses":
-        return BankEstimator(model, prior, hypotheses_options, default_noise, seed)
-    raise InputError(f"estimator must be one of {', '.join(ESTIMATORS)}; received {name!r}")
+    info = estimator_info(name)
+    if not prior.orientation_known and not info.global_search:
+        raise InputError(f"an unknown orientation needs the hypotheses estimator ({name} starts from a pose)")
+    estimator: TIQFEstimator | BankEstimator = info.build(
+        model, prior, tiqf_options, hypotheses_options, default_noise, seed
+    )
+    return estimator

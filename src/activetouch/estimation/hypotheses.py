@@ -44,7 +44,6 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 __all__ = [
-    "ESTIMATORS",
     "HypothesesOptions",
     "HypothesisFilter",
     "PoseBelief",
@@ -53,8 +52,6 @@ __all__ = [
     "pose_with_covariance",
 ]
 
-#: Estimator names: the paper's TIQF, and this module's bank of hypotheses.
-ESTIMATORS = ("tiqf", "hypotheses")
 
 # Levenberg-Marquardt damping (Marquardt's scaled form, ``A + lambda diag(A)``): start
 # near Gauss-Newton, relax by 3 after an accepted step and stiffen by 4 after a rejected

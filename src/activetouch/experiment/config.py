@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..estimation.hypotheses import ESTIMATORS, HypothesesOptions
+from ..estimation.estimators import ESTIMATORS, estimator_info
+from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.tiqf import TIQFOptions
 
 __all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object_name"]
@@ -133,7 +134,7 @@ class ExperimentConfig:
         if unknown:
             raise InputError(f"unknown estimator(s) {', '.join(unknown)}; known: {', '.join(ESTIMATORS)}")
         HypothesesOptions.build(**self.hypotheses)
-        if "mi" in self.policies and "tiqf" in self.estimators:
+        if "mi" in self.policies and not all(estimator_info(e).modes for e in self.estimators):
             raise InputError(
                 "the mi policy plans on the modes of the hypotheses estimator: "
                 "run it with estimators=('hypotheses',) (--estimators hypotheses)"
@@ -143,7 +144,7 @@ class ExperimentConfig:
                 f"init_rotation_deg must be at most 180 (180: orientation unknown, uniform on SO(3)); "
                 f"received {self.init_rotation_deg!r}"
             )
-        if self.global_search and self.estimators != ("hypotheses",):
+        if self.global_search and not all(estimator_info(e).global_search for e in self.estimators):
             raise InputError(
                 "init_rotation_deg=180 (orientation unknown) needs the hypotheses estimator: "
                 "run it with estimators=('hypotheses',) (--estimators hypotheses)"

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ActiveTouchError
-from ..estimation.estimators import make_estimator
+from ..estimation.estimators import estimator_info, make_estimator
 from ..estimation.hypotheses import HypothesesOptions, as_registration
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
@@ -153,14 +153,13 @@ class _Track:
             default_noise=self.noise,
             seed=_seed_int(config, run),
         )
-        self.is_bank = estimator == "hypotheses"
+        info = estimator_info(estimator)
+        self.is_bank = info.modes  # its estimate is a PoseBelief: the bank's, with modes
         self.belief: Any = None
         if policy == MIXTURE_CRITERION:
             self.planning_belief = "mixture"
         else:
-            self.planning_belief = (
-                config.belief if config.belief != "auto" else ("6d" if self.is_bank else "tiqf")
-            )
+            self.planning_belief = config.belief if config.belief != "auto" else info.belief
 
     @property
     def contacts(self) -> np.ndarray:

@@ -372,11 +372,12 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
             "",
         ]
         for name, mesh in config.get("meshes", {}).items():
-            digest = mesh.get("sha256")
-            where = f"`{Path(str(mesh.get('mesh'))).name}`" if digest else "built in"
+            digest, given = mesh.get("sha256"), str(mesh.get("mesh"))
+            # A named object (the shipped bunny, spot, ...) or a file the user gave by path.
+            where = f"the file `{Path(given).name}`" if Path(given).suffix else "by name"
             lines.append(
-                f"Mesh `{name}`: {where}, {mesh.get('faces')} faces"
-                + (f", sha256 `{digest[:16]}`" if digest else "")
+                f"Mesh `{name}` ({where}): {mesh.get('faces')} faces"
+                + (f", sha256 `{digest[:16]}`" if digest else ", built in")
                 + (f", scaled to {mesh['scale_to']} m" if mesh.get("scale_to") else "")
                 + "."
             )
