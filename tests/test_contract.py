@@ -153,3 +153,25 @@ def test_dir_of_the_package_and_the_default_criterion() -> None:
 
     assert SessionSpec(mesh="potato", initial_pose=INITIAL).criterion == DEFAULT_CRITERION
     assert "SessionSpec" in dir(at) and "annotations" not in dir(at) and "_jit" not in dir(at)
+
+
+def test_two_prior_kinds_behind_one_interface() -> None:
+    gaussian = at.PosePrior(INITIAL, 0.2, 0.02)
+    box = at.PosePrior.unknown_orientation([0.4, 0.0, 0.1], 0.05)
+    point = at.PosePrior.unknown_orientation([0.4, 0.0, 0.1], translation_sd=0.01)
+    assert type(gaussian) is at.PosePrior and isinstance(box, at.UnknownOrientationPrior)
+    assert gaussian.orientation_known and not box.orientation_known and box.is_box and not point.is_box
+    assert not hasattr(gaussian, "centre")  # the box's terms live on its own kind only
+    for prior in (gaussian, box, point):
+        again = at.PosePrior.from_dict(json.loads(json.dumps(prior.to_dict())))
+        assert type(again) is type(prior) and again.to_dict() == prior.to_dict()
+        rot, u = prior.sample(np.random.default_rng(1), 5, np.zeros(3))
+        assert rot.shape == (5, 3, 3) and u.shape == (5, 3)
+        w, jac = prior.residual(rot, u, np.zeros(3))
+        assert w.shape == (5, 6) and jac.shape == (5, 6, 6)
+        np.testing.assert_allclose(prior.cost(rot, u, np.zeros(3)), 0.5 * np.sum(w * w, axis=1))
+    # Inside the box the cost is flat; outside it rises.
+    rot = np.eye(3)[None].repeat(2, 0)
+    inside, outside = np.array([[0.41, 0.0, 0.1]]), np.array([[0.5, 0.0, 0.1]])
+    costs = box.cost(rot, np.concatenate([inside, outside]), np.zeros(3))
+    assert costs[0] == 0.0 and costs[1] > 100.0

@@ -27,7 +27,7 @@ from .errors import (
 )
 from .estimation.evidence import Touches, make_touches
 from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
-from .estimation.prior import PosePrior
+from .estimation.prior import PosePrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 from .experiment.sensor import SimulatedSensor
 from .geometry.pose import Pose
@@ -76,6 +76,7 @@ __all__ = [
     "TouchSession",
     "Touches",
     "UnitsWarning",
+    "UnknownOrientationPrior",
     "__version__",
     "acceleration",
     "estimate_pose",

@@ -15,7 +15,7 @@ from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import check_contact_on_ray, check_ray
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.log import EvidenceLog
-from .estimation.prior import PosePrior
+from .estimation.prior import PosePrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions
 from .files import pose_from_dict
 from .geometry.pose import Pose
@@ -68,7 +68,7 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
 
 
 def check_contacts_in_box(
-    model: ObjectModel, prior: PosePrior, contacts: FloatArray, what: str = "contacts"
+    model: ObjectModel, prior: UnknownOrientationPrior, contacts: FloatArray, what: str = "contacts"
 ) -> None:
     """Raise :class:`InputError` when contacts cannot lie on the object anywhere the prior lets it be.
 
@@ -80,7 +80,6 @@ def check_contacts_in_box(
     if len(contacts) == 0:
         return
     check_magnitude(np.asarray(contacts, dtype=np.float64), what)
-    assert prior.centre is not None and prior.half_extent is not None and prior.wall is not None
     reach = prior.half_extent + 3.0 * (prior.wall if not prior.is_box else 0.0)
     outside = np.maximum(np.abs(contacts - prior.centre) - reach, 0.0)
     distance = float(np.median(np.linalg.norm(outside, axis=1)))
@@ -383,10 +382,10 @@ class TouchSession:
                 self._update()
 
     def _check_units(self, points: FloatArray, what: str) -> None:
-        if self.prior.orientation_known:
-            check_contact_units(self.model, self.initial_pose, points, what=what)
-        else:
+        if isinstance(self.prior, UnknownOrientationPrior):
             check_contacts_in_box(self.model, self.prior, points, what=what)
+        else:
+            check_contact_units(self.model, self.initial_pose, points, what=what)
 
     def _update(self) -> None:
         self._estimate = self._estimator.update(self._log)

@@ -187,6 +187,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
 
     if args.box is not None and not estimator_info(args.estimator).global_search:
         raise InputError("--box (orientation unknown) needs --estimator hypotheses")
+    prior: PosePrior
     if args.box is not None:
         initial, prior = None, PosePrior.unknown_orientation(args.box[:3], args.box[3:])
     else:
@@ -223,6 +224,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
     import warnings
 
     from ..errors import RayFallbackWarning
+    from ..estimation.prior import UnknownOrientationPrior
     from ..files import read_misses, read_touches
     from ..session import TouchSession, check_contact_units, check_contacts_in_box
     from .common import load_model
@@ -233,7 +235,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
     misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
     if not args.no_unit_check:
         what = f"the contacts of {args.contacts}"
-        if spec.initial_pose is None:
+        if isinstance(spec.prior, UnknownOrientationPrior):
             check_contacts_in_box(model, spec.prior, contacts, what=what)
         else:
             check_contact_units(model, spec.initial_pose, contacts, what=what)

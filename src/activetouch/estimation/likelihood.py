@@ -42,7 +42,7 @@ from ..objects import raycast
 from ..objects.model import ObjectModel
 from . import kernels
 from .evidence import Touches
-from .prior import PosePrior
+from .prior import PosePrior, UnknownOrientationPrior
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -111,15 +111,18 @@ class Likelihood:
         )
         self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
         pose = prior.pose
-        zero = np.zeros(3)
+        # The kernel takes both kinds in one record: a Gaussian prior's box terms are unused.
+        box = (
+            (prior.centre, prior.half_extent, prior.wall)
+            if isinstance(prior, UnknownOrientationPrior)
+            else (np.zeros(3), np.zeros(3), np.zeros(3))
+        )
         self._prior = kernels.PriorData(
             prior.orientation_known,
             pose.rotation,
             pose.translation,
             prior.whitening,
-            zero if prior.centre is None else prior.centre,
-            zero if prior.half_extent is None else prior.half_extent,
-            zero if prior.wall is None else prior.wall,
+            *box,
             prior.flat_information_root,
         )
         self._costs = kernels.CostOptions(

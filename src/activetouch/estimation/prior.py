@@ -1,8 +1,10 @@
 """The pose prior: what is known about the pose before any touch.
 
-Two kinds: a Gaussian about an initial estimate (from vision, say), and an
-unknown orientation (uniform on SO(3)) with the object's centroid in a box or
-about a point (:meth:`PosePrior.unknown_orientation`), for global localization.
+Two kinds behind one interface (``sample``, ``cost``, ``residual``, ``to_dict``,
+``covariance``, ``orientation_known``): :class:`PosePrior`, a Gaussian about an
+initial estimate (from vision, say), and :class:`UnknownOrientationPrior`, an unknown
+orientation (uniform on SO(3)) with the object's centroid in a box or about a point,
+for global localization (:meth:`PosePrior.unknown_orientation` builds one).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from ..geometry.sampling import uniform_rotations
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["BOX_WALL", "UNIFORM_ROTATION_VARIANCE", "PosePrior"]
+__all__ = ["BOX_WALL", "UNIFORM_ROTATION_VARIANCE", "PosePrior", "UnknownOrientationPrior"]
 
 #: Variance (rad^2) of each rotation-vector component of a rotation uniform on SO(3):
 #: the angle has density (1 - cos a) / pi on [0, pi], so E[a^2] = pi^2 / 3 + 2, shared
@@ -65,15 +67,8 @@ class PosePrior:
     >>> lost = PosePrior.unknown_orientation([0.4, 0.0, 0.1], 0.05)
     """
 
-    #: Whether the orientation is known up to the Gaussian (False: uniform on SO(3)).
+    #: Whether the orientation is known up to the Gaussian (an :class:`UnknownOrientationPrior`'s is not).
     orientation_known: bool = True
-    #: Unknown orientation only: the centroid's world position is about ``centre``
-    #: (3,), within ``half_extent`` (3,) per axis, and beyond it the cost rises as a
-    #: Gaussian of s.d. ``wall`` (3,), all metres. A Gaussian position is a box of
-    #: zero half extent whose wall is its s.d.
-    centre: FloatArray | None = None
-    half_extent: FloatArray | None = None
-    wall: FloatArray | None = None
 
     def __init__(
         self,
@@ -129,64 +124,16 @@ class PosePrior:
     @classmethod
     def unknown_orientation(
         cls, centre: Any, half_extent: Any = None, *, translation_sd: Any = None
-    ) -> PosePrior:
-        """No knowledge of the orientation (uniform on SO(3)); the centroid in a box or about a point.
-
-        Parameters
-        ----------
-        centre : array-like, shape (3,)
-            World position (metres) about which the model's area centroid lies.
-        half_extent : float or array-like, shape (3,), optional
-            The centroid is uniform in ``centre ± half_extent`` per axis (metres).
-        translation_sd : float or array-like, shape (3,), optional
-            Instead of a box: the centroid is Gaussian about ``centre`` with this
-            s.d. per axis (metres).
-
-        Notes
-        -----
-        The cost is flat in the orientation and inside the box, and rises as a
-        Gaussian of s.d. ``BOX_WALL`` (2 mm) beyond its walls. The normal equations
-        carry the information of the moment-matched Gaussian (rotation variance
-        ``pi^2/9 + 2/3`` rad² per component, ``half_extent^2 / 3`` per axis), so
-        that a pose fixed by few contacts keeps a covariance no wider than the
-        prior's spread. :attr:`pose` is only a placeholder: the identity rotation
-        with the frame origin at ``centre``.
-        """
-        c = as_float_array(centre, "centre of the prior's position")
-        if c.shape != (3,):
-            raise InputError(f"the prior's centre must have shape (3,); received shape {c.shape}")
-        check_finite(c, "centre of the prior's position")
-        if (half_extent is None) == (translation_sd is None):
-            raise InputError(
-                "give the unknown-orientation prior either half_extent or translation_sd (metres)"
-            )
-        name = "half_extent" if translation_sd is None else "translation_sd"
-        spread = np.broadcast_to(
-            as_float_array(half_extent if translation_sd is None else translation_sd, name), (3,)
-        ).copy()
-        check_finite(spread, name)
-        if np.any(spread <= 0):
-            raise InputError(f"the prior's {name} must be positive metres; received {spread.tolist()}")
-        if translation_sd is None:
-            half, wall, sd = spread, np.full(3, BOX_WALL), spread / math.sqrt(3.0)
-        else:
-            half, wall, sd = np.zeros(3), spread, spread
-        cov = np.diag(np.concatenate([np.full(3, UNIFORM_ROTATION_VARIANCE), sd**2]))
-        prior = cls(Pose(np.array([1.0, 0.0, 0.0, 0.0]), c), covariance=cov)
-        prior.orientation_known = False
-        prior.centre, prior.half_extent, prior.wall = c, half, wall
-        return prior
+    ) -> UnknownOrientationPrior:
+        """An :class:`UnknownOrientationPrior`: no knowledge of the orientation, the centroid in a
+        box (``half_extent``) or Gaussian about a point (``translation_sd``), metres."""
+        return UnknownOrientationPrior(centre, half_extent, translation_sd=translation_sd)
 
     @property
     def flat_information_root(self) -> FloatArray:
         """Square roots (6,) of the information the normal equations carry where an
         unknown orientation's cost is flat: one over the moment-matched s.d.s."""
         return np.sqrt(np.diag(self.whitening.T @ self.whitening))
-
-    @property
-    def is_box(self) -> bool:
-        """Whether the centroid is uniform in a box (an unknown-orientation prior with ``half_extent``)."""
-        return self.half_extent is not None and bool(np.all(self.half_extent > 0))
 
     @property
     def rotation_sd(self) -> FloatArray:
@@ -199,15 +146,7 @@ class PosePrior:
         return np.sqrt(np.diag(self.covariance)[3:])
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form: the pose and the covariance, or the unknown orientation's position terms."""
-        if not self.orientation_known:
-            assert self.centre is not None and self.half_extent is not None and self.wall is not None
-            spread = {"half_extent": self.half_extent} if self.is_box else {"translation_sd": self.wall}
-            return {
-                "orientation": "unknown",
-                "centre": self.centre.tolist(),
-                **{key: value.tolist() for key, value in spread.items()},
-            }
+        """JSON-ready form: the pose and the covariance."""
         return {
             "quaternion": self.pose.quaternion.tolist(),
             "translation": self.pose.translation.tolist(),
@@ -216,10 +155,10 @@ class PosePrior:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PosePrior:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`, of either kind (an unknown orientation says so)."""
         try:
             if data.get("orientation") == "unknown":
-                return cls.unknown_orientation(
+                return UnknownOrientationPrior(
                     data["centre"], data.get("half_extent"), translation_sd=data.get("translation_sd")
                 )
             pose = Pose(np.array(data["quaternion"]), np.array(data["translation"]))
@@ -235,20 +174,8 @@ class PosePrior:
     ) -> tuple[FloatArray, FloatArray]:
         """Draw ``count`` poses: rotations ``(count, 3, 3)`` and centroid positions ``(count, 3)``.
 
-        ``centroid`` (3,) is the model's area centroid in the object frame. An
-        unknown orientation draws an even set of rotations turned at random
-        (:func:`~activetouch.geometry.sampling.uniform_rotations`).
+        ``centroid`` (3,) is the model's area centroid in the object frame.
         """
-        if not self.orientation_known:
-            assert self.centre is not None and self.half_extent is not None and self.wall is not None
-            if count == 0:
-                return np.zeros((0, 3, 3)), np.zeros((0, 3))
-            rot = uniform_rotations(rng, count)
-            if self.is_box:
-                u = self.centre + rng.uniform(-1.0, 1.0, (count, 3)) * self.half_extent
-            else:
-                u = self.centre + rng.standard_normal((count, 3)) * self.wall
-            return rot, u
         e = rng.standard_normal((count, 6)) @ self._chol.T
         rot = so3.exp(e[:, :3]) @ self.pose.rotation
         return rot, self.pose.translation + e[:, 3:] + rot @ centroid
@@ -275,12 +202,7 @@ class PosePrior:
         Notes
         -----
         ``J^T J`` of the result is the prior's information in centroid coordinates.
-        For an unknown orientation the residual is zero in the rotation and inside
-        the box, where ``J`` carries the moment-matched Gaussian's information
-        instead (:meth:`unknown_orientation`).
         """
-        if not self.orientation_known:
-            return self._position_residual(rot, trans, centroid)
         p = self.pose
         e_rot = so3.log(rot @ p.rotation.T)
         e = np.concatenate([e_rot, trans - p.translation], axis=1)
@@ -293,10 +215,101 @@ class PosePrior:
         whiten = self.whitening
         return e @ whiten.T, whiten @ jac
 
-    def _position_residual(
+
+class UnknownOrientationPrior(PosePrior):
+    """No knowledge of the orientation (uniform on SO(3)); the centroid in a box or about a point.
+
+    Parameters
+    ----------
+    centre : array-like, shape (3,)
+        World position (metres) about which the model's area centroid lies.
+    half_extent : float or array-like, shape (3,), optional
+        The centroid is uniform in ``centre ± half_extent`` per axis (metres).
+    translation_sd : float or array-like, shape (3,), optional
+        Instead of a box: the centroid is Gaussian about ``centre`` with this s.d. per
+        axis (metres).
+
+    Attributes
+    ----------
+    centre, half_extent, wall : ndarray, shape (3,)
+        The centroid's world position is about ``centre``, within ``half_extent``
+        per axis, and beyond it the cost rises as a Gaussian of s.d. ``wall``, all
+        metres. A Gaussian position is a box of zero half extent whose wall is its s.d.
+
+    Notes
+    -----
+    The cost is flat in the orientation and inside the box, and rises as a Gaussian
+    of s.d. ``BOX_WALL`` (2 mm) beyond its walls. The normal equations carry the
+    information of the moment-matched Gaussian (rotation variance ``pi^2/9 + 2/3``
+    rad² per component, ``half_extent^2 / 3`` per axis), so that a pose fixed by few
+    contacts keeps a covariance no wider than the prior's spread. :attr:`pose` is
+    only a placeholder: the identity rotation with the frame origin at ``centre``.
+    """
+
+    orientation_known = False
+
+    def __init__(self, centre: Any, half_extent: Any = None, *, translation_sd: Any = None) -> None:
+        c = as_float_array(centre, "centre of the prior's position")
+        if c.shape != (3,):
+            raise InputError(f"the prior's centre must have shape (3,); received shape {c.shape}")
+        check_finite(c, "centre of the prior's position")
+        if (half_extent is None) == (translation_sd is None):
+            raise InputError(
+                "give the unknown-orientation prior either half_extent or translation_sd (metres)"
+            )
+        name = "half_extent" if translation_sd is None else "translation_sd"
+        spread = np.broadcast_to(
+            as_float_array(half_extent if translation_sd is None else translation_sd, name), (3,)
+        ).copy()
+        check_finite(spread, name)
+        if np.any(spread <= 0):
+            raise InputError(f"the prior's {name} must be positive metres; received {spread.tolist()}")
+        if translation_sd is None:
+            half, wall, sd = spread, np.full(3, BOX_WALL), spread / math.sqrt(3.0)
+        else:
+            half, wall, sd = np.zeros(3), spread, spread
+        cov = np.diag(np.concatenate([np.full(3, UNIFORM_ROTATION_VARIANCE), sd**2]))
+        super().__init__(Pose(np.array([1.0, 0.0, 0.0, 0.0]), c), covariance=cov)
+        self.centre: FloatArray = c
+        self.half_extent: FloatArray = half
+        self.wall: FloatArray = wall
+
+    @property
+    def is_box(self) -> bool:
+        """Whether the centroid is uniform in a box (given ``half_extent``), not Gaussian about a point."""
+        return bool(np.all(self.half_extent > 0))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: ``orientation: "unknown"`` and the position's terms."""
+        spread = {"half_extent": self.half_extent} if self.is_box else {"translation_sd": self.wall}
+        return {
+            "orientation": "unknown",
+            "centre": self.centre.tolist(),
+            **{key: value.tolist() for key, value in spread.items()},
+        }
+
+    def sample(
+        self, rng: np.random.Generator, count: int, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Draw ``count`` poses: an even set of rotations turned at random
+        (:func:`~activetouch.geometry.sampling.uniform_rotations`) and centroid positions."""
+        if count == 0:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3))
+        rot = uniform_rotations(rng, count)
+        if self.is_box:
+            u = self.centre + rng.uniform(-1.0, 1.0, (count, 3)) * self.half_extent
+        else:
+            u = self.centre + rng.standard_normal((count, 3)) * self.wall
+        return rot, u
+
+    def residual(
         self, rot: FloatArray, trans: FloatArray, centroid: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        assert self.centre is not None and self.half_extent is not None and self.wall is not None
+        """Whitened residuals (H, 6) and Jacobians (H, 6, 6), as :meth:`PosePrior.residual`.
+
+        The residual is zero in the rotation and inside the box, where the Jacobian
+        carries the moment-matched Gaussian's information instead.
+        """
         d = trans + rot @ centroid - self.centre
         excess = np.maximum(np.abs(d) - self.half_extent, 0.0)
         outside = excess > 0

@@ -131,6 +131,7 @@ class _Track:
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
         self.log = EvidenceLog()
+        self.prior: PosePrior
         if config.global_search:
             # Orientation unknown: the box is centred at the true centroid moved by the
             # initial translation error, so the centroid is uniform in the box.
