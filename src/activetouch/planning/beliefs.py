@@ -7,7 +7,7 @@ be compared on the same candidates with one look-ahead.
 
 * :class:`TIQFBelief` (``"tiqf"``, the paper): the TIQF 4x4 Gaussian on the
   quaternion, updated by one TIQF step per candidate (or K full iterations).
-* :class:`PoseBelief6D` (``"6d"``): a Gaussian on the 6-D pose perturbation in
+* :class:`Gaussian6D` (``"6d"``): a Gaussian on the 6-D pose perturbation in
   centroid coordinates, whose information is the prior's plus the point-to-plane
   information of the contacts at the estimate; a candidate with predicted hit
   ``p`` and normal ``n`` adds ``g gᵀ / σ²`` with ``g = [(p - u) × n ; n]``. The
@@ -38,7 +38,7 @@ from ..objects.model import ObjectModel
 from .candidates import Candidates
 from .criteria import get_criterion, rank_one_scores
 
-__all__ = ["BELIEFS", "Lookahead", "PoseBelief6D", "PoseLookahead", "QuaternionLookahead", "TIQFBelief"]
+__all__ = ["BELIEFS", "Gaussian6D", "Lookahead", "PoseLookahead", "QuaternionLookahead", "TIQFBelief"]
 
 FloatArray = NDArray[np.float64]
 BELIEFS = ("tiqf", "6d")
@@ -206,7 +206,7 @@ class PoseLookahead:
         return np.asarray(scores, dtype=np.float64)
 
 
-class PoseBelief6D:
+class Gaussian6D:
     """A Gaussian on the 6-D pose perturbation in centroid coordinates (``"6d"``).
 
     Parameters

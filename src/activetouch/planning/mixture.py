@@ -31,7 +31,7 @@ from ..estimation.hypotheses import PoseBelief
 from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .beliefs import PoseBelief6D
+from .beliefs import Gaussian6D
 from .candidates import Candidates
 from .hits import hit_probability
 
@@ -149,7 +149,7 @@ class MixtureBelief:
     Parameters
     ----------
     model : ObjectModel
-    pose_belief : PoseBelief6D
+    pose_belief : Gaussian6D
         The per-mode Gaussian model: each mode's information is the prior's plus the
         contacts' point-to-plane information at the mode's pose, as in ``dopt``.
     samples : int
@@ -158,7 +158,7 @@ class MixtureBelief:
 
     name = "mixture"
 
-    def __init__(self, model: ObjectModel, pose_belief: PoseBelief6D, samples: int) -> None:
+    def __init__(self, model: ObjectModel, pose_belief: Gaussian6D, samples: int) -> None:
         self.model, self.pose_belief, self.samples = model, pose_belief, samples
 
     def lookahead(

@@ -26,7 +26,7 @@ from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .beliefs import BELIEFS, Lookahead, PoseBelief6D, PoseLookahead, TIQFBelief
+from .beliefs import BELIEFS, Gaussian6D, Lookahead, PoseLookahead, TIQFBelief
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
@@ -201,7 +201,7 @@ class _Planner:
         self.belief = belief
         self.alpha = self.options.alpha
         self.noise = float(self.options.noise)
-        self.pose_belief = PoseBelief6D(model, self.noise, self.options.hypotheses_options)
+        self.pose_belief = Gaussian6D(model, self.noise, self.options.hypotheses_options)
         self.hit_rule = HitRule(
             self.options.hit_samples, self.options.hit_shortlist, self.options.min_hit_probability
         )
@@ -302,7 +302,7 @@ class NextBestTouch(_Planner):
     belief : {"tiqf", "6d"}
         ``"tiqf"`` (the paper): the criterion compares TIQF 4x4 quaternion beliefs.
         ``"6d"``: it compares Gaussian beliefs on the 6-D pose perturbation
-        (:class:`~.beliefs.PoseBelief6D`), and the best ``hit_shortlist`` candidates
+        (:class:`~.beliefs.Gaussian6D`), and the best ``hit_shortlist`` candidates
         are weighed by their probability of touching the object
         (:class:`~.hits.HitRule`). Needs the ``prior`` argument of :meth:`propose`.
         ``"mi"`` always scores the mixture of modes.
