@@ -41,7 +41,7 @@ from typing import Any
 
 from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
-from .estimation.hypotheses import pose_with_covariance
+from .estimation.belief import pose_with_covariance
 from .objects.model import ObjectModel
 from .session import TouchSession
 from .spec import SessionSpec
