@@ -406,7 +406,7 @@ class TouchSession:
             return Proposal(
                 cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
             )
-        if isinstance(estimate, PoseBelief) and self.planner.belief == "tiqf":
+        if isinstance(estimate, PoseBelief) and self.planner.kind.registration:
             if self._planning is None:
                 self._planning = as_registration(self.model, estimate, self.contacts, self.tiqf_options)
             estimate = self._planning

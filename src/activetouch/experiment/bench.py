@@ -28,6 +28,7 @@ from ..geometry.quaternion import (
     rotation_from_quaternion,
 )
 from ..objects.model import ObjectModel
+from ..planning.beliefs import belief_kind
 from ..planning.criteria import get_criterion
 from ..planning.hits import hit_probability
 from ..planning.planner import PHASES, NextBestTouch
@@ -148,7 +149,7 @@ def loop_decision(
     prior: Any = None,
 ) -> int:
     """The planner's decision with look-ahead and scoring in a Python loop over candidates."""
-    if planner.belief == "6d":
+    if planner.kind.hit_weighted:
         return _loop_decision_6d(planner, estimate, contacts, rng, prior)
     cands = planner.candidates(estimate.pose, rng)
     score = get_criterion(planner.criterion, alpha=planner.alpha)
@@ -287,7 +288,7 @@ def decision_latency(
     from ..estimation.prior import PosePrior
 
     estimate, points = _situation(model, contacts, seed)
-    prior = PosePrior(estimate.pose, 0.3, 0.03) if belief == "6d" else None
+    prior = PosePrior(estimate.pose, 0.3, 0.03) if belief_kind(belief).needs_prior else None
     results: dict[str, Any] = {}
     for count in candidate_counts:
         planner = NextBestTouch(model, criterion, count, belief=belief)

@@ -35,6 +35,7 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
 from ..objects.symmetry import nearest_equivalent, symmetries
+from ..planning.beliefs import belief_kind
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import MIXTURE_CRITERION, make_planner
@@ -168,7 +169,7 @@ class _Track:
 
     def for_planner(self, estimate: Any) -> Any:
         """What the planner scores: the estimate itself, or the TIQF belief at the bank's estimate."""
-        if self.is_bank and self.planning_belief == "tiqf":
+        if self.is_bank and belief_kind(self.planning_belief).registration:
             return as_registration(self.model, estimate, self.contacts, self.options)
         return estimate
 
@@ -233,8 +234,10 @@ class _Episode:
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
-        self.plan_prior = self.track.prior if self.track.planning_belief in ("6d", "mixture") else None
-        self.compare = COMPARED if self.track.planning_belief == "6d" else ()
+        kind = self.planner.kind
+        self.plan_prior = self.track.prior if kind.needs_prior else None
+        # The criteria's choices on the same candidates, where a hit rule picks among them.
+        self.compare = COMPARED if kind.hit_weighted and not kind.needs_modes else ()
         self.points = metric_points(model, config.metric_points)
         self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
         self.sensor = SimulatedSensor(

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import as_positive_int
-from ..errors import NumericalError
+from ..errors import InputError, NumericalError
 from ..estimation import quaternion_filter
 from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.information import contact_information, information_rows
@@ -38,10 +38,69 @@ from ..objects.model import ObjectModel
 from .candidates import Candidates
 from .criteria import get_criterion, rank_one_scores
 
-__all__ = ["BELIEFS", "Gaussian6D", "Lookahead", "PoseLookahead", "QuaternionLookahead", "TIQFBelief"]
+__all__ = [
+    "BELIEFS",
+    "BELIEF_KINDS",
+    "BeliefKind",
+    "Gaussian6D",
+    "Lookahead",
+    "PoseLookahead",
+    "QuaternionLookahead",
+    "TIQFBelief",
+    "belief_kind",
+]
 
 FloatArray = NDArray[np.float64]
+#: The beliefs a user chooses (``"mixture"`` comes with the ``mi`` criterion, never alone).
 BELIEFS = ("tiqf", "6d")
+
+
+@dataclass(frozen=True)
+class BeliefKind:
+    """What a criterion scores, and what that asks of whoever calls the planner.
+
+    Attributes
+    ----------
+    name : str
+        ``"tiqf"``, ``"6d"`` or ``"mixture"``: the results column ``belief``.
+    needs_prior : bool
+        :meth:`NextBestTouch.propose <activetouch.planning.planner.NextBestTouch.propose>`
+        needs the pose prior.
+    needs_modes : bool
+        The estimate must be the bank's :class:`PoseBelief`, whose modes it scores.
+    registration : bool
+        The estimate must be a TIQF :class:`RegistrationResult`; a bank's estimate is
+        turned into one first (:func:`~activetouch.estimation.hypotheses.as_registration`).
+    hit_weighted : bool
+        The best candidates are weighed by their probability of touching the object,
+        and ``compare=`` reports what the other criteria would choose.
+    """
+
+    name: str
+    needs_prior: bool
+    needs_modes: bool
+    registration: bool
+    hit_weighted: bool
+
+
+#: Every belief a planner can score, by name.
+BELIEF_KINDS = {
+    "tiqf": BeliefKind("tiqf", needs_prior=False, needs_modes=False, registration=True, hit_weighted=False),
+    "6d": BeliefKind("6d", needs_prior=True, needs_modes=False, registration=False, hit_weighted=True),
+    "mixture": BeliefKind(
+        "mixture", needs_prior=True, needs_modes=True, registration=False, hit_weighted=True
+    ),
+}
+
+
+def belief_kind(name: str) -> BeliefKind:
+    """The kind of belief ``name``; :class:`InputError` naming the known ones otherwise."""
+    try:
+        return BELIEF_KINDS[name]
+    except (KeyError, TypeError):
+        raise InputError(
+            f"belief must be one of {', '.join(BELIEFS)} (mixture comes with mi); received {name!r}"
+        ) from None
 
 
 class Lookahead(Protocol):

@@ -26,7 +26,7 @@ from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .beliefs import BELIEFS, Gaussian6D, Lookahead, PoseLookahead, TIQFBelief
+from .beliefs import Gaussian6D, Lookahead, PoseLookahead, TIQFBelief, belief_kind
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
@@ -196,8 +196,8 @@ class _Planner:
         self.options = options if options is not None else PlannerOptions()
         if not isinstance(self.options, PlannerOptions):
             raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
-        if belief not in (*BELIEFS, "mixture"):
-            raise InputError(f"belief must be one of {', '.join(BELIEFS)}, mixture; received {belief!r}")
+        #: What the criterion scores, and what that asks of the caller.
+        self.kind = belief_kind(belief)
         self.belief = belief
         self.alpha = self.options.alpha
         self.noise = float(self.options.noise)
@@ -228,23 +228,21 @@ class _Planner:
         if prior is not None and not isinstance(prior, PosePrior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         points = as_points(contacts, "contacts", min_points=1)
-        if self.belief == "mixture":
-            if not isinstance(estimate, PoseBelief):
-                raise InputError(
-                    "planning on the mixture of modes (mi) needs the hypotheses estimator's PoseBelief; "
-                    f"received {type(estimate).__name__}"
-                )
-            if prior is None:
-                raise InputError("planning on the mixture needs the pose prior: pass prior=PosePrior(...)")
-            return points
-        if self.belief == "6d":
-            if not isinstance(estimate, (RegistrationResult, PoseBelief)):
-                raise InputError(
-                    "estimate must be an activetouch.PoseBelief or RegistrationResult; "
-                    f"received {type(estimate).__name__}"
-                )
-            if prior is None:
-                raise InputError("planning on the 6-D belief needs the pose prior: pass prior=PosePrior(...)")
+        kind = self.kind
+        if kind.needs_modes and not isinstance(estimate, PoseBelief):
+            raise InputError(
+                "planning on the mixture of modes (mi) needs the hypotheses estimator's PoseBelief; "
+                f"received {type(estimate).__name__}"
+            )
+        if not isinstance(estimate, (RegistrationResult, PoseBelief)):
+            raise InputError(
+                "estimate must be an activetouch.PoseBelief or RegistrationResult; "
+                f"received {type(estimate).__name__}"
+            )
+        if kind.needs_prior and prior is None:
+            what = "the mixture" if kind.needs_modes else "the 6-D belief"
+            raise InputError(f"planning on {what} needs the pose prior: pass prior=PosePrior(...)")
+        if not kind.registration:
             return points
         if not isinstance(estimate, RegistrationResult):
             raise InputError(
@@ -385,10 +383,10 @@ class NextBestTouch(_Planner):
         choices: dict[str, int] = {}
         info: FloatArray | None = None
         start = time.perf_counter()
-        if self.belief == "mixture":
+        if self.kind.needs_modes:
             assert prior is not None
             return self._propose_mixture(estimate, points, prior, cands, timings, start)
-        if self.belief == "6d":
+        if self.kind.hit_weighted:
             assert prior is not None
             look = self.pose_belief.lookahead(estimate.pose, points, prior, cands)
             info = look.info
@@ -506,7 +504,7 @@ class RandomTouch(_Planner):
         cands = self.sampler.draw(estimate.pose, rng, timings)
         info: FloatArray | None = None
         choices: dict[str, int] = {}
-        if self.belief == "6d" and compare:
+        if self.kind.hit_weighted and not self.kind.needs_modes and compare:
             assert prior is not None
             look = self.pose_belief.lookahead(estimate.pose, points, prior, cands)
             info = look.info
