@@ -92,15 +92,22 @@ def _module_of(file: Path) -> str:
 
 
 def _layer_of(module: str, table: dict[str, str]) -> str | None:
-    """The layer of a module: its own row, or its subpackage's (``cli.robot`` is ``cli``'s)."""
-    while module:
-        if module in table:
-            return table[module]
-        first = module.split(".")[0]
-        rows = {m.split(".")[0]: layer for m, layer in table.items() if "." in m}
-        if first in rows:
-            return rows[first]
-        module = module.rpartition(".")[0]
+    """The layer of a module: its own entry, or that of the package it belongs to.
+
+    A layer's subpackage (``geometry``) takes the layer of its modules, each of which
+    must have its own entry; a package listed as one entry (``cli``) lends its layer
+    to its modules (``cli.robot``).
+    """
+    if module in table:
+        return table[module]
+    subpackages = {m.split(".")[0]: layer for m, layer in table.items() if "." in m}
+    if module in subpackages:  # a layer's __init__: it re-exports its own modules
+        return subpackages[module]
+    package = module.rpartition(".")[0]
+    while package:
+        if package in table:
+            return table[package]
+        package = package.rpartition(".")[0]
     return None
 
 
@@ -166,10 +173,11 @@ def test_the_direction_check_fails_on_an_upward_import() -> None:
     moved = {**table, "geometry.pose": "4"}
     problems = _direction_problems(moved)
     assert any(p.startswith("objects.model (layer 2)") and "geometry.pose (layer 4)" in p for p in problems)
-    # A module left out of the table is named.
-    assert "spec is not in docs/architecture.md's table" in _direction_problems(
-        {k: v for k, v in table.items() if k != "spec"}
-    )
+    # A module left out of the table is named, at the top and inside a layer's subpackage.
+    for left_out in ("spec", "estimation.modes"):
+        assert f"{left_out} is not in docs/architecture.md's table" in _direction_problems(
+            {k: v for k, v in table.items() if k != left_out}
+        )
 
 
 def test_dir_shows_only_the_public_api() -> None:

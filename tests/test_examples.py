@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import runpy
 from pathlib import Path
 
@@ -23,5 +24,11 @@ def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
         assert result[-1] < 5.0 and result[-1] < result[0]
 
 
-def test_examples_exist() -> None:
-    assert {"touch_loop.py", "robot_session.py", "service_client.py"} <= {p.name for p in EXAMPLES}
+def test_every_example_is_named_in_the_docs_and_every_named_one_exists() -> None:
+    # The docs point newcomers at examples: a renamed or removed script breaks a promise there.
+    root = Path(__file__).resolve().parents[1]
+    docs = "\n".join(p.read_text(encoding="utf-8") for p in [root / "README.md", *root.glob("docs/*.md")])
+    named = set(re.findall(r"examples/(\w+\.py)", docs))
+    assert named, "the docs name no example"
+    assert named <= {p.name for p in EXAMPLES}, named - {p.name for p in EXAMPLES}
+    assert {p.name for p in EXAMPLES} <= named, {p.name for p in EXAMPLES} - named
