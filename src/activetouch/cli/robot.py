@@ -291,7 +291,8 @@ def _print_estimate(session: Any, noise_source: str) -> None:
         print(f"iterations     {e.iterations}: the registration stopped {stop}")
         print(
             f"uncertainty    rotation s.d. {np.array2string(np.degrees(e.rotation_sd), precision=2)} deg "
-            "(TIQF's own covariance: not calibrated, and no position uncertainty)"
+            "(the filter's own covariance, set by its prior and rho: not a calibrated uncertainty, "
+            "and none for the position; --estimator hypotheses gives one)"
         )
         return
     sd = np.sqrt(np.diag(e.covariance))
