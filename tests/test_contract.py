@@ -175,3 +175,33 @@ def test_two_prior_kinds_behind_one_interface() -> None:
     inside, outside = np.array([[0.41, 0.0, 0.1]]), np.array([[0.5, 0.0, 0.1]])
     costs = box.cost(rot, np.concatenate([inside, outside]), np.zeros(3))
     assert costs[0] == 0.0 and costs[1] > 100.0
+
+
+def test_every_session_option_reaches_the_command_line(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    session = _session(potato)
+    contacts = tmp_path / "contacts.csv"
+    np.savetxt(contacts, session.contacts, delimiter=",", header="x,y,z", comments="", fmt="%.17g")
+    pose = tmp_path / "pose.json"
+    pose.write_text(json.dumps(INITIAL.to_dict()))
+    base = [
+        "next-touch",
+        "--mesh",
+        "potato",
+        "--contacts",
+        str(contacts),
+        "--initial-pose",
+        str(pose),
+        "--json",
+    ]
+    upward = "forbidden_directions=[[[0, 0, 1], 1.5707963267948966]]"
+    argv = [*base, "--noise", "0.002", "--hypotheses-option", "keep=8", "--planner-option", upward]
+    assert main([*argv, "--tiqf-option", "max_iterations=20", "--candidates", "30"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["proposal"]["direction"][2] <= 1e-12 and out["proposal"]["candidates"] == 30
+    assert len(out["estimate"]["hypotheses"]["scores"]) <= 8
+    for option, words in (("--planner-option", "unknown planner option"), ("--hypotheses-option", "kep")):
+        assert main([*base, option, "kep=3"]) == 2
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1, err

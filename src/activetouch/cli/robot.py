@@ -168,6 +168,15 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         help="any TIQFOptions field (repeatable), e.g. max_iterations=50",
     )
+    parser.add_argument(
+        "--planner-option",
+        type=_option,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any planner keyword (repeatable; values in JSON), e.g. max_incidence_deg=60 or "
+        "'forbidden_directions=[[[0, 0, 1], 1.57]]'",
+    )
 
 
 def _spec(args: argparse.Namespace, criterion: str) -> Any:
@@ -216,6 +225,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         check_units=False,
         hypotheses_options=HypothesesOptions.build(None, **hypotheses),
         tiqf_options=TIQFOptions.build(None, **dict(args.tiqf_option)),
+        planner_options=dict(args.planner_option),
     )
 
 
