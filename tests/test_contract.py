@@ -108,15 +108,13 @@ def test_the_cli_prints_the_librarys_json(
         argv += ["--misses", str(misses)]
     assert main(["estimate", *argv]) == 0
     printed = json.loads(capsys.readouterr().out)
-    # Misses and contacts come in another order from files than from the robot: the same
-    # evidence, so the same estimate only when the misses come last; compare counts, then the
-    # estimate of the library fed in the files' order.
     assert printed["contacts"] == len(session.contacts) and printed["misses"] == session.misses
+    # The command adds the file's contacts in one batch, then its misses in another.
     fed = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, math.radians(10.0), 0.02), seed=3)
-    for point, ray in zip(session.contacts, rays, strict=True):
-        fed.add_contact(point, 0.002, origin=ray[:3], direction=ray[3:])
-    for ray in np.array(session.to_dict()["misses"]).reshape(-1, 6):
-        fed.add_miss(ray[:3], ray[3:])
+    fed.add_contacts(session.contacts, 0.002, origins=rays[:, :3], directions=rays[:, 3:])
+    miss_rays = np.array(session.to_dict()["misses"]).reshape(-1, 6)
+    if len(miss_rays):
+        fed.add_misses(miss_rays[:, :3], miss_rays[:, 3:])
     assert printed == json.loads(json.dumps(fed.summary()))
 
 
@@ -205,3 +203,29 @@ def test_every_session_option_reaches_the_command_line(
         assert main([*base, option, "kep=3"]) == 2
         err = capsys.readouterr().err
         assert words in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_batch_is_one_update_and_a_saved_batch_replays_as_one(
+    potato: at.ObjectModel, tmp_path: Path
+) -> None:
+    one_by_one = _session(potato)
+    rays = np.array(one_by_one.to_dict()["rays"])
+    batch = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, math.radians(10.0), 0.02), seed=3)
+    batch.add_contacts(one_by_one.contacts, 0.002, origins=rays[:, :3], directions=rays[:, 3:])
+    assert batch.to_dict()["updates"] == [len(one_by_one.contacts)]
+    # The same evidence: both estimates are near the truth and near each other.
+    from activetouch.experiment.metrics import rotation_error_deg
+
+    assert rotation_error_deg(batch.estimate.pose, TRUTH) < 5.0
+    assert rotation_error_deg(batch.estimate.pose, one_by_one.estimate.pose) < 2.0
+    # A saved batch replays as one update: the same estimate, bit for bit.
+    again = at.TouchSession.load(batch.save(tmp_path / "batch.json"), potato)
+    assert again.summary() == batch.summary() and again.to_dict()["updates"] == batch.to_dict()["updates"]
+    # Bad rows are named by their place in the batch, and nothing is added.
+    bad = one_by_one.contacts.copy()
+    bad[2, 0] = np.nan
+    with pytest.raises(at.InputError, match="contact 3 of"):
+        batch.add_contacts(bad)
+    assert len(batch.contacts) == len(one_by_one.contacts)
+    with pytest.raises(at.InputError, match="miss 1 of 1"):
+        batch.add_misses([[0.0, 0.0, 1.0]], [[0.0, 0.0, 2.0]])

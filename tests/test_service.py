@@ -22,7 +22,7 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.service import pose_with_covariance
 
-from .loop import touch_once
+from .loop import touch_once, touch_until
 
 httpx = pytest.importorskip("httpx")
 
@@ -183,7 +183,9 @@ def test_a_truncated_log_line_is_cut_with_a_warning(tmp_path: Path) -> None:
         ("/contacts", b'{"point": [30.0, 20.0, 10.0]}', 400, "units"),
         ("/contacts", b'{"point": [0.0, 0.0, 0.1], "colour": "red"}', 400, "a contact is"),
         ("/misses", b'{"origin": [0, 0, 1]}', 400, "a miss is"),
-        ("/contacts", b'{"point": [0.0, 0.0, 0.1], "pad": "' + b"x" * 70000 + b'"}', 413, "larger than"),
+        ("/contacts", b'{"point": [0.0, 0.0, 0.1], "pad": "' + b"x" * 1_100_000 + b'"}', 413, "larger than"),
+        ("/contacts", b'[{"point": [0.0, 0.0, 0.1]}, {"point": [0.0, 0.1]}]', 400, "contact 2 of 2"),
+        ("/contacts", b"[]", 400, "non-empty list"),
     ],
 )
 def test_bad_input_gets_a_reason_and_changes_nothing(
@@ -409,3 +411,28 @@ def test_serve_prints_one_line_with_its_url_when_ready(tmp_path: Path) -> None:
     finally:
         process.terminate()
         process.wait(timeout=30)
+
+
+def test_a_batch_of_contacts_is_one_update_and_survives_a_restart(tmp_path: Path) -> None:
+    from activetouch.service import SessionStore
+
+    model = at.ObjectModel.load("potato")
+    local = _library()
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(4))
+    touch_until(local, sensor, 10, 0.002)
+    rays = np.array(local.to_dict()["rays"])
+    batch = [
+        {"point": p.tolist(), "noise": 0.002, "origin": r[:3].tolist(), "direction": r[3:].tolist()}
+        for p, r in zip(local.contacts, rays, strict=True)
+    ]
+    store = SessionStore(tmp_path)
+    sid = store.create(SPEC)
+    reply = store.add(sid, "contact", batch)
+    assert reply["contacts"] == 10 and store.entry(sid).session.to_dict()["updates"] == [10]
+    # The library's batch is the service's batch.
+    expected = _library()
+    expected.add_contacts(local.contacts, 0.002, origins=rays[:, :3], directions=rays[:, 3:])
+    assert reply == expected.summary()
+    # Its log line is one batch: a restarted server replays it as one update.
+    assert len((tmp_path / f"{sid}.jsonl").read_text().splitlines()) == 2
+    assert SessionStore(tmp_path).entry(sid).session.summary() == reply

@@ -48,8 +48,8 @@ from .spec import SessionSpec
 
 __all__ = ["ServiceError", "ServiceLimits", "SessionStore", "create_app", "pose_with_covariance", "serve"]
 
-#: Largest request body, bytes: a contact is a few hundred.
-MAX_BODY = 64 * 1024
+#: Largest request body, bytes: a contact with its ray is about 150, so a batch of about 7,000.
+MAX_BODY = 1024 * 1024
 #: Defaults of :class:`ServiceLimits` (and of ``activetouch serve``'s options).
 MAX_SESSIONS = 256
 IDLE_TIMEOUT_S = 3600.0
@@ -244,10 +244,10 @@ class SessionStore:
         return found
 
     def add(self, sid: str, kind: str, body: Any) -> dict[str, Any]:
-        """Apply a contact or a miss; log it durably; the new estimate."""
+        """Apply a contact, a miss, or a batch of them (a JSON list: one update); log it durably."""
         entry = self.entry(sid)
-        if not isinstance(body, dict):
-            raise ServiceError(400, "the body must be a JSON object")
+        if not isinstance(body, (dict, list)):
+            raise ServiceError(400, "the body must be a JSON object, or a list of them (a batch)")
         with entry.lock:
             _apply(entry.session, kind, body)
             _append(entry.log, {kind: body})
@@ -283,20 +283,53 @@ class SessionStore:
         return entry
 
 
-def _apply(session: TouchSession, kind: str, body: dict[str, Any]) -> None:
+def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -> None:
+    """One contact or miss (an object), or a batch of them (a list), taken in one update."""
+    batch = body if isinstance(body, list) else [body]
+    for item in batch:
+        _check_fields(kind, item)
     if kind == "contact":
-        unknown = sorted(set(body) - {"point", "noise", "origin", "direction"})
-        if unknown or "point" not in body:
-            raise ServiceError(
-                400, f"a contact is {{point, noise, origin, direction}}; received {sorted(body)}"
+        if not isinstance(body, list):
+            session.add_contact(
+                body["point"], body.get("noise"), origin=body.get("origin"), direction=body.get("direction")
             )
-        session.add_contact(
-            body["point"], body.get("noise"), origin=body.get("origin"), direction=body.get("direction")
+            return
+        if not batch:
+            raise ServiceError(400, "a batch of contacts is a non-empty list")
+        with_rays = ["origin" in c for c in batch]
+        if any(with_rays) and not all(with_rays):
+            raise ServiceError(400, "in a batch, give every contact its ray (origin, direction), or none")
+        noise = [c.get("noise") for c in batch]
+        session.add_contacts(
+            [c["point"] for c in batch],
+            None if all(n is None for n in noise) else noise,
+            origins=[c["origin"] for c in batch] if all(with_rays) else None,
+            directions=[c["direction"] for c in batch] if all(with_rays) else None,
         )
+    elif isinstance(body, list):
+        if not batch:
+            raise ServiceError(400, "a batch of misses is a non-empty list")
+        session.add_misses([m["origin"] for m in batch], [m["direction"] for m in batch])
     else:
-        if set(body) != {"origin", "direction"}:
-            raise ServiceError(400, f"a miss is {{origin, direction}}; received {sorted(body)}")
         session.add_miss(body["origin"], body["direction"])
+
+
+def _check_fields(kind: str, item: Any) -> None:
+    if kind == "contact":
+        if (
+            not isinstance(item, dict)
+            or "point" not in item
+            or set(item) - {"point", "noise", "origin", "direction"}
+        ):
+            raise ServiceError(
+                400, f"a contact is {{point, noise, origin, direction}}; received {_keys(item)}"
+            )
+    elif not isinstance(item, dict) or set(item) != {"origin", "direction"}:
+        raise ServiceError(400, f"a miss is {{origin, direction}}; received {_keys(item)}")
+
+
+def _keys(item: Any) -> Any:
+    return sorted(item) if isinstance(item, dict) else type(item).__name__
 
 
 def _append(path: Path, record: dict[str, Any]) -> None:

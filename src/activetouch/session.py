@@ -333,24 +333,91 @@ class TouchSession:
         Returns the new estimate, or ``None`` while fewer than three (non-collinear)
         contacts are known.
         """
+        p, sigma, o, d = self._checked_contact(point, noise, origin, direction)
+        if self.check_units:
+            self._check_units(p[None], "the contact")
+        self._log.add_contact(p, sigma, o, d)
+        self._update()
+        return self.estimate
+
+    def add_contacts(
+        self, points: Any, noise: Any = None, *, origins: Any = None, directions: Any = None
+    ) -> PoseBelief | RegistrationResult | None:
+        """Add many contacts at once (a tactile array, a sliding finger, a file) with one update.
+
+        Parameters
+        ----------
+        points : array-like, shape (n, 3)
+            The contacts, world frame, metres, in the order they came.
+        noise : float or sequence of shape (n,), optional
+            Their standard deviations, metres; ``None`` (for all, or per contact)
+            means ``default_noise``.
+        origins, directions : array-like, shape (n, 3), optional
+            The executed rays; a row of NaN marks a contact without its ray.
+
+        One update of the estimator for the whole batch, so the cost grows with the
+        contacts once, not once per contact; the bank's estimate can differ slightly
+        from that of the same contacts added one by one (its refinement is
+        incremental). A saved session replays the batch as one update.
+        """
+        try:
+            given = list(points)
+        except TypeError:
+            raise InputError(
+                f"contacts must be a sequence of (3,) points; received {type(points).__name__}"
+            ) from None
+        n = len(given)
+        if noise is None:
+            sd: list[Any] = [None] * n
+        elif isinstance(noise, (list, tuple)) and any(v is None for v in noise):
+            if len(noise) != n:
+                raise InputError(f"noise must give one value per contact ({n}); received {len(noise)}")
+            sd = list(noise)  # None where a contact came without its own
+        else:
+            sd = np.broadcast_to(as_float_array(noise, "noise"), (n,)).tolist()
+        if (origins is None) != (directions is None):
+            raise InputError("give both origins and directions of the contacts' rays, or neither")
+        rays = np.full((n, 6), np.nan)
+        if origins is not None:
+            o, d = as_float_array(origins, "origins"), as_float_array(directions, "directions")
+            if o.shape != (n, 3) or d.shape != (n, 3):
+                raise InputError(
+                    f"origins and directions must have shape ({n}, 3); received {o.shape} and {d.shape}"
+                )
+            rays = np.hstack([o, d])
+        rows = []
+        for k in range(n):
+            known = not np.all(np.isnan(rays[k]))
+            ray = (rays[k, :3], rays[k, 3:]) if known else (None, None)
+            try:
+                rows.append(self._checked_contact(given[k], sd[k], *ray))
+            except InputError as exc:
+                raise InputError(f"contact {k + 1} of {n}: {exc}") from None
+        if self.check_units and n:
+            self._check_units(np.array([row[0] for row in rows]), "the contacts")
+        for row in rows:
+            self._log.add_contact(*row)
+        if n:
+            self._update()
+        return self.estimate
+
+    def _checked_contact(
+        self, point: Any, noise: Any, origin: Any, direction: Any
+    ) -> tuple[FloatArray, float | None, FloatArray | None, FloatArray | None]:
+        """One contact validated at the boundary: the point, its s.d. and its ray (or ``None``)."""
         p = as_float_array(point, "contact")
         if p.shape != (3,):
             raise InputError(f"a contact must have shape (3,); received shape {p.shape}")
         check_finite(p, "contact")
         check_magnitude(p, "the contact")
         sigma = None if noise is None else as_positive(noise, "noise")
-        ray = False
-        if origin is not None or direction is not None:
-            if origin is None or direction is None:
-                raise InputError("give both origin and direction of the contact's ray, or neither")
-            o, d = check_ray(origin, direction, "the contact's ray")
-            check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
-            ray = True
-        if self.check_units:
-            self._check_units(p[None], "the contact")
-        self._log.add_contact(p, sigma, *((o, d) if ray else (None, None)))
-        self._update()
-        return self.estimate
+        if origin is None and direction is None:
+            return p, sigma, None, None
+        if origin is None or direction is None:
+            raise InputError("give both origin and direction of the contact's ray, or neither")
+        o, d = check_ray(origin, direction, "the contact's ray")
+        check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
+        return p, sigma, o, d
 
     def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
         """Report that the ray ``(origin, direction)`` touched nothing; re-estimate.
@@ -364,21 +431,42 @@ class TouchSession:
             self._update()
         return self.estimate
 
+    def add_misses(self, origins: Any, directions: Any) -> PoseBelief | RegistrationResult | None:
+        """Report many rays (n, 3) that touched nothing, with one update."""
+        o, d = as_float_array(origins, "miss origins"), as_float_array(directions, "miss directions")
+        if o.ndim != 2 or o.shape[1:] != (3,) or o.shape != d.shape:
+            raise InputError(
+                f"miss origins and directions must have one shape (n, 3); received {o.shape} and {d.shape}"
+            )
+        rays = []
+        for k in range(len(o)):
+            try:
+                rays.append(check_ray(o[k], d[k], "the missed ray"))
+            except InputError as exc:
+                raise InputError(f"miss {k + 1} of {len(o)}: {exc}") from None
+        for ray in rays:
+            self._log.add_miss(*ray)
+        if rays and self._estimator.uses_misses:
+            self._update()
+        return self.estimate
+
     @property
     def misses(self) -> int:
         """Rays reported as missing the object."""
         return self._log.misses
 
     def _replay(self, evidence: EvidenceLog) -> None:
-        """Take the evidence of a log in its order, as if it came one event at a time."""
-        # The bank is incremental: replaying the evidence in its order reproduces it exactly.
-        # TIQF registers all contacts at once, so it needs only the last update.
-        for i, (kind, values) in enumerate(evidence.events()):
+        """Take the evidence of a log in its order, updating where the log says it was updated."""
+        # The bank is incremental: replaying the evidence in its order, with its updates where
+        # they came, reproduces it exactly. TIQF registers all contacts at once, so it needs only
+        # the last update.
+        marks = set(evidence.updates)
+        for count, (kind, values) in enumerate(evidence.events(), start=1):
             if kind == "c":
                 self._log.add_contact(*values)
             else:
                 self._log.add_miss(*values)
-            if self._estimator.uses_misses or i == len(evidence) - 1:
+            if (self._estimator.uses_misses and count in marks) or count == len(evidence):
                 self._update()
 
     def _check_units(self, points: FloatArray, what: str) -> None:
@@ -389,6 +477,7 @@ class TouchSession:
 
     def _update(self) -> None:
         self._estimate = self._estimator.update(self._log)
+        self._log.mark_update()
         self._planning = None
 
     def propose(self) -> Proposal:

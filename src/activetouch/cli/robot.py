@@ -2,7 +2,8 @@
 
 Both build a :class:`~activetouch.spec.SessionSpec` from the arguments, a
 :class:`~activetouch.session.TouchSession` from it, and add the file's contacts and
-misses. ``--json`` prints :meth:`TouchSession.summary
+misses in one batch each (:meth:`TouchSession.add_contacts
+<activetouch.session.TouchSession.add_contacts>`). ``--json`` prints :meth:`TouchSession.summary
 <activetouch.session.TouchSession.summary>` (the same JSON as the service's
 ``/estimate``) and, for ``next-touch``, the proposal's
 :meth:`~activetouch.planning.planner.Proposal.to_dict` under ``proposal``.
@@ -252,17 +253,11 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
     session = TouchSession.from_spec(spec, model)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once below
-        for k, point in enumerate(contacts):
-            ray = rays[k]
-            known = bool(np.all(np.isfinite(ray)))
-            session.add_contact(
-                point,
-                None if noise is None else float(noise[k]),
-                origin=ray[:3] if known else None,
-                direction=ray[3:] if known else None,
-            )
-        for miss in misses:
-            session.add_miss(miss[:3], miss[3:])
+        # The file's evidence in two updates, the contacts then the misses: a file of
+        # thousands of contacts costs one update of the bank, not one per contact.
+        session.add_contacts(contacts, noise, origins=rays[:, :3], directions=rays[:, 3:])
+        if len(misses):
+            session.add_misses(misses[:, :3], misses[:, 3:])
     without_ray = int(np.count_nonzero(~np.all(np.isfinite(rays), axis=1)))
     if session.estimate is not None and without_ray and args.estimator != "tiqf":
         _note(

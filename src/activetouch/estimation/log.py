@@ -3,7 +3,9 @@
 A :class:`EvidenceLog` is what a session or a simulated episode accumulates; the
 estimator adapters (:mod:`activetouch.estimation.estimators`) turn it into an
 estimate with one ``update(log)``. It serialises itself, so a saved session replays
-exactly the same evidence in the same order.
+exactly the same evidence in the same order, and with the same updates: a batch of
+contacts is one update of the bank, not one per contact, and the log says where each
+update came (:attr:`EvidenceLog.updates`).
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ class EvidenceLog:
         self._rays: list[list[float] | None] = []
         self._misses: list[list[float]] = []
         self._events: list[str] = []
+        # The number of events at each estimator update, in order.
+        self._updates: list[int] = []
         # The evidence validated so far, and the default noise it was validated with.
         self._validated: tuple[float, Touches] | None = None
 
@@ -62,6 +66,16 @@ class EvidenceLog:
         """Record a ray that touched nothing (unit direction)."""
         self._misses.append([*map(float, origin), *map(float, direction)])
         self._events.append(MISS)
+
+    def mark_update(self) -> None:
+        """Record that the estimator was updated with every event so far."""
+        if not self._updates or self._updates[-1] != len(self._events):
+            self._updates.append(len(self._events))
+
+    @property
+    def updates(self) -> list[int]:
+        """The number of events at each update so far, increasing."""
+        return list(self._updates)
 
     @property
     def contacts(self) -> FloatArray:
@@ -142,6 +156,7 @@ class EvidenceLog:
             "rays": self._rays,
             "misses": self._misses,
             "events": "".join(self._events),
+            "updates": list(self._updates),
         }
 
     @classmethod
@@ -162,8 +177,13 @@ class EvidenceLog:
         if sorted(events) != expected or len(rays) != len(contacts) or len(noise) != len(contacts):
             raise InputError(f"{where}: its events do not match its contacts and misses")
         log = cls()
+        # A log written before batches updated after every event.
+        updates = [int(u) for u in data.get("updates", range(1, len(events) + 1))]
+        if updates != sorted(set(updates)) or (updates and not 0 < updates[0] <= updates[-1] <= len(events)):
+            raise InputError(f"{where}: its updates do not match its events")
+        marks = set(updates)
         c = m = 0
-        for event in events:
+        for count, event in enumerate(events, start=1):
             if event == CONTACT:
                 ray = rays[c]
                 origin, direction = (None, None) if ray is None else (ray[:3], ray[3:])
@@ -172,6 +192,8 @@ class EvidenceLog:
             else:
                 log.add_miss(misses[m][:3], misses[m][3:])
                 m += 1
+            if count in marks:
+                log.mark_update()
         return log
 
     def events(self) -> Iterator[tuple[str, tuple[Any, ...]]]:
