@@ -10,8 +10,8 @@ form (a plane, a quadratic).
 
 This module is the exact model and its compiled kernel, tested against an
 independent NumPy computation and against the mesh's distance field; it is the
-foundation of the ball fingertip, not yet the likelihood's (the search is over every
-triangle a ray's inflated box can reach, without a hierarchy).
+foundation of the ball fingertip, not yet the likelihood's. A tree of the triangles'
+boxes, each grown by the radius, keeps the search to the triangles a ball can reach.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .._jit import jit
 
-__all__ = ["SphereHits", "sphere_cast"]
+__all__ = ["SphereHits", "TriangleTree", "sphere_cast", "triangle_tree"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -64,8 +64,73 @@ class SphereHits(NamedTuple):
         return np.asarray(self.triangle >= 0)
 
 
+class TriangleTree(NamedTuple):
+    """A bounding-box tree over a mesh's triangles (median splits of their centroids).
+
+    ``lo``, ``hi`` (nodes, 3) bound each node's triangles; ``left``, ``right`` are its
+    children (-1 at a leaf); a leaf holds ``order[start:stop]``. A ball's search grows
+    each box by its radius.
+    """
+
+    triangles: FloatArray
+    lo: FloatArray
+    hi: FloatArray
+    left: IntArray
+    right: IntArray
+    start: IntArray
+    stop: IntArray
+    order: IntArray
+
+
+def triangle_tree(vertices: FloatArray, faces: IntArray, leaf_size: int = 8) -> TriangleTree:
+    """The tree of ``faces``' boxes, split at the median centroid along the widest axis."""
+    tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
+    tri_lo, tri_hi, centre = tri.min(axis=1), tri.max(axis=1), tri.mean(axis=1)
+    order = np.arange(len(tri), dtype=np.int64)
+    lo: list[FloatArray] = []
+    hi: list[FloatArray] = []
+    left: list[int] = []
+    right: list[int] = []
+    start: list[int] = []
+    stop: list[int] = []
+    stack = [(0, len(tri), -1, 0)]
+    while stack:
+        begin, end, parent, side = stack.pop()
+        node = len(lo)
+        members = order[begin:end]
+        lo.append(tri_lo[members].min(axis=0))
+        hi.append(tri_hi[members].max(axis=0))
+        left.append(-1)
+        right.append(-1)
+        start.append(begin)
+        stop.append(end)
+        if parent >= 0:
+            (left if side == 0 else right)[parent] = node
+        if end - begin > leaf_size:
+            axis = int(np.argmax(centre[members].max(axis=0) - centre[members].min(axis=0)))
+            mid = (end - begin) // 2
+            order[begin:end] = members[np.argpartition(centre[members, axis], mid)]
+            stack.append((begin + mid, end, node, 1))
+            stack.append((begin, begin + mid, node, 0))
+    return TriangleTree(
+        tri,
+        np.array(lo),
+        np.array(hi),
+        np.array(left, dtype=np.int64),
+        np.array(right, dtype=np.int64),
+        np.array(start, dtype=np.int64),
+        np.array(stop, dtype=np.int64),
+        order,
+    )
+
+
 def sphere_cast(
-    vertices: FloatArray, faces: IntArray, origins: FloatArray, directions: FloatArray, radius: float
+    vertices: FloatArray,
+    faces: IntArray,
+    origins: FloatArray,
+    directions: FloatArray,
+    radius: float,
+    tree: TriangleTree | None = None,
 ) -> SphereHits:
     """The first contact of a ball of ``radius`` (m) swept along each ray, in the mesh's frame.
 
@@ -78,11 +143,14 @@ def sphere_cast(
         The rays of the ball's centre; unit directions.
     radius : float
         The ball's radius, metres, ``>= 0``; 0 is a point probe (the ray cast).
+    tree : TriangleTree, optional
+        :func:`triangle_tree` of the mesh, when it is cast against more than once.
     """
     o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
-    tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
-    lam, index, feature, contact = _cast(tri, o, d, float(radius))
+    tree = triangle_tree(vertices, faces) if tree is None else tree
+    lam, index, feature, contact = _cast(*tree, o, d, float(radius))
+    tri = tree.triangles
     centre = o + np.where(np.isfinite(lam), lam, 0.0)[:, None] * d
     normal = np.full_like(contact, np.nan)
     hit = index >= 0
@@ -111,18 +179,19 @@ def _sphere(o: FloatArray, d: FloatArray, v: FloatArray, r: float) -> float:
 
 
 @jit
-def _cylinder(o: FloatArray, d: FloatArray, a: FloatArray, e: FloatArray, r: float) -> tuple[float, float]:
-    """First ``λ >= 0`` at which the centre is within ``r`` of segment ``a + t e``, ``t`` in [0, 1],
-    touching its side (not its end caps, which are the vertex spheres); and that ``t``."""
-    ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+def _cylinder(o: FloatArray, d: FloatArray, a: FloatArray, b: FloatArray, r: float) -> tuple[float, float]:
+    """First ``λ >= 0`` at which the centre is within ``r`` of segment ``a + t (b - a)``, ``t`` in
+    [0, 1], touching its side (not its ends, which are the vertex spheres); and that ``t``."""
+    e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ee = e0 * e0 + e1 * e1 + e2 * e2
     if ee <= 0.0:
         return math.inf, 0.0
     w0, w1, w2 = o[0] - a[0], o[1] - a[1], o[2] - a[2]
-    we = (w0 * e[0] + w1 * e[1] + w2 * e[2]) / ee
-    de = (d[0] * e[0] + d[1] * e[1] + d[2] * e[2]) / ee
+    we = (w0 * e0 + w1 * e1 + w2 * e2) / ee
+    de = (d[0] * e0 + d[1] * e1 + d[2] * e2) / ee
     # The parts of w and d across the edge.
-    p0, p1, p2 = w0 - we * e[0], w1 - we * e[1], w2 - we * e[2]
-    q0, q1, q2 = d[0] - de * e[0], d[1] - de * e[1], d[2] - de * e[2]
+    p0, p1, p2 = w0 - we * e0, w1 - we * e1, w2 - we * e2
+    q0, q1, q2 = d[0] - de * e0, d[1] - de * e1, d[2] - de * e2
     aa = q0 * q0 + q1 * q1 + q2 * q2
     bb = p0 * q0 + p1 * q1 + p2 * q2
     cc = p0 * p0 + p1 * p1 + p2 * p2 - r * r
@@ -140,92 +209,149 @@ def _cylinder(o: FloatArray, d: FloatArray, a: FloatArray, e: FloatArray, r: flo
 
 
 @jit
-def _face(o: FloatArray, d: FloatArray, t: FloatArray, r: float) -> tuple[float, FloatArray]:
-    """First ``λ >= 0`` at which the centre is within ``r`` of the triangle's interior, along its
-    normal (the face moved by ``r`` towards the centre); the touched point."""
-    e1 = t[1] - t[0]
-    e2 = t[2] - t[0]
-    n = np.cross(e1, e2)
-    norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    point = np.empty(3)
+def _face(o: FloatArray, d: FloatArray, t: FloatArray, r: float, foot: FloatArray) -> float:
+    """First ``λ >= 0`` at which the centre is within ``r`` of the triangle's interior along its
+    normal (the face moved by ``r`` towards the centre); ``foot`` receives the touched point."""
+    a0, a1, a2 = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1], t[1, 2] - t[0, 2]
+    b0, b1, b2 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
+    n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     if norm <= 0.0:
-        return math.inf, point
-    n = n / norm
-    h = (o[0] - t[0, 0]) * n[0] + (o[1] - t[0, 1]) * n[1] + (o[2] - t[0, 2]) * n[2]
+        return math.inf
+    n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+    h = (o[0] - t[0, 0]) * n0 + (o[1] - t[0, 1]) * n1 + (o[2] - t[0, 2]) * n2
     side = 1.0 if h >= 0.0 else -1.0
-    dn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2]
+    dn = d[0] * n0 + d[1] * n1 + d[2] * n2
     if abs(h) <= r:
         lam = 0.0
     else:
         if dn * side >= 0.0:  # moving away from (or along) the face
-            return math.inf, point
+            return math.inf
         lam = (side * r - h) / dn
-    q = o + lam * d - (h + lam * dn) * n  # the centre's foot on the plane
-    # Barycentric test of the foot.
-    v0 = q - t[0]
-    d00 = e1 @ e1
-    d01 = e1 @ e2
-    d11 = e2 @ e2
-    d20 = v0 @ e1
-    d21 = v0 @ e2
+    # The centre's foot on the plane, and its barycentric coordinates.
+    height = h + lam * dn
+    q0 = o[0] + lam * d[0] - height * n0
+    q1 = o[1] + lam * d[1] - height * n1
+    q2 = o[2] + lam * d[2] - height * n2
+    v0, v1, v2 = q0 - t[0, 0], q1 - t[0, 1], q2 - t[0, 2]
+    d00 = a0 * a0 + a1 * a1 + a2 * a2
+    d01 = a0 * b0 + a1 * b1 + a2 * b2
+    d11 = b0 * b0 + b1 * b1 + b2 * b2
+    d20 = v0 * a0 + v1 * a1 + v2 * a2
+    d21 = v0 * b0 + v1 * b1 + v2 * b2
     den = d00 * d11 - d01 * d01
     beta = (d11 * d20 - d01 * d21) / den
     gamma = (d00 * d21 - d01 * d20) / den
     if beta < 0.0 or gamma < 0.0 or beta + gamma > 1.0:
-        return math.inf, point
-    point[:] = q
-    return lam, point
+        return math.inf
+    foot[0], foot[1], foot[2] = q0, q1, q2
+    return lam
+
+
+@jit
+def _triangle(
+    o: FloatArray, d: FloatArray, t: FloatArray, r: float, best: float, contact: FloatArray
+) -> tuple[float, int]:
+    """The ball's first contact with triangle ``t`` if before ``best``: (λ, feature), ``contact`` filled;
+    (``best``, -1) otherwise."""
+    found = -1
+    lam = _face(o, d, t, r, contact)
+    if lam < best:
+        best, found = lam, FACE
+    if r > 0.0:
+        for j in range(3):
+            a = t[j]
+            b = t[(j + 1) % 3]
+            lam, s = _cylinder(o, d, a, b, r)
+            if lam < best:
+                best, found = lam, EDGE
+                for axis in range(3):
+                    contact[axis] = a[axis] + s * (b[axis] - a[axis])
+            lam = _sphere(o, d, a, r)
+            if lam < best:
+                best, found = lam, VERTEX
+                for axis in range(3):
+                    contact[axis] = a[axis]
+    return best, found
+
+
+@jit
+def _box_entry(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray, r: float, best: float) -> float:
+    """Where the ray enters the box grown by ``r`` before ``best`` (inf: it does not)."""
+    enter, leave = 0.0, best
+    for axis in range(3):
+        a, b = lo[axis] - r, hi[axis] + r
+        if abs(d[axis]) < 1e-300:
+            if o[axis] < a or o[axis] > b:
+                return math.inf
+        else:
+            t0 = (a - o[axis]) / d[axis]
+            t1 = (b - o[axis]) / d[axis]
+            enter = max(enter, min(t0, t1))
+            leave = min(leave, max(t0, t1))
+    return enter if enter <= leave else math.inf
 
 
 @jit
 def _cast(
-    tri: FloatArray, origins: FloatArray, directions: FloatArray, r: float
+    tri: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    left: IntArray,
+    right: IntArray,
+    start: IntArray,
+    stop: IntArray,
+    order: IntArray,
+    origins: FloatArray,
+    directions: FloatArray,
+    r: float,
 ) -> tuple[FloatArray, IntArray, IntArray, FloatArray]:
-    n, f = origins.shape[0], tri.shape[0]
+    """Every ray through the tree of triangle boxes, nearer child first, pruned by the best contact."""
+    n = origins.shape[0]
     lam_out = np.full(n, math.inf)
     index = np.full(n, -1, dtype=np.int64)
     feature = np.full(n, -1, dtype=np.int64)
     contact = np.full((n, 3), np.nan)
-    lo = np.empty((f, 3))
-    hi = np.empty((f, 3))
-    for k in range(f):
-        for axis in range(3):
-            lo[k, axis] = min(tri[k, 0, axis], tri[k, 1, axis], tri[k, 2, axis]) - r
-            hi[k, axis] = max(tri[k, 0, axis], tri[k, 1, axis], tri[k, 2, axis]) + r
+    stack = np.empty(128, dtype=np.int64)
+    point = np.empty(3)
     for i in range(n):
         o = origins[i]
         d = directions[i]
         best = math.inf
-        for k in range(f):
-            # The ray's overlap with the triangle's box grown by r, before the best so far.
-            enter, leave = 0.0, best
-            for axis in range(3):
-                if abs(d[axis]) < 1e-300:
-                    if o[axis] < lo[k, axis] or o[axis] > hi[k, axis]:
-                        enter, leave = 1.0, 0.0
-                else:
-                    t0 = (lo[k, axis] - o[axis]) / d[axis]
-                    t1 = (hi[k, axis] - o[axis]) / d[axis]
-                    enter = max(enter, min(t0, t1))
-                    leave = min(leave, max(t0, t1))
-            if enter > leave:
+        top = 0
+        if _box_entry(o, d, lo[0], hi[0], r, best) < math.inf:
+            stack[0] = 0
+            top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if _box_entry(o, d, lo[node], hi[node], r, best) == math.inf:
+                continue  # the best so far came nearer since this node was pushed
+            if left[node] < 0:
+                for slot in range(start[node], stop[node]):
+                    k = order[slot]
+                    lam, found = _triangle(o, d, tri[k], r, best, point)
+                    if found >= 0:
+                        best, index[i], feature[i] = lam, k, found
+                        contact[i] = point
                 continue
-            t = tri[k]
-            lam, point = _face(o, d, t, r)
-            if lam < best:
-                best, index[i], feature[i] = lam, k, FACE
-                contact[i] = point
-            if r > 0.0:
-                for j in range(3):
-                    a = t[j]
-                    b = t[(j + 1) % 3]
-                    lam, s = _cylinder(o, d, a, b - a, r)
-                    if lam < best:
-                        best, index[i], feature[i] = lam, k, EDGE
-                        contact[i] = a + s * (b - a)
-                    lam = _sphere(o, d, a, r)
-                    if lam < best:
-                        best, index[i], feature[i] = lam, k, VERTEX
-                        contact[i] = a
+            a, b = left[node], right[node]
+            ea = _box_entry(o, d, lo[a], hi[a], r, best)
+            eb = _box_entry(o, d, lo[b], hi[b], r, best)
+            # Push the farther child first, so that the nearer one is searched first.
+            if ea <= eb:
+                if eb < math.inf:
+                    stack[top] = b
+                    top += 1
+                if ea < math.inf:
+                    stack[top] = a
+                    top += 1
+            else:
+                if ea < math.inf:
+                    stack[top] = a
+                    top += 1
+                if eb < math.inf:
+                    stack[top] = b
+                    top += 1
         lam_out[i] = best
     return lam_out, index, feature, contact
