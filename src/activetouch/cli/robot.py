@@ -237,7 +237,8 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
     from ..errors import RayFallbackWarning
     from ..estimation.prior import UnknownOrientationPrior
     from ..files import read_misses, read_touches
-    from ..session import TouchSession, check_contact_units, check_contacts_in_box
+    from ..frames import check_contact_units, check_contacts_in_box
+    from ..session import TouchSession
     from .common import load_model
 
     spec = _spec(args, criterion)

@@ -1,0 +1,82 @@
+"""Do contacts and mesh share units and a frame? The checks a session runs on contacts at its boundary.
+
+Millimetres against a mesh in metres, or a pose in another frame, put contacts far
+from the surface; these checks say which it looks like, in one line, before any
+estimate is made from them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import check_magnitude
+from .errors import InputError
+from .estimation.prior import UnknownOrientationPrior
+from .geometry.pose import Pose
+from .objects.model import ObjectModel
+
+__all__ = ["check_contact_units", "check_contacts_in_box"]
+
+FloatArray = NDArray[np.float64]
+
+
+def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, what: str = "contacts") -> None:
+    """Raise :class:`InputError` when contacts are far from the mesh at ``pose``.
+
+    Far means a median distance to the surface above the object's size (and above
+    5 cm): the usual cause is millimetres against a mesh in metres, or a pose in
+    another frame. The other way round, four or more contacts spanning less than a
+    fiftieth of the mesh suggest a mesh in millimetres against contacts in metres.
+    Coordinates beyond any workspace are refused in any case. The message says
+    which it looks like.
+    """
+    if len(contacts) == 0:
+        return
+    check_magnitude(np.asarray(contacts, dtype=np.float64), what)
+    distance = float(np.median(model.distance_to_surface(contacts, pose)))
+    size = float(np.max(model.extents))
+    spread = float(np.max(np.ptp(contacts, axis=0))) if len(contacts) > 1 else 0.0
+    if len(contacts) >= 4 and 0 < spread < size / 50:
+        raise InputError(
+            f"{what} span {spread:.3g} m but the mesh {size:.3g} m, {size / spread:.0f} times more: "
+            "a mesh in millimetres against contacts in metres? Load the mesh with scale_to=<longest side in "
+            "metres> (--scale-to), or check the units of the contacts"
+        )
+    if distance <= max(size, 0.05):
+        return
+    hint = ""
+    if spread > 100 * size:
+        hint = f" (their spread, {spread:.3g}, is {spread / size:.0f} times the mesh's: millimetres?)"
+    elif np.max(np.abs(contacts)) > 100 * (size + np.linalg.norm(pose.translation)):
+        hint = " (their coordinates are 100 times larger than the scene: millimetres?)"
+    raise InputError(
+        f"{what} lie {distance:.3g} m from the mesh at the initial pose on median, "
+        "more than the object's size "
+        f"({size:.3g} m){hint}; check the units (metres expected) and that contacts and pose share one frame"
+    )
+
+
+def check_contacts_in_box(
+    model: ObjectModel, prior: UnknownOrientationPrior, contacts: FloatArray, what: str = "contacts"
+) -> None:
+    """Raise :class:`InputError` when contacts cannot lie on the object anywhere the prior lets it be.
+
+    For an unknown-orientation prior: a contact on the object lies within the
+    object's radius (the farthest vertex from the centroid) of the centroid's box;
+    a median distance beyond twice that (and beyond 5 cm) means other units or
+    another frame.
+    """
+    if len(contacts) == 0:
+        return
+    check_magnitude(np.asarray(contacts, dtype=np.float64), what)
+    reach = prior.half_extent + 3.0 * (prior.wall if not prior.is_box else 0.0)
+    outside = np.maximum(np.abs(contacts - prior.centre) - reach, 0.0)
+    distance = float(np.median(np.linalg.norm(outside, axis=1)))
+    radius = float(np.max(np.linalg.norm(model.vertices - model.centroid, axis=1)))
+    if distance > max(2.0 * radius, 0.05):
+        raise InputError(
+            f"{what} lie {distance:.3g} m beyond the prior's box on median, where the object reaches only "
+            f"{radius:.3g} m from its centroid; check the units (metres expected) and that contacts and "
+            "box share one frame"
+        )
