@@ -451,3 +451,15 @@ def test_damaged_session_files_are_named(tmp_path: Path) -> None:
     (tmp_path / "s.json").write_text(json.dumps({**data, "events": "cm", "contacts": []}))
     with pytest.raises(at.InputError, match="events do not match"):
         TouchSession.load(tmp_path / "s.json", model=potato)
+
+
+def test_a_pose_files_units_apply_to_either_form() -> None:
+    from activetouch.files import pose_from_dict
+
+    shifted = [[1, 0, 0, 100], [0, 1, 0, -20], [0, 0, 1, 5], [0, 0, 0, 1]]
+    as_matrix = pose_from_dict({"matrix": shifted, "units": "mm"})
+    as_quaternion = pose_from_dict({"quaternion": [1, 0, 0, 0], "translation": [100, -20, 5], "units": "mm"})
+    np.testing.assert_allclose(as_matrix.translation, [0.1, -0.02, 0.005])
+    np.testing.assert_allclose(as_quaternion.translation, as_matrix.translation)
+    with pytest.raises(at.InputError, match="matrix 4x4"):
+        pose_from_dict({"matrix": [[1, 0], [0, 1]], "units": "mm"})

@@ -246,26 +246,25 @@ def read_pose(path: str | Path) -> Pose:
 
 
 def pose_from_dict(data: Any, where: str = "pose") -> Pose:
-    """A pose from parsed JSON (translation + quaternion, matrix, or a 4x4 list)."""
-    if isinstance(data, dict) and "units" not in data:
-        return Pose.from_dict(data, where)
-    try:
-        if isinstance(data, list):
-            return Pose.from_matrix(data)
-        if isinstance(data, dict) and "quaternion" in data and "units" in data:
-            scale = _unit(data["units"], where)
-            return Pose(
-                np.asarray(data["quaternion"], dtype=float),
-                np.asarray(data.get("translation", [0, 0, 0]), dtype=float) * scale,
-            )
-    except InputError as exc:
-        raise InputError(f"{where}: {exc}") from None
-    except (TypeError, ValueError):
-        raise InputError(f"{where}: pose values must be numbers") from None
-    raise InputError(
-        f'{where}: expected {{"translation": [x, y, z], "quaternion": [w, x, y, z]}} '
-        'or {"matrix": 4x4 list}'
-    )
+    """A pose from parsed JSON: :meth:`Pose.from_dict`'s forms, a 4x4 list, and an optional ``units``
+    of the translation (``m``, ``cm``, ``mm``)."""
+    if isinstance(data, list):
+        data = {"matrix": data}
+    if isinstance(data, dict) and "units" in data:
+        scale = _unit(data["units"], where)
+        data = {key: value for key, value in data.items() if key != "units"}
+        try:
+            if "quaternion" in data:
+                data["translation"] = (
+                    np.asarray(data.get("translation", [0, 0, 0]), dtype=float) * scale
+                ).tolist()
+            elif "matrix" in data:
+                matrix = np.array(data["matrix"], dtype=float)
+                matrix[:3, 3] *= scale  # the units are the translation's, in either form
+                data["matrix"] = matrix.tolist()
+        except (TypeError, ValueError, IndexError):
+            raise InputError(f"{where}: pose values must be numbers, the matrix 4x4") from None
+    return Pose.from_dict(data, where)
 
 
 def pose_to_dict(pose: Pose) -> dict[str, Any]:

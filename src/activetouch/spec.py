@@ -129,10 +129,6 @@ class SessionSpec:
         opts = self.hypotheses_options
         return opts.tolerance_rotation, opts.tolerance_translation
 
-    def replace(self, **changes: Any) -> SessionSpec:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form; :meth:`from_dict` gives the same spec back."""
         return {
