@@ -528,6 +528,7 @@ def _belief(
         max_distance_sd=opts.fit_max_distance_sd,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
+    ambiguity = float(1.0 - modes[0].weight)
     conf = (
         confidence(list(modes), estimate, centroid, opts.tolerance_rotation, opts.tolerance_translation)
         if fit.ok
@@ -542,8 +543,8 @@ def _belief(
         hypothesis_translations=trans,
         scores=scores,
         weights=weights,
-        ambiguity=float(1.0 - modes[0].weight),
-        ambiguous=bool(1.0 - modes[0].weight > 1.0 - opts.confidence_threshold),
+        ambiguity=ambiguity,
+        ambiguous=bool(ambiguity > 1.0 - opts.confidence_threshold),
         residual=residual,
         iterations=opts.iterations,
         converged=bool(step[keep[0]] < STEP_TOLERANCE),
