@@ -19,6 +19,7 @@ from activetouch.estimation.likelihood import Likelihood, NormalEquations
 from activetouch.geometry import so3
 from activetouch.objects import raycast
 from activetouch.objects.model import ObjectModel
+from activetouch.objects.sweep import sphere_cast
 
 FloatArray = NDArray[np.float64]
 
@@ -58,13 +59,25 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     face_normals = model.face_normals
     origins = np.matmul(like.ray_origins[None] - trans[:, None], rot).reshape(-1, 3)
     directions = np.matmul(np.broadcast_to(like.ray_directions, (count, *like.ray_directions.shape)), rot)
-    hits = first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
-    hit = hits.hit.reshape(count, -1)
+    if like.probe_radius > 0:
+        # The ball: the swept sphere's travel and the offset surface's normal (sweep.py,
+        # tested against its own NumPy reference), as the kernel receives them.
+        swept = sphere_cast(
+            model.vertices, model.faces, origins, directions.reshape(-1, 3), like.probe_radius
+        )
+        hit = swept.hit.reshape(count, -1)
+        hit_t = hit[:, :k]
+        lam = np.where(hit_t, swept.distance.reshape(count, -1)[:, :k], 0.0)
+        local_normal = np.where(hit_t[..., None], swept.normal.reshape(count, -1, 3)[:, :k], 0.0)
+        normal = np.matmul(local_normal, np.swapaxes(rot, 1, 2))
+    else:
+        hits = first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
+        hit = hits.hit.reshape(count, -1)
+        hit_t = hit[:, :k]
+        lam = np.where(hit_t, hits.distances.reshape(count, -1)[:, :k], 0.0)
+        tri = np.where(hit_t, hits.triangles.reshape(count, -1)[:, :k], 0)
+        normal = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
     miss_penalty = opts.miss_penalty * np.count_nonzero(hit[:, k:], axis=1)
-    hit_t = hit[:, :k]
-    lam = np.where(hit_t, hits.distances.reshape(count, -1)[:, :k], 0.0)
-    tri = np.where(hit_t, hits.triangles.reshape(count, -1)[:, :k], 0)
-    normal = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
     d = like.ray_directions[:k]
     cos = np.einsum("hki,ki->hk", normal, d)
     usable = hit_t & (np.abs(cos) >= opts.min_cos)
@@ -98,9 +111,12 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
     if len(h):
         local = np.einsum("ki,kij->kj", data.contacts[c] - trans[h], rot[h])  # R^T (s - t)
         offset, normal_local, index = _surface(like, local)
+        plane_offset = offset
+        if like.probe_radius > 0:  # the ball's centre sits the radius off the surface
+            offset = offset - np.where(offset >= 0, like.probe_radius, -like.probe_radius)
         matches[h, c] = index
         normal = np.einsum("kij,kj->ki", rot[h], normal_local)
-        closest = data.contacts[c] - offset[:, None] * normal
+        closest = data.contacts[c] - plane_offset[:, None] * normal
         # r = n.(s - q); moving the surface by delta changes it by -[(q - u) x n; n].delta
         residual[h, c] = offset
         jac[h, c, :3] = -np.cross(closest - u[h], normal)

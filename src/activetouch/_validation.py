@@ -87,6 +87,27 @@ def as_positive(value: Any, name: str) -> float:
     return number
 
 
+#: Largest fingertip radius accepted, metres: a ball larger than this is not a fingertip
+#: (and is most likely a radius given in millimetres).
+MAX_PROBE_RADIUS = 0.05
+
+
+def check_probe_radius(value: Any) -> float:
+    """Validate a probe radius: metres, ``0 <= r <= MAX_PROBE_RADIUS``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"probe_radius must be a number of metres; received {value!r}") from None
+    if isinstance(value, bool) or not np.isfinite(number) or number < 0:
+        raise InputError(f"probe_radius must be a non-negative number of metres; received {value!r}")
+    if number > MAX_PROBE_RADIUS:
+        raise InputError(
+            f"probe_radius must be at most {MAX_PROBE_RADIUS:g} m; received {value!r} "
+            "(in millimetres? 5 mm is 0.005)"
+        )
+    return number
+
+
 def as_positive_int(value: Any, name: str, *, minimum: int = 1) -> int:
     """Validate an integer of at least ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

@@ -84,6 +84,11 @@ class TouchSession:
         The tolerance of the estimate's :attr:`~activetouch.estimation.hypotheses.PoseBelief.confidence`,
         (rotation radians, frame-origin metres); default the success test, 5 degrees and 5 mm.
         A shorthand for ``hypotheses_options``' ``tolerance_rotation`` and ``tolerance_translation``.
+    probe_radius : float
+        The fingertip's radius, metres (default 0, an ideal point probe). Above 0 a
+        contact is the **ball's centre at first contact**, on its ray (what forward
+        kinematics gives), and the estimator, the planner and the test of fit model
+        the swept ball exactly. Needs the ``hypotheses`` estimator.
     evidence : EvidenceLog, optional
         Evidence to start from (values already validated), taken in its order as
         if it came one event at a time; :meth:`load` uses it.
@@ -111,6 +116,7 @@ class TouchSession:
         source: dict[str, Any] | None = None,
         evidence: EvidenceLog | None = None,
         tolerance: tuple[float, float] | None = None,
+        probe_radius: float = 0.0,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -140,6 +146,7 @@ class TouchSession:
             hypotheses_options=options,
             tiqf_options=tiqf_options if tiqf_options is not None else TIQFOptions(),
             planner_options=planner_options or {},
+            probe_radius=probe_radius,
         )
         self._start(model, spec, evidence)
 
@@ -187,10 +194,15 @@ class TouchSession:
         self.seed = spec.seed
         self.default_noise = spec.default_noise
         self.check_units = spec.check_units
+        self.probe_radius = spec.probe_radius
         self.planner_options = dict(spec.planner_options)
         # The criterion scores the 6-D belief with the hypotheses estimator, the paper's
         # TIQF 4x4 belief with tiqf, unless planner_options say otherwise.
-        planning = {"belief": info.belief, "noise": self.default_noise}
+        planning: dict[str, Any] = {
+            "belief": info.belief,
+            "noise": self.default_noise,
+            "hypotheses_options": self.hypotheses_options,
+        }
         planning.update(self.planner_options)
         self.planner: NextBestTouch | RandomTouch = make_planner(
             model, spec.criterion, spec.n_candidates, tiqf_options=self.tiqf_options, **planning

@@ -3,8 +3,9 @@
 A :class:`SessionSpec` says everything that determines a session's estimates and
 proposals, other than the evidence: the mesh and its scale, the initial pose and
 prior, the estimator and its options, the criterion, the candidates, the seed, the
-noise assumed for contacts given without one, and the tolerance of the confidence
-(``hypotheses_options.tolerance_rotation`` / ``tolerance_translation``).
+noise assumed for contacts given without one, the tolerance of the confidence
+(``hypotheses_options.tolerance_rotation`` / ``tolerance_translation``) and the
+fingertip's radius (``probe_radius``).
 
 Python (:meth:`TouchSession.from_spec <activetouch.session.TouchSession.from_spec>`),
 the command line (``activetouch estimate`` / ``next-touch``), session files and the
@@ -17,12 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ._validation import as_positive, as_positive_int, check_seed
+from ._validation import as_positive, as_positive_int, check_probe_radius, check_seed
 from .errors import InputError
-from .estimation.estimators import ESTIMATORS
+from .estimation.estimators import ESTIMATORS, estimator_info
 from .estimation.hypotheses import HypothesesOptions
 from .estimation.prior import PosePrior
 from .estimation.tiqf import TIQFOptions
@@ -58,6 +59,10 @@ class SessionSpec:
         Candidate rays weighed per proposal.
     seed : int
         Seed of the proposals and of the estimator's draws.
+    probe_radius : float
+        The fingertip's radius, metres; 0 (default) is the ideal point probe. Above
+        0 every contact is the ball's centre at first contact along its ray
+        (:attr:`HypothesesOptions.probe_radius`, where the spec keeps it too).
     default_noise : float
         Standard deviation (m) of a contact given without one.
     check_units : bool
@@ -86,6 +91,7 @@ class SessionSpec:
     hypotheses_options: HypothesesOptions = field(default_factory=HypothesesOptions)
     tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
     planner_options: Mapping[str, Any] = field(default_factory=dict)
+    probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.mesh, str) or not self.mesh:
@@ -117,6 +123,23 @@ class SessionSpec:
             raise InputError(f"check_units must be true or false; received {self.check_units!r}")
         if not isinstance(self.hypotheses_options, HypothesesOptions):
             raise InputError("hypotheses_options must be an activetouch.HypothesesOptions")
+        radius = check_probe_radius(self.probe_radius)
+        given = self.hypotheses_options.probe_radius
+        if radius and given and radius != given:
+            raise InputError(
+                f"probe_radius is {radius:g} m but hypotheses_options.probe_radius is {given:g} m: give one"
+            )
+        radius = radius or given
+        object.__setattr__(self, "probe_radius", radius)
+        if given != radius:
+            object.__setattr__(
+                self, "hypotheses_options", replace(self.hypotheses_options, probe_radius=radius)
+            )
+        if radius and not estimator_info(self.estimator).modes:
+            raise InputError(
+                f"probe_radius needs the hypotheses estimator (the {self.estimator!r} estimator models a "
+                "point probe); or give the ball's front as the contact with probe_radius 0"
+            )
         if not isinstance(self.tiqf_options, TIQFOptions):
             raise InputError("tiqf_options must be an activetouch.TIQFOptions")
         if not isinstance(self.planner_options, Mapping):
@@ -142,9 +165,13 @@ class SessionSpec:
             "seed": self.seed,
             "default_noise": self.default_noise,
             "check_units": self.check_units,
-            "hypotheses_options": _fields(self.hypotheses_options),
+            # The radius is the sensor's, stated once, at the top.
+            "hypotheses_options": {
+                k: v for k, v in _fields(self.hypotheses_options).items() if k != "probe_radius"
+            },
             "tiqf_options": _fields(self.tiqf_options),
             "planner_options": dict(self.planner_options),
+            "probe_radius": self.probe_radius,
         }
 
     @classmethod

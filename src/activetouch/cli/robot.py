@@ -151,6 +151,14 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.005,
         help="... and the frame origin within this many metres of the truth (default 0.005)",
     )
+    parser.add_argument(
+        "--probe-radius",
+        type=float,
+        default=0.0,
+        metavar="METRES",
+        help="the fingertip's radius (default 0, a point probe); above 0 each contact is the ball's "
+        "centre at first contact along its ray, e.g. 0.005 for a 10 mm ball",
+    )
     parser.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the candidate rays and the draws")
     parser.add_argument(
@@ -227,6 +235,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         hypotheses_options=HypothesesOptions.build(None, **hypotheses),
         tiqf_options=TIQFOptions.build(None, **dict(args.tiqf_option)),
         planner_options=dict(args.planner_option),
+        probe_radius=args.probe_radius,
     )
 
 

@@ -84,22 +84,26 @@ class Fit:
 
 
 def residuals(
-    model: ObjectModel, touches: Touches, pose: Pose, min_cos: float
+    model: ObjectModel, touches: Touches, pose: Pose, min_cos: float, probe_radius: float = 0.0
 ) -> tuple[FloatArray, FloatArray]:
     """Residuals of the contacts at ``pose``, metres, and their distances to the surface, shape (n,) each.
 
     Along the executed ray, ``d . (s - o) - λ`` with ``λ`` the first hit at ``pose``,
     where that hit exists and meets the surface at ``|cos| >= min_cos``; otherwise
     (no ray, a grazing hit, a miss) the point-to-plane offset, as in the likelihood.
+    With a ball probe (``probe_radius`` > 0, metres) the contact is the ball's
+    centre: ``λ`` is the swept ball's and the offsets are the centre's less the radius.
     """
     local = pose.inverse_apply(touches.contacts)
     plane = model.plane_offsets(local)
+    if probe_radius > 0:
+        plane = plane - np.where(plane >= 0, probe_radius, -probe_radius)
     out = plane.copy()
     rays = touches.has_ray
     if np.any(rays):
         origins, directions = touches.origins[rays], touches.directions[rays]
-        hits = model.cast(origins, directions, pose)
-        normals = model.face_normals[np.where(hits.hit, hits.triangles, 0)] @ pose.rotation.T
+        hits = model.cast(origins, directions, pose, radius=probe_radius)
+        normals = model.hit_normals(hits, pose)
         cos = np.abs(np.einsum("ij,ij->i", normals, directions))
         usable = hits.hit & (cos >= min_cos)
         observed = np.einsum("ij,ij->i", touches.contacts[rays] - origins, directions)
@@ -116,6 +120,7 @@ def fit_test(
     min_cos: float = 0.3,
     alpha: float = 1e-3,
     max_distance_sd: float = 5.0,
+    probe_radius: float = 0.0,
 ) -> Fit:
     """Test whether the touches fit the mesh at ``pose`` (a χ² test and a distance test).
 
@@ -132,11 +137,13 @@ def fit_test(
         fails this often.
     max_distance_sd : float
         Largest median distance of the contacts to the surface, in noise s.d.
+    probe_radius : float
+        The fingertip's radius, metres (0: a point probe), as in the likelihood.
     """
     # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
     from scipy.special import chdtrc
 
-    r, distance = residuals(model, touches, pose, min_cos)
+    r, distance = residuals(model, touches, pose, min_cos, probe_radius)
     z = r / touches.noise
     statistic = float(z @ z)
     dof = len(z)

@@ -23,6 +23,7 @@ from .._validation import (
     as_positive,
     as_positive_int,
     build_options,
+    check_probe_radius,
     check_seed,
 )
 from ..errors import InputError, NumericalError, RayFallbackWarning
@@ -145,6 +146,13 @@ class HypothesesOptions:
     coarse_noise : float
         Smallest contact s.d. (metres) with which the draws of an unknown orientation
         are pre-fitted and ranked, before the refinement at the sensor's own noise.
+    probe_radius : float
+        The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
+        contact is the first hit of its ray. Above 0 a contact is the centre of a
+        ball of this radius at first contact along its ray, and a hypothesis predicts
+        it by sweeping the ball along the ray (the ray against the mesh offset by the
+        radius, exact: :mod:`activetouch.objects.sweep`); a missed ray means the
+        swept ball touched nothing. Not a tunable: the sensor's geometry.
     """
 
     initial_hypotheses: int = 64
@@ -177,6 +185,7 @@ class HypothesesOptions:
     local_rotation_sd: float = 0.15
     local_translation_sd: float = 0.015
     coarse_noise: float = 0.005
+    probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("initial_hypotheses", "keep", "max_modes", "global_start", "global_survivors"):
@@ -216,6 +225,7 @@ class HypothesesOptions:
             )
         if not 0.0 <= self.min_cos < 1.0:
             raise InputError(f"min_cos must be in [0, 1); received {self.min_cos!r}")
+        check_probe_radius(self.probe_radius)
 
     @classmethod
     def build(cls, options: HypothesesOptions | None = None, **overrides: Any) -> HypothesesOptions:
@@ -526,6 +536,7 @@ def _belief(
         min_cos=opts.min_cos,
         alpha=opts.fit_alpha,
         max_distance_sd=opts.fit_max_distance_sd,
+        probe_radius=opts.probe_radius,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)

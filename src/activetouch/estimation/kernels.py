@@ -126,11 +126,13 @@ class DampingSchedule(NamedTuple):
 
 
 class CostOptions(NamedTuple):
-    """The likelihood's thresholds: grazing ``|cos|``, the miss penalty and the cost cap (nats)."""
+    """The likelihood's thresholds: grazing ``|cos|``, the miss penalty and the cost cap (nats);
+    and the probe's radius (m, 0 for a point probe)."""
 
     min_cos: float
     miss_penalty: float
     cost_cap: float
+    probe_radius: float
 
 
 @jit
@@ -403,6 +405,8 @@ def bank_objective(
     rot: FloatArray,
     u: FloatArray,
     tri: IntArray,
+    ball_lam: FloatArray,
+    ball_normal: FloatArray,
     use_rays: bool,
     matches: IntArray,
     evidence: RayEvidence,
@@ -419,6 +423,13 @@ def bank_objective(
     hypothesis (-1: none); ``use_rays=False`` scores every contact point-to-plane
     and ignores the missed rays; ``matches`` (H, n) seeds and receives the nearest
     sample point of each contact.
+
+    A ball probe (``costs.probe_radius > 0``): ``ball_lam`` (H, rays) is the travel
+    of the ball's centre to first contact and ``ball_normal`` (H, rays, 3) the
+    offset surface's unit normal there (object frame), from
+    :meth:`~activetouch.objects.model.ObjectModel.sweep`; the contact is the
+    centre, so the point-to-plane residual is the centre's offset less the radius.
+    A point probe passes empty arrays and computes its hit from the triangle.
     """
     contacts, inv_noise, ray_of = evidence.contacts, evidence.inv_noise, evidence.ray_of
     lam_obs, ray_o, ray_d, n_touch_rays = (
@@ -430,6 +441,7 @@ def bank_objective(
     face_normals, face_v0, tree, centroid = mesh.face_normals, mesh.face_origins, mesh.tree, mesh.centroid
     prior_rot, prior_t, whiten = prior.rotation, prior.translation, prior.whitening
     min_cos, miss_penalty, cost_cap = costs.min_cos, costs.miss_penalty, costs.cost_cap
+    radius = costs.probe_radius
     count = u.shape[0]
     n = contacts.shape[0]
     k_all = ray_o.shape[0]
@@ -459,7 +471,26 @@ def bank_objective(
             j = ray_of[i]
             if use_rays and j >= 0:
                 f = tri[h, j]
-                if f >= 0:
+                if f >= 0 and radius > 0.0:
+                    # The ball: the offset surface's plane at the centre, whose travel is known.
+                    bn = ball_normal[h, j]
+                    n0, n1, n2 = _rotate(r_mat, bn[0], bn[1], bn[2])
+                    d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
+                    cos = n0 * d0 + n1 * d1 + n2 * d2
+                    if abs(cos) >= min_cos:
+                        usable = True
+                        lam = ball_lam[h, j]
+                        r = lam_obs[j] - lam
+                        p0 = ray_o[j, 0] + lam * d0 - u0
+                        p1 = ray_o[j, 1] + lam * d1 - u1
+                        p2 = ray_o[j, 2] + lam * d2 - u2
+                        jac[0] = -(p1 * n2 - p2 * n1) / cos
+                        jac[1] = -(p2 * n0 - p0 * n2) / cos
+                        jac[2] = -(p0 * n1 - p1 * n0) / cos
+                        jac[3] = -n0 / cos
+                        jac[4] = -n1 / cos
+                        jac[5] = -n2 / cos
+                elif f >= 0:
                     fn = face_normals[f]
                     n0, n1, n2 = _rotate(r_mat, fn[0], fn[1], fn[2])
                     d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
@@ -496,6 +527,8 @@ def bank_objective(
                 n0, n1, n2 = _rotate(r_mat, nl[0], nl[1], nl[2])
                 q0, q1, q2 = s0 - off * n0 - u0, s1 - off * n1 - u1, s2 - off * n2 - u2
                 r = off
+                if radius > 0.0:  # the ball's centre lies the radius off the surface
+                    r = off - radius if off >= 0.0 else off + radius
                 jac[0] = -(q1 * n2 - q2 * n1)
                 jac[1] = -(q2 * n0 - q0 * n2)
                 jac[2] = -(q0 * n1 - q1 * n0)

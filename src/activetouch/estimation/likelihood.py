@@ -27,6 +27,13 @@ Likelihood of a touch
 Missed rays
     A ray that was executed and touched nothing costs ``miss_penalty`` nats at
     every hypothesis where that ray would hit the mesh.
+A ball fingertip (``probe_radius`` r > 0)
+    The contact is the ball's centre at first contact, on its ray; a hypothesis
+    predicts ``lambda`` as the first point along the ray at distance r from the
+    posed mesh (the ray against the mesh offset by r: faces, edges and vertices,
+    exactly), and the row uses the offset surface's normal there. The
+    point-to-plane fallback is the centre's offset less r; a missed ray means the
+    swept ball touched nothing.
 """
 
 from __future__ import annotations
@@ -49,6 +56,9 @@ BoolArray = NDArray[np.bool_]
 
 
 __all__ = ["Likelihood", "NormalEquations"]
+
+#: A point probe's (empty) ball arrays for the kernel.
+_NO_BALL = (np.zeros((0, 0)), np.zeros((0, 0, 3)))
 
 
 @dataclass
@@ -82,7 +92,7 @@ class Likelihood:
     prior : PosePrior
     data : Touches
     options : HypothesesOptions
-        ``min_cos``, ``miss_penalty`` and ``cost_cap`` are read.
+        ``min_cos``, ``miss_penalty``, ``cost_cap`` and ``probe_radius`` are read.
     """
 
     def __init__(self, model: ObjectModel, prior: PosePrior, data: Touches, options: Any) -> None:
@@ -125,8 +135,9 @@ class Likelihood:
             *box,
             prior.flat_information_root,
         )
+        self.probe_radius = float(options.probe_radius)
         self._costs = kernels.CostOptions(
-            float(options.min_cos), float(options.miss_penalty), float(options.cost_cap)
+            float(options.min_cos), float(options.miss_penalty), float(options.cost_cap), self.probe_radius
         )
 
     def system(
@@ -143,11 +154,18 @@ class Likelihood:
         """
         count, n = u.shape[0], len(self.data)
         k_all = len(self.ray_origins)
+        ball_lam, ball_normal = _NO_BALL
         if use_rays and k_all:
             origins, directions = raycast.rays_in_frames(
                 rot, u, self.centroid, self.ray_origins, self.ray_directions
             )
-            tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
+            if self.probe_radius > 0:
+                swept = self.model.sweep(origins, directions, self.probe_radius)
+                tri = swept.triangle.reshape(count, k_all)
+                ball_lam = swept.distance.reshape(count, k_all)
+                ball_normal = swept.normal.reshape(count, k_all, 3)
+            else:
+                tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
@@ -155,6 +173,8 @@ class Likelihood:
             rot,
             u,
             tri,
+            ball_lam,
+            ball_normal,
             bool(use_rays and k_all),
             matches,
             self._evidence,
@@ -167,13 +187,16 @@ class Likelihood:
     def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:
         """Mean distance (m) of the contacts to the surface at each hypothesis, shape (H,).
 
-        The distance to the tangent plane of the nearest surface-sample point.
+        The distance to the tangent plane of the nearest surface-sample point; for a
+        ball probe, that of its centre less the radius.
         """
         count, n = u.shape[0], len(self.data)
         trans = u - rot @ self.centroid
         local = np.matmul(self.data.contacts[None] - trans[:, None], rot).reshape(-1, 3)
-        offset = self.model.plane_offsets(local)
-        return np.asarray(np.abs(offset).reshape(count, n).mean(axis=1), dtype=np.float64)
+        offset = np.abs(self.model.plane_offsets(local))
+        if self.probe_radius > 0:
+            offset = np.abs(offset - self.probe_radius)
+        return np.asarray(offset.reshape(count, n).mean(axis=1), dtype=np.float64)
 
 
 def lm_proposal(

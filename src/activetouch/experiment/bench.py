@@ -59,17 +59,19 @@ class RayRecorder:
     def __enter__(self) -> RayRecorder:
         model, cast, first = self.model, self.model.cast, self.model.first_triangles
 
-        def record_cast(origins: np.ndarray, directions: np.ndarray, pose: Pose | None = None) -> Any:
+        def record_cast(
+            origins: np.ndarray, directions: np.ndarray, pose: Pose | None = None, *, radius: float = 0.0
+        ) -> Any:
             if pose is None:
                 self.batches["cast"].append((origins.copy(), directions.copy()))
             else:
                 rot = pose.rotation
                 self.batches["cast"].append(((origins - pose.translation) @ rot, directions @ rot))
-            return cast(origins, directions, pose)
+            return cast(origins, directions, pose, radius=radius)
 
-        def record_first(origins: np.ndarray, directions: np.ndarray) -> Any:
+        def record_first(origins: np.ndarray, directions: np.ndarray, *, radius: float = 0.0) -> Any:
             self.batches["first_triangles"].append((origins.copy(), directions.copy()))
-            return first(origins, directions)
+            return first(origins, directions, radius=radius)
 
         model.cast = record_cast  # type: ignore[method-assign]
         model.first_triangles = record_first  # type: ignore[method-assign]

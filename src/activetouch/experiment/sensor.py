@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_float_array
+from .._validation import as_float_array, check_probe_radius
 from ..errors import InputError
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
@@ -34,6 +34,11 @@ class SimulatedSensor:
         paper's ``N(0, 5e-3)`` read as a standard deviation, docs/method.md §4).
     rng : numpy.random.Generator
         Source of the noise.
+    probe_radius : float
+        The fingertip's radius, metres. 0 (the paper's): the contact is the ray's
+        first hit. Above 0 it is the centre of a ball of this radius at first contact
+        along the ray (the exact swept ball, :meth:`ObjectModel.cast`), as a robot's
+        forward kinematics gives it.
 
     Attributes
     ----------
@@ -41,9 +46,18 @@ class SimulatedSensor:
         Rays that missed the object so far; a miss adds no contact.
     """
 
-    def __init__(self, model: ObjectModel, true_pose: Pose, noise: float, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        model: ObjectModel,
+        true_pose: Pose,
+        noise: float,
+        rng: np.random.Generator,
+        *,
+        probe_radius: float = 0.0,
+    ) -> None:
         if not (np.isfinite(noise) and noise >= 0):
             raise InputError(f"noise must be a non-negative number of metres; received {noise!r}")
+        self.probe_radius = check_probe_radius(probe_radius)
         self.model = model
         self.true_pose = true_pose
         self.noise = float(noise)
@@ -54,7 +68,7 @@ class SimulatedSensor:
         """Execute one ray; the noisy first hit (3,), or ``None`` for a miss."""
         o = as_float_array(origin, "origin").reshape(1, 3)
         d = as_float_array(direction, "direction").reshape(1, 3)
-        hits = self.model.intersect(o, d, pose=self.true_pose)
+        hits = self.model.intersect(o, d, pose=self.true_pose, radius=self.probe_radius)
         if not hits.hit[0]:
             self.misses += 1
             return None

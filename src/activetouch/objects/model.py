@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_float_array, as_points, as_positive, as_positive_int
+from .._validation import as_float_array, as_points, as_positive, as_positive_int, check_probe_radius
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
-from . import grid, kdtree, raycast, shapes
+from . import grid, kdtree, raycast, shapes, sweep
 from .data import NAMED_MESHES, SHIPPED_BUNNY, bunny_path, file_sha256, named_mesh_path
 from .raycast import RayHits
 
@@ -111,6 +111,7 @@ class ObjectModel:
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
         self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
+        self._triangle_tree: sweep.TriangleTree | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -120,6 +121,7 @@ class ObjectModel:
             "_mesh",
             "_ray_cache",
             "_face_origins",
+            "_triangle_tree",
         ):
             state[key] = None
         del state["_lock"]
@@ -345,7 +347,9 @@ class ObjectModel:
                 ray_data = self._ray_cache
         return ray_data
 
-    def intersect(self, origins: Any, directions: Any, pose: Pose | None = None) -> RayHits:
+    def intersect(
+        self, origins: Any, directions: Any, pose: Pose | None = None, *, radius: float = 0.0
+    ) -> RayHits:
         """First hits of rays on the model, optionally posed.
 
         Parameters
@@ -357,6 +361,9 @@ class ObjectModel:
         pose : Pose, optional
             Pose of the object; the rays are moved into the object frame, so the
             acceleration structure is built once per model.
+        radius : float
+            A ball of this radius (m) swept along each ray instead of a point
+            (:meth:`cast`).
 
         Returns
         -------
@@ -372,14 +379,22 @@ class ObjectModel:
         length = np.linalg.norm(d, axis=1)
         if np.any(length < 1e-12):
             raise InputError(f"directions must be non-zero; row {int(np.argmin(length))} is zero")
-        return self.cast(o, d / length[:, None], pose)
+        return self.cast(o, d / length[:, None], pose, radius=check_probe_radius(radius))
 
-    def cast(self, origins: FloatArray, directions: FloatArray, pose: Pose | None = None) -> RayHits:
+    def cast(
+        self, origins: FloatArray, directions: FloatArray, pose: Pose | None = None, *, radius: float = 0.0
+    ) -> RayHits:
         """:meth:`intersect` for trusted arrays: finite origins and *unit* directions ``(n, 3)``.
 
         No validation and no normalisation, for the batched inner loops of the
         planner and the estimators; everything else should call :meth:`intersect`.
+
+        ``radius > 0`` (metres) sweeps a ball of that radius along each ray instead
+        (:meth:`sweep`): the locations are the ball's centre at first contact, the
+        distances its travel, and :attr:`RayHits.normals` the offset surface's normals.
         """
+        if radius > 0:
+            return self._swept(origins, directions, pose, radius)
         intersector, _, normals = self._ray_data()
         if pose is None:
             return raycast.first_hits(intersector, self.face_origins, normals, origins, directions)
@@ -391,23 +406,67 @@ class ObjectModel:
             local.hit, local.locations @ rot.T + pose.translation, local.triangles, local.distances
         )
 
+    def _swept(
+        self, origins: FloatArray, directions: FloatArray, pose: Pose | None, radius: float
+    ) -> RayHits:
+        if pose is None:
+            found = self.sweep(origins, directions, radius)
+            centres = origins + np.where(found.hit, found.distance, 0.0)[:, None] * directions
+            return RayHits(
+                found.hit, _nan_rows(centres, found.hit), found.triangle, found.distance, found.normal
+            )
+        rot = pose.rotation
+        found = self.sweep((origins - pose.translation) @ rot, directions @ rot, radius)
+        centres = origins + np.where(found.hit, found.distance, 0.0)[:, None] * directions
+        return RayHits(
+            found.hit, _nan_rows(centres, found.hit), found.triangle, found.distance, found.normal @ rot.T
+        )
+
+    def sweep(self, origins: FloatArray, directions: FloatArray, radius: float) -> sweep.SphereHits:
+        """A ball of ``radius`` (m) swept along object-frame rays (unit directions): its first contacts.
+
+        Exact (faces, edges and vertices, :mod:`activetouch.objects.sweep`); the tree
+        of the triangles is built on first use.
+        """
+        tree = self._triangle_tree
+        if tree is None:
+            with self._lock:
+                if self._triangle_tree is None:
+                    self._triangle_tree = sweep.triangle_tree(self.vertices, self.faces)
+                tree = self._triangle_tree
+        return sweep.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree)
+
     def hit_normals(self, hits: RayHits, pose: Pose) -> FloatArray:
         """World-frame unit normals ``(n, 3)`` of the triangles that :meth:`cast` at ``pose`` hit.
 
         A miss gets the first face's normal: mask the rows with ``hits.hit``. The rows
         are gathered with ``take``, the same rows as fancy indexing in a third of the time.
+        A swept ball's hits carry their own normals (the offset surface's), returned as
+        they are.
         """
+        if hits.normals is not None:
+            return hits.normals
         return np.take(self.face_normals, np.where(hits.hit, hits.triangles, 0), axis=0) @ pose.rotation.T
 
-    def first_triangles(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.int64]:
+    def first_triangles(
+        self, origins: FloatArray, directions: FloatArray, *, radius: float = 0.0
+    ) -> NDArray[np.int64]:
         """Index of the first triangle each ray hits, ``-1`` for a miss, shape (n,).
 
         Object frame, trusted arrays with unit directions (see :meth:`cast`): the
         cheapest query, for scoring many poses at once (rays moved into the object
-        frame of each pose).
+        frame of each pose). ``radius > 0``: the triangle a ball of that radius swept
+        along the ray touches first.
         """
+        if radius > 0:
+            return np.asarray(self.sweep(origins, directions, radius).triangle)
         intersector = self._ray_data()[0]
         return np.asarray(intersector.intersects_first(origins, directions), dtype=np.int64)
+
+
+def _nan_rows(points: FloatArray, keep: NDArray[np.bool_]) -> FloatArray:
+    """``points`` with the rows that are not kept set to NaN (a miss has no location)."""
+    return np.where(keep[:, None], points, np.nan)
 
 
 def _check_vertices(vertices: Any) -> FloatArray:

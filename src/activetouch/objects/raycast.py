@@ -39,12 +39,18 @@ class RayHits:
         Index of the triangle hit; -1 for misses.
     distances : ndarray, shape (n,)
         Distance from the ray origin to the hit along the unit direction; inf for misses.
+    normals : ndarray, shape (n, 3), optional
+        A swept ball's hits only (:meth:`ObjectModel.cast` with ``radius > 0``): the
+        unit normal of the offset surface at the ball's centre, from the touched
+        point to the centre (NaN rows for misses). ``None`` for a point probe, whose
+        normal is its triangle's.
     """
 
     hit: NDArray[np.bool_]
     locations: FloatArray
     triangles: NDArray[np.int64]
     distances: FloatArray
+    normals: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.hit.shape[0])

@@ -69,10 +69,15 @@ class TriangleTree(NamedTuple):
 
     ``lo``, ``hi`` (nodes, 3) bound each node's triangles; ``left``, ``right`` are its
     children (-1 at a leaf); a leaf holds ``order[start:stop]``. A ball's search grows
-    each box by its radius.
+    each box by its radius. ``centres`` (f, 3) and ``reach`` (f,) are a sphere about
+    each triangle (its vertices' mean and the distance to the farthest vertex): a ray
+    that passes farther than ``reach + r`` from it cannot bring the ball to the
+    triangle, a test much cheaper than the triangle's seven features.
     """
 
     triangles: FloatArray
+    centres: FloatArray
+    reach: FloatArray
     lo: FloatArray
     hi: FloatArray
     left: IntArray
@@ -112,8 +117,11 @@ def triangle_tree(vertices: FloatArray, faces: IntArray, leaf_size: int = 8) -> 
             order[begin:end] = members[np.argpartition(centre[members, axis], mid)]
             stack.append((begin + mid, end, node, 1))
             stack.append((begin, begin + mid, node, 0))
+    reach = np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)
     return TriangleTree(
         tri,
+        np.ascontiguousarray(centre),
+        reach,
         np.array(lo),
         np.array(hi),
         np.array(left, dtype=np.int64),
@@ -293,8 +301,23 @@ def _box_entry(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray, r: 
 
 
 @jit
+def _may_touch(o: FloatArray, d: FloatArray, centre: FloatArray, reach: float, best: float) -> bool:
+    """Whether the ray enters the sphere of radius ``reach`` about ``centre`` before ``best``."""
+    w0, w1, w2 = centre[0] - o[0], centre[1] - o[1], centre[2] - o[2]
+    along = w0 * d[0] + w1 * d[1] + w2 * d[2]
+    across = w0 * w0 + w1 * w1 + w2 * w2 - along * along
+    if across > reach * reach:
+        return False
+    if along + reach < 0.0:  # wholly behind the origin
+        return False
+    return along - math.sqrt(max(reach * reach - across, 0.0)) < best
+
+
+@jit
 def _cast(
     tri: FloatArray,
+    centres: FloatArray,
+    reach: FloatArray,
     lo: FloatArray,
     hi: FloatArray,
     left: IntArray,
@@ -330,6 +353,8 @@ def _cast(
             if left[node] < 0:
                 for slot in range(start[node], stop[node]):
                     k = order[slot]
+                    if not _may_touch(o, d, centres[k], reach[k] + r, best):
+                        continue
                     lam, found = _triangle(o, d, tri[k], r, best, point)
                     if found >= 0:
                         best, index[i], feature[i] = lam, k, found

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
-from .._validation import as_float_array, as_positive_int, check_finite
+from .._validation import as_float_array, as_positive_int, check_finite, check_probe_radius
 from ..errors import InputError, PlanningError
 from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
@@ -158,6 +158,12 @@ class CandidateSampler:
         favours rays grazing the silhouette, which miss the real object as soon
         as the estimate is a little off; a limit such as 70 keeps them out.
         ``None`` (the paper): no limit.
+    probe_radius : float
+        The fingertip's radius, metres (0: a point probe). Above 0 a candidate's
+        predicted contact is the ball's centre at first contact along its ray, its
+        normal the offset surface's (:meth:`ObjectModel.cast`), and the rays start
+        ``margin + probe_radius`` outside the bounding box, so that the ball starts
+        clear of the object.
     """
 
     def __init__(
@@ -170,6 +176,7 @@ class CandidateSampler:
         workspace: tuple[Any, Any] | None = None,
         max_draws: int | None = None,
         max_incidence_deg: float | None = None,
+        probe_radius: float = 0.0,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -191,6 +198,7 @@ class CandidateSampler:
                 )
             self._min_cos = math.cos(math.radians(limit))
         self.max_incidence_deg = max_incidence_deg
+        self.probe_radius = check_probe_radius(probe_radius)
 
     def _allowed(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.bool_]:
         keep = np.ones(len(origins), dtype=bool)
@@ -249,7 +257,8 @@ class CandidateSampler:
             Too few rays hit within ``max_draws``.
         """
         wanted = as_positive_int(count, "count")
-        box = np.stack([self.model.bounds[0] - self.margin, self.model.bounds[1] + self.margin])
+        reach = self.margin + self.probe_radius
+        box = np.stack([self.model.bounds[0] - reach, self.model.bounds[1] + reach])
         centroid = self.model.centroid
 
         def batch_of(size: int) -> tuple[tuple[FloatArray, ...], int]:
@@ -261,8 +270,12 @@ class CandidateSampler:
             origins = _rotate(rot, local_o) + trans
             directions = _rotate(rot, local_d)
             keep = self._allowed(origins, directions)
-            hits = self.model.cast(local_o[keep], local_d[keep], Pose.identity())
-            local_n = self.model.face_normals[np.where(hits.hit, hits.triangles, 0)]
+            hits = self.model.cast(local_o[keep], local_d[keep], Pose.identity(), radius=self.probe_radius)
+            local_n = (
+                hits.normals
+                if hits.normals is not None
+                else self.model.face_normals[np.where(hits.hit, hits.triangles, 0)]
+            )
             valid = hits.hit
             if self._min_cos > -1.0:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", local_n, local_d[keep])) >= self._min_cos)
@@ -313,12 +326,14 @@ class CandidateSampler:
 
         def batch_of(size: int) -> tuple[tuple[FloatArray, ...], int]:
             start = time.perf_counter()
-            origins, directions = box_rays(self.model.bounds, self.margin, pose, size, rng)
+            origins, directions = box_rays(
+                self.model.bounds, self.margin + self.probe_radius, pose, size, rng
+            )
             keep = self._allowed(origins, directions)
             if not keep.all():
                 origins, directions = origins[keep], directions[keep]
             middle = time.perf_counter()
-            hits = self.model.cast(origins, directions, pose)
+            hits = self.model.cast(origins, directions, pose, radius=self.probe_radius)
             valid = hits.hit
             normals = self.model.hit_normals(hits, pose)
             if self._min_cos > -1.0:

@@ -7,7 +7,9 @@ the pose perturbation ``δ = (φ, δu)`` (centroid coordinates, see
 
     J = prior information + Σ_i g_i g_iᵀ / σ²,   g_i = [(p_i - u) × n_i ; n_i] / cos_i,
 
-with the hit ``p_i``, the unit normal ``n_i`` there and ``cos_i = n_i · d_i``. The
+with the hit ``p_i``, the unit normal ``n_i`` there and ``cos_i = n_i · d_i``. For a
+ball fingertip of radius ``r``, ``p_i`` is the ball's centre at first contact and
+``n_i`` the normal of the mesh offset by ``r`` there (the same rows as the likelihood's). The
 ray model is not smooth at silhouettes, where ``cos`` tends to 0 and the formula
 would promise unbounded information; ``|cos|`` is capped below at 0.3, so the bound
 is an approximation there. (The estimator does not cap: below the same threshold
@@ -45,6 +47,7 @@ def cramer_rao(
     prior: PosePrior | None = None,
     *,
     min_cos: float = 0.3,
+    probe_radius: float = 0.0,
 ) -> FloatArray:
     """Cramér-Rao bound (6, 6) at ``pose`` for touches along the given rays.
 
@@ -61,6 +64,9 @@ def cramer_rao(
         Adds the prior's information (evaluated at ``pose``).
     min_cos : float
         Lower cap on ``|cos|``.
+    probe_radius : float
+        The fingertip's radius, metres: above 0 the rows are a swept ball's (its
+        centre at first contact and the offset surface's normal there).
 
     Returns
     -------
@@ -77,10 +83,10 @@ def cramer_rao(
         raise InputError(f"noise must be positive metres; received {noise!r}")
     info = np.zeros((6, 6))
     if len(origins):
-        hits = model.intersect(origins, directions, pose)
+        hits = model.intersect(origins, directions, pose, radius=probe_radius)
         if not np.all(hits.hit):
             raise InputError(f"{int(np.count_nonzero(~hits.hit))} ray(s) do not hit the object at this pose")
-        normals = model.face_normals[hits.triangles] @ pose.rotation.T
+        normals = model.hit_normals(hits, pose)
         cos = np.einsum("ij,ij->i", normals, directions)
         cos = np.where(cos < 0, -1.0, 1.0) * np.maximum(np.abs(cos), min_cos)
         u = pose.translation + pose.rotation @ model.centroid

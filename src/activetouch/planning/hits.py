@@ -34,7 +34,13 @@ CHOLESKY_JITTER = 1e-18
 
 
 def hit_probability(
-    model: ObjectModel, pose: Pose, cov: FloatArray, origins: FloatArray, directions: FloatArray, samples: int
+    model: ObjectModel,
+    pose: Pose,
+    cov: FloatArray,
+    origins: FloatArray,
+    directions: FloatArray,
+    samples: int,
+    probe_radius: float = 0.0,
 ) -> FloatArray:
     """Share of ``samples`` poses drawn from ``N(pose, cov)`` (centroid coordinates) at which each ray hits.
 
@@ -49,6 +55,9 @@ def hit_probability(
         World-frame rays, unit directions.
     samples : int
         Poses drawn.
+    probe_radius : float
+        The fingertip's radius, metres: above 0 a ray "hits" where the ball swept
+        along it touches the object.
 
     Returns
     -------
@@ -65,7 +74,7 @@ def hit_probability(
     chol = np.linalg.cholesky(symmetrize(cov) + CHOLESKY_JITTER * np.eye(6))
     e = rng.standard_normal((samples, 6)) @ chol.T
     local_o, local_d = _rays_at_draws(e, pose.rotation, pose.translation, model.centroid, origins, directions)
-    hit = model.first_triangles(local_o, local_d) >= 0
+    hit = model.first_triangles(local_o, local_d, radius=probe_radius) >= 0
     # The count over the draws, divided: exactly the mean of the 0/1 outcomes.
     return np.count_nonzero(hit.reshape(samples, -1), axis=0) / samples
 
@@ -115,9 +124,16 @@ class HitCache:
     """Hit probabilities of one decision's candidates, each estimated once."""
 
     def __init__(
-        self, model: ObjectModel, pose: Pose, cov: FloatArray, candidates: Candidates, samples: int
+        self,
+        model: ObjectModel,
+        pose: Pose,
+        cov: FloatArray,
+        candidates: Candidates,
+        samples: int,
+        probe_radius: float = 0.0,
     ) -> None:
         self.model, self.pose, self.cov, self.cands, self.samples = model, pose, cov, candidates, samples
+        self.probe_radius = probe_radius
         self.known: dict[int, float] = {}
 
     def __call__(self, index: NDArray[np.intp]) -> FloatArray:
@@ -130,6 +146,7 @@ class HitCache:
                 self.cands.origins[new],
                 self.cands.directions[new],
                 self.samples,
+                self.probe_radius,
             )
             self.known.update(zip(new, found.tolist(), strict=True))
         return np.array([self.known[int(i)] for i in index])

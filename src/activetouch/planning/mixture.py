@@ -158,8 +158,11 @@ class MixtureBelief:
 
     name = "mixture"
 
-    def __init__(self, model: ObjectModel, pose_belief: Gaussian6D, samples: int) -> None:
+    def __init__(
+        self, model: ObjectModel, pose_belief: Gaussian6D, samples: int, probe_radius: float = 0.0
+    ) -> None:
         self.model, self.pose_belief, self.samples = model, pose_belief, samples
+        self.probe_radius = probe_radius
 
     def lookahead(
         self, estimate: PoseBelief, contacts: FloatArray, prior: PosePrior, candidates: Candidates
@@ -195,13 +198,15 @@ class MixtureBelief:
         origins, directions = candidates.origins[index], candidates.directions[index]
         for k, mode in enumerate(estimate.modes):
             cov = estimate.covariance if k == 0 else mode.covariance
-            out[:, k] = hit_probability(self.model, mode.pose, cov, origins, directions, self.samples)
+            out[:, k] = hit_probability(
+                self.model, mode.pose, cov, origins, directions, self.samples, self.probe_radius
+            )
         return out
 
     def _candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
         """The same rays' first hits at another pose (NaN rows where they miss)."""
-        hits = self.model.cast(candidates.origins, candidates.directions, pose)
-        normals = self.model.hit_normals(hits, pose)
+        hits = self.model.cast(candidates.origins, candidates.directions, pose, radius=self.probe_radius)
+        normals = self.model.hit_normals(hits, pose).copy()
         normals[~hits.hit] = np.nan
         return Candidates(
             candidates.origins,

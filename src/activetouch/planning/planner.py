@@ -184,7 +184,11 @@ class _Planner:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
         if sampler is None:
-            sampler = CandidateSampler(model, n_candidates)
+            sampler = CandidateSampler(
+                model,
+                n_candidates,
+                probe_radius=options.hypotheses_options.probe_radius if options is not None else 0.0,
+            )
         elif not isinstance(sampler, CandidateSampler) or sampler.model is not model:
             raise InputError("sampler must be an activetouch CandidateSampler of the planner's model")
         elif sampler.n_candidates != n_candidates:
@@ -196,6 +200,13 @@ class _Planner:
         self.options = options if options is not None else PlannerOptions()
         if not isinstance(self.options, PlannerOptions):
             raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
+        #: The fingertip's radius (m): the likelihood's, which the sampler must share.
+        self.probe_radius = float(self.options.hypotheses_options.probe_radius)
+        if sampler.probe_radius != self.probe_radius:
+            raise InputError(
+                f"the sampler's probe_radius ({sampler.probe_radius:g} m) is not the likelihood's "
+                f"({self.probe_radius:g} m, hypotheses_options.probe_radius)"
+            )
         #: What the criterion scores, and what that asks of the caller.
         self.kind = belief_kind(belief)
         self.belief = belief
@@ -274,13 +285,19 @@ class _Planner:
         cov = sampling_covariance(estimate, info)
         return float(
             hit_probability(
-                self.model, pose, cov, cands.origins[chosen], cands.directions[chosen], self.hit_rule.samples
+                self.model,
+                pose,
+                cov,
+                cands.origins[chosen],
+                cands.directions[chosen],
+                self.hit_rule.samples,
+                self.probe_radius,
             )[0]
         )
 
     def _hits(self, estimate: Any, look: PoseLookahead, cands: Candidates) -> HitCache:
         cov = sampling_covariance(estimate, look.info)
-        return HitCache(self.model, estimate.pose, cov, cands, self.hit_rule.samples)
+        return HitCache(self.model, estimate.pose, cov, cands, self.hit_rule.samples, self.probe_radius)
 
 
 class NextBestTouch(_Planner):
@@ -340,7 +357,7 @@ class NextBestTouch(_Planner):
         self.tiqf_belief = TIQFBelief(
             model, self.options.tiqf_options, self.options.lookahead_iterations, self.options.tangent
         )
-        self.mixture_belief = MixtureBelief(model, self.pose_belief, self.hit_rule.samples)
+        self.mixture_belief = MixtureBelief(model, self.pose_belief, self.hit_rule.samples, self.probe_radius)
 
     def propose(
         self,
@@ -543,7 +560,9 @@ def make_planner(
     belief = kwargs.pop("belief", "tiqf")
     sampling = {k: kwargs.pop(k) for k in SAMPLER_KEYWORDS if k in kwargs}
     options = PlannerOptions.build(None, **kwargs)
-    sampler = CandidateSampler(model, n_candidates, **sampling)
+    sampler = CandidateSampler(
+        model, n_candidates, probe_radius=options.hypotheses_options.probe_radius, **sampling
+    )
     if policy == "random":
         return RandomTouch(model, n_candidates, belief=belief, options=options, sampler=sampler)
     if policy not in CRITERIA and policy != MIXTURE_CRITERION:

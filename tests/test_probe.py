@@ -1,0 +1,241 @@
+"""The ball fingertip (``probe_radius``): the likelihood, the floor, the sensor and the contract."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import activetouch as at
+from activetouch.cli import main
+from activetouch.errors import InputError
+from activetouch.estimation.evidence import make_touches
+from activetouch.estimation.hypotheses import HypothesesOptions
+from activetouch.estimation.likelihood import Likelihood
+from activetouch.estimation.prior import PosePrior
+from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.geometry import so3
+from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.planning.candidates import CandidateSampler
+from activetouch.planning.floor import cramer_rao
+
+from . import reference
+
+RADIUS = 0.006
+
+
+def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
+    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
+
+
+def _ball_touches(model: at.ObjectModel, truth: at.Pose, count: int, noise: float, seed: int) -> tuple:
+    """Rays drawn for a ball at ``truth``, executed by the simulated ball: centres, origins, directions."""
+    rng = np.random.default_rng(seed)
+    sampler = CandidateSampler(model, count, probe_radius=RADIUS)
+    rays = sampler.draw(truth, rng)
+    sensor = SimulatedSensor(model, truth, noise, rng, probe_radius=RADIUS)
+    centres = np.array([sensor.touch(o, d) for o, d in zip(rays.origins, rays.directions, strict=True)])
+    return centres, rays.origins, rays.directions
+
+
+@pytest.fixture(scope="module")
+def ball_scene(potato: at.ObjectModel) -> tuple:
+    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    return truth, _ball_touches(potato, truth, 12, 0.002, seed=4)
+
+
+def test_sensor_reports_the_centre_a_radius_off_the_surface(
+    potato: at.ObjectModel, ball_scene: tuple
+) -> None:
+    truth, _ = ball_scene
+    centres, origins, directions = _ball_touches(potato, truth, 40, 0.0, seed=9)
+    # The exact distance to the triangles (trimesh), not the model's own sweep.
+    distance = potato.distance_to_surface(centres, truth, method="exact")
+    np.testing.assert_allclose(distance, RADIUS, atol=1e-9)
+    # ... on the ray, and no nearer point of the ray is as close: the first contact.
+    along = np.einsum("ij,ij->i", centres - origins, directions)
+    np.testing.assert_allclose(centres, origins + along[:, None] * directions, atol=1e-12)
+    earlier = origins + (along - 2e-4)[:, None] * directions
+    assert np.all(potato.distance_to_surface(earlier, truth, method="exact") > RADIUS)
+
+
+@pytest.mark.parametrize("use_rays", [True, False])
+def test_ball_kernel_against_reference(potato: at.ObjectModel, ball_scene: tuple, use_rays: bool) -> None:
+    truth, (centres, origins, directions) = ball_scene
+    touches = make_touches(
+        centres,
+        origins,
+        directions,
+        noise=0.002,
+        miss_origins=(truth.translation + [0.0, 0.0, 0.3])[None],
+        miss_directions=np.array([[0.0, 0.0, -1.0]]),
+    )
+    prior = PosePrior(truth, 0.3, 0.05)
+    like = Likelihood(potato, prior, touches, HypothesesOptions(probe_radius=RADIUS))
+    rng = np.random.default_rng(0)
+    rot = so3.exp(rng.normal(scale=[[0.01], [0.1], [0.6]] * np.ones((3, 3)))) @ truth.rotation
+    u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.004, size=(3, 3))
+    compiled = like.system(rot, u, use_rays)
+    expected = reference.normal_equations(reference.evaluate(like, rot, u, use_rays))
+    np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
+    np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
+    # The ball is not the point: the same contacts score differently with r = 0.
+    point = Likelihood(potato, prior, touches, HypothesesOptions()).system(rot, u, use_rays)
+    assert np.all(np.abs(point.cost - compiled.cost) > 1.0)
+
+
+def test_ball_gradient_is_the_finite_difference_of_the_swept_cost(
+    potato: at.ObjectModel, ball_scene: tuple
+) -> None:
+    """``b = J^T r`` against finite differences of the cost, whose λ comes from the exact sweep."""
+    truth, (centres, origins, directions) = ball_scene
+    touches = make_touches(centres, origins, directions, noise=1.0)  # no contact capped
+    like = Likelihood(potato, PosePrior(truth, 0.3, 0.05), touches, HypothesesOptions(probe_radius=RADIUS))
+    rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
+    u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
+    system = like.system(rot, u, True)
+    numeric = np.empty(6)
+    h = 1e-7
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        plus = like.system(so3.exp(delta[:3])[None] @ rot, u + delta[3:], True, system.matches)
+        minus = like.system(so3.exp(-delta[:3])[None] @ rot, u - delta[3:], True, system.matches)
+        numeric[k] = (plus.cost[0] - minus.cost[0]) / (2 * h)
+    assert np.linalg.norm(system.b[0]) > 1e-3
+    np.testing.assert_allclose(system.b[0], numeric, rtol=1e-4, atol=1e-6)
+
+
+def test_floor_rows_are_the_swept_distance_derivatives(potato: at.ObjectModel, ball_scene: tuple) -> None:
+    truth, (_, origins, directions) = ball_scene
+    noise = 0.002
+    # Rays that meet the offset surface steeply: the floor caps |cos| below 0.3.
+    normals = potato.intersect(origins, directions, truth, radius=RADIUS).normals
+    steep = np.abs(np.einsum("ij,ij->i", normals, directions)) > 0.35
+    assert steep.sum() >= 8
+    origins, directions = origins[steep], directions[steep]
+    cov = cramer_rao(potato, truth, origins, directions, noise, probe_radius=RADIUS)
+    # The information by finite differences of the ball's travel under pose perturbations.
+    centre = truth.translation + truth.rotation @ potato.centroid
+    grads = np.empty((len(origins), 6))
+    h = 1e-6
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        lam = []
+        for sign in (1.0, -1.0):
+            rot = so3.exp(sign * delta[:3]) @ truth.rotation
+            moved = centre + sign * delta[3:]
+            pose = at.Pose(quaternion_from_matrix(rot), moved - rot @ potato.centroid)
+            lam.append(potato.intersect(origins, directions, pose, radius=RADIUS).distances)
+        grads[:, k] = (lam[0] - lam[1]) / (2 * h)
+    info = grads.T @ grads / noise**2
+    np.testing.assert_allclose(np.linalg.inv(cov), info, rtol=1e-3, atol=1e-3 * np.abs(info).max())
+
+
+def test_session_with_the_ball_finds_the_pose_that_the_point_model_misses(potato: at.ObjectModel) -> None:
+    truth = _pose([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
+    start = _pose([0.35, -0.25, 0.2], [0.07, -0.02, 0.04])
+    centres, origins, directions = _ball_touches(potato, truth, 20, 0.0005, seed=2)
+    errors = {}
+    for radius, contacts in ((RADIUS, centres), (0.0, centres + RADIUS * directions)):
+        session = at.TouchSession(potato, start, probe_radius=radius, default_noise=0.0005)
+        session.add_contacts(contacts, origins=origins, directions=directions)
+        estimate = session.estimate
+        assert estimate is not None
+        angle = math.degrees(np.linalg.norm(so3.log(estimate.pose.rotation @ truth.rotation.T)))
+        errors[radius] = (angle, estimate.fit.ok)
+    assert errors[RADIUS][0] < 0.5 and errors[RADIUS][1]
+    # The ball's front as a point probe: its contacts do not lie on the mesh at any pose.
+    assert not errors[0.0][1]
+
+
+def test_probe_radius_in_the_contract(potato: at.ObjectModel) -> None:
+    pose = at.Pose.identity()
+    spec = at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=0.005)
+    assert spec.hypotheses_options.probe_radius == 0.005
+    data = spec.to_dict()
+    assert data["probe_radius"] == 0.005 and "probe_radius" not in data["hypotheses_options"]
+    assert at.SessionSpec.from_dict(data).to_dict() == data
+    # Given in the options only, it is the spec's radius too.
+    inner = at.SessionSpec.from_dict(
+        {"mesh": "potato", "initial_pose": pose.to_dict(), "hypotheses_options": {"probe_radius": 0.005}}
+    )
+    assert inner.to_dict() == data
+    session = at.TouchSession.from_spec(spec, potato)
+    assert session.planner.sampler.probe_radius == 0.005
+    assert session.planner.probe_radius == 0.005
+    with pytest.raises(InputError, match="millimetres"):
+        at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=5.0)
+    with pytest.raises(InputError, match="non-negative"):
+        at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=-0.001)
+    with pytest.raises(InputError, match="hypotheses estimator"):
+        at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=0.005, estimator="tiqf")
+    with pytest.raises(InputError, match="give one"):
+        at.SessionSpec(
+            mesh="potato",
+            initial_pose=pose,
+            probe_radius=0.005,
+            hypotheses_options=HypothesesOptions(probe_radius=0.004),
+        )
+
+
+def test_ball_candidates_start_clear_and_predict_the_ball(potato: at.ObjectModel) -> None:
+    truth = _pose([0.1, 0.2, -0.3], [0.0, 0.05, 0.0])
+    sampler = CandidateSampler(potato, 50, probe_radius=RADIUS)
+    cands = sampler.draw(truth, np.random.default_rng(1))
+    # Each origin's ball is clear of the object, and each predicted contact is a ball's centre.
+    assert np.all(potato.distance_to_surface(cands.origins, truth, method="exact") > RADIUS)
+    np.testing.assert_allclose(
+        potato.distance_to_surface(cands.contacts, truth, method="exact"), RADIUS, atol=1e-9
+    )
+    np.testing.assert_allclose(np.linalg.norm(cands.normals, axis=1), 1.0, atol=1e-9)
+
+
+def test_ball_session_file_and_command_line(
+    potato: at.ObjectModel, ball_scene: tuple, tmp_path: Path
+) -> None:
+    _, (centres, origins, directions) = ball_scene
+    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    session = at.TouchSession(potato, start, probe_radius=RADIUS, default_noise=0.002)
+    session.add_contacts(centres, origins=origins, directions=directions)
+    path = tmp_path / "ball.json"
+    session.save(path)
+    again = at.TouchSession.load(path, potato)
+    assert again.probe_radius == RADIUS
+    np.testing.assert_array_equal(again.estimate.pose.quaternion, session.estimate.pose.quaternion)
+    # The command line: the same contacts from a file with --probe-radius give the session's estimate.
+    csv = tmp_path / "contacts.csv"
+    rows = np.concatenate([centres, origins, directions], axis=1)
+    np.savetxt(csv, rows, delimiter=",", header="x,y,z,ox,oy,oz,dx,dy,dz", comments="")
+    pose_file = tmp_path / "start.json"
+    pose_file.write_text(json.dumps(start.to_dict()))
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        code = main(
+            [
+                "estimate",
+                "--mesh",
+                "potato",
+                "--contacts",
+                str(csv),
+                "--initial-pose",
+                str(pose_file),
+                "--noise",
+                "0.002",
+                "--probe-radius",
+                str(RADIUS),
+                "--json",
+            ]
+        )
+    assert code == 0, buffer.getvalue()
+    printed = json.loads(buffer.getvalue())
+    np.testing.assert_allclose(
+        printed["estimate"]["pose"]["quaternion"], session.estimate.pose.quaternion, atol=1e-12
+    )
