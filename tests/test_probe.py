@@ -72,7 +72,7 @@ def test_ball_kernel_against_reference(potato: at.ObjectModel, ball_scene: tuple
         origins,
         directions,
         noise=0.002,
-        miss_origins=(truth.translation + [0.0, 0.0, 0.3])[None],
+        miss_origins=(truth.translation + np.array([0.0, 0.0, 0.3]))[None],
         miss_directions=np.array([[0.0, 0.0, -1.0]]),
     )
     prior = PosePrior(truth, 0.3, 0.05)
