@@ -137,6 +137,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         seed=args.seed,
         alpha=args.alpha,
         max_incidence_deg=args.max_incidence_deg,
+        sensor=args.sensor,
+        probe_radius=args.probe_radius,
+        contact_point=args.contact_point,
     )
     unknown = [p for p in config.policies if p not in policy_names()]
     if unknown:
@@ -191,7 +194,7 @@ def _add_sweep_arguments(
     scale_to: float | None,
 ) -> None:
     """The options of a sweep; ``reproduce`` and ``benchmark`` differ only in the defaults given here."""
-    from ..experiment.config import DEFAULT_ESTIMATORS
+    from ..experiment.config import DEFAULT_ESTIMATORS, SENSORS
 
     d = _config_default
     runs = d("runs") if runs is None else runs
@@ -268,6 +271,28 @@ def _add_sweep_arguments(
     rep.add_argument("--alpha", type=float, default=d("alpha"), help=f"Rényi order (default {d('alpha')})")
     rep.add_argument(
         "--max-incidence-deg", type=float, default=None, help="drop candidates more oblique than this"
+    )
+    rep.add_argument(
+        "--sensor",
+        choices=SENSORS,
+        default=d("sensor"),
+        help="who executes the touches: simulated (the project's own geometry, default) or bullet "
+        "(a sphere fingertip in the Bullet physics engine; needs pip install 'activetouch[physics]' "
+        "and --probe-radius)",
+    )
+    rep.add_argument(
+        "--probe-radius",
+        type=float,
+        default=d("probe_radius"),
+        metavar="METRES",
+        help="the fingertip's radius (default 0: the paper's ideal point probe), e.g. 0.005",
+    )
+    rep.add_argument(
+        "--contact-point",
+        choices=("centre", "front"),
+        default=d("contact_point"),
+        help="a ball's contact as given to the estimator: centre (with the ball model, default) or "
+        "front (the ball's leading point as a point probe's contact)",
     )
     rep.add_argument("--seed", type=int, default=d("seed"), help=f"base seed (default {d('seed')})")
     rep.add_argument("--out", default=out, help=f"output folder (default ./{out})")

@@ -8,15 +8,18 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import check_probe_radius
 from ..errors import InputError
 from ..estimation.estimators import ESTIMATORS, estimator_info
 from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.tiqf import TIQFOptions
 
-__all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object_name"]
+__all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "SENSORS", "ExperimentConfig", "object_name"]
 
 DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
 DEFAULT_ESTIMATORS = ESTIMATORS
+#: Who executes a sweep's touches: the project's own geometry, or the Bullet physics engine.
+SENSORS = ("simulated", "bullet")
 
 
 def object_name(spec: str) -> str:
@@ -88,6 +91,21 @@ class ExperimentConfig:
         of the true pose where the mesh maps onto itself
         (:func:`~activetouch.objects.symmetry.symmetries`); a mesh with no symmetry
         is unaffected.
+    sensor : {"simulated", "bullet"}
+        Who executes the touches: ``"simulated"`` (default), the project's own
+        geometry (the ray's first hit, or the exact swept ball with a radius), or
+        ``"bullet"``, a sphere fingertip in the Bullet physics engine
+        (:class:`~activetouch.experiment.bullet.BulletSensor`; needs the
+        ``physics`` extra and ``probe_radius > 0``).
+    probe_radius : float
+        The fingertip's radius, metres; 0 (default) is the paper's ideal point probe.
+        Above 0 each executed ray starts ``2 * probe_radius`` further back along
+        itself, so that the ball starts clear of the object.
+    contact_point : {"centre", "front"}
+        What a ball's contact is given to the estimator as: ``"centre"`` (default),
+        the ball's centre with the estimator's ``probe_radius`` set, the exact model;
+        ``"front"``, the ball's front on the ray (centre plus the radius along the
+        ray) as a point probe's contact, what integrators do without a ball model.
     belief : {"auto", "tiqf", "6d"}
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
@@ -115,6 +133,9 @@ class ExperimentConfig:
     hypotheses: dict[str, Any] = field(default_factory=dict)
     belief: str = "auto"
     symmetry: bool = True
+    sensor: str = "simulated"
+    probe_radius: float = 0.0
+    contact_point: str = "centre"
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):
@@ -172,6 +193,27 @@ class ExperimentConfig:
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be a non-negative number; received {value!r}")
         TIQFOptions.build(**self.options)
+        if self.sensor not in SENSORS:
+            raise InputError(f"sensor must be one of {', '.join(SENSORS)}; received {self.sensor!r}")
+        if self.contact_point not in ("centre", "front"):
+            raise InputError(f"contact_point must be 'centre' or 'front'; received {self.contact_point!r}")
+        radius = check_probe_radius(self.probe_radius)
+        if "probe_radius" in self.hypotheses:
+            raise InputError(
+                "the probe's radius is the sweep's probe_radius (--probe-radius), not a hypotheses option"
+            )
+        if self.sensor == "bullet" and radius <= 0:
+            raise InputError("the bullet sensor moves a ball: give probe_radius > 0 (--probe-radius 0.005)")
+        if self.estimator_probe_radius > 0 and not all(estimator_info(e).modes for e in self.estimators):
+            raise InputError(
+                "a ball's centre (probe_radius > 0, contact_point 'centre') needs the hypotheses estimator: "
+                "run it with --estimators hypotheses, or give the ball's front (--contact-point front)"
+            )
+
+    @property
+    def estimator_probe_radius(self) -> float:
+        """The radius the estimator and planner model: the probe's for its centre, 0 for its front."""
+        return float(self.probe_radius) if self.contact_point == "centre" else 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (tuples as lists)."""

@@ -41,7 +41,7 @@ from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import MIXTURE_CRITERION, make_planner
 from . import metrics
 from .config import ExperimentConfig
-from .sensor import SimulatedSensor, random_touch
+from .sensor import FrontOfBall, TouchSensor, execute, make_sensor, random_touch
 
 __all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
 
@@ -129,6 +129,7 @@ class _Track:
         initial: Pose,
     ):
         self.model = model
+        self.probe_radius = float(config.probe_radius)
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
         self.log = EvidenceLog()
@@ -151,7 +152,7 @@ class _Track:
             model,
             self.prior,
             tiqf_options=self.options,
-            hypotheses_options=HypothesesOptions.build(**config.hypotheses),
+            hypotheses_options=_hypotheses_options(config),
             default_noise=self.noise,
             seed=_seed_int(config, run),
         )
@@ -174,9 +175,21 @@ class _Track:
         return estimate
 
     def floor(self, truth: Pose) -> tuple[float, float]:
-        """Cramér-Rao floors (rotation degrees, position metres) of the touches so far."""
+        """Cramér-Rao floors (rotation degrees, position metres) of the touches so far.
+
+        The physical probe's rows (a ball's, whatever the estimator is told), so that
+        the floor is what the touches allowed.
+        """
         rays = self.log.rays
-        cov = cramer_rao(self.model, truth, rays[:, :3], rays[:, 3:], self.noise, self.prior)
+        cov = cramer_rao(
+            self.model,
+            truth,
+            rays[:, :3],
+            rays[:, 3:],
+            self.noise,
+            self.prior,
+            probe_radius=self.probe_radius,
+        )
         return floor_rms(cov, truth, self.model.centroid)
 
     def register(self) -> Any:
@@ -185,6 +198,13 @@ class _Track:
         if self.is_bank:
             self.belief = estimate
         return estimate
+
+
+def _hypotheses_options(config: ExperimentConfig) -> HypothesesOptions:
+    """The estimator's options: the sweep's, with the radius its contacts are given for."""
+    radius = config.estimator_probe_radius
+    extra: dict[str, Any] = {"probe_radius": radius} if radius > 0 else {}
+    return HypothesesOptions.build(None, **config.hypotheses, **extra)
 
 
 @functools.lru_cache(maxsize=8)
@@ -232,6 +252,8 @@ class _Episode:
         }
         self.first = CandidateSampler(model, 1, max_incidence_deg=config.max_incidence_deg)
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
+        if config.estimator_probe_radius > 0:
+            kwargs["hypotheses_options"] = _hypotheses_options(config)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
         kind = self.planner.kind
@@ -240,9 +262,18 @@ class _Episode:
         self.compare = COMPARED if kind.hit_weighted and not kind.needs_modes else ()
         self.points = metric_points(model, config.metric_points)
         self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
-        self.sensor = SimulatedSensor(
-            model, self.truth, config.noise, _stream(config, run, Stream.FIRST_TOUCHES)
+        sensor = make_sensor(
+            config.sensor,
+            model,
+            self.truth,
+            config.noise,
+            _stream(config, run, Stream.FIRST_TOUCHES),
+            probe_radius=config.probe_radius,
         )
+        front = config.contact_point == "front" and config.probe_radius > 0
+        self.sensor: TouchSensor = FrontOfBall(sensor, config.probe_radius) if front else sensor
+        # A ball starts its approach two radii behind the planned origin, clear of the object.
+        self.backoff = 2.0 * float(config.probe_radius)
         self.rows: list[dict[str, Any]] = []
 
     def run(self) -> list[dict[str, Any]]:
@@ -263,7 +294,10 @@ class _Episode:
         while estimate is None:
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} random rays missed the object")
-            if random_touch(self.sensor, self.first, track.prior, rng, track.log) is None:
+            if (
+                random_touch(self.sensor, self.first, track.prior, rng, track.log, backoff=self.backoff)
+                is None
+            ):
                 misses += 1
                 continue
             if len(track.log.contacts) >= self.config.random_touches:
@@ -282,14 +316,14 @@ class _Episode:
                 track.for_planner(estimate), track.contacts, rng, prior=self.plan_prior, compare=self.compare
             )
             decision += time.perf_counter() - start
-            contact = self.sensor.touch(proposal.origin, proposal.direction)
+            origin, contact = execute(self.sensor, proposal.origin, proposal.direction, self.backoff)
             if contact is not None:
                 break
             misses += 1
-            track.log.add_miss(proposal.origin, proposal.direction)
+            track.log.add_miss(origin, proposal.direction)
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} rays in a row missed the object, random ones included")
-        track.log.add_contact(contact, None, proposal.origin, proposal.direction)
+        track.log.add_contact(contact, None, origin, proposal.direction)
         choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
         estimate = track.register()
         self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,9 +15,27 @@ from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
 
-__all__ = ["SimulatedSensor", "random_touch"]
+__all__ = ["FrontOfBall", "SimulatedSensor", "TouchSensor", "execute", "make_sensor", "random_touch"]
 
 FloatArray = NDArray[np.float64]
+
+
+class TouchSensor(Protocol):
+    """What executes touches: :class:`SimulatedSensor`, the Bullet fingertip, or a robot's log.
+
+    ``touch(origin, direction)`` returns the contact (3,) or ``None`` for a miss;
+    ``rng`` is the noise stream (an episode swaps it between phases) and ``misses``
+    counts the rays that touched nothing.
+    """
+
+    rng: np.random.Generator
+
+    @property
+    def misses(self) -> int:
+        """Rays that touched nothing so far."""
+
+    def touch(self, origin: Any, direction: Any) -> FloatArray | None:
+        """The contact of one executed ray, or ``None`` for a miss."""
 
 
 class SimulatedSensor:
@@ -75,12 +93,34 @@ class SimulatedSensor:
         return hits.locations[0] + self.rng.normal(scale=self.noise, size=3)
 
 
+def make_sensor(
+    kind: str,
+    model: ObjectModel,
+    true_pose: Pose,
+    noise: float,
+    rng: np.random.Generator,
+    *,
+    probe_radius: float = 0.0,
+) -> TouchSensor:
+    """A sensor by name: ``"simulated"`` (:class:`SimulatedSensor`) or ``"bullet"``
+    (:class:`~activetouch.experiment.bullet.BulletSensor`), both with the same interface."""
+    if kind == "simulated":
+        return SimulatedSensor(model, true_pose, noise, rng, probe_radius=probe_radius)
+    if kind == "bullet":
+        from .bullet import BulletSensor
+
+        return BulletSensor(model, true_pose, noise, rng, probe_radius=probe_radius)
+    raise InputError(f"sensor must be 'simulated' or 'bullet'; received {kind!r}")
+
+
 def random_touch(
-    sensor: SimulatedSensor,
+    sensor: TouchSensor,
     sampler: CandidateSampler,
     target: Pose | PosePrior,
     rng: np.random.Generator,
     log: EvidenceLog,
+    *,
+    backoff: float = 0.0,
 ) -> FloatArray | None:
     """One simulated random touch: a ray drawn for ``target``, executed, recorded in ``log``.
 
@@ -90,6 +130,7 @@ def random_touch(
     target draws a candidate that hits the mesh at that pose; a
     :class:`PosePrior` aims where the prior lets the object be
     (:meth:`CandidateSampler.aim`), as a robot with no estimate yet must.
+    ``backoff`` (m): see :func:`execute`.
 
     Returns
     -------
@@ -97,10 +138,56 @@ def random_touch(
         The noisy contact, or ``None`` for a miss.
     """
     ray = sampler.aim(target, rng) if isinstance(target, PosePrior) else sampler.draw(target, rng, count=1)
-    origin, direction = ray.origins[0], ray.directions[0]
-    contact = sensor.touch(origin, direction)
+    direction = ray.directions[0]
+    origin, contact = execute(sensor, ray.origins[0], direction, backoff)
     if contact is None:
         log.add_miss(origin, direction)
     else:
         log.add_contact(contact, None, origin, direction)
     return contact
+
+
+def execute(
+    sensor: TouchSensor, origin: FloatArray, direction: FloatArray, backoff: float = 0.0
+) -> tuple[FloatArray, FloatArray | None]:
+    """Execute a ray, its origin first moved ``backoff`` metres back along it: (that origin, the contact).
+
+    A ball starts its approach behind a ray planned for a point, clear of the
+    object; the ray is the same line, so a point probe's contact on it is the same,
+    and the origin returned is the one to log with the contact.
+    """
+    if backoff:
+        origin = origin - backoff * direction
+    return origin, sensor.touch(origin, direction)
+
+
+class FrontOfBall:
+    """A ball sensor whose contacts are reported at the ball's front: centre plus radius along the ray.
+
+    What an integrator without a ball model does: the fingertip's leading point taken
+    as a point probe's contact. Wraps any :class:`TouchSensor` that returns centres.
+    """
+
+    def __init__(self, sensor: TouchSensor, probe_radius: float) -> None:
+        self.sensor = sensor
+        self.probe_radius = float(probe_radius)
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return self.sensor.rng
+
+    @rng.setter
+    def rng(self, value: np.random.Generator) -> None:
+        self.sensor.rng = value
+
+    @property
+    def misses(self) -> int:
+        return self.sensor.misses
+
+    def touch(self, origin: Any, direction: Any) -> FloatArray | None:
+        """The wrapped sensor's contact moved by the radius along the (unit) ray; ``None`` for a miss."""
+        contact = self.sensor.touch(origin, direction)
+        if contact is None:
+            return None
+        d = as_float_array(direction, "direction").reshape(3)
+        return contact + self.probe_radius * d / np.linalg.norm(d)
