@@ -426,7 +426,9 @@ class ObjectModel:
         """A ball of ``radius`` (m) swept along object-frame rays (unit directions): its first contacts.
 
         Exact (faces, edges and vertices, :mod:`activetouch.objects.sweep`); the tree
-        of the triangles is built on first use.
+        of the triangles is built on first use. The point ray's first hit (the ray
+        caster's, cheap) bounds each search: the ball touches by the time its centre
+        reaches the surface, so only what lies before that hit is searched.
         """
         tree = self._triangle_tree
         if tree is None:
@@ -434,7 +436,10 @@ class ObjectModel:
                 if self._triangle_tree is None:
                     self._triangle_tree = sweep.triangle_tree(self.vertices, self.faces)
                 tree = self._triangle_tree
-        return sweep.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree)
+        point = self.cast(origins, directions)
+        # A slack of the radius: the caster rounds to float32, the bound must not cut the contact.
+        upper = np.where(point.hit, point.distances + radius, np.inf)
+        return sweep.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree, upper)
 
     def hit_normals(self, hits: RayHits, pose: Pose) -> FloatArray:
         """World-frame unit normals ``(n, 3)`` of the triangles that :meth:`cast` at ``pose`` hit.

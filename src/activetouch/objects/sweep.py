@@ -139,6 +139,7 @@ def sphere_cast(
     directions: FloatArray,
     radius: float,
     tree: TriangleTree | None = None,
+    upper: FloatArray | None = None,
 ) -> SphereHits:
     """The first contact of a ball of ``radius`` (m) swept along each ray, in the mesh's frame.
 
@@ -153,11 +154,18 @@ def sphere_cast(
         The ball's radius, metres, ``>= 0``; 0 is a point probe (the ray cast).
     tree : TriangleTree, optional
         :func:`triangle_tree` of the mesh, when it is cast against more than once.
+    upper : ndarray, shape (n,), optional
+        A bound (m) that each first contact is known to come before (``inf``: none),
+        to prune the search from the start: the point ray's own first hit is one,
+        since the ball touches by the time its centre reaches the surface. A ray
+        whose ball touches nothing before its bound is searched again without it,
+        so a wrong bound costs time, never the answer.
     """
     o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
     tree = triangle_tree(vertices, faces) if tree is None else tree
-    lam, index, feature, contact = _cast(*tree, o, d, float(radius))
+    bound = np.full(len(o), math.inf) if upper is None else np.ascontiguousarray(upper, dtype=np.float64)
+    lam, index, feature, contact = _cast(*tree, o, d, float(radius), bound)
     tri = tree.triangles
     centre = o + np.where(np.isfinite(lam), lam, 0.0)[:, None] * d
     normal = np.full_like(contact, np.nan)
@@ -328,8 +336,10 @@ def _cast(
     origins: FloatArray,
     directions: FloatArray,
     r: float,
+    upper: FloatArray,
 ) -> tuple[FloatArray, IntArray, IntArray, FloatArray]:
-    """Every ray through the tree of triangle boxes, nearer child first, pruned by the best contact."""
+    """Every ray through the tree of triangle boxes, nearer child first, pruned by the best contact
+    (at first by ``upper``; a ray that finds nothing before it is searched again without it)."""
     n = origins.shape[0]
     lam_out = np.full(n, math.inf)
     index = np.full(n, -1, dtype=np.int64)
@@ -337,46 +347,101 @@ def _cast(
     contact = np.full((n, 3), np.nan)
     stack = np.empty(128, dtype=np.int64)
     point = np.empty(3)
+    scratch = np.empty(3)
+    found = np.empty(2, dtype=np.int64)
     for i in range(n):
-        o = origins[i]
-        d = directions[i]
-        best = math.inf
-        top = 0
-        if _box_entry(o, d, lo[0], hi[0], r, best) < math.inf:
-            stack[0] = 0
-            top = 1
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            if _box_entry(o, d, lo[node], hi[node], r, best) == math.inf:
-                continue  # the best so far came nearer since this node was pushed
-            if left[node] < 0:
-                for slot in range(start[node], stop[node]):
-                    k = order[slot]
-                    if not _may_touch(o, d, centres[k], reach[k] + r, best):
-                        continue
-                    lam, found = _triangle(o, d, tri[k], r, best, point)
-                    if found >= 0:
-                        best, index[i], feature[i] = lam, k, found
-                        contact[i] = point
-                continue
-            a, b = left[node], right[node]
-            ea = _box_entry(o, d, lo[a], hi[a], r, best)
-            eb = _box_entry(o, d, lo[b], hi[b], r, best)
-            # Push the farther child first, so that the nearer one is searched first.
-            if ea <= eb:
-                if eb < math.inf:
-                    stack[top] = b
-                    top += 1
-                if ea < math.inf:
-                    stack[top] = a
-                    top += 1
-            else:
-                if ea < math.inf:
-                    stack[top] = a
-                    top += 1
-                if eb < math.inf:
-                    stack[top] = b
-                    top += 1
-        lam_out[i] = best
+        o, d = origins[i], directions[i]
+        bound = upper[i]
+        while True:
+            found[0] = found[1] = -1
+            best = _search(
+                tri,
+                centres,
+                reach,
+                lo,
+                hi,
+                left,
+                right,
+                start,
+                stop,
+                order,
+                o,
+                d,
+                r,
+                bound,
+                stack,
+                point,
+                scratch,
+                found,
+            )
+            if found[0] >= 0:
+                lam_out[i], index[i], feature[i] = best, found[0], found[1]
+                contact[i] = point
+                break
+            if bound == math.inf:
+                break
+            bound = math.inf  # nothing before the bound: search the whole ray
     return lam_out, index, feature, contact
+
+
+@jit
+def _search(
+    tri: FloatArray,
+    centres: FloatArray,
+    reach: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    left: IntArray,
+    right: IntArray,
+    start: IntArray,
+    stop: IntArray,
+    order: IntArray,
+    o: FloatArray,
+    d: FloatArray,
+    r: float,
+    best: float,
+    stack: IntArray,
+    point: FloatArray,
+    candidate: FloatArray,
+    found: IntArray,
+) -> float:
+    """One ray's first contact before ``best``: its λ, with ``found`` = (triangle, feature) and
+    ``point`` the touched point (``found`` left at -1 when there is none); ``candidate`` is scratch."""
+    top = 0
+    if _box_entry(o, d, lo[0], hi[0], r, best) < math.inf:
+        stack[0] = 0
+        top = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if _box_entry(o, d, lo[node], hi[node], r, best) == math.inf:
+            continue  # the best so far came nearer since this node was pushed
+        if left[node] < 0:
+            for slot in range(start[node], stop[node]):
+                k = order[slot]
+                if not _may_touch(o, d, centres[k], reach[k] + r, best):
+                    continue
+                lam, kind = _triangle(o, d, tri[k], r, best, candidate)
+                if kind >= 0:
+                    best, found[0], found[1] = lam, k, kind
+                    point[:] = candidate
+            continue
+        a, b = left[node], right[node]
+        ea = _box_entry(o, d, lo[a], hi[a], r, best)
+        eb = _box_entry(o, d, lo[b], hi[b], r, best)
+        # Push the farther child first, so that the nearer one is searched first.
+        if ea <= eb:
+            if eb < math.inf:
+                stack[top] = b
+                top += 1
+            if ea < math.inf:
+                stack[top] = a
+                top += 1
+        else:
+            if ea < math.inf:
+                stack[top] = a
+                top += 1
+            if eb < math.inf:
+                stack[top] = b
+                top += 1
+    return best
