@@ -1,4 +1,4 @@
-"""The Bullet fingertip: a physics engine's contacts against the exact swept ball, and a sweep driven by it."""
+"""The Bullet fingertip: its contacts against the exact swept ball, and a sweep driven by it."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def test_bullet_sensor_reports_noisy_centres_and_misses(potato: at.ObjectModel) 
     assert contact is not None
     distance = potato.distance_to_surface(contact[None], pose, method="exact")[0]
     assert abs(distance - RADIUS) < 0.005  # a centre a radius off the surface, with 1 mm noise
-    assert sensor.touch(below + [1.0, 0.0, 0.0], up) is None
+    assert sensor.touch(below + np.array([1.0, 0.0, 0.0]), up) is None
     assert sensor.misses == 1
     from activetouch.experiment.bullet import BulletSensor
 
