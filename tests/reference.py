@@ -62,14 +62,18 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     if like.probe_radius > 0:
         # The ball: the swept sphere's travel and the offset surface's normal (sweep.py,
         # tested against its own NumPy reference), as the kernel receives them.
-        swept = sphere_cast(
-            model.vertices, model.faces, origins, directions.reshape(-1, 3), like.probe_radius
+        # The rays as the kernel's caller moves them (rays_in_frames): at an edge two triangles
+        # touch at the same travel, and the same rays pick the same one for the normal term.
+        moved_o, moved_d = raycast.rays_in_frames(
+            rot, u, like.centroid, like.ray_origins, like.ray_directions
         )
+        swept = sphere_cast(model.vertices, model.faces, moved_o, moved_d, like.probe_radius)
         hit = swept.hit.reshape(count, -1)
         hit_t = hit[:, :k]
         lam = np.where(hit_t, swept.distance.reshape(count, -1)[:, :k], 0.0)
         local_normal = np.where(hit_t[..., None], swept.normal.reshape(count, -1, 3)[:, :k], 0.0)
         normal = np.matmul(local_normal, np.swapaxes(rot, 1, 2))
+        tri = np.where(hit_t, swept.triangle.reshape(count, -1)[:, :k], 0)
     else:
         hits = first_hits(intersector, triangles, face_normals, origins, directions.reshape(-1, 3))
         hit = hits.hit.reshape(count, -1)
@@ -84,7 +88,9 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     point = like.ray_origins[None, :k] + lam[..., None] * d
     safe_cos = np.where(usable, cos, 1.0)
     g = np.stack([information_rows(point[h], normal[h], u[h]) for h in range(count)]) / safe_cos[..., None]
-    return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t
+    # The normal term's prediction is the touched triangle's normal, for either probe.
+    face = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
+    return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t, face
 
 
 def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -> Linearisation:
@@ -98,9 +104,14 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
     extra = np.zeros(count)
     need = np.ones((count, n), dtype=bool)
     inv_noise = like.inv_noise
+    # Each contact's predicted normal (world, unoriented) and whether it came from a usable ray hit.
+    predicted = np.zeros((count, n, 3))
+    from_ray = np.zeros((count, n), dtype=bool)
     if use_rays and len(like.ray_origins):
-        extra, ray_res, ray_jac, usable, missed = _rays(like, rot, trans, u)
+        extra, ray_res, ray_jac, usable, missed, ray_normal = _rays(like, rot, trans, u)
         k = like.ray_index
+        predicted[:, k] = ray_normal
+        from_ray[:, k] = usable
         residual[:, k] = np.where(usable, ray_res, 0.0)
         jac[:, k] = np.where(usable[..., None], ray_jac, 0.0)
         cost[:, k] = np.where(usable, 0.5 * (ray_res * inv_noise[k]) ** 2, 0.0)
@@ -116,23 +127,39 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
             offset = offset - np.where(offset >= 0, like.probe_radius, -like.probe_radius)
         matches[h, c] = index
         normal = np.einsum("kij,kj->ki", rot[h], normal_local)
+        predicted[h, c] = normal
         closest = data.contacts[c] - plane_offset[:, None] * normal
         # r = n.(s - q); moving the surface by delta changes it by -[(q - u) x n; n].delta
         residual[h, c] = offset
         jac[h, c, :3] = -np.cross(closest - u[h], normal)
         jac[h, c, 3:] = -normal
         cost[h, c] += 0.5 * (offset * inv_noise[c]) ** 2
+    # Measured normals: residual sqrt(κ) (n - m) with n the outward prediction, rows sqrt(κ) (-[n]x).
+    measured, kappa = data.normal_terms()
+    d_of = np.zeros((n, 3))
+    d_of[like.ray_index] = like.ray_directions[: len(like.ray_index)]
+    towards_ray = np.einsum("hni,ni->hn", predicted, d_of) > 0
+    against_measured = np.einsum("hni,ni->hn", predicted, measured) < 0
+    flip = np.where(from_ray, towards_ray, against_measured)
+    outward = np.where(flip[..., None], -predicted, predicted)
+    normal_res = np.sqrt(kappa)[None, :, None] * (outward - measured[None])
+    normal_jac = np.zeros((count, n, 3, 6))
+    normal_jac[..., :3] = -np.sqrt(kappa)[None, :, None, None] * so3.skew(outward)
+    cost += 0.5 * np.einsum("hni,hni->hn", normal_res, normal_res)
     capped = cost > opts.cost_cap
     cost = np.minimum(cost, opts.cost_cap)
     w = np.where(capped, 0.0, inv_noise)
     residual = residual * w
     jac = jac * w[..., None]
+    keep = np.where(capped, 0.0, 1.0)
+    normal_res = (normal_res * keep[..., None]).reshape(count, -1)
+    normal_jac = (normal_jac * keep[..., None, None]).reshape(count, -1, 6)
     prior_res, prior_jac = like.prior.residual(rot, trans, like.centroid)
     total = cost.sum(axis=1) + extra + 0.5 * np.einsum("hi,hi->h", prior_res, prior_res)
     return Linearisation(
         total,
-        np.concatenate([residual, prior_res], axis=1),
-        np.concatenate([jac, prior_jac], axis=1),
+        np.concatenate([residual, normal_res, prior_res], axis=1),
+        np.concatenate([jac, normal_jac, prior_jac], axis=1),
         matches,
     )
 

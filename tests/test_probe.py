@@ -22,6 +22,8 @@ from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning.candidates import CandidateSampler
+from activetouch.objects import raycast
+from activetouch.objects.sweep import FACE
 from activetouch.planning.floor import cramer_rao
 
 from . import reference
@@ -239,3 +241,114 @@ def test_ball_session_file_and_command_line(
     np.testing.assert_allclose(
         printed["estimate"]["pose"]["quaternion"], session.estimate.pose.quaternion, atol=1e-12
     )
+
+
+def _true_normals(
+    model: at.ObjectModel, truth: at.Pose, origins: np.ndarray, directions: np.ndarray, radius: float
+) -> np.ndarray:
+    """The outward normals of the rays' first contacts at ``truth``: the ball's, or the hit face's."""
+    hits = model.intersect(origins, directions, truth, radius=radius)
+    normals = model.hit_normals(hits, truth)
+    return np.where((np.einsum("ij,ij->i", normals, directions) > 0)[:, None], -normals, normals)
+
+
+def _noisy(normals: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:
+    noisy = normals + rng.normal(scale=sd, size=normals.shape)
+    return noisy / np.linalg.norm(noisy, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("radius", [0.0, RADIUS])
+@pytest.mark.parametrize("use_rays", [True, False])
+def test_normal_term_against_reference_and_finite_differences(
+    potato: at.ObjectModel, ball_scene: tuple, radius: float, use_rays: bool
+) -> None:
+    truth, (centres, origins, directions) = ball_scene
+    contacts = centres
+    if not radius:  # the point probe's hits on the rays that have one
+        hits = potato.intersect(origins, directions, truth)
+        contacts, origins, directions = hits.locations[hits.hit], origins[hits.hit], directions[hits.hit]
+    normals = _noisy(
+        _true_normals(potato, truth, origins, directions, radius), 0.05, np.random.default_rng(1)
+    )
+    normals[3] = np.nan  # one contact without a normal
+    touches = make_touches(contacts, origins, directions, noise=0.002, normals=normals, normal_noise=0.1)
+    prior = PosePrior(truth, 0.3, 0.05)
+    options = HypothesesOptions(probe_radius=radius)
+    like = Likelihood(potato, prior, touches, options)
+    rng = np.random.default_rng(0)
+    rot = so3.exp(rng.normal(scale=[[0.01], [0.05], [0.5]] * np.ones((3, 3)))) @ truth.rotation
+    u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.003, size=(3, 3))
+    compiled = like.system(rot, u, use_rays)
+    expected = reference.normal_equations(reference.evaluate(like, rot, u, use_rays))
+    np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
+    np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
+    without = Likelihood(potato, prior, make_touches(contacts, origins, directions, noise=0.002), options)
+    assert np.all(compiled.cost > without.system(rot, u, use_rays).cost)
+    # The gradient of the compiled cost, normals included (no contact capped at 1 m noise), on the
+    # contacts whose ball touches a face: across an edge the touched triangle, and so its normal, jumps.
+    if radius:
+        moved = raycast.rays_in_frames(rot[:1], u[:1], potato.centroid, origins, directions)
+        on_face = potato.sweep(*moved, radius).feature == FACE
+        contacts, origins, directions, normals = (
+            a[on_face] for a in (contacts, origins, directions, normals)
+        )
+        assert len(contacts) >= 3
+    loose = make_touches(contacts, origins, directions, noise=1.0, normals=normals, normal_noise=1.0)
+    like = Likelihood(potato, prior, loose, options)
+    system = like.system(rot[:1], u[:1], use_rays)
+    numeric = np.empty(6)
+    h = 1e-7
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = h
+        plus = like.system(so3.exp(delta[:3])[None] @ rot[:1], u[:1] + delta[3:], use_rays, system.matches)
+        minus = like.system(so3.exp(-delta[:3])[None] @ rot[:1], u[:1] - delta[3:], use_rays, system.matches)
+        numeric[k] = (plus.cost[0] - minus.cost[0]) / (2 * h)
+    np.testing.assert_allclose(system.b[0], numeric, rtol=1e-4, atol=1e-6)
+
+
+def test_normals_in_the_session_and_its_file(
+    potato: at.ObjectModel, ball_scene: tuple, tmp_path: Path
+) -> None:
+    truth, (centres, origins, directions) = ball_scene
+    normals = _noisy(
+        _true_normals(potato, truth, origins, directions, RADIUS), 0.03, np.random.default_rng(2)
+    )
+    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    session = at.TouchSession(potato, start, probe_radius=RADIUS, default_noise=0.002)
+    session.add_contacts(
+        centres[:6], origins=origins[:6], directions=directions[:6], normals=normals[:6], normal_noise=0.05
+    )
+    for k in range(6, len(centres)):
+        session.add_contact(
+            centres[k], origin=origins[k], direction=directions[k], normal=normals[k], normal_noise=0.05
+        )
+    path = tmp_path / "normals.json"
+    session.save(path)
+    again = at.TouchSession.load(path, potato)
+    np.testing.assert_array_equal(again.estimate.pose.quaternion, session.estimate.pose.quaternion)
+    with pytest.raises(InputError, match="towards the probe"):
+        session.add_contact(centres[0], origin=origins[0], direction=directions[0], normal=-normals[0])
+    with pytest.raises(InputError, match="unit vector"):
+        session.add_contact(centres[0], origin=origins[0], direction=directions[0], normal=2 * normals[0])
+    with pytest.raises(InputError, match="at most pi"):
+        session.add_contact(centres[0], normal=normals[0], normal_noise=10.0)
+    assert len(session.contacts) == len(centres)  # the refused contacts left nothing behind
+
+
+def test_normals_sharpen_the_orientation(potato: at.ObjectModel) -> None:
+    """Few touches: with good normals, the bank's rotation covariance shrinks (rank-3 touches)."""
+    truth = _pose([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
+    start = _pose([0.25, -0.05, 0.35], [0.055, 0.004, 0.018])
+    centres, origins, directions = _ball_touches(potato, truth, 6, 0.001, seed=5)
+    normals = _noisy(
+        _true_normals(potato, truth, origins, directions, RADIUS), 0.02, np.random.default_rng(3)
+    )
+    spread = {}
+    for given in (False, True):
+        session = at.TouchSession(potato, start, probe_radius=RADIUS, default_noise=0.001)
+        extra = {"normals": normals, "normal_noise": 0.02} if given else {}
+        session.add_contacts(centres, origins=origins, directions=directions, **extra)
+        spread[given] = float(np.trace(session.estimate.covariance[:3, :3]))
+    assert spread[True] < 0.5 * spread[False]

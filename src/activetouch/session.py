@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +13,7 @@ from numpy.typing import NDArray
 from ._validation import as_float_array, as_positive, check_finite, check_magnitude
 from .errors import InputError
 from .estimation.estimators import estimator_info, make_estimator
-from .estimation.evidence import check_contact_on_ray, check_ray
+from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.log import EvidenceLog
 from .estimation.prior import PosePrior, UnknownOrientationPrior
@@ -267,7 +268,14 @@ class TouchSession:
         return estimate.pose if estimate is not None else self.initial_pose
 
     def add_contact(
-        self, point: Any, noise: float | None = None, *, origin: Any = None, direction: Any = None
+        self,
+        point: Any,
+        noise: float | None = None,
+        *,
+        origin: Any = None,
+        direction: Any = None,
+        normal: Any = None,
+        normal_noise: float | None = None,
     ) -> PoseBelief | RegistrationResult | None:
         """Add one contact (3,), metres, optionally with its s.d. and executed ray; re-estimate.
 
@@ -281,19 +289,34 @@ class TouchSession:
             The ray the robot executed (unit direction). The ``hypotheses``
             estimator then uses the exact ray likelihood; without it the contact is
             scored point-to-plane.
+        normal : array-like, shape (3,), optional
+            The measured contact normal (an F/T fingertip, a tactile skin): unit,
+            world frame, pointing **out of the object, towards the probe**. The
+            ``hypotheses`` estimator scores it with a von Mises-Fisher term
+            (``docs/estimators.md``); a contact without one scores as before.
+        normal_noise : float, optional
+            Its standard deviation, radians (default :data:`DEFAULT_NORMAL_NOISE`, 10°).
 
         Returns the new estimate, or ``None`` while fewer than three (non-collinear)
         contacts are known.
         """
         p, sigma, o, d = self._checked_contact(point, noise, origin, direction)
+        n, n_sd = self._checked_normal(normal, normal_noise, d)
         if self.check_units:
             self._check_units(p[None], "the contact")
-        self._log.add_contact(p, sigma, o, d)
+        self._log.add_contact(p, sigma, o, d, n, n_sd)
         self._update()
         return self.estimate
 
     def add_contacts(
-        self, points: Any, noise: Any = None, *, origins: Any = None, directions: Any = None
+        self,
+        points: Any,
+        noise: Any = None,
+        *,
+        origins: Any = None,
+        directions: Any = None,
+        normals: Any = None,
+        normal_noise: Any = None,
     ) -> PoseBelief | RegistrationResult | None:
         """Add many contacts at once (a tactile array, a sliding finger, a file) with one update.
 
@@ -306,6 +329,11 @@ class TouchSession:
             means ``default_noise``.
         origins, directions : array-like, shape (n, 3), optional
             The executed rays; a row of NaN marks a contact without its ray.
+        normals : array-like, shape (n, 3), optional
+            Measured outward normals (see :meth:`add_contact`); a row of NaN marks a
+            contact without one.
+        normal_noise : float or array-like, shape (n,), optional
+            Their standard deviations, radians (default 10°).
 
         One update of the estimator for the whole batch, so the cost grows with the
         contacts once, not once per contact; the bank's estimate can differ slightly
@@ -337,12 +365,25 @@ class TouchSession:
                     f"origins and directions must have shape ({n}, 3); received {o.shape} and {d.shape}"
                 )
             rays = np.hstack([o, d])
-        rows = []
+        measured = np.full((n, 3), np.nan)
+        if normals is not None:
+            measured = as_float_array(normals, "normals")
+            if measured.shape != (n, 3):
+                raise InputError(f"normals must have shape ({n}, 3); received {measured.shape}")
+        normal_sd = (
+            [None] * n
+            if normal_noise is None
+            else np.broadcast_to(as_float_array(normal_noise, "normal_noise"), (n,)).tolist()
+        )
+        rows: list[tuple[Any, ...]] = []
         for k in range(n):
             known = not np.all(np.isnan(rays[k]))
             ray = (rays[k, :3], rays[k, 3:]) if known else (None, None)
             try:
-                rows.append(self._checked_contact(given[k], sd[k], *ray))
+                checked = self._checked_contact(given[k], sd[k], *ray)
+                has_normal = not np.all(np.isnan(measured[k]))
+                normal = self._checked_normal(measured[k] if has_normal else None, normal_sd[k], checked[3])
+                rows.append((*checked, *normal))
             except InputError as exc:
                 raise InputError(f"contact {k + 1} of {n}: {exc}") from None
         if self.check_units and n:
@@ -370,6 +411,34 @@ class TouchSession:
         o, d = check_ray(origin, direction, "the contact's ray")
         check_contact_on_ray(p, o, d, sigma if sigma is not None else self.default_noise)
         return p, sigma, o, d
+
+    def _checked_normal(
+        self, normal: Any, normal_noise: Any, direction: FloatArray | None
+    ) -> tuple[FloatArray | None, float | None]:
+        """A measured normal checked at the boundary (unit, outward) and its s.d.; ``(None, None)``: none."""
+        if normal is None:
+            if normal_noise is not None:
+                raise InputError("normal_noise was given without a normal")
+            return None, None
+        sd = DEFAULT_NORMAL_NOISE if normal_noise is None else as_positive(normal_noise, "normal_noise")
+        if sd > math.pi:
+            raise InputError(f"normal_noise must be at most pi radians; received {normal_noise!r} (degrees?)")
+        n = as_float_array(normal, "normal")
+        if n.shape != (3,):
+            raise InputError(f"a normal must have shape (3,); received shape {n.shape}")
+        check_finite(n, "normal")
+        length = float(np.linalg.norm(n))
+        if abs(length - 1.0) > 1e-3:
+            raise InputError(f"the normal must be a unit vector; received norm {length:.6g} (normalise it)")
+        n = n / length
+        if direction is not None and float(n @ direction) > 0.0:
+            raise InputError(
+                "the normal points along the contact's ray: a normal points out of the object, towards the "
+                "probe (flip its sign)"
+            )
+        if not estimator_info(self.estimator).modes:
+            raise InputError(f"normals need the hypotheses estimator; this session's is {self.estimator!r}")
+        return n, sd
 
     def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
         """Report that the ray ``(origin, direction)`` touched nothing; re-estimate.

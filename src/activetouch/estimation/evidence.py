@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,7 +19,10 @@ from ..errors import InputError
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["Touches", "check_contact_on_ray", "check_ray", "make_touches"]
+__all__ = ["DEFAULT_NORMAL_NOISE", "Touches", "check_contact_on_ray", "check_ray", "make_touches"]
+
+#: The s.d. (radians) assumed for a measured normal given without one: 10 degrees.
+DEFAULT_NORMAL_NOISE = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,11 @@ class Touches:
         Contact noise standard deviations, metres.
     miss_origins, miss_directions : ndarray, shape (m, 3)
         Rays that touched nothing.
+    normals : ndarray, shape (n, 3), optional
+        Measured outward unit normals at the contacts (pointing out of the object,
+        towards the probe); NaN rows for contacts without one; ``None``: no contact has one.
+    normal_noise : ndarray, shape (n,), optional
+        Their standard deviations, radians (NaN where no normal).
     """
 
     contacts: FloatArray
@@ -42,11 +51,37 @@ class Touches:
     noise: FloatArray
     miss_origins: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     miss_directions: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    normals: FloatArray | None = None
+    normal_noise: FloatArray | None = None
 
     @property
     def has_ray(self) -> BoolArray:
         """Which contacts came with their ray, shape (n,)."""
         return np.all(np.isfinite(self.directions), axis=1)
+
+    @property
+    def has_normal(self) -> BoolArray:
+        """Which contacts came with a measured normal, shape (n,)."""
+        if self.normals is None:
+            return np.zeros(len(self), dtype=bool)
+        return np.all(np.isfinite(self.normals), axis=1)
+
+    def normal_terms(self) -> tuple[FloatArray, FloatArray]:
+        """The normals (n, 3), zero rows where none, and their concentrations ``κ = 1 / s.d.²`` (n,).
+
+        ``κ`` is 0 for a contact without a normal.
+
+        The von Mises-Fisher density ``∝ exp(κ n·m)`` of a measured normal ``m``
+        about the predicted ``n`` has, for small angles, the s.d. ``1 / sqrt(κ)``
+        radians per tangent axis.
+        """
+        n = len(self)
+        if self.normals is None or self.normal_noise is None:
+            return np.zeros((n, 3)), np.zeros(n)
+        known = self.has_normal
+        normals = np.where(known[:, None], self.normals, 0.0)
+        kappa = np.where(known, 1.0 / np.where(known, self.normal_noise, 1.0) ** 2, 0.0)
+        return np.ascontiguousarray(normals), kappa
 
     def __len__(self) -> int:
         return int(self.contacts.shape[0])
@@ -97,6 +132,8 @@ def make_touches(
     noise: Any = 0.005,
     miss_origins: Any = None,
     miss_directions: Any = None,
+    normals: Any = None,
+    normal_noise: Any = None,
 ) -> Touches:
     """Validate contacts, their rays and missed rays into :class:`Touches`.
 
@@ -111,12 +148,17 @@ def make_touches(
         Contact noise standard deviation(s), metres.
     miss_origins, miss_directions : array-like, shape (m, 3), optional
         Rays that touched nothing.
+    normals : array-like, shape (n, 3), optional
+        Measured outward unit normals (out of the object, towards the probe); NaN
+        rows (or ``None`` for all) where none was measured.
+    normal_noise : float or array-like, shape (n,), optional
+        Their standard deviations, radians (needed with ``normals``).
 
     Raises
     ------
     InputError
         Non-finite values, non-unit directions, a contact that is not on its ray,
-        or non-positive noise.
+        non-positive noise, or a normal that is not unit or points along its ray.
     """
     pts = as_float_array(contacts, "contacts")
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -161,4 +203,43 @@ def make_touches(
         raise InputError(f"miss origins and directions must match; received {mo.shape} and {md.shape}")
     for i in range(len(mo)):
         mo[i], md[i] = check_ray(mo[i], md[i], f"missed ray {i}")
-    return Touches(pts, o, out_d, sd, mo, md)
+    if normals is None:
+        return Touches(pts, o, out_d, sd, mo, md)
+    nrm, nsd = _check_normals(normals, normal_noise, out_d, n)
+    return Touches(pts, o, out_d, sd, mo, md, nrm, nsd)
+
+
+def _check_normals(
+    normals: Any, normal_noise: Any, directions: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """Validated normals (n, 3) and their s.d. (n,): unit, outward (against their ray), NaN where none."""
+    nrm = as_float_array(normals, "normals").reshape(-1, 3)
+    if nrm.shape != (n, 3):
+        raise InputError(f"normals need one row per contact ({n}); received {nrm.shape}")
+    known: BoolArray = np.asarray(np.isfinite(nrm).all(axis=1))
+    if np.any(np.isfinite(nrm[~known])):
+        raise InputError("a normal is partly NaN; give all three numbers or none")
+    if normal_noise is None:
+        raise InputError("normals need normal_noise: their standard deviation in radians")
+    nsd = np.broadcast_to(as_float_array(normal_noise, "normal_noise"), (n,)).astype(np.float64)
+    if np.any(~np.isfinite(nsd[known])) or np.any(nsd[known] <= 0) or np.any(nsd[known] > math.pi):
+        raise InputError(
+            "normal_noise must be positive standard deviations in radians (at most pi); "
+            f"received {normal_noise!r}"
+        )
+    length = np.linalg.norm(np.where(known[:, None], nrm, 1.0), axis=1)
+    bad = np.flatnonzero(known & (np.abs(length - 1.0) > 1e-3))
+    if len(bad):
+        raise InputError(
+            f"contact {int(bad[0])}'s normal must be a unit vector; received norm {length[bad[0]]:.6g} "
+            "(normalise it)"
+        )
+    nrm = np.where(known[:, None], nrm / length[:, None], np.nan)
+    along = np.einsum("ij,ij->i", np.where(known[:, None], nrm, 0.0), np.nan_to_num(directions))
+    wrong = np.flatnonzero(known & (along > 0.0))
+    if len(wrong):
+        raise InputError(
+            f"contact {int(wrong[0])}'s normal points along its ray: a normal points out of the object, "
+            "towards the probe (flip its sign)"
+        )
+    return nrm, np.where(known, nsd, np.nan)

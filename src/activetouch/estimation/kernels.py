@@ -63,6 +63,10 @@ class RayEvidence(NamedTuple):
     origins: FloatArray
     directions: FloatArray
     n_touch_rays: int
+    #: Measured outward unit normals (n, 3) and their concentration ``κ = 1 / s.d.²`` (n,);
+    #: ``κ = 0`` for a contact without a normal.
+    normals: FloatArray
+    kappa: FloatArray
 
 
 class MeshData(NamedTuple):
@@ -451,6 +455,8 @@ def bank_objective(
     stack = np.empty(128, dtype=np.int64)
     bounds = np.empty(128)
     jac = np.empty(6)
+    rows = np.empty((3, 3))
+    res = np.empty(3)
     for h in range(count):
         r_mat = rot[h]
         rc0, rc1, rc2 = _rotate(r_mat, centroid[0], centroid[1], centroid[2])
@@ -539,6 +545,24 @@ def bank_objective(
             c_i = 0.5 * (r * w) ** 2
             if missed:
                 c_i += miss_penalty
+            kappa = evidence.kappa[i]
+            if kappa > 0.0:
+                # The measured normal (von Mises-Fisher, 0.5 κ |n - m|² = κ (1 - n.m) for unit
+                # vectors): the predicted outward normal faces the ray's origin, or without a
+                # usable hit agrees in sign with the measured one.
+                m0, m1, m2 = evidence.normals[i, 0], evidence.normals[i, 1], evidence.normals[i, 2]
+                if usable:
+                    # The touched triangle's normal, for the ball too: constant over the face, so
+                    # that its rows are exact (a ball's own normal turns as it rolls over an edge).
+                    fn = face_normals[tri[h, j]]
+                    n0, n1, n2 = _rotate(r_mat, fn[0], fn[1], fn[2])
+                    flip = n0 * ray_d[j, 0] + n1 * ray_d[j, 1] + n2 * ray_d[j, 2] > 0.0
+                else:
+                    flip = n0 * m0 + n1 * m1 + n2 * m2 < 0.0
+                if flip:
+                    n0, n1, n2 = -n0, -n1, -n2
+                e0, e1, e2 = n0 - m0, n1 - m1, n2 - m2
+                c_i += 0.5 * kappa * (e0 * e0 + e1 * e1 + e2 * e2)
             if c_i > cost_cap:
                 total += cost_cap
                 continue
@@ -547,6 +571,17 @@ def bank_objective(
                 b[x] += jac[x] * w * r * w
                 for y in range(6):
                     a[x, y] += jac[x] * jac[y] * w * w
+            if kappa > 0.0:
+                # d n / d phi = -[n]x: residual sqrt(κ) (n - m), rows sqrt(κ) (-[n]x), no translation part.
+                rows[0, 0], rows[0, 1], rows[0, 2] = 0.0, n2, -n1
+                rows[1, 0], rows[1, 1], rows[1, 2] = -n2, 0.0, n0
+                rows[2, 0], rows[2, 1], rows[2, 2] = n1, -n0, 0.0
+                res[0], res[1], res[2] = e0, e1, e2
+                for k in range(3):
+                    for x in range(3):
+                        b[x] += rows[k, x] * res[k] * kappa
+                        for y in range(3):
+                            a[x, y] += rows[k, x] * rows[k, y] * kappa
         if prior.orientation_known:
             total = _gaussian_prior(total, r_mat, t0, t1, t2, rc0, rc1, rc2, prior_rot, prior_t, whiten, a, b)
         else:

@@ -34,6 +34,16 @@ A ball fingertip (``probe_radius`` r > 0)
     exactly), and the row uses the offset surface's normal there. The
     point-to-plane fallback is the centre's offset less r; a missed ray means the
     swept ball touched nothing.
+A measured normal
+    A contact may come with its outward normal ``m`` (s.d. ``s`` radians). It
+    costs ``0.5 κ |n - m|²`` nats with ``κ = 1 / s²``, which for unit vectors is
+    the von Mises-Fisher ``κ (1 - n·m)``, ``n`` the predicted outward normal: the
+    touched triangle's, turned towards the ray's origin, for the ball too (at an
+    edge or vertex the ball's own normal turns as it rolls, by the angle between
+    the faces there: mesh detail, read as noise); without a usable hit, the nearest
+    sample's, signed like ``m``. Its rows are
+    ``sqrt(κ) (-[n]x)`` in the rotation, none in the position: a normal tells the
+    orientation only. It counts within the contact's cost cap.
 """
 
 from __future__ import annotations
@@ -118,6 +128,7 @@ class Likelihood:
             self.ray_origins,
             self.ray_directions,
             len(self.ray_index),
+            *data.normal_terms(),
         )
         self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
         pose = prior.pose

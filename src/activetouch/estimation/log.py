@@ -37,6 +37,9 @@ class EvidenceLog:
         self._contacts: list[FloatArray] = []
         self._noise: list[float | None] = []
         self._rays: list[list[float] | None] = []
+        # Each contact's measured normal and its s.d. (radians), or None.
+        self._normals: list[list[float] | None] = []
+        self._normal_noise: list[float | None] = []
         self._misses: list[list[float]] = []
         self._events: list[str] = []
         # The number of events at each estimator update, in order.
@@ -54,12 +57,17 @@ class EvidenceLog:
         noise: float | None = None,
         origin: Any = None,
         direction: Any = None,
+        normal: Any = None,
+        normal_noise: float | None = None,
     ) -> None:
-        """Record a contact (3,), its s.d. (m, or ``None``) and its executed ray (or ``None``)."""
+        """Record a contact (3,), its s.d. (m, or ``None``), its executed ray (or ``None``), and its
+        measured outward normal (3,) with its s.d. (radians), or ``None``."""
         self._contacts.append(np.asarray(point, dtype=np.float64))
         self._noise.append(noise)
         ray = None if origin is None or direction is None else [*map(float, origin), *map(float, direction)]
         self._rays.append(ray)
+        self._normals.append(None if normal is None else [*map(float, normal)])
+        self._normal_noise.append(None if normal is None or normal_noise is None else float(normal_noise))
         self._events.append(CONTACT)
 
     def add_miss(self, origin: Any, direction: Any) -> None:
@@ -100,6 +108,21 @@ class EvidenceLog:
         return np.array(rows, dtype=np.float64).reshape(-1, 6)
 
     @property
+    def normals(self) -> FloatArray | None:
+        """Measured normals (n, 3), NaN rows where none; ``None`` when no contact has one."""
+        if all(v is None for v in self._normals):
+            return None
+        rows = [v if v is not None else [np.nan] * 3 for v in self._normals]
+        return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
+    @property
+    def normal_noise(self) -> FloatArray | None:
+        """Their standard deviations (n,), radians, NaN where none; ``None`` when no contact has a normal."""
+        if all(v is None for v in self._normals):
+            return None
+        return np.array([np.nan if v is None else v for v in self._normal_noise], dtype=np.float64)
+
+    @property
     def misses(self) -> int:
         """Rays that touched nothing so far."""
         return len(self._misses)
@@ -124,6 +147,9 @@ class EvidenceLog:
         done = (
             self._validated if self._validated is not None and self._validated[0] == default_noise else None
         )
+        normals, normal_sd = self.normals, self.normal_noise
+        if done is not None and (done[1].normals is None) != (normals is None):
+            done = None  # the first normal arrived: validate everything again, with normals
         n0, m0 = (len(done[1]), len(done[1].miss_origins)) if done is not None else (0, 0)
         new = make_touches(
             self.contacts[n0:],
@@ -132,9 +158,19 @@ class EvidenceLog:
             noise=sd[n0:],
             miss_origins=misses[m0:, :3],
             miss_directions=misses[m0:, 3:],
+            normals=None if normals is None else normals[n0:],
+            normal_noise=None if normal_sd is None else normal_sd[n0:],
         )
         if done is not None:
             old = done[1]
+            joined = (
+                None
+                if old.normals is None or new.normals is None or old.normal_noise is None
+                else (
+                    np.concatenate([old.normals, new.normals]),
+                    np.concatenate([old.normal_noise, new.normal_noise]),
+                )
+            )
             new = Touches(
                 np.concatenate([old.contacts, new.contacts]),
                 np.concatenate([old.origins, new.origins]),
@@ -142,6 +178,7 @@ class EvidenceLog:
                 np.concatenate([old.noise, new.noise]),
                 np.concatenate([old.miss_origins, new.miss_origins]),
                 np.concatenate([old.miss_directions, new.miss_directions]),
+                *(joined if joined is not None else (None, None)),
             )
         self._validated = (default_noise, new)
         return new
@@ -149,8 +186,8 @@ class EvidenceLog:
     # persistence ---------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return {
+        """JSON-ready form (``normals`` and ``normal_noise`` only where a contact has a normal)."""
+        data: dict[str, Any] = {
             "contacts": self.contacts.tolist(),
             "noise": self.given_noise,
             "rays": self._rays,
@@ -158,6 +195,10 @@ class EvidenceLog:
             "events": "".join(self._events),
             "updates": list(self._updates),
         }
+        if any(v is not None for v in self._normals):
+            data["normals"] = list(self._normals)
+            data["normal_noise"] = list(self._normal_noise)
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str) -> EvidenceLog:
@@ -174,7 +215,15 @@ class EvidenceLog:
         rays = list(data.get("rays", [None] * len(contacts)))
         events = data.get("events", CONTACT * len(contacts) + MISS * len(misses))
         expected = sorted(CONTACT * len(contacts) + MISS * len(misses))
-        if sorted(events) != expected or len(rays) != len(contacts) or len(noise) != len(contacts):
+        normals = list(data.get("normals", [None] * len(contacts)))
+        normal_noise = list(data.get("normal_noise", [None] * len(contacts)))
+        if (
+            sorted(events) != expected
+            or len(rays) != len(contacts)
+            or len(noise) != len(contacts)
+            or len(normals) != len(contacts)
+            or len(normal_noise) != len(contacts)
+        ):
             raise InputError(f"{where}: its events do not match its contacts and misses")
         log = cls()
         # A log written before batches updated after every event.
@@ -187,7 +236,7 @@ class EvidenceLog:
             if event == CONTACT:
                 ray = rays[c]
                 origin, direction = (None, None) if ray is None else (ray[:3], ray[3:])
-                log.add_contact(contacts[c], noise[c], origin, direction)
+                log.add_contact(contacts[c], noise[c], origin, direction, normals[c], normal_noise[c])
                 c += 1
             else:
                 log.add_miss(misses[m][:3], misses[m][3:])
@@ -197,9 +246,11 @@ class EvidenceLog:
         return log
 
     def events(self) -> Iterator[tuple[str, tuple[Any, ...]]]:
-        """The events in order: ``("c", (point, noise, origin, direction))``, ``("m", (origin, direction))``.
+        """The events in order: ``("c", (point, noise, origin, direction, normal, normal_noise))``,
+        ``("m", (origin, direction))``.
 
-        ``origin`` and ``direction`` are ``None`` for a contact without its ray.
+        ``origin`` and ``direction`` are ``None`` for a contact without its ray,
+        ``normal`` and ``normal_noise`` for one without a normal.
         Feeding them to :meth:`add_contact` and :meth:`add_miss` of a new log
         rebuilds this one exactly.
         """
@@ -208,7 +259,11 @@ class EvidenceLog:
             if event == CONTACT:
                 ray = self._rays[c]
                 origin, direction = (None, None) if ray is None else (np.array(ray[:3]), np.array(ray[3:]))
-                yield CONTACT, (self._contacts[c], self._noise[c], origin, direction)
+                normal = None if self._normals[c] is None else np.array(self._normals[c])
+                yield (
+                    CONTACT,
+                    (self._contacts[c], self._noise[c], origin, direction, normal, self._normal_noise[c]),
+                )
                 c += 1
             else:
                 yield MISS, (np.array(self._misses[m][:3]), np.array(self._misses[m][3:]))
