@@ -21,9 +21,9 @@ from activetouch.estimation.prior import PosePrior
 from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
-from activetouch.planning.candidates import CandidateSampler
 from activetouch.objects import raycast
 from activetouch.objects.sweep import FACE
+from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.floor import cramer_rao
 
 from . import reference
