@@ -178,9 +178,15 @@ class _Track:
         """Cramér-Rao floors (rotation degrees, position metres) of the touches so far.
 
         The physical probe's rows (a ball's, whatever the estimator is told), so that
-        the floor is what the touches allowed.
+        the floor is what the touches allowed; a grazing touch that the exact ball
+        misses at the truth adds nothing.
         """
         rays = self.log.rays
+        if self.probe_radius > 0:
+            # Another engine's touch may graze where the exact ball passes a hair's breadth clear
+            # (Bullet stops within its tolerance): such a touch carries no information of the model's.
+            hit = self.model.intersect(rays[:, :3], rays[:, 3:], truth, radius=self.probe_radius).hit
+            rays = rays[hit]
         cov = cramer_rao(
             self.model,
             truth,
