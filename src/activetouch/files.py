@@ -5,10 +5,13 @@ Contacts
     optionally ``units`` (``m``, ``cm`` or ``mm``, per row), ``noise`` (the
     contact's standard deviation, in the same units) and the executed ray,
     ``ox, oy, oz`` (its origin, same units) and ``dx, dy, dz`` (its unit
-    direction); a row may leave the six ray cells empty. JSON: a list of
-    ``[x, y, z]`` rows, or ``{"units": "mm", "contacts": [[x, y, z], ...],
-    "noise": [...], "origins": [...], "directions": [...]}``. Everything is
-    converted to metres.
+    direction); a row may leave the six ray cells empty. A measured normal:
+    ``nx, ny, nz`` (unit, outward: out of the object, towards the probe) and
+    optionally ``normal_noise`` (its s.d., radians, whatever the units); a row may
+    leave them empty. JSON: a list of ``[x, y, z]`` rows, or ``{"units": "mm",
+    "contacts": [[x, y, z], ...], "noise": [...], "origins": [...], "directions":
+    [...], "normals": [[nx, ny, nz] or null, ...], "normal_noise": s or [...]}``.
+    Lengths are converted to metres.
 Missed rays
     CSV with a header holding ``ox, oy, oz, dx, dy, dz`` (optionally ``units``
     for the origin), or JSON ``{"units": "m", "origins": [...], "directions":
@@ -33,7 +36,15 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .geometry.pose import Pose
 
-__all__ = ["UNITS", "pose_to_dict", "read_contacts", "read_misses", "read_pose", "read_touches"]
+__all__ = [
+    "UNITS",
+    "pose_to_dict",
+    "read_contact_normals",
+    "read_contacts",
+    "read_misses",
+    "read_pose",
+    "read_touches",
+]
 
 FloatArray = NDArray[np.float64]
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -76,6 +87,63 @@ def read_touches(path: str | Path) -> ContactRows:
     if file.suffix.lower() == ".json":
         return _contacts_json(file, text)
     return _contacts_csv(file, text)
+
+
+NORMAL_COLUMNS = ("nx", "ny", "nz")
+
+
+def read_contact_normals(path: str | Path) -> tuple[FloatArray, FloatArray | None] | None:
+    """The measured normals of a contacts file: ``(n, 3)`` (NaN rows where none) and their s.d.
+    ``(n,)`` (radians, NaN where none; ``None`` when the file gives none), or ``None`` without normals."""
+    file, text = _read_text(path)
+    if file.suffix.lower() == ".json":
+        data = json.loads(text)  # read_touches has parsed it already
+        if not isinstance(data, dict) or data.get("normals") is None:
+            return None
+        rows = data["normals"]
+        if not isinstance(rows, list) or len(rows) != len(data["contacts"]):
+            raise InputError(f"{file}: 'normals' needs one [nx, ny, nz] (or null) per contact")
+        try:
+            normals = np.array([[math.nan] * 3 if r is None else r for r in rows], dtype=np.float64)
+            given = data.get("normal_noise")
+            sd = None if given is None else np.broadcast_to(np.array(given, dtype=np.float64), (len(rows),))
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{file}: 'normals' must be [nx, ny, nz] numbers and 'normal_noise' radians"
+            ) from None
+        if normals.shape != (len(rows), 3):
+            raise InputError(f"{file}: 'normals' must be [nx, ny, nz] rows")
+        return normals, None if sd is None else np.where(np.isfinite(normals).all(axis=1), sd, np.nan)
+    rows = _csv_rows(file, text)
+    header = [cell.strip().lower() for cell in rows[0]]
+    present = [c in header for c in NORMAL_COLUMNS]
+    if not any(present):
+        if "normal_noise" in header:
+            raise InputError(f"{file}: a normal_noise column needs the normal's columns nx, ny, nz")
+        return None
+    if not all(present):
+        raise InputError(f"{file}: normal columns must come as all three of {', '.join(NORMAL_COLUMNS)}")
+    col = {name: header.index(name) for name in header}
+    found: list[list[float]] = []
+    sds: list[float] = []
+    for number, row in enumerate(rows[1:], start=2):
+        where = f"{file}, line {number}"
+        cells = [row[col[c]].strip() for c in NORMAL_COLUMNS]
+        noise_cell = row[col["normal_noise"]].strip() if "normal_noise" in col else ""
+        if not any(cells):
+            found.append([math.nan] * 3)
+            sds.append(math.nan)
+            continue
+        try:
+            found.append([float(v) for v in cells])
+            sds.append(float(noise_cell) if noise_cell else math.nan)
+        except ValueError:
+            raise InputError(
+                f"{where}: a normal needs three numbers (or three empty cells); got {cells}"
+            ) from None
+        _finite(np.array(found[-1]), where)
+    sd = np.array(sds) if "normal_noise" in col else None
+    return np.array(found, dtype=np.float64).reshape(-1, 3), sd
 
 
 def read_misses(path: str | Path) -> FloatArray:

@@ -291,7 +291,12 @@ def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -
     if kind == "contact":
         if not isinstance(body, list):
             session.add_contact(
-                body["point"], body.get("noise"), origin=body.get("origin"), direction=body.get("direction")
+                body["point"],
+                body.get("noise"),
+                origin=body.get("origin"),
+                direction=body.get("direction"),
+                normal=body.get("normal"),
+                normal_noise=body.get("normal_noise"),
             )
             return
         if not batch:
@@ -305,6 +310,7 @@ def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -
             None if all(n is None for n in noise) else noise,
             origins=[c["origin"] for c in batch] if all(with_rays) else None,
             directions=[c["direction"] for c in batch] if all(with_rays) else None,
+            **_batch_normals(batch),
         )
     elif isinstance(body, list):
         if not batch:
@@ -314,15 +320,26 @@ def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -
         session.add_miss(body["origin"], body["direction"])
 
 
+def _batch_normals(batch: list[Any]) -> dict[str, Any]:
+    """A batch's ``normals`` and ``normal_noise`` keywords: NaN rows and s.d. where a contact has none."""
+    if not any("normal" in c for c in batch):
+        return {}
+    nan = float("nan")
+    normals = [c.get("normal") or [nan, nan, nan] for c in batch]
+    noise = [nan if c.get("normal_noise") is None else c["normal_noise"] for c in batch]
+    return {"normals": normals, "normal_noise": noise}
+
+
+CONTACT_FIELDS = {"point", "noise", "origin", "direction", "normal", "normal_noise"}
+
+
 def _check_fields(kind: str, item: Any) -> None:
     if kind == "contact":
-        if (
-            not isinstance(item, dict)
-            or "point" not in item
-            or set(item) - {"point", "noise", "origin", "direction"}
-        ):
+        if not isinstance(item, dict) or "point" not in item or set(item) - CONTACT_FIELDS:
             raise ServiceError(
-                400, f"a contact is {{point, noise, origin, direction}}; received {_keys(item)}"
+                400,
+                "a contact is {point, noise, origin, direction, normal, normal_noise}; "
+                f"received {_keys(item)}",
             )
     elif not isinstance(item, dict) or set(item) != {"origin", "direction"}:
         raise ServiceError(400, f"a miss is {{origin, direction}}; received {_keys(item)}")

@@ -15,6 +15,7 @@ from .errors import InputError
 from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
+from .estimation.information import ContactNormals
 from .estimation.log import EvidenceLog
 from .estimation.prior import PosePrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions
@@ -80,7 +81,10 @@ class TouchSession:
         Options of the ``tiqf`` estimator and of the TIQF belief.
     planner_options : dict, optional
         Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
-        (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...).
+        (``forbidden_directions``, ``workspace``, ``max_incidence_deg`` ...). With a
+        sensor that measures normals, ``{"normal_noise": s}`` (radians) makes the
+        planner weigh each candidate's normal too (a rank-3 touch); the contacts'
+        normals already given count in any case.
     tolerance : (float, float), optional
         The tolerance of the estimate's :attr:`~activetouch.estimation.hypotheses.PoseBelief.confidence`,
         (rotation radians, frame-origin metres); default the success test, 5 degrees and 5 mm.
@@ -382,7 +386,10 @@ class TouchSession:
             try:
                 checked = self._checked_contact(given[k], sd[k], *ray)
                 has_normal = not np.all(np.isnan(measured[k]))
-                normal = self._checked_normal(measured[k] if has_normal else None, normal_sd[k], checked[3])
+                given_sd = normal_sd[k]
+                if given_sd is not None and (not has_normal or math.isnan(given_sd)):
+                    given_sd = None  # no normal on this row, or its s.d. left to the default
+                normal = self._checked_normal(measured[k] if has_normal else None, given_sd, checked[3])
                 rows.append((*checked, *normal))
             except InputError as exc:
                 raise InputError(f"contact {k + 1} of {n}: {exc}") from None
@@ -520,7 +527,9 @@ class TouchSession:
             if self._planning is None:
                 self._planning = as_registration(self.model, estimate, self.contacts, self.tiqf_options)
             estimate = self._planning
-        return self.planner.propose(estimate, self.contacts, rng, prior=self.prior)
+        normals = self._log.normals
+        measured = None if normals is None else ContactNormals(normals, self._log.normal_noise)  # type: ignore[arg-type]
+        return self.planner.propose(estimate, self.contacts, rng, prior=self.prior, normals=measured)
 
     # persistence ---------------------------------------------------------------------
 

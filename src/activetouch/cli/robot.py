@@ -88,7 +88,12 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres"
     )
-    parser.add_argument("--contacts", required=True, help="CSV (x,y,z header; optional units, noise) or JSON")
+    parser.add_argument(
+        "--contacts",
+        required=True,
+        help="CSV (x,y,z header; optional units, noise, the ray ox..dz, a measured normal nx,ny,nz and "
+        "normal_noise in radians) or JSON",
+    )
     parser.add_argument(
         "--initial-pose", default=None, help="JSON: translation + quaternion (w,x,y,z), or matrix"
     )
@@ -245,7 +250,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
 
     from ..errors import RayFallbackWarning
     from ..estimation.prior import UnknownOrientationPrior
-    from ..files import read_misses, read_touches
+    from ..files import read_contact_normals, read_misses, read_touches
     from ..frames import check_contact_units, check_contacts_in_box
     from ..session import TouchSession
     from .common import load_model
@@ -265,7 +270,9 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once below
         # The file's evidence in two updates, the contacts then the misses: a file of
         # thousands of contacts costs one update of the bank, not one per contact.
-        session.add_contacts(contacts, noise, origins=rays[:, :3], directions=rays[:, 3:])
+        normals = read_contact_normals(args.contacts)
+        measured = {} if normals is None else {"normals": normals[0], "normal_noise": normals[1]}
+        session.add_contacts(contacts, noise, origins=rays[:, :3], directions=rays[:, 3:], **measured)
         if len(misses):
             session.add_misses(misses[:, :3], misses[:, 3:])
     without_ray = int(np.count_nonzero(~np.all(np.isfinite(rays), axis=1)))

@@ -9,6 +9,7 @@ five objects, every criterion and 100 runs. Every default not named here is
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import fields
 from typing import Any
@@ -140,6 +141,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         sensor=args.sensor,
         probe_radius=args.probe_radius,
         contact_point=args.contact_point,
+        normal_noise=None if args.normal_noise_deg is None else math.radians(args.normal_noise_deg),
     )
     unknown = [p for p in config.policies if p not in policy_names()]
     if unknown:
@@ -293,6 +295,14 @@ def _add_sweep_arguments(
         default=d("contact_point"),
         help="a ball's contact as given to the estimator: centre (with the ball model, default) or "
         "front (the ball's leading point as a point probe's contact)",
+    )
+    rep.add_argument(
+        "--normal-noise-deg",
+        type=float,
+        default=None,
+        metavar="DEGREES",
+        help="the sensor also measures each contact's normal with this s.d. (e.g. 10); the estimator, "
+        "the planner and the floor use it (default: no normals)",
     )
     rep.add_argument("--seed", type=int, default=d("seed"), help=f"base seed (default {d('seed')})")
     rep.add_argument("--out", default=out, help=f"output folder (default ./{out})")

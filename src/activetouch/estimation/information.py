@@ -16,6 +16,8 @@ benchmarks all use this row.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,7 +28,24 @@ from .evidence import Touches
 from .likelihood import Likelihood
 from .prior import PosePrior
 
-__all__ = ["contact_information", "information_rows"]
+__all__ = ["ContactNormals", "contact_information", "information_rows"]
+
+
+@dataclass(frozen=True)
+class ContactNormals:
+    """The measured normals of a session's contacts, for the planner's information.
+
+    Attributes
+    ----------
+    normals : ndarray, shape (n, 3)
+        Outward unit normals, world frame; NaN rows for contacts without one.
+    noise : ndarray, shape (n,)
+        Their standard deviations, radians (NaN where none).
+    """
+
+    normals: FloatArray
+    noise: FloatArray
+
 
 FloatArray = NDArray[np.float64]
 
@@ -61,6 +80,7 @@ def contact_information(
     noise: float,
     prior: PosePrior,
     options: object,
+    normals: ContactNormals | None = None,
 ) -> FloatArray:
     """Information (6, 6) at ``pose``: the prior's plus the point-to-plane information of ``contacts``.
 
@@ -80,10 +100,20 @@ def contact_information(
     prior : PosePrior
     options : HypothesesOptions
         ``cost_cap`` (and the other likelihood options) are read.
+    normals : ContactNormals, optional
+        The contacts' measured normals: their information, ``κ (I - n nᵀ)`` in the
+        rotation block with the nearest sample's normal, is added as the estimator adds it.
     """
     n = len(contacts)
     nan = np.full((n, 3), np.nan)
-    touches = Touches(contacts, nan, nan, np.full(n, noise))
+    touches = Touches(
+        contacts,
+        nan,
+        nan,
+        np.full(n, noise),
+        normals=None if normals is None else normals.normals,
+        normal_noise=None if normals is None else normals.noise,
+    )
     like = Likelihood(model, prior, touches, options)
     rot = pose.rotation[None]
     u = (pose.translation + pose.rotation @ model.centroid)[None]

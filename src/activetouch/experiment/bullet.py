@@ -30,6 +30,7 @@ from .._validation import as_float_array, check_probe_radius
 from ..errors import BackendError, InputError
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
+from .sensor import noisy_normal
 
 __all__ = ["BulletSensor", "bullet_available"]
 
@@ -90,14 +91,22 @@ class BulletSensor:
     tolerance : float
         The ball stops once Bullet reports it within this distance of the object
         (metres; default 1e-5, 0.01 mm), then advances by that last distance.
+    normal_noise : float, optional
+        Measure the normal too: Bullet's contact normal, perturbed with this s.d.
+        (radians) by :func:`~.sensor.noisy_normal` from ``normal_rng``.
+    normal_rng : numpy.random.Generator, optional
+        Source of the normals' noise.
 
     Attributes
     ----------
     misses : int
         Rays that missed the object so far.
     last_normal : ndarray, shape (3,), or None
-        Bullet's contact normal at the last touch (unit, from the object towards the
-        ball's centre, world frame), ``None`` after a miss.
+        The normal measured at the last touch (with ``normal_noise``), ``None`` after a
+        miss or without ``normal_noise``.
+    bullet_normal : ndarray, shape (3,), or None
+        Bullet's own contact normal at the last touch (unit, from the object towards
+        the ball's centre, world frame), ``None`` after a miss.
     """
 
     def __init__(
@@ -109,6 +118,8 @@ class BulletSensor:
         *,
         probe_radius: float,
         tolerance: float = 1e-5,
+        normal_noise: float | None = None,
+        normal_rng: np.random.Generator | None = None,
     ) -> None:
         if not bullet_available():
             raise BackendError(
@@ -133,7 +144,10 @@ class BulletSensor:
         self.probe_radius = radius
         self.tolerance = float(tolerance)
         self.misses = 0
+        self.normal_noise = normal_noise
+        self.normal_rng = normal_rng if normal_rng is not None else np.random.default_rng(0)
         self.last_normal: FloatArray | None = None
+        self.bullet_normal: FloatArray | None = None
         self._client = pybullet.connect(pybullet.DIRECT)
         shape = pybullet.createCollisionShape(
             pybullet.GEOM_MESH,
@@ -209,8 +223,12 @@ class BulletSensor:
         d = as_float_array(direction, "direction").reshape(3)
         d = d / np.linalg.norm(d)
         lam, normal = self.first_contact(o, d)
-        self.last_normal = normal
-        if not math.isfinite(lam):
+        self.bullet_normal = normal
+        self.last_normal = None
+        if not math.isfinite(lam) or normal is None:
             self.misses += 1
             return None
-        return o + lam * d + self.rng.normal(scale=self.noise, size=3)
+        contact = o + lam * d + self.rng.normal(scale=self.noise, size=3)
+        if self.normal_noise is not None:
+            self.last_normal = noisy_normal(normal, d, self.normal_noise, self.normal_rng)
+        return contact

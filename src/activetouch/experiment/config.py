@@ -106,6 +106,10 @@ class ExperimentConfig:
         the ball's centre with the estimator's ``probe_radius`` set, the exact model;
         ``"front"``, the ball's front on the ray (centre plus the radius along the
         ray) as a point probe's contact, what integrators do without a ball model.
+    normal_noise : float or None
+        The sensor also measures each contact's normal, with this s.d. (radians), and
+        the estimator, the planner (a rank-3 touch) and the floor use it; ``None``
+        (default): no normals.
     belief : {"auto", "tiqf", "6d"}
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
@@ -136,6 +140,7 @@ class ExperimentConfig:
     sensor: str = "simulated"
     probe_radius: float = 0.0
     contact_point: str = "centre"
+    normal_noise: float | None = None
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):
@@ -209,6 +214,14 @@ class ExperimentConfig:
                 "a ball's centre (probe_radius > 0, contact_point 'centre') needs the hypotheses estimator: "
                 "run it with --estimators hypotheses, or give the ball's front (--contact-point front)"
             )
+
+        if self.normal_noise is not None:
+            if not (isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi):
+                raise InputError(f"normal_noise must be radians in (0, pi]; received {self.normal_noise!r}")
+            if not all(estimator_info(e).modes for e in self.estimators):
+                raise InputError(
+                    "normals (normal_noise) need the hypotheses estimator: --estimators hypotheses"
+                )
 
     @property
     def estimator_probe_radius(self) -> float:

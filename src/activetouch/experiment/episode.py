@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import ActiveTouchError
 from ..estimation.estimators import estimator_info, make_estimator
 from ..estimation.hypotheses import HypothesesOptions, as_registration
+from ..estimation.information import ContactNormals
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import TIQFOptions
@@ -82,6 +83,8 @@ class Stream(IntEnum):
     POLICY_NOISE = 3
     #: The seed of the hypothesis bank's draws.
     BANK = 4
+    #: The noise of the measured normals (keyed by the policy), apart from the contacts' own.
+    NORMAL_NOISE = 5
 
 
 def _stream(config: ExperimentConfig, run: int, stream: Stream, *key: int) -> np.random.Generator:
@@ -130,6 +133,7 @@ class _Track:
     ):
         self.model = model
         self.probe_radius = float(config.probe_radius)
+        self.normal_noise = config.normal_noise
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
         self.log = EvidenceLog()
@@ -195,8 +199,14 @@ class _Track:
             self.noise,
             self.prior,
             probe_radius=self.probe_radius,
+            normal_noise=self.normal_noise,
         )
         return floor_rms(cov, truth, self.model.centroid)
+
+    def measured_normals(self) -> ContactNormals | None:
+        """The contacts' measured normals for the planner (``None`` without normals)."""
+        normals, sd = self.log.normals, self.log.normal_noise
+        return None if normals is None or sd is None else ContactNormals(normals, sd)
 
     def register(self) -> Any:
         """Estimate from every contact so far (``None`` while they fix no pose)."""
@@ -258,6 +268,8 @@ class _Episode:
         }
         self.first = CandidateSampler(model, 1, max_incidence_deg=config.max_incidence_deg)
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
+        if config.normal_noise is not None:
+            kwargs["normal_noise"] = config.normal_noise
         if config.estimator_probe_radius > 0:
             kwargs["hypotheses_options"] = _hypotheses_options(config)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
@@ -275,7 +287,10 @@ class _Episode:
             config.noise,
             _stream(config, run, Stream.FIRST_TOUCHES),
             probe_radius=config.probe_radius,
+            normal_noise=config.normal_noise,
+            normal_rng=_stream(config, run, Stream.NORMAL_NOISE),
         )
+        self.base_sensor = sensor
         front = config.contact_point == "front" and config.probe_radius > 0
         self.sensor: TouchSensor = FrontOfBall(sensor, config.probe_radius) if front else sensor
         # A ball starts its approach two radii behind the planned origin, clear of the object.
@@ -287,6 +302,10 @@ class _Episode:
         self._record(estimate, 0.0, misses=misses, fallback=False, choices="")
         # The policy's touches use their own streams from here on.
         self.sensor.rng = _stream(self.config, self.run_index, Stream.POLICY_NOISE, _policy_key(self.policy))
+        if self.config.normal_noise is not None:
+            self.base_sensor.normal_rng = _stream(  # type: ignore[attr-defined]
+                self.config, self.run_index, Stream.NORMAL_NOISE, _policy_key(self.policy)
+            )
         policy_rng = _stream(self.config, self.run_index, Stream.POLICY, _policy_key(self.policy))
         while len(self.track.log.contacts) < self.config.touches:
             estimate = self._policy_touch(estimate, policy_rng)
@@ -319,7 +338,12 @@ class _Episode:
             fallback = misses >= self.config.max_misses
             start = time.perf_counter()
             proposal = (self.fallback_planner if fallback else self.planner).propose(
-                track.for_planner(estimate), track.contacts, rng, prior=self.plan_prior, compare=self.compare
+                track.for_planner(estimate),
+                track.contacts,
+                rng,
+                prior=self.plan_prior,
+                compare=self.compare,
+                normals=track.measured_normals(),
             )
             decision += time.perf_counter() - start
             origin, contact = execute(self.sensor, proposal.origin, proposal.direction, self.backoff)
@@ -329,7 +353,9 @@ class _Episode:
             track.log.add_miss(origin, proposal.direction)
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} rays in a row missed the object, random ones included")
-        track.log.add_contact(contact, None, origin, proposal.direction)
+        track.log.add_contact(
+            contact, None, origin, proposal.direction, self.sensor.last_normal, self.sensor.normal_noise
+        )
         choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
         estimate = track.register()
         self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices)

@@ -15,7 +15,15 @@ from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
 
-__all__ = ["FrontOfBall", "SimulatedSensor", "TouchSensor", "execute", "make_sensor", "random_touch"]
+__all__ = [
+    "FrontOfBall",
+    "SimulatedSensor",
+    "TouchSensor",
+    "execute",
+    "make_sensor",
+    "noisy_normal",
+    "random_touch",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -33,6 +41,14 @@ class TouchSensor(Protocol):
     @property
     def misses(self) -> int:
         """Rays that touched nothing so far."""
+
+    @property
+    def last_normal(self) -> FloatArray | None:
+        """The normal measured at the last touch (unit, outward, world frame), or ``None``."""
+
+    @property
+    def normal_noise(self) -> float | None:
+        """The s.d. (radians) of the normals it measures; ``None``: it measures none."""
 
     def touch(self, origin: Any, direction: Any) -> FloatArray | None:
         """The contact of one executed ray, or ``None`` for a miss."""
@@ -57,6 +73,13 @@ class SimulatedSensor:
         first hit. Above 0 it is the centre of a ball of this radius at first contact
         along the ray (the exact swept ball, :meth:`ObjectModel.cast`), as a robot's
         forward kinematics gives it.
+    normal_noise : float, optional
+        Measure the contact normal too, with this s.d. (radians): the touched face's
+        outward normal (the ball's offset-surface normal for a ball), perturbed by
+        :func:`noisy_normal` from ``normal_rng``; :attr:`last_normal`.
+    normal_rng : numpy.random.Generator, optional
+        Source of the normals' noise (its own, so that the contacts' noise is the
+        same with and without normals).
 
     Attributes
     ----------
@@ -72,10 +95,15 @@ class SimulatedSensor:
         rng: np.random.Generator,
         *,
         probe_radius: float = 0.0,
+        normal_noise: float | None = None,
+        normal_rng: np.random.Generator | None = None,
     ) -> None:
         if not (np.isfinite(noise) and noise >= 0):
             raise InputError(f"noise must be a non-negative number of metres; received {noise!r}")
         self.probe_radius = check_probe_radius(probe_radius)
+        self.normal_noise = normal_noise
+        self.normal_rng = normal_rng if normal_rng is not None else np.random.default_rng(0)
+        self.last_normal: FloatArray | None = None
         self.model = model
         self.true_pose = true_pose
         self.noise = float(noise)
@@ -87,10 +115,32 @@ class SimulatedSensor:
         o = as_float_array(origin, "origin").reshape(1, 3)
         d = as_float_array(direction, "direction").reshape(1, 3)
         hits = self.model.intersect(o, d, pose=self.true_pose, radius=self.probe_radius)
+        self.last_normal = None
         if not hits.hit[0]:
             self.misses += 1
             return None
-        return hits.locations[0] + self.rng.normal(scale=self.noise, size=3)
+        contact = hits.locations[0] + self.rng.normal(scale=self.noise, size=3)
+        if self.normal_noise is not None:
+            normal = self.model.hit_normals(hits, self.true_pose)[0]
+            unit = d[0] / np.linalg.norm(d[0])
+            self.last_normal = noisy_normal(normal, unit, self.normal_noise, self.normal_rng)
+        return contact
+
+
+def noisy_normal(
+    normal: FloatArray, direction: FloatArray, sd: float, rng: np.random.Generator
+) -> FloatArray:
+    """A measured normal: ``normal`` turned outward (against the unit ray ``direction``), plus
+    Gaussian noise of ``sd`` per axis, renormalised (for small ``sd``, about ``sd`` radians per
+    tangent axis, as the von Mises-Fisher with ``κ = 1 / sd²``); kept outward."""
+    n = -normal if float(normal @ direction) > 0 else normal
+    noisy = n + rng.normal(scale=sd, size=3)
+    noisy /= np.linalg.norm(noisy)
+    along = float(noisy @ direction)
+    if along > 0:  # noise past the tangent plane: a sensor reports an outward normal
+        noisy = noisy - (along + 1e-9) * direction
+        noisy /= np.linalg.norm(noisy)
+    return np.asarray(noisy, dtype=np.float64)
 
 
 def make_sensor(
@@ -101,15 +151,33 @@ def make_sensor(
     rng: np.random.Generator,
     *,
     probe_radius: float = 0.0,
+    normal_noise: float | None = None,
+    normal_rng: np.random.Generator | None = None,
 ) -> TouchSensor:
     """A sensor by name: ``"simulated"`` (:class:`SimulatedSensor`) or ``"bullet"``
     (:class:`~activetouch.experiment.bullet.BulletSensor`), both with the same interface."""
     if kind == "simulated":
-        return SimulatedSensor(model, true_pose, noise, rng, probe_radius=probe_radius)
+        return SimulatedSensor(
+            model,
+            true_pose,
+            noise,
+            rng,
+            probe_radius=probe_radius,
+            normal_noise=normal_noise,
+            normal_rng=normal_rng,
+        )
     if kind == "bullet":
         from .bullet import BulletSensor
 
-        return BulletSensor(model, true_pose, noise, rng, probe_radius=probe_radius)
+        return BulletSensor(
+            model,
+            true_pose,
+            noise,
+            rng,
+            probe_radius=probe_radius,
+            normal_noise=normal_noise,
+            normal_rng=normal_rng,
+        )
     raise InputError(f"sensor must be 'simulated' or 'bullet'; received {kind!r}")
 
 
@@ -143,7 +211,7 @@ def random_touch(
     if contact is None:
         log.add_miss(origin, direction)
     else:
-        log.add_contact(contact, None, origin, direction)
+        log.add_contact(contact, None, origin, direction, sensor.last_normal, sensor.normal_noise)
     return contact
 
 
@@ -183,6 +251,14 @@ class FrontOfBall:
     @property
     def misses(self) -> int:
         return self.sensor.misses
+
+    @property
+    def last_normal(self) -> FloatArray | None:
+        return self.sensor.last_normal
+
+    @property
+    def normal_noise(self) -> float | None:
+        return self.sensor.normal_noise
 
     def touch(self, origin: Any, direction: Any) -> FloatArray | None:
         """The wrapped sensor's contact moved by the radius along the (unit) ray; ``None`` for a miss."""

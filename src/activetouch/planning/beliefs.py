@@ -27,7 +27,7 @@ from .._validation import as_positive_int
 from ..errors import InputError, NumericalError
 from ..estimation import quaternion_filter
 from ..estimation.hypotheses import HypothesesOptions
-from ..estimation.information import contact_information, information_rows
+from ..estimation.information import ContactNormals, contact_information, information_rows
 from ..estimation.prior import PosePrior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
@@ -239,16 +239,34 @@ class PoseLookahead:
     sg: FloatArray
     gamma: FloatArray
     rows: FloatArray
+    #: A measured normal's information per candidate (B, 6, 6), ``κ (I - n nᵀ)`` in the rotation
+    #: block; ``None`` when the touches measure no normal.
+    normal_information: FloatArray | None = None
 
     @functools.cached_property
     def post(self) -> FloatArray:
-        """``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` per candidate (Sherman-Morrison), shape (B, 6, 6)."""
+        """The covariances after each candidate, shape (B, 6, 6).
+
+        ``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` (Sherman-Morrison) for a touch without a normal;
+        with one, a rank-3 update, ``(Σ⁻¹ + g gᵀ + κ (I - n nᵀ))⁻¹``, inverted per candidate.
+        """
         sg = self.sg
+        if self.normal_information is not None:
+            total = self.info[None] + self.rows[:, :, None] * self.rows[:, None, :] + self.normal_information
+            return np.asarray(symmetrize(np.linalg.inv(symmetrize(total))), dtype=np.float64)
         return self.cov[None] - sg[:, :, None] * sg[:, None, :] / (1.0 + self.gamma)[:, None, None]
 
     def scores(self, criterion: str, alpha: float) -> FloatArray:
-        """Criterion values per candidate; equal means, so only the covariances differ."""
-        closed = rank_one_scores(criterion, self.gamma, self.rows, alpha)
+        """Criterion values per candidate; equal means, so only the covariances differ.
+
+        A rank-one touch has closed forms in ``γ``; a touch with a normal does not (the
+        criteria are then no longer monotone in one scalar, and may choose differently).
+        """
+        closed = (
+            rank_one_scores(criterion, self.gamma, self.rows, alpha)
+            if self.normal_information is None
+            else None
+        )
         if closed is not None:
             scores = closed
         else:
@@ -280,12 +298,18 @@ class Gaussian6D:
 
     name = "6d"
 
-    def __init__(self, model: ObjectModel, noise: float, options: HypothesesOptions) -> None:
+    def __init__(
+        self, model: ObjectModel, noise: float, options: HypothesesOptions, normal_noise: float | None = None
+    ) -> None:
         self.model, self.noise, self.options = model, noise, options
+        self.normal_noise = normal_noise
 
-    def information(self, pose: Pose, contacts: FloatArray, prior: PosePrior) -> FloatArray:
-        """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``."""
-        return contact_information(self.model, pose, contacts, self.noise, prior, self.options)
+    def information(
+        self, pose: Pose, contacts: FloatArray, prior: PosePrior, normals: ContactNormals | None = None
+    ) -> FloatArray:
+        """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``
+        (and of their measured normals)."""
+        return contact_information(self.model, pose, contacts, self.noise, prior, self.options, normals)
 
     def candidate_rows(self, pose: Pose, candidates: Candidates) -> FloatArray:
         """Whitened measurement rows ``g / σ`` (B, 6) of the candidates' predicted contacts."""
@@ -294,18 +318,30 @@ class Gaussian6D:
         return np.asarray(g / self.noise, dtype=np.float64)
 
     def lookahead(
-        self, pose: Pose, contacts: FloatArray, prior: PosePrior, candidates: Candidates
+        self,
+        pose: Pose,
+        contacts: FloatArray,
+        prior: PosePrior,
+        candidates: Candidates,
+        normals: ContactNormals | None = None,
     ) -> PoseLookahead:
         """The belief now and, exactly, after each candidate's predicted contact.
 
         ``Σ⁺ = Σ - Σg gᵀΣ / (1 + γ)`` (Sherman-Morrison), the posterior of adding
-        ``g gᵀ`` to the information ``Σ⁻¹``.
+        ``g gᵀ`` to the information ``Σ⁻¹``; with ``normal_noise`` (the next touch
+        measures its normal) also ``κ (I - n nᵀ)`` in the rotation block, a rank-3
+        touch. ``normals`` are the contacts' measured ones, in the information now.
         """
-        info = self.information(pose, contacts, prior)
+        info = self.information(pose, contacts, prior, normals)
         g = self.candidate_rows(pose, candidates)
         cov = symmetrize(np.linalg.inv(info))
         sg = g @ cov
-        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g), g)
+        extra = None
+        if self.normal_noise is not None:
+            n = candidates.normals
+            extra = np.zeros((len(n), 6, 6))
+            extra[:, :3, :3] = (np.eye(3)[None] - n[:, :, None] * n[:, None, :]) / self.normal_noise**2
+        return PoseLookahead(info, cov, sg, np.einsum("bi,bi->b", sg, g), g, extra)
 
 
 def _tangent_basis(x: FloatArray) -> FloatArray:

@@ -48,6 +48,7 @@ def cramer_rao(
     *,
     min_cos: float = 0.3,
     probe_radius: float = 0.0,
+    normal_noise: float | None = None,
 ) -> FloatArray:
     """Cramér-Rao bound (6, 6) at ``pose`` for touches along the given rays.
 
@@ -67,6 +68,10 @@ def cramer_rao(
     probe_radius : float
         The fingertip's radius, metres: above 0 the rows are a swept ball's (its
         centre at first contact and the offset surface's normal there).
+    normal_noise : float, optional
+        Each touch also measured its normal with this s.d. (radians): it adds
+        ``κ (I - n nᵀ)`` to the rotation block, ``n`` the touched face's normal (the
+        estimator's model of a normal), ``κ = 1 / s.d.²``.
 
     Returns
     -------
@@ -92,6 +97,9 @@ def cramer_rao(
         u = pose.translation + pose.rotation @ model.centroid
         g = information_rows(hits.locations, normals, u) / cos[:, None]
         info += g.T @ g / noise**2
+        if normal_noise is not None:
+            face = model.face_normals[hits.triangles] @ pose.rotation.T
+            info[:3, :3] += (len(face) * np.eye(3) - face.T @ face) / normal_noise**2
     if prior is not None:
         _, jac = prior.residual(pose.rotation[None], pose.translation[None], model.centroid)
         info += jac[0].T @ jac[0]

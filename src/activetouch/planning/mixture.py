@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..estimation.hypotheses import PoseBelief
+from ..estimation.information import ContactNormals
 from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -165,7 +166,12 @@ class MixtureBelief:
         self.probe_radius = probe_radius
 
     def lookahead(
-        self, estimate: PoseBelief, contacts: FloatArray, prior: PosePrior, candidates: Candidates
+        self,
+        estimate: PoseBelief,
+        contacts: FloatArray,
+        prior: PosePrior,
+        candidates: Candidates,
+        normals: ContactNormals | None = None,
     ) -> MixtureLookahead:
         """Outcomes of every candidate under every mode; mode 0 is the estimate's."""
         noise = self.pose_belief.noise
@@ -182,7 +188,7 @@ class MixtureBelief:
             # Every ray hits at the estimate, which the candidates were drawn at: then the
             # rows are all of them, as views, not copies.
             rows = slice(None) if hit.all() else hit
-            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows))
+            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows), normals)
             hits[:, k] = hit
             gamma[rows, k] = look.gamma
             lam[rows, k] = np.einsum(

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from .._validation import as_points, build_options
 from ..errors import InputError
 from ..estimation.hypotheses import HypothesesOptions, PoseBelief
-from ..estimation.information import contact_information
+from ..estimation.information import ContactNormals, contact_information
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
@@ -139,6 +139,10 @@ class PlannerOptions:
         information, as in the estimator.
     hit_samples, hit_shortlist, min_hit_probability : int, int, float or None
         The hit rule: see :class:`~.hits.HitRule`.
+    normal_noise : float or None
+        The s.d. (radians) of the normal each next touch will measure, for the 6-D
+        look-ahead: a touch is then a rank-3 update (its ray's row and the normal's
+        two). ``None`` (default): the touches measure no normal.
     """
 
     alpha: float = 0.3
@@ -150,8 +154,15 @@ class PlannerOptions:
     hit_samples: int = 16
     hit_shortlist: int = 32
     min_hit_probability: float | None = 0.7
+    normal_noise: float | None = None
 
     def __post_init__(self) -> None:
+        if self.normal_noise is not None and not (
+            isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi
+        ):
+            raise InputError(
+                f"normal_noise must be radians in (0, pi], or None; received {self.normal_noise!r}"
+            )
         if not (isinstance(self.noise, (int, float)) and np.isfinite(self.noise) and self.noise > 0):
             raise InputError(f"noise must be a positive number of metres; received {self.noise!r}")
         if not isinstance(self.tiqf_options, TIQFOptions):
@@ -212,7 +223,9 @@ class _Planner:
         self.belief = belief
         self.alpha = self.options.alpha
         self.noise = float(self.options.noise)
-        self.pose_belief = Gaussian6D(model, self.noise, self.options.hypotheses_options)
+        self.pose_belief = Gaussian6D(
+            model, self.noise, self.options.hypotheses_options, self.options.normal_noise
+        )
         self.hit_rule = HitRule(
             self.options.hit_samples, self.options.hit_shortlist, self.options.min_hit_probability
         )
@@ -274,12 +287,13 @@ class _Planner:
         cands: Candidates,
         index: int,
         info: FloatArray | None,
+        normals: ContactNormals | None = None,
     ) -> float:
         """The chosen ray's probability of touching the object under the 6-D belief."""
         pose = estimate.pose
         if info is None:
             info = contact_information(
-                self.model, pose, points, self.noise, prior, self.options.hypotheses_options
+                self.model, pose, points, self.noise, prior, self.options.hypotheses_options, normals
             )
         chosen = slice(index, index + 1)
         cov = sampling_covariance(estimate, info)
@@ -367,6 +381,7 @@ class NextBestTouch(_Planner):
         *,
         prior: PosePrior | None = None,
         compare: tuple[str, ...] = (),
+        normals: ContactNormals | None = None,
     ) -> Proposal:
         """Choose the next touch.
 
@@ -388,6 +403,8 @@ class NextBestTouch(_Planner):
         compare : tuple of str
             6-D belief only: criteria whose choice among the same candidates is
             reported in :attr:`Proposal.choices` (to measure how often they agree).
+        normals : ContactNormals, optional
+            The contacts' measured normals, in the 6-D belief's information now.
 
         Returns
         -------
@@ -402,10 +419,10 @@ class NextBestTouch(_Planner):
         start = time.perf_counter()
         if self.kind.needs_modes:
             assert prior is not None
-            return self._propose_mixture(estimate, points, prior, cands, timings, start)
+            return self._propose_mixture(estimate, points, prior, cands, timings, start, normals)
         if self.kind.hit_weighted:
             assert prior is not None
-            look = self.pose_belief.lookahead(estimate.pose, points, prior, cands)
+            look = self.pose_belief.lookahead(estimate.pose, points, prior, cands, normals)
             info = look.info
             middle = time.perf_counter()
             timings["lookahead"] = middle - start
@@ -425,7 +442,7 @@ class NextBestTouch(_Planner):
             timings["scoring"] = time.perf_counter() - middle
         if hit_p is None and prior is not None:
             start = time.perf_counter()
-            hit_p = self._chosen_hit(estimate, points, prior, cands, index, info)
+            hit_p = self._chosen_hit(estimate, points, prior, cands, index, info, normals)
             timings["hits"] = time.perf_counter() - start
         return Proposal(
             origin=cands.origins[index],
@@ -449,6 +466,7 @@ class NextBestTouch(_Planner):
         cands: Candidates,
         timings: dict[str, float],
         start: float,
+        normals: ContactNormals | None = None,
     ) -> Proposal:
         """``mi`` on the mixture: every candidate scored with the modes' mean hits, the best
         ``hit_shortlist`` again with hit probabilities drawn from each mode's Gaussian.
@@ -459,7 +477,7 @@ class NextBestTouch(_Planner):
         the best ``mi`` outright, the expected gain, measured worse on the bunny and the
         built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
         """
-        look = self.mixture_belief.lookahead(estimate, points, prior, cands)
+        look = self.mixture_belief.lookahead(estimate, points, prior, cands, normals)
         middle = time.perf_counter()
         timings["lookahead"] = middle - start
         first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
@@ -514,6 +532,7 @@ class RandomTouch(_Planner):
         *,
         prior: PosePrior | None = None,
         compare: tuple[str, ...] = (),
+        normals: ContactNormals | None = None,
     ) -> Proposal:
         """A uniformly random candidate (the same arguments as :meth:`NextBestTouch.propose`)."""
         points = self._check(estimate, contacts, rng, prior)
@@ -523,7 +542,7 @@ class RandomTouch(_Planner):
         choices: dict[str, int] = {}
         if self.kind.hit_weighted and not self.kind.needs_modes and compare:
             assert prior is not None
-            look = self.pose_belief.lookahead(estimate.pose, points, prior, cands)
+            look = self.pose_belief.lookahead(estimate.pose, points, prior, cands, normals)
             info = look.info
             hits = self._hits(estimate, look, cands)
             choices = {name: self.hit_rule.pick(look.scores(name, self.alpha), hits)[0] for name in compare}
@@ -531,7 +550,7 @@ class RandomTouch(_Planner):
         hit_p: float | None = None
         if prior is not None:
             start = time.perf_counter()
-            hit_p = self._chosen_hit(estimate, points, prior, cands, index, info)
+            hit_p = self._chosen_hit(estimate, points, prior, cands, index, info, normals)
             timings["hits"] = time.perf_counter() - start
         return Proposal(
             origin=cands.origins[index],
