@@ -352,3 +352,93 @@ def test_normals_sharpen_the_orientation(potato: at.ObjectModel) -> None:
         session.add_contacts(centres, origins=origins, directions=directions, **extra)
         spread[given] = float(np.trace(session.estimate.covariance[:3, :3]))
     assert spread[True] < 0.5 * spread[False]
+
+
+def test_rank_three_look_ahead_and_floor_with_normals(potato: at.ObjectModel, ball_scene: tuple) -> None:
+    from activetouch.planning.beliefs import Gaussian6D
+
+    truth, (centres, origins, directions) = ball_scene
+    sd = 0.1
+    prior = PosePrior(truth, 0.3, 0.05)
+    sampler = CandidateSampler(potato, 20, probe_radius=RADIUS)
+    cands = sampler.draw(truth, np.random.default_rng(7))
+    options = HypothesesOptions(probe_radius=RADIUS)
+    plain = Gaussian6D(potato, 0.002, options).lookahead(truth, centres, prior, cands)
+    normal = Gaussian6D(potato, 0.002, options, normal_noise=sd).lookahead(truth, centres, prior, cands)
+    # The posterior is the inverse of the information plus the ray's row and the normal's two.
+    for b in (0, 7):
+        n = cands.normals[b]
+        extra = np.zeros((6, 6))
+        extra[:3, :3] = (np.eye(3) - np.outer(n, n)) / sd**2
+        expected = np.linalg.inv(plain.info + np.outer(plain.rows[b], plain.rows[b]) + extra)
+        np.testing.assert_allclose(normal.post[b], expected, rtol=1e-8, atol=1e-14)
+    # dopt is the log-determinant ratio, computed directly, normals or not.
+    for look in (plain, normal):
+        direct = 0.5 * (np.linalg.slogdet(look.cov)[1] - np.linalg.slogdet(look.post)[1])
+        np.testing.assert_allclose(look.scores("dopt", 0.3), direct, rtol=1e-8)
+    assert np.all(normal.scores("dopt", 0.3) > plain.scores("dopt", 0.3))
+    # The floor: a normal adds kappa (I - n n^T), n's derivative under a rotation being -[n]x.
+    hits = potato.intersect(origins, directions, truth, radius=RADIUS)
+    keep = hits.hit
+    with_n = cramer_rao(
+        potato, truth, origins[keep], directions[keep], 0.002, probe_radius=RADIUS, normal_noise=sd
+    )
+    without = cramer_rao(potato, truth, origins[keep], directions[keep], 0.002, probe_radius=RADIUS)
+    face = potato.face_normals[hits.triangles[keep]] @ truth.rotation.T
+    numeric = np.zeros((3, 3))
+    h = 1e-6
+    for f in face:
+        jac = np.stack([(so3.exp(h * e) @ f - so3.exp(-h * e) @ f) / (2 * h) for e in np.eye(3)], axis=1)
+        numeric += jac.T @ jac / sd**2
+    added = np.linalg.inv(with_n) - np.linalg.inv(without)
+    np.testing.assert_allclose(added[:3, :3], numeric, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(added[3:], 0.0, atol=1e-6 * np.abs(added).max())
+
+
+def test_contacts_file_with_normals(potato: at.ObjectModel, ball_scene: tuple, tmp_path: Path) -> None:
+    from activetouch.files import read_contact_normals
+
+    truth, (centres, origins, directions) = ball_scene
+    normals = _true_normals(potato, truth, origins, directions, RADIUS)
+    csv = tmp_path / "with_normals.csv"
+    lines = ["x,y,z,ox,oy,oz,dx,dy,dz,nx,ny,nz,normal_noise"]
+    for k, (c, o, d, n) in enumerate(zip(centres, origins, directions, normals, strict=True)):
+        cells = ",".join(f"{v:.17g}" for v in (*c, *o, *d))
+        lines.append(cells + (",,,," if k == 4 else "," + ",".join(f"{v:.17g}" for v in n) + ",0.05"))
+    csv.write_text("\n".join(lines) + "\n")
+    read, sd = read_contact_normals(csv)
+    assert np.isnan(read[4]).all() and np.isnan(sd[4]) and np.allclose(read[:4], normals[:4])
+    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    # The command's prior, as it states it (s.d. per axis).
+    prior = PosePrior(start, math.radians(30.0 / 3**0.5), 0.05 / 3**0.5)
+    session = at.TouchSession(potato, start, prior=prior, probe_radius=RADIUS, default_noise=0.002)
+    session.add_contacts(centres, origins=origins, directions=directions, normals=read, normal_noise=sd)
+    pose_file = tmp_path / "start.json"
+    pose_file.write_text(json.dumps(start.to_dict()))
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        code = main(
+            [
+                "estimate",
+                "--mesh",
+                "potato",
+                "--contacts",
+                str(csv),
+                "--initial-pose",
+                str(pose_file),
+                "--noise",
+                "0.002",
+                "--probe-radius",
+                str(RADIUS),
+                "--json",
+            ]
+        )
+    assert code == 0, buffer.getvalue()
+    printed = json.loads(buffer.getvalue())
+    np.testing.assert_allclose(
+        printed["estimate"]["pose"]["quaternion"], session.estimate.pose.quaternion, atol=1e-12
+    )
+    bad = tmp_path / "partial.csv"
+    bad.write_text("x,y,z,nx,ny\n0,0,0,1,0\n")
+    with pytest.raises(InputError, match="all three of nx, ny, nz"):
+        read_contact_normals(bad)

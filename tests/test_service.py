@@ -436,3 +436,51 @@ def test_a_batch_of_contacts_is_one_update_and_survives_a_restart(tmp_path: Path
     # Its log line is one batch: a restarted server replays it as one update.
     assert len((tmp_path / f"{sid}.jsonl").read_text().splitlines()) == 2
     assert SessionStore(tmp_path).entry(sid).session.summary() == reply
+
+
+def test_contacts_with_normals_and_a_ball_over_the_store(tmp_path: Path) -> None:
+    """A ball's centres with their normals, one by one and as a batch: the library's numbers."""
+    from activetouch.service import ServiceError, SessionStore
+
+    model = at.ObjectModel.load("potato")
+    spec = {**SPEC, "probe_radius": 0.004}
+    truth_sensor = SimulatedSensor(
+        model, TRUTH, 0.002, np.random.default_rng(5), probe_radius=0.004, normal_noise=0.1
+    )
+    local = at.TouchSession.from_spec(at.SessionSpec.from_dict(spec), model)
+    store = SessionStore(tmp_path)
+    sid = store.create(spec)
+    batch = []
+    while len(batch) < 8:
+        ray = local.propose()
+        contact = truth_sensor.touch(ray.origin, ray.direction)
+        if contact is None:
+            continue
+        item = {
+            "point": contact.tolist(),
+            "noise": 0.002,
+            "origin": ray.origin.tolist(),
+            "direction": ray.direction.tolist(),
+            "normal": truth_sensor.last_normal.tolist(),
+            "normal_noise": 0.1,
+        }
+        if len(batch) % 3 == 2:
+            del item["normal"], item["normal_noise"]  # some contacts come without one
+        local.add_contact(
+            contact,
+            0.002,
+            origin=ray.origin,
+            direction=ray.direction,
+            normal=item.get("normal"),
+            normal_noise=item.get("normal_noise"),
+        )
+        reply = store.add(sid, "contact", item)
+        batch.append(item)
+    assert reply == local.summary()
+    # The same contacts as one batch: the library's batch.
+    again = store.create(spec)
+    assert store.add(again, "contact", batch) == store.add(store.create(spec), "contact", batch)
+    bad = {**batch[0], "normal": (-np.array(batch[0]["normal"])).tolist()}
+    with pytest.raises(ServiceError, match="towards the probe"):
+        store.add(sid, "contact", bad)
+    assert store.entry(sid).session.summary()["contacts"] == 8
