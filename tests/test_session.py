@@ -463,3 +463,29 @@ def test_a_pose_files_units_apply_to_either_form() -> None:
     np.testing.assert_allclose(as_quaternion.translation, as_matrix.translation)
     with pytest.raises(at.InputError, match="matrix 4x4"):
         pose_from_dict({"matrix": [[1, 0], [0, 1]], "units": "mm"})
+
+
+def test_a_dense_batch_is_checked_at_once_and_estimated_like_the_whole(potato: at.ObjectModel) -> None:
+    """320 contacts in one batch: the subset pass moves the estimate within its s.d.; a bad row is named."""
+    truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+    start = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+    rays = at.CandidateSampler(potato, 320).draw(truth, np.random.default_rng(1))
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(2))
+    points = np.array([sensor.touch(o, d) for o, d in zip(rays.origins, rays.directions, strict=True)])
+    estimates, spread = {}, {}
+    for contacts in (128, 100_000):  # the default subset, and every contact in every pass
+        options = at.HypothesesOptions(prefit_contacts=contacts)
+        session = at.TouchSession(potato, start, default_noise=0.001, hypotheses_options=options)
+        session.add_contacts(points, origins=rays.origins, directions=rays.directions)
+        estimates[contacts] = session.estimate.pose
+        spread[contacts] = np.degrees(np.sqrt(np.trace(session.estimate.covariance[:3, :3])))
+    # The two differ by less than the estimate's own s.d. (0.33 deg here), and both are at the truth.
+    assert rotation_error_deg(estimates[128], estimates[100_000]) < spread[128]
+    assert rotation_error_deg(estimates[128], truth) < 2 * spread[128]
+    assert rotation_error_deg(estimates[100_000], truth) < 2 * spread[100_000]
+    bad = points.copy()
+    bad[150] += 0.05 * np.cross(rays.directions[150], [0.0, 0.0, 1.0])  # 5 cm off its ray
+    session = at.TouchSession(potato, start, default_noise=0.001)
+    with pytest.raises(at.InputError, match=r"contact 151 of 320: the contact .* from its ray"):
+        session.add_contacts(bad, origins=rays.origins, directions=rays.directions)
+    assert len(session.contacts) == 0

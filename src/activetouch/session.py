@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._validation import as_float_array, as_positive, check_finite, check_magnitude
+from ._validation import MAX_COORDINATE, as_float_array, as_positive, check_finite, check_magnitude
 from .errors import InputError
 from .estimation.estimators import estimator_info, make_estimator
-from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray
+from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.information import ContactNormals
 from .estimation.log import EvidenceLog
@@ -380,7 +380,12 @@ class TouchSession:
             else np.broadcast_to(as_float_array(normal_noise, "normal_noise"), (n,)).tolist()
         )
         rows: list[tuple[Any, ...]] = []
-        for k in range(n):
+        bulk = self._bulk_checked(given, sd, rays, measured, normal_sd)
+        if bulk is not None:
+            rows, n_checked = bulk, n
+        else:
+            n_checked = 0
+        for k in range(n_checked, n):
             known = not np.all(np.isnan(rays[k]))
             ray = (rays[k, :3], rays[k, 3:]) if known else (None, None)
             try:
@@ -400,6 +405,39 @@ class TouchSession:
         if n:
             self._update()
         return self.estimate
+
+    def _bulk_checked(
+        self,
+        given: list[Any],
+        sd: list[Any],
+        rays: FloatArray,
+        measured: FloatArray,
+        normal_sd: list[Any],
+    ) -> list[tuple[Any, ...]] | None:
+        """A batch's rows checked all at once, as the one-by-one checks would pass them; ``None``
+        if any might fail (the rows are then checked one by one, and the first bad one named)."""
+        if not bool(np.isnan(measured).all()) or any(v is not None for v in normal_sd):
+            return None  # normals: checked row by row
+        try:
+            points = np.asarray(given, dtype=np.float64)
+            sigma = np.array([self.default_noise if v is None else float(v) for v in sd])
+        except (TypeError, ValueError):
+            return None
+        if points.shape != (len(given), 3) or not np.all(np.isfinite(points)) or np.any(sigma <= 0):
+            return None
+        if points.size and float(np.max(np.abs(points))) > MAX_COORDINATE:
+            return None
+        if not np.all(np.isfinite(sigma)) or not valid_rays(points, rays[:, :3], rays[:, 3:], sigma):
+            return None
+        rows: list[tuple[Any, ...]] = []
+        for k in range(len(points)):
+            noise = None if sd[k] is None else float(sd[k])
+            if np.isnan(rays[k]).all():
+                rows.append((points[k], noise, None, None, None, None))
+            else:
+                d = rays[k, 3:] / np.linalg.norm(rays[k, 3:])
+                rows.append((points[k], noise, rays[k, :3].copy(), d, None, None))
+        return rows
 
     def _checked_contact(
         self, point: Any, noise: Any, origin: Any, direction: Any

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import (
+    MAX_COORDINATE,
     as_float_array,
     check_finite,
     check_magnitude,
@@ -19,7 +20,14 @@ from ..errors import InputError
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["DEFAULT_NORMAL_NOISE", "Touches", "check_contact_on_ray", "check_ray", "make_touches"]
+__all__ = [
+    "DEFAULT_NORMAL_NOISE",
+    "Touches",
+    "check_contact_on_ray",
+    "check_ray",
+    "make_touches",
+    "valid_rays",
+]
 
 #: The s.d. (radians) assumed for a measured normal given without one: 10 degrees.
 DEFAULT_NORMAL_NOISE = math.radians(10.0)
@@ -124,6 +132,28 @@ def check_contact_on_ray(
         )
 
 
+def valid_rays(points: FloatArray, origins: FloatArray, directions: FloatArray, noise: FloatArray) -> bool:
+    """Whether every row passes :func:`check_ray` and :func:`check_contact_on_ray` (or has no ray)."""
+    finite_o, finite_d = np.isfinite(origins), np.isfinite(directions)
+    known = finite_o.all(axis=1) & finite_d.all(axis=1)
+    if np.any((finite_o.any(axis=1) | finite_d.any(axis=1)) & ~known):
+        return False
+    if not np.any(known):
+        return True
+    o, d, p = origins[known], directions[known], points[known]
+    if float(np.max(np.abs(o))) > MAX_COORDINATE:
+        return False
+    norm = np.linalg.norm(d, axis=1)
+    if np.any(np.abs(norm - 1.0) > 1e-6):
+        return False
+    d = d / norm[:, None]
+    rel = p - o
+    along = np.einsum("ij,ij->i", rel, d)
+    off = np.linalg.norm(rel - along[:, None] * d, axis=1)
+    slack = np.maximum(6.0 * noise[known], 1e-3)
+    return bool(np.all(off <= slack) and np.all(along >= -slack))
+
+
 def make_touches(
     contacts: Any,
     origins: Any = None,
@@ -180,7 +210,17 @@ def make_touches(
             f"origins and directions need one row per contact ({n}); received {o.shape}, {d.shape}"
         )
     out_d = d.copy()
-    for i in range(n):
+    if valid_rays(pts, o, d, sd):
+        # Every ray is whole, finite, unit and carries its contact: one pass over the arrays
+        # instead of one per contact (a dense batch of thousands); otherwise the rows are
+        # checked one by one, and the first bad one is named.
+        # Each direction divided by its own norm as check_ray divides it, to the bit.
+        for i in np.flatnonzero(np.isfinite(d).all(axis=1)):
+            out_d[i] = d[i] / float(np.linalg.norm(d[i]))
+        n_checked = n
+    else:
+        n_checked = 0
+    for i in range(n_checked, n):
         known = np.isfinite(o[i]).all() and np.isfinite(d[i]).all()
         if not known:
             if np.isfinite(o[i]).any() or np.isfinite(d[i]).any():

@@ -146,6 +146,14 @@ class HypothesesOptions:
     coarse_noise : float
         Smallest contact s.d. (metres) with which the draws of an unknown orientation
         are pre-fitted and ranked, before the refinement at the sensor's own noise.
+    prefit_contacts : int
+        Contacts that the pre-fit of new draws, and the first pass of the ray
+        likelihood, use at most, spread evenly over the acquisition order; the bank
+        then finishes with ``max(2, iterations // 3)`` steps on every contact. A
+        dense batch (a tactile array, a file of thousands) so costs about as much as
+        that many contacts plus a few passes of the hypotheses that still weigh (the
+        best ``keep``, and any within ``settle_nats`` of the best) over all of them.
+        No effect up to this many contacts.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
@@ -185,10 +193,18 @@ class HypothesesOptions:
     local_rotation_sd: float = 0.15
     local_translation_sd: float = 0.015
     coarse_noise: float = 0.005
+    prefit_contacts: int = 128
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("initial_hypotheses", "keep", "max_modes", "global_start", "global_survivors"):
+        for name in (
+            "initial_hypotheses",
+            "keep",
+            "max_modes",
+            "global_start",
+            "global_survivors",
+            "prefit_contacts",
+        ):
             as_positive_int(getattr(self, name), name)
         for name in (
             "fresh",
@@ -380,8 +396,28 @@ class HypothesisFilter:
             rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
+        iterations = opts.iterations
+        subset = _prefit(like, opts)
+        if subset is not like:
+            # A dense batch: the bank converges on the spread subset, then finishes on every contact.
+            rot, u, first, _ = _refine(
+                subset,
+                rot,
+                u,
+                iterations,
+                use_rays=True,
+                patience=opts.patience,
+                settle_nats=opts.settle_nats,
+            )
+            # Only the hypotheses that still weigh go on to every contact: more contacts only
+            # sharpen the weights. The best ``keep`` always do, for the next update's bank.
+            order = np.argsort(first.cost, kind="stable")
+            weighs = first.cost[order] - first.cost[order[0]] <= opts.settle_nats
+            go_on = np.sort(order[: max(opts.keep, int(np.count_nonzero(weighs)))])
+            rot, u = rot[go_on], u[go_on]
+            iterations = max(2, iterations // 3)
         rot, u, lin, step = _refine(
-            like, rot, u, opts.iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
+            like, rot, u, iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
         )
         modes, reps = find_modes(
             rot, u, lin.cost, lin.a, centroid, threshold=opts.mode_threshold, max_modes=opts.max_modes
@@ -404,7 +440,7 @@ class HypothesisFilter:
         else:
             rot, u = self.prior.sample(rng, opts.fresh, centroid)
         if len(u) and opts.prefit_iterations:
-            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+            rot, u, _, _ = _refine(_prefit(like, opts), rot, u, opts.prefit_iterations, use_rays=False)
         return rot, u
 
     def _global_draws(
@@ -420,8 +456,9 @@ class HypothesisFilter:
         else:
             count = 0
         rot, u = self.prior.sample(rng, count, centroid)
+        prefit = _prefit(like, opts)
         if count and opts.prefit_iterations:
-            rot, u, _, _ = _refine(like, rot, u, opts.prefit_iterations, use_rays=False)
+            rot, u, _, _ = _refine(prefit, rot, u, opts.prefit_iterations, use_rays=False)
         if count > opts.global_survivors:
             # One evaluation of the full objective ranks the pre-fitted draws; only the
             # best pay for the ray likelihood's iterations.
@@ -437,7 +474,7 @@ class HypothesisFilter:
             near_u = mode_u[which] + du
             if opts.prefit_iterations:
                 near_rot, near_u, _, _ = _refine(
-                    like,
+                    prefit,
                     near_rot,
                     near_u,
                     opts.prefit_iterations,
@@ -447,6 +484,27 @@ class HypothesisFilter:
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
+
+
+def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
+    """The likelihood of the pre-fit: at most ``prefit_contacts`` contacts, evenly spread."""
+    data = like.data
+    n = len(data)
+    if n <= opts.prefit_contacts:
+        return like
+    index = np.unique(np.linspace(0, n - 1, opts.prefit_contacts).round().astype(np.int64))
+    normals, normal_sd = data.normals, data.normal_noise
+    subset = Touches(
+        data.contacts[index],
+        data.origins[index],
+        data.directions[index],
+        data.noise[index],
+        data.miss_origins,
+        data.miss_directions,
+        None if normals is None else normals[index],
+        None if normal_sd is None else normal_sd[index],
+    )
+    return Likelihood(like.model, like.prior, subset, like.opts)
 
 
 def estimate_pose(
