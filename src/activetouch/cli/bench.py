@@ -60,6 +60,17 @@ def add_parser(sub: Any) -> None:
         help="with --estimator: the update with an unknown orientation (±50 mm box) at 5, 15 and 30 "
         "contacts, beside the ±30 deg prior in the same run",
     )
+    bench.add_argument(
+        "--dense",
+        type=positive_counts,
+        default=None,
+        metavar="COUNTS",
+        help="time one batch update of this many contacts instead (comma-separated, e.g. 10,100,1000,10000; "
+        "3 repetitions unless --repetitions)",
+    )
+    bench.add_argument(
+        "--probe-radius", type=float, default=0.0, metavar="METRES", help="with --dense: a ball's contacts"
+    )
     bench.add_argument("--repetitions", type=int, default=30)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--json", action="store_true", help="print a JSON report instead of a table")
@@ -90,12 +101,41 @@ def _bench_global(args: argparse.Namespace, model: Any) -> int:
     return 0
 
 
+def _bench_dense(args: argparse.Namespace, model: Any) -> int:
+    from .._validation import check_probe_radius
+    from ..experiment.bench import dense_update_latency
+
+    repetitions = 3 if args.repetitions == 30 else args.repetitions  # 30 is the latency default
+    result = dense_update_latency(
+        model,
+        tuple(args.dense),
+        repetitions=repetitions,
+        seed=args.seed,
+        probe_radius=check_probe_radius(args.probe_radius),
+    )
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    ball = f", a {result['probe_radius'] * 1e3:g} mm ball" if result["probe_radius"] else ""
+    print(
+        f"one batch update of a fresh session on {result['object']}{ball}, ray backend "
+        f"{result['ray_backend']}, {result['acceleration']}; {result['repetitions']} runs each"
+    )
+    print("| contacts | median | worst |")
+    print("|---|---|---|")
+    for n, row in result["results"].items():
+        print(f"| {n} | {row['median_s']:.3f} s | {row['worst_s']:.3f} s |")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ..experiment.bench import decision_latency, update_latency
 
     if args.repetitions < 1:
         raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")
     model = load_model(args.object, args.scale_to)
+    if args.dense is not None:
+        return _bench_dense(args, model)
     if args.global_search:
         if args.estimator is None:
             raise InputError("--global times the estimator's update: add --estimator hypotheses")

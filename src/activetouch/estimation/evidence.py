@@ -215,8 +215,8 @@ def make_touches(
         # instead of one per contact (a dense batch of thousands); otherwise the rows are
         # checked one by one, and the first bad one is named.
         # Each direction divided by its own norm as check_ray divides it, to the bit.
-        for i in np.flatnonzero(np.isfinite(d).all(axis=1)):
-            out_d[i] = d[i] / float(np.linalg.norm(d[i]))
+        for row in np.flatnonzero(np.isfinite(d).all(axis=1)).tolist():
+            out_d[row] = d[row] / float(np.linalg.norm(d[row]))
         n_checked = n
     else:
         n_checked = 0

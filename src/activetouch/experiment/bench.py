@@ -485,6 +485,69 @@ def update_latency(
     }
 
 
+def dense_update_latency(
+    model: ObjectModel,
+    counts: tuple[int, ...] = (10, 100, 1_000, 10_000),
+    *,
+    repetitions: int = 3,
+    seed: int = 0,
+    noise: float = 0.001,
+    probe_radius: float = 0.0,
+) -> dict[str, Any]:
+    """One batch update of a fresh session (:meth:`TouchSession.add_contacts`) for each count of contacts.
+
+    The contacts are noisy first hits of seeded rays drawn at the truth (a tactile
+    array's worth of touches, or a file's); the session starts at the paper's
+    initial error (±30 deg / ±50 mm), so the bank starts from its prior. The time
+    includes the checks of the contacts and their rays. ``probe_radius``: the same
+    with a ball's centres and the ball's model.
+
+    Returns
+    -------
+    dict
+        Per count, the median and worst time (s) over ``repetitions``; the inputs and
+        the machine.
+    """
+    from ..planning.candidates import CandidateSampler
+    from ..session import TouchSession
+    from .sensor import SimulatedSensor
+
+    results: dict[str, Any] = {}
+    warm = True  # one untimed update first: the compiled kernels' caches and the model's trees
+    for count in counts:
+        times = []
+        for rep in range(repetitions):
+            rng = np.random.default_rng([seed, count, rep])
+            truth, initial = _paper_start(seed + rep, rng)
+            rays = CandidateSampler(model, count, probe_radius=probe_radius).draw(truth, rng)
+            sensor = SimulatedSensor(model, truth, noise, rng, probe_radius=probe_radius)
+            points = np.array(
+                [sensor.touch(o, d) for o, d in zip(rays.origins, rays.directions, strict=True)]
+            )
+            session = TouchSession(
+                model, initial, default_noise=noise, check_units=False, probe_radius=probe_radius, seed=rep
+            )
+            if warm:
+                warm = False
+                twin = TouchSession(
+                    model, initial, default_noise=noise, check_units=False, probe_radius=probe_radius
+                )
+                twin.add_contacts(points, origins=rays.origins, directions=rays.directions)
+            start = time.perf_counter()
+            session.add_contacts(points, origins=rays.origins, directions=rays.directions)
+            times.append(time.perf_counter() - start)
+        results[str(count)] = {"median_s": float(np.median(times)), "worst_s": float(np.max(times))}
+    return {
+        "object": model.name,
+        "repetitions": repetitions,
+        "probe_radius": probe_radius,
+        "results": results,
+        "ray_backend": model.ray_backend,
+        "acceleration": acceleration(),
+        "machine": platform.machine(),
+    }
+
+
 def global_update_latency(
     model: ObjectModel,
     contacts: tuple[int, ...] = (5, 15, 30),
