@@ -28,6 +28,16 @@ def test_bench_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
             assert row[f"{key}_median_s"] <= row["median_s"]
 
 
+def test_bench_dense(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["bench", "--object", "potato", "--dense", "5,40", "--repetitions", "1", "--probe-radius", "0.004"]
+    assert main([*args, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["results"]) == {"5", "40"} and report["probe_radius"] == 0.004
+    assert all(row["worst_s"] >= row["median_s"] > 0 for row in report["results"].values())
+    assert main(args) == 0
+    assert "| 40 |" in capsys.readouterr().out
+
+
 def test_bench_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--object", "crystal", "--candidates", "5", "--repetitions", "2"]) == 0
     out = capsys.readouterr().out
