@@ -116,7 +116,7 @@ def _bench_dense(args: argparse.Namespace, model: Any) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    ball = f", a {result['probe_radius'] * 1e3:g} mm ball" if result["probe_radius"] else ""
+    ball = f", a ball of radius {result['probe_radius'] * 1e3:g} mm" if result["probe_radius"] else ""
     print(
         f"one batch update of a fresh session on {result['object']}{ball}, ray backend "
         f"{result['ray_backend']}, {result['acceleration']}; {result['repetitions']} runs each"

@@ -162,7 +162,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         metavar="METRES",
         help="the fingertip's radius (default 0, a point probe); above 0 each contact is the ball's "
-        "centre at first contact along its ray, e.g. 0.005 for a 10 mm ball",
+        "centre at first contact along its ray, e.g. 0.005 for a ball of 10 mm diameter",
     )
     parser.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the candidate rays and the draws")
