@@ -494,13 +494,13 @@ def dense_update_latency(
     noise: float = 0.001,
     probe_radius: float = 0.0,
 ) -> dict[str, Any]:
-    """One batch update of a fresh session (:meth:`TouchSession.add_contacts`) for each count of contacts.
+    """One batch update of a fresh bank for each count of contacts, their checks included.
 
-    The contacts are noisy first hits of seeded rays drawn at the truth (a tactile
-    array's worth of touches, or a file's); the session starts at the paper's
-    initial error (±30 deg / ±50 mm), so the bank starts from its prior. The time
-    includes the checks of the contacts and their rays. ``probe_radius``: the same
-    with a ball's centres and the ball's model.
+    What :meth:`TouchSession.add_contacts` costs (the session adds only its own unit
+    check): the contacts are noisy first hits of seeded rays drawn at the truth (a
+    tactile array's worth of touches, or a file's), validated into ``Touches`` and
+    given to a fresh bank at the paper's initial error (±30 deg / ±50 mm).
+    ``probe_radius``: a ball's centres, with the ball's model.
 
     Returns
     -------
@@ -508,10 +508,13 @@ def dense_update_latency(
         Per count, the median and worst time (s) over ``repetitions``; the inputs and
         the machine.
     """
+    from ..estimation.hypotheses import HypothesesOptions, HypothesisFilter
+    from ..estimation.log import EvidenceLog
+    from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
-    from ..session import TouchSession
     from .sensor import SimulatedSensor
 
+    options = HypothesesOptions(probe_radius=probe_radius)
     results: dict[str, Any] = {}
     warm = True  # one untimed update first: the compiled kernels' caches and the model's trees
     for count in counts:
@@ -521,21 +524,18 @@ def dense_update_latency(
             truth, initial = _paper_start(seed + rep, rng)
             rays = CandidateSampler(model, count, probe_radius=probe_radius).draw(truth, rng)
             sensor = SimulatedSensor(model, truth, noise, rng, probe_radius=probe_radius)
-            points = np.array(
-                [sensor.touch(o, d) for o, d in zip(rays.origins, rays.directions, strict=True)]
-            )
-            session = TouchSession(
-                model, initial, default_noise=noise, check_units=False, probe_radius=probe_radius, seed=rep
-            )
-            if warm:
-                warm = False
-                twin = TouchSession(
-                    model, initial, default_noise=noise, check_units=False, probe_radius=probe_radius
-                )
-                twin.add_contacts(points, origins=rays.origins, directions=rays.directions)
-            start = time.perf_counter()
-            session.add_contacts(points, origins=rays.origins, directions=rays.directions)
-            times.append(time.perf_counter() - start)
+            log = EvidenceLog()
+            for o, d in zip(rays.origins, rays.directions, strict=True):
+                log.add_contact(sensor.touch(o, d), None, o, d)
+            prior = PosePrior.uniform(initial, math.radians(30), 0.05)
+            for timed in (False, True) if warm else (True,):
+                bank = HypothesisFilter(model, prior, options=options, seed=rep)
+                fresh = EvidenceLog.from_dict(log.to_dict(), "benchmark")  # nothing validated yet
+                start = time.perf_counter()
+                bank.update(fresh.touches(noise))
+                if timed:
+                    times.append(time.perf_counter() - start)
+            warm = False
         results[str(count)] = {"median_s": float(np.median(times)), "worst_s": float(np.max(times))}
     return {
         "object": model.name,
