@@ -454,7 +454,9 @@ def test_contacts_with_normals_and_a_ball_over_the_store(tmp_path: Path) -> None
     while len(batch) < 8:
         ray = local.propose()
         contact = truth_sensor.touch(ray.origin, ray.direction)
-        if contact is None:
+        if contact is None:  # a miss is evidence too, and moves the next proposal on
+            local.add_miss(ray.origin, ray.direction)
+            store.add(sid, "miss", {"origin": ray.origin.tolist(), "direction": ray.direction.tolist()})
             continue
         item = {
             "point": contact.tolist(),
@@ -477,10 +479,18 @@ def test_contacts_with_normals_and_a_ball_over_the_store(tmp_path: Path) -> None
         reply = store.add(sid, "contact", item)
         batch.append(item)
     assert reply == local.summary()
-    # The same contacts as one batch: the library's batch.
-    again = store.create(spec)
-    assert store.add(again, "contact", batch) == store.add(store.create(spec), "contact", batch)
+    # The same contacts as one batch: the library's batch, normals missing where they are.
+    expected = at.TouchSession.from_spec(at.SessionSpec.from_dict(spec), model)
+    expected.add_contacts(
+        [c["point"] for c in batch],
+        0.002,
+        origins=[c["origin"] for c in batch],
+        directions=[c["direction"] for c in batch],
+        normals=[c.get("normal", [np.nan] * 3) for c in batch],
+        normal_noise=[c.get("normal_noise", np.nan) for c in batch],
+    )
+    assert store.add(store.create(spec), "contact", batch) == expected.summary()
     bad = {**batch[0], "normal": (-np.array(batch[0]["normal"])).tolist()}
-    with pytest.raises(ServiceError, match="towards the probe"):
+    with pytest.raises((ServiceError, at.InputError), match="towards the probe"):
         store.add(sid, "contact", bad)
-    assert store.entry(sid).session.summary()["contacts"] == 8
+    assert store.entry(sid).session.summary() == reply  # the refused contact left nothing behind
