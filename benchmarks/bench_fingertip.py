@@ -68,7 +68,8 @@ def run(out: Path, runs: int, workers: int) -> None:
         start = time.perf_counter()
         report = run_experiment(config, folder, workers=workers, resume=(folder / "results.csv").exists())
         print(
-            f"{name}: {report.episodes} episodes, {len(report.failures)} failed, {time.perf_counter() - start:.0f} s"
+            f"{name}: {report.episodes} episodes, {len(report.failures)} failed, "
+            f"{time.perf_counter() - start:.0f} s"
         )
 
 
@@ -153,7 +154,8 @@ def table(out: Path) -> None:
                 for policy in ("dopt", "random"):
                     s = summary(data[name], objects, policy)
                     print(
-                        f"| {name} | {group} | {policy} | {s['runs']} | {s['rot15']:.2f}°, {s['success15']:.0f} % | "
+                        f"| {name} | {group} | {policy} | {s['runs']} | "
+                        f"{s['rot15']:.2f}°, {s['success15']:.0f} % | "
                         f"{s['rot30']:.2f}° ({s['floor30']:.2f}°), {s['success30']:.0f} % | "
                         f"{s['confident_of_successes']:.0f} % | {s['confident_wrong_runs']} |"
                     )
@@ -173,7 +175,8 @@ def table(out: Path) -> None:
                     )
                     print(
                         f"| {group} | {policy} | {touch} | {wo[f'success{touch}']:.0f} % → "
-                        f"{w[f'success{touch}']:.0f} % (median {wo[f'rot{touch}']:.2f}° → {w[f'rot{touch}']:.2f}°) | "
+                        f"{w[f'success{touch}']:.0f} % "
+                        f"(median {wo[f'rot{touch}']:.2f}° → {w[f'rot{touch}']:.2f}°) | "
                         f"{a} / {b} | {p:.3g} |"
                     )
     for name in ("s1-r5-criteria", "s1-r5-normals-criteria"):
@@ -193,7 +196,8 @@ def criteria_table(folder: Path, name: str) -> None:
         tests = [t for t in paired_tests(results, touch) if "dopt" in (t.a, t.b)]
         for t in tests:
             print(
-                f"- {touch} touches, {t.a} vs {t.b}: {t.runs} pairs, median difference {t.median_difference:+.3f}°, "
+                f"- {touch} touches, {t.a} vs {t.b}: {t.runs} pairs, "
+                f"median difference {t.median_difference:+.3f}°, "
                 f"p = {t.p_value:.3g}, Holm p = {t.p_holm:.3g}"
             )
 
