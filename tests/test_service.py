@@ -494,3 +494,61 @@ def test_contacts_with_normals_and_a_ball_over_the_store(tmp_path: Path) -> None
     with pytest.raises((ServiceError, at.InputError), match="towards the probe"):
         store.add(sid, "contact", bad)
     assert store.entry(sid).session.summary() == reply  # the refused contact left nothing behind
+
+
+def test_a_retraction_is_an_event_that_survives_a_kill(tmp_path: Path) -> None:
+    """A planted bad contact taken back over HTTP: the session without it, across SIGKILL and restart."""
+    model = at.ObjectModel.load("potato")
+    state = tmp_path / "state"
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(6))
+    first = Server(state).start()
+    with httpx.Client(timeout=60) as client:
+        sid = client.post(f"{first.url}/v1/sessions", json=SPEC).json()["id"]
+        url = f"{first.url}/v1/sessions/{sid}"
+        for _ in range(5):
+            _touch(client, url, sensor)
+        ray = client.get(f"{url}/next-touch").json()
+        early = (np.array(ray["origin"]) + 0.1 * np.array(ray["direction"])).tolist()
+        bad = {"point": early, "noise": 0.002, "origin": ray["origin"], "direction": ray["direction"]}
+        assert client.post(f"{url}/contacts", json=bad).status_code == 200
+        for _ in range(5):
+            _touch(client, url, sensor)
+        index = next(k for k, c in enumerate(client.get(url).json()["contacts"]) if c == early)
+        refused = client.delete(f"{url}/contacts/99")
+        assert refused.status_code == 400 and "no contact 99 to retract" in refused.json()["error"]
+        assert client.delete(f"{url}/contacts/x").status_code == 400
+        reply = client.delete(f"{url}/contacts/{index}")
+        assert reply.status_code == 200, reply.text
+        evidence = client.get(url).json()
+        first.kill()  # SIGKILL: the retraction is already on disk
+        second = Server(state).start()
+        try:
+            assert client.get(f"{second.url}/v1/sessions/{sid}/estimate").json() == reply.json()
+        finally:
+            second.stop()
+    assert early not in evidence["contacts"] and len(evidence["contacts"]) == reply.json()["contacts"]
+    # The library's session that never had it: the same events, one by one.
+    local, rays = _library(), iter(np.array(_log_rays(state / f"{sid}.jsonl", early)))
+    c = m = 0
+    for event in evidence["events"]:
+        if event == "c":
+            r = next(rays)
+            local.add_contact(evidence["contacts"][c], 0.002, origin=r[:3], direction=r[3:])
+            c += 1
+        else:
+            miss = evidence["misses"][m]
+            local.add_miss(miss[:3], miss[3:])
+            m += 1
+    assert reply.json() == local.summary()
+
+
+def _log_rays(log: Path, early: list[float]) -> list[list[float]]:
+    """The rays of a service log's contacts, in order, leaving out the one at ``early``."""
+    import json
+
+    rows = []
+    for line in log.read_text().splitlines():
+        event = json.loads(line)
+        if "contact" in event and event["contact"]["point"] != early:
+            rows.append([*event["contact"]["origin"], *event["contact"]["direction"]])
+    return rows

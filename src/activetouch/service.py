@@ -3,7 +3,8 @@
 A robot stack that runs elsewhere (a C++ controller, a ROS 2 node) creates a session,
 posts every contact or missed ray, and asks for the estimate and the next touch.
 The server holds the meshes (loaded once, shared by the sessions) and the banks of
-hypotheses. Every accepted contact or miss is appended to the session's log under
+hypotheses. Every accepted contact or miss, and every retraction of one (``DELETE
+/v1/sessions/{id}/contacts/{index}``, ``.../misses/{index}``), is appended to the session's log under
 ``--state-dir`` and fsynced before the reply; a restarted server replays the logs
 and has every session with the same estimate and the same next touch, bit for bit.
 
@@ -253,6 +254,17 @@ class SessionStore:
             _append(entry.log, {kind: body})
             return entry.session.summary()
 
+    def retract(self, sid: str, kind: str, index: str) -> dict[str, Any]:
+        """Take back contact (or miss) ``index`` of a session; the retraction is logged as an event."""
+        entry = self.entry(sid)
+        if not re.fullmatch(r"[0-9]{1,9}", index):
+            raise ServiceError(400, f"a {kind}'s index is a whole number from 0; received {index!r}")
+        body = {"kind": kind, "index": int(index)}
+        with entry.lock:
+            _apply(entry.session, "retract", body)
+            _append(entry.log, {"retract": body})
+            return entry.session.summary()
+
     def delete(self, sid: str) -> None:
         """Forget a session and remove its log."""
         entry = self.entry(sid)
@@ -284,7 +296,12 @@ class SessionStore:
 
 
 def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -> None:
-    """One contact or miss (an object), or a batch of them (a list), taken in one update."""
+    """One contact or miss (an object), or a batch of them (a list), taken in one update; or a
+    retraction (``kind="retract"``, body ``{kind, index}``)."""
+    if kind == "retract":
+        assert isinstance(body, dict)  # the store writes retractions itself
+        session.retract(body["index"], body["kind"])
+        return
     batch = body if isinstance(body, list) else [body]
     for item in batch:
         _check_fields(kind, item)
@@ -448,6 +465,14 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
     @app.post("/v1/sessions/{sid}/misses")
     async def miss(sid: str, request: Request) -> dict[str, Any]:
         return await _off_loop(store.add, sid, "miss", await body_of(request))
+
+    @app.delete("/v1/sessions/{sid}/contacts/{index}")
+    async def retract_contact(sid: str, index: str) -> dict[str, Any]:
+        return await _off_loop(store.retract, sid, "contact", index)
+
+    @app.delete("/v1/sessions/{sid}/misses/{index}")
+    async def retract_miss(sid: str, index: str) -> dict[str, Any]:
+        return await _off_loop(store.retract, sid, "miss", index)
 
     @app.get("/v1/sessions/{sid}/estimate")
     def estimate(sid: str) -> dict[str, Any]:

@@ -521,6 +521,35 @@ class TouchSession:
         """Rays reported as missing the object."""
         return self._log.misses
 
+    def retract(self, index: int, kind: str = "contact") -> PoseBelief | RegistrationResult | None:
+        """Take back a contact (or, with ``kind="miss"``, a missed ray), as if it had never come.
+
+        Parameters
+        ----------
+        index : int
+            Its position among the session's contacts (or misses), 0-based, in the
+            order they came: after a retraction the later ones move up by one.
+        kind : {"contact", "miss"}
+
+        Returns
+        -------
+        The estimate of the session without it, bit for bit the same as a session
+        that never received it: the evidence is replayed without it, with the same
+        updates (the bank is incremental, so re-estimating from the rest at once
+        would settle elsewhere where the likelihood has several basins).
+        """
+        if kind not in ("contact", "miss"):
+            raise InputError(f"kind must be 'contact' or 'miss'; received {kind!r}")
+        count = len(self.contacts) if kind == "contact" else self.misses
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
+            held = f"{count} {'contacts' if kind == 'contact' else 'misses'}"
+            raise InputError(
+                f"no {kind} {index!r} to retract: the session holds {held}"
+                + (f", numbered 0 to {count - 1}" if count else "")
+            )
+        self._start(self.model, self.spec, self._log.without(kind, int(index)))
+        return self.estimate
+
     def _replay(self, evidence: EvidenceLog) -> None:
         """Take the evidence of a log in its order, updating where the log says it was updated."""
         # The bank is incremental: replaying the evidence in its order, with its updates where

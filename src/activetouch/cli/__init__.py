@@ -16,13 +16,14 @@ the test of fit (the answer is still printed); 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from collections.abc import Callable, Sequence
 
 from ..errors import ActiveTouchError
 from . import bench, plot, robot, serve, sweep
-from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser
+from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser
 
 __all__ = ["build_parser", "main"]
 
@@ -68,5 +69,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"activetouch {args.command}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader left (``| head``): the output it wanted was written; say nothing more.
+        # Python would report the pipe again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     finally:
         warnings.showwarning = previous

@@ -83,6 +83,23 @@ def _box(text: str) -> list[float]:
     return values
 
 
+def _rows(text: str) -> list[int]:
+    """``3,7-9``: data rows of a file, numbered from 1, as a sorted list."""
+    rows: set[int] = set()
+    for part in text.split(","):
+        first, dash, last = part.strip().partition("-")
+        try:
+            low, high = int(first), int(last) if dash else int(first)
+        except ValueError:
+            low = high = 0
+        if low < 1 or high < low:
+            raise argparse.ArgumentTypeError(
+                f"expected data rows numbered from 1, such as 3,7-9; got {text!r}"
+            )
+        rows.update(range(low, high + 1))
+    return sorted(rows)
+
+
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mesh", required=True, help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name")
     parser.add_argument(
@@ -143,6 +160,21 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help="rays that touched nothing: CSV ox,oy,oz,dx,dy,dz or JSON",
+    )
+    parser.add_argument(
+        "--exclude-contacts",
+        type=_rows,
+        default=[],
+        metavar="ROWS",
+        help="leave out these contacts, data rows of --contacts numbered from 1 (e.g. 3,7-9): the "
+        "answer is the one the file without them gives",
+    )
+    parser.add_argument(
+        "--exclude-misses",
+        type=_rows,
+        default=[],
+        metavar="ROWS",
+        help="leave out these rows of --misses, numbered from 1",
     )
     parser.add_argument(
         "--tolerance-deg",
@@ -259,6 +291,15 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
     model = load_model(args.mesh, args.scale_to)
     contacts, noise, rays = read_touches(args.contacts)
     misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
+    normals = read_contact_normals(args.contacts)
+    keep = _kept(args.exclude_contacts, len(contacts), f"--exclude-contacts: {args.contacts}")
+    contacts, rays = contacts[keep], rays[keep]
+    noise = None if noise is None else noise[keep]
+    if normals is not None:
+        normals = (normals[0][keep], None if normals[1] is None else normals[1][keep])
+    if args.exclude_misses and not args.misses:
+        raise InputError("--exclude-misses needs --misses")
+    misses = misses[_kept(args.exclude_misses, len(misses), f"--exclude-misses: {args.misses}")]
     if not args.no_unit_check:
         what = f"the contacts of {args.contacts}"
         if isinstance(spec.prior, UnknownOrientationPrior):
@@ -270,7 +311,6 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once below
         # The file's evidence in two updates, the contacts then the misses: a file of
         # thousands of contacts costs one update of the bank, not one per contact.
-        normals = read_contact_normals(args.contacts)
         measured = {} if normals is None else {"normals": normals[0], "normal_noise": normals[1]}
         session.add_contacts(contacts, noise, origins=rays[:, :3], directions=rays[:, 3:], **measured)
         if len(misses):
@@ -292,6 +332,15 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
         if session.estimate is not None:
             _note(args, f"{args.contacts} gives no noise: assumed {mm} per contact (pass --noise)")
     return session, source
+
+
+def _kept(rows: list[int], count: int, what: str) -> Any:
+    """A mask of the rows to keep, refusing rows the file does not have."""
+    if rows and rows[-1] > count:
+        raise InputError(f"{what} has {count} data rows; there is no row {rows[-1]}")
+    keep = np.ones(count, dtype=bool)
+    keep[[r - 1 for r in rows]] = False
+    return keep
 
 
 def _note(args: argparse.Namespace, text: str) -> None:

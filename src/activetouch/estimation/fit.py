@@ -7,6 +7,12 @@ where the ray grazes or misses the surface there). A sum far above its ``χ²_n`
 quantile, or contacts whose median distance to the posed surface is many noise
 standard deviations, means that no pose found explains the touches: the object, the
 mesh, its units or the frame is wrong (or the noise is far larger than stated).
+
+Missed rays are tested too. A ray that touched nothing, but whose path at the
+estimate runs deep inside the object, is impossible there: the estimate, the mesh or
+the frame is wrong. Its depth (how far inside the posed surface its path reaches,
+less the probe's radius) is compared with what the noise and the estimate's own
+uncertainty allow at that point.
 """
 
 from __future__ import annotations
@@ -19,15 +25,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry.pose import Pose
+from ..objects import kdtree
 from ..objects.model import ObjectModel
 from .evidence import Touches
+from .information import information_rows
 
-__all__ = ["Fit", "fit_test", "residuals"]
+__all__ = ["Fit", "fit_test", "miss_depths", "residuals"]
 
 FloatArray = NDArray[np.float64]
 
 #: The reason given when the test fails.
 NO_FIT = "the touches do not fit the mesh at any pose found: wrong mesh, units or frame?"
+#: Points sampled along a missed ray's path through the posed object, for its depth.
+MISS_SAMPLES = 64
+#: Crossings of the mesh followed along one missed ray, and the step past each, metres.
+MAX_CROSSINGS = 32
+CROSSING_STEP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -45,10 +58,16 @@ class Fit:
     median_distance_sd : float
         Median distance of the contacts to the posed surface, in noise s.d.
     ok : bool
-        Whether the touches fit: ``p_value >= alpha`` and the median distance is
-        within ``max_distance_sd``.
+        Whether the touches fit: ``p_value >= alpha``, the median distance is
+        within ``max_distance_sd``, and no missed ray runs deeper inside the
+        estimated object than ``max_miss_depth_sd`` s.d.
     reason : str or None
         Why not, in words (``None`` when ``ok``).
+    misses_inside : int
+        Missed rays whose path runs inside the estimated object deeper than allowed.
+    max_miss_depth : float
+        The deepest any missed ray's path runs inside the estimated object, metres
+        (0 when none enters it).
     """
 
     statistic: float
@@ -57,6 +76,8 @@ class Fit:
     median_distance_sd: float
     ok: bool
     reason: str | None
+    misses_inside: int = 0
+    max_miss_depth: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form; an infinite median distance (no contact hit) is ``null``."""
@@ -67,11 +88,13 @@ class Fit:
             "dof": self.dof,
             "p_value": self.p_value,
             "median_distance_sd": self.median_distance_sd if math.isfinite(self.median_distance_sd) else None,
+            "misses_inside": self.misses_inside,
+            "max_miss_depth": self.max_miss_depth,
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Fit:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict` (a file from before the misses were tested has none inside)."""
         chi2, distance = data["chi2"], data["median_distance_sd"]
         return cls(
             math.inf if chi2 is None else float(chi2),
@@ -80,6 +103,8 @@ class Fit:
             math.inf if distance is None else float(distance),
             bool(data["ok"]),
             data["reason"],
+            int(data.get("misses_inside", 0)),
+            float(data.get("max_miss_depth", 0.0)),
         )
 
 
@@ -112,6 +137,116 @@ def residuals(
     return out, np.abs(plane)
 
 
+def miss_depths(
+    model: ObjectModel,
+    origins: FloatArray,
+    directions: FloatArray,
+    pose: Pose,
+    probe_radius: float = 0.0,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """How deep each missed ray's path runs inside the object posed at ``pose``.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    origins, directions : ndarray, shape (m, 3)
+        The missed rays, world frame; unit directions.
+    pose : Pose
+    probe_radius : float
+        The fingertip's radius, metres: the ball's centre travels the ray, and the
+        ball reaches as deep as the centre's depth plus the radius.
+
+    Returns
+    -------
+    depth : ndarray, shape (m,)
+        The largest depth along the path, metres: ``max(r - offset)`` over
+        ``MISS_SAMPLES`` points between the path's first and last contact with the
+        object, ``offset`` the centre's distance to the nearest surface sample,
+        negative inside. Inside is decided by the ray's own crossings of the mesh
+        (odd or even), not by the mesh's normals, which many meshes orient inward.
+        0 where the ray misses the posed object.
+    points : ndarray, shape (m, 3)
+        The deepest point of each path, world frame (the origin for a ray that
+        misses the object).
+    normals : ndarray, shape (m, 3)
+        The normal of the surface sample nearest that point, world frame; its sign
+        is arbitrary.
+    """
+    m = len(origins)
+    depth, points = np.zeros(m), origins.copy()
+    normals = np.tile([0.0, 0.0, 1.0], (m, 1))
+    if m == 0:
+        return depth, points, normals
+    hits = model.cast(origins, directions, pose, radius=probe_radius)
+    if not np.any(hits.hit):
+        return depth, points, normals
+    rows = np.flatnonzero(hits.hit)
+    o, d = origins[rows], directions[rows]
+    crossings = _crossings(model, o, d, pose)
+    # From the ball's first contact (the point's first hit for r = 0) to the ray's last
+    # crossing, or a ball's width past the first contact where the centre never enters.
+    first = hits.distances[rows]
+    last = np.maximum(np.max(np.where(np.isfinite(crossings), crossings, -np.inf), axis=1), first)
+    last = last + 2.0 * probe_radius
+    step = (last - first) / (MISS_SAMPLES - 1)
+    along = first[:, None] + np.arange(MISS_SAMPLES)[None, :] * step[:, None]
+    penetration, index = _penetration(model, o, d, along, crossings, pose, probe_radius)
+    # Once more, finely, about the deepest sample: the depth peaks sharply where a path
+    # passes close to the middle of a body.
+    best = along[np.arange(len(rows)), np.argmax(penetration, axis=1)]
+    along = best[:, None] + np.linspace(-1.0, 1.0, MISS_SAMPLES)[None, :] * step[:, None]
+    penetration, index = _penetration(model, o, d, along, crossings, pose, probe_radius)
+    deepest = np.argmax(penetration, axis=1)
+    pick = np.arange(len(rows))
+    depth[rows] = np.maximum(penetration[pick, deepest], 0.0)
+    points[rows] = o + along[pick, deepest, None] * d
+    normals[rows] = model.point_tree.normals[index[pick, deepest]] @ pose.rotation.T
+    return depth, points, normals
+
+
+def _penetration(
+    model: ObjectModel,
+    origins: FloatArray,
+    directions: FloatArray,
+    along: FloatArray,
+    crossings: FloatArray,
+    pose: Pose,
+    probe_radius: float,
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """How far the ball reaches into the object at distances ``along`` (m, k) of each path, and the
+    nearest surface sample of each point."""
+    path = origins[:, None, :] + along[..., None] * directions[:, None, :]
+    local = pose.inverse_apply(path.reshape(-1, 3))
+    tree = model.point_tree
+    index, dist2 = kdtree.nearest(local, tree, np.full(len(local), -1, dtype=np.int64))
+    # The nearest sample overstates the distance near the surface, its tangent plane far
+    # inside: the smaller is close to the truth in both.
+    plane = np.abs(np.einsum("ij,ij->i", local - tree.points[index], tree.normals[index]))
+    distance = np.minimum(np.sqrt(dist2), plane).reshape(along.shape)
+    inside = np.count_nonzero(crossings[:, None, :] < along[..., None], axis=2) % 2 == 1
+    return probe_radius + np.where(inside, distance, -distance), index.reshape(along.shape)
+
+
+def _crossings(model: ObjectModel, origins: FloatArray, directions: FloatArray, pose: Pose) -> FloatArray:
+    """Every distance at which the point rays cross the posed mesh, shape (m, k), ``inf`` padded."""
+    found: list[FloatArray] = []
+    travelled = np.zeros(len(origins))
+    live = np.arange(len(origins))
+    o = origins
+    for _ in range(MAX_CROSSINGS):
+        hits = model.cast(o, directions[live], pose)
+        if not np.any(hits.hit):
+            break
+        column = np.full(len(origins), np.inf)
+        column[live[hits.hit]] = travelled[live[hits.hit]] + hits.distances[hits.hit]
+        found.append(column)
+        live = live[hits.hit]
+        # Past the crossing by a hair, or the caster (single precision) finds it again.
+        travelled[live] = column[live] + CROSSING_STEP
+        o = origins[live] + travelled[live, None] * directions[live]
+    return np.stack(found, axis=1) if found else np.full((len(origins), 1), np.inf)
+
+
 def fit_test(
     model: ObjectModel,
     touches: Touches,
@@ -121,8 +256,11 @@ def fit_test(
     alpha: float = 1e-3,
     max_distance_sd: float = 5.0,
     probe_radius: float = 0.0,
+    max_miss_depth_sd: float = 5.0,
+    covariance: FloatArray | None = None,
+    centre: FloatArray | None = None,
 ) -> Fit:
-    """Test whether the touches fit the mesh at ``pose`` (a χ² test and a distance test).
+    """Test whether the touches fit the mesh at ``pose``: a χ² test, a distance test, and the misses.
 
     Parameters
     ----------
@@ -139,6 +277,15 @@ def fit_test(
         Largest median distance of the contacts to the surface, in noise s.d.
     probe_radius : float
         The fingertip's radius, metres (0: a point probe), as in the likelihood.
+    max_miss_depth_sd : float
+        Largest depth of a missed ray's path inside the posed object
+        (:func:`miss_depths`), in s.d. of that depth: ``sqrt(σ² + gᵀ Σ g)``, ``σ``
+        the contacts' median noise and ``g = [(p - u) × n ; n]`` the deepest
+        point's row under the estimate's covariance ``Σ``.
+    covariance : ndarray, shape (6, 6), optional
+        The estimate's covariance (centroid coordinates); without it only the noise counts.
+    centre : ndarray, shape (3,), optional
+        World position of the model's centroid at ``pose`` (required with ``covariance``).
     """
     # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
     from scipy.special import chdtrc
@@ -156,7 +303,30 @@ def fit_test(
         problems.append(
             f"their residuals fail the χ² test (χ² = {statistic:.4g} on {dof} contacts, p = {p_value:.2g})"
         )
+    depth, points, normals = miss_depths(
+        model, touches.miss_origins, touches.miss_directions, pose, probe_radius
+    )
+    inside, deepest = 0, float(depth.max()) if len(depth) else 0.0
+    if deepest > 0:
+        allowed = np.full(len(depth), float(np.median(touches.noise)) ** 2)
+        if covariance is not None and centre is not None:
+            g = information_rows(points, normals, centre)
+            allowed = allowed + np.einsum("ij,jk,ik->i", g, covariance, g)
+        over = depth / np.sqrt(allowed)
+        inside = int(np.count_nonzero(over > max_miss_depth_sd))
+        if inside:
+            problems.append(
+                f"{inside} missed ray{'s' if inside > 1 else ''} of {len(depth)} pass through the "
+                f"estimated object, up to {1000 * deepest:.3g} mm inside ({float(over.max()):.3g} s.d.)"
+            )
     reason = None if not problems else f"{NO_FIT} ({'; '.join(problems)})"
     return Fit(
-        statistic, dof, p_value, median_sd if math.isfinite(median_sd) else math.inf, not problems, reason
+        statistic,
+        dof,
+        p_value,
+        median_sd if math.isfinite(median_sd) else math.inf,
+        not problems,
+        reason,
+        inside,
+        deepest,
     )

@@ -126,6 +126,10 @@ class HypothesesOptions:
         Significance of the χ² test of fit (:func:`~activetouch.estimation.fit.fit_test`).
     fit_max_distance_sd : float
         Largest median distance of the contacts to the posed surface, noise s.d.
+    fit_max_miss_depth_sd : float
+        Largest depth of a missed ray's path inside the estimated object, in s.d.
+        of that depth (the noise and the estimate's covariance there): a deeper miss
+        fails the test of fit (:func:`~activetouch.estimation.fit.fit_test`).
     global_hypotheses : int
         Unknown orientation only (:meth:`PosePrior.unknown_orientation`): the size
         of the coarse bank drawn from the whole space, orientations spread evenly
@@ -185,6 +189,7 @@ class HypothesesOptions:
     confidence_threshold: float = 0.9
     fit_alpha: float = 1e-3
     fit_max_distance_sd: float = 5.0
+    fit_max_miss_depth_sd: float = 5.0
     global_hypotheses: int = 2048
     global_start: int = 5
     global_fresh: int = 128
@@ -230,6 +235,7 @@ class HypothesesOptions:
             "tolerance_translation",
             "fit_alpha",
             "fit_max_distance_sd",
+            "fit_max_miss_depth_sd",
             "local_rotation_sd",
             "local_translation_sd",
             "coarse_noise",
@@ -595,6 +601,9 @@ def _belief(
         alpha=opts.fit_alpha,
         max_distance_sd=opts.fit_max_distance_sd,
         probe_radius=opts.probe_radius,
+        max_miss_depth_sd=opts.fit_max_miss_depth_sd,
+        covariance=cov,
+        centre=u[0],
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)

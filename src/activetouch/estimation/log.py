@@ -245,6 +245,31 @@ class EvidenceLog:
                 log.mark_update()
         return log
 
+    def without(self, kind: str, index: int) -> EvidenceLog:
+        """This log as if one event had never come: contact (``kind="contact"``) or miss
+        (``"miss"``) number ``index`` (0-based, in the order they came).
+
+        The updates stay where they came, counted without that event; an update that
+        took only that event is dropped. Replaying the result is therefore the
+        session that never received it, bit for bit. ``index`` is trusted: check it
+        against :attr:`contacts` or :attr:`misses` first.
+        """
+        skip = CONTACT if kind == "contact" else MISS
+        marks = set(self._updates)
+        log = EvidenceLog()
+        seen = 0
+        for count, (event, values) in enumerate(self.events(), start=1):
+            dropped = event == skip and seen == index
+            seen += event == skip
+            if not dropped:
+                if event == CONTACT:
+                    log.add_contact(*values)
+                else:
+                    log.add_miss(*values)
+            if count in marks and len(log):
+                log.mark_update()
+        return log
+
     def events(self) -> Iterator[tuple[str, tuple[Any, ...]]]:
         """The events in order: ``("c", (point, noise, origin, direction, normal, normal_noise))``,
         ``("m", (origin, direction))``.

@@ -1,0 +1,185 @@
+"""Real scenes: misses that contradict the estimate, and contacts taken back."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+import activetouch as at
+from activetouch.cli import main
+from activetouch.estimation.fit import miss_depths
+from activetouch.estimation.log import EvidenceLog
+from activetouch.experiment.sensor import SimulatedSensor
+
+from .loop import touch_until
+
+RADIUS = 0.05
+TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+
+
+def _sphere(inverted: bool = False) -> at.ObjectModel:
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS)
+    if inverted:
+        mesh.invert()  # normals inward: many real meshes come so
+    return at.ObjectModel.from_trimesh(mesh, name="sphere")
+
+
+@pytest.mark.parametrize("inverted", [False, True])
+@pytest.mark.parametrize("radius", [0.0, 0.004])
+def test_a_missed_rays_depth_inside_a_sphere_is_the_closed_form(inverted: bool, radius: float) -> None:
+    """A ray passing ``b`` from the centre of a sphere of radius R reaches ``R - b (+ r)`` deep."""
+    model = _sphere(inverted)
+    pose = at.Pose.from_rotvec([0.2, 0.1, -0.3], [0.1, -0.2, 0.3])
+    rng = np.random.default_rng(7)
+    offsets = np.array([0.0, 0.01, 0.025, 0.04, 0.049, 0.06])
+    d = rng.normal(size=(len(offsets), 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    side = np.cross(d, rng.normal(size=(len(offsets), 3)))
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    centre = pose.translation  # the sphere's centre is the frame's origin
+    origins = centre + offsets[:, None] * side - 0.3 * d
+    depth, points, _ = miss_depths(model, origins, d, pose, radius)
+    expected = np.maximum(RADIUS - offsets + radius, 0.0)
+    # The icosphere's facets lie up to 0.1 mm inside the true sphere; the path is sampled.
+    np.testing.assert_allclose(depth, expected, atol=3e-4)
+    deep = depth > 0.005
+    # The deepest point is the path's closest approach to the centre.
+    np.testing.assert_allclose(np.linalg.norm(points[deep] - centre, axis=1), offsets[deep], atol=2e-3)
+
+
+def _session(model: at.ObjectModel, seed: int = 3) -> at.TouchSession:
+    return at.TouchSession(model, INITIAL, prior=at.PosePrior(INITIAL, 0.2, 0.02), seed=seed)
+
+
+def _through(model: at.ObjectModel, pose: at.Pose, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Rays aimed at random points deep inside the posed object, as (origin, direction) rows."""
+    inner = model.surface_points[rng.choice(len(model.surface_points), count)]
+    target = pose.apply(0.5 * (inner + model.centroid))
+    d = rng.normal(size=(count, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.hstack([target - 0.4 * d, d])
+
+
+def _beside(model: at.ObjectModel, pose: at.Pose, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Rays that truly miss the posed object, aimed close beside it."""
+    rows = []
+    while len(rows) < count:
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        target = pose.apply(model.centroid) + rng.uniform(-0.08, 0.08, 3)
+        o = target - 0.4 * d
+        if not model.intersect(o[None], d[None], pose).hit[0]:
+            rows.append([*o, *d])
+    return np.array(rows)
+
+
+def test_misses_through_a_right_estimate_drive_its_confidence_down_and_misses_beside_it_do_not(
+    potato: at.ObjectModel,
+) -> None:
+    sensor = SimulatedSensor(potato, TRUTH, 0.002, np.random.default_rng(0))
+    session = touch_until(_session(potato), sensor, 20, 0.002)
+    assert at.experiment.metrics.rotation_error_deg(session.pose, TRUTH) < 3
+    rng = np.random.default_rng(1)
+    beside = _session(potato)
+    beside.add_contacts(session.contacts, 0.002, **_rays(session))
+    clean = beside.estimate
+    beside.add_misses(*np.hsplit(_beside(potato, TRUTH, 10, rng), 2))
+    assert beside.estimate.fit.ok and beside.estimate.fit.misses_inside == 0
+    assert beside.estimate.confidence >= clean.confidence - 0.05
+    through = _session(potato)
+    through.add_contacts(session.contacts, 0.002, **_rays(session))
+    through.add_misses(*np.hsplit(_through(potato, TRUTH, 10, rng), 2))
+    fit = through.estimate.fit
+    assert through.estimate.confidence <= 0.1 and not fit.ok
+    assert fit.misses_inside >= 5 and "missed ray" in fit.reason and fit.max_miss_depth > 0.01
+    # The fit's JSON round trip keeps the misses.
+    assert at.PoseBelief.from_dict(through.estimate.to_dict()).fit == fit
+
+
+def _rays(session: at.TouchSession) -> dict[str, np.ndarray]:
+    rays = np.array(session.to_dict()["rays"])
+    return {"origins": rays[:, :3], "directions": rays[:, 3:]}
+
+
+def test_the_cli_names_misses_through_the_estimate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = at.ObjectModel.load("potato")
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(2))
+    session = touch_until(_session(model), sensor, 15, 0.002)
+    rays = np.array(session.to_dict()["rays"])
+    rows = np.hstack([session.contacts, rays, np.full((len(rays), 1), 0.002)])
+    header = "x,y,z,ox,oy,oz,dx,dy,dz,noise"
+    np.savetxt(tmp_path / "c.csv", rows, delimiter=",", header=header, comments="")
+    # Ten missed rays straight through the centroid of the estimated object.
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(10, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    centre = session.pose.apply(model.centroid)
+    misses = np.hstack([centre - 0.4 * d, d])
+    np.savetxt(tmp_path / "m.csv", misses, delimiter=",", header="ox,oy,oz,dx,dy,dz", comments="")
+    (tmp_path / "p.json").write_text(json.dumps(at.files.pose_to_dict(INITIAL)))
+    base = ["estimate", "--mesh", "potato", "--contacts", str(tmp_path / "c.csv")]
+    base += ["--initial-pose", str(tmp_path / "p.json"), "--prior-rotation-deg", "11.46"]
+    assert main([*base, "--json"]) == 0
+    alone = json.loads(capsys.readouterr().out)["estimate"]
+    assert alone["fit"]["ok"] and alone["fit"]["misses_inside"] == 0
+    assert main([*base, "--misses", str(tmp_path / "m.csv")]) == 3
+    out = capsys.readouterr().out
+    assert "confidence     0.00" in out and "10 missed rays of 10 pass through the estimated object" in out
+    # Leaving the misses out again is the file without them.
+    assert main([*base, "--misses", str(tmp_path / "m.csv"), "--exclude-misses", "1-10", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["estimate"] == alone
+
+
+def _replay(model: at.ObjectModel, events: list, skip: int | None = None) -> at.TouchSession:
+    """A session fed the events one by one, all but event number ``skip``."""
+    session = _session(model)
+    for k, (kind, values) in enumerate(events):
+        if k == skip:
+            continue
+        if kind == "c":
+            session.add_contact(values[0], values[1], origin=values[2], direction=values[3])
+        else:
+            session.add_miss(*values)
+    return session
+
+
+def test_a_retracted_contact_or_miss_is_as_if_it_never_came(potato: at.ObjectModel, tmp_path: Path) -> None:
+    sensor = SimulatedSensor(potato, TRUTH, 0.002, np.random.default_rng(4))
+    clean = touch_until(_session(potato), sensor, 12, 0.002)
+    events = list(EvidenceLog.from_dict(clean.to_dict(), "the session").events())
+    where = [k for k, (kind, _) in enumerate(events) if kind == "c"][6]
+    origin, direction = events[where][1][2], events[where][1][3]
+    # A finger stopped 10 cm early, on something else, before the seventh contact.
+    bad = ("c", (origin + 0.1 * direction, 0.002, origin, direction))
+    planted = _replay(potato, [*events[:where], bad, *events[where:]])
+    assert planted.estimate.confidence < clean.estimate.confidence
+    assert planted.retract(6).to_dict() == clean.estimate.to_dict()  # bit for bit
+    assert planted.propose().to_dict() == clean.propose().to_dict()
+    # It stays retracted in the saved session.
+    planted.save(tmp_path / "s.json")
+    assert at.TouchSession.load(tmp_path / "s.json", potato).estimate.to_dict() == clean.estimate.to_dict()
+    # A missed ray.
+    first_miss = next(k for k, (kind, _) in enumerate(events) if kind == "m")
+    again = _replay(potato, events)
+    assert again.retract(0, kind="miss").to_dict() == _replay(potato, events, first_miss).estimate.to_dict()
+    # A contact out of a batch: the batch without it.
+    rays = _rays(clean)
+    batch = _session(potato)
+    batch.add_contacts(clean.contacts, 0.002, **rays)
+    keep = np.arange(len(clean.contacts)) != 4
+    expected = _session(potato)
+    expected.add_contacts(
+        clean.contacts[keep], 0.002, origins=rays["origins"][keep], directions=rays["directions"][keep]
+    )
+    assert batch.retract(4).to_dict() == expected.estimate.to_dict()
+    with pytest.raises(at.InputError, match=r"no contact 11 to retract: the session holds 11 contacts"):
+        batch.retract(11)
+    with pytest.raises(at.InputError, match="kind must be"):
+        batch.retract(0, kind="contacts")
