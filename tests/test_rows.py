@@ -53,10 +53,17 @@ CONFIGS = {
 }
 
 
+#: Columns added after the rows were saved, and their values with the new options off.
+ADDED = {"false_contacts": "0", "outliers": ("0", ""), "outliers_caught": ("0", "")}
+
+
 def _rows(text: str) -> list[dict[str, str]]:
     rows = list(csv.DictReader(io.StringIO(text)))
     for row in rows:
         row.pop("decision_time_s")
+        for name, off in ADDED.items():
+            if name in row:
+                assert row.pop(name) in off, f"{name} is not off"
     return rows
 
 

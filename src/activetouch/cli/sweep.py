@@ -142,6 +142,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         probe_radius=args.probe_radius,
         contact_point=args.contact_point,
         normal_noise=None if args.normal_noise_deg is None else math.radians(args.normal_noise_deg),
+        false_contacts=args.false_contacts,
+        hypotheses={} if args.outlier_rate is None else {"outlier_rate": args.outlier_rate},
     )
     unknown = [p for p in config.policies if p not in policy_names()]
     if unknown:
@@ -303,6 +305,22 @@ def _add_sweep_arguments(
         metavar="DEGREES",
         help="the sensor also measures each contact's normal with this s.d. (e.g. 10); the estimator, "
         "the planner and the floor use it (default: no normals)",
+    )
+    rep.add_argument(
+        "--false-contacts",
+        type=float,
+        default=d("false_contacts"),
+        metavar="SHARE",
+        help="this share of the policy's touches stop early, at a random depth before the object "
+        "(default 0), e.g. 0.1",
+    )
+    rep.add_argument(
+        "--outlier-rate",
+        type=float,
+        default=None,
+        metavar="RATE",
+        help="the estimator's prior share of false contacts, its outlier model (default: the "
+        "hypotheses estimator's default; 0 turns the model off)",
     )
     rep.add_argument("--seed", type=int, default=d("seed"), help=f"base seed (default {d('seed')})")
     rep.add_argument("--out", default=out, help=f"output folder (default ./{out})")

@@ -71,6 +71,12 @@ class PoseBelief:
     confident : bool
         ``confidence`` at least the options' ``confidence_threshold`` (0.9): the
         estimate can be trusted; otherwise touch more before trusting it.
+    outlier_probabilities : ndarray, shape (n,)
+        Each contact's posterior probability, at the estimate, of being a false
+        contact (stopped early by something else), in the order the contacts came;
+        all 0 with the outlier model off (``outlier_rate=0``). Above 0.5: more
+        likely false than not; :meth:`TouchSession.retract
+        <activetouch.session.TouchSession.retract>` takes one back.
     """
 
     quaternion: FloatArray
@@ -92,6 +98,12 @@ class PoseBelief:
     tolerance_rotation: float = field(repr=False)
     tolerance_translation: float = field(repr=False)
     confident: bool
+    outlier_probabilities: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    @property
+    def likely_outliers(self) -> list[int]:
+        """The contacts (0-based, in the order they came) more likely false than not."""
+        return [int(i) for i in np.flatnonzero(self.outlier_probabilities > 0.5)]
 
     @property
     def pose(self) -> Pose:
@@ -112,7 +124,8 @@ class PoseBelief:
         ``centroid`` (m, object frame), ``confidence`` with its ``tolerance``
         (radians, metres) and ``confident``, ``ambiguous``, ``ambiguity``, ``modes``
         (each with its weight, pose, covariance and its offset from the estimate),
-        ``fit``, ``residual`` (m), ``refinement`` (the last update's iterations, and
+        ``fit``, ``outliers`` (each contact's ``probabilities`` of being false, and
+        the ``likely`` ones, above 0.5), ``residual`` (m), ``refinement`` (the last update's iterations, and
         whether its last step was below the tolerance), ``hypotheses`` (the kept
         bank) and ``pose_with_covariance`` (ROS order).
         """
@@ -137,6 +150,10 @@ class PoseBelief:
                 for mode in self.modes
             ],
             "fit": self.fit.to_dict(),
+            "outliers": {
+                "probabilities": self.outlier_probabilities.tolist(),
+                "likely": self.likely_outliers,
+            },
             "residual": self.residual,
             "refinement": {"iterations": self.iterations, "last_step_below_tolerance": self.converged},
             "hypotheses": {
@@ -173,6 +190,10 @@ class PoseBelief:
                 tolerance_rotation=float(data["tolerance"]["rotation"]),
                 tolerance_translation=float(data["tolerance"]["translation"]),
                 confident=bool(data["confident"]),
+                # An estimate written before the outlier model has none.
+                outlier_probabilities=np.asarray(
+                    data.get("outliers", {}).get("probabilities", []), dtype=np.float64
+                ),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"not a hypotheses estimate ({type(exc).__name__}: {exc})") from None

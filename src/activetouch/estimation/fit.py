@@ -259,6 +259,8 @@ def fit_test(
     max_miss_depth_sd: float = 5.0,
     covariance: FloatArray | None = None,
     centre: FloatArray | None = None,
+    outlier_probabilities: FloatArray | None = None,
+    outlier_rate: float = 0.0,
 ) -> Fit:
     """Test whether the touches fit the mesh at ``pose``: a χ² test, a distance test, and the misses.
 
@@ -286,17 +288,37 @@ def fit_test(
         The estimate's covariance (centroid coordinates); without it only the noise counts.
     centre : ndarray, shape (3,), optional
         World position of the model's centroid at ``pose`` (required with ``covariance``).
+    outlier_probabilities : ndarray, shape (n,), optional
+        With the outlier model (``outlier_rate`` ε > 0): each contact's posterior of
+        being false. The contacts more likely false than not leave the χ² and the
+        distance tests (the sensor model is tested on the others), and their count
+        ``k`` is itself tested: ``P(Binomial(n, ε) >= k) < alpha`` fails the fit,
+        since more false contacts than ε allows means the model, not the contacts,
+        is wrong.
+    outlier_rate : float
     """
     # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
-    from scipy.special import chdtrc
+    from scipy.special import bdtrc, chdtrc
 
     r, distance = residuals(model, touches, pose, min_cos, probe_radius)
-    z = r / touches.noise
+    problems = []
+    true = np.ones(len(r), dtype=bool)
+    if outlier_probabilities is not None and outlier_rate > 0:
+        true = outlier_probabilities <= 0.5
+        false = len(r) - int(np.count_nonzero(true))
+        # P(Binomial(n, ε) >= k) is bdtrc(k - 1, n, ε).
+        if false and float(bdtrc(false - 1, len(r), outlier_rate)) < alpha:
+            problems.append(
+                f"{false} of {len(r)} contacts read as false, more than an outlier rate of "
+                f"{outlier_rate:g} explains"
+            )
+        if not np.any(true):
+            true = np.ones(len(r), dtype=bool)
+    z = r[true] / touches.noise[true]
     statistic = float(z @ z)
     dof = len(z)
     p_value = float(chdtrc(dof, statistic))
-    median_sd = float(np.median(distance / touches.noise))
-    problems = []
+    median_sd = float(np.median(distance[true] / touches.noise[true]))
     if median_sd > max_distance_sd:
         problems.append(f"the contacts lie {median_sd:.3g} noise s.d. from the surface on median")
     if p_value < alpha:

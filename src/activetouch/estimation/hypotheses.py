@@ -158,6 +158,14 @@ class HypothesesOptions:
         that many contacts plus a few passes of the hypotheses that still weigh (the
         best ``keep``, and any within ``settle_nats`` of the best) over all of them.
         No effect up to this many contacts.
+    outlier_rate : float
+        The prior probability ε that a contact is false: stopped early, before the
+        object, by something else (clutter, a cable, the table's edge). 0 turns the
+        outlier model off. Above 0 each contact before the predicted surface (or
+        without a usable hit) is a mixture of the sensor model and a uniform density
+        along its ray (``docs/estimators.md``), the rows are weighted by each
+        contact's posterior of being true, and :attr:`PoseBelief.outlier_probabilities`
+        reports each contact's posterior of being false.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
@@ -199,6 +207,7 @@ class HypothesesOptions:
     local_translation_sd: float = 0.015
     coarse_noise: float = 0.005
     prefit_contacts: int = 128
+    outlier_rate: float = 0.0
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
@@ -244,6 +253,11 @@ class HypothesesOptions:
         if not 0.0 < self.confidence_threshold <= 1.0:
             raise InputError(
                 f"confidence_threshold must be in (0, 1]; received {self.confidence_threshold!r}"
+            )
+        if not 0.0 <= self.outlier_rate < 0.5:
+            raise InputError(
+                "outlier_rate must be in [0, 0.5), the prior share of false contacts; "
+                f"received {self.outlier_rate!r}"
             )
         if not 0.0 <= self.min_cos < 1.0:
             raise InputError(f"min_cos must be in [0, 1); received {self.min_cos!r}")
@@ -593,6 +607,11 @@ def _belief(
     centroid = like.centroid
     trans = u - rot @ centroid
     estimate = Pose(quats[0], trans[0])
+    outliers = np.zeros(len(like.data))
+    if opts.outlier_rate > 0:
+        found = like.system(rot[:1], u[:1], use_rays=True, want_outliers=True).outliers
+        assert found is not None  # asked for
+        outliers = found[0]
     fit = fit_test(
         like.model,
         like.data,
@@ -604,6 +623,8 @@ def _belief(
         max_miss_depth_sd=opts.fit_max_miss_depth_sd,
         covariance=cov,
         centre=u[0],
+        outlier_probabilities=outliers,
+        outlier_rate=opts.outlier_rate,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)
@@ -613,6 +634,7 @@ def _belief(
         else 0.0
     )
     return PoseBelief(
+        outlier_probabilities=outliers,
         quaternion=quats[0],
         translation=trans[0],
         covariance=cov,

@@ -47,6 +47,9 @@ IntArray = NDArray[np.int64]
 #: A hypothesis step's size is radians plus this many times metres (1e-7 m counts like
 #: 1e-5 rad): one number for the convergence test, small only when both parts are small.
 STEP_METRE_WEIGHT = 100.0
+#: The shortest ray an outlier is uniform over, metres: a contact at the ray's origin
+#: must not make the outlier's density unbounded.
+MIN_OUTLIER_LENGTH = 0.01
 
 
 class RayEvidence(NamedTuple):
@@ -67,6 +70,11 @@ class RayEvidence(NamedTuple):
     #: ``κ = 0`` for a contact without a normal.
     normals: FloatArray
     kappa: FloatArray
+    #: The outlier mixture (all 0: off): each contact's ``ε/(1-ε) σ sqrt(2π)`` (times
+    #: ``1/(2κ)`` with a normal) (n,), and the length of the ray it is uniform over where no
+    #: usable hit gives one (n,), metres.
+    outlier_scale: FloatArray
+    outlier_length: FloatArray
 
 
 class MeshData(NamedTuple):
@@ -417,6 +425,7 @@ def bank_objective(
     mesh: MeshData,
     prior: PriorData,
     costs: CostOptions,
+    outliers: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The hypothesis objective and its Gauss-Newton normal equations, compiled.
 
@@ -434,6 +443,14 @@ def bank_objective(
     :meth:`~activetouch.objects.model.ObjectModel.sweep`; the contact is the
     centre, so the point-to-plane residual is the centre's offset less the radius.
     A point probe passes empty arrays and computes its hit from the triangle.
+
+    The outlier mixture (``evidence.outlier_scale > 0``): a contact that lies before
+    the predicted surface along its ray, or has no usable hit, may also have stopped
+    on something else, uniformly along the ray: its cost is
+    ``-log(exp(-c) + scale / L)``, ``c`` the sensor model's, and its rows are
+    weighted by the posterior probability that it is not an outlier (IRLS).
+    ``outliers`` (H, n), or (0, 0) for none, receives the posterior probability
+    that each contact is an outlier.
     """
     contacts, inv_noise, ray_of = evidence.contacts, evidence.inv_noise, evidence.ray_of
     lam_obs, ray_o, ray_d, n_touch_rays = (
@@ -474,6 +491,7 @@ def bank_objective(
             usable = False
             missed = False
             r = 0.0
+            lam = 0.0
             j = ray_of[i]
             if use_rays and j >= 0:
                 f = tri[h, j]
@@ -563,14 +581,35 @@ def bank_objective(
                     n0, n1, n2 = -n0, -n1, -n2
                 e0, e1, e2 = n0 - m0, n1 - m1, n2 - m2
                 c_i += 0.5 * kappa * (e0 * e0 + e1 * e1 + e2 * e2)
+            inlier = 1.0
+            scale = evidence.outlier_scale[i]
+            if scale > 0.0 and (not usable or r < 0.0):
+                # Stopped early on something else, uniformly along the ray up to the surface:
+                # -log(exp(-c) + scale / L) by log-sum-exp, and the inlier's posterior.
+                length = lam if usable else evidence.outlier_length[i]
+                log_a = np.log(scale / max(length, MIN_OUTLIER_LENGTH))
+                top = max(-c_i, log_a)
+                mixed = -(top + np.log(np.exp(-c_i - top) + np.exp(log_a - top)))
+                inlier = np.exp(mixed - c_i)
+                c_i = mixed
+            if outliers.shape[0] > 0:
+                outliers[h, i] = 1.0 - inlier
             if c_i > cost_cap:
                 total += cost_cap
                 continue
             total += c_i
-            for x in range(6):
-                b[x] += jac[x] * w * r * w
-                for y in range(6):
-                    a[x, y] += jac[x] * jac[y] * w * w
+            if inlier == 1.0:
+                for x in range(6):
+                    b[x] += jac[x] * w * r * w
+                    for y in range(6):
+                        a[x, y] += jac[x] * jac[y] * w * w
+            else:
+                w2 = w * w * inlier
+                kappa = kappa * inlier
+                for x in range(6):
+                    b[x] += jac[x] * r * w2
+                    for y in range(6):
+                        a[x, y] += jac[x] * jac[y] * w2
             if kappa > 0.0:
                 # d n / d phi = -[n]x: residual sqrt(κ) (n - m), rows sqrt(κ) (-[n]x), no translation part.
                 rows[0, 0], rows[0, 1], rows[0, 2] = 0.0, n2, -n1

@@ -24,6 +24,16 @@ Likelihood of a touch
     the point-to-plane distance to the surface is used instead, plus
     ``miss_penalty`` nats where the ray misses the hypothesis. Each contact's cost
     is capped at ``cost_cap`` nats so that one outlier cannot dominate.
+False contacts (``outlier_rate`` ε > 0)
+    A finger stopped early by something else reports a contact on its ray before
+    the surface. Such a contact is, with probability ε, uniform along the ray from
+    its origin to the predicted surface (length ``L = lambda``; the observed length,
+    or the model's diagonal without a ray, where no usable hit gives one):
+    ``p = (1 - ε) N(lambda_obs; lambda, σ²) + ε / L``, for a contact before the
+    surface or without a usable hit (one beyond the surface cannot have stopped
+    early). A measured normal's outlier density is uniform on the sphere. The
+    Gauss-Newton rows are weighted by each contact's posterior probability of
+    being an inlier (iteratively reweighted least squares).
 Missed rays
     A ray that was executed and touched nothing costs ``miss_penalty`` nats at
     every hypothesis where that ray would hit the mesh.
@@ -85,12 +95,15 @@ class NormalEquations:
         ``J^T r``.
     matches : ndarray of int, shape (H, n)
         Nearest surface-sample point of each contact (tree order; -1 where not searched).
+    outliers : ndarray, shape (H, n), or None
+        Each contact's posterior probability of being an outlier, where asked for.
     """
 
     cost: FloatArray
     a: FloatArray
     b: FloatArray
     matches: NDArray[np.int64]
+    outliers: FloatArray | None = None
 
 
 class Likelihood:
@@ -120,6 +133,17 @@ class Likelihood:
         self.inv_noise = 1.0 / data.noise
         self.ray_of = np.full(len(data), -1, dtype=np.int64)
         self.ray_of[self.ray_index] = np.arange(len(self.ray_index))
+        normals, kappa = data.normal_terms()
+        rate = float(options.outlier_rate)
+        if rate > 0:
+            # ε/(1-ε) times the Gaussian's normaliser σ sqrt(2π), and a measured normal's
+            # uniform density on the sphere against the von Mises-Fisher's, 1/(2κ).
+            scale = rate / (1.0 - rate) * data.noise * np.sqrt(2.0 * np.pi)
+            scale = np.where(kappa > 0, scale / (2.0 * np.maximum(kappa, 1e-300)), scale)
+            length = np.full(len(data), float(np.linalg.norm(model.extents)))
+            length[self.ray_index] = self.lam_obs
+        else:
+            scale = length = np.zeros(len(data))
         self._evidence = kernels.RayEvidence(
             data.contacts,
             self.inv_noise,
@@ -128,7 +152,10 @@ class Likelihood:
             self.ray_origins,
             self.ray_directions,
             len(self.ray_index),
-            *data.normal_terms(),
+            normals,
+            kappa,
+            scale,
+            length,
         )
         self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
         pose = prior.pose
@@ -152,7 +179,12 @@ class Likelihood:
         )
 
     def system(
-        self, rot: FloatArray, u: FloatArray, use_rays: bool, guess: NDArray[np.int64] | None = None
+        self,
+        rot: FloatArray,
+        u: FloatArray,
+        use_rays: bool,
+        guess: NDArray[np.int64] | None = None,
+        want_outliers: bool = False,
     ) -> NormalEquations:
         """Objective and normal equations at hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3).
 
@@ -161,7 +193,9 @@ class Likelihood:
         is the pre-fit: point-to-plane residuals for every contact, no ray
         penalties. With rays, the closest-point search runs only for the contacts
         whose ray gives no usable hit at a hypothesis. ``guess`` (H, n) seeds that
-        search with the matches of a nearby hypothesis.
+        search with the matches of a nearby hypothesis. ``want_outliers``: also each
+        contact's posterior probability of being an outlier (0 everywhere with the
+        outlier model off).
         """
         count, n = u.shape[0], len(self.data)
         k_all = len(self.ray_origins)
@@ -180,6 +214,7 @@ class Likelihood:
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
+        outliers = np.zeros((count, n) if want_outliers else (0, 0))
         cost, a, b = kernels.bank_objective(
             rot,
             u,
@@ -192,8 +227,9 @@ class Likelihood:
             self._mesh,
             self._prior,
             self._costs,
+            outliers,
         )
-        return NormalEquations(cost, a, b, matches)
+        return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
 
     def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:
         """Mean distance (m) of the contacts to the surface at each hypothesis, shape (H,).

@@ -110,6 +110,11 @@ class ExperimentConfig:
         The sensor also measures each contact's normal, with this s.d. (radians), and
         the estimator, the planner (a rank-3 touch) and the floor use it; ``None``
         (default): no normals.
+    false_contacts : float
+        The share of the policy's touches (after the random first ones) that stop
+        early, at a uniform depth between the ray's origin and the object
+        (:class:`~activetouch.experiment.sensor.FalseContacts`); 0 (default): none.
+        The estimator's model of them is ``hypotheses={"outlier_rate": ε}``.
     belief : {"auto", "tiqf", "6d"}
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
@@ -141,6 +146,7 @@ class ExperimentConfig:
     probe_radius: float = 0.0
     contact_point: str = "centre"
     normal_noise: float | None = None
+    false_contacts: float = 0.0
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):
@@ -215,6 +221,8 @@ class ExperimentConfig:
                 "run it with --estimators hypotheses, or give the ball's front (--contact-point front)"
             )
 
+        if not (isinstance(self.false_contacts, (int, float)) and 0 <= self.false_contacts < 1):
+            raise InputError(f"false_contacts must be a share in [0, 1); received {self.false_contacts!r}")
         if self.normal_noise is not None:
             if not (isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi):
                 raise InputError(f"normal_noise must be radians in (0, pi]; received {self.normal_noise!r}")

@@ -42,7 +42,7 @@ from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import MIXTURE_CRITERION, make_planner
 from . import metrics
 from .config import ExperimentConfig
-from .sensor import FrontOfBall, TouchSensor, execute, make_sensor, random_touch
+from .sensor import FalseContacts, FrontOfBall, TouchSensor, execute, make_sensor, random_touch
 
 __all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
 
@@ -85,6 +85,8 @@ class Stream(IntEnum):
     BANK = 4
     #: The noise of the measured normals (keyed by the policy), apart from the contacts' own.
     NORMAL_NOISE = 5
+    #: Which of the policy's touches stop early, and where (keyed by the policy).
+    FALSE_CONTACTS = 6
 
 
 def _stream(config: ExperimentConfig, run: int, stream: Stream, *key: int) -> np.random.Generator:
@@ -137,6 +139,8 @@ class _Track:
         self.options = TIQFOptions.build(**config.options)
         self.noise = max(config.noise, MIN_NOISE)
         self.log = EvidenceLog()
+        # The contacts (indices in the log) that stopped early on something else.
+        self.false: list[int] = []
         self.prior: PosePrior
         if config.global_search:
             # Orientation unknown: the box is centred at the true centroid moved by the
@@ -183,9 +187,10 @@ class _Track:
 
         The physical probe's rows (a ball's, whatever the estimator is told), so that
         the floor is what the touches allowed; a grazing touch that the exact ball
-        misses at the truth adds nothing.
+        misses at the truth adds nothing, and neither does a false contact (what an
+        oracle that knew which contacts were false would have).
         """
-        rays = self.log.rays
+        rays = np.delete(self.log.rays, self.false, axis=0)
         if self.probe_radius > 0:
             # Another engine's touch may graze where the exact ball passes a hair's breadth clear
             # (Bullet stops within its tolerance): such a touch carries no information of the model's.
@@ -293,6 +298,14 @@ class _Episode:
         self.base_sensor = sensor
         front = config.contact_point == "front" and config.probe_radius > 0
         self.sensor: TouchSensor = FrontOfBall(sensor, config.probe_radius) if front else sensor
+        self.false: FalseContacts | None = None
+        if config.false_contacts > 0:
+            self.false = FalseContacts(
+                self.sensor,
+                config.false_contacts,
+                _stream(config, run, Stream.FALSE_CONTACTS, _policy_key(policy)),
+            )
+            self.sensor = self.false
         # A ball starts its approach two radii behind the planned origin, clear of the object.
         self.backoff = 2.0 * float(config.probe_radius)
         self.rows: list[dict[str, Any]] = []
@@ -307,6 +320,8 @@ class _Episode:
                 self.config, self.run_index, Stream.NORMAL_NOISE, _policy_key(self.policy)
             )
         policy_rng = _stream(self.config, self.run_index, Stream.POLICY, _policy_key(self.policy))
+        if self.false is not None:
+            self.false.active = True  # the first touches are the robot's own, clean
         while len(self.track.log.contacts) < self.config.touches:
             estimate = self._policy_touch(estimate, policy_rng)
         return self.rows
@@ -353,6 +368,8 @@ class _Episode:
             track.log.add_miss(origin, proposal.direction)
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} rays in a row missed the object, random ones included")
+        if self.false is not None and self.false.last_false:
+            track.false.append(len(track.log.contacts))
         track.log.add_contact(
             contact, None, origin, proposal.direction, self.sensor.last_normal, self.sensor.normal_noise
         )
@@ -396,5 +413,10 @@ class _Episode:
                 "failure": "",
                 "confidence": "" if belief is None else belief.confidence,
                 "modes": "" if belief is None else len(belief.modes),
+                "false_contacts": len(self.track.false),
+                "outliers": "" if belief is None else len(belief.likely_outliers),
+                "outliers_caught": ""
+                if belief is None
+                else len(set(belief.likely_outliers) & set(self.track.false)),
             }
         )

@@ -16,6 +16,7 @@ from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
 
 __all__ = [
+    "FalseContacts",
     "FrontOfBall",
     "SimulatedSensor",
     "TouchSensor",
@@ -267,3 +268,69 @@ class FrontOfBall:
             return None
         d = as_float_array(direction, "direction").reshape(3)
         return contact + self.probe_radius * d / np.linalg.norm(d)
+
+
+class FalseContacts:
+    """A sensor some of whose touches stop early, on something that is not the object.
+
+    Once :attr:`active`, each touch that reaches the object stops instead, with
+    probability ``rate``, at a uniform depth between the ray's origin and the true
+    contact: a finger stopped by clutter, a cable or the table's edge. Its normal
+    (where the wrapped sensor measures normals) is uniform over the directions that
+    face the probe. :attr:`last_false` says whether the last touch was one.
+
+    Parameters
+    ----------
+    sensor : TouchSensor
+    rate : float
+        The share of touches that stop early, in [0, 1).
+    rng : numpy.random.Generator
+        The stream of which touches stop early, and where (apart from the noise's).
+    """
+
+    def __init__(self, sensor: TouchSensor, rate: float, rng: np.random.Generator) -> None:
+        if not 0.0 <= rate < 1.0:
+            raise InputError(f"the share of false contacts must be in [0, 1); received {rate!r}")
+        self.sensor = sensor
+        self.rate = float(rate)
+        self.false_rng = rng
+        self.active = False
+        self.last_false = False
+        self._normal: FloatArray | None = None
+
+    @property
+    def rng(self) -> np.random.Generator:
+        return self.sensor.rng
+
+    @rng.setter
+    def rng(self, value: np.random.Generator) -> None:
+        self.sensor.rng = value
+
+    @property
+    def misses(self) -> int:
+        return self.sensor.misses
+
+    @property
+    def last_normal(self) -> FloatArray | None:
+        if self.last_false and self.sensor.normal_noise is not None:
+            return self._normal
+        return self.sensor.last_normal
+
+    @property
+    def normal_noise(self) -> float | None:
+        return self.sensor.normal_noise
+
+    def touch(self, origin: Any, direction: Any) -> FloatArray | None:
+        """The wrapped sensor's contact, or, for a false one, a point before it on the ray."""
+        contact = self.sensor.touch(origin, direction)
+        self.last_false = False
+        if contact is None or not self.active or self.false_rng.random() >= self.rate:
+            return contact
+        o = as_float_array(origin, "origin").reshape(3)
+        d = as_float_array(direction, "direction").reshape(3)
+        d = d / np.linalg.norm(d)
+        self.last_false = True
+        normal = self.false_rng.standard_normal(3)
+        normal /= np.linalg.norm(normal)
+        self._normal = -normal if normal @ d > 0 else normal
+        return np.asarray(o + self.false_rng.uniform() * (contact - o), dtype=np.float64)

@@ -56,9 +56,20 @@ COLUMNS = (
     "failure",
     "confidence",
     "modes",
+    "false_contacts",
+    "outliers",
+    "outliers_caught",
 )
 #: Columns added after the first release: files without them still read, with empty cells.
-OPTIONAL_COLUMNS = ("choices", "failure", "confidence", "modes")
+OPTIONAL_COLUMNS = (
+    "choices",
+    "failure",
+    "confidence",
+    "modes",
+    "false_contacts",
+    "outliers",
+    "outliers_caught",
+)
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 
 RESULTS = "results.csv"
