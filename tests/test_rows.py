@@ -27,10 +27,17 @@ from activetouch.experiment.episode import run_episode
 from activetouch.experiment.storage import csv_block
 
 ROWS = Path(__file__).parent / "data" / "rows"
+#: The options that came after the rows were saved, off: the outlier model (0.3.0 turned it on).
+OFF = {"outlier_rate": 0.0}
 CONFIGS = {
     "local": (
         ExperimentConfig(
-            object="potato", runs=1, touches=8, policies=("dopt", "mi"), estimators=("hypotheses",)
+            object="potato",
+            runs=1,
+            touches=8,
+            policies=("dopt", "mi"),
+            estimators=("hypotheses",),
+            hypotheses=OFF,
         ),
         "hypotheses",
     ),
@@ -47,6 +54,7 @@ CONFIGS = {
             init_rotation_deg=180.0,
             policies=("mi",),
             estimators=("hypotheses",),
+            hypotheses=OFF,
         ),
         "hypotheses",
     ),
@@ -80,7 +88,7 @@ def test_the_same_seed_gives_the_rows_saved_before(potato: at.ObjectModel, name:
 def test_without_settling_the_rows_are_those_before_it(potato: at.ObjectModel, name: str) -> None:
     # Settling hypotheses is the one change of method since the first rows were saved.
     config, estimator = CONFIGS[name]
-    config = dataclasses.replace(config, hypotheses={"patience": 0})
+    config = dataclasses.replace(config, hypotheses={**OFF, "patience": 0})
     rows = [r for policy in config.policies for r in run_episode(potato, config, policy, 0, estimator)]
     saved = _rows((ROWS / f"{name}_unsettled.csv").read_text())
     assert _rows(csv_block(rows, header=True)) == saved

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -183,3 +184,157 @@ def test_a_retracted_contact_or_miss_is_as_if_it_never_came(potato: at.ObjectMod
         batch.retract(11)
     with pytest.raises(at.InputError, match="kind must be"):
         batch.retract(0, kind="contacts")
+
+
+# --- a table -------------------------------------------------------------------------------
+
+TABLE = at.SupportPlane([0.0, 0.0, 2.0], 1.4)  # z = 0.7, given with a normal of length 2
+
+
+def test_a_support_plane_is_checked_and_its_distances_are_the_closed_form() -> None:
+    assert np.allclose(TABLE.normal, [0, 0, 1]) and TABLE.offset == pytest.approx(0.7)
+    assert at.SupportPlane.from_dict(TABLE.to_dict()).to_dict() == TABLE.to_dict()
+    for bad, match in (([0, 0, 0], "non-zero"), ([0, 0], "shape"), ([0, 0, float("nan")], "finite")):
+        with pytest.raises(at.InputError, match=match):
+            at.SupportPlane(bad, 0.0)
+    with pytest.raises(at.InputError, match="normal, offset"):
+        at.SupportPlane.from_dict({"normal": [0, 0, 1]})
+    rng = np.random.default_rng(0)
+    o = rng.uniform(-1, 1, (50, 3)) + np.array([0, 0, 1.5])
+    d = rng.normal(size=(50, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    travel = TABLE.ray_distance(o, d, clearance=0.01)
+    down = (d[:, 2] < 0) & (o[:, 2] > 0.71)
+    assert np.all(np.isinf(travel[~down & (o[:, 2] > 0.71)]))
+    np.testing.assert_allclose((o + travel[:, None] * d)[down, 2], 0.71, atol=1e-12)
+    frame = TABLE.frame()
+    np.testing.assert_allclose(frame.T @ frame, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(frame, np.eye(3), atol=1e-12)  # a horizontal plane's axes are the world's
+
+
+def test_a_boxs_stable_poses_are_its_faces_with_their_heights() -> None:
+    from activetouch.objects.stable import stable_poses
+
+    sides = np.array([0.12, 0.08, 0.04])
+    model = at.ObjectModel.from_trimesh(trimesh.creation.box(extents=sides), name="box")
+    stable = stable_poses(model)
+    assert len(stable) == 6 and stable.probabilities.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(np.sort(stable.heights), np.repeat(np.sort(sides) / 2, 2), atol=1e-9)
+    # Down is a face normal; the broadest faces (smallest height) are the likeliest.
+    assert np.allclose(np.sort(np.abs(stable.down), axis=1), [0, 0, 1])
+    assert stable.heights[0] == pytest.approx(0.02)
+
+
+def test_resting_draws_rest_and_the_support_terms_match_their_derivatives(potato: at.ObjectModel) -> None:
+    from activetouch.geometry import so3
+
+    prior = at.PosePrior.resting_on(TABLE, [0.3, -0.2, 0.9], [0.1, 0.05], model=potato)
+    rot, u = prior.sample(np.random.default_rng(1), 200, potato.centroid)
+    hull = potato.mesh.convex_hull.vertices
+    lowest = np.min(np.einsum("hij,vj->hvi", rot, hull - potato.centroid)[..., 2] + u[:, None, 2], axis=1)
+    # On the table but for the tilt: 2° over the part's half size moves the lowest point by < 3 mm.
+    assert np.all(np.abs(lowest - 0.7) < 0.003) and np.median(np.abs(lowest - 0.7)) < 5e-4
+    offset = u[:, :2] - [0.3, -0.2]
+    assert np.all(np.abs(offset) <= [0.1, 0.05])
+    moved = u[:5] + np.random.default_rng(2).normal(0, 0.003, (5, 3))
+    _, a, b = prior.support_terms(rot[:5], moved)
+    eps = 1e-6
+    for h in range(5):
+        numeric = np.zeros(6)
+        for i in range(6):
+            step = np.zeros(6)
+            step[i] = eps
+            up = prior.support_terms(so3.exp(step[None, :3]) @ rot[h : h + 1], moved[h : h + 1] + step[3:])
+            down = prior.support_terms(so3.exp(-step[None, :3]) @ rot[h : h + 1], moved[h : h + 1] - step[3:])
+            numeric[i] = (up[0][0] - down[0][0]) / (2 * eps)
+        np.testing.assert_allclose(b[h], numeric, rtol=1e-5, atol=1e-4)
+        assert np.all(np.linalg.eigvalsh(a[h]) > -1e-9)
+    # Its JSON names what it is and comes back unbound, to be bound to the session's model.
+    back = at.PosePrior.from_dict(prior.to_dict())
+    assert isinstance(back, at.RestingPrior) and not back.is_bound
+    assert back.bound(potato).to_dict() == prior.to_dict()
+    with pytest.raises(at.InputError, match="needs its model"):
+        back.sample(np.random.default_rng(0), 3, potato.centroid)
+
+
+def _resting_truth(model: at.ObjectModel, k: int, turn: float, where: list[float]) -> at.Pose:
+    from activetouch.geometry import so3
+    from activetouch.objects.stable import stable_poses
+
+    stable = stable_poses(model)
+    rot = so3.exp(np.array([[0.0, 0.0, turn]]))[0] @ stable.rotations[k]
+    u = np.array([*where, 0.7 + stable.heights[k]])
+    return at.Pose.from_matrix(np.block([[rot, (u - rot @ model.centroid)[:, None]], [np.zeros(3), 1.0]]))
+
+
+def test_a_session_on_a_table_finds_the_pose_and_never_proposes_a_ray_through_it(
+    potato: at.ObjectModel,
+) -> None:
+    truth = _resting_truth(potato, 1, 2.0, [0.28, -0.17])
+    spec = {
+        "mesh": "potato",
+        "prior": {
+            "orientation": "resting",
+            "plane": TABLE.to_dict(),
+            "centre": [0.3, -0.2, 0.7],
+            "half_extent": 0.1,
+        },
+        "seed": 5,
+    }
+    session = at.TouchSession.from_spec(at.SessionSpec.from_dict(spec), potato)
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(3), support_plane=TABLE)
+    for _ in range(60):
+        if len(session.contacts) >= 10:
+            break
+        proposal = session.propose()
+        for point in (proposal.origin, proposal.predicted_contact):
+            assert TABLE.height(point[None])[0] > 0.001  # above the table: no ray through it
+        contact = sensor.touch(proposal.origin, proposal.direction)
+        assert not sensor.last_table or contact is not None
+        if contact is None:
+            session.add_miss(proposal.origin, proposal.direction)
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", at.TableContactWarning)
+                session.add_contact(contact, 0.001, origin=proposal.origin, direction=proposal.direction)
+    estimate = session.estimate
+    assert at.experiment.metrics.rotation_error_deg(estimate.pose, truth) < 3
+    assert np.linalg.norm(estimate.translation - truth.translation) < 0.005
+    assert session.planner.sampler.support_plane is session.prior.plane
+    # A contact on the table is a miss of the object, said once.
+    down = np.array([0.0, 0.0, -1.0])
+    beside = np.array([0.6, 0.4, 1.0])
+    with pytest.warns(at.TableContactWarning, match="on the table"):
+        session.add_contact(beside + 0.3 * down, 0.001, origin=beside, direction=down)
+    assert session.misses >= 1 and len(session.contacts) == 10
+    with pytest.raises(at.InputError, match="on the table"):
+        session.add_contact(beside + 0.3 * down, 0.001)
+
+
+@pytest.mark.skipif(
+    not __import__("activetouch.experiment.bullet").experiment.bullet.bullet_available(), reason="no pybullet"
+)
+def test_bullets_table_stops_the_ball_where_the_simulation_does(potato: at.ObjectModel) -> None:
+    from activetouch.experiment.bullet import BulletSensor
+
+    truth = _resting_truth(potato, 0, 0.5, [0.0, 0.0])
+    rng = np.random.default_rng(4)
+    ours = SimulatedSensor(potato, truth, 0.0, rng, probe_radius=0.005, support_plane=TABLE)
+    bullet = BulletSensor(potato, truth, 0.0, rng, probe_radius=0.005, support_plane=TABLE)
+    tables = 0
+    for _ in range(40):
+        d = rng.normal(size=3)
+        d[2] = -abs(d[2]) - 0.3
+        d /= np.linalg.norm(d)
+        o = truth.translation + rng.uniform(-0.12, 0.12, 3) - 0.25 * d
+        o[2] = max(o[2], 0.8)
+        a, b = ours.touch(o, d), bullet.touch(o, d)
+        assert (a is None) == (b is None) and ours.last_table == bullet.last_table
+        if a is not None:
+            # Bullet stops within its 0.01 mm of a body, so up to that over the cosine early.
+            np.testing.assert_allclose(a, b, atol=3e-4)
+            if ours.last_table:
+                assert 0 <= b[2] - a[2] <= 1.1e-5
+        tables += ours.last_table
+    assert tables >= 5  # the rays did reach the table
+    bullet.close()

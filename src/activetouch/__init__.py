@@ -23,13 +23,15 @@ from .errors import (
     ObservabilityError,
     PlanningError,
     RayFallbackWarning,
+    TableContactWarning,
     UnitsWarning,
 )
 from .estimation.evidence import Touches, make_touches
 from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
-from .estimation.prior import PosePrior, UnknownOrientationPrior
+from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 from .experiment.sensor import SimulatedSensor
+from .geometry.plane import SupportPlane
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
 from .objects.raycast import RayHits
@@ -69,9 +71,12 @@ __all__ = [
     "RayFallbackWarning",
     "RayHits",
     "RegistrationResult",
+    "RestingPrior",
     "SessionSpec",
     "SimulatedSensor",
+    "SupportPlane",
     "TIQFOptions",
+    "TableContactWarning",
     "TouchFilter",
     "TouchSession",
     "Touches",

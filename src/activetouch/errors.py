@@ -64,3 +64,7 @@ class CovarianceWarning(UserWarning):
 
 class RayFallbackWarning(UserWarning):
     """Some contacts came without their executed ray; they are scored point-to-plane."""
+
+
+class TableContactWarning(UserWarning):
+    """A contact on the support plane, not the object: recorded as a miss of the object."""

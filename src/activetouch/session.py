@@ -11,13 +11,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._validation import MAX_COORDINATE, as_float_array, as_positive, check_finite, check_magnitude
-from .errors import InputError
+from .errors import InputError, TableContactWarning
 from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.information import ContactNormals
 from .estimation.log import EvidenceLog
-from .estimation.prior import PosePrior, UnknownOrientationPrior
+from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions
 from .files import pose_from_dict
 from .frames import check_contact_units, check_contacts_in_box
@@ -187,6 +187,8 @@ class TouchSession:
             and np.allclose(prior.pose.translation, initial_pose.translation)
         ):
             raise InputError("the prior's pose must be the session's initial_pose")
+        if isinstance(prior, RestingPrior):
+            prior = prior.bound(model)  # its stable poses are the model's
         self._spec = spec
         self.model = model
         self.initial_pose = initial_pose
@@ -208,6 +210,8 @@ class TouchSession:
             "noise": self.default_noise,
             "hypotheses_options": self.hypotheses_options,
         }
+        if isinstance(prior, RestingPrior):
+            planning["support_plane"] = prior.plane  # no ray through the table
         planning.update(self.planner_options)
         self.planner: NextBestTouch | RandomTouch = make_planner(
             model, spec.criterion, spec.n_candidates, tiqf_options=self.tiqf_options, **planning
@@ -306,11 +310,38 @@ class TouchSession:
         """
         p, sigma, o, d = self._checked_contact(point, noise, origin, direction)
         n, n_sd = self._checked_normal(normal, normal_noise, d)
+        if self._on_table(p[None], [sigma])[0]:
+            if o is None or d is None:
+                raise InputError(
+                    "the contact is on the table the object rests on, not on the object; give its ray "
+                    "to record it as a miss of the object, or leave it out"
+                )
+            self._warn_table(1)
+            return self.add_miss(o, d)
         if self.check_units:
             self._check_units(p[None], "the contact")
         self._log.add_contact(p, sigma, o, d, n, n_sd)
         self._update()
         return self.estimate
+
+    def _on_table(self, points: FloatArray, sd: list[Any]) -> NDArray[np.bool_]:
+        """Which contacts lie on the support plane (a resting prior's), not on the object."""
+        if not isinstance(self.prior, RestingPrior):
+            return np.zeros(len(points), dtype=bool)
+        noise = np.array([self.default_noise if v is None else v for v in sd], dtype=np.float64)
+        return self.prior.plane.touches(points, self.probe_radius, noise)
+
+    @staticmethod
+    def _warn_table(count: int) -> None:
+        import warnings
+
+        many = count > 1
+        warnings.warn(
+            f"{count} contact{'s' if many else ''} on the table, not the object: recorded as "
+            f"{'misses' if many else 'a miss'} of the object along {'their rays' if many else 'its ray'}",
+            TableContactWarning,
+            stacklevel=3,
+        )
 
     def add_contacts(
         self,
@@ -398,10 +429,23 @@ class TouchSession:
                 rows.append((*checked, *normal))
             except InputError as exc:
                 raise InputError(f"contact {k + 1} of {n}: {exc}") from None
-        if self.check_units and n:
-            self._check_units(np.array([row[0] for row in rows]), "the contacts")
-        for row in rows:
-            self._log.add_contact(*row)
+        table = self._on_table(np.array([row[0] for row in rows]).reshape(-1, 3), [row[1] for row in rows])
+        if np.any(table):
+            if any(rows[k][2] is None for k in np.flatnonzero(table)):
+                raise InputError(
+                    f"contact {int(np.flatnonzero(table)[0]) + 1} of {n} is on the table the object rests "
+                    "on, not on the object; give its ray to record it as a miss, or leave it out"
+                )
+            self._warn_table(int(np.count_nonzero(table)))
+        if self.check_units and not np.all(table):
+            self._check_units(
+                np.array([row[0] for k, row in enumerate(rows) if not table[k]]), "the contacts"
+            )
+        for k, row in enumerate(rows):
+            if table[k]:
+                self._log.add_miss(row[2], row[3])
+            else:
+                self._log.add_contact(*row)
         if n:
             self._update()
         return self.estimate

@@ -180,8 +180,10 @@ class SessionSpec:
 
         ``prior`` may be the full form of :meth:`PosePrior.to_dict`, or short:
         ``{rotation_sd, translation_sd}`` (radians, metres; a Gaussian about
-        ``initial_pose``), ``{covariance}`` (6x6), or ``{orientation: "unknown",
-        centre, half_extent | translation_sd}``. Options are partial: the fields
+        ``initial_pose``), ``{covariance}`` (6x6), ``{orientation: "unknown",
+        centre, half_extent | translation_sd}``, or ``{orientation: "resting", plane:
+        {normal, offset}, centre, half_extent[, tilt_sd, height_sd]}`` (the object on a
+        table, :meth:`PosePrior.resting_on`). Options are partial: the fields
         given override the defaults. Raises :class:`InputError` naming the first
         problem.
         """
@@ -219,10 +221,11 @@ def prior_from_dict(value: Any, initial: Pose | None) -> PosePrior | None:
         return None
     if not isinstance(value, Mapping):
         raise InputError(
-            "prior must be {rotation_sd, translation_sd}, {covariance}, or "
-            "{orientation: 'unknown', centre, half_extent | translation_sd}"
+            "prior must be {rotation_sd, translation_sd}, {covariance}, "
+            "{orientation: 'unknown', centre, half_extent | translation_sd}, or "
+            "{orientation: 'resting', plane: {normal, offset}, centre, half_extent}"
         )
-    if value.get("orientation") == "unknown" or "quaternion" in value:
+    if value.get("orientation") in ("unknown", "resting") or "quaternion" in value:
         return PosePrior.from_dict(dict(value))
     if initial is None:
         raise InputError("a Gaussian prior is stated about initial_pose: give initial_pose")

@@ -276,8 +276,9 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     )
 
 
-def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
-    """The session with the file's evidence, and where its noise came from, in words."""
+def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[int]]:
+    """The session with the file's evidence, where its noise came from, in words, and the file's
+    data row (from 1) of each of its contacts."""
     import warnings
 
     from ..errors import RayFallbackWarning
@@ -331,7 +332,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str]:
         source = f"{mm} per contact, the default: {args.contacts} gives no noise column and --noise is unset"
         if session.estimate is not None:
             _note(args, f"{args.contacts} gives no noise: assumed {mm} per contact (pass --noise)")
-    return session, source
+    return session, source, [int(r) + 1 for r in np.flatnonzero(keep)]
 
 
 def _kept(rows: list[int], count: int, what: str) -> Any:
@@ -347,7 +348,7 @@ def _note(args: argparse.Namespace, text: str) -> None:
     print(f"activetouch {args.command}: note: {text}", file=sys.stderr)
 
 
-def _print_estimate(session: Any, noise_source: str) -> None:
+def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | None = None) -> None:
     from ..estimation.hypotheses import PoseBelief
 
     e = session.estimate
@@ -380,6 +381,16 @@ def _print_estimate(session: Any, noise_source: str) -> None:
         print(
             f"fit            ok (chi2 {e.fit.statistic:.1f} on {e.fit.dof} contacts, p = {e.fit.p_value:.2g})"
         )
+    likely = e.likely_outliers
+    if likely:
+        # The session's contacts are the file's rows less any excluded: name the file's rows.
+        rows = [session_rows[i] for i in likely] if session_rows is not None else [i + 1 for i in likely]
+        odds = ", ".join(f"{e.outlier_probabilities[i]:.2f}" for i in likely)
+        print(
+            f"outliers       {len(likely)} contact{'s' if len(likely) > 1 else ''} read as false (stopped "
+            f"before the object): row{'s' if len(likely) > 1 else ''} {', '.join(map(str, rows))}, "
+            f"probability {odds}"
+        )
     if len(e.modes) == 1:
         print("modes          1: no other pose fits the touches")
     else:
@@ -400,7 +411,7 @@ def _status(session: Any) -> int:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    session, noise_source = _session(args, "random")
+    session, noise_source, rows = _session(args, "random")
     if session.estimate is None:
         raise InputError(
             f"too few usable contacts in {args.contacts}: {len(session.contacts)}; "
@@ -413,12 +424,12 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(session.summary(), indent=2))
     else:
-        _print_estimate(session, noise_source)
+        _print_estimate(session, noise_source, rows)
     return _status(session)
 
 
 def _cmd_next_touch(args: argparse.Namespace) -> int:
-    session, noise_source = _session(args, args.criterion)
+    session, noise_source, rows = _session(args, args.criterion)
     proposal = session.propose()
     if args.plot:
         from ..visualize import plot_session
@@ -428,7 +439,7 @@ def _cmd_next_touch(args: argparse.Namespace) -> int:
         print(json.dumps({**session.summary(), "proposal": proposal.to_dict()}, indent=2))
         return _status(session)
     if session.estimate is not None:
-        _print_estimate(session, noise_source)
+        _print_estimate(session, noise_source, rows)
     else:
         print(
             f"contacts       {len(session.contacts)} "

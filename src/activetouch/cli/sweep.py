@@ -143,6 +143,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         contact_point=args.contact_point,
         normal_noise=None if args.normal_noise_deg is None else math.radians(args.normal_noise_deg),
         false_contacts=args.false_contacts,
+        table=args.table,
+        table_half_extent=args.table_half_extent,
+        table_prior=not args.table_ignored,
         hypotheses={} if args.outlier_rate is None else {"outlier_rate": args.outlier_rate},
     )
     unknown = [p for p in config.policies if p not in policy_names()]
@@ -321,6 +324,26 @@ def _add_sweep_arguments(
         metavar="RATE",
         help="the estimator's prior share of false contacts, its outlier model (default: the "
         "hypotheses estimator's default; 0 turns the model off)",
+    )
+    rep.add_argument(
+        "--table",
+        action="store_true",
+        help="the object rests on a table (the plane z = 0) in one of its stable poses, its centroid "
+        "anywhere over ± --table-half-extent: the prior is the table's, the rays stop on the table, "
+        "and no ray is proposed through it",
+    )
+    rep.add_argument(
+        "--table-ignored",
+        action="store_true",
+        help="with --table: the estimator and the planner do not know of it (the whole of SO(3), "
+        "rays through the table allowed), for comparison",
+    )
+    rep.add_argument(
+        "--table-half-extent",
+        type=float,
+        default=d("table_half_extent"),
+        metavar="METRES",
+        help=f"half side of the table's region (default {d('table_half_extent')})",
     )
     rep.add_argument("--seed", type=int, default=d("seed"), help=f"base seed (default {d('seed')})")
     rep.add_argument("--out", default=out, help=f"output folder (default ./{out})")

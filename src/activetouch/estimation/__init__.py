@@ -6,7 +6,7 @@ from .estimators import ESTIMATORS
 from .evidence import Touches, make_touches
 from .hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
 from .information import contact_information, information_rows
-from .prior import PosePrior, UnknownOrientationPrior
+from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 
 __all__ = [
@@ -16,6 +16,7 @@ __all__ = [
     "PoseBelief",
     "PosePrior",
     "RegistrationResult",
+    "RestingPrior",
     "TIQFOptions",
     "TouchFilter",
     "Touches",

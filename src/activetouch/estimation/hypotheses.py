@@ -38,7 +38,7 @@ from .evidence import Touches
 from .fit import fit_test
 from .likelihood import Likelihood, NormalEquations, lm_proposal
 from .modes import Mode, confidence, find_modes
-from .prior import PosePrior
+from .prior import PosePrior, RestingPrior
 from .quaternion_filter import pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
@@ -161,10 +161,13 @@ class HypothesesOptions:
     outlier_rate : float
         The prior probability ε that a contact is false: stopped early, before the
         object, by something else (clutter, a cable, the table's edge). 0 turns the
-        outlier model off. Above 0 each contact before the predicted surface (or
-        without a usable hit) is a mixture of the sensor model and a uniform density
-        along its ray (``docs/estimators.md``), the rows are weighted by each
-        contact's posterior of being true, and :attr:`PoseBelief.outlier_probabilities`
+        outlier model off. The default, 0.02, was chosen on the bunny and the potato
+        (``docs/scenes.md``): against 0.05 and 0.1 it loses the least on clean touches
+        and gains most of the robustness to a tenth of false contacts. Above 0 each
+        contact before its predicted surface is a mixture of the sensor model and a
+        uniform density along its ray (``docs/estimators.md``), the rows are weighted
+        by each contact's posterior of being true, and
+        :attr:`PoseBelief.outlier_probabilities`
         reports each contact's posterior of being false.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
@@ -207,7 +210,7 @@ class HypothesesOptions:
     local_translation_sd: float = 0.015
     coarse_noise: float = 0.005
     prefit_contacts: int = 128
-    outlier_rate: float = 0.0
+    outlier_rate: float = 0.02
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
@@ -372,7 +375,7 @@ class HypothesisFilter:
         if not isinstance(prior, PosePrior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         self.model = model
-        self.prior = prior
+        self.prior = prior.bound(model) if isinstance(prior, RestingPrior) else prior
         self.options = options if options is not None else HypothesesOptions()
         self.seed = check_seed(seed)
         self._rot: FloatArray = np.zeros((0, 3, 3))

@@ -71,10 +71,8 @@ class RayEvidence(NamedTuple):
     normals: FloatArray
     kappa: FloatArray
     #: The outlier mixture (all 0: off): each contact's ``ε/(1-ε) σ sqrt(2π)`` (times
-    #: ``1/(2κ)`` with a normal) (n,), and the length of the ray it is uniform over where no
-    #: usable hit gives one (n,), metres.
+    #: ``1/(2κ)`` with a normal) (n,).
     outlier_scale: FloatArray
-    outlier_length: FloatArray
 
 
 class MeshData(NamedTuple):
@@ -445,8 +443,8 @@ def bank_objective(
     A point probe passes empty arrays and computes its hit from the triangle.
 
     The outlier mixture (``evidence.outlier_scale > 0``): a contact that lies before
-    the predicted surface along its ray, or has no usable hit, may also have stopped
-    on something else, uniformly along the ray: its cost is
+    the predicted surface along its ray (a usable hit at distance ``L``) may also
+    have stopped on something else, uniformly along the ray: its cost is
     ``-log(exp(-c) + scale / L)``, ``c`` the sensor model's, and its rows are
     weighted by the posterior probability that it is not an outlier (IRLS).
     ``outliers`` (H, n), or (0, 0) for none, receives the posterior probability
@@ -583,11 +581,12 @@ def bank_objective(
                 c_i += 0.5 * kappa * (e0 * e0 + e1 * e1 + e2 * e2)
             inlier = 1.0
             scale = evidence.outlier_scale[i]
-            if scale > 0.0 and (not usable or r < 0.0):
+            if scale > 0.0 and usable and r < 0.0:
                 # Stopped early on something else, uniformly along the ray up to the surface:
-                # -log(exp(-c) + scale / L) by log-sum-exp, and the inlier's posterior.
-                length = lam if usable else evidence.outlier_length[i]
-                log_a = np.log(scale / max(length, MIN_OUTLIER_LENGTH))
+                # -log(exp(-c) + scale / L) by log-sum-exp, and the inlier's posterior. Only
+                # before a usable hit: the pre-fit's point-to-plane pull, and a contact whose
+                # ray misses the hypothesis, keep the sensor model's wide basin.
+                log_a = np.log(scale / max(lam, MIN_OUTLIER_LENGTH))
                 top = max(-c_i, log_a)
                 mixed = -(top + np.log(np.exp(-c_i - top) + np.exp(log_a - top)))
                 inlier = np.exp(mixed - c_i)

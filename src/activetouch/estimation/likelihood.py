@@ -27,13 +27,18 @@ Likelihood of a touch
 False contacts (``outlier_rate`` ε > 0)
     A finger stopped early by something else reports a contact on its ray before
     the surface. Such a contact is, with probability ε, uniform along the ray from
-    its origin to the predicted surface (length ``L = lambda``; the observed length,
-    or the model's diagonal without a ray, where no usable hit gives one):
-    ``p = (1 - ε) N(lambda_obs; lambda, σ²) + ε / L``, for a contact before the
-    surface or without a usable hit (one beyond the surface cannot have stopped
-    early). A measured normal's outlier density is uniform on the sphere. The
-    Gauss-Newton rows are weighted by each contact's posterior probability of
-    being an inlier (iteratively reweighted least squares).
+    its origin to the predicted surface (length ``L = lambda``):
+    ``p = (1 - ε) N(lambda_obs; lambda, σ²) + ε / L``, for a contact before a
+    usable predicted hit (one beyond the surface cannot have stopped early; one
+    whose ray misses the hypothesis, or grazes it, and the point-to-plane pre-fit
+    keep the sensor model, whose pull is what gives the search its wide basin). A
+    measured normal's outlier density is uniform on the sphere. The Gauss-Newton
+    rows are weighted by each contact's posterior probability of being an inlier
+    (iteratively reweighted least squares).
+A table (a :class:`~activetouch.estimation.prior.RestingPrior`)
+    The lowest point of the posed model lies on the plane (s.d. ``height_sd``), and
+    its orientation is near a stable pose (a mixture, s.d. ``tilt_sd``): an object
+    through the table is all but impossible.
 Missed rays
     A ray that was executed and touched nothing costs ``miss_penalty`` nats at
     every hypothesis where that ray would hit the mesh.
@@ -69,7 +74,7 @@ from ..objects import raycast
 from ..objects.model import ObjectModel
 from . import kernels
 from .evidence import Touches
-from .prior import PosePrior, UnknownOrientationPrior
+from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -120,6 +125,8 @@ class Likelihood:
 
     def __init__(self, model: ObjectModel, prior: PosePrior, data: Touches, options: Any) -> None:
         self.model = model
+        if isinstance(prior, RestingPrior):
+            prior = prior.bound(model)
         self.prior = prior
         self.data = data
         self.opts = options
@@ -140,10 +147,8 @@ class Likelihood:
             # uniform density on the sphere against the von Mises-Fisher's, 1/(2κ).
             scale = rate / (1.0 - rate) * data.noise * np.sqrt(2.0 * np.pi)
             scale = np.where(kappa > 0, scale / (2.0 * np.maximum(kappa, 1e-300)), scale)
-            length = np.full(len(data), float(np.linalg.norm(model.extents)))
-            length[self.ray_index] = self.lam_obs
         else:
-            scale = length = np.zeros(len(data))
+            scale = np.zeros(len(data))
         self._evidence = kernels.RayEvidence(
             data.contacts,
             self.inv_noise,
@@ -155,7 +160,6 @@ class Likelihood:
             normals,
             kappa,
             scale,
-            length,
         )
         self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
         pose = prior.pose
@@ -229,6 +233,10 @@ class Likelihood:
             self._costs,
             outliers,
         )
+        if isinstance(self.prior, RestingPrior):
+            # The table: the lowest point on the plane, the tilt from a stable pose.
+            extra_cost, extra_a, extra_b = self.prior.support_terms(rot, u)
+            cost, a, b = cost + extra_cost, a + extra_a, b + extra_b
         return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
 
     def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:

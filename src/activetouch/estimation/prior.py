@@ -1,10 +1,12 @@
 """The pose prior: what is known about the pose before any touch.
 
-Two kinds behind one interface (``sample``, ``cost``, ``residual``, ``to_dict``,
+Three kinds behind one interface (``sample``, ``cost``, ``residual``, ``to_dict``,
 ``covariance``, ``orientation_known``): :class:`PosePrior`, a Gaussian about an
-initial estimate (from vision, say), and :class:`UnknownOrientationPrior`, an unknown
+initial estimate (from vision, say); :class:`UnknownOrientationPrior`, an unknown
 orientation (uniform on SO(3)) with the object's centroid in a box or about a point,
-for global localization (:meth:`PosePrior.unknown_orientation` builds one).
+for global localization (:meth:`PosePrior.unknown_orientation` builds one); and
+:class:`RestingPrior`, an object resting on a table in one of its stable poses
+(:meth:`PosePrior.resting_on`).
 """
 
 from __future__ import annotations
@@ -23,13 +25,23 @@ from .._validation import (
 from ..errors import InputError
 from ..geometry import so3
 from ..geometry.linalg import symmetrize
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..geometry.sampling import uniform_rotations
+from ..objects.model import ObjectModel
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-__all__ = ["BOX_WALL", "UNIFORM_ROTATION_VARIANCE", "PosePrior", "UnknownOrientationPrior"]
+__all__ = [
+    "BOX_WALL",
+    "RESTING_HEIGHT_SD",
+    "RESTING_TILT_SD",
+    "UNIFORM_ROTATION_VARIANCE",
+    "PosePrior",
+    "RestingPrior",
+    "UnknownOrientationPrior",
+]
 
 #: Variance (rad^2) of each rotation-vector component of a rotation uniform on SO(3):
 #: the angle has density (1 - cos a) / pi on [0, pi], so E[a^2] = pi^2 / 3 + 2, shared
@@ -38,6 +50,11 @@ UNIFORM_ROTATION_VARIANCE = (math.pi**2 / 3.0 + 2.0) / 3.0
 #: Beyond the walls of a position box the cost rises as a Gaussian of this s.d. (m):
 #: steep against a 5 mm touch noise, yet smooth for Gauss-Newton.
 BOX_WALL = 0.002
+#: Defaults of :class:`RestingPrior`: the s.d. of the tilt away from a stable pose
+#: (radians; a table that is not quite level, an object not quite settled) and of the
+#: lowest point's height about the plane (metres; an uneven table, its stated height).
+RESTING_TILT_SD = math.radians(2.0)
+RESTING_HEIGHT_SD = 0.002
 
 
 class PosePrior:
@@ -129,6 +146,21 @@ class PosePrior:
         box (``half_extent``) or Gaussian about a point (``translation_sd``), metres."""
         return UnknownOrientationPrior(centre, half_extent, translation_sd=translation_sd)
 
+    @classmethod
+    def resting_on(
+        cls,
+        plane: SupportPlane,
+        centre: Any,
+        half_extent: Any,
+        *,
+        model: ObjectModel | None = None,
+        tilt_sd: float = RESTING_TILT_SD,
+        height_sd: float = RESTING_HEIGHT_SD,
+    ) -> RestingPrior:
+        """A :class:`RestingPrior`: the object rests on ``plane`` in one of its stable poses, its
+        centroid over the rectangle ``centre ± half_extent`` of the plane (metres)."""
+        return RestingPrior(plane, centre, half_extent, tilt_sd=tilt_sd, height_sd=height_sd, model=model)
+
     @property
     def flat_information_root(self) -> FloatArray:
         """Square roots (6,) of the information the normal equations carry where an
@@ -157,6 +189,16 @@ class PosePrior:
     def from_dict(cls, data: dict[str, Any]) -> PosePrior:
         """Inverse of :meth:`to_dict`, of either kind (an unknown orientation says so)."""
         try:
+            if data.get("orientation") == "resting":
+                extra = {k: data[k] for k in ("tilt_sd", "height_sd") if k in data}
+                unknown = sorted(
+                    set(data) - {"orientation", "plane", "centre", "half_extent", "tilt_sd", "height_sd"}
+                )
+                if unknown:
+                    raise InputError(f"unknown resting prior field(s) {', '.join(unknown)}")
+                return RestingPrior(
+                    SupportPlane.from_dict(data["plane"]), data["centre"], data["half_extent"], **extra
+                )
             if data.get("orientation") == "unknown":
                 return UnknownOrientationPrior(
                     data["centre"], data.get("half_extent"), translation_sd=data.get("translation_sd")
@@ -165,8 +207,9 @@ class PosePrior:
             return cls(pose, covariance=data["covariance"])
         except (KeyError, TypeError, AttributeError) as exc:
             raise InputError(
-                "a prior needs quaternion, translation and covariance, or orientation 'unknown' with "
-                f"centre and half_extent or translation_sd; {exc}"
+                "a prior needs quaternion, translation and covariance, orientation 'unknown' with "
+                "centre and half_extent or translation_sd, or orientation 'resting' with plane, centre "
+                f"and half_extent; {exc}"
             ) from None
 
     def sample(
@@ -321,3 +364,182 @@ class UnknownOrientationPrior(PosePrior):
         jac[:, [0, 1, 2], [0, 1, 2]] = floor[:3]
         jac[:, [3, 4, 5], [3, 4, 5]] = np.where(outside, 1.0 / self.wall, floor[3:])
         return res, jac
+
+
+class RestingPrior(UnknownOrientationPrior):
+    """The object rests on a support plane: in one of its stable poses, turned freely about the normal.
+
+    The orientation is ``R = exp(τ) F Rz(ψ) R_k``: ``R_k`` the model's ``k``-th stable
+    pose (:func:`~activetouch.objects.stable.stable_poses`, drawn with its
+    probability), ``ψ`` uniform, ``F`` the plane's frame (its third axis the normal)
+    and ``τ`` a small tilt about the plane's own axes, s.d. ``tilt_sd``. The
+    centroid lies over a rectangle of the plane, at the height the pose gives.
+
+    Besides the box of :class:`UnknownOrientationPrior` (the rectangle, and the
+    stable heights), the cost has two terms (:meth:`support_terms`): the lowest point
+    of the posed model lies on the plane, with s.d. ``height_sd`` (an object through
+    the table, or floating above it, is all but impossible), and the tilt from the
+    nearest stable pose, a mixture over the stable poses of Gaussians of s.d.
+    ``tilt_sd``.
+
+    Parameters
+    ----------
+    plane : SupportPlane
+    centre : array-like, shape (3,)
+        The middle of the region the centroid lies over, world frame, metres (moved
+        onto the plane along its normal).
+    half_extent : float or array-like, shape (2,)
+        Half sides of the region, metres, along the plane frame's first two axes
+        (:meth:`SupportPlane.frame`; for the plane ``z = h`` they are x and y).
+    tilt_sd, height_sd : float
+        Radians and metres.
+    model : ObjectModel, optional
+        The object, for its stable poses and its hull. A prior read from JSON has
+        none until a session or an estimator binds it (:meth:`bound`).
+    """
+
+    def __init__(
+        self,
+        plane: SupportPlane,
+        centre: Any,
+        half_extent: Any,
+        *,
+        tilt_sd: float = RESTING_TILT_SD,
+        height_sd: float = RESTING_HEIGHT_SD,
+        model: ObjectModel | None = None,
+    ) -> None:
+        if not isinstance(plane, SupportPlane):
+            raise InputError(f"plane must be an activetouch.SupportPlane; received {type(plane).__name__}")
+        c = as_float_array(centre, "centre of the resting region")
+        if c.shape != (3,):
+            raise InputError(f"the resting region's centre must have shape (3,); received shape {c.shape}")
+        check_finite(c, "centre of the resting region")
+        half = np.broadcast_to(as_float_array(half_extent, "half_extent of the resting region"), (2,)).copy()
+        check_finite(half, "half_extent of the resting region")
+        if np.any(half <= 0):
+            raise InputError(
+                f"the resting region's half_extent must be positive metres; received {half.tolist()}"
+            )
+        self.tilt_sd = as_positive(tilt_sd, "tilt_sd (radians)")
+        self.height_sd = as_positive(height_sd, "height_sd (metres)")
+        if self.tilt_sd > 0.5:
+            raise InputError(f"tilt_sd is radians and at most 0.5; received {tilt_sd!r} (degrees?)")
+        self.plane = plane
+        self.region_centre: FloatArray = c - plane.height(c[None])[0] * plane.normal
+        self.region_half: FloatArray = half
+        self.frame: FloatArray = plane.frame()
+        self.model = model
+        heights = np.zeros(1)
+        if model is not None:
+            from ..objects.stable import stable_poses
+
+            self.stable = stable_poses(model)
+            heights = self.stable.heights
+            self._hull: FloatArray = (
+                np.asarray(model.mesh.convex_hull.vertices, dtype=np.float64) - model.centroid
+            )
+        # The box of the centroid (world axes) that holds the rectangle at every stable height.
+        f = self.frame
+        corners = np.array(
+            [
+                self.region_centre + sx * half[0] * f[:, 0] + sy * half[1] * f[:, 1] + h * f[:, 2]
+                for sx in (-1, 1)
+                for sy in (-1, 1)
+                for h in (heights.min() - 0.01, heights.max() + 0.01)
+            ]
+        )
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        super().__init__(0.5 * (lo + hi), 0.5 * (hi - lo))
+
+    @property
+    def is_bound(self) -> bool:
+        """Whether the prior knows its model (its stable poses)."""
+        return self.model is not None
+
+    def bound(self, model: ObjectModel) -> RestingPrior:
+        """This prior for ``model``: itself if bound to it, else a copy that knows its stable poses."""
+        if self.model is model:
+            return self
+        return RestingPrior(
+            self.plane,
+            self.region_centre,
+            self.region_half,
+            tilt_sd=self.tilt_sd,
+            height_sd=self.height_sd,
+            model=model,
+        )
+
+    def _require_model(self) -> None:
+        if self.model is None:
+            raise InputError("a resting prior needs its model: bind it with prior.bound(model)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: ``orientation: "resting"``, the plane, the region and the two s.d.s."""
+        return {
+            "orientation": "resting",
+            "plane": self.plane.to_dict(),
+            "centre": self.region_centre.tolist(),
+            "half_extent": self.region_half.tolist(),
+            "tilt_sd": self.tilt_sd,
+            "height_sd": self.height_sd,
+        }
+
+    def sample(
+        self, rng: np.random.Generator, count: int, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Draw ``count`` resting poses: a stable pose by its probability, a uniform turn, a small tilt,
+        and the centroid over the region at that pose's height."""
+        self._require_model()
+        if count == 0:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3))
+        stable = self.stable
+        k = rng.choice(len(stable), size=count, p=stable.probabilities)
+        psi = rng.uniform(0.0, 2.0 * math.pi, count)
+        turn = np.zeros((count, 3))
+        turn[:, 2] = psi
+        f = self.frame
+        tilt = (rng.standard_normal((count, 2)) * self.tilt_sd) @ f[:, :2].T
+        rot = so3.exp(tilt) @ f @ so3.exp(turn) @ stable.rotations[k]
+        spot = rng.uniform(-1.0, 1.0, (count, 2)) * self.region_half
+        u = self.region_centre + spot @ f[:, :2].T + stable.heights[k, None] * f[:, 2]
+        return rot, u
+
+    def support_terms(self, rot: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The plane's cost (H,) and its Gauss-Newton terms ``J^T J`` (H, 6, 6), ``J^T r`` (H, 6).
+
+        The height term: the lowest hull vertex ``p`` of each hypothesis (centroid
+        coordinates: ``R``, ``u``) lies on the plane, residual ``(n · p - h) / height_sd``
+        with row ``[(p - u) × n ; n] / height_sd``. The tilt term:
+        ``-log Σ_k π_k exp(-|e_k|² / (2 tilt_sd²))``, ``e_k = (R d_k) × (-n)`` the sine
+        of the tilt between the hypothesis' down and stable pose ``k``'s down ``d_k``;
+        its Gauss-Newton terms are the poses' Gaussians' weighted by their responsibilities.
+        """
+        self._require_model()
+        n = self.plane.normal
+        count = len(u)
+        # The lowest hull vertex in the normal's direction, for every hypothesis at once.
+        local_n = np.einsum("hji,j->hi", rot, n)  # R^T n
+        lowest = np.argmin(self._hull @ local_n.T, axis=0)
+        p = u + np.einsum("hij,hj->hi", rot, self._hull[lowest])
+        r_h = (p @ n - self.plane.offset) / self.height_sd
+        g = np.zeros((count, 6))
+        g[:, :3] = np.cross(p - u, n) / self.height_sd
+        g[:, 3:] = n / self.height_sd
+        cost = 0.5 * r_h**2
+        a = np.einsum("hi,hj->hij", g, g)
+        b = g * r_h[:, None]
+        # The tilt: each stable pose's down, moved by the hypothesis, against the world's down.
+        down = -n
+        w = np.einsum("hij,kj->hki", rot, self.stable.down)  # (H, K, 3)
+        e = np.cross(w, down) / self.tilt_sd
+        tilt_cost = 0.5 * np.einsum("hki,hki->hk", e, e) - np.log(self.stable.probabilities)[None]
+        low = tilt_cost.min(axis=1)
+        weight = np.exp(-(tilt_cost - low[:, None]))
+        cost += low - np.log(weight.sum(axis=1))
+        weight /= weight.sum(axis=1, keepdims=True)
+        # d e_k / d φ = (w_k aᵀ - (a · w_k) I) / tilt_sd, a = -n, for R ← exp(φ) R; the
+        # mixture's gradient weighs each pose's by its responsibility.
+        jac = (np.einsum("hki,j->hkij", w, down) - (w @ down)[..., None, None] * np.eye(3)) / self.tilt_sd
+        a[:, :3, :3] += np.einsum("hk,hkli,hklj->hij", weight, jac, jac)
+        b[:, :3] += np.einsum("hk,hkli,hkl->hi", weight, jac, e)
+        return cost, a, b

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from .._validation import as_float_array, check_probe_radius
 from ..errors import BackendError, InputError
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .sensor import noisy_normal
@@ -96,6 +97,9 @@ class BulletSensor:
         (radians) by :func:`~.sensor.noisy_normal` from ``normal_rng``.
     normal_rng : numpy.random.Generator, optional
         Source of the normals' noise.
+    support_plane : SupportPlane, optional
+        A table, given to Bullet as a static plane: the ball stops on whichever it
+        touches first, the object or the table (:attr:`last_table`).
 
     Attributes
     ----------
@@ -120,6 +124,7 @@ class BulletSensor:
         tolerance: float = 1e-5,
         normal_noise: float | None = None,
         normal_rng: np.random.Generator | None = None,
+        support_plane: SupportPlane | None = None,
     ) -> None:
         if not bullet_available():
             raise BackendError(
@@ -170,6 +175,19 @@ class BulletSensor:
         self._ball = pybullet.createMultiBody(
             baseMass=0, baseCollisionShapeIndex=sphere, physicsClientId=self._client
         )
+        self.support_plane = support_plane
+        self.last_table = False
+        self._table: int | None = None
+        if support_plane is not None:
+            plane = pybullet.createCollisionShape(
+                pybullet.GEOM_PLANE, planeNormal=support_plane.normal.tolist(), physicsClientId=self._client
+            )
+            self._table = pybullet.createMultiBody(
+                baseMass=0,
+                baseCollisionShapeIndex=plane,
+                basePosition=(support_plane.offset * support_plane.normal).tolist(),
+                physicsClientId=self._client,
+            )
         # The object's bounding sphere (world frame) grown by the radius: where the travel matters.
         local = model.vertices
         middle = 0.5 * (local.min(axis=0) + local.max(axis=0))
@@ -187,29 +205,35 @@ class BulletSensor:
             self.close()
 
     def first_contact(self, origin: FloatArray, direction: FloatArray) -> tuple[float, FloatArray | None]:
-        """The travel of the ball to first contact along a unit ray (inf: a miss), and Bullet's normal."""
-        bullet, client = self._bullet, self._client
+        """The travel of the ball to first contact with the object along a unit ray (inf: a miss),
+        and Bullet's normal."""
         w = self._centre - origin
         along = float(w @ direction)
         across2 = float(w @ w) - along * along
         if across2 > self._reach**2 or along + self._reach < 0:
             return math.inf, None
         lam = max(0.0, along - math.sqrt(self._reach**2 - across2))
-        end = along + self._reach
+        return self._trace(self._object, origin, direction, lam, along + self._reach)
+
+    def _trace(
+        self, body: int, origin: FloatArray, direction: FloatArray, lam: float, end: float
+    ) -> tuple[float, FloatArray | None]:
+        """Sphere-trace the ball from travel ``lam`` to ``end`` towards ``body``: its first contact."""
+        bullet, client = self._bullet, self._client
         step = 2.0 * self.probe_radius
         for _ in range(MAX_STEPS):
             position = origin + lam * direction
             bullet.resetBasePositionAndOrientation(
                 self._ball, position.tolist(), [0.0, 0.0, 0.0, 1.0], physicsClientId=client
             )
-            points = bullet.getClosestPoints(self._ball, self._object, step, physicsClientId=client)
+            points = bullet.getClosestPoints(self._ball, body, step, physicsClientId=client)
             if not points:
                 lam += step  # nothing within ``step``: the ball moves that far untouched
             else:
                 nearest = min(points, key=lambda p: p[8])
                 gap = float(nearest[8])
                 if gap <= self.tolerance:
-                    # The normal on the object (B), pointing to the ball (A).
+                    # The normal on the body (B), pointing to the ball (A).
                     normal = np.asarray(nearest[7], dtype=np.float64)
                     return lam + max(gap, 0.0), normal / np.linalg.norm(normal)
                 lam += gap
@@ -217,12 +241,28 @@ class BulletSensor:
                 return math.inf, None
         return math.inf, None
 
+    def _table_contact(
+        self, origin: FloatArray, direction: FloatArray, before: float
+    ) -> tuple[float, FloatArray | None]:
+        """The ball's first contact with the table within ``before`` of travel (inf: none)."""
+        if self._table is None or self.support_plane is None:
+            return math.inf, None
+        # Where the ball would come down to the plane bounds the trace; Bullet finds the contact.
+        reach = float(self.support_plane.ray_distance(origin[None], direction[None], self.probe_radius)[0])
+        if not math.isfinite(reach) or reach >= before:
+            return math.inf, None
+        return self._trace(self._table, origin, direction, max(0.0, reach - 2.0 * self.probe_radius), before)
+
     def touch(self, origin: Any, direction: Any) -> FloatArray | None:
         """Execute one ray; the noisy centre of the ball at first contact (3,), or ``None`` for a miss."""
         o = as_float_array(origin, "origin").reshape(3)
         d = as_float_array(direction, "direction").reshape(3)
         d = d / np.linalg.norm(d)
         lam, normal = self.first_contact(o, d)
+        table, table_normal = self._table_contact(o, d, lam)
+        self.last_table = math.isfinite(table)
+        if self.last_table:
+            lam, normal = table, table_normal
         self.bullet_normal = normal
         self.last_normal = None
         if not math.isfinite(lam) or normal is None:

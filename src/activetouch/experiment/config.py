@@ -115,6 +115,24 @@ class ExperimentConfig:
         early, at a uniform depth between the ray's origin and the object
         (:class:`~activetouch.experiment.sensor.FalseContacts`); 0 (default): none.
         The estimator's model of them is ``hypotheses={"outlier_rate": ε}``.
+    table : bool
+        The object rests on a table, the plane ``z = 0``: the truth is one of its
+        stable poses (drawn by probability), turned at random about the vertical,
+        its centroid uniform over ``± table_half_extent`` in x and y; the estimator's
+        prior is :meth:`~activetouch.estimation.prior.PosePrior.resting_on` (the
+        orientation unknown but for the stable poses: ``init_rotation_deg`` and
+        ``init_translation_m`` do not enter); the sensor's rays stop on the table
+        where they reach it first, and the planner proposes no ray through it.
+        Needs ``estimators=("hypotheses",)``.
+    table_half_extent : float
+        Half side of the table's region, metres (default 0.15: 0.3 m × 0.3 m).
+    table_prior : bool
+        With ``table``: whether the estimator and the planner know of it (default).
+        ``False`` is the comparison: the object is on the table and the rays stop on
+        it (a touch of the table still counts as a miss of the object), but the
+        prior is :class:`~activetouch.estimation.prior.UnknownOrientationPrior`, the
+        whole of SO(3) with the centroid in the box over the region, and rays may be
+        proposed through the table.
     belief : {"auto", "tiqf", "6d"}
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
@@ -147,6 +165,9 @@ class ExperimentConfig:
     contact_point: str = "centre"
     normal_noise: float | None = None
     false_contacts: float = 0.0
+    table: bool = False
+    table_half_extent: float = 0.15
+    table_prior: bool = True
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):
@@ -221,6 +242,15 @@ class ExperimentConfig:
                 "run it with --estimators hypotheses, or give the ball's front (--contact-point front)"
             )
 
+        if self.table and not all(estimator_info(e).global_search for e in self.estimators):
+            raise InputError(
+                "a table (the object resting in a stable pose) needs the hypotheses estimator: "
+                "run it with --estimators hypotheses"
+            )
+        if not (isinstance(self.table_half_extent, (int, float)) and self.table_half_extent > 0):
+            raise InputError(
+                f"table_half_extent must be positive metres; received {self.table_half_extent!r}"
+            )
         if not (isinstance(self.false_contacts, (int, float)) and 0 <= self.false_contacts < 1):
             raise InputError(f"false_contacts must be a share in [0, 1); received {self.false_contacts!r}")
         if self.normal_noise is not None:
@@ -246,8 +276,9 @@ class ExperimentConfig:
 
     @property
     def global_search(self) -> bool:
-        """Whether the orientation is unknown (``init_rotation_deg == 180``): global localization."""
-        return bool(self.init_rotation_deg >= 180)
+        """Whether the orientation is unknown (``init_rotation_deg == 180``, or on a table): global
+        localization."""
+        return bool(self.init_rotation_deg >= 180 or self.table)
 
     @property
     def object_specs(self) -> tuple[str, ...]:

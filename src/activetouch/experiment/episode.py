@@ -30,10 +30,12 @@ from ..estimation.estimators import estimator_info, make_estimator
 from ..estimation.hypotheses import HypothesesOptions, as_registration
 from ..estimation.information import ContactNormals
 from ..estimation.log import EvidenceLog
-from ..estimation.prior import PosePrior
+from ..estimation.prior import PosePrior, RestingPrior
 from ..estimation.tiqf import TIQFOptions
+from ..geometry import so3
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
-from ..geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from ..geometry.quaternion import quaternion_from_matrix, quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
 from ..objects.symmetry import nearest_equivalent, symmetries
 from ..planning.beliefs import belief_kind
@@ -97,9 +99,40 @@ def _policy_key(policy: str) -> int:
     return zlib.crc32(policy.encode())
 
 
-def episode_poses(config: ExperimentConfig, run: int) -> tuple[Pose, Pose]:
-    """The true pose and the initial estimate of run ``run`` (shared by all policies)."""
+#: The table of ``ExperimentConfig.table``: the plane z = 0.
+TABLE = SupportPlane([0.0, 0.0, 1.0], 0.0)
+
+
+def table_prior(model: ObjectModel, config: ExperimentConfig) -> RestingPrior:
+    """The prior of an object on the table: resting over the whole region."""
+    return PosePrior.resting_on(TABLE, np.zeros(3), config.table_half_extent, model=model)
+
+
+def _table_ignored(model: ObjectModel, config: ExperimentConfig) -> PosePrior:
+    """The prior of an estimator that does not know of the table: the box that holds every
+    resting centroid, and any orientation."""
+    resting = table_prior(model, config)
+    return PosePrior.unknown_orientation(resting.centre, resting.half_extent)
+
+
+def episode_poses(config: ExperimentConfig, run: int, model: ObjectModel | None = None) -> tuple[Pose, Pose]:
+    """The true pose and the initial estimate of run ``run`` (shared by all policies).
+
+    On a table (``config.table``, which needs ``model``) the truth rests in a stable
+    pose, untilted, and the initial estimate is the truth (unused: the prior is the
+    table's).
+    """
     rng = _stream(config, run, Stream.POSES)
+    if config.table:
+        assert model is not None  # the stable poses are the model's
+        prior = table_prior(model, config)
+        stable = prior.stable
+        k = int(rng.choice(len(stable), p=stable.probabilities))
+        turn = so3.exp(np.array([[0.0, 0.0, rng.uniform(0.0, 2.0 * np.pi)]]))[0]
+        rot = turn @ stable.rotations[k]
+        u = np.array([*rng.uniform(-1.0, 1.0, 2) * config.table_half_extent, stable.heights[k]])
+        truth = Pose(quaternion_from_matrix(rot), u - rot @ model.centroid)
+        return truth, truth
     truth_rot = Rotation.random(random_state=int(rng.integers(SEED_BOUND)))
     truth = Pose(
         quaternion_from_rotation(truth_rot), rng.uniform(-WORKSPACE_HALF_SIDE, WORKSPACE_HALF_SIDE, 3)
@@ -142,7 +175,9 @@ class _Track:
         # The contacts (indices in the log) that stopped early on something else.
         self.false: list[int] = []
         self.prior: PosePrior
-        if config.global_search:
+        if config.table:
+            self.prior = table_prior(model, config) if config.table_prior else _table_ignored(model, config)
+        elif config.global_search:
             # Orientation unknown: the box is centred at the true centroid moved by the
             # initial translation error, so the centroid is uniform in the box.
             centre = initial.translation + truth.rotation @ model.centroid
@@ -265,18 +300,30 @@ class _Episode:
             run,
             estimator,
         )
-        self.truth, self.initial = episode_poses(config, run)
+        self.truth, self.initial = episode_poses(config, run, model)
         self.track = _Track(model, config, estimator, policy, run, self.truth, self.initial)
         kwargs: dict[str, Any] = {
             "tiqf_options": self.track.options,
             "max_incidence_deg": config.max_incidence_deg,
         }
-        self.first = CandidateSampler(model, 1, max_incidence_deg=config.max_incidence_deg)
+        self.first = CandidateSampler(
+            model,
+            1,
+            max_incidence_deg=config.max_incidence_deg,
+            support_plane=TABLE if config.table and config.table_prior else None,
+        )
         kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
         if config.normal_noise is not None:
             kwargs["normal_noise"] = config.normal_noise
         if config.estimator_probe_radius > 0:
             kwargs["hypotheses_options"] = _hypotheses_options(config)
+        self.table = TABLE if config.table else None
+        # A contact this close to the table is the table's: logged as a miss of the object.
+        self.table_rule = (
+            None if self.table is None else (self.table, config.estimator_probe_radius, self.track.noise)
+        )
+        if self.table is not None and config.table_prior:
+            kwargs["support_plane"] = self.table
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
         kind = self.planner.kind
@@ -294,6 +341,7 @@ class _Episode:
             probe_radius=config.probe_radius,
             normal_noise=config.normal_noise,
             normal_rng=_stream(config, run, Stream.NORMAL_NOISE),
+            support_plane=TABLE if config.table else None,
         )
         self.base_sensor = sensor
         front = config.contact_point == "front" and config.probe_radius > 0
@@ -335,7 +383,15 @@ class _Episode:
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} random rays missed the object")
             if (
-                random_touch(self.sensor, self.first, track.prior, rng, track.log, backoff=self.backoff)
+                random_touch(
+                    self.sensor,
+                    self.first,
+                    track.prior,
+                    rng,
+                    track.log,
+                    backoff=self.backoff,
+                    table=self.table_rule,
+                )
                 is None
             ):
                 misses += 1
@@ -362,6 +418,10 @@ class _Episode:
             )
             decision += time.perf_counter() - start
             origin, contact = execute(self.sensor, proposal.origin, proposal.direction, self.backoff)
+            if contact is not None and self.table_rule is not None:
+                plane, radius, noise = self.table_rule
+                if plane.touches(contact[None], radius, noise)[0]:
+                    contact = None  # the table, not the object: the ray went past it
             if contact is not None:
                 break
             misses += 1

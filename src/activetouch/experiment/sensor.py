@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol
 
 import numpy as np
@@ -11,6 +12,7 @@ from .._validation import as_float_array, check_probe_radius
 from ..errors import InputError
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from ..planning.candidates import CandidateSampler
@@ -81,11 +83,16 @@ class SimulatedSensor:
     normal_rng : numpy.random.Generator, optional
         Source of the normals' noise (its own, so that the contacts' noise is the
         same with and without normals).
+    support_plane : SupportPlane, optional
+        A table: a ray that comes down to it before touching the object stops there,
+        and its contact is the table's (the ball's centre its radius above it).
 
     Attributes
     ----------
     misses : int
         Rays that missed the object so far; a miss adds no contact.
+    last_table : bool
+        Whether the last touch stopped on the table.
     """
 
     def __init__(
@@ -98,10 +105,13 @@ class SimulatedSensor:
         probe_radius: float = 0.0,
         normal_noise: float | None = None,
         normal_rng: np.random.Generator | None = None,
+        support_plane: SupportPlane | None = None,
     ) -> None:
         if not (np.isfinite(noise) and noise >= 0):
             raise InputError(f"noise must be a non-negative number of metres; received {noise!r}")
         self.probe_radius = check_probe_radius(probe_radius)
+        self.support_plane = support_plane
+        self.last_table = False
         self.normal_noise = normal_noise
         self.normal_rng = normal_rng if normal_rng is not None else np.random.default_rng(0)
         self.last_normal: FloatArray | None = None
@@ -117,13 +127,27 @@ class SimulatedSensor:
         d = as_float_array(direction, "direction").reshape(1, 3)
         hits = self.model.intersect(o, d, pose=self.true_pose, radius=self.probe_radius)
         self.last_normal = None
+        unit = d[0] / np.linalg.norm(d[0])
+        table = (
+            math.inf
+            if self.support_plane is None
+            else float(self.support_plane.ray_distance(o, unit[None], self.probe_radius)[0])
+        )
+        self.last_table = table < (hits.distances[0] if hits.hit[0] else math.inf)
+        if self.last_table:
+            assert self.support_plane is not None  # a finite distance to the table needs one
+            contact = o[0] + table * unit + self.rng.normal(scale=self.noise, size=3)
+            if self.normal_noise is not None:
+                self.last_normal = noisy_normal(
+                    self.support_plane.normal, unit, self.normal_noise, self.normal_rng
+                )
+            return contact
         if not hits.hit[0]:
             self.misses += 1
             return None
         contact = hits.locations[0] + self.rng.normal(scale=self.noise, size=3)
         if self.normal_noise is not None:
             normal = self.model.hit_normals(hits, self.true_pose)[0]
-            unit = d[0] / np.linalg.norm(d[0])
             self.last_normal = noisy_normal(normal, unit, self.normal_noise, self.normal_rng)
         return contact
 
@@ -154,9 +178,11 @@ def make_sensor(
     probe_radius: float = 0.0,
     normal_noise: float | None = None,
     normal_rng: np.random.Generator | None = None,
+    support_plane: SupportPlane | None = None,
 ) -> TouchSensor:
     """A sensor by name: ``"simulated"`` (:class:`SimulatedSensor`) or ``"bullet"``
-    (:class:`~activetouch.experiment.bullet.BulletSensor`), both with the same interface."""
+    (:class:`~activetouch.experiment.bullet.BulletSensor`), both with the same interface
+    (and the same table, given ``support_plane``)."""
     if kind == "simulated":
         return SimulatedSensor(
             model,
@@ -166,6 +192,7 @@ def make_sensor(
             probe_radius=probe_radius,
             normal_noise=normal_noise,
             normal_rng=normal_rng,
+            support_plane=support_plane,
         )
     if kind == "bullet":
         from .bullet import BulletSensor
@@ -178,6 +205,7 @@ def make_sensor(
             probe_radius=probe_radius,
             normal_noise=normal_noise,
             normal_rng=normal_rng,
+            support_plane=support_plane,
         )
     raise InputError(f"sensor must be 'simulated' or 'bullet'; received {kind!r}")
 
@@ -190,6 +218,7 @@ def random_touch(
     log: EvidenceLog,
     *,
     backoff: float = 0.0,
+    table: tuple[SupportPlane, float, float] | None = None,
 ) -> FloatArray | None:
     """One simulated random touch: a ray drawn for ``target``, executed, recorded in ``log``.
 
@@ -199,7 +228,9 @@ def random_touch(
     target draws a candidate that hits the mesh at that pose; a
     :class:`PosePrior` aims where the prior lets the object be
     (:meth:`CandidateSampler.aim`), as a robot with no estimate yet must.
-    ``backoff`` (m): see :func:`execute`.
+    ``backoff`` (m): see :func:`execute`. ``table``: ``(plane, probe radius, noise
+    s.d.)``, a contact on the table (:meth:`SupportPlane.touches`) is logged as a miss
+    of the object.
 
     Returns
     -------
@@ -209,6 +240,8 @@ def random_touch(
     ray = sampler.aim(target, rng) if isinstance(target, PosePrior) else sampler.draw(target, rng, count=1)
     direction = ray.directions[0]
     origin, contact = execute(sensor, ray.origins[0], direction, backoff)
+    if contact is not None and table is not None and table[0].touches(contact[None], table[1], table[2])[0]:
+        contact = None  # the table, not the object: the ray went past it
     if contact is None:
         log.add_miss(origin, direction)
     else:

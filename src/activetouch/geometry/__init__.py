@@ -1,4 +1,4 @@
-"""Geometry: unit quaternions (scalar first), rotation vectors on SO(3), rigid poses.
+"""Geometry: unit quaternions (scalar first), rotation vectors on SO(3), rigid poses, the support plane.
 
 SciPy's ``Rotation`` (scalar last) is converted in one place,
 :func:`~activetouch.geometry.quaternion.rotation_from_quaternion` and
@@ -7,6 +7,7 @@ SciPy's ``Rotation`` (scalar last) is converted in one place,
 
 from __future__ import annotations
 
+from .plane import SupportPlane
 from .pose import Pose
 
-__all__ = ["Pose"]
+__all__ = ["Pose", "SupportPlane"]

@@ -22,6 +22,7 @@ from .._jit import jit
 from .._validation import as_float_array, as_positive_int, check_finite, check_probe_radius
 from ..errors import InputError, PlanningError
 from ..estimation.prior import PosePrior
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 
@@ -36,6 +37,9 @@ MIN_BATCH = 16
 HEADROOM = 1.1
 #: The hit rate assumed before the first batch, and the lowest one assumed after.
 FIRST_HIT_RATE, MIN_HIT_RATE = 0.5, 0.05
+#: With a support plane: how far above the table (m) the probe must stay, its ball's
+#: surface or the point, at the ray's start and at its predicted contact.
+TABLE_CLEARANCE = 0.001
 
 
 @dataclass(frozen=True)
@@ -164,6 +168,11 @@ class CandidateSampler:
         normal the offset surface's (:meth:`ObjectModel.cast`), and the rays start
         ``margin + probe_radius`` outside the bounding box, so that the ball starts
         clear of the object.
+    support_plane : SupportPlane, optional
+        The table the object rests on: a candidate must start and reach its
+        predicted contact at least the probe's radius plus ``TABLE_CLEARANCE``
+        above it, so that no ray passes through the table (the half-space above a
+        plane is convex: the segment between two points above it stays above it).
     """
 
     def __init__(
@@ -177,6 +186,7 @@ class CandidateSampler:
         max_draws: int | None = None,
         max_incidence_deg: float | None = None,
         probe_radius: float = 0.0,
+        support_plane: SupportPlane | None = None,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -199,6 +209,20 @@ class CandidateSampler:
             self._min_cos = math.cos(math.radians(limit))
         self.max_incidence_deg = max_incidence_deg
         self.probe_radius = check_probe_radius(probe_radius)
+        if support_plane is not None and not isinstance(support_plane, SupportPlane):
+            raise InputError(
+                f"support_plane must be an activetouch.SupportPlane; received {type(support_plane).__name__}"
+            )
+        self.support_plane = support_plane
+
+    def _above_table(self, origins: FloatArray, contacts: FloatArray) -> NDArray[np.bool_]:
+        """Whether each ray starts and ends (its predicted contact, a ball's centre) clear of the table."""
+        if self.support_plane is None:
+            return np.ones(len(origins), dtype=bool)
+        # A ball's centre stays its radius above the table; a point its clearance.
+        lowest = self.probe_radius + TABLE_CLEARANCE
+        plane = self.support_plane
+        return (plane.height(origins) >= lowest) & (plane.height(contacts) >= lowest)
 
     def _allowed(self, origins: FloatArray, directions: FloatArray) -> NDArray[np.bool_]:
         keep = np.ones(len(origins), dtype=bool)
@@ -281,14 +305,16 @@ class CandidateSampler:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", local_n, local_d[keep])) >= self._min_cos)
             r, t = rot[keep][valid], trans[keep][valid]
             points = hits.locations[valid]
+            world = _rotate(r, points) + t
+            clear = self._above_table(origins[keep][valid], world)
             part = (
-                origins[keep][valid],
-                directions[keep][valid],
-                _rotate(r, points) + t,
-                points,
-                _rotate(r, local_n[valid]),
+                origins[keep][valid][clear],
+                directions[keep][valid][clear],
+                world[clear],
+                points[clear],
+                _rotate(r, local_n[valid])[clear],
             )
-            return part, int(np.count_nonzero(valid))
+            return part, int(np.count_nonzero(clear))
 
         parts, drawn = self._until_enough(
             wanted,
@@ -338,6 +364,8 @@ class CandidateSampler:
             normals = self.model.hit_normals(hits, pose)
             if self._min_cos > -1.0:
                 valid = valid & (np.abs(np.einsum("ij,ij->i", normals, directions)) >= self._min_cos)
+            if self.support_plane is not None:
+                valid = valid & self._above_table(origins, np.where(valid[:, None], hits.locations, origins))
             clock["sampling"] += middle - start
             clock["raycast"] += time.perf_counter() - middle
             rows = np.flatnonzero(valid)

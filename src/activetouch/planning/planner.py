@@ -24,6 +24,7 @@ from ..estimation.hypotheses import HypothesesOptions, PoseBelief
 from ..estimation.information import ContactNormals, contact_information
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .beliefs import Gaussian6D, Lookahead, PoseLookahead, TIQFBelief, belief_kind
@@ -122,7 +123,7 @@ class PlannerOptions:
 
     Where candidates may come from is the :class:`~.candidates.CandidateSampler`'s
     (``margin``, ``forbidden_directions``, ``workspace``, ``max_draws``,
-    ``max_incidence_deg``), given to the planner as ``sampler=``.
+    ``max_incidence_deg``, ``support_plane``), given to the planner as ``sampler=``.
 
     Attributes
     ----------
@@ -177,7 +178,14 @@ class PlannerOptions:
 
 
 #: The keywords of :func:`make_planner` that go to the candidate sampler.
-SAMPLER_KEYWORDS = ("margin", "forbidden_directions", "workspace", "max_draws", "max_incidence_deg")
+SAMPLER_KEYWORDS = (
+    "margin",
+    "forbidden_directions",
+    "workspace",
+    "max_draws",
+    "max_incidence_deg",
+    "support_plane",
+)
 
 
 class _Planner:
@@ -411,6 +419,7 @@ class NextBestTouch(_Planner):
         Proposal
         """
         points = self._check(estimate, contacts, rng, prior)
+        points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
         hit_p: float | None = None
@@ -536,6 +545,7 @@ class RandomTouch(_Planner):
     ) -> Proposal:
         """A uniformly random candidate (the same arguments as :meth:`NextBestTouch.propose`)."""
         points = self._check(estimate, contacts, rng, prior)
+        points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
         info: FloatArray | None = None
@@ -567,6 +577,25 @@ class RandomTouch(_Planner):
         )
 
 
+def _without_outliers(
+    estimate: Any, points: FloatArray, normals: ContactNormals | None, registration: bool
+) -> tuple[FloatArray, ContactNormals | None]:
+    """The contacts that carry information: without those the estimate reads as false.
+
+    A contact the outlier model (``outlier_rate > 0``) holds more likely false than
+    not carries no information about the pose, in the estimator's Gauss-Newton
+    system as here. The TIQF belief is the paper's and registers every contact.
+    """
+    if registration or not isinstance(estimate, PoseBelief):
+        return points, normals
+    false = estimate.outlier_probabilities
+    if len(false) != len(points) or not np.any(false > 0.5):
+        return points, normals
+    keep = false <= 0.5
+    kept = None if normals is None else ContactNormals(normals.normals[keep], normals.noise[keep])
+    return points[keep], kept
+
+
 def make_planner(
     model: ObjectModel, policy: str, n_candidates: int = 100, **kwargs: Any
 ) -> NextBestTouch | RandomTouch:
@@ -578,6 +607,8 @@ def make_planner(
     """
     belief = kwargs.pop("belief", "tiqf")
     sampling = {k: kwargs.pop(k) for k in SAMPLER_KEYWORDS if k in kwargs}
+    if isinstance(sampling.get("support_plane"), dict):  # a session's JSON planner_options
+        sampling["support_plane"] = SupportPlane.from_dict(sampling["support_plane"])
     options = PlannerOptions.build(None, **kwargs)
     sampler = CandidateSampler(
         model, n_candidates, probe_radius=options.hypotheses_options.probe_radius, **sampling
