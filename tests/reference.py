@@ -32,6 +32,7 @@ class Linearisation:
     residual: FloatArray  # (H, n + 6) whitened residuals (0 where capped)
     jacobian: FloatArray  # (H, n + 6, 6)
     matches: NDArray[np.int64]  # (H, n) nearest sample point per contact (SciPy's order)
+    gradient: FloatArray | None = None  # (H, 6) what b has beyond J^T r (the outliers' 1/L)
 
 
 @functools.cache
@@ -146,6 +147,30 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
     normal_jac = np.zeros((count, n, 3, 6))
     normal_jac[..., :3] = -np.sqrt(kappa)[None, :, None, None] * so3.skew(outward)
     cost += 0.5 * np.einsum("hni,hni->hn", normal_res, normal_res)
+    # False contacts: before a usable hit at distance lam, -log(exp(-c) + a), a = eps/(1-eps)
+    # sigma sqrt(2 pi) / lam (over 2 kappa with a normal); the rows weighted by the inlier's posterior.
+    early = from_ray & (residual < 0)
+    inlier = np.ones((count, n))
+    extra_gradient = np.zeros((count, 6))
+    if opts.outlier_rate > 0 and np.any(early):
+        sigma = 1.0 / inv_noise
+        scale = opts.outlier_rate / (1 - opts.outlier_rate) * sigma * np.sqrt(2 * np.pi)
+        scale = np.where(kappa > 0, scale / (2 * np.where(kappa > 0, kappa, 1.0)), scale)
+        lam = np.zeros((count, n))
+        lam[:, like.ray_index] = like.lam_obs[None] - residual[:, like.ray_index]
+        a = scale[None] / np.maximum(lam, 0.01)
+        with np.errstate(divide="ignore"):
+            mixed = -np.logaddexp(-cost, np.log(np.where(early, a, 1.0)))
+        inlier = np.where(early, np.exp(mixed - cost), 1.0)
+        # The density 1/lam moves with the hit: d log a = jac / lam (jac = d r), weighted by 1 - inlier.
+        moving = early & (lam > 0.01)
+        weight = np.where(moving, (1 - inlier) / np.where(moving, lam, 1.0), 0.0)
+        uncapped = mixed <= opts.cost_cap
+        extra_gradient = -np.einsum("hn,hni->hi", np.where(uncapped, weight, 0.0), jac)
+        cost = np.where(early, mixed, cost)
+        root = np.sqrt(inlier)
+        residual, jac = residual * root, jac * root[..., None]
+        normal_res, normal_jac = normal_res * root[..., None], normal_jac * root[..., None, None]
     capped = cost > opts.cost_cap
     cost = np.minimum(cost, opts.cost_cap)
     w = np.where(capped, 0.0, inv_noise)
@@ -161,6 +186,7 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
         np.concatenate([residual, normal_res, prior_res], axis=1),
         np.concatenate([jac, normal_jac, prior_jac], axis=1),
         matches,
+        extra_gradient,
     )
 
 
@@ -168,6 +194,8 @@ def normal_equations(lin: Linearisation) -> NormalEquations:
     """``A = J^T J`` and ``b = J^T r`` of a linearisation."""
     a = np.einsum("hni,hnj->hij", lin.jacobian, lin.jacobian)
     b = np.einsum("hni,hn->hi", lin.jacobian, lin.residual)
+    if lin.gradient is not None:
+        b = b + lin.gradient
     return NormalEquations(lin.cost, a, b, lin.matches)
 
 

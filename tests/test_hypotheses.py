@@ -82,10 +82,11 @@ def test_residual_jacobian_against_finite_differences(
     potato: at.ObjectModel, scene: tuple, use_rays: bool
 ) -> None:
     truth, (contacts, origins, directions, _) = scene
-    # sigma = 1 m keeps every contact below the cost cap, so no row is zeroed.
+    # sigma = 1 m keeps every contact below the cost cap, so no row is zeroed; the sensor
+    # model's rows, without the outlier mixture's weights (which depend on the pose).
     touches = make_touches(contacts, origins, directions, noise=1.0)
     prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
-    like = Likelihood(potato, prior, touches, HypothesesOptions())
+    like = Likelihood(potato, prior, touches, HypothesesOptions(outlier_rate=0.0))
     rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
     u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
     lin = reference.evaluate(like, rot, u, use_rays)
@@ -385,3 +386,48 @@ def test_compiled_log_map_near_pi() -> None:
     for m in so3.exp(phi):
         np.testing.assert_allclose(kernels._log_rotation(m), so3.log(m[None])[0], atol=1e-7)
         np.testing.assert_allclose(so3.exp(kernels._log_rotation(m)[None])[0], m, atol=1e-9)
+
+
+@pytest.mark.parametrize("rate", [0.02, 0.2])
+def test_the_outlier_mixture_compiled_against_numpy_and_its_own_gradient(
+    potato: at.ObjectModel, scene: tuple, rate: float
+) -> None:
+    """False contacts planted 1-4 cm early: the kernel equals the reference, its ``b`` is the
+    mixture cost's gradient, and the planted ones read as false at the truth."""
+    truth, (contacts, origins, directions, _) = scene
+    contacts = contacts.copy()
+    travel = np.einsum("ij,ij->i", contacts - origins, directions)
+    planted = np.sort(np.argsort(-travel)[:3])  # the longest rays, which have room to stop early
+    early = np.minimum([0.015, 0.02, 0.025], travel[planted] - 0.002)
+    assert np.all(early > 0.012)  # four noise s.d. and more
+    contacts[planted] -= early[:, None] * directions[planted]
+    touches = make_touches(contacts, origins, directions, noise=0.003)
+    prior = PosePrior(truth, 0.3, 0.05)
+    like = Likelihood(potato, prior, touches, HypothesesOptions(outlier_rate=rate))
+    rng = np.random.default_rng(1)
+    rot = so3.exp(rng.normal(scale=[[0.0], [0.01], [0.05]] * np.ones((3, 3)))) @ truth.rotation
+    u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.001, size=(3, 3))
+    for use_rays in (True, False):
+        compiled = like.system(rot, u, use_rays)
+        expected = reference.normal_equations(reference.evaluate(like, rot, u, use_rays))
+        np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
+        np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
+    # The mixture is real: the planted contacts cost less than the sensor model alone says.
+    plain = Likelihood(potato, prior, touches, HypothesesOptions(outlier_rate=0.0)).system(rot, u, True)
+    assert np.all(compiled.cost < plain.cost - 1.0)
+    at_truth = like.system(rot[:1], u[:1], True, want_outliers=True)
+    false = at_truth.outliers[0]
+    assert np.all(false[planted] > 0.99) and np.all(np.delete(false, planted) < 0.5)
+    # b is the gradient of the cost: central differences at a pose off the truth, with the
+    # same nearest samples (their switching is the point-to-plane fallback's, not the mixture's).
+    off = like.system(rot[1:2], u[1:2], True)
+    step = 1e-7
+    numeric = np.zeros(6)
+    for k in range(6):
+        delta = np.zeros(6)
+        delta[k] = step
+        up = like.system(so3.exp(delta[:3])[None] @ rot[1:2], u[1:2] + delta[3:], True, off.matches)
+        down = like.system(so3.exp(-delta[:3])[None] @ rot[1:2], u[1:2] - delta[3:], True, off.matches)
+        numeric[k] = (up.cost[0] - down.cost[0]) / (2 * step)
+    np.testing.assert_allclose(off.b[0], numeric, rtol=1e-4, atol=1e-3)

@@ -100,6 +100,16 @@ def _rows(text: str) -> list[int]:
     return sorted(rows)
 
 
+def _plane(text: str) -> list[float]:
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected NX,NY,NZ,OFFSET (a normal and metres); got {text!r}")
+    return values
+
+
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mesh", required=True, help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name")
     parser.add_argument(
@@ -122,6 +132,16 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         help=(
             "instead of --initial-pose: the orientation is unknown and the object's centroid lies in the "
             "box centre ± H metres per axis (or CX,CY,CZ,HX,HY,HZ)"
+        ),
+    )
+    parser.add_argument(
+        "--table",
+        type=_plane,
+        default=None,
+        metavar="NX,NY,NZ,OFFSET",
+        help=(
+            "with --box: the object rests on this plane (n . x = OFFSET metres, n pointing up) in one "
+            "of its stable poses, its centroid over the box centre ± H (or ± HX, HY along the plane)"
         ),
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -243,7 +263,14 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     if args.box is not None and not estimator_info(args.estimator).global_search:
         raise InputError("--box (orientation unknown) needs --estimator hypotheses")
     prior: PosePrior
-    if args.box is not None:
+    if args.table is not None and args.box is None:
+        raise InputError("--table needs --box CX,CY,CZ,H: where on the table the object stands")
+    if args.table is not None:
+        from ..geometry.plane import SupportPlane
+
+        plane = SupportPlane(args.table[:3], args.table[3])
+        initial, prior = None, PosePrior.resting_on(plane, args.box[:3], args.box[3:5])
+    elif args.box is not None:
         initial, prior = None, PosePrior.unknown_orientation(args.box[:3], args.box[3:])
     else:
         initial = read_pose(args.initial_pose)

@@ -580,6 +580,7 @@ def bank_objective(
                 e0, e1, e2 = n0 - m0, n1 - m1, n2 - m2
                 c_i += 0.5 * kappa * (e0 * e0 + e1 * e1 + e2 * e2)
             inlier = 1.0
+            early = 0.0
             scale = evidence.outlier_scale[i]
             if scale > 0.0 and usable and r < 0.0:
                 # Stopped early on something else, uniformly along the ray up to the surface:
@@ -591,6 +592,10 @@ def bank_objective(
                 mixed = -(top + np.log(np.exp(-c_i - top) + np.exp(log_a - top)))
                 inlier = np.exp(mixed - c_i)
                 c_i = mixed
+                if lam > MIN_OUTLIER_LENGTH:
+                    # The uniform's density 1/L moves with the hit: d log(1/L) = -dλ/λ = jac/λ,
+                    # which the gradient of -log(exp(-c) + a) takes with the outlier's weight.
+                    early = (1.0 - inlier) / lam
             if outliers.shape[0] > 0:
                 outliers[h, i] = 1.0 - inlier
             if c_i > cost_cap:
@@ -606,7 +611,7 @@ def bank_objective(
                 w2 = w * w * inlier
                 kappa = kappa * inlier
                 for x in range(6):
-                    b[x] += jac[x] * r * w2
+                    b[x] += jac[x] * r * w2 - early * jac[x]
                     for y in range(6):
                         a[x, y] += jac[x] * jac[y] * w2
             if kappa > 0.0:
