@@ -27,7 +27,7 @@ from activetouch.experiment.episode import run_episode
 from activetouch.experiment.storage import csv_block
 
 ROWS = Path(__file__).parent / "data" / "rows"
-#: The options that came after the rows were saved, off: the outlier model (0.3.0 turned it on).
+#: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it on).
 OFF = {"outlier_rate": 0.0}
 CONFIGS = {
     "local": (

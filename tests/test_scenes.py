@@ -338,3 +338,97 @@ def test_bullets_table_stops_the_ball_where_the_simulation_does(potato: at.Objec
         tables += ours.last_table
     assert tables >= 5  # the rays did reach the table
     bullet.close()
+
+
+def test_false_contacts_stop_early_on_their_own_stream(potato: at.ObjectModel) -> None:
+    from activetouch.experiment.sensor import FalseContacts
+
+    base = SimulatedSensor(potato, TRUTH, 0.0, np.random.default_rng(0), normal_noise=0.1)
+    sensor = FalseContacts(base, 0.5, np.random.default_rng(1))
+    o = TRUTH.apply(potato.centroid[None])[0] + np.array([0.0, 0.0, 0.3])
+    d = np.array([0.0, 0.0, -1.0])
+    truth = base.touch(o, d)
+    assert sensor.touch(o, d) is not None and not sensor.last_false  # not active yet: clean
+    sensor.active = True
+    seen = [sensor.touch(o, d) for _ in range(200)]
+    false = [p for p in seen if not np.allclose(p, truth)]
+    assert 70 < len(false) < 130  # half of them
+    depth = np.array([(p - o) @ d for p in false]) / ((truth - o) @ d)
+    assert np.all((depth >= 0) & (depth <= 1)) and 0.35 < depth.mean() < 0.65  # uniform before it
+    sensor.touch(o, d)
+    if sensor.last_false:
+        assert sensor.last_normal @ d < 0  # a normal that faces the probe
+    with pytest.raises(at.InputError, match="share of false contacts"):
+        FalseContacts(base, 1.0, np.random.default_rng(0))
+
+
+def test_episodes_with_false_contacts_and_on_a_table_are_deterministic(potato: at.ObjectModel) -> None:
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.episode import run_episode
+
+    false = ExperimentConfig(
+        object="potato",
+        runs=1,
+        touches=12,
+        noise=0.002,
+        policies=("dopt",),
+        estimators=("hypotheses",),
+        false_contacts=0.45,
+    )
+    rows = run_episode(potato, false, "dopt", 0, "hypotheses")
+    again = run_episode(potato, false, "dopt", 0, "hypotheses")
+    for row in (*rows, *again):
+        row.pop("decision_time_s")
+    assert rows == again and rows[-1]["false_contacts"] >= 1
+    assert rows[-1]["outliers_caught"] <= min(rows[-1]["outliers"], rows[-1]["false_contacts"])
+    table = ExperimentConfig(
+        object="potato",
+        runs=1,
+        touches=8,
+        noise=0.001,
+        policies=("dopt",),
+        estimators=("hypotheses",),
+        table=True,
+    )
+    rows = run_episode(potato, table, "dopt", 1, "hypotheses")
+    assert rows[-1]["rotation_error_deg"] < 5 and rows[-1]["position_error_m"] < 0.005
+    with pytest.raises(at.InputError, match="hypotheses estimator"):
+        ExperimentConfig(object="potato", table=True, estimators=("tiqf",), policies=("kl",))
+
+
+def test_the_cli_on_a_table_and_naming_false_contacts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = at.ObjectModel.load("potato")
+    truth = _resting_truth(model, 0, 1.0, [0.31, -0.18])
+    rng = np.random.default_rng(8)
+    sensor = SimulatedSensor(model, truth, 0.001, rng, support_plane=TABLE)
+    rows = []
+    while len(rows) < 14:
+        d = rng.normal(size=3)
+        d[2] = -abs(d[2])
+        d /= np.linalg.norm(d)
+        o = truth.apply(model.centroid[None])[0] + rng.uniform(-0.03, 0.03, 3) - 0.25 * d
+        contact = sensor.touch(o, d)
+        if contact is not None and not sensor.last_table and TABLE.height(o[None])[0] > 0.01:
+            rows.append([*contact, *o, *d])
+    rows = np.array(rows)
+    rows[5, :3] = rows[5, 3:6] + 0.5 * (rows[5, :3] - rows[5, 3:6])  # stopped half way: false
+    header = "x,y,z,ox,oy,oz,dx,dy,dz"
+    np.savetxt(tmp_path / "c.csv", rows, delimiter=",", header=header, comments="")
+    base = ["estimate", "--mesh", "potato", "--contacts", str(tmp_path / "c.csv"), "--noise", "0.001"]
+    base += ["--table", "0,0,1,0.7", "--box", "0.3,-0.2,0.7,0.1"]
+    assert main(base) == 0
+    out = capsys.readouterr().out
+    assert "outliers       1 contact read as false (stopped before the object): row 6" in out
+    assert main([*base, "--json"]) == 0
+    estimate = json.loads(capsys.readouterr().out)["estimate"]
+    assert estimate["outliers"]["likely"] == [5]
+    assert at.experiment.metrics.rotation_error_deg(at.Pose.from_dict(estimate["pose"]), truth) < 3
+    assert main([*base, "--exclude-contacts", "6", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["estimate"]["outliers"]["likely"] == []
+    assert (
+        main(["estimate", "--mesh", "potato", "--contacts", str(tmp_path / "c.csv"), "--table", "0,0,1,0.7"])
+        == 2
+    )
+    assert "--table needs --box" in capsys.readouterr().err

@@ -552,3 +552,61 @@ def _log_rays(log: Path, early: list[float]) -> list[list[float]]:
         if "contact" in event and event["contact"]["point"] != early:
             rows.append([*event["contact"]["origin"], *event["contact"]["direction"]])
     return rows
+
+
+def test_a_session_on_a_table_over_the_store_reports_false_contacts(tmp_path: Path) -> None:
+    """The resting prior in the service's body; a planted false contact named in the estimate."""
+    from activetouch.service import SessionStore
+
+    model = at.ObjectModel.load("potato")
+    table = at.SupportPlane([0.0, 0.0, 1.0], 0.0)
+    spec = {
+        "mesh": "potato",
+        "prior": {
+            "orientation": "resting",
+            "plane": table.to_dict(),
+            "centre": [0, 0, 0],
+            "half_extent": 0.05,
+        },
+        "seed": 2,
+    }
+    stable = at.objects.stable_poses(model)
+    truth = at.Pose.from_matrix(
+        np.block(
+            [
+                [
+                    stable.rotations[0],
+                    (np.array([0.01, -0.02, stable.heights[0]]) - stable.rotations[0] @ model.centroid)[
+                        :, None
+                    ],
+                ],
+                [np.zeros(3), 1.0],
+            ]
+        )
+    )
+    sensor = SimulatedSensor(model, truth, 0.001, np.random.default_rng(3), support_plane=table)
+    store = SessionStore(tmp_path)
+    sid = store.create(spec)
+    local = at.TouchSession.from_spec(at.SessionSpec.from_dict(spec), model)
+    for k in range(12):
+        ray = local.propose()
+        contact = sensor.touch(ray.origin, ray.direction)
+        if k == 8 and contact is not None:
+            contact = ray.origin + 0.5 * (contact - ray.origin)  # stopped half way: false
+        if contact is None or sensor.last_table:
+            body = {"origin": ray.origin.tolist(), "direction": ray.direction.tolist()}
+            local.add_miss(ray.origin, ray.direction)
+            reply = store.add(sid, "miss", body)
+            continue
+        body = {
+            "point": contact.tolist(),
+            "noise": 0.001,
+            "origin": ray.origin.tolist(),
+            "direction": ray.direction.tolist(),
+        }
+        local.add_contact(contact, 0.001, origin=ray.origin, direction=ray.direction)
+        reply = store.add(sid, "contact", body)
+    assert reply == local.summary()
+    outliers = reply["estimate"]["outliers"]
+    assert len(outliers["probabilities"]) == reply["contacts"] and len(outliers["likely"]) == 1
+    assert reply["estimate"]["confident"]

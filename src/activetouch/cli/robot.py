@@ -254,6 +254,8 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     from ..files import read_pose
     from ..spec import SessionSpec
 
+    if args.table is not None and args.box is None:
+        raise InputError("--table needs --box CX,CY,CZ,H: where on the table the object stands")
     if (args.box is None) == (args.initial_pose is None):
         raise InputError(
             "give --initial-pose (a rough pose), or --box CX,CY,CZ,H when the orientation is unknown"
@@ -263,8 +265,6 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     if args.box is not None and not estimator_info(args.estimator).global_search:
         raise InputError("--box (orientation unknown) needs --estimator hypotheses")
     prior: PosePrior
-    if args.table is not None and args.box is None:
-        raise InputError("--table needs --box CX,CY,CZ,H: where on the table the object stands")
     if args.table is not None:
         from ..geometry.plane import SupportPlane
 
