@@ -150,6 +150,13 @@ class HypothesesOptions:
     coarse_noise : float
         Smallest contact s.d. (metres) with which the draws of an unknown orientation
         are pre-fitted and ranked, before the refinement at the sensor's own noise.
+    anneal_iterations : int
+        Known orientation, contacts more precise than ``coarse_noise``: the new draws
+        first take this many Levenberg-Marquardt steps on the ray likelihood with the
+        noise floored to ``coarse_noise``, then refine at the sensor's own. A sharp
+        likelihood is flat (capped) a few noise s.d. from a basin, so draws would
+        settle in the nearest wrong one; the wider likelihood leads them into the
+        right one first. 0: off (0.3.0).
     prefit_contacts : int
         Contacts that the pre-fit of new draws, and the first pass of the ray
         likelihood, use at most, spread evenly over the acquisition order; the bank
@@ -209,6 +216,7 @@ class HypothesesOptions:
     local_rotation_sd: float = 0.15
     local_translation_sd: float = 0.015
     coarse_noise: float = 0.005
+    anneal_iterations: int = 5
     prefit_contacts: int = 128
     outlier_rate: float = 0.02
     probe_radius: float = 0.0
@@ -231,6 +239,7 @@ class HypothesesOptions:
             "global_hypotheses",
             "global_fresh",
             "local_draws",
+            "anneal_iterations",
         ):
             as_positive_int(getattr(self, name), name, minimum=0)
         for name in (
@@ -407,15 +416,19 @@ class HypothesisFilter:
         like = Likelihood(self.model, self.prior, touches, opts)
         rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins)])
         centroid = like.centroid
+        coarse = like
+        if np.any(touches.noise < opts.coarse_noise):
+            # Scaling Series' annealing: a precise sensor's narrow likelihood gives the
+            # coarse stage no slope (every contact capped), so it scores with a wider one.
+            floored = replace(touches, noise=np.maximum(touches.noise, opts.coarse_noise))
+            coarse = Likelihood(self.model, self.prior, floored, opts)
         if self.prior.orientation_known:
             rot, u = self._local_draws(like, rng)
+            if coarse is not like and opts.anneal_iterations and len(u):
+                # The same for a known orientation: new draws first descend the wider
+                # likelihood, whose basins a sharp sensor's would leave flat (capped).
+                rot, u, _, _ = _refine(_prefit(coarse, opts), rot, u, opts.anneal_iterations, use_rays=True)
         else:
-            coarse = like
-            if np.any(touches.noise < opts.coarse_noise):
-                # Scaling Series' annealing: a precise sensor's narrow likelihood gives the
-                # coarse stage no slope (every contact capped), so it scores with a wider one.
-                floored = replace(touches, noise=np.maximum(touches.noise, opts.coarse_noise))
-                coarse = Likelihood(self.model, self.prior, floored, opts)
             rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
