@@ -125,9 +125,11 @@ def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: 
     assert session.estimate.quaternion.tolist() == expected["quaternion"]
     assert session.estimate.covariance.tolist() == expected["covariance"]
     assert session.propose().origin.tolist() == expected["next_origin"]
-    # Saved again, it is a version-2 file with the same state.
-    again = at.TouchSession.load(session.save(tmp_path / "v2.json"), potato)
-    assert json.loads((tmp_path / "v2.json").read_text())["version"] == 2
+    # Saved again, it is a version-3 file with the same state: the options it was saved with
+    # (the outlier model and the anneal off) are written out.
+    again = at.TouchSession.load(session.save(tmp_path / "v3.json"), potato)
+    saved = json.loads((tmp_path / "v3.json").read_text())
+    assert saved["version"] == 3 and saved["spec"]["hypotheses_options"]["outlier_rate"] == 0.0
     assert again.summary() == session.summary()
 
 
@@ -229,3 +231,29 @@ def test_a_batch_is_one_update_and_a_saved_batch_replays_as_one(
     assert len(batch.contacts) == len(one_by_one.contacts)
     with pytest.raises(at.InputError, match="miss 1 of 1"):
         batch.add_misses([[0.0, 0.0, 1.0]], [[0.0, 0.0, 2.0]])
+
+
+def test_a_version_2_session_file_reloads_with_the_estimate_it_was_saved_with(
+    potato: at.ObjectModel, tmp_path: Path
+) -> None:
+    """Files from 0.2.0 and 0.3.0 know no outlier model and no anneal: both stay off for them."""
+    from activetouch.experiment.sensor import SimulatedSensor
+
+    from .loop import touch_until
+
+    truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+    initial = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+    old = at.HypothesesOptions(outlier_rate=0.0, anneal_iterations=0)
+    session = at.TouchSession(model=potato, initial_pose=initial, hypotheses_options=old, seed=2)
+    touch_until(session, SimulatedSensor(potato, truth, 0.001, np.random.default_rng(0)), 8, 0.001)
+    data = session.to_dict()
+    data["version"] = 2
+    for name in ("outlier_rate", "anneal_iterations"):
+        del data["spec"]["hypotheses_options"][name]
+    (tmp_path / "v2.json").write_text(json.dumps(data))
+    assert at.TouchSession.load(tmp_path / "v2.json", potato).estimate.to_dict() == session.estimate.to_dict()
+    # The same file as version 3 takes today's defaults for what it does not say.
+    data["version"] = 3
+    (tmp_path / "v3.json").write_text(json.dumps(data))
+    now = at.TouchSession.load(tmp_path / "v3.json", potato)
+    assert now.hypotheses_options.outlier_rate == at.HypothesesOptions().outlier_rate

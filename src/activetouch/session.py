@@ -30,8 +30,12 @@ __all__ = ["TouchSession", "check_contact_units"]
 
 FloatArray = NDArray[np.float64]
 FORMAT = "activetouch-session"
-#: Version 2 holds the session spec; version 1 files (the fields flat) still load.
-VERSION = 2
+#: Version 3 (0.4.0) saves the outlier model and the anneal with the spec; version 2 holds
+#: the spec; version 1 files (the fields flat) still load.
+VERSION = 3
+#: Options that came with version 3 and change estimates, with the values that reproduce a
+#: file saved before them: it reloads with the estimate it was saved with.
+_BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
 
 
 class TouchSession:
@@ -691,7 +695,16 @@ class TouchSession:
     @classmethod
     def _from_dict(cls, data: dict[str, Any], file: Path, model: ObjectModel | None) -> TouchSession:
         source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to", "sha256")}
-        spec = SessionSpec.from_dict(data["spec"]) if "spec" in data else _spec_of_version_1(data, file)
+        if "spec" in data:
+            fields = dict(data["spec"])
+            if data.get("version", 2) < 3:
+                fields["hypotheses_options"] = {
+                    **_BEFORE_VERSION_3,
+                    **(fields.get("hypotheses_options") or {}),
+                }
+            spec = SessionSpec.from_dict(fields)
+        else:
+            spec = _spec_of_version_1(data, file)
         if model is None:
             if "mesh" not in source:
                 raise InputError(f"{file}: the session does not say which mesh it used; pass the model")
@@ -729,7 +742,9 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
         seed=data["seed"],
         default_noise=data["default_noise"],
         check_units=data["check_units"],
-        hypotheses_options=HypothesesOptions(**_known(HypothesesOptions, data.get("hypotheses_options", {}))),
+        hypotheses_options=HypothesesOptions(
+            **{**_BEFORE_VERSION_3, **_known(HypothesesOptions, data.get("hypotheses_options", {}))}
+        ),
         tiqf_options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
         planner_options=data["planner_options"],
     )
