@@ -263,16 +263,12 @@ def execute(
     return origin, sensor.touch(origin, direction)
 
 
-class FrontOfBall:
-    """A ball sensor whose contacts are reported at the ball's front: centre plus radius along the ray.
+class _Wrapper:
+    """A sensor that changes what another one reports: the noise stream, the misses and the
+    normals' s.d. are the wrapped sensor's."""
 
-    What an integrator without a ball model does: the fingertip's leading point taken
-    as a point probe's contact. Wraps any :class:`TouchSensor` that returns centres.
-    """
-
-    def __init__(self, sensor: TouchSensor, probe_radius: float) -> None:
+    def __init__(self, sensor: TouchSensor) -> None:
         self.sensor = sensor
-        self.probe_radius = float(probe_radius)
 
     @property
     def rng(self) -> np.random.Generator:
@@ -294,6 +290,18 @@ class FrontOfBall:
     def normal_noise(self) -> float | None:
         return self.sensor.normal_noise
 
+
+class FrontOfBall(_Wrapper):
+    """A ball sensor whose contacts are reported at the ball's front: centre plus radius along the ray.
+
+    What an integrator without a ball model does: the fingertip's leading point taken
+    as a point probe's contact. Wraps any :class:`TouchSensor` that returns centres.
+    """
+
+    def __init__(self, sensor: TouchSensor, probe_radius: float) -> None:
+        super().__init__(sensor)
+        self.probe_radius = float(probe_radius)
+
     def touch(self, origin: Any, direction: Any) -> FloatArray | None:
         """The wrapped sensor's contact moved by the radius along the (unit) ray; ``None`` for a miss."""
         contact = self.sensor.touch(origin, direction)
@@ -303,7 +311,7 @@ class FrontOfBall:
         return contact + self.probe_radius * d / np.linalg.norm(d)
 
 
-class FalseContacts:
+class FalseContacts(_Wrapper):
     """A sensor some of whose touches stop early, on something that is not the object.
 
     Once :attr:`active`, each touch that reaches the object stops instead, with
@@ -324,7 +332,7 @@ class FalseContacts:
     def __init__(self, sensor: TouchSensor, rate: float, rng: np.random.Generator) -> None:
         if not 0.0 <= rate < 1.0:
             raise InputError(f"the share of false contacts must be in [0, 1); received {rate!r}")
-        self.sensor = sensor
+        super().__init__(sensor)
         self.rate = float(rate)
         self.false_rng = rng
         self.active = False
@@ -332,26 +340,10 @@ class FalseContacts:
         self._normal: FloatArray | None = None
 
     @property
-    def rng(self) -> np.random.Generator:
-        return self.sensor.rng
-
-    @rng.setter
-    def rng(self, value: np.random.Generator) -> None:
-        self.sensor.rng = value
-
-    @property
-    def misses(self) -> int:
-        return self.sensor.misses
-
-    @property
     def last_normal(self) -> FloatArray | None:
         if self.last_false and self.sensor.normal_noise is not None:
             return self._normal
         return self.sensor.last_normal
-
-    @property
-    def normal_noise(self) -> float | None:
-        return self.sensor.normal_noise
 
     def touch(self, origin: Any, direction: Any) -> FloatArray | None:
         """The wrapped sensor's contact, or, for a false one, a point before it on the ray."""

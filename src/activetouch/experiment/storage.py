@@ -61,15 +61,7 @@ COLUMNS = (
     "outliers_caught",
 )
 #: Columns added after the first release: files without them still read, with empty cells.
-OPTIONAL_COLUMNS = (
-    "choices",
-    "failure",
-    "confidence",
-    "modes",
-    "false_contacts",
-    "outliers",
-    "outliers_caught",
-)
+OPTIONAL_COLUMNS = COLUMNS[COLUMNS.index("choices") :]
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 
 RESULTS = "results.csv"
