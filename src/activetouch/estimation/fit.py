@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects import kdtree
 from ..objects.model import ObjectModel
@@ -143,6 +144,7 @@ def miss_depths(
     directions: FloatArray,
     pose: Pose,
     probe_radius: float = 0.0,
+    limit: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """How deep each missed ray's path runs inside the object posed at ``pose``.
 
@@ -155,6 +157,9 @@ def miss_depths(
     probe_radius : float
         The fingertip's radius, metres: the ball's centre travels the ray, and the
         ball reaches as deep as the centre's depth plus the radius.
+    limit : ndarray, shape (m,), optional
+        How far along each ray its path goes at most, metres (on a table, where it
+        comes down to it); the path beyond is not the ray's.
 
     Returns
     -------
@@ -180,7 +185,10 @@ def miss_depths(
     hits = model.cast(origins, directions, pose, radius=probe_radius)
     if not np.any(hits.hit):
         return depth, points, normals
-    rows = np.flatnonzero(hits.hit)
+    reached = hits.hit if limit is None else hits.hit & (hits.distances <= limit)
+    if not np.any(reached):
+        return depth, points, normals
+    rows = np.flatnonzero(reached)
     o, d = origins[rows], directions[rows]
     crossings = _crossings(model, o, d, pose)
     # From the ball's first contact (the point's first hit for r = 0) to the ray's last
@@ -188,6 +196,8 @@ def miss_depths(
     first = hits.distances[rows]
     last = np.maximum(np.max(np.where(np.isfinite(crossings), crossings, -np.inf), axis=1), first)
     last = last + 2.0 * probe_radius
+    if limit is not None:
+        last = np.minimum(last, limit[rows])
     step = (last - first) / (MISS_SAMPLES - 1)
     along = first[:, None] + np.arange(MISS_SAMPLES)[None, :] * step[:, None]
     penetration, index = _penetration(model, o, d, along, crossings, pose, probe_radius)
@@ -261,6 +271,7 @@ def fit_test(
     centre: FloatArray | None = None,
     outlier_probabilities: FloatArray | None = None,
     outlier_rate: float = 0.0,
+    support_plane: SupportPlane | None = None,
 ) -> Fit:
     """Test whether the touches fit the mesh at ``pose``: a χ² test, a distance test, and the misses.
 
@@ -296,6 +307,8 @@ def fit_test(
         since more false contacts than ε allows means the model, not the contacts,
         is wrong.
     outlier_rate : float
+    support_plane : SupportPlane, optional
+        The table the object rests on: a missed ray's path ends where it comes down to it.
     """
     # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
     from scipy.special import bdtrc, chdtrc
@@ -325,8 +338,13 @@ def fit_test(
         problems.append(
             f"their residuals fail the χ² test (χ² = {statistic:.4g} on {dof} contacts, p = {p_value:.2g})"
         )
+    limit = (
+        None
+        if support_plane is None
+        else support_plane.ray_distance(touches.miss_origins, touches.miss_directions, probe_radius)
+    )
     depth, points, normals = miss_depths(
-        model, touches.miss_origins, touches.miss_directions, pose, probe_radius
+        model, touches.miss_origins, touches.miss_directions, pose, probe_radius, limit
     )
     inside, deepest = 0, float(depth.max()) if len(depth) else 0.0
     if deepest > 0:

@@ -641,6 +641,7 @@ def _belief(
         centre=u[0],
         outlier_probabilities=outliers,
         outlier_rate=opts.outlier_rate,
+        support_plane=like.prior.plane if isinstance(like.prior, RestingPrior) else None,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)

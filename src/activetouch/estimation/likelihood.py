@@ -178,6 +178,13 @@ class Likelihood:
             prior.flat_information_root,
         )
         self.probe_radius = float(options.probe_radius)
+        # On a table every ray ends where it comes down to it: a missed ray (a touch of the
+        # table, say) says nothing of what lies beyond that point, under the table.
+        self._miss_limit = (
+            self.prior.plane.ray_distance(data.miss_origins, data.miss_directions, self.probe_radius)
+            if isinstance(self.prior, RestingPrior) and len(data.miss_origins)
+            else None
+        )
         self._costs = kernels.CostOptions(
             float(options.min_cos), float(options.miss_penalty), float(options.cost_cap), self.probe_radius
         )
@@ -215,6 +222,8 @@ class Likelihood:
                 ball_normal = swept.normal.reshape(count, k_all, 3)
             else:
                 tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
+            if self._miss_limit is not None:
+                tri = self._cut_at_table(tri, ball_lam, origins, directions, count, k_all)
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
@@ -238,6 +247,39 @@ class Likelihood:
             extra_cost, extra_a, extra_b = self.prior.support_terms(rot, u)
             cost, a, b = cost + extra_cost, a + extra_a, b + extra_b
         return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
+
+    def _cut_at_table(
+        self,
+        tri: NDArray[np.int64],
+        ball_lam: FloatArray,
+        origins: FloatArray,
+        directions: FloatArray,
+        count: int,
+        k_all: int,
+    ) -> NDArray[np.int64]:
+        """The missed rays' hits beyond the table taken out (-1), for every hypothesis."""
+        k = len(self.ray_index)
+        limit = self._miss_limit
+        assert limit is not None  # only on a table
+        miss = tri[:, k:]
+        if self.probe_radius > 0:
+            travel = ball_lam[:, k:]
+        else:
+            # The first triangle's plane along the (object-frame) ray: its hit distance.
+            o = origins.reshape(count, k_all, 3)[:, k:]
+            d = directions.reshape(count, k_all, 3)[:, k:]
+            face = np.where(miss >= 0, miss, 0)
+            n = self.model.face_normals[face]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                travel = np.einsum("hmi,hmi->hm", n, self.model.face_origins[face] - o) / np.einsum(
+                    "hmi,hmi->hm", n, d
+                )
+        beyond = (miss >= 0) & ~(travel <= limit[None])
+        if not np.any(beyond):
+            return tri
+        tri = tri.copy()
+        tri[:, k:] = np.where(beyond, -1, miss)
+        return tri
 
     def surface_distance(self, rot: FloatArray, u: FloatArray) -> FloatArray:
         """Mean distance (m) of the contacts to the surface at each hypothesis, shape (H,).
