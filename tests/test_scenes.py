@@ -432,3 +432,47 @@ def test_the_cli_on_a_table_and_naming_false_contacts(
         == 2
     )
     assert "--table needs --box" in capsys.readouterr().err
+
+
+def test_a_missed_ray_on_a_table_ends_at_the_table() -> None:
+    """A ball that comes down to the table just before a box: its ray, continued under the
+    table, would sweep the box's foot; on a table it ends there, and the truth pays nothing."""
+    from activetouch.estimation.fit import fit_test
+    from activetouch.estimation.likelihood import Likelihood
+
+    box = at.ObjectModel.from_trimesh(trimesh.creation.box(extents=(0.1, 0.08, 0.06)), name="box")
+    truth = at.Pose.from_rotvec([0.0, 0.0, 0.0], [0.3, -0.2, 0.73])  # its bottom on the table
+    radius = 0.005
+    d = np.array([np.cos(np.radians(10)), 0.0, -np.sin(np.radians(10))])
+    # The ball's centre comes down to its radius above the table 1 mm short of touching the box.
+    touch = np.array([0.3 - 0.05 - radius - 0.001, -0.2, 0.7 + radius])
+    origin = touch - 0.2 * d
+    table = at.SupportPlane([0, 0, 1], 0.7)
+    sensor = SimulatedSensor(
+        box, truth, 0.0, np.random.default_rng(0), probe_radius=radius, support_plane=table
+    )
+    assert sensor.touch(origin, d) is not None and sensor.last_table  # the table, first
+    # Continued past the table, the swept ball would touch the box's foot.
+    assert box.intersect(origin[None], d[None], truth, radius=radius).hit[0]
+    top = truth.translation + np.array([[0.01, 0.02, 0.03], [-0.02, 0.01, 0.03], [0.03, -0.03, 0.03]])
+    side = truth.translation + np.array([[0.05, 0.01, 0.0], [0.02, 0.04, 0.01], [-0.01, -0.04, -0.01]])
+    points = np.concatenate([top, side])
+    normals = np.array([[0, 0, 1]] * 3 + [[1, 0, 0], [0, 1, 0], [0, -1, 0]], dtype=float)
+    centres = points + radius * normals
+    origins = centres + 0.1 * normals
+    touches = at.make_touches(
+        centres, origins, -normals, noise=0.0005, miss_origins=origin[None], miss_directions=d[None]
+    )
+    without = at.make_touches(centres, origins, -normals, noise=0.0005)
+    rot, u = truth.rotation[None], (truth.translation + truth.rotation @ box.centroid)[None]
+    options = at.HypothesesOptions(probe_radius=radius)
+    resting = at.PosePrior.resting_on(table, [0.3, -0.2, 0.7], 0.1, model=box)
+    floating = at.PosePrior.unknown_orientation([0.3, -0.2, 0.73], 0.1)
+    on_table = Likelihood(box, resting, touches, options).system(rot, u, True).cost[0]
+    assert on_table == pytest.approx(Likelihood(box, resting, without, options).system(rot, u, True).cost[0])
+    in_air = Likelihood(box, floating, touches, options).system(rot, u, True).cost[0]
+    bare = Likelihood(box, floating, without, options).system(rot, u, True).cost[0]
+    assert in_air == pytest.approx(bare + options.miss_penalty)
+    cut = fit_test(box, touches, truth, probe_radius=radius, support_plane=table)
+    assert cut.misses_inside == 0 and cut.max_miss_depth == 0.0
+    assert fit_test(box, touches, truth, probe_radius=radius).max_miss_depth > 0
