@@ -220,9 +220,9 @@ def test_settled_hypotheses_stop_costing_and_leave_the_estimate_alone(
     evaluated: list[int] = []
     system = Likelihood.system
 
-    def counting(self, rot, u, use_rays, guess=None):  # type: ignore[no-untyped-def]
+    def counting(self, rot, u, use_rays, guess=None, want_outliers=False):  # type: ignore[no-untyped-def]
         evaluated.append(len(u))
-        return system(self, rot, u, use_rays, guess)
+        return system(self, rot, u, use_rays, guess, want_outliers)
 
     monkeypatch.setattr(Likelihood, "system", counting)
     beliefs, costs = [], []

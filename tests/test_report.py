@@ -47,6 +47,9 @@ def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] =
                         "failure": "",
                         "confidence": "",
                         "modes": "",
+                        "false_contacts": 0,
+                        "outliers": "",
+                        "outliers_caught": "",
                     }
                     writer.writerow([row[c] for c in COLUMNS])
     return path

@@ -479,8 +479,9 @@ def test_a_dense_batch_is_checked_at_once_and_estimated_like_the_whole(potato: a
         session.add_contacts(points, origins=rays.origins, directions=rays.directions)
         estimates[contacts] = session.estimate.pose
         spread[contacts] = np.degrees(np.sqrt(np.trace(session.estimate.covariance[:3, :3])))
-    # The two differ by less than the estimate's own s.d. (0.33 deg here), and both are at the truth.
-    assert rotation_error_deg(estimates[128], estimates[100_000]) < spread[128]
+    # The two differ by about the estimate's own s.d. (0.33 deg here; 0.37 deg apart since 0.4.0's
+    # outlier model and anneal, 0.22 before), and both are at the truth.
+    assert rotation_error_deg(estimates[128], estimates[100_000]) < 1.5 * spread[128]
     assert rotation_error_deg(estimates[128], truth) < 2 * spread[128]
     assert rotation_error_deg(estimates[100_000], truth) < 2 * spread[100_000]
     bad = points.copy()

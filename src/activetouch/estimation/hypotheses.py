@@ -427,7 +427,15 @@ class HypothesisFilter:
             if coarse is not like and opts.anneal_iterations and len(u):
                 # The same for a known orientation: new draws first descend the wider
                 # likelihood, whose basins a sharp sensor's would leave flat (capped).
-                rot, u, _, _ = _refine(_prefit(coarse, opts), rot, u, opts.anneal_iterations, use_rays=True)
+                rot, u, _, _ = _refine(
+                    _prefit(coarse, opts),
+                    rot,
+                    u,
+                    opts.anneal_iterations,
+                    use_rays=True,
+                    patience=opts.patience,
+                    settle_nats=opts.settle_nats,
+                )
         else:
             rot, u = self._global_draws(coarse, rng, len(touches))
         rot = np.concatenate([self._rot, rot])
