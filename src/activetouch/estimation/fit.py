@@ -51,9 +51,10 @@ class Fit:
     Attributes
     ----------
     statistic : float
-        ``Σ (r_i / σ_i)²`` over the contacts at the estimate.
+        ``Σ (r_i / σ_i)²`` over the contacts at the estimate (with the outlier model,
+        over those not read as false).
     dof : int
-        Degrees of freedom, the number of contacts.
+        Degrees of freedom, the number of contacts it sums over.
     p_value : float
         ``P(χ²_dof ≥ statistic)``.
     median_distance_sd : float
