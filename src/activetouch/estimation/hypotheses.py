@@ -32,6 +32,7 @@ from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
 from ..objects.model import ObjectModel
+from ..objects.symmetry import NearSymmetries, near_symmetries
 from . import kernels, quaternion_filter
 from .belief import PoseBelief, pose_with_covariance
 from .evidence import Touches
@@ -176,6 +177,16 @@ class HypothesesOptions:
         by each contact's posterior of being true, and
         :attr:`PoseBelief.outlier_probabilities`
         reports each contact's posterior of being false.
+    twin_tolerance : float
+        Unknown orientation only: a near-symmetry of the model
+        (:func:`~activetouch.objects.symmetry.near_symmetries`) whose median surface
+        deviation is below this share of the contacts' median noise s.d. makes
+        *twins*: at every update each mode's twins (the mode turned by it) join the
+        bank and are refined with it, so a twin that few touches cannot tell apart
+        is never lost, and the confidence of a tie between ``k`` of them reads about
+        ``1/k``. The modes carried grow by ``max_modes`` per twin.
+    max_twins : int
+        Near-symmetries used at most (the best aligned first); 0 turns twins off.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
@@ -219,6 +230,8 @@ class HypothesesOptions:
     anneal_iterations: int = 5
     prefit_contacts: int = 128
     outlier_rate: float = 0.02
+    twin_tolerance: float = 0.5
+    max_twins: int = 3
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
@@ -240,6 +253,7 @@ class HypothesesOptions:
             "global_fresh",
             "local_draws",
             "anneal_iterations",
+            "max_twins",
         ):
             as_positive_int(getattr(self, name), name, minimum=0)
         for name in (
@@ -260,6 +274,7 @@ class HypothesesOptions:
             "local_rotation_sd",
             "local_translation_sd",
             "coarse_noise",
+            "twin_tolerance",
         ):
             as_positive(getattr(self, name), name)
         if not 0.0 < self.confidence_threshold <= 1.0:
@@ -391,6 +406,7 @@ class HypothesisFilter:
         self._u: FloatArray = np.zeros((0, 3))
         self._modes: tuple[FloatArray, FloatArray] = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
         self._coarse_done = False
+        self._twins: NearSymmetries | None = None
         self._result: PoseBelief | None = None
         self._warned = False
 
@@ -438,6 +454,9 @@ class HypothesisFilter:
                 )
         else:
             rot, u = self._global_draws(coarse, rng, len(touches))
+        twins = self._twins_at(touches)
+        if len(twins):
+            rot, u = _with_twins(rot, u, *self._modes, twins)
         rot = np.concatenate([self._rot, rot])
         u = np.concatenate([self._u, u])
         iterations = opts.iterations
@@ -464,7 +483,13 @@ class HypothesisFilter:
             like, rot, u, iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
         )
         modes, reps = find_modes(
-            rot, u, lin.cost, lin.a, centroid, threshold=opts.mode_threshold, max_modes=opts.max_modes
+            rot,
+            u,
+            lin.cost,
+            lin.a,
+            centroid,
+            threshold=opts.mode_threshold,
+            max_modes=opts.max_modes * (1 + len(twins)),
         )
         keep = _distinct_best(rot, u, lin.cost, opts, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
@@ -472,6 +497,22 @@ class HypothesisFilter:
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
         self._result = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, opts)
         return self._result
+
+    @property
+    def twins(self) -> NearSymmetries | None:
+        """The near-symmetries whose twins the bank carries (``None`` before the first update)."""
+        return self._twins
+
+    def _twins_at(self, touches: Touches) -> NearSymmetries:
+        """The near-symmetries within ``twin_tolerance`` of the contacts' noise (orientation unknown only)."""
+        if self._twins is None:
+            opts = self.options
+            if self.prior.orientation_known or opts.max_twins == 0:
+                self._twins = NearSymmetries.none()
+            else:
+                tolerance = opts.twin_tolerance * float(np.median(touches.noise))
+                self._twins = near_symmetries(self.model).within(tolerance, opts.max_twins)
+        return self._twins
 
     def _local_draws(self, like: Likelihood, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
         """New hypotheses from a Gaussian prior, pre-fitted: the first bank includes the prior's pose."""
@@ -528,6 +569,21 @@ class HypothesisFilter:
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
+
+
+def _with_twins(
+    rot: FloatArray, u: FloatArray, mode_rot: FloatArray, mode_u: FloatArray, twins: NearSymmetries
+) -> tuple[FloatArray, FloatArray]:
+    """The draws and every mode's twins: mode ``(R, u)`` turned by ``(S, o)`` is ``(R S, u + R o)``.
+
+    The twin puts each surface point ``p`` where the mode puts ``S (p - c) + c + o``,
+    a point of the surface up to the near-symmetry's deviation.
+    """
+    if len(mode_u) == 0:
+        return rot, u
+    twin_rot = np.einsum("mij,sjk->msik", mode_rot, twins.rotations).reshape(-1, 3, 3)
+    twin_u = (mode_u[:, None, :] + np.einsum("mij,sj->msi", mode_rot, twins.offsets)).reshape(-1, 3)
+    return np.concatenate([rot, twin_rot]), np.concatenate([u, twin_u])
 
 
 def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:

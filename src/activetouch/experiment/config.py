@@ -13,6 +13,7 @@ from ..errors import InputError
 from ..estimation.estimators import ESTIMATORS, estimator_info
 from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.tiqf import TIQFOptions
+from ..planning.planner import PlannerOptions
 
 __all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "SENSORS", "ExperimentConfig", "object_name"]
 
@@ -86,6 +87,9 @@ class ExperimentConfig:
         TIQF options (:class:`~activetouch.estimation.tiqf.TIQFOptions` fields).
     hypotheses : dict
         Hypothesis estimator options (:class:`~activetouch.estimation.hypotheses.HypothesesOptions` fields).
+    planner : dict
+        Planner options (:class:`~activetouch.planning.planner.PlannerOptions` fields
+        the sweep does not set itself: ``mode_candidates``, ``hit_shortlist``, ...).
     symmetry : bool
         Errors (rotation, position, ADD, NEES) to the nearest symmetric equivalent
         of the true pose where the mesh maps onto itself
@@ -158,6 +162,7 @@ class ExperimentConfig:
     max_incidence_deg: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
     hypotheses: dict[str, Any] = field(default_factory=dict)
+    planner: dict[str, Any] = field(default_factory=dict)
     belief: str = "auto"
     symmetry: bool = True
     sensor: str = "simulated"
@@ -225,6 +230,7 @@ class ExperimentConfig:
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be a non-negative number; received {value!r}")
         TIQFOptions.build(**self.options)
+        PlannerOptions.build(**self.planner)
         if self.sensor not in SENSORS:
             raise InputError(f"sensor must be one of {', '.join(SENSORS)}; received {self.sensor!r}")
         if self.contact_point not in ("centre", "front"):

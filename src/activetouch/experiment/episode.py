@@ -324,6 +324,7 @@ class _Episode:
         )
         if self.table is not None and config.table_prior:
             kwargs["support_plane"] = self.table
+        kwargs.update(config.planner)
         self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
         self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
         kind = self.planner.kind

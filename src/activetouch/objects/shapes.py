@@ -1,5 +1,12 @@
-"""Built-in procedural objects: small, asymmetric (so their pose is identifiable),
-offline. Each returns ``(vertices (v, 3) metres, faces (f, 3))``."""
+"""Built-in procedural objects, offline. Each returns ``(vertices (v, 3) metres, faces (f, 3))``.
+
+``potato`` and ``crystal`` have no symmetry, so their pose is identifiable from
+few touches. The three *near-twins* are the hard case of real parts: a symmetric
+body with one small feature that breaks the symmetry (a box with one notch, a
+cylinder with one flat, a plate with one hole). Turned by 180 degrees their
+surfaces move only at the feature, so only a touch there tells the turned part
+from the true one (:func:`activetouch.objects.symmetry.near_symmetries`).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BUILTIN", "crystal", "potato"]
+__all__ = ["BUILTIN", "crystal", "flatted_cylinder", "holed_plate", "notched_box", "potato"]
 
 Mesh = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -40,4 +47,80 @@ def crystal(size: float = 0.1) -> Mesh:
     return v, np.asarray(hull.faces, dtype=np.int64)
 
 
-BUILTIN: dict[str, Callable[[], Mesh]] = {"potato": potato, "crystal": crystal}
+def notched_box(size: float = 0.15) -> Mesh:
+    """A 20 x 12 x 8 block with one slot across its top, 2 x 2 cells, off-centre; longest side ``size``.
+
+    Each of its three half turns moves only the slot and the place it turns to:
+    about 12 % of the surface.
+    """
+    cells = np.ones((20, 12, 8), dtype=bool)
+    cells[4:6, :, 6:] = False
+    return _cells_surface(cells, size / 20)
+
+
+def holed_plate(size: float = 0.15) -> Mesh:
+    """A 30 x 20 x 3 plate with one square through hole, 4 x 4 cells, off-centre; longest side ``size``."""
+    cells = np.ones((30, 20, 3), dtype=bool)
+    cells[5:9, 4:8, :] = False
+    return _cells_surface(cells, size / 30)
+
+
+def flatted_cylinder(size: float = 0.15) -> Mesh:
+    """A cylinder (length ``size`` along x, diameter 0.6 ``size``) with one flat along its side.
+
+    The flat cuts the circle 0.8 of its radius from the axis (its width is 1.2
+    radii). A half turn about the flat's normal is an exact symmetry; every turn
+    about the axis, and the half turn about the third axis, moves only the flat
+    and where it lands.
+    """
+    import trimesh
+
+    radius = 0.3 * size
+    angle = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
+    ring = np.stack([np.cos(angle), np.sin(angle)], axis=1) * radius
+    # The flat: the circle's points beyond the chord at y = 0.8 r moved onto it.
+    ring[:, 1] = np.minimum(ring[:, 1], 0.8 * radius)
+    x = np.array([-0.5, 0.5]) * size
+    points = np.concatenate([np.column_stack([np.full(len(ring), xi), ring]) for xi in x])
+    hull = trimesh.convex.convex_hull(points)
+    return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+
+
+def _cells_surface(cells: NDArray[np.bool_], side: float) -> Mesh:
+    """The closed surface of a set of cubic cells (``cells[i, j, k]`` filled), side ``side`` metres.
+
+    Every face between a filled and an empty cell (or the outside) becomes two
+    triangles wound outward; vertices are shared, so the mesh is watertight. The
+    result is centred on its bounding box.
+    """
+    filled = np.pad(cells, 1)
+    corners: list[NDArray[np.int64]] = []
+    for axis in range(3):
+        # A face between cell c and c + e_axis where exactly one is filled.
+        ahead = np.roll(filled, -1, axis=axis)
+        for outward, where in ((1, filled & ~ahead), (-1, ~filled & ahead)):
+            idx = np.argwhere(where)
+            base = idx.copy()
+            base[:, axis] += 1  # the face's plane: the far side of cell idx
+            u, v = [(axis + 1) % 3, (axis + 2) % 3]
+            du, dv = np.eye(3, dtype=np.int64)[u], np.eye(3, dtype=np.int64)[v]
+            quad = np.stack([base, base + du, base + du + dv, base + dv], axis=1)
+            if outward < 0:
+                quad = quad[:, ::-1]
+            corners.append(quad)
+    quads = np.concatenate(corners)
+    unique, inverse = np.unique(quads.reshape(-1, 3), axis=0, return_inverse=True)
+    quad_index = inverse.reshape(-1, 4)
+    faces = np.concatenate([quad_index[:, [0, 1, 2]], quad_index[:, [0, 2, 3]]])
+    vertices = unique.astype(np.float64) * side
+    vertices -= 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    return vertices, faces.astype(np.int64)
+
+
+BUILTIN: dict[str, Callable[[], Mesh]] = {
+    "potato": potato,
+    "crystal": crystal,
+    "notched-box": notched_box,
+    "flatted-cylinder": flatted_cylinder,
+    "holed-plate": holed_plate,
+}

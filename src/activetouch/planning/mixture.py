@@ -172,8 +172,14 @@ class MixtureBelief:
         prior: PosePrior,
         candidates: Candidates,
         normals: ContactNormals | None = None,
+        *,
+        drawn_at_estimate: bool = True,
     ) -> MixtureLookahead:
-        """Outcomes of every candidate under every mode; mode 0 is the estimate's."""
+        """Outcomes of every candidate under every mode; mode 0 is the estimate's.
+
+        ``drawn_at_estimate=False``: some candidates were drawn at other modes, so
+        their hits at the estimate are cast too.
+        """
         noise = self.pose_belief.noise
         modes = estimate.modes
         weights = np.array([m.weight for m in modes])
@@ -183,9 +189,12 @@ class MixtureBelief:
         lam = np.zeros((count, len(modes)))
         gamma = np.zeros((count, len(modes)))
         for k, mode in enumerate(modes):
-            at_mode = candidates if k == 0 else self._candidates_at(mode.pose, candidates)
+            # The rays drawn at the estimate hit it; those drawn at other modes may not.
+            at_mode = (
+                candidates if k == 0 and drawn_at_estimate else self.candidates_at(mode.pose, candidates)
+            )
             hit = np.all(np.isfinite(at_mode.contacts), axis=1)
-            # Every ray hits at the estimate, which the candidates were drawn at: then the
+            # Every ray hits at the estimate where the candidates were drawn there: then the
             # rows are all of them, as views, not copies.
             rows = slice(None) if hit.all() else hit
             look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows), normals)
@@ -209,7 +218,7 @@ class MixtureBelief:
             )
         return out
 
-    def _candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
+    def candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
         """The same rays' first hits at another pose (NaN rows where they miss)."""
         hits = self.model.cast(candidates.origins, candidates.directions, pose, radius=self.probe_radius)
         normals = self.model.hit_normals(hits, pose).copy()

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_points, build_options
-from ..errors import InputError
+from .._validation import as_points, as_positive_int, build_options
+from ..errors import InputError, PlanningError
 from ..estimation.hypotheses import HypothesesOptions, PoseBelief
 from ..estimation.information import ContactNormals, contact_information
 from ..estimation.prior import PosePrior
@@ -144,6 +144,13 @@ class PlannerOptions:
         The s.d. (radians) of the normal each next touch will measure, for the 6-D
         look-ahead: a touch is then a rank-3 update (its ray's row and the normal's
         two). ``None`` (default): the touches measure no normal.
+    mode_candidates : int
+        ``mi`` with more than one mode: this many more candidates, drawn at the
+        other modes' poses (shared evenly, at least one each), besides the
+        ``n_candidates`` drawn at the estimate's. Rays aimed at where the modes
+        differ (a twin's feature) are then proposed at all. The look-ahead costs
+        up to ``1 + mode_candidates / n_candidates`` times as much; one mode draws
+        only at the estimate, as before. 0: only at the estimate.
     """
 
     alpha: float = 0.3
@@ -156,8 +163,10 @@ class PlannerOptions:
     hit_shortlist: int = 32
     min_hit_probability: float | None = 0.7
     normal_noise: float | None = None
+    mode_candidates: int = 100
 
     def __post_init__(self) -> None:
+        as_positive_int(self.mode_candidates, "mode_candidates", minimum=0)
         if self.normal_noise is not None and not (
             isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi
         ):
@@ -186,6 +195,9 @@ SAMPLER_KEYWORDS = (
     "max_incidence_deg",
     "support_plane",
 )
+
+
+_CANDIDATE_ARRAYS = ("origins", "directions", "contacts", "model_points", "normals")
 
 
 class _Planner:
@@ -422,6 +434,8 @@ class NextBestTouch(_Planner):
         points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
+        if self.kind.needs_modes and len(estimate.modes) > 1 and self.options.mode_candidates:
+            cands = self._at_every_mode(estimate, cands, rng, timings)
         hit_p: float | None = None
         choices: dict[str, int] = {}
         info: FloatArray | None = None
@@ -467,6 +481,39 @@ class NextBestTouch(_Planner):
             choices=choices,
         )
 
+    def _at_every_mode(
+        self, estimate: PoseBelief, cands: Candidates, rng: np.random.Generator, timings: dict[str, float]
+    ) -> Candidates:
+        """``cands`` (drawn at the estimate) and ``mode_candidates`` more drawn at the other modes' poses.
+
+        A ray drawn at another mode keeps as its predicted contact its hit at the
+        estimate where it has one, else its hit at the mode it was drawn at.
+        """
+        others = estimate.modes[1:]
+        each = max(1, -(-self.options.mode_candidates // len(others)))
+        parts = [cands]
+        for mode in others:
+            try:
+                drawn = self.sampler.draw(mode.pose, rng, timings, count=each)
+            except PlanningError:
+                continue  # a mode placing the object outside the workspace: nothing to aim at
+            at_estimate = self.mixture_belief.candidates_at(estimate.pose, drawn)
+            hit = np.all(np.isfinite(at_estimate.contacts), axis=1)[:, None]
+            parts.append(
+                Candidates(
+                    drawn.origins,
+                    drawn.directions,
+                    np.where(hit, at_estimate.contacts, drawn.contacts),
+                    np.where(hit, at_estimate.model_points, drawn.model_points),
+                    np.where(hit, at_estimate.normals, drawn.normals),
+                    drawn.drawn,
+                )
+            )
+        if len(parts) == 1:
+            return cands
+        o, d, s, m, n = (np.concatenate([getattr(p, name) for p in parts]) for name in _CANDIDATE_ARRAYS)
+        return Candidates(o, d, s, m, n, sum(p.drawn for p in parts))
+
     def _propose_mixture(
         self,
         estimate: PoseBelief,
@@ -486,7 +533,9 @@ class NextBestTouch(_Planner):
         the best ``mi`` outright, the expected gain, measured worse on the bunny and the
         built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
         """
-        look = self.mixture_belief.lookahead(estimate, points, prior, cands, normals)
+        look = self.mixture_belief.lookahead(
+            estimate, points, prior, cands, normals, drawn_at_estimate=len(cands) == self.n_candidates
+        )
         middle = time.perf_counter()
         timings["lookahead"] = middle - start
         first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
