@@ -28,6 +28,7 @@ from .errors import (
 )
 from .estimation.evidence import Touches, make_touches
 from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .estimation.library import LibraryBelief
 from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 from .experiment.sensor import SimulatedSensor
@@ -38,7 +39,7 @@ from .objects.raycast import RayHits
 from .planning.candidates import CandidateSampler
 from .planning.criteria import register_criterion
 from .planning.planner import Candidates, NextBestTouch, PlannerOptions, Proposal, RandomTouch, make_planner
-from .session import TouchSession
+from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec
 
 try:
@@ -56,6 +57,8 @@ __all__ = [
     "HypothesesOptions",
     "HypothesisFilter",
     "InputError",
+    "LibraryBelief",
+    "LibrarySession",
     "MeshError",
     "NextBestTouch",
     "NumericalError",
@@ -87,6 +90,7 @@ __all__ = [
     "estimate_pose",
     "make_planner",
     "make_touches",
+    "open_session",
     "register",
     "register_criterion",
     "register_to_model",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
 from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
 from .estimation.information import ContactNormals
+from .estimation.library import LibraryBelief, library_belief
 from .estimation.log import EvidenceLog
 from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions
@@ -23,10 +25,17 @@ from .files import pose_from_dict
 from .frames import check_contact_units, check_contacts_in_box
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
-from .planning.planner import DEFAULT_CRITERION, NextBestTouch, Proposal, RandomTouch, make_planner
+from .planning.planner import (
+    DEFAULT_CRITERION,
+    LibraryPlanner,
+    NextBestTouch,
+    Proposal,
+    RandomTouch,
+    make_planner,
+)
 from .spec import DEFAULT_NOISE, SessionSpec
 
-__all__ = ["TouchSession", "check_contact_units"]
+__all__ = ["LibrarySession", "TouchSession", "check_contact_units", "open_session"]
 
 FloatArray = NDArray[np.float64]
 FORMAT = "activetouch-session"
@@ -166,6 +175,11 @@ class TouchSession:
         """A session from its contract; the model is loaded from ``spec.mesh`` unless given."""
         if not isinstance(spec, SessionSpec):
             raise InputError(f"spec must be an activetouch.SessionSpec; received {type(spec).__name__}")
+        if len(spec.meshes) > 1:
+            raise InputError(
+                f"the spec names {len(spec.meshes)} meshes: a library session (LibrarySession.from_spec, "
+                "or open_session)"
+            )
         if model is None:
             model = ObjectModel.load(spec.mesh, scale_to=spec.scale_to)
         session = cls.__new__(cls)
@@ -661,30 +675,15 @@ class TouchSession:
 
     def save(self, path: str | Path) -> Path:
         """Write the session to a JSON file (atomically)."""
-        file = Path(path)
-        if file.is_dir():
-            raise InputError(f"cannot save the session to {str(file)!r}: it is a folder; give a file name")
-        tmp = file.with_name(file.name + ".tmp")
-        try:
-            tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
-            tmp.replace(file)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise InputError(f"cannot save the session to {str(file)!r}: {exc.strerror}") from None
-        return file
+        return _write_json(Path(path), self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path, model: ObjectModel | None = None) -> TouchSession:
         """Read a session saved by :meth:`save`; the model is reloaded from its source if not given."""
         file = Path(path)
-        try:
-            data = json.loads(file.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(f"{file}: no such session file") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{file}: not a readable session file ({exc})") from None
-        if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise InputError(f"{file}: not an activetouch session (no 'format': '{FORMAT}')")
+        data = _read_session_file(file)
+        if "models" in data:
+            raise InputError(f"{file}: a session over a library of objects; load it with LibrarySession.load")
         try:
             return cls._from_dict(data, file, model)
         except (KeyError, TypeError, ValueError) as exc:
@@ -727,6 +726,44 @@ class TouchSession:
         return session
 
 
+def _write_json(file: Path, data: dict[str, Any]) -> Path:
+    """Write a session file atomically (a temporary file, then a rename)."""
+    if file.is_dir():
+        raise InputError(f"cannot save the session to {str(file)!r}: it is a folder; give a file name")
+    tmp = file.with_name(file.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        tmp.replace(file)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"cannot save the session to {str(file)!r}: {exc.strerror}") from None
+    return file
+
+
+def _read_session_file(file: Path) -> dict[str, Any]:
+    """A session file's JSON, refusing what is not one."""
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{file}: no such session file") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{file}: not a readable session file ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise InputError(f"{file}: not an activetouch session (no 'format': '{FORMAT}')")
+    return data
+
+
+def open_session(spec: SessionSpec, models: Any = None) -> TouchSession | LibrarySession:
+    """The session a contract describes: a :class:`LibrarySession` where ``spec.mesh`` names
+    several meshes (``"a.stl,b.stl"``), else a :class:`TouchSession` (``models``: the loaded
+    model, or a list of them, if at hand)."""
+    if len(spec.meshes) > 1:
+        return LibrarySession.from_spec(spec, models)
+    if isinstance(models, (list, tuple)):
+        models = models[0] if models else None
+    return TouchSession.from_spec(spec, models)
+
+
 def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
     """The spec of a session file written before the contract (version 1, or none)."""
     initial = None if data["initial_pose"] is None else pose_from_dict(data["initial_pose"], str(file))
@@ -759,3 +796,198 @@ def _known(cls: Any, fields: dict[str, Any]) -> dict[str, Any]:
     """The fields of a saved options record that ``cls`` still has (removed ones are dropped)."""
     names = set(cls.__dataclass_fields__)
     return {k: v for k, v in fields.items() if k in names}
+
+
+class LibrarySession:
+    """A session over a library of objects: which one is being touched, and its pose.
+
+    The same touches go to one :class:`TouchSession` per model; the estimate is the
+    belief over (object, pose), a :class:`~activetouch.estimation.library.LibraryBelief`
+    (the posterior of each object from its bank's evidence, the most probable one's
+    pose, a confidence that includes the object), and ``mi`` proposes the touch that
+    tells objects and their modes apart
+    (:class:`~activetouch.planning.planner.LibraryPlanner`).
+
+    Parameters
+    ----------
+    models : sequence of ObjectModel
+        Two or more objects, with distinct names.
+    initial_pose : Pose or None
+        As for :class:`TouchSession`: ``None`` with an unknown-orientation prior.
+    **keywords
+        Every other :class:`TouchSession` keyword (``prior``, ``criterion``, ``seed``,
+        ``default_noise``, ...), shared by the library. The ``hypotheses`` estimator only.
+    """
+
+    def __init__(self, models: Any, initial_pose: Pose | None, **keywords: Any) -> None:
+        models = list(models) if isinstance(models, (list, tuple)) else None
+        if not models or len(models) < 2 or not all(isinstance(m, ObjectModel) for m in models):
+            raise InputError("a library session needs two or more activetouch.ObjectModel objects")
+        if keywords.get("estimator", "hypotheses") != "hypotheses":
+            raise InputError(
+                "a library session needs the hypotheses estimator: it compares the banks' evidence"
+            )
+        _check_names([m.name for m in models])
+        self.sessions = tuple(TouchSession(m, initial_pose, **keywords) for m in models)
+
+    @classmethod
+    def from_spec(cls, spec: SessionSpec, models: Any = None) -> LibrarySession:
+        """A library session from its contract, ``spec.mesh`` naming the meshes separated by commas."""
+        if not isinstance(spec, SessionSpec):
+            raise InputError(f"spec must be an activetouch.SessionSpec; received {type(spec).__name__}")
+        names = spec.meshes
+        if len(names) < 2:
+            raise InputError(f"a library session needs two or more meshes; the spec names {spec.mesh!r}")
+        if spec.estimator != "hypotheses":
+            raise InputError(
+                "a library session needs the hypotheses estimator: it compares the banks' evidence"
+            )
+        if models is None:
+            models = [ObjectModel.load(name, scale_to=spec.scale_to) for name in names]
+        if len(models) != len(names):
+            raise InputError(f"the spec names {len(names)} meshes; received {len(models)} models")
+        _check_names([m.name for m in models])
+        session = cls.__new__(cls)
+        session.sessions = tuple(
+            TouchSession.from_spec(replace(spec, mesh=name), model)
+            for name, model in zip(names, models, strict=True)
+        )
+        return session
+
+    @property
+    def spec(self) -> SessionSpec:
+        """The library's contract: the first object's with every mesh named."""
+        return replace(self.sessions[0].spec, mesh=",".join(s.spec.mesh for s in self.sessions))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The objects' names, in the library's order."""
+        return tuple(s.model.name for s in self.sessions)
+
+    @property
+    def contacts(self) -> FloatArray:
+        """Contacts so far, world frame, metres, shape (n, 3)."""
+        return self.sessions[0].contacts
+
+    @property
+    def misses(self) -> int:
+        """Rays reported as missing the object."""
+        return self.sessions[0].misses
+
+    @property
+    def estimate(self) -> LibraryBelief | None:
+        """The belief over (object, pose), ``None`` before three usable contacts."""
+        beliefs = [s.estimate for s in self.sessions]
+        if any(b is None for b in beliefs):
+            return None
+        assert all(isinstance(b, PoseBelief) for b in beliefs)
+        threshold = self.sessions[0].hypotheses_options.confidence_threshold
+        return library_belief(self.names, tuple(beliefs), confidence_threshold=threshold)  # type: ignore[arg-type]
+
+    @property
+    def model(self) -> ObjectModel:
+        """The most probable object's model (the first object's before an estimate)."""
+        estimate = self.estimate
+        return self.sessions[0 if estimate is None else estimate.best].model
+
+    @property
+    def pose(self) -> Pose:
+        """The most probable object's pose, or the initial pose before the first estimate."""
+        estimate = self.estimate
+        return estimate.pose if estimate is not None else self.sessions[0].pose
+
+    def summary(self) -> dict[str, Any]:
+        """``contacts``, ``misses`` and ``estimate`` (:meth:`LibraryBelief.to_dict`, or ``None``)."""
+        estimate = self.estimate
+        return {
+            "contacts": len(self.contacts),
+            "misses": self.misses,
+            "estimate": None if estimate is None else estimate.to_dict(),
+        }
+
+    def _each(self, method: str, *args: Any, **kwargs: Any) -> LibraryBelief | None:
+        """Call ``method`` on every object's session; the first validates, and a later refusal
+        (a contact far from that object's mesh) leaves every session as it was."""
+        before = [s._log.to_dict() for s in self.sessions]
+        for k, session in enumerate(self.sessions):
+            try:
+                getattr(session, method)(*args, **kwargs)
+            except InputError:
+                for done, saved in zip(self.sessions[:k], before, strict=False):
+                    done._start(done.model, done.spec, EvidenceLog.from_dict(saved, "the library's log"))
+                raise
+        return self.estimate
+
+    def add_contact(self, point: Any, noise: float | None = None, **keywords: Any) -> LibraryBelief | None:
+        """:meth:`TouchSession.add_contact` for every object."""
+        return self._each("add_contact", point, noise, **keywords)
+
+    def add_contacts(self, points: Any, noise: Any = None, **keywords: Any) -> LibraryBelief | None:
+        """:meth:`TouchSession.add_contacts` for every object."""
+        return self._each("add_contacts", points, noise, **keywords)
+
+    def add_miss(self, origin: Any, direction: Any) -> LibraryBelief | None:
+        """:meth:`TouchSession.add_miss` for every object."""
+        return self._each("add_miss", origin, direction)
+
+    def add_misses(self, origins: Any, directions: Any) -> LibraryBelief | None:
+        """:meth:`TouchSession.add_misses` for every object."""
+        return self._each("add_misses", origins, directions)
+
+    def retract(self, index: int, kind: str = "contact") -> LibraryBelief | None:
+        """:meth:`TouchSession.retract` for every object."""
+        return self._each("retract", index, kind)
+
+    def propose(self) -> Proposal:
+        """The next touch on the belief over (object, pose); a random ray before the first estimate."""
+        estimate = self.estimate
+        first = self.sessions[0]
+        if estimate is None:
+            return first.propose()
+        rng = np.random.default_rng([first.seed, len(self.contacts), self.misses])
+        planners = [s.planner for s in self.sessions]
+        if first.planner.kind.registration:
+            raise InputError("a library session plans on the 6-D belief or the mixture; not the TIQF belief")
+        log = first._log
+        measured = None if log.normals is None else ContactNormals(log.normals, log.normal_noise)  # type: ignore[arg-type]
+        return LibraryPlanner(planners).propose(
+            estimate, self.contacts, rng, prior=first.prior, normals=measured
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready state: the library's spec, each model's identity and the evidence."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "spec": self.spec.to_dict(),
+            "models": [
+                {**s.source, "name": s.model.name, "faces": len(s.model.faces)} for s in self.sessions
+            ],
+            **self.sessions[0]._log.to_dict(),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the library session to a JSON file (atomically)."""
+        return _write_json(Path(path), self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path, models: Any = None) -> LibrarySession:
+        """Read a library session saved by :meth:`save` (models reloaded from their sources if not given)."""
+        file = Path(path)
+        data = _read_session_file(file)
+        if "models" not in data:
+            raise InputError(f"{file}: a session of one object; load it with TouchSession.load")
+        spec = SessionSpec.from_dict(data["spec"])
+        sources = data["models"]
+        if models is None:
+            models = [ObjectModel.load(s["mesh"], scale_to=s.get("scale_to")) for s in sources]
+        session = cls.from_spec(spec, models)
+        evidence = EvidenceLog.from_dict(data, str(file))
+        for sub in session.sessions:
+            sub._start(sub.model, sub.spec, evidence)
+        return session
+
+
+def _check_names(names: list[str]) -> None:
+    if len(set(names)) != len(names):
+        raise InputError(f"the objects of a library need distinct names; received {', '.join(names)}")

@@ -43,7 +43,9 @@ class SessionSpec:
     Attributes
     ----------
     mesh : str
-        An object name (``"bunny"``, ``"potato"``, ...) or a mesh file.
+        An object name (``"bunny"``, ``"potato"``, ...) or a mesh file; for a
+        library of objects (:class:`~activetouch.session.LibrarySession`, which of
+        them is touched), several separated by commas (JSON may give a list).
     scale_to : float or None
         Longest side of the mesh after rescaling, metres.
     initial_pose : Pose or None
@@ -94,8 +96,15 @@ class SessionSpec:
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.mesh, (list, tuple)) and all(isinstance(m, str) for m in self.mesh):
+            object.__setattr__(self, "mesh", ",".join(self.mesh))  # a library, as JSON gives it
         if not isinstance(self.mesh, str) or not self.mesh:
-            raise InputError("mesh must be an object name or a mesh file")
+            raise InputError("mesh must be an object name or a mesh file (several, for a library)")
+        names = [part.strip() for part in self.mesh.split(",")]
+        if not all(names):
+            raise InputError(f"mesh names an empty object: {self.mesh!r}")
+        if len(set(names)) != len(names):
+            raise InputError(f"mesh names an object twice: {self.mesh!r}")
         if self.scale_to is not None:
             object.__setattr__(self, "scale_to", as_positive(self.scale_to, "scale_to"))
         if self.estimator not in ESTIMATORS:
@@ -145,6 +154,11 @@ class SessionSpec:
         if not isinstance(self.planner_options, Mapping):
             raise InputError("planner_options must be a mapping of NextBestTouch keyword arguments")
         object.__setattr__(self, "planner_options", dict(self.planner_options))
+
+    @property
+    def meshes(self) -> tuple[str, ...]:
+        """The meshes ``mesh`` names: one, or a library's, separated by commas."""
+        return tuple(part.strip() for part in self.mesh.split(","))
 
     @property
     def tolerance(self) -> tuple[float, float]:

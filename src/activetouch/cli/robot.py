@@ -111,7 +111,12 @@ def _plane(text: str) -> list[float]:
 
 
 def _add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mesh", required=True, help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name")
+    parser.add_argument(
+        "--mesh",
+        required=True,
+        help="mesh file (PLY, OBJ, STL, OFF, GLB) or an object name; several separated by commas "
+        "(a.stl,b.stl): which of them is touched, and its pose",
+    )
     parser.add_argument(
         "--scale-to", type=float, default=None, help="rescale the mesh: longest side in metres"
     )
@@ -312,11 +317,11 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[i
     from ..estimation.prior import UnknownOrientationPrior
     from ..files import read_contact_normals, read_misses, read_touches
     from ..frames import check_contact_units, check_contacts_in_box
-    from ..session import TouchSession
+    from ..session import open_session
     from .common import load_model
 
     spec = _spec(args, criterion)
-    model = load_model(args.mesh, args.scale_to)
+    models = [load_model(name, args.scale_to) for name in spec.meshes]
     contacts, noise, rays = read_touches(args.contacts)
     misses = read_misses(args.misses) if args.misses else np.zeros((0, 6))
     normals = read_contact_normals(args.contacts)
@@ -330,11 +335,12 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[i
     misses = misses[_kept(args.exclude_misses, len(misses), f"--exclude-misses: {args.misses}")]
     if not args.no_unit_check:
         what = f"the contacts of {args.contacts}"
-        if isinstance(spec.prior, UnknownOrientationPrior):
-            check_contacts_in_box(model, spec.prior, contacts, what=what)
-        else:
-            check_contact_units(model, spec.initial_pose, contacts, what=what)
-    session = TouchSession.from_spec(spec, model)
+        for model in models:
+            if isinstance(spec.prior, UnknownOrientationPrior):
+                check_contacts_in_box(model, spec.prior, contacts, what=what)
+            else:
+                check_contact_units(model, spec.initial_pose, contacts, what=what)
+    session = open_session(spec, models)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RayFallbackWarning)  # said once below
         # The file's evidence in two updates, the contacts then the misses: a file of
@@ -377,8 +383,15 @@ def _note(args: argparse.Namespace, text: str) -> None:
 
 def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | None = None) -> None:
     from ..estimation.hypotheses import PoseBelief
+    from ..estimation.library import LibraryBelief
 
     e = session.estimate
+    library = e if isinstance(e, LibraryBelief) else None
+    if library is not None:
+        pairs = zip(library.names, library.probabilities, strict=True)
+        others = ", ".join(f"{n} {p:.2f}" for n, p in pairs if n != library.name)
+        print(f"object         {library.name}, probability {library.probability:.2f} (others: {others})")
+        e = library.estimate
     q, t = e.quaternion, e.translation
     print(f"contacts       {len(session.contacts)}, misses {session.misses}")
     print(f"noise          {noise_source}")
@@ -400,8 +413,10 @@ def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | N
         f"centroid s.d. {np.array2string(sd[3:] * 1e3, precision=2)} mm (of the estimate's mode)"
     )
     tolerance = f"{math.degrees(e.tolerance_rotation):g} deg / {e.tolerance_translation * 1e3:g} mm"
-    verdict = "confident: trust it" if e.confident else "not confident: touch more before trusting it"
-    print(f"confidence     {e.confidence:.2f} that the pose is within {tolerance} of the truth ({verdict})")
+    sure = library if library is not None else e
+    verdict = "confident: trust it" if sure.confident else "not confident: touch more before trusting it"
+    what = "the object is right and its pose" if library is not None else "the pose"
+    print(f"confidence     {sure.confidence:.2f} that {what} is within {tolerance} of the truth ({verdict})")
     if not e.fit.ok:
         print(f"fit            FAILED: {e.fit.reason}")
     else:
@@ -432,8 +447,9 @@ def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | N
 
 
 def _status(session: Any) -> int:
-    """Exit status: the test of fit failed, or not."""
-    fit = getattr(session.estimate, "fit", None)
+    """Exit status: the test of fit (of the most probable object's estimate) failed, or not."""
+    estimate = session.estimate
+    fit = getattr(getattr(estimate, "estimate", estimate), "fit", None)
     return EXIT_NO_FIT if fit is not None and not fit.ok else EXIT_OK
 
 

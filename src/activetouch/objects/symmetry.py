@@ -81,7 +81,7 @@ def symmetries(model: ObjectModel, tolerance: float | None = None) -> FloatArray
 
 @dataclass(frozen=True)
 class NearSymmetries:
-    """The rigid motions that map a surface nearly onto itself, smallest median deviation first.
+    """The rigid motions that map a surface nearly onto itself, best aligned (smallest 90th percentile) first.
 
     A surface point ``p`` (object frame) maps to ``rotations[k] (p - c) + c + offsets[k]``
     with ``c`` the area centroid.
@@ -110,7 +110,7 @@ class NearSymmetries:
         return cls(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
     def within(self, tolerance: float, limit: int) -> NearSymmetries:
-        """The first ``limit`` whose median deviation is below ``tolerance`` (m)."""
+        """The first ``limit`` (the best aligned) whose median deviation is below ``tolerance`` (m)."""
         keep = np.flatnonzero(self.median < tolerance)[:limit]
         return NearSymmetries(self.rotations[keep], self.offsets[keep], self.median[keep], self.p90[keep])
 
@@ -137,6 +137,8 @@ class NearSymmetries:
 NEAR_RELATIVE_TOLERANCE = 0.05
 #: Point-to-plane steps that align a near-symmetry's motion to the surface.
 ALIGN_STEPS = 8
+#: Samples the alignment steps use (the first of the checked ones).
+ALIGN_POINTS = 600
 #: The alignment uses the samples within this many times the median distance (or 0.1 mm).
 TRIM = 2.5
 #: Surface samples checked per candidate near-symmetry.
@@ -163,7 +165,7 @@ def near_symmetries(model: ObjectModel) -> NearSymmetries:
     Returns
     -------
     NearSymmetries
-        Smallest median deviation first; empty for a part with none.
+        Best aligned first; empty for a part with none.
     """
     cap = NEAR_RELATIVE_TOLERANCE * float(np.max(model.extents))
     exact = symmetries(model)
@@ -184,12 +186,15 @@ def near_symmetries(model: ObjectModel) -> NearSymmetries:
                 moved = (points - c) @ rot.T + c
                 if np.median(surface_deviation(model, moved)) > 2.0 * cap:
                     continue
-                rot_a, offset = _align(model, points, rot, cap)
+                rot_a, offset = _align(model, points[:ALIGN_POINTS], rot, cap)
                 dev = surface_deviation(model, (points - c) @ rot_a.T + c + offset)
                 med = float(np.median(dev))
                 if med < cap and not _near_any(exact, rot_a, [np.eye(3)], TWIN_SEPARATION):
                     found.append((rot_a, offset, med, float(np.quantile(dev, 0.9))))
-    found.sort(key=lambda f: (f[2], f[3]))
+    # Best aligned first: the 90th percentile tells a turn that moves one feature (a half
+    # turn of a plate) from one that moves whole sides (a quarter turn of it), where the
+    # median of both is about 0.
+    found.sort(key=lambda f: (f[3], f[2]))
     kept: list[tuple[FloatArray, FloatArray, float, float]] = []
     for motion in found:
         # One twin per place the part can be turned to: turns closer than TWIN_SEPARATION
@@ -214,10 +219,11 @@ def surface_deviation(model: ObjectModel, points: FloatArray) -> FloatArray:
     the plane alone calls a point in a face's plane but beyond its edge (over a
     slot) on the surface; the sample alone adds its spacing to every distance.
     """
-    plane = np.abs(model.plane_offsets(points))
-    _, nearest = model.closest_points(points, method="sample")
+    tree = model.point_tree
+    index, dist2 = kdtree.nearest(points, tree, np.full(len(points), -1, dtype=np.int64))
+    plane = np.abs(np.einsum("ij,ij->i", points - tree.points[index], tree.normals[index]))
     spacing = math.sqrt(model.area / len(model.surface_points))
-    return np.asarray(np.maximum(plane, nearest - spacing), dtype=np.float64)
+    return np.asarray(np.maximum(plane, np.sqrt(dist2) - spacing), dtype=np.float64)
 
 
 def _near_any(exact: FloatArray, rot: FloatArray, others: list[FloatArray], angle: float) -> bool:

@@ -143,6 +143,21 @@ class MixtureLookahead:
         )
         return np.asarray(discrimination + within, dtype=np.float64)
 
+    @classmethod
+    def joined(cls, parts: list[MixtureLookahead], weights: FloatArray) -> MixtureLookahead:
+        """One look-ahead over every part's modes, part ``k``'s weighted by ``weights[k]``.
+
+        The mixture of several objects' beliefs: ``mi`` then tells objects apart as
+        it tells modes apart.
+        """
+        return cls(
+            np.concatenate([w * p.weights for p, w in zip(parts, weights, strict=True)]),
+            np.concatenate([p.hits for p in parts], axis=1),
+            np.concatenate([p.lam for p in parts], axis=1),
+            np.concatenate([p.s2 for p in parts], axis=1),
+            np.concatenate([p.gamma for p in parts], axis=1),
+        )
+
 
 class MixtureBelief:
     """The belief as the mixture of the estimator's modes (``"mixture"``), for ``mi``.

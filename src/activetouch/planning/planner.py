@@ -12,6 +12,7 @@ the same sampler: a uniformly random candidate.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +23,7 @@ from .._validation import as_points, as_positive_int, build_options
 from ..errors import InputError, PlanningError
 from ..estimation.hypotheses import HypothesesOptions, PoseBelief
 from ..estimation.information import ContactNormals, contact_information
+from ..estimation.library import LibraryBelief
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.plane import SupportPlane
@@ -31,7 +33,7 @@ from .beliefs import Gaussian6D, Lookahead, PoseLookahead, TIQFBelief, belief_ki
 from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
-from .mixture import RANKING_NODES, MixtureBelief
+from .mixture import RANKING_NODES, MixtureBelief, MixtureLookahead
 
 #: The criterion of the mixture belief: the mutual information of the outcome and the pose.
 MIXTURE_CRITERION = "mi"
@@ -45,6 +47,7 @@ __all__ = [
     "DEFAULT_CRITERION",
     "MIXTURE_CRITERION",
     "PHASES",
+    "LibraryPlanner",
     "NextBestTouch",
     "PlannerOptions",
     "Proposal",
@@ -524,51 +527,71 @@ class NextBestTouch(_Planner):
         start: float,
         normals: ContactNormals | None = None,
     ) -> Proposal:
-        """``mi`` on the mixture: every candidate scored with the modes' mean hits, the best
-        ``hit_shortlist`` again with hit probabilities drawn from each mode's Gaussian.
-
-        The choice follows the hit rule on the information per expected hit, ``mi / P(hit)``:
-        the best among the rays that touch with probability >= ``min_hit_probability``,
-        else the best ``mi``; with one mode this is exactly ``dopt``'s choice. (Choosing
-        the best ``mi`` outright, the expected gain, measured worse on the bunny and the
-        built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
-        """
+        """``mi`` on the mixture of modes (:func:`_mixture_choice`), hit probabilities drawn
+        from each mode's Gaussian."""
         look = self.mixture_belief.lookahead(
             estimate, points, prior, cands, normals, drawn_at_estimate=len(cands) == self.n_candidates
         )
-        middle = time.perf_counter()
-        timings["lookahead"] = middle - start
-        first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
-        timings["scoring"] = time.perf_counter() - middle
-        middle = time.perf_counter()
-        short = self.hit_rule.shortlisted(first)
-        q = self.mixture_belief.hit_probabilities(estimate, cands, short)
-        exact = look.scores(q, short)
-        timings["hits"] = time.perf_counter() - middle
-        scores = first.copy()
-        scores[short] = exact
-        # The hit rule of the 6-D belief on the information per expected hit (with one mode,
-        # dopt's own choice): the best among the rays likely to touch.
-        hit = q @ look.weights
-        threshold = self.hit_rule.min_probability
-        likely = hit >= threshold if threshold is not None else np.zeros(len(hit), dtype=bool)
-        if np.any(likely):
-            pick = int(np.argmax(np.where(likely, exact / np.maximum(hit, 1e-300), -np.inf)))
-        else:
-            pick = int(np.argmax(exact))  # the expected gain, as the hit rule's fallback
-        index = int(short[pick])
-        return Proposal(
-            origin=cands.origins[index],
-            direction=cands.directions[index],
-            predicted_contact=cands.contacts[index],
-            score=float(exact[pick]),
-            index=index,
-            criterion=self.criterion,
-            candidates=cands,
-            scores=scores,
-            timings=timings,
-            hit_probability=float(look.weights @ q[pick]),
+        return _mixture_choice(
+            look,
+            lambda short: self.mixture_belief.hit_probabilities(estimate, cands, short),
+            self.hit_rule,
+            cands,
+            self.criterion,
+            timings,
+            start,
         )
+
+
+def _mixture_choice(
+    look: MixtureLookahead,
+    hit_probabilities: Callable[[NDArray[np.intp]], FloatArray],
+    hit_rule: HitRule,
+    cands: Candidates,
+    criterion: str,
+    timings: dict[str, float],
+    start: float,
+) -> Proposal:
+    """``mi``'s choice among ``cands``: every candidate ranked with the components' mean hits,
+    the best ``hit_shortlist`` scored again with ``hit_probabilities(index)`` (B, K).
+
+    The choice follows the hit rule on the information per expected hit, ``mi / P(hit)``:
+    the best among the rays that touch with probability >= ``min_hit_probability``,
+    else the best ``mi``; with one mode this is exactly ``dopt``'s choice. (Choosing
+    the best ``mi`` outright, the expected gain, measured worse on the bunny and the
+    built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
+    """
+    middle = time.perf_counter()
+    timings["lookahead"] = middle - start
+    first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
+    timings["scoring"] = time.perf_counter() - middle
+    middle = time.perf_counter()
+    short = hit_rule.shortlisted(first)
+    q = hit_probabilities(short)
+    exact = look.scores(q, short)
+    timings["hits"] = time.perf_counter() - middle
+    scores = first.copy()
+    scores[short] = exact
+    hit = q @ look.weights
+    threshold = hit_rule.min_probability
+    likely = hit >= threshold if threshold is not None else np.zeros(len(hit), dtype=bool)
+    if np.any(likely):
+        pick = int(np.argmax(np.where(likely, exact / np.maximum(hit, 1e-300), -np.inf)))
+    else:
+        pick = int(np.argmax(exact))  # the expected gain, as the hit rule's fallback
+    index = int(short[pick])
+    return Proposal(
+        origin=cands.origins[index],
+        direction=cands.directions[index],
+        predicted_contact=cands.contacts[index],
+        score=float(exact[pick]),
+        index=index,
+        criterion=criterion,
+        candidates=cands,
+        scores=scores,
+        timings=timings,
+        hit_probability=float(look.weights @ q[pick]),
+    )
 
 
 class RandomTouch(_Planner):
@@ -623,6 +646,89 @@ class RandomTouch(_Planner):
             timings=timings,
             hit_probability=hit_p,
             choices=choices,
+        )
+
+
+class LibraryPlanner:
+    """Chooses the next touch on the belief over (object, pose) of a library of models.
+
+    ``mi`` scores the mixture of every object's modes, weighted by the object's
+    probability times the mode's weight, so it tells objects apart as it tells modes
+    apart; its candidates are drawn at the most probable object's estimate
+    (``n_candidates``) and ``mode_candidates`` more at the other objects' and modes'
+    poses (shared evenly). Every other policy plans on the most probable object's
+    belief with that object's planner.
+
+    Parameters
+    ----------
+    planners : sequence of NextBestTouch or RandomTouch
+        One per model, in the library's order, all of one policy.
+    min_probability : float
+        Objects less probable than this are left out of ``mi``'s mixture.
+    """
+
+    def __init__(self, planners: Any, min_probability: float = 1e-3) -> None:
+        self.planners = tuple(planners)
+        if not self.planners or len({type(p) for p in self.planners}) != 1:
+            raise InputError("a library planner needs one planner per model, all of one kind")
+        self.criterion = self.planners[0].criterion
+        self.kind = self.planners[0].kind
+        self.min_probability = float(min_probability)
+
+    def propose(
+        self,
+        belief: LibraryBelief,
+        contacts: Any,
+        rng: np.random.Generator,
+        *,
+        prior: PosePrior | None = None,
+        normals: ContactNormals | None = None,
+    ) -> Proposal:
+        """The next touch (arguments as :meth:`NextBestTouch.propose`, on a :class:`LibraryBelief`)."""
+        best = belief.best
+        planner = self.planners[best]
+        if not self.kind.needs_modes:
+            return planner.propose(belief.estimate, contacts, rng, prior=prior, normals=normals)
+        assert isinstance(planner, NextBestTouch)
+        points = planner._check(belief.estimate, contacts, rng, prior)
+        assert prior is not None
+        kept = [k for k in range(len(belief.names)) if belief.probabilities[k] >= self.min_probability]
+        timings: dict[str, float] = {name: 0.0 for name in PHASES}
+        cands = planner.sampler.draw(belief.estimate.pose, rng, timings)
+        # The other objects' and modes' poses, where the rays that tell them apart are.
+        poses = [m.pose for m in belief.estimate.modes[1:]]
+        poses += [m.pose for k in kept if k != best for m in belief.beliefs[k].modes]
+        if poses and planner.options.mode_candidates:
+            each = max(1, -(-planner.options.mode_candidates // len(poses)))
+            parts = [cands]
+            for pose in poses:
+                try:
+                    parts.append(planner.sampler.draw(pose, rng, timings, count=each))
+                except PlanningError:
+                    continue
+            o, d, s, m, n = (np.concatenate([getattr(p, a) for p in parts]) for a in _CANDIDATE_ARRAYS)
+            cands = Candidates(o, d, s, m, n, sum(p.drawn for p in parts))
+        start = time.perf_counter()
+        looks, own = [], []
+        for k in kept:
+            estimate_k = belief.beliefs[k]
+            points_k, normals_k = _without_outliers(estimate_k, points, normals, False)
+            mixture = self.planners[k].mixture_belief
+            looks.append(
+                mixture.lookahead(estimate_k, points_k, prior, cands, normals_k, drawn_at_estimate=False)
+            )
+            own.append((mixture, estimate_k))
+        look = MixtureLookahead.joined(looks, belief.probabilities[kept] / belief.probabilities[kept].sum())
+        return _mixture_choice(
+            look,
+            lambda short: np.concatenate(
+                [mixture.hit_probabilities(estimate_k, cands, short) for mixture, estimate_k in own], axis=1
+            ),
+            planner.hit_rule,
+            cands,
+            self.criterion,
+            timings,
+            start,
         )
 
 
