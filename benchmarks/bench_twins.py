@@ -5,11 +5,11 @@ folder each, the same seed): 0.15 m, σ 5 mm, the orientation unknown, the centr
 within ±50 mm, mi, dopt and random, 30 touches, the ``hypotheses`` estimator:
 
 - ``twins``: the defaults (each mode's twins in the bank, ``mi``'s candidates drawn at
-  every mode), on the three near-symmetric built-in shapes, the bunny and the potato
-  (tuning) and spot and the teapot (held out);
+  every mode), on the three near-symmetric built-in shapes (tuning) and the teapot
+  (held out);
 - ``before``: the same runs with twins off and candidates at the estimate only
-  (``max_twins=0``, ``mode_candidates=0``: 0.4.0), on the near-symmetric shapes and
-  the teapot.
+  (``max_twins=0``, ``mode_candidates=0``: 0.4.0);
+- ``others``: the defaults on the bunny and the potato (tuning) and spot (held out).
 
 ``python benchmarks/bench_twins.py table OUT`` prints the tables of ``docs/twins.md``.
 Needs the reference meshes (``ACTIVETOUCH_DATA_DIR``) for spot and the teapot.
@@ -42,13 +42,14 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
         "init_translation_m": 0.05,
     }
     return {
-        "twins": {**base, "objects": (*TWINS, "teapot", "bunny", "potato", "spot")},
+        "twins": {**base, "objects": (*TWINS, "teapot")},
         "before": {
             **base,
             "objects": (*TWINS, "teapot"),
             "hypotheses": {"max_twins": 0},
             "planner": {"mode_candidates": 0},
         },
+        "others": {**base, "objects": ("bunny", "potato", "spot")},
     }
 
 

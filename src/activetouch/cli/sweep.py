@@ -12,6 +12,7 @@ import argparse
 import math
 import sys
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
@@ -34,6 +35,17 @@ def add_parsers(sub: Any) -> None:
     _add_sweep_arguments(
         rep, runs=None, out="results", policies=DEFAULT_POLICIES, objects=None, scale_to=None
     )
+    rep.add_argument(
+        "--identify",
+        action="store_true",
+        help=(
+            "which object is it: each run touches one object of a library (--objects; default the five "
+            "benchmark objects and three near-twins of them, NAME-clipped), orientation unknown, one bank "
+            "per object; mi and random, 16 runs, 20 touches, 0.15 m, out identify (options given "
+            "explicitly still win); writes identify.csv and identify.md"
+        ),
+    )
+    rep.set_defaults(preset_parser=rep)
     ben = sub.add_parser(
         "benchmark",
         help="the standard benchmark: five objects at 0.15 m, both estimators, every criterion and random",
@@ -117,6 +129,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         raise InputError(f"--out names a file, {args.out!r}; the output is a folder")
     if args.retry_failed and not args.resume:
         raise InputError("--retry-failed goes with --resume")
+    if getattr(args, "identify", False):
+        return _identify(args)
     if getattr(args, "global_preset", False):
         _apply_preset(args, GLOBAL_PRESET)
     if args.unknown_orientation:
@@ -188,6 +202,50 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED_EPISODES
+    return EXIT_OK
+
+
+#: ``reproduce --identify``: the settings that differ from the reproduction's.
+IDENTIFY_PRESET: dict[str, Any] = {
+    "policies": ("mi", "random"),
+    "runs": 16,
+    "touches": 20,
+    "scale_to": 0.15,
+    "out": "identify",
+}
+
+
+def _identify(args: argparse.Namespace) -> int:
+    """``reproduce --identify``: an identification sweep over a library (experiment/identify.py)."""
+    import time
+
+    from tqdm import tqdm
+
+    from ..experiment.identify import DEFAULT_LIBRARY, IdentifyConfig, run_identify
+
+    _apply_preset(args, IDENTIFY_PRESET)
+    if args.resume:
+        raise InputError("--identify sweeps do not resume: run them into a new --out")
+    config = IdentifyConfig(
+        objects=tuple(args.objects) if args.objects else DEFAULT_LIBRARY,
+        policies=tuple(args.policies),
+        runs=args.runs,
+        touches=args.touches,
+        noise=args.noise,
+        scale_to=args.scale_to,
+        half_extent=args.init_translation_m,
+        random_touches=args.random_touches,
+        candidates=args.candidates,
+        seed=args.seed,
+    )
+    start = time.perf_counter()
+    with tqdm(total=len(config.policies) * config.runs, unit="episode", disable=None) as bar:
+        rows = run_identify(config, Path(args.out), progress=lambda done, total: bar.update(1))
+    print(
+        f"{len(config.policies) * config.runs} episodes over {len(config.objects)} objects in "
+        f"{time.perf_counter() - start:.1f} s; wrote {args.out}/identify.csv ({len(rows)} rows), "
+        "config.json and identify.md"
+    )
     return EXIT_OK
 
 

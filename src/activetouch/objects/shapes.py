@@ -15,7 +15,9 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BUILTIN", "crystal", "flatted_cylinder", "holed_plate", "notched_box", "potato"]
+from ..errors import InputError
+
+__all__ = ["BUILTIN", "clipped", "crystal", "flatted_cylinder", "holed_plate", "notched_box", "potato"]
 
 Mesh = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -84,6 +86,22 @@ def flatted_cylinder(size: float = 0.15) -> Mesh:
     points = np.concatenate([np.column_stack([np.full(len(ring), xi), ring]) for xi in x])
     hull = trimesh.convex.convex_hull(points)
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+
+
+def clipped(vertices: NDArray[np.float64], faces: NDArray[np.int64], depth: float, axis: int = 2) -> Mesh:
+    """A near-twin of a mesh that differs in one feature: its top cut flat.
+
+    Every vertex more than ``depth`` (m) below the mesh's highest point along
+    ``axis`` keeps its place; those above move down onto the cutting plane (the
+    same faces, so a closed mesh stays closed). At 0.15 m and ``depth=0.01`` the
+    bunny loses the tips of its ears, spot its horns, the teapot its lid's knob.
+    """
+    if not depth > 0:
+        raise InputError(f"depth must be a positive number of metres; received {depth!r}")
+    v = np.array(vertices, dtype=np.float64)
+    top = float(v[:, axis].max()) - depth
+    v[:, axis] = np.minimum(v[:, axis], top)
+    return v, np.asarray(faces, dtype=np.int64)
 
 
 def _cells_surface(cells: NDArray[np.bool_], side: float) -> Mesh:
