@@ -610,3 +610,26 @@ def test_a_session_on_a_table_over_the_store_reports_false_contacts(tmp_path: Pa
     outliers = reply["estimate"]["outliers"]
     assert len(outliers["probabilities"]) == reply["contacts"] and len(outliers["likely"]) == 1
     assert reply["estimate"]["confident"]
+
+
+def test_a_library_session_over_http_equals_the_library(server: Server) -> None:
+    model = at.ObjectModel.load("potato")
+    spec = {**SPEC, "mesh": ["potato", "crystal"], "criterion": "mi"}
+    with httpx.Client(timeout=120) as client:
+        created = client.post(f"{server.url}/v1/sessions", json=spec)
+        assert created.status_code == 201, created.text
+        url = f"{server.url}/v1/sessions/{created.json()['id']}"
+        remote = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+        for _ in range(6):
+            reply = _touch(client, url, remote)
+        ray = client.get(f"{url}/next-touch").json()
+    prior = at.PosePrior(INITIAL, 0.2, 0.02)
+    local = at.LibrarySession(
+        [model, at.ObjectModel.load("crystal")], INITIAL, prior=prior, criterion="mi", seed=3
+    )
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+    for _ in range(6):
+        touch_once(local, sensor, 0.002)
+    assert reply == local.summary()
+    assert reply["estimate"]["object"] == "potato" and reply["estimate"]["probability"] > 0.5
+    assert ray["origin"] == local.propose().origin.tolist()

@@ -44,7 +44,7 @@ from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
 from .estimation.belief import pose_with_covariance
 from .objects.model import ObjectModel
-from .session import TouchSession
+from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec
 
 __all__ = ["ServiceError", "ServiceLimits", "SessionStore", "create_app", "pose_with_covariance", "serve"]
@@ -108,7 +108,7 @@ class ServiceLimits:
 
 @dataclass
 class _Entry:
-    session: TouchSession
+    session: TouchSession | LibrarySession
     log: Path
     spec: dict[str, Any]
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -204,12 +204,13 @@ class SessionStore:
             self._sessions[sid] = entry
         return sid
 
-    def _build(self, spec: Any) -> TouchSession:
+    def _build(self, spec: Any) -> TouchSession | LibrarySession:
         if not isinstance(spec, dict):
             raise ServiceError(400, "the body must be a JSON object")
         contract = SessionSpec.from_dict(spec)
-        model = self.model(contract.mesh, contract.scale_to)
-        return TouchSession.from_spec(contract, model)
+        # A library session (mesh naming several, or a list of them) has one bank per mesh.
+        models = [self.model(mesh, contract.scale_to) for mesh in contract.meshes]
+        return open_session(contract, models)
 
     def _make_room(self) -> None:
         """Let idle sessions go; refuse with 503 when the cap is still reached."""
@@ -295,7 +296,7 @@ class SessionStore:
         return entry
 
 
-def _apply(session: TouchSession, kind: str, body: dict[str, Any] | list[Any]) -> None:
+def _apply(session: TouchSession | LibrarySession, kind: str, body: dict[str, Any] | list[Any]) -> None:
     """One contact or miss (an object), or a batch of them (a list), taken in one update; or a
     retraction (``kind="retract"``, body ``{kind, index}``)."""
     if kind == "retract":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from dataclasses import replace
@@ -258,6 +259,11 @@ class TouchSession:
     def noise(self) -> FloatArray | None:
         """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
         return self._log.noise(self.default_noise)
+
+    @property
+    def evidence(self) -> EvidenceLog:
+        """The session's evidence in the order it came (read it; add through the session)."""
+        return self._log
 
     @property
     def estimate(self) -> PoseBelief | RegistrationResult | None:
@@ -908,13 +914,19 @@ class LibrarySession:
     def _each(self, method: str, *args: Any, **kwargs: Any) -> LibraryBelief | None:
         """Call ``method`` on every object's session; the first validates, and a later refusal
         (a contact far from that object's mesh) leaves every session as it was."""
-        before = [s._log.to_dict() for s in self.sessions]
+        before = [copy.deepcopy(s.evidence.to_dict()) for s in self.sessions]  # to_dict shares its lists
         for k, session in enumerate(self.sessions):
             try:
                 getattr(session, method)(*args, **kwargs)
             except InputError:
-                for done, saved in zip(self.sessions[:k], before, strict=False):
-                    done._start(done.model, done.spec, EvidenceLog.from_dict(saved, "the library's log"))
+                self.sessions = tuple(
+                    TouchSession.from_spec(
+                        s.spec, s.model, evidence=EvidenceLog.from_dict(saved, "the library")
+                    )
+                    if j < k
+                    else s
+                    for j, (s, saved) in enumerate(zip(self.sessions, before, strict=True))
+                )
                 raise
         return self.estimate
 
@@ -948,7 +960,7 @@ class LibrarySession:
         planners = [s.planner for s in self.sessions]
         if first.planner.kind.registration:
             raise InputError("a library session plans on the 6-D belief or the mixture; not the TIQF belief")
-        log = first._log
+        log = first.evidence
         measured = None if log.normals is None else ContactNormals(log.normals, log.normal_noise)  # type: ignore[arg-type]
         return LibraryPlanner(planners).propose(
             estimate, self.contacts, rng, prior=first.prior, normals=measured
@@ -963,7 +975,7 @@ class LibrarySession:
             "models": [
                 {**s.source, "name": s.model.name, "faces": len(s.model.faces)} for s in self.sessions
             ],
-            **self.sessions[0]._log.to_dict(),
+            **self.sessions[0].evidence.to_dict(),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -983,9 +995,15 @@ class LibrarySession:
             models = [ObjectModel.load(s["mesh"], scale_to=s.get("scale_to")) for s in sources]
         session = cls.from_spec(spec, models)
         evidence = EvidenceLog.from_dict(data, str(file))
-        for sub in session.sessions:
-            sub._start(sub.model, sub.spec, evidence)
+        session.sessions = tuple(
+            TouchSession.from_spec(s.spec, s.model, evidence=evidence) for s in session.sessions
+        )
         return session
+
+
+def _with_evidence(session: TouchSession, evidence: EvidenceLog) -> TouchSession:
+    """The session with its spec and model, from ``evidence`` instead of its own."""
+    return TouchSession.from_spec(session.spec, session.model, evidence=evidence)
 
 
 def _check_names(names: list[str]) -> None:

@@ -264,7 +264,7 @@ class _Planner:
         """Draw rays until ``n_candidates`` hit the mesh at ``pose`` and obey the constraints."""
         return self.sampler.draw(pose, rng, timings)
 
-    def _check(
+    def check(
         self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: PosePrior | None
     ) -> FloatArray:
         if not isinstance(rng, np.random.Generator):
@@ -433,7 +433,7 @@ class NextBestTouch(_Planner):
         -------
         Proposal
         """
-        points = self._check(estimate, contacts, rng, prior)
+        points = self.check(estimate, contacts, rng, prior)
         points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
@@ -616,7 +616,7 @@ class RandomTouch(_Planner):
         normals: ContactNormals | None = None,
     ) -> Proposal:
         """A uniformly random candidate (the same arguments as :meth:`NextBestTouch.propose`)."""
-        points = self._check(estimate, contacts, rng, prior)
+        points = self.check(estimate, contacts, rng, prior)
         points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
@@ -690,7 +690,7 @@ class LibraryPlanner:
         if not self.kind.needs_modes:
             return planner.propose(belief.estimate, contacts, rng, prior=prior, normals=normals)
         assert isinstance(planner, NextBestTouch)
-        points = planner._check(belief.estimate, contacts, rng, prior)
+        points = planner.check(belief.estimate, contacts, rng, prior)
         assert prior is not None
         kept = [k for k in range(len(belief.names)) if belief.probabilities[k] >= self.min_probability]
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
