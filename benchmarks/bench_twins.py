@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -71,8 +72,125 @@ def run(out: Path, runs: int, workers: int, only: str | None) -> None:
         )
 
 
+def speed(repeats: int) -> None:
+    """The update and the decision with one mode, four modes and eight objects, in one run.
+
+    Medians of ``repeats`` timings, each on a copy of the same state: the bank after
+    ``N`` contacts takes its ``N+1``-th; ``mi`` proposes from it. Known-orientation
+    banks (a local prior, 12 contacts at σ 2 mm) for one mode; the notched box's
+    four-way tie (global, touches that miss the slot) for four; the eight objects of
+    ``reproduce --identify``, each its own bank, for the library.
+    """
+    import copy
+    import math
+
+    import activetouch as at
+    from activetouch.estimation.evidence import make_touches
+    from activetouch.estimation.hypotheses import HypothesisFilter
+    from activetouch.estimation.library import library_belief
+    from activetouch.experiment.identify import IdentifyConfig, library_models
+    from activetouch.planning.planner import LibraryPlanner, make_planner
+
+    def median_time(work: Any) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            work()
+            times.append(time.perf_counter() - start)
+        return float(np.median(times))
+
+    rng = np.random.default_rng(0)
+    truth = at.Pose.from_rotvec([0.3, -0.2, 0.5], [0.4, 0.1, 0.2])
+
+    def rays(model: Any, count: int, avoid: Any = None) -> Any:
+        centre = truth.apply(model.centroid[None])[0]
+        rows: list[Any] = []
+        while len(rows) < count:
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            o = centre - 0.3 * d + rng.normal(0.0, 0.02, 3)
+            hit = model.cast(o[None], d[None], truth)
+            if hit.hit[0] and (avoid is None or not avoid(truth.inverse_apply(hit.locations)[0])):
+                rows.append((hit.locations[0] + d * rng.normal(0.0, 0.002), o, d))
+        c, o, d = (np.array(x) for x in zip(*rows, strict=True))
+        return c, o, d
+
+    out = []
+    potato = at.ObjectModel.load("potato", scale_to=0.15)
+    c, o, d = rays(potato, 13)
+    local = at.PosePrior(truth, math.radians(10.0), 0.01)
+    one = HypothesisFilter(potato, local, seed=0)
+    one.update(make_touches(c[:12], o[:12], d[:12], noise=0.002))
+    all13 = make_touches(c, o, d, noise=0.002)
+    out.append(("update, 1 mode (potato, local)", median_time(lambda: copy.deepcopy(one).update(all13))))
+    belief1 = copy.deepcopy(one).update(all13)
+    mi = make_planner(potato, "mi", 100, belief="6d", noise=0.002)
+    out.append(
+        (
+            "decision mi, 1 mode",
+            median_time(lambda: mi.propose(belief1, c, np.random.default_rng(1), prior=local)),
+        )
+    )
+
+    box = at.ObjectModel.load("notched-box", scale_to=0.15)
+    slot = lambda p: -0.05 < p[0] < -0.025 or 0.025 < p[0] < 0.05  # noqa: E731 - the slot and its images
+    c, o, d = rays(box, 21, avoid=slot)
+    prior = at.PosePrior.unknown_orientation(truth.apply(box.centroid[None])[0], 0.03)
+    four = HypothesisFilter(box, prior, seed=1)
+    for n in range(5, 21):
+        belief4 = four.update(make_touches(c[:n], o[:n], d[:n], noise=0.002))
+    all21 = make_touches(c, o, d, noise=0.002)
+    out.append(
+        (
+            f"update, {len(belief4.modes)} modes (notched box, twins)",
+            median_time(lambda: copy.deepcopy(four).update(all21)),
+        )
+    )
+    for extra in (0, 100):
+        planner = make_planner(box, "mi", 100, belief="6d", noise=0.002, mode_candidates=extra)
+        out.append(
+            (
+                f"decision mi, {len(belief4.modes)} modes, {extra} candidates at the other modes",
+                median_time(
+                    lambda p=planner: p.propose(belief4, c[:20], np.random.default_rng(1), prior=prior)
+                ),
+            )
+        )
+
+    models = library_models(IdentifyConfig())
+    c, o, d = rays(models[3], 13)  # the potato of the library
+    banks = [HypothesisFilter(m, local, seed=0) for m in models]
+    first = make_touches(c[:12], o[:12], d[:12], noise=0.002)
+    for bank in banks:
+        bank.update(first)
+    out.append(
+        (
+            "update, 8 objects (one bank each)",
+            median_time(lambda: [copy.deepcopy(b).update(all13) for b in banks]),
+        )
+    )
+    beliefs = tuple(copy.deepcopy(b).update(all13) for b in banks)
+    library = library_belief(tuple(m.name for m in models), beliefs)
+    planners = [make_planner(m, "mi", 100, belief="6d", noise=0.002) for m in models]
+    lp = LibraryPlanner(planners)
+    out.append(
+        (
+            f"decision mi, 8 objects ({int(np.sum(library.probabilities >= 1e-3))} above 0.001)",
+            median_time(lambda: lp.propose(library, c, np.random.default_rng(1), prior=local)),
+        )
+    )
+    base_update, base_decision = out[0][1], out[1][1]
+    print(f"| what | median s ({repeats} runs) | against one mode |")
+    print("|---|---|---|")
+    for name, seconds in out:
+        ratio = seconds / (base_update if name.startswith("update") else base_decision)
+        print(f"| {name} | {seconds:.3f} | {ratio:.1f}x |")
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     go = sub.add_parser("run")
     go.add_argument("out", type=Path)
@@ -81,15 +199,122 @@ def main() -> None:
     go.add_argument("--only")
     show = sub.add_parser("table")
     show.add_argument("out", type=Path)
+    fast = sub.add_parser("speed")
+    fast.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.runs, args.workers, args.only)
+    elif args.command == "speed":
+        speed(args.repeats)
     else:
         table(args.out)
 
 
+def _episodes(folder: Path) -> dict[tuple[str, str, int], dict[int, dict[str, str]]]:
+    """Rows by (object, policy, run), then by touch count."""
+    out: dict[tuple[str, str, int], dict[int, dict[str, str]]] = defaultdict(dict)
+    with (folder / "results.csv").open(encoding="utf-8") as handle:
+        for r in csv.DictReader(handle):
+            if not r["failure"]:
+                out[(r["object"], r["policy"], int(r["run"]))][int(r["touch"])] = r
+    return out
+
+
+def _success(row: dict[str, str]) -> bool:
+    return float(row["rotation_error_deg"]) < 5.0 and float(row["position_error_m"]) < 0.005
+
+
+def _confidence(row: dict[str, str]) -> float:
+    return float(row["confidence"]) if row["confidence"] else 0.0
+
+
+def _mcnemar(a: dict, b: dict, keys: list, touch: int) -> tuple[int, int, float]:
+    from scipy.stats import binomtest
+
+    only_a = sum(_success(a[k][touch]) and not _success(b[k][touch]) for k in keys)
+    only_b = sum(_success(b[k][touch]) and not _success(a[k][touch]) for k in keys)
+    n = only_a + only_b
+    return only_a, only_b, float(binomtest(only_a, n).pvalue) if n else 1.0
+
+
 def table(out: Path) -> None:
-    raise SystemExit("not yet")
+    data = {name: _episodes(out / name) for name in sweeps(30) if (out / name / "results.csv").exists()}
+    print(
+        "| sweep | object | policy | runs | success 10 / 20 / 30 | median rotation at 30 | confident at 30 | "
+        "confident and > 10° off: runs (rows) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, episodes in data.items():
+        objects = sorted({k[0] for k in episodes}, key=lambda o: (o not in TWINS, o))
+        for obj in objects:
+            for policy in POLICIES:
+                eps = [v for k, v in episodes.items() if k[0] == obj and k[1] == policy and 30 in v]
+                if not eps:
+                    continue
+                rates = " / ".join(
+                    f"{100 * np.mean([_success(v[t]) for v in eps if t in v]):.0f}" for t in (10, 20, 30)
+                )
+                rot = np.median([float(v[30]["rotation_error_deg"]) for v in eps])
+                conf = 100 * np.mean([_confidence(v[30]) >= 0.9 for v in eps])
+                wrong = [
+                    (i, t)
+                    for i, v in enumerate(eps)
+                    for t, r in v.items()
+                    if _confidence(r) >= 0.9 and float(r["rotation_error_deg"]) > 10
+                ]
+                rows = sum(len(v) for v in eps)
+                print(
+                    f"| {name} | {obj} | {policy} | {len(eps)} | {rates} % | {rot:.1f}° | {conf:.0f} % | "
+                    f"{len({i for i, _ in wrong})} ({len(wrong)} of {rows}) |"
+                )
+    if "twins" in data and "before" in data:
+        print("\nPaired, McNemar on success at 30 touches (only the first / only the second succeeded, p):\n")
+        print("| objects | comparison | runs | only first / only second | p |")
+        print("|---|---|---|---|---|")
+        for group, objects in (("near-symmetric", TWINS), ("teapot", ("teapot",))):
+            for policy in POLICIES:
+                keys = [
+                    k for k in data["twins"] if k[0] in objects and k[1] == policy and k in data["before"]
+                ]
+                keys = [k for k in keys if 30 in data["twins"][k] and 30 in data["before"][k]]
+                a, b, p = _mcnemar(data["twins"], data["before"], keys, 30)
+                print(f"| {group} | {policy}: twins vs 0.4.0 | {len(keys)} | {a} / {b} | {p:.2g} |")
+            for name in ("twins", "before"):
+                eps = data[name]
+                keys = [k for k in eps if k[0] in objects and k[1] == "mi" and (k[0], "dopt", k[2]) in eps]
+                keys = [k for k in keys if 30 in eps[k] and 30 in eps[(k[0], "dopt", k[2])]]
+                dopt = {k: eps[(k[0], "dopt", k[2])] for k in keys}
+                a, b, p = _mcnemar(eps, dopt, keys, 30)
+                print(f"| {group} | {name}: mi vs dopt | {len(keys)} | {a} / {b} | {p:.2g} |")
+    if "twins" in data:
+        eps = data["twins"]
+        print("\nTouches until right for good (right then and at every later touch), near-symmetric parts:\n")
+        print("| policy | runs right at 30 | median touches (quartiles) |")
+        print("|---|---|---|")
+        for policy in POLICIES:
+            firsts = []
+            for k, v in eps.items():
+                if k[0] in TWINS and k[1] == policy and 30 in v and _success(v[30]):
+                    t = 30
+                    while t - 1 in v and _success(v[t - 1]):
+                        t -= 1
+                    firsts.append(t)
+            if firsts:
+                q = np.percentile(firsts, [25, 50, 75])
+                print(f"| {policy} | {len(firsts)} | {q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f}) |")
+        print("\nReliability of the confidence on the near-symmetric parts (every touch, every policy):\n")
+        print("| object | confidence | rows | mean confidence | right |")
+        print("|---|---|---|---|---|")
+        edges = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0001)
+        for obj in TWINS:
+            rows = [r for k, v in eps.items() if k[0] == obj for r in v.values()]
+            for lo, hi in itertools.pairwise(edges):
+                inside = [r for r in rows if lo <= _confidence(r) < hi]
+                if inside:
+                    right = np.mean([_success(r) for r in inside])
+                    mean = np.mean([_confidence(r) for r in inside])
+                    bin_ = f"[{lo:g}, {min(hi, 1):g})"
+                    print(f"| {obj} | {bin_} | {len(inside)} | {mean:.2f} | {100 * right:.0f} % |")
 
 
 if __name__ == "__main__":
