@@ -9,7 +9,9 @@ within ±50 mm, mi, dopt and random, 30 touches, the ``hypotheses`` estimator:
   (held out);
 - ``before``: the same runs with twins off and candidates at the estimate only
   (``max_twins=0``, ``mode_candidates=0``: 0.4.0);
-- ``others``: the defaults on the bunny and the potato (tuning) and spot (held out).
+- ``others``: the defaults on the bunny and the potato (tuning) and spot (held out);
+- ``local`` and ``local_before``: the paper's ±30° protocol on the bunny, ``mi``, with
+  candidates at every mode and at the estimate only.
 
 ``python benchmarks/bench_twins.py table OUT`` prints the tables of ``docs/twins.md``.
 Needs the reference meshes (``ACTIVETOUCH_DATA_DIR``) for spot and the teapot.
@@ -51,6 +53,16 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
             "planner": {"mode_candidates": 0},
         },
         "others": {**base, "objects": ("bunny", "potato", "spot")},
+        # The paper's local protocol (±30°, ±50 mm) on the bunny: mi with candidates at every
+        # mode, against 0.4.0's (twins never enter with a known orientation).
+        "local": {**base, "objects": ("bunny",), "policies": ("mi",), "init_rotation_deg": 30.0},
+        "local_before": {
+            **base,
+            "objects": ("bunny",),
+            "policies": ("mi",),
+            "init_rotation_deg": 30.0,
+            "planner": {"mode_candidates": 0},
+        },
     }
 
 

@@ -125,11 +125,12 @@ def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: 
     assert session.estimate.quaternion.tolist() == expected["quaternion"]
     assert session.estimate.covariance.tolist() == expected["covariance"]
     assert session.propose().origin.tolist() == expected["next_origin"]
-    # Saved again, it is a version-3 file with the same state: the options it was saved with
-    # (the outlier model and the anneal off) are written out.
-    again = at.TouchSession.load(session.save(tmp_path / "v3.json"), potato)
-    saved = json.loads((tmp_path / "v3.json").read_text())
-    assert saved["version"] == 3 and saved["spec"]["hypotheses_options"]["outlier_rate"] == 0.0
+    # Saved again, it is a version-4 file with the same state: the options it was saved with
+    # (the outlier model, the anneal and the twins off) are written out.
+    again = at.TouchSession.load(session.save(tmp_path / "v4.json"), potato)
+    saved = json.loads((tmp_path / "v4.json").read_text())
+    assert saved["version"] == 4 and saved["spec"]["hypotheses_options"]["outlier_rate"] == 0.0
+    assert saved["spec"]["hypotheses_options"]["max_twins"] == 0
     assert again.summary() == session.summary()
 
 
@@ -252,8 +253,35 @@ def test_a_version_2_session_file_reloads_with_the_estimate_it_was_saved_with(
         del data["spec"]["hypotheses_options"][name]
     (tmp_path / "v2.json").write_text(json.dumps(data))
     assert at.TouchSession.load(tmp_path / "v2.json", potato).estimate.to_dict() == session.estimate.to_dict()
-    # The same file as version 3 takes today's defaults for what it does not say.
-    data["version"] = 3
+    # The same file as version 4 takes today's defaults for what it does not say.
+    data["version"] = 4
     (tmp_path / "v3.json").write_text(json.dumps(data))
     now = at.TouchSession.load(tmp_path / "v3.json", potato)
     assert now.hypotheses_options.outlier_rate == at.HypothesesOptions().outlier_rate
+
+
+def test_a_version_3_session_file_reloads_without_twins(tmp_path: Path) -> None:
+    """Files from 0.4.0 know no twins and no candidates at other modes: both stay off for them."""
+    box = at.ObjectModel.load("notched-box")
+    truth = at.Pose.from_rotvec([0.3, -0.2, 0.5], [0.4, 0.1, 0.2])
+    prior = at.PosePrior.unknown_orientation(truth.apply(box.centroid[None])[0], 0.03)
+    old = at.HypothesesOptions(max_twins=0)
+    session = at.TouchSession(
+        box, None, prior=prior, hypotheses_options=old, criterion="mi", planner_options={"mode_candidates": 0}
+    )
+    rng = np.random.default_rng(0)
+    points = box.surface_points[rng.choice(len(box.surface_points), 12)]
+    session.add_contacts(truth.apply(points), 0.002)
+    data = session.to_dict()
+    data["version"] = 3
+    for name in ("max_twins", "twin_tolerance"):
+        del data["spec"]["hypotheses_options"][name]
+    data["spec"]["planner_options"] = {}
+    (tmp_path / "v3.json").write_text(json.dumps(data))
+    back = at.TouchSession.load(tmp_path / "v3.json", box)
+    assert back.estimate.to_dict() == session.estimate.to_dict()
+    assert back.propose().origin.tolist() == session.propose().origin.tolist()
+    data["version"] = 4
+    (tmp_path / "v4.json").write_text(json.dumps(data))
+    now = at.TouchSession.load(tmp_path / "v4.json", box)
+    assert now.hypotheses_options.max_twins == at.HypothesesOptions().max_twins

@@ -40,12 +40,16 @@ __all__ = ["LibrarySession", "TouchSession", "check_contact_units", "open_sessio
 
 FloatArray = NDArray[np.float64]
 FORMAT = "activetouch-session"
-#: Version 3 (0.4.0) saves the outlier model and the anneal with the spec; version 2 holds
-#: the spec; version 1 files (the fields flat) still load.
-VERSION = 3
-#: Options that came with version 3 and change estimates, with the values that reproduce a
-#: file saved before them: it reloads with the estimate it was saved with.
+#: Version 4 (0.5.0) saves the twins and the candidates at every mode; version 3 (0.4.0)
+#: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
+#: flat) still load.
+VERSION = 4
+#: Options that came with versions 3 and 4 and change estimates or proposals, with the
+#: values that reproduce a file saved before them: it reloads with the estimate (and the
+#: proposal) it was saved with.
 _BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
+_BEFORE_VERSION_4 = {"max_twins": 0}
+_PLANNER_BEFORE_VERSION_4 = {"mode_candidates": 0}
 
 
 class TouchSession:
@@ -702,10 +706,17 @@ class TouchSession:
         source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to", "sha256")}
         if "spec" in data:
             fields = dict(data["spec"])
-            if data.get("version", 2) < 3:
+            version = data.get("version", 2)
+            if version < 4:
+                earlier = {**_BEFORE_VERSION_3} if version < 3 else {}
                 fields["hypotheses_options"] = {
-                    **_BEFORE_VERSION_3,
+                    **earlier,
+                    **_BEFORE_VERSION_4,
                     **(fields.get("hypotheses_options") or {}),
+                }
+                fields["planner_options"] = {
+                    **_PLANNER_BEFORE_VERSION_4,
+                    **(fields.get("planner_options") or {}),
                 }
             spec = SessionSpec.from_dict(fields)
         else:
@@ -786,10 +797,14 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
         default_noise=data["default_noise"],
         check_units=data["check_units"],
         hypotheses_options=HypothesesOptions(
-            **{**_BEFORE_VERSION_3, **_known(HypothesesOptions, data.get("hypotheses_options", {}))}
+            **{
+                **_BEFORE_VERSION_3,
+                **_BEFORE_VERSION_4,
+                **_known(HypothesesOptions, data.get("hypotheses_options", {})),
+            }
         ),
         tiqf_options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
-        planner_options=data["planner_options"],
+        planner_options={**_PLANNER_BEFORE_VERSION_4, **data["planner_options"]},
     )
 
 
