@@ -198,3 +198,29 @@ def test_the_cli_names_the_object(
     out = capsys.readouterr().out
     assert out.startswith("object         potato, probability 1.00 (others: crystal 0.00)")
     assert "that the object is right and its pose is within" in out
+
+
+def test_reproduce_identify_writes_its_rows_and_tables(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "identify"
+    argv = ["reproduce", "--identify", "--objects", "potato,crystal", "--runs", "2", "--touches", "6"]
+    assert main([*argv, "--out", str(out), "--noise", "0.002"]) == 0
+    assert "4 episodes over 2 objects" in capsys.readouterr().out
+    import csv
+
+    rows = list(csv.DictReader((out / "identify.csv").open()))
+    assert {r["policy"] for r in rows} == {"mi", "random"}
+    # Run r touches object r mod 2; every touch from the third has its row.
+    assert {(r["run"], r["truth"]) for r in rows} == {("0", "potato"), ("1", "crystal")}
+    assert sorted({int(r["touch"]) for r in rows}) == [3, 4, 5, 6]
+    for r in rows:
+        right = r["object"] == r["truth"]
+        assert r["right"] == str(right).lower()
+        within = float(r["rotation_error_deg"]) < 5.0 and float(r["position_error_m"]) < 0.005
+        assert r["success"] == str(right and within).lower()
+        assert 0.0 <= float(r["probability"]) <= 1.0 and float(r["truth_probability"]) <= 1.0
+    summary = (out / "identify.md").read_text()
+    assert "| mi | 6 | 2 |" in summary and "Reliability of the object probability" in summary
+    config = json.loads((out / "config.json").read_text())["identify"]
+    assert config["objects"] == ["potato", "crystal"] and config["touches"] == 6
