@@ -437,8 +437,9 @@ class NextBestTouch(_Planner):
         points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
-        if self.kind.needs_modes and len(estimate.modes) > 1 and self.options.mode_candidates:
-            cands = self._at_every_mode(estimate, cands, rng, timings)
+        if self.kind.needs_modes and len(estimate.modes) > 1:
+            poses = [m.pose for m in estimate.modes[1:]]
+            cands = self.with_candidates_at(estimate.pose, cands, poses, rng, timings)
         hit_p: float | None = None
         choices: dict[str, int] = {}
         info: FloatArray | None = None
@@ -484,23 +485,30 @@ class NextBestTouch(_Planner):
             choices=choices,
         )
 
-    def _at_every_mode(
-        self, estimate: PoseBelief, cands: Candidates, rng: np.random.Generator, timings: dict[str, float]
+    def with_candidates_at(
+        self,
+        estimate_pose: Pose,
+        cands: Candidates,
+        poses: list[Pose],
+        rng: np.random.Generator,
+        timings: dict[str, float],
     ) -> Candidates:
-        """``cands`` (drawn at the estimate) and ``mode_candidates`` more drawn at the other modes' poses.
+        """``cands`` (drawn at the estimate) and ``mode_candidates`` more, shared evenly over ``poses``.
 
-        A ray drawn at another mode keeps as its predicted contact its hit at the
-        estimate where it has one, else its hit at the mode it was drawn at.
+        A ray drawn at another pose keeps as its predicted contact its hit at the
+        estimate where it has one, else its hit at the pose it was drawn at. A pose that
+        puts the object where too few rays may go (outside the workspace) adds none.
         """
-        others = estimate.modes[1:]
-        each = max(1, -(-self.options.mode_candidates // len(others)))
+        if not poses or not self.options.mode_candidates:
+            return cands
+        each = max(1, -(-self.options.mode_candidates // len(poses)))
         parts = [cands]
-        for mode in others:
+        for pose in poses:
             try:
-                drawn = self.sampler.draw(mode.pose, rng, timings, count=each)
+                drawn = self.sampler.draw(pose, rng, timings, count=each)
             except PlanningError:
-                continue  # a mode placing the object outside the workspace: nothing to aim at
-            at_estimate = self.mixture_belief.candidates_at(estimate.pose, drawn)
+                continue
+            at_estimate = self.mixture_belief.candidates_at(estimate_pose, drawn)
             hit = np.all(np.isfinite(at_estimate.contacts), axis=1)[:, None]
             parts.append(
                 Candidates(
@@ -698,16 +706,7 @@ class LibraryPlanner:
         # The other objects' and modes' poses, where the rays that tell them apart are.
         poses = [m.pose for m in belief.estimate.modes[1:]]
         poses += [m.pose for k in kept if k != best for m in belief.beliefs[k].modes]
-        if poses and planner.options.mode_candidates:
-            each = max(1, -(-planner.options.mode_candidates // len(poses)))
-            parts = [cands]
-            for pose in poses:
-                try:
-                    parts.append(planner.sampler.draw(pose, rng, timings, count=each))
-                except PlanningError:
-                    continue
-            o, d, s, m, n = (np.concatenate([getattr(p, a) for p in parts]) for a in _CANDIDATE_ARRAYS)
-            cands = Candidates(o, d, s, m, n, sum(p.drawn for p in parts))
+        cands = planner.with_candidates_at(belief.estimate.pose, cands, poses, rng, timings)
         start = time.perf_counter()
         looks, own = [], []
         for k in kept:
