@@ -92,6 +92,24 @@ def test_the_posterior_of_identical_objects_is_the_prior(potato: at.ObjectModel)
     np.testing.assert_allclose(even.log_evidence, log_z)
 
 
+def test_the_library_evidence_shares_every_banks_basins(potato: at.ObjectModel) -> None:
+    """Two banks of one mesh that searched apart (other seeds) get one evidence: each is scored
+    on both banks' modes, so only the touches, not the search's luck, set the posterior."""
+    from activetouch.estimation.hypotheses import library_evidence
+
+    twin = at.ObjectModel(potato.vertices, potato.faces, name="potato-2")
+    touches = _touches(potato, 10, seed=4)
+    prior = at.PosePrior.unknown_orientation(TRUTH.apply(potato.centroid[None])[0], 0.03)
+    beliefs = [HypothesisFilter(m, prior, seed=s).update(touches) for m, s in ((potato, 0), (twin, 5))]
+    shared = library_evidence([potato, twin], beliefs, prior, touches)
+    np.testing.assert_allclose(shared[0], shared[1], rtol=0, atol=1e-9)
+    both = library_belief(("potato", "potato-2"), tuple(beliefs), log_evidence=shared)
+    np.testing.assert_allclose(both.probabilities, [0.5, 0.5], atol=1e-9)
+    # Its own modes' evidence never exceeds the shared one by more than rounding: more basins, more mass.
+    own = library_belief(("potato", "potato-2"), tuple(beliefs)).log_evidence
+    assert np.all(shared >= own - 0.5)
+
+
 def test_a_session_tells_the_potato_from_the_others(potato: at.ObjectModel, crystal: at.ObjectModel) -> None:
     box = at.ObjectModel.load("notched-box", scale_to=0.12)
     prior = at.PosePrior(INITIAL, 0.2, 0.02)

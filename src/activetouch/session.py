@@ -16,7 +16,7 @@ from ._validation import MAX_COORDINATE, as_float_array, as_positive, check_fini
 from .errors import InputError, TableContactWarning
 from .estimation.estimators import estimator_info, make_estimator
 from .estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
-from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration
+from .estimation.hypotheses import HypothesesOptions, PoseBelief, as_registration, library_evidence
 from .estimation.information import ContactNormals
 from .estimation.library import LibraryBelief, library_belief
 from .estimation.log import EvidenceLog
@@ -897,13 +897,37 @@ class LibrarySession:
 
     @property
     def estimate(self) -> LibraryBelief | None:
-        """The belief over (object, pose), ``None`` before three usable contacts."""
+        """The belief over (object, pose), ``None`` before three usable contacts.
+
+        Each object's evidence is over its bank's modes and every other bank's, refitted
+        to it (:func:`~activetouch.estimation.hypotheses.library_evidence`); computed once
+        per update.
+        """
         beliefs = [s.estimate for s in self.sessions]
         if any(b is None for b in beliefs):
             return None
+        first = self.sessions[0]
+        key = (len(first.evidence), tuple(first.evidence.updates), tuple(id(b) for b in beliefs))
+        cached = getattr(self, "_belief", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         assert all(isinstance(b, PoseBelief) for b in beliefs)
-        threshold = self.sessions[0].hypotheses_options.confidence_threshold
-        return library_belief(self.names, tuple(beliefs), confidence_threshold=threshold)  # type: ignore[arg-type]
+        options = first.hypotheses_options
+        log_z = library_evidence(
+            [s.model for s in self.sessions],
+            beliefs,  # type: ignore[arg-type]
+            first.prior,
+            first.evidence.touches(first.default_noise),
+            options,
+        )
+        belief = library_belief(
+            self.names,
+            tuple(beliefs),  # type: ignore[arg-type]
+            confidence_threshold=options.confidence_threshold,
+            log_evidence=log_z,
+        )
+        self._belief = (key, belief)
+        return belief
 
     @property
     def model(self) -> ObjectModel:

@@ -52,6 +52,7 @@ __all__ = [
     "PoseBelief",
     "as_registration",
     "estimate_pose",
+    "library_evidence",
     "pose_with_covariance",
 ]
 
@@ -605,6 +606,48 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
         None if normal_sd is None else normal_sd[index],
     )
     return Likelihood(like.model, like.prior, subset, like.opts)
+
+
+def library_evidence(
+    models: list[ObjectModel],
+    beliefs: list[PoseBelief],
+    prior: PosePrior,
+    touches: Touches,
+    options: HypothesesOptions | None = None,
+) -> FloatArray:
+    """Each model's log evidence (nats) over its own modes *and* every other model's.
+
+    One bank per model searches on its own, and a bank that has not found the basin
+    another found would make its object look less likely than it is: the evidence
+    would carry the search's luck, not the touches'. So every model's likelihood
+    refines the poses of every bank's modes (``iterations`` Levenberg-Marquardt steps),
+    groups them into modes (:func:`~activetouch.estimation.modes.find_modes`: a basin
+    two banks found counts once) and sums their Laplace evidence. For near-twins that
+    share a frame (an object and its copy with one feature changed) both are then
+    scored on the same basins, and only the touches tell them apart.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+    """
+    opts = options if options is not None else HypothesesOptions()
+    poses = [m.pose for b in beliefs for m in b.modes]
+    rot0 = np.array([p.rotation for p in poses])
+    trans0 = np.array([p.translation for p in poses])
+    out = np.empty(len(models))
+    for k, model in enumerate(models):
+        bound = prior.bound(model) if isinstance(prior, RestingPrior) else prior
+        like = Likelihood(model, bound, touches, opts)
+        u0 = trans0 + rot0 @ like.centroid
+        rot, u, lin, _ = _refine(like, rot0, u0, opts.iterations, use_rays=True)
+        modes, _ = find_modes(
+            rot, u, lin.cost, lin.a, like.centroid, threshold=opts.mode_threshold, max_modes=len(poses)
+        )
+        values = np.array([m.log_evidence for m in modes])
+        values = values[np.isfinite(values)]
+        top = float(np.max(values)) if len(values) else -math.inf
+        out[k] = top + math.log(float(np.sum(np.exp(values - top)))) if len(values) else -math.inf
+    return out
 
 
 def estimate_pose(

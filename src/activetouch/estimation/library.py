@@ -9,8 +9,11 @@ is their sum, ``Z_k = Σ_m Z_km``, and the posterior of the object is
 
 with ``π`` the prior over the library (uniform by default). The objectives of all
 models share their constants (the same noise, the same prior over the pose, the
-same miss and cap terms), so their evidences compare. The belief over (object,
-pose) is then the mixture of every model's modes weighted by ``P(k) w_km``; the
+same miss and cap terms), so their evidences compare. Each model's evidence is taken
+over its own modes and every other bank's, refitted to it
+(:func:`~activetouch.estimation.hypotheses.library_evidence`): otherwise a bank that
+missed a basin another found would lose its object the probability the touches give it.
+The belief over (object, pose) is then the mixture of every model's modes weighted by ``P(k) w_km``; the
 estimate is the most probable object's, and its confidence is the mass of that
 object *and* a pose within the tolerance: ``P(k̂) · confidence_k̂``.
 """
@@ -115,6 +118,7 @@ def library_belief(
     beliefs: tuple[PoseBelief, ...],
     prior: Any = None,
     confidence_threshold: float = 0.9,
+    log_evidence: Any = None,
 ) -> LibraryBelief:
     """The posterior over objects from each model's belief (the module's formula).
 
@@ -126,6 +130,10 @@ def library_belief(
     prior : array-like, shape (K,), optional
         Prior probabilities of the objects (normalised here); default uniform.
     confidence_threshold : float
+    log_evidence : array-like, shape (K,), optional
+        Each model's log evidence; default the sum over its own belief's modes.
+        Sessions and sweeps pass :func:`~activetouch.estimation.hypotheses.library_evidence`,
+        which also scores every other bank's modes under each model.
     """
     if len(names) != len(beliefs) or not beliefs:
         raise InputError(f"a library needs one belief per name; received {len(names)} and {len(beliefs)}")
@@ -139,7 +147,14 @@ def library_belief(
             raise InputError("the object prior must give some object a positive probability")
         with np.errstate(divide="ignore"):
             log_prior = np.log(weights / weights.sum())
-    log_z = np.array([_log_evidence(b) for b in beliefs])
+    if log_evidence is None:
+        log_z = np.array([_log_evidence(b) for b in beliefs])
+    else:
+        log_z = np.asarray(log_evidence, dtype=np.float64)
+        if log_z.shape != (len(names),):
+            raise InputError(
+                f"log_evidence must hold one value per object ({len(names)}); received {log_z.shape}"
+            )
     total = log_z + log_prior
     finite = np.isfinite(total)
     probabilities = np.zeros(len(names))

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..estimation.estimators import make_estimator
-from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.hypotheses import HypothesesOptions, PoseBelief, library_evidence
 from ..estimation.library import library_belief
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
@@ -181,7 +181,8 @@ def _episode(
         if any(b is None for b in beliefs):
             continue
         log.mark_update()
-        belief = library_belief(tuple(m.name for m in models), tuple(beliefs))  # type: ignore[arg-type]
+        log_z = library_evidence(models, beliefs, prior, log.touches(config.noise), options)  # type: ignore[arg-type]
+        belief = library_belief(tuple(m.name for m in models), tuple(beliefs), log_evidence=log_z)  # type: ignore[arg-type]
         rows.append(_row(policy, run, truth_model.name, len(log.contacts), belief, truth, truth_index))
     return rows
 
