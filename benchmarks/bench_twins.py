@@ -10,6 +10,8 @@ within ±50 mm, mi, dopt and random, 30 touches, the ``hypotheses`` estimator:
 - ``before``: the same runs with twins off and candidates at the estimate only
   (``max_twins=0``, ``mode_candidates=0``: 0.4.0);
 - ``others``: the defaults on the bunny and the potato (tuning) and spot (held out);
+- ``twins_estimate_only``: ``mi`` on the near-symmetric shapes with the twins but its
+  candidates at the estimate only (``mode_candidates=0``);
 - ``local`` and ``local_before``: the paper's ±30° protocol on the bunny, ``mi``, with
   candidates at every mode and at the estimate only.
 
@@ -53,6 +55,13 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
             "planner": {"mode_candidates": 0},
         },
         "others": {**base, "objects": ("bunny", "potato", "spot")},
+        # mi with the twins but candidates at the estimate only: which change does what.
+        "twins_estimate_only": {
+            **base,
+            "objects": TWINS,
+            "policies": ("mi",),
+            "planner": {"mode_candidates": 0},
+        },
         # The paper's local protocol (±30°, ±50 mm) on the bunny: mi with candidates at every
         # mode, against 0.4.0's (twins never enter with a known orientation).
         "local": {**base, "objects": ("bunny",), "policies": ("mi",), "init_rotation_deg": 30.0},
@@ -315,18 +324,22 @@ def table(out: Path) -> None:
                 q = np.percentile(firsts, [25, 50, 75])
                 print(f"| {policy} | {len(firsts)} | {q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f}) |")
         print("\nReliability of the confidence on the near-symmetric parts (every touch, every policy):\n")
-        print("| object | confidence | rows | mean confidence | right |")
-        print("|---|---|---|---|---|")
+        print("| object | confidence | twins: rows, mean, right | 0.4.0: rows, mean, right |")
+        print("|---|---|---|---|")
         edges = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0001)
         for obj in TWINS:
-            rows = [r for k, v in eps.items() if k[0] == obj for r in v.values()]
             for lo, hi in itertools.pairwise(edges):
-                inside = [r for r in rows if lo <= _confidence(r) < hi]
-                if inside:
-                    right = np.mean([_success(r) for r in inside])
-                    mean = np.mean([_confidence(r) for r in inside])
-                    bin_ = f"[{lo:g}, {min(hi, 1):g})"
-                    print(f"| {obj} | {bin_} | {len(inside)} | {mean:.2f} | {100 * right:.0f} % |")
+                cells = []
+                for name in ("twins", "before"):
+                    rows = [r for k, v in data.get(name, {}).items() if k[0] == obj for r in v.values()]
+                    inside = [r for r in rows if lo <= _confidence(r) < hi]
+                    if inside:
+                        right = 100 * np.mean([_success(r) for r in inside])
+                        mean = np.mean([_confidence(r) for r in inside])
+                        cells.append(f"{len(inside)}, {mean:.2f}, {right:.0f} %")
+                    else:
+                        cells.append("–")
+                print(f"| {obj} | [{lo:g}, {min(hi, 1):g}) | {cells[0]} | {cells[1]} |")
 
 
 if __name__ == "__main__":
