@@ -27,8 +27,10 @@ from activetouch.experiment.episode import run_episode
 from activetouch.experiment.storage import csv_block
 
 ROWS = Path(__file__).parent / "data" / "rows"
-#: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it on).
-OFF = {"outlier_rate": 0.0}
+#: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it
+#: on), the twins and mi's candidates at every mode (0.5.0).
+OFF = {"outlier_rate": 0.0, "max_twins": 0}
+PLANNER_OFF = {"mode_candidates": 0}
 CONFIGS = {
     "local": (
         ExperimentConfig(
@@ -38,6 +40,7 @@ CONFIGS = {
             policies=("dopt", "mi"),
             estimators=("hypotheses",),
             hypotheses=OFF,
+            planner=PLANNER_OFF,
         ),
         "hypotheses",
     ),
@@ -55,6 +58,7 @@ CONFIGS = {
             policies=("mi",),
             estimators=("hypotheses",),
             hypotheses=OFF,
+            planner=PLANNER_OFF,
         ),
         "hypotheses",
     ),
