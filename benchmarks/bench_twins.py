@@ -12,6 +12,7 @@ within ±50 mm, mi, dopt and random, 30 touches, the ``hypotheses`` estimator:
 - ``others``: the defaults on the bunny and the potato (tuning) and spot (held out);
 - ``twins_estimate_only``: ``mi`` on the near-symmetric shapes with the twins but its
   candidates at the estimate only (``mode_candidates=0``);
+- ``teapot_mi``: the teapot's ``mi`` at the defaults;
 - ``local`` and ``local_before``: the paper's ±30° protocol on the bunny, ``mi``, with
   candidates at every mode and at the estimate only.
 
@@ -62,6 +63,8 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
             "policies": ("mi",),
             "planner": {"mode_candidates": 0},
         },
+        # The teapot's mi at the defaults (mode_candidates 0 since 0.5.0's measurement).
+        "teapot_mi": {**base, "objects": ("teapot",), "policies": ("mi",)},
         # The paper's local protocol (±30°, ±50 mm) on the bunny: mi with candidates at every
         # mode, against 0.4.0's (twins never enter with a known orientation).
         "local": {**base, "objects": ("bunny",), "policies": ("mi",), "init_rotation_deg": 30.0},

@@ -150,10 +150,14 @@ class PlannerOptions:
     mode_candidates : int
         ``mi`` with more than one mode: this many more candidates, drawn at the
         other modes' poses (shared evenly, at least one each), besides the
-        ``n_candidates`` drawn at the estimate's. Rays aimed at where the modes
-        differ (a twin's feature) are then proposed at all. The look-ahead costs
-        up to ``1 + mode_candidates / n_candidates`` times as much; one mode draws
-        only at the estimate, as before. 0: only at the estimate.
+        ``n_candidates`` drawn at the estimate's, so that rays aimed where only
+        another mode has a feature are proposed at all. The look-ahead costs up to
+        ``1 + mode_candidates / n_candidates`` times as much. 0 (the default): only
+        at the estimate. Measured on the near-symmetric shapes (``docs/twins.md``),
+        100 did not raise ``mi``'s success (60 of 90 runs against 65) and more than
+        doubled the notched box's confident half turns (10 runs of 30 against 4), so
+        it is off unless asked for. A library of objects draws at the other objects'
+        poses by its own count (:class:`LibraryPlanner`).
     """
 
     alpha: float = 0.3
@@ -166,7 +170,7 @@ class PlannerOptions:
     hit_shortlist: int = 32
     min_hit_probability: float | None = 0.7
     normal_noise: float | None = None
-    mode_candidates: int = 100
+    mode_candidates: int = 0
 
     def __post_init__(self) -> None:
         as_positive_int(self.mode_candidates, "mode_candidates", minimum=0)
@@ -492,16 +496,19 @@ class NextBestTouch(_Planner):
         poses: list[Pose],
         rng: np.random.Generator,
         timings: dict[str, float],
+        count: int | None = None,
     ) -> Candidates:
-        """``cands`` (drawn at the estimate) and ``mode_candidates`` more, shared evenly over ``poses``.
+        """``cands`` (drawn at the estimate) and ``count`` (default ``mode_candidates``) more,
+        shared evenly over ``poses``.
 
         A ray drawn at another pose keeps as its predicted contact its hit at the
         estimate where it has one, else its hit at the pose it was drawn at. A pose that
         puts the object where too few rays may go (outside the workspace) adds none.
         """
-        if not poses or not self.options.mode_candidates:
+        total = self.options.mode_candidates if count is None else count
+        if not poses or not total:
             return cands
-        each = max(1, -(-self.options.mode_candidates // len(poses)))
+        each = max(1, -(-total // len(poses)))
         parts = [cands]
         for pose in poses:
             try:
@@ -663,7 +670,7 @@ class LibraryPlanner:
     ``mi`` scores the mixture of every object's modes, weighted by the object's
     probability times the mode's weight, so it tells objects apart as it tells modes
     apart; its candidates are drawn at the most probable object's estimate
-    (``n_candidates``) and ``mode_candidates`` more at the other objects' and modes'
+    (``n_candidates``) and ``object_candidates`` more at the other objects' and modes'
     poses (shared evenly). Every other policy plans on the most probable object's
     belief with that object's planner.
 
@@ -673,15 +680,20 @@ class LibraryPlanner:
         One per model, in the library's order, all of one policy.
     min_probability : float
         Objects less probable than this are left out of ``mi``'s mixture.
+    object_candidates : int
+        Candidates drawn at the other objects' and modes' poses: another object may
+        stand elsewhere, where no ray drawn at the estimate goes (the identification
+        sweep of ``docs/twins.md`` ran with 100).
     """
 
-    def __init__(self, planners: Any, min_probability: float = 1e-3) -> None:
+    def __init__(self, planners: Any, min_probability: float = 1e-3, object_candidates: int = 100) -> None:
         self.planners = tuple(planners)
         if not self.planners or len({type(p) for p in self.planners}) != 1:
             raise InputError("a library planner needs one planner per model, all of one kind")
         self.criterion = self.planners[0].criterion
         self.kind = self.planners[0].kind
         self.min_probability = float(min_probability)
+        self.object_candidates = as_positive_int(object_candidates, "object_candidates", minimum=0)
 
     def propose(
         self,
@@ -706,7 +718,9 @@ class LibraryPlanner:
         # The other objects' and modes' poses, where the rays that tell them apart are.
         poses = [m.pose for m in belief.estimate.modes[1:]]
         poses += [m.pose for k in kept if k != best for m in belief.beliefs[k].modes]
-        cands = planner.with_candidates_at(belief.estimate.pose, cands, poses, rng, timings)
+        cands = planner.with_candidates_at(
+            belief.estimate.pose, cands, poses, rng, timings, count=self.object_candidates
+        )
         start = time.perf_counter()
         looks, own = [], []
         for k in kept:
