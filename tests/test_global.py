@@ -244,8 +244,7 @@ def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
     sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(3))
     touch_until(session, sensor, 20, noise=0.001)
     estimate = session.estimate
-    # 2.06 deg at 0.5.0 (mi's candidates at every mode changed the touches), 1.1 at 0.4.0.
-    assert metrics.rotation_error_deg(estimate.pose, truth) < 3.0
+    assert metrics.rotation_error_deg(estimate.pose, truth) < 2.0
     assert estimate.confidence > 0.5
     path = session.save(tmp_path / "global.json")
     assert json.loads(path.read_text())["spec"]["initial_pose"] is None

@@ -202,7 +202,10 @@ def test_mi_draws_candidates_at_every_mode_and_one_mode_is_unchanged(
     prior = at.PosePrior(single, rotation_sd=math.radians(10), translation_sd=0.01)
     one = HypothesisFilter(potato, prior, seed=0).update(touches)
     assert len(one.modes) == 1
-    a = NextBestTouch(potato, "mi", 40).propose(one, touches.contacts, np.random.default_rng(4), prior=prior)
+    wide = PlannerOptions(mode_candidates=100)
+    a = NextBestTouch(potato, "mi", 40, options=wide).propose(
+        one, touches.contacts, np.random.default_rng(4), prior=prior
+    )
     b = NextBestTouch(potato, "mi", 40, options=PlannerOptions(mode_candidates=0)).propose(
         one, touches.contacts, np.random.default_rng(4), prior=prior
     )

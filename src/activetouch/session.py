@@ -40,7 +40,7 @@ __all__ = ["LibrarySession", "TouchSession", "check_contact_units", "open_sessio
 
 FloatArray = NDArray[np.float64]
 FORMAT = "activetouch-session"
-#: Version 4 (0.5.0) saves the twins and the candidates at every mode; version 3 (0.4.0)
+#: Version 4 (0.5.0) saves the twins; version 3 (0.4.0)
 #: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
 #: flat) still load.
 VERSION = 4
@@ -49,7 +49,6 @@ VERSION = 4
 #: proposal) it was saved with.
 _BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
 _BEFORE_VERSION_4 = {"max_twins": 0}
-_PLANNER_BEFORE_VERSION_4 = {"mode_candidates": 0}
 
 
 class TouchSession:
@@ -714,10 +713,6 @@ class TouchSession:
                     **_BEFORE_VERSION_4,
                     **(fields.get("hypotheses_options") or {}),
                 }
-                fields["planner_options"] = {
-                    **_PLANNER_BEFORE_VERSION_4,
-                    **(fields.get("planner_options") or {}),
-                }
             spec = SessionSpec.from_dict(fields)
         else:
             spec = _spec_of_version_1(data, file)
@@ -804,7 +799,7 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
             }
         ),
         tiqf_options=TIQFOptions(**_renamed(data["options"], {"covariance": "covariance_mode"})),
-        planner_options={**_PLANNER_BEFORE_VERSION_4, **data["planner_options"]},
+        planner_options=data["planner_options"],
     )
 
 
