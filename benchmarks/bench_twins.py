@@ -263,6 +263,13 @@ def _mcnemar(a: dict, b: dict, keys: list, touch: int) -> tuple[int, int, float]
 
 def table(out: Path) -> None:
     data = {name: _episodes(out / name) for name in sweeps(30) if (out / name / "results.csv").exists()}
+    if "twins" in data:
+        # 0.5.0's defaults: dopt and random ignore mode_candidates, so the twins sweep's; mi
+        # without candidates at other modes (mode_candidates 0 since that measurement).
+        defaults = {k: v for k, v in data["twins"].items() if k[1] != "mi"}
+        for name in ("twins_estimate_only", "teapot_mi"):
+            defaults.update({k: v for k, v in data.get(name, {}).items() if k[1] == "mi"})
+        data = {"defaults": defaults, **data}
     print(
         "| sweep | object | policy | runs | success 10 / 20 / 30 | median rotation at 30 | confident at 30 | "
         "confident and > 10° off: runs (rows) |"
@@ -291,27 +298,33 @@ def table(out: Path) -> None:
                     f"| {name} | {obj} | {policy} | {len(eps)} | {rates} % | {rot:.1f}° | {conf:.0f} % | "
                     f"{len({i for i, _ in wrong})} ({len(wrong)} of {rows}) |"
                 )
-    if "twins" in data and "before" in data:
+    if "defaults" in data and "before" in data:
         print("\nPaired, McNemar on success at 30 touches (only the first / only the second succeeded, p):\n")
         print("| objects | comparison | runs | only first / only second | p |")
         print("|---|---|---|---|---|")
         for group, objects in (("near-symmetric", TWINS), ("teapot", ("teapot",))):
             for policy in POLICIES:
+                keys = [k for k in data["defaults"] if k[0] in objects and k[1] == policy]
+                keys = [k for k in keys if k in data["before"]]
+                keys = [k for k in keys if 30 in data["defaults"][k] and 30 in data["before"][k]]
+                a, b, p = _mcnemar(data["defaults"], data["before"], keys, 30)
+                print(f"| {group} | {policy}: 0.5.0 vs 0.4.0 | {len(keys)} | {a} / {b} | {p:.2g} |")
+            if "twins" in data:
                 keys = [
-                    k for k in data["twins"] if k[0] in objects and k[1] == policy and k in data["before"]
+                    k for k in data["twins"] if k[0] in objects and k[1] == "mi" and k in data["defaults"]
                 ]
-                keys = [k for k in keys if 30 in data["twins"][k] and 30 in data["before"][k]]
-                a, b, p = _mcnemar(data["twins"], data["before"], keys, 30)
-                print(f"| {group} | {policy}: twins vs 0.4.0 | {len(keys)} | {a} / {b} | {p:.2g} |")
-            for name in ("twins", "before"):
+                a, b, p = _mcnemar(data["twins"], data["defaults"], keys, 30)
+                what = "mi: candidates at every mode vs at the estimate"
+                print(f"| {group} | {what} | {len(keys)} | {a} / {b} | {p:.2g} |")
+            for name in ("defaults", "before"):
                 eps = data[name]
                 keys = [k for k in eps if k[0] in objects and k[1] == "mi" and (k[0], "dopt", k[2]) in eps]
                 keys = [k for k in keys if 30 in eps[k] and 30 in eps[(k[0], "dopt", k[2])]]
                 dopt = {k: eps[(k[0], "dopt", k[2])] for k in keys}
                 a, b, p = _mcnemar(eps, dopt, keys, 30)
                 print(f"| {group} | {name}: mi vs dopt | {len(keys)} | {a} / {b} | {p:.2g} |")
-    if "twins" in data:
-        eps = data["twins"]
+    if "defaults" in data:
+        eps = data["defaults"]
         print("\nTouches until right for good (right then and at every later touch), near-symmetric parts:\n")
         print("| policy | runs right at 30 | median touches (quartiles) |")
         print("|---|---|---|")
@@ -327,13 +340,13 @@ def table(out: Path) -> None:
                 q = np.percentile(firsts, [25, 50, 75])
                 print(f"| {policy} | {len(firsts)} | {q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f}) |")
         print("\nReliability of the confidence on the near-symmetric parts (every touch, every policy):\n")
-        print("| object | confidence | twins: rows, mean, right | 0.4.0: rows, mean, right |")
+        print("| object | confidence | 0.5.0: rows, mean, right | 0.4.0: rows, mean, right |")
         print("|---|---|---|---|")
         edges = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0001)
         for obj in TWINS:
             for lo, hi in itertools.pairwise(edges):
                 cells = []
-                for name in ("twins", "before"):
+                for name in ("defaults", "before"):
                     rows = [r for k, v in data.get(name, {}).items() if k[0] == obj for r in v.values()]
                     inside = [r for r in rows if lo <= _confidence(r) < hi]
                     if inside:
