@@ -110,7 +110,7 @@ def speed(repeats: int) -> None:
 
     import activetouch as at
     from activetouch.estimation.evidence import make_touches
-    from activetouch.estimation.hypotheses import HypothesisFilter
+    from activetouch.estimation.hypotheses import HypothesisFilter, library_evidence
     from activetouch.estimation.library import library_belief
     from activetouch.experiment.identify import IdentifyConfig, library_models
     from activetouch.planning.planner import LibraryPlanner, make_planner
@@ -194,7 +194,17 @@ def speed(repeats: int) -> None:
         )
     )
     beliefs = tuple(copy.deepcopy(b).update(all13) for b in banks)
-    library = library_belief(tuple(m.name for m in models), beliefs)
+    out.append(
+        (
+            "the objects' evidence over every bank's modes (8 objects)",
+            median_time(lambda: library_evidence(models, list(beliefs), local, all13)),
+        )
+    )
+    library = library_belief(
+        tuple(m.name for m in models),
+        beliefs,
+        log_evidence=library_evidence(models, list(beliefs), local, all13),
+    )
     planners = [make_planner(m, "mi", 100, belief="6d", noise=0.002) for m in models]
     lp = LibraryPlanner(planners)
     out.append(
@@ -207,7 +217,7 @@ def speed(repeats: int) -> None:
     print(f"| what | median s ({repeats} runs) | against one mode |")
     print("|---|---|---|")
     for name, seconds in out:
-        ratio = seconds / (base_update if name.startswith("update") else base_decision)
+        ratio = seconds / (base_decision if name.startswith("decision") else base_update)
         print(f"| {name} | {seconds:.3f} | {ratio:.1f}x |")
 
 
