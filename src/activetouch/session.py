@@ -839,11 +839,7 @@ class LibrarySession:
         models = list(models) if isinstance(models, (list, tuple)) else None
         if not models or len(models) < 2 or not all(isinstance(m, ObjectModel) for m in models):
             raise InputError("a library session needs two or more activetouch.ObjectModel objects")
-        if keywords.get("estimator", "hypotheses") != "hypotheses":
-            raise InputError(
-                "a library session needs the hypotheses estimator: it compares the banks' evidence"
-            )
-        _check_names([m.name for m in models])
+        _check_library([m.name for m in models], keywords.get("estimator", "hypotheses"))
         self.sessions = tuple(TouchSession(m, initial_pose, **keywords) for m in models)
 
     @classmethod
@@ -854,15 +850,11 @@ class LibrarySession:
         names = spec.meshes
         if len(names) < 2:
             raise InputError(f"a library session needs two or more meshes; the spec names {spec.mesh!r}")
-        if spec.estimator != "hypotheses":
-            raise InputError(
-                "a library session needs the hypotheses estimator: it compares the banks' evidence"
-            )
         if models is None:
             models = [ObjectModel.load(name, scale_to=spec.scale_to) for name in names]
         if len(models) != len(names):
             raise InputError(f"the spec names {len(names)} meshes; received {len(models)} models")
-        _check_names([m.name for m in models])
+        _check_library([m.name for m in models], spec.estimator)
         session = cls.__new__(cls)
         session.sessions = tuple(
             TouchSession.from_spec(replace(spec, mesh=name), model)
@@ -1040,6 +1032,9 @@ def _with_evidence(session: TouchSession, evidence: EvidenceLog) -> TouchSession
     return TouchSession.from_spec(session.spec, session.model, evidence=evidence)
 
 
-def _check_names(names: list[str]) -> None:
+def _check_library(names: list[str], estimator: str) -> None:
+    """A library's objects need distinct names, and the estimator whose evidence compares."""
+    if estimator != "hypotheses":
+        raise InputError("a library session needs the hypotheses estimator: it compares the banks' evidence")
     if len(set(names)) != len(names):
         raise InputError(f"the objects of a library need distinct names; received {', '.join(names)}")

@@ -100,7 +100,7 @@ class SessionSpec:
             object.__setattr__(self, "mesh", ",".join(self.mesh))  # a library, as JSON gives it
         if not isinstance(self.mesh, str) or not self.mesh:
             raise InputError("mesh must be an object name or a mesh file (several, for a library)")
-        names = [part.strip() for part in self.mesh.split(",")]
+        names = self.meshes
         if not all(names):
             raise InputError(f"mesh names an empty object: {self.mesh!r}")
         if len(set(names)) != len(names):
