@@ -37,6 +37,7 @@ from . import kernels, quaternion_filter
 from .belief import PoseBelief, pose_with_covariance
 from .evidence import Touches
 from .fit import fit_test
+from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
 from .modes import Mode, confidence, find_modes
 from .prior import PosePrior, RestingPrior
@@ -643,10 +644,7 @@ def library_evidence(
         modes, _ = find_modes(
             rot, u, lin.cost, lin.a, like.centroid, threshold=opts.mode_threshold, max_modes=len(poses)
         )
-        values = np.array([m.log_evidence for m in modes])
-        values = values[np.isfinite(values)]
-        top = float(np.max(values)) if len(values) else -math.inf
-        out[k] = top + math.log(float(np.sum(np.exp(values - top)))) if len(values) else -math.inf
+        out[k] = modes_log_evidence(modes)
     return out
 
 

@@ -31,7 +31,7 @@ from ..errors import InputError
 from ..geometry.pose import Pose
 from .belief import PoseBelief
 
-__all__ = ["LibraryBelief", "library_belief"]
+__all__ = ["LibraryBelief", "library_belief", "modes_log_evidence"]
 
 FloatArray = NDArray[np.float64]
 
@@ -148,7 +148,7 @@ def library_belief(
         with np.errstate(divide="ignore"):
             log_prior = np.log(weights / weights.sum())
     if log_evidence is None:
-        log_z = np.array([_log_evidence(b) for b in beliefs])
+        log_z = np.array([modes_log_evidence(b.modes) for b in beliefs])
     else:
         log_z = np.asarray(log_evidence, dtype=np.float64)
         if log_z.shape != (len(names),):
@@ -166,9 +166,9 @@ def library_belief(
     return LibraryBelief(tuple(names), tuple(beliefs), log_z, probabilities, float(confidence_threshold))
 
 
-def _log_evidence(belief: PoseBelief) -> float:
-    """``log Σ_m Z_m`` over the belief's modes, nats."""
-    values = np.array([m.log_evidence for m in belief.modes], dtype=np.float64)
+def modes_log_evidence(modes: Any) -> float:
+    """``log Σ_m Z_m`` over modes' Laplace evidences (:attr:`Mode.log_evidence`), nats; ``-inf`` for none."""
+    values = np.array([m.log_evidence for m in modes], dtype=np.float64)
     values = values[np.isfinite(values)]
     if len(values) == 0:
         return -math.inf
