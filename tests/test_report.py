@@ -253,8 +253,8 @@ def test_a_report_drawn_in_two_processes_is_the_serial_one(tmp_path: Path) -> No
     serial = write_report(tmp_path / "serial")
     parallel = write_report(tmp_path / "parallel", workers=2)
     assert [p.name for p in serial] == [p.name for p in parallel]
-    # Five figures as PNG and PDF (no reliability figure without confidences), then the summary.
-    assert len(serial) == 5 * 2 + 1 and serial[-1].name == "summary.md"
+    # Five figures as PNG and PDF (no reliability figure without confidences), the summary, the page.
+    assert len(serial) == 5 * 2 + 2 and [p.name for p in serial[-2:]] == ["summary.md", "report.html"]
     for a, b in zip(serial, parallel, strict=True):
         if a.suffix != ".pdf":  # a PDF carries its creation time
             assert a.read_bytes() == b.read_bytes(), a.name

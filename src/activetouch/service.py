@@ -26,6 +26,7 @@ Needs the ``serve`` extra (FastAPI and uvicorn): ``pip install "activetouch[serv
 # No ``from __future__ import annotations`` here: FastAPI reads the routes' annotations at
 # run time, and ``Request`` is imported inside ``create_app`` (the extra is optional).
 import asyncio
+import functools
 import hmac
 import json
 import math
@@ -43,9 +44,13 @@ from typing import Any
 from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
 from .estimation.belief import pose_with_covariance
+from .experiment.pages import live_page
+from .experiment.replay import encode_mesh
 from .objects.model import ObjectModel
+from .planning.planner import Proposal
 from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec
+from .visualize import session_scene
 
 __all__ = ["ServiceError", "ServiceLimits", "SessionStore", "create_app", "pose_with_covariance", "serve"]
 
@@ -57,6 +62,8 @@ IDLE_TIMEOUT_S = 3600.0
 READ_TIMEOUT_S = 10.0
 #: A session id: 32 hex digits (uuid4), which also keeps a request from naming a path.
 _SESSION_ID = re.compile(r"[0-9a-f]{32}")
+#: How often the live view asks for the scene again, milliseconds.
+LIVE_INTERVAL_MS = 1000
 #: The named meshes a session may use without a data folder.
 _NAMED = ("bunny", "stanford-bunny", "spot", "teapot")
 
@@ -113,6 +120,10 @@ class _Entry:
     spec: dict[str, Any]
     lock: threading.Lock = field(default_factory=threading.Lock)
     used: float = field(default_factory=time.monotonic)
+    #: Counts the changes of the evidence: the live view redraws when it moves.
+    revision: int = 0
+    #: The last touch proposed, and the revision it was proposed at.
+    proposal: tuple[int, Proposal] | None = None
 
 
 class SessionStore:
@@ -253,6 +264,7 @@ class SessionStore:
         with entry.lock:
             _apply(entry.session, kind, body)
             _append(entry.log, {kind: body})
+            entry.revision += 1
             return entry.session.summary()
 
     def retract(self, sid: str, kind: str, index: str) -> dict[str, Any]:
@@ -264,6 +276,7 @@ class SessionStore:
         with entry.lock:
             _apply(entry.session, "retract", body)
             _append(entry.log, {"retract": body})
+            entry.revision += 1
             return entry.session.summary()
 
     def delete(self, sid: str) -> None:
@@ -380,7 +393,7 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
     try:
         from fastapi import FastAPI, Request
         from fastapi.exceptions import RequestValidationError
-        from fastapi.responses import JSONResponse
+        from fastapi.responses import HTMLResponse, JSONResponse
         from starlette.exceptions import HTTPException
     except ImportError:
         raise BackendError('the service needs the serve extra: pip install "activetouch[serve]"') from None
@@ -400,6 +413,9 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
             return fail(413, f"the body is larger than {limits.max_body} bytes")
         if token is not None and request.url.path not in ("/v1/health",):
             given = request.headers.get("authorization", "")
+            if not given and request.method == "GET" and request.url.path.endswith("/view"):
+                # A browser opening the live view cannot send a header: ?token= in its address.
+                given = f"Bearer {request.query_params.get('token', '')}"
             if not hmac.compare_digest(given.encode(), f"Bearer {token}".encode()):
                 return fail(401, "missing or wrong token: send Authorization: Bearer <token>")
         try:
@@ -485,7 +501,33 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
     def next_touch(sid: str) -> dict[str, Any]:
         entry = store.entry(sid)
         with entry.lock:
-            return entry.session.propose().to_dict()
+            proposal = entry.session.propose()
+            entry.proposal = (entry.revision, proposal)
+            return proposal.to_dict()
+
+    def scene_of(entry: _Entry, with_mesh: bool) -> dict[str, Any]:
+        with entry.lock:
+            session = entry.session
+            shown = entry.proposal[1] if entry.proposal and entry.proposal[0] == entry.revision else None
+            # The revision the page compares: the evidence's, and whether a proposal is shown.
+            scene = session_scene(session, shown, f"{entry.revision}{'' if shown is None else '+'}")
+            if with_mesh:
+                scene["mesh"] = _display(session.model)
+        return scene
+
+    @app.get("/v1/sessions/{sid}/view")
+    def view(sid: str) -> Any:
+        scene = scene_of(store.entry(sid), with_mesh=True)
+        mesh = scene.pop("mesh")
+        title = f"session {sid[:8]} · {scene['object']}"
+        page = live_page(title, scene, mesh, f"/v1/sessions/{sid}/scene", LIVE_INTERVAL_MS)
+        return HTMLResponse(page, headers={"cache-control": "no-store"})
+
+    @app.get("/v1/sessions/{sid}/scene")
+    def scene(sid: str, shown: str | None = None) -> dict[str, Any]:
+        """The live view's data; the mesh only when the object differs from ``shown``."""
+        entry = store.entry(sid)
+        return scene_of(entry, with_mesh=shown != entry.session.model.name)
 
     @app.get("/v1/sessions/{sid}")
     def evidence(sid: str) -> dict[str, Any]:
@@ -505,6 +547,12 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
         return {"deleted": sid}
 
     return app
+
+
+@functools.lru_cache(maxsize=32)
+def _display(model: ObjectModel) -> dict[str, Any]:
+    """A model's display mesh, made once per mesh: every view of its sessions shares it."""
+    return encode_mesh(model)
 
 
 def _refuse_constant(name: str) -> float:

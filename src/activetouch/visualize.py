@@ -3,18 +3,50 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import BackendError, InputError
+from .experiment.replay import UNIT, encode_evidence, encode_frame
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
 from .planning.planner import Proposal
+from .session import LibrarySession, TouchSession
 
-__all__ = ["plot_session"]
+__all__ = ["plot_session", "session_scene"]
 
 FloatArray = NDArray[np.float64]
+
+
+def session_scene(
+    session: TouchSession | LibrarySession, proposal: Proposal | None = None, revision: str = ""
+) -> dict[str, Any]:
+    """A session as the pages' scene (:mod:`activetouch.experiment.replay`'s format): its evidence,
+    its estimate with its modes, and ``proposal``, the touch proposed at this evidence, if any.
+
+    A library session shows its most probable object, with that object's probability.
+    """
+    extra: dict[str, Any] = {}
+    if isinstance(session, LibrarySession):
+        library = session.estimate
+        estimate: Any = None if library is None else library.estimate
+        evidence = session.sessions[0].evidence
+        if library is not None:
+            extra["object_probability"] = float(library.probability)
+    else:
+        estimate, evidence = session.estimate, session.evidence
+    frame = encode_frame(estimate, proposal, len(evidence.contacts), evidence.misses, **extra)
+    return {
+        "object": session.model.name,
+        "unit": UNIT,
+        "truth": None,
+        **encode_evidence(evidence),
+        "false": [],
+        "frames": [frame],
+        "revision": revision,
+    }
 
 
 def _faces_for_display(model: ObjectModel, limit: int = 6000) -> NDArray[np.int64]:

@@ -4,6 +4,7 @@
 |---|---|
 | ``reproduce``, ``benchmark`` | :mod:`~activetouch.cli.sweep` |
 | ``plot`` | :mod:`~activetouch.cli.plot` |
+| ``view`` | :mod:`~activetouch.cli.view` |
 | ``bench`` | :mod:`~activetouch.cli.bench` |
 | ``estimate``, ``next-touch`` | :mod:`~activetouch.cli.robot` |
 | ``serve`` | :mod:`~activetouch.cli.serve` |
@@ -22,7 +23,7 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from ..errors import ActiveTouchError
-from . import bench, plot, robot, serve, sweep
+from . import bench, plot, robot, serve, sweep, view
 from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, Parser
 
 __all__ = ["build_parser", "main"]
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_parsers(sub)
     serve.add_parser(sub)
     plot.add_parser(sub)
+    view.add_parser(sub)
     robot.add_parsers(sub)
     return parser
 

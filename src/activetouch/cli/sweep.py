@@ -180,6 +180,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             resume=args.resume,
             retry_failed=args.retry_failed,
             model=model if len(specs) == 1 else None,
+            replay=not args.no_replay,
         )
     except KeyboardInterrupt:
         print(
@@ -188,11 +189,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
+    ran = time.perf_counter() - start
     paths = write_report(args.out, workers=min(args.workers or os.cpu_count() or 1, os.cpu_count() or 1))
+    page = next(p for p in paths if p.suffix == ".html")
+    stored = "" if args.no_replay else ", replay/"
     print(
-        f"{report.episodes} episodes run ({report.skipped} resumed) on {report.backend} in "
-        f"{time.perf_counter() - start:.1f} s; wrote {args.out}/results.csv, config.json, summary.md "
-        f"and {len(paths) - 1} figure files"
+        f"{report.episodes} episodes run ({report.skipped} resumed) on {report.backend} in {ran:.1f} s; "
+        f"wrote {args.out}/results.csv, config.json{stored}, summary.md, {page.name} "
+        f"({page.stat().st_size / 1e6:.1f} MB) and {len(paths) - 2} figure files in "
+        f"{time.perf_counter() - start - ran:.1f} s"
     )
     if report.failures:
         total = report.episodes + report.skipped
@@ -412,6 +417,12 @@ def _add_sweep_arguments(
         "--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786"
     )
     rep.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    rep.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="do not store each episode's replay in OUT/replay/ (report.html then lists the runs without "
+        "replaying them; results.csv is the same)",
+    )
     rep.add_argument(
         "--retry-failed",
         action="store_true",

@@ -128,6 +128,11 @@ class EvidenceLog:
         return len(self._misses)
 
     @property
+    def missed_rays(self) -> FloatArray:
+        """The rays that touched nothing, ``(origin, direction)`` rows (m, 6)."""
+        return np.array(self._misses, dtype=np.float64).reshape(-1, 6)
+
+    @property
     def last_event(self) -> str | None:
         """``"c"`` (contact), ``"m"`` (miss) or ``None`` for an empty log."""
         return self._events[-1] if self._events else None

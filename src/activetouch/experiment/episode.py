@@ -41,12 +41,13 @@ from ..objects.symmetry import nearest_equivalent, symmetries
 from ..planning.beliefs import belief_kind
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import MIXTURE_CRITERION, make_planner
+from ..planning.planner import MIXTURE_CRITERION, Proposal, make_planner
 from . import metrics
 from .config import ExperimentConfig
+from .replay import EpisodeReplay
 from .sensor import FalseContacts, FrontOfBall, TouchSensor, execute, make_sensor, random_touch
 
-__all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode"]
+__all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode", "simulate_episode"]
 
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
@@ -289,6 +290,21 @@ def run_episode(
     return _Episode(model, config, policy, run, estimator).run()
 
 
+def simulate_episode(
+    model: ObjectModel, config: ExperimentConfig, policy: str, run: int, estimator: str = "tiqf"
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """:func:`run_episode`'s rows and the episode's replay (:mod:`.replay`), the same rows.
+
+    Raises
+    ------
+    EpisodeError
+        As :func:`run_episode`.
+    """
+    episode = _Episode(model, config, policy, run, estimator)
+    rows = episode.run()
+    return rows, episode.replay.to_dict(episode.track.log, episode.track.false)
+
+
 class _Episode:
     """One episode's phases: random first touches until a pose is fixed, then the policy's."""
 
@@ -358,6 +374,7 @@ class _Episode:
         # A ball starts its approach two radii behind the planned origin, clear of the object.
         self.backoff = 2.0 * float(config.probe_radius)
         self.rows: list[dict[str, Any]] = []
+        self.replay = EpisodeReplay((model.name, estimator, policy, run), self.truth)
 
     def run(self) -> list[dict[str, Any]]:
         estimate, misses = self._first_touches()
@@ -436,11 +453,18 @@ class _Episode:
         )
         choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
         estimate = track.register()
-        self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices)
+        self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices, proposal=proposal)
         return estimate
 
     def _record(
-        self, estimate: Any, decision_time: float, *, misses: int, fallback: bool, choices: str
+        self,
+        estimate: Any,
+        decision_time: float,
+        *,
+        misses: int,
+        fallback: bool,
+        choices: str,
+        proposal: Proposal | None = None,
     ) -> None:
         points, model = self.points, self.model
         pose = estimate.pose
@@ -481,3 +505,4 @@ class _Episode:
                 else len(set(belief.likely_outliers) & set(self.track.false)),
             }
         )
+        self.replay.add(self.track.log, estimate, proposal, self.rows[-1])

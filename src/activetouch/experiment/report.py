@@ -1,7 +1,7 @@
-"""A sweep's report: ``summary.md`` and the figures from ``results.csv``, side by side in processes.
+"""A sweep's report: ``summary.md``, ``report.html`` and the figures from ``results.csv``, side by side.
 
 The parts: :mod:`.results` (loading), :mod:`.statistics` (pure functions of the
-table), :mod:`.summary` (the text) and :mod:`.figures`. Their public names are
+table), :mod:`.summary` (the text), :mod:`.figures` and :mod:`.pages` (the page). Their public names are
 re-exported here.
 """
 
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .figures import FIGURES
+from .pages import write_report_page
 from .results import Results, load_results
 from .statistics import (
     Calibration,
@@ -33,7 +34,7 @@ from .statistics import (
     summary_rows,
     wilson_interval,
 )
-from .summary import write_summary
+from .summary import summary_text, write_summary
 
 __all__ = [
     "Calibration",
@@ -78,7 +79,7 @@ def _in_processes(jobs: list[Callable[[], Any]], workers: int) -> list[Any]:
 
 
 def write_report(folder: str | Path, workers: int = 1) -> list[Path]:
-    """Figures and ``summary.md`` from ``folder/results.csv`` (and ``config.json`` if there).
+    """Figures, ``summary.md`` and ``report.html`` from ``folder/results.csv`` (and ``config.json`` if there).
 
     ``workers``: processes drawing the figures and writing the summary, side by side
     (see :func:`write_figures`); the files are the same for any number.
@@ -88,5 +89,13 @@ def write_report(folder: str | Path, workers: int = 1) -> list[Path]:
     config_path = out / "config.json"
     config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.is_file() else None
     jobs = [partial(draw, results, out) for draw in FIGURES]
-    *figures, summary = _in_processes([*jobs, partial(write_summary, results, out, config)], workers)
-    return [*(path for part in figures for path in part), summary]
+    *figures, texts = _in_processes([*jobs, partial(_texts, results, out, config)], workers)
+    return [*(path for part in figures for path in part), *texts]
+
+
+def _texts(results: Results, out: Path, config: dict[str, Any] | None) -> list[Path]:
+    """summary.md, and report.html around the same text."""
+    text = summary_text(results, config)
+    summary = out / "summary.md"
+    summary.write_text(text, encoding="utf-8")
+    return [summary, write_report_page(results, out, text)]

@@ -35,7 +35,7 @@ from .statistics import (
     wilson_interval,
 )
 
-__all__ = ["write_summary"]
+__all__ = ["summary_text", "write_summary"]
 
 
 def _sentence(test: PairedTest) -> str:
@@ -353,6 +353,13 @@ def _calibration_lines(results: Results, available: set[int]) -> list[str]:
 
 def write_summary(results: Results, out: Path, config: dict[str, Any] | None = None) -> Path:
     """Write ``summary.md``."""
+    path = out / "summary.md"
+    path.write_text(summary_text(results, config), encoding="utf-8")
+    return path
+
+
+def summary_text(results: Results, config: dict[str, Any] | None = None) -> str:
+    """The text of ``summary.md`` (Markdown): the Answer first, then the tables and the tests."""
     lines = [f"# Results: {', '.join(results.objects)}", ""]
     if config:
         c = config.get("config", config)
@@ -438,9 +445,7 @@ def write_summary(results: Results, out: Path, config: dict[str, Any] | None = N
                 available,
                 partial(paired_tests, results, estimator=estimator),
             )
-    path = out / "summary.md"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
+    return "\n".join(lines) + "\n"
 
 
 def _count(n: int, noun: str) -> str:

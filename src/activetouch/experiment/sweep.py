@@ -22,7 +22,8 @@ from typing import Any
 from ..errors import ActiveTouchError, BackendError, InputError
 from ..objects.model import ObjectModel
 from .config import ExperimentConfig, object_name
-from .episode import run_episode
+from .episode import simulate_episode
+from .replay import keep_replays, replay_key, sort_replays, write_meshes, write_replay
 from .storage import (
     CONFIG,
     LEDGER,
@@ -66,17 +67,21 @@ def _init_worker(model: ObjectModel | None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _worker_episode(config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
+#: What a worker sends back for one episode: its rows and its replay (``None`` for a failure).
+Outcome = tuple[list[dict[str, Any]], dict[str, Any] | None]
+
+
+def _worker_episode(config: ExperimentConfig, key: Episode) -> Outcome:
     return _run_key(_model_for(config, key[0]), config, key)
 
 
-def _run_key(model: ObjectModel, config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
-    """The rows of one episode, or its one failure row when it cannot go on."""
+def _run_key(model: ObjectModel, config: ExperimentConfig, key: Episode) -> Outcome:
+    """The rows and replay of one episode, or its one failure row when it cannot go on."""
     _, estimator, policy, run = key
     try:
-        return run_episode(model, config, policy, run, estimator)
+        return simulate_episode(model, config, policy, run, estimator)
     except ActiveTouchError as exc:
-        return [failure_row(key, config.seed, f"{type(exc).__name__}: {exc}")]
+        return [failure_row(key, config.seed, f"{type(exc).__name__}: {exc}")], None
 
 
 @dataclass
@@ -102,6 +107,7 @@ def run_experiment(
     retry_failed: bool = False,
     progress: bool | None = None,
     model: ObjectModel | None = None,
+    replay: bool = True,
 ) -> SweepReport:
     """Run every (estimator, policy, run) episode and write ``results.csv``, ``config.json`` and the ledger.
 
@@ -124,6 +130,10 @@ def run_experiment(
     model : ObjectModel, optional
         The loaded object of a one-object sweep, if the caller has it already;
         otherwise each object is loaded where its episodes run, one at a time.
+    replay : bool
+        Also store each episode's replay in ``out/replay/`` (:mod:`.replay`): what
+        ``report.html`` and ``activetouch view`` play back. results.csv is the same
+        either way.
 
     Returns
     -------
@@ -147,6 +157,7 @@ def run_experiment(
         raise InputError(f"cannot create the output folder {str(folder)!r}: {exc.strerror}") from None
     results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
     done, failures = _prepare(folder, config, resume, retry_failed)
+    keep_replays(folder, done)
     specs = config.object_specs
     if model is not None and len(specs) > 1:
         raise InputError("pass model= only for a one-object sweep; several objects are loaded by name")
@@ -169,6 +180,8 @@ def run_experiment(
         )
         + "\n",
     )
+    if replay:
+        write_meshes(folder, models)
     del models
     first = obj if len(specs) == 1 else None
     _MODEL_SLOT.clear()
@@ -195,8 +208,12 @@ def run_experiment(
     stop = threading.Event()
     previous = _install_interrupt(stop)
     try:
-        for (name, estimator, policy, run), rows in _execute(first, config, todo, workers, scheduler, stop):
+        for (name, estimator, policy, run), (rows, episode) in _execute(
+            first, config, todo, workers, scheduler, stop
+        ):
             append_text(results, csv_block(rows))
+            if replay and episode is not None:
+                write_replay(folder, episode)
             entry: dict[str, Any] = {
                 "object": name,
                 "estimator": estimator,
@@ -217,6 +234,9 @@ def run_experiment(
     rows_all = read_rows(results)
     rows_all.sort(key=sort_key(config))
     replace_text(results, csv_block(rows_all, header=True))
+    if replay:
+        # The episodes in the order of their (sorted) rows.
+        sort_replays(folder, list(dict.fromkeys(replay_key(row) for row in rows_all)))
     return SweepReport(folder, len(todo), len(done), time.perf_counter() - start, backend, failures)
 
 
@@ -299,7 +319,7 @@ def _execute(
     workers: int,
     scheduler: str | None,
     stop: threading.Event,
-) -> Iterator[tuple[Episode, list[dict[str, Any]]]]:
+) -> Iterator[tuple[Episode, Outcome]]:
     """Yield finished episodes as they complete, on the chosen backend, until ``stop`` is set."""
     if not todo:
         return
@@ -316,7 +336,7 @@ def _execute(
     remaining = list(todo)
     for attempt in range(MAX_POOL_RESTARTS + 1):
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(model,))
-        futures: dict[Future[list[dict[str, Any]]], Episode] = {
+        futures: dict[Future[Outcome], Episode] = {
             pool.submit(_worker_episode, config, key): key for key in remaining
         }
         pending = set(futures)
@@ -350,7 +370,7 @@ def _execute(
     )
 
 
-def _dask_episode(config: ExperimentConfig, key: Episode) -> list[dict[str, Any]]:
+def _dask_episode(config: ExperimentConfig, key: Episode) -> Outcome:
     """A Dask task: the worker loads the object it needs (one at a time) from its own data."""
     return _worker_episode(config, key)
 
@@ -361,7 +381,7 @@ def _execute_dask(
     todo: list[Episode],
     scheduler: str,
     stop: threading.Event,
-) -> Iterator[tuple[Episode, list[dict[str, Any]]]]:
+) -> Iterator[tuple[Episode, Outcome]]:
     try:
         from distributed import Client, as_completed
     except ImportError:
