@@ -240,17 +240,36 @@ def _reliability_figure(results: Results, out: Path) -> list[Path]:
         fig, axes = plt.subplots(1, len(touches_with), figsize=(4.6 * len(touches_with), 4.4), squeeze=False)
         for ax, touch in zip(axes[0], touches_with, strict=True):
             ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls=":", label="calibrated")
-            for policy in results.policies:
-                cal = groups.get(("all", policy, touch))
-                if cal is None:
-                    continue
+            cals = {p: groups[("all", p, touch)] for p in results.policies if ("all", p, touch) in groups}
+            # Marker area in proportion to the estimates in the bin, against the panel's fullest bin,
+            # and the count written beside it: at a few runs most bins hold a handful.
+            most = max((b[2] for cal in cals.values() for b in cal.bins), default=1)
+            for policy, cal in cals.items():
                 mean_c = [b[3] for b in cal.bins]
                 rate = [b[4] for b in cal.bins]
-                sizes = [12 + 4 * b[2] ** 0.5 for b in cal.bins]
+                sizes = [6 + 150 * b[2] / most for b in cal.bins]
                 style = "--" if policy == "random" else "-"
                 ax.plot(mean_c, rate, style, color=colours[policy], lw=1.4, label=policy)
-                ax.scatter(mean_c, rate, s=sizes, color=colours[policy], zorder=3)
-            ax.axvline(CONFIDENT, color="grey", lw=0.6)
+                ax.scatter(mean_c, rate, s=sizes, color=colours[policy], zorder=3, alpha=0.8)
+                for x, y, b in zip(mean_c, rate, cal.bins, strict=True):
+                    ax.annotate(
+                        str(b[2]),
+                        (x, y),
+                        xytext=(4, 3),
+                        textcoords="offset points",
+                        fontsize=6.5,
+                        color=colours[policy],
+                    )
+            ax.axvline(CONFIDENT, color="#d62728", lw=0.9, ls="--")
+            ax.text(
+                CONFIDENT - 0.01,
+                0.02,
+                f"confident ≥ {CONFIDENT:g}",
+                color="#d62728",
+                fontsize=7.5,
+                ha="right",
+                va="bottom",
+            )
             ax.set_xlim(0, 1)
             ax.set_ylim(-0.02, 1.02)
             ax.set_aspect("equal")
@@ -259,7 +278,9 @@ def _reliability_figure(results: Results, out: Path) -> list[Path]:
             ax.set_title(f"{touch} touches")
             ax.grid(alpha=0.3)
         axes[0][0].legend(frameon=False, fontsize=8)
-        fig.suptitle("reliability of the confidence (hypotheses; marker area: estimates in the decile)")
+        fig.suptitle(
+            "reliability of the confidence (hypotheses; numbers and marker area: estimates in the decile)"
+        )
         fig.tight_layout()
         written += _save(fig, out, "reliability")
         plt.close(fig)
