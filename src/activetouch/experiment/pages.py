@@ -28,6 +28,8 @@ from .results import Results
 from .statistics import (
     CONFIDENT,
     FAILURE_DEG,
+    Calibration,
+    calibration,
     calibration_groups,
     quartile_series,
     success_counts,
@@ -192,17 +194,32 @@ def _curves(results: Results) -> list[dict[str, Any]]:
     return curves
 
 
+def _calibration_entry(policy: str, touch: int, cal: Calibration) -> dict[str, Any]:
+    bins = []
+    for low, high, count, mean_c, rate in cal.bins:
+        _, lo, hi = wilson_interval(round(rate * count), count)
+        bins.append([low, high, count, round(mean_c, 4), round(rate, 4), round(lo, 4), round(hi, 4)])
+    return {"policy": policy, "touch": touch, "estimates": cal.estimates, "bins": bins}
+
+
 def _calibration(results: Results) -> list[dict[str, Any]]:
+    """Reliability per policy and touch count, with every policy pooled first: at a few runs a
+    policy's bins hold a handful of estimates each, the pool several times more."""
+    groups = {(p, t): cal for (scope, p, t), cal in calibration_groups(results).items() if scope == "all"}
     out = []
-    for (scope, policy, touch), cal in calibration_groups(results).items():
-        if scope != "all":
-            continue
-        bins = []
-        for low, high, count, mean_c, rate in cal.bins:
-            _, lo, hi = wilson_interval(round(rate * count), count)
-            bins.append([low, high, count, round(mean_c, 4), round(rate, 4), round(lo, 4), round(hi, 4)])
-        out.append({"policy": policy, "touch": touch, "estimates": cal.estimates, "bins": bins})
+    for touch in sorted({t for _, t in groups}):
+        policies = [p for p in results.policies if (p, touch) in groups]
+        if len(policies) > 1:
+            picked = [[results.select(p, touch, c, "hypotheses")[1] for p in policies] for c in _CALIBRATED]
+            conf, rot, pos, nees = (np.concatenate(v) for v in picked)
+            pooled = calibration(conf, success(rot, pos), rot, nees)
+            out.append(_calibration_entry("all policies", touch, pooled))
+        out += [_calibration_entry(p, touch, groups[(p, touch)]) for p in policies]
     return out
+
+
+#: The columns a calibration is computed from.
+_CALIBRATED = ("confidence", "rotation_error_deg", "position_error_m", "nees")
 
 
 def _runs(results: Results) -> list[dict[str, Any]]:

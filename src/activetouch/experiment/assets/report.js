@@ -20,11 +20,15 @@
   };
   for (const est of estimators) {
     const curves = data.figures.curves.filter((c) => c.estimator === est);
+    // Bands only for random and the policy with the lowest median at the last touch: six bands are mud.
+    const last = (c) => c.rotation[c.rotation.length - 1][1] ?? Infinity;
+    const best = curves.filter((c) => c.policy !== "random").sort((a, b) => last(a) - last(b))[0];
+    const banded = (c) => c.policy === "random" || c === best;
     const series = (pick, unit, withFloor) => {
       const out = [];
       for (const c of curves) {
         out.push({
-          name: c.policy, colour: colour[c.policy],
+          name: c.policy, colour: colour[c.policy], band: banded(c),
           points: c.touches.map((t, i) => {
             const [lo, med, hi] = pick(c)[i];
             return { x: t, y: med, lo, hi, tip: `${t} touches: median ${f2(med)} ${unit} (quartiles ${f2(lo)}–${f2(hi)}), ${c.runs[i]} runs` };
@@ -32,22 +36,22 @@
         });
         if (withFloor)
           out.push({
-            name: `${c.policy} floor`, colour: colour[c.policy], dash: "4 3",
+            name: `${c.policy} floor`, group: c.policy, legend: false, colour: colour[c.policy], dash: "4 3", width: 1.2, opacity: 0.7, pointRadius: 2,
             points: c.touches.map((t, i) => ({ x: t, y: c.floor[i], tip: `${t} touches: median floor ${f2(c.floor[i])}°` })),
           });
       }
       return out;
     };
-    AT.chart(box(`Rotation error, ${est}`, "median with quartiles over runs (log scale); dashed: the Cramér-Rao floor of the touches taken."), {
+    AT.chart(box(`Rotation error, ${est}`, "median over runs (log scale), quartile bands for random and the best policy; dashed: each policy's Cramér-Rao floor of the touches it took. Click a legend entry to hide or show it."), {
       width: 460, height: 300, x: { label: "touches" }, y: { label: "rotation error (deg)", log: true }, series: series((c) => c.rotation, "°", true),
     });
-    AT.chart(box(`Position error, ${est}`, "median with quartiles over runs (log scale)."), {
+    AT.chart(box(`Position error, ${est}`, "median over runs (log scale), quartile bands for random and the best policy."), {
       width: 460, height: 300, x: { label: "touches" }, y: { label: "position error (mm)", log: true }, series: series((c) => c.position_mm, "mm", false),
     });
-    AT.chart(box(`Success, ${est}`, "rotation < 5° and position < 5 mm; band: 95 % Wilson interval."), {
+    AT.chart(box(`Success, ${est}`, "rotation < 5° and position < 5 mm; bands: 95 % Wilson intervals (random and the best policy); hover for the counts."), {
       width: 460, height: 300, x: { label: "touches" }, y: { label: "success rate", min: 0, max: 1 },
       series: curves.map((c) => ({
-        name: c.policy, colour: colour[c.policy],
+        name: c.policy, colour: colour[c.policy], band: banded(c),
         points: c.touches.map((t, i) => {
           const [rate, lo, hi, wins, total] = c.success[i];
           return { x: t, y: rate, lo, hi, tip: `${t} touches: ${wins} of ${total} (${Math.round(100 * lo)}–${Math.round(100 * hi)} %)` };

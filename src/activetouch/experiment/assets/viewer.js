@@ -425,6 +425,7 @@
     const entries = [];
     let row = 0, at = L;
     for (const s of spec.series || []) {
+      if (s.legend === false) continue;
       const width = 34 + 6.2 * s.name.length;
       if (at + width > W - R && at > L) (row += 1), (at = L);
       entries.push([s, at, row]);
@@ -512,29 +513,44 @@
     }
     for (const vl of spec.vlines || []) {
       root.append(svg("line", { x1: X(vl.x), x2: X(vl.x), y1: T, y2: H - B, class: "at-ref" }));
-      const t = svg("text", { x: X(vl.x) - 3, y: T + 10, "text-anchor": "end", class: "at-reflabel" });
+      // Low on the line, clear of the bars' counts above.
+      const t = svg("text", { x: X(vl.x) - 3, y: H - B - 5, "text-anchor": "end", class: "at-reflabel" });
       t.textContent = vl.label;
       root.append(t);
     }
+    const groups = new Map();
     for (const s of spec.series || []) {
+      const g = svg("g", { class: "at-series", "data-series": s.group || s.name });
+      groups.set(s.group || s.name, [...(groups.get(s.group || s.name) || []), g]);
       const pts = s.points.filter((p) => Number.isFinite(p.y));
-      if (pts.some((p) => p.lo !== undefined)) {
+      if (s.band !== false && pts.some((p) => p.lo !== undefined)) {
         const band = pts.map((p) => `${X(p.x)},${Y(p.hi)}`).concat(pts.slice().reverse().map((p) => `${X(p.x)},${Y(p.lo)}`));
-        root.append(svg("polygon", { points: band.join(" "), fill: s.colour, "fill-opacity": 0.12, stroke: "none" }));
+        g.append(svg("polygon", { points: band.join(" "), fill: s.colour, "fill-opacity": 0.12, stroke: "none" }));
       }
-      root.append(svg("polyline", { points: pts.map((p) => `${X(p.x)},${Y(p.y)}`).join(" "), fill: "none", stroke: s.colour, "stroke-width": 2, "stroke-dasharray": s.dash || "" }));
+      g.append(svg("polyline", { points: pts.map((p) => `${X(p.x)},${Y(p.y)}`).join(" "), fill: "none", stroke: s.colour, "stroke-width": s.width || 2, "stroke-dasharray": s.dash || "", "stroke-opacity": s.opacity ?? 1 }));
       for (const p of pts) {
-        const c = svg("circle", { cx: X(p.x), cy: Y(p.y), r: spec.pointRadius || 3.5, fill: s.colour, class: "at-point" });
+        const c = svg("circle", { cx: X(p.x), cy: Y(p.y), r: s.pointRadius ?? spec.pointRadius ?? 3.5, fill: s.colour, class: "at-point" });
         hover(c, `${s.name}: ${p.tip}`, p.onclick);
-        root.append(c);
+        g.append(c);
       }
+      root.append(g);
     }
+    // A legend entry shows or hides its series (and the floor or band that goes with it).
     for (const [s, x, r] of entries) {
       const y = top + 6 + r * 14;
-      root.append(svg("line", { x1: x, x2: x + 18, y1: y, y2: y, stroke: s.colour, "stroke-width": 2, "stroke-dasharray": s.dash || "" }));
+      const item = svg("g", { class: "at-legend-item", role: "button", tabindex: "0" });
+      item.append(svg("rect", { x: x - 2, y: y - 7, width: 30 + 6.2 * s.name.length, height: 13, fill: "transparent" }));
+      item.append(svg("line", { x1: x, x2: x + 18, y1: y, y2: y, stroke: s.colour, "stroke-width": 2, "stroke-dasharray": s.dash || "" }));
       const t = svg("text", { x: x + 22, y: y + 4, class: "at-legend-text" });
       t.textContent = s.name;
-      root.append(t);
+      item.append(t);
+      const toggle = () => {
+        const off = item.classList.toggle("at-off");
+        for (const g of groups.get(s.group || s.name) || []) g.style.display = off ? "none" : "";
+      };
+      item.addEventListener("click", toggle);
+      item.addEventListener("keydown", (e) => (e.key === "Enter" ? toggle() : null));
+      root.append(item);
     }
     const cursor = svg("line", { y1: T, y2: H - B, class: "at-cursor", visibility: "hidden" });
     root.append(cursor);
