@@ -257,6 +257,8 @@ def test_the_live_view_is_behind_the_token_and_follows_the_session(browser: Any,
             # The view shows the touch proposed at this evidence, once it is asked for.
             client.get(f"{url}/next-touch")
             _wait(page, "document.querySelector('dl.at-numbers').textContent.includes('chosen ray')")
+            # The frames seen since the page opened: the first, and the new touch with its proposal.
+            assert page.evaluate("document.querySelector('input.at-slider').max") == "1"
             assert watched.problems == [], watched.problems
             assert all(u.startswith(server.url) for u in watched.requests)
     finally:

@@ -17,7 +17,14 @@ from activetouch.cli import main
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode, simulate_episode
 from activetouch.experiment.pages import markdown_html, report_data, report_page
-from activetouch.experiment.replay import REPLAY_CANDIDATES, UNIT, read_replays, replay_key
+from activetouch.experiment.replay import (
+    EPISODES,
+    REPLAY_CANDIDATES,
+    UNIT,
+    read_replays,
+    replay_key,
+    write_replay,
+)
 from activetouch.experiment.results import load_results
 from activetouch.experiment.storage import read_rows
 from activetouch.experiment.summary import summary_text
@@ -108,7 +115,7 @@ def test_the_replay_follows_the_rows_and_leaves_them_as_they_were(potato: at.Obj
 def test_a_sweep_stores_its_replays_the_same_serially_and_in_processes(tmp_path: Path) -> None:
     serial = run_experiment(CONFIG, tmp_path / "serial").out
     parallel = run_experiment(CONFIG, tmp_path / "parallel", workers=2).out
-    for name in ("episodes.jsonl", "meshes.json"):
+    for name in (EPISODES, "meshes.json"):
         assert (serial / "replay" / name).read_bytes() == (parallel / "replay" / name).read_bytes()
     assert _rows(serial) == _rows(parallel)
     replays = read_replays(serial)
@@ -129,6 +136,14 @@ def test_a_resumed_sweep_keeps_only_the_replays_of_finished_episodes(tmp_path: P
     run_experiment(CONFIG, out, resume=True)
     after = read_replays(out)
     assert list(after) == list(before) and after == before
+    # A crash in the middle of appending a replay: the ones before it read, the cut one does not.
+    path = out / "replay" / EPISODES
+    first = dict(list(after.items())[:1])
+    path.unlink()
+    for replay in [*first.values(), *list(after.values())[1:2]]:
+        write_replay(out, replay)
+    path.write_bytes(path.read_bytes()[:-25])
+    assert read_replays(out) == first
 
 
 def test_the_report_embeds_its_data_compressed_and_the_worst_runs_first(tmp_path: Path) -> None:

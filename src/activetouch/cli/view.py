@@ -36,14 +36,14 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..experiment.pages import write_episode_page
-    from ..experiment.replay import read_replays
+    from ..experiment.replay import stored_episodes
 
     folder = Path(args.folder)
     if not folder.is_dir():
         raise InputError(f"no folder {str(folder)!r}: give the folder a sweep wrote")
     if args.out is not None and not str(args.out).lower().endswith(".html"):
         raise InputError(f"--out takes an .html file; received {args.out!r}")
-    stored = read_replays(folder) if (folder / "results.csv").is_file() else {}
+    stored = stored_episodes(folder) if (folder / "results.csv").is_file() else []
     picked = []
     for position, (name, given) in enumerate(
         (("--object", args.object), ("--estimator", args.estimator), ("--policy", args.policy))

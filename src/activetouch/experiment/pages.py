@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import InputError
 from .metrics import success
-from .replay import Key, read_meshes, read_replays
+from .replay import Key, read_meshes, read_replays, stored_episodes
 from .results import Results
 from .statistics import (
     CONFIDENT,
@@ -304,15 +304,16 @@ def _embedded(runs: list[dict[str, Any]], available: set[Key], limit: int) -> se
 def report_data(results: Results, folder: Path, limit: int = REPORT_REPLAYS) -> dict[str, Any]:
     """What report.html draws: the curves, the calibration, every run, and up to ``limit`` replays."""
     runs = _runs(results)
-    replays = read_replays(folder)
-    keep = _embedded(runs, set(replays), limit)
+    stored = stored_episodes(folder)
+    keep = _embedded(runs, set(stored), limit)
+    replays = read_replays(folder, keep)
     return {
         "limit": limit,
         "figures": {"curves": _curves(results), "calibration": _calibration(results)},
         "runs": runs,
         "replays": {"/".join(map(str, key)): replays[key] for key in replays if key in keep},
         "meshes": read_meshes(folder) if keep else {},
-        "stored": len(replays),
+        "stored": len(stored),
     }
 
 
@@ -381,16 +382,17 @@ def write_episode_page(folder: str | Path, key: Key, path: str | Path | None = N
     out = Path(folder)
     if not (out / "results.csv").is_file():
         raise InputError(f"no results.csv in {out}: give the folder a sweep wrote")
-    replays = read_replays(out)
-    if not replays:
+    replays = read_replays(out, {key})
+    if not replays and not stored_episodes(out):
         raise InputError(
             f"{out} stored no replays: rerun the sweep with activetouch 0.6.0 or later (without --no-replay)"
         )
     if key not in replays:
-        objects = sorted({k[0] for k in replays})
-        estimators = sorted({k[1] for k in replays})
-        policies = sorted({k[2] for k in replays})
-        runs = sorted({k[3] for k in replays})
+        stored = stored_episodes(out)
+        objects = sorted({k[0] for k in stored})
+        estimators = sorted({k[1] for k in stored})
+        policies = sorted({k[2] for k in stored})
+        runs = sorted({k[3] for k in stored})
         raise InputError(
             f"no replay of {_title(key)} in {out}; it has objects {', '.join(objects)}, estimators "
             f"{', '.join(estimators)}, policies {', '.join(policies)}, runs {runs[0]}-{runs[-1]}"

@@ -1,6 +1,6 @@
 """An episode's replay: what a viewer needs to play it back touch by touch, stored beside results.csv.
 
-A sweep writes ``replay/episodes.jsonl`` (one line per episode) and
+A sweep writes ``replay/episodes.jsonl.gz`` (one JSON line per episode, gzip) and
 ``replay/meshes.json`` (each object's mesh decimated for display, once). results.csv
 is not touched: a replay is keyed by its episode, ``(object, estimator, policy, run)``.
 
@@ -13,7 +13,11 @@ stored once per episode; each frame says how many of each it had seen.
 
 from __future__ import annotations
 
+import gzip
 import json
+import re
+import zlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +30,7 @@ from ..geometry.pose import Pose
 from ..objects.display import display_mesh
 from ..objects.model import ObjectModel
 from ..planning.planner import Proposal
-from .storage import append_text, replace_text
+from .storage import append_bytes, replace_bytes, replace_text
 
 __all__ = [
     "EPISODES",
@@ -44,13 +48,14 @@ __all__ = [
     "read_replays",
     "replay_key",
     "sort_replays",
+    "stored_episodes",
     "write_meshes",
     "write_replay",
 ]
 
 #: The folder beside results.csv, and its two files.
 REPLAY = "replay"
-EPISODES = "episodes.jsonl"
+EPISODES = "episodes.jsonl.gz"
 MESHES = "meshes.json"
 #: Metres per stored integer of a position: 0.1 mm, well below any contact noise.
 UNIT = 1e-4
@@ -217,29 +222,47 @@ def write_meshes(out: Path, models: list[ObjectModel]) -> Path:
     return path
 
 
+def _line(replay: dict[str, Any]) -> str:
+    return json.dumps(replay, separators=(",", ":"), allow_nan=False) + "\n"
+
+
 def write_replay(out: Path, replay: dict[str, Any]) -> None:
-    """Append one episode's replay (one line, one write)."""
+    """Append one episode's replay: one line, one gzip member, one write."""
     folder = _folder(out)
     folder.mkdir(exist_ok=True)
-    append_text(folder / EPISODES, json.dumps(replay, separators=(",", ":"), allow_nan=False) + "\n")
+    append_bytes(folder / EPISODES, gzip.compress(_line(replay).encode("utf-8"), mtime=0))
 
 
-def read_replays(out: Path) -> dict[Key, dict[str, Any]]:
-    """Every stored replay by its episode; an empty dict when the sweep stored none.
+#: The key fields open every line (they are the dict's first keys): read without parsing the rest.
+_KEY = re.compile(r'^\{"object":("(?:[^"\\]|\\.)*"),"estimator":("[^"]*"),"policy":("[^"]*"),"run":(\d+),')
 
-    A last line cut short by a crash is skipped (that episode is rerun by ``--resume``).
-    """
+
+def _lines(out: Path) -> Iterator[tuple[Key, str]]:
+    """Each stored line with its episode. A last member cut short by a crash ends the reading
+    (that episode is not in the ledger, and ``--resume`` runs it again)."""
     path = _folder(out) / EPISODES
     if not path.is_file():
-        return {}
-    replays: dict[Key, dict[str, Any]] = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
+        return
+    with gzip.open(path, "rt", encoding="utf-8") as handle:
         try:
-            replay = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        replays[replay_key(replay)] = replay
-    return replays
+            for line in handle:
+                found = _KEY.match(line)
+                if found is None or not line.endswith("\n"):
+                    continue
+                obj, estimator, policy = (json.loads(found.group(k)) for k in (1, 2, 3))
+                yield (obj, estimator, policy, int(found.group(4))), line
+        except (EOFError, gzip.BadGzipFile, zlib.error):
+            return
+
+
+def stored_episodes(out: Path) -> list[Key]:
+    """The episodes with a stored replay, in the file's order."""
+    return [key for key, _ in _lines(out)]
+
+
+def read_replays(out: Path, keys: set[Key] | None = None) -> dict[Key, dict[str, Any]]:
+    """The stored replays by episode (only those in ``keys`` if given); ``{}`` when none were stored."""
+    return {key: json.loads(line) for key, line in _lines(out) if keys is None or key in keys}
 
 
 def read_meshes(out: Path) -> dict[str, Any]:
@@ -256,18 +279,19 @@ def read_meshes(out: Path) -> dict[str, Any]:
 
 def keep_replays(out: Path, keys: set[Key]) -> None:
     """Drop the replays of episodes not in ``keys`` (a resumed sweep's unfinished ones)."""
-    replays = read_replays(out)
-    if replays:
-        _write_all(out, [r for k, r in replays.items() if k in keys])
+    if (_folder(out) / EPISODES).is_file():
+        _write_all(out, [line for key, line in _lines(out) if key in keys])
 
 
 def sort_replays(out: Path, order: list[Key]) -> None:
-    """Rewrite the replays in ``order``: the same file from a serial or a parallel sweep."""
-    replays = read_replays(out)
+    """Rewrite the replays in ``order``, one gzip stream: the same bytes from a serial or a
+    parallel sweep."""
+    if not (_folder(out) / EPISODES).is_file():
+        return
     rank = {key: i for i, key in enumerate(order)}
-    _write_all(out, sorted(replays.values(), key=lambda r: rank.get(replay_key(r), len(rank))))
+    lines = dict(_lines(out))  # an episode stored twice (a rerun) keeps its last replay
+    _write_all(out, [lines[k] for k in sorted(lines, key=lambda k: rank.get(k, len(rank)))])
 
 
-def _write_all(out: Path, replays: list[dict[str, Any]]) -> None:
-    text = "".join(json.dumps(r, separators=(",", ":"), allow_nan=False) + "\n" for r in replays)
-    replace_text(_folder(out) / EPISODES, text)
+def _write_all(out: Path, lines: list[str]) -> None:
+    replace_bytes(_folder(out) / EPISODES, gzip.compress("".join(lines).encode("utf-8"), mtime=0))

@@ -21,10 +21,12 @@ __all__ = [
     "CONFIG",
     "LEDGER",
     "RESULTS",
+    "append_bytes",
     "append_text",
     "csv_block",
     "failure_row",
     "read_rows",
+    "replace_bytes",
     "replace_text",
     "sort_key",
     "versions",
@@ -103,6 +105,24 @@ def replace_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", encoding="utf-8") as handle:
         handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def append_bytes(path: Path, data: bytes) -> None:
+    """:func:`append_text` for bytes."""
+    with path.open("ab") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def replace_bytes(path: Path, data: bytes) -> None:
+    """:func:`replace_text` for bytes."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as handle:
+        handle.write(data)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(tmp, path)

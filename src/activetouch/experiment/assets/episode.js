@@ -2,6 +2,6 @@
 "use strict";
 (async function () {
   const data = await AT.load("at-data");
-  new AT.Scene(document.getElementById("replay"), data.replay, data.mesh, { title: data.title });
+  new AT.Scene(document.getElementById("replay"), data.replay, data.mesh);
   document.body.dataset.ready = "1";
 })();

@@ -7,11 +7,26 @@
   // The token the page was opened with (?token=...) goes with every request it makes.
   const token = new URLSearchParams(location.search).get("token");
   const headers = token ? { Authorization: `Bearer ${token}` } : {};
-  let scene = new AT.Scene(root, data.scene, data.mesh, { title: data.title });
-  let revision = data.scene.revision;
+  // The frames seen since the page opened: the slider goes back over the session's touches.
+  let shown = data.scene;
+  const scene = new AT.Scene(root, shown, data.mesh);
+  let revision = shown.revision;
+  let object = shown.object;
+  /** The next state as one more frame, or in place of the last one (the same evidence, a proposal
+   * added); a retraction rewrites the evidence, and the history starts again. */
+  function grow(next) {
+    const frame = next.frames[0];
+    const last = shown.frames[shown.frames.length - 1];
+    const same = (a, b) => JSON.stringify(a) === JSON.stringify(b);
+    const kept = same(shown.contacts, next.contacts.slice(0, shown.contacts.length)) && same(shown.misses, next.misses.slice(0, shown.misses.length)) && next.object === shown.object;
+    let frames = kept ? shown.frames.slice() : [];
+    if (kept && last.contacts === frame.contacts && last.misses === frame.misses) frames.pop();
+    frames.push(frame);
+    return { ...next, frames };
+  }
   async function poll() {
     try {
-      const response = await fetch(data.scene_url, { headers, cache: "no-store" });
+      const response = await fetch(`${data.scene_url}?shown=${encodeURIComponent(object)}`, { headers, cache: "no-store" });
       if (!response.ok) {
         status.textContent = `the session is gone or refused (${response.status}); showing its last state`;
         return;
@@ -21,7 +36,9 @@
         revision = next.revision;
         const mesh = next.mesh || null;
         delete next.mesh;
-        scene.set(next, mesh);
+        object = next.object;
+        shown = grow(next);
+        scene.set(shown, mesh);
       }
       status.textContent = `live: ${next.frames[0].contacts} contacts, ${next.frames[0].misses} missed rays · updated ${new Date().toLocaleTimeString()}`;
     } catch (e) {

@@ -106,8 +106,9 @@
       const legend = el(
         "div",
         { class: "at-legend" },
-        el("span", { class: "sw truth" }), "truth ",
-        el("span", { class: "sw est" }), "estimate (modes: ghosts) ",
+        ...(episode.truth
+          ? [el("span", { class: "sw truth" }), "truth ", el("span", { class: "sw est" }), "estimate and its modes (ghosts, by weight) "]
+          : [el("span", { class: "sw est" }), "estimate (its other modes: ghosts) "]),
         el("span", { class: "sw contact" }), "contacts ",
         el("span", { class: "sw miss" }), "misses ",
         el("span", { class: "sw chosen" }), "chosen ray ",
@@ -134,6 +135,7 @@
       const frames = episode.frames;
       this.slider.max = String(frames.length - 1);
       this.slider.disabled = frames.length < 2;
+      this.play.disabled = frames.length < 2;
       this._centre();
       this.show(frames.length - 1);
       this._trackChart();
@@ -235,9 +237,11 @@
       ctx.fillRect(0, 0, w, h);
       const P = this._project();
       const ep = this.episode, f = this.frame, unit = this.unit;
-      const items = []; // [depth, draw function]
+      const items = []; // [depth, draw function]: the base mesh, rays and points, in one depth order
+      const ghosts = []; // the modes' meshes, painted over: sorted with the base they would interleave
+      const overlay = []; // contacts and the chosen ray, on top: the evidence is never hidden
       const light = [0.35, -0.5, 0.8];
-      const addMesh = (code, fill, alpha, shade) => {
+      const addMesh = (code, fill, alpha, shade, into) => {
         const v = moved(pose(code, unit), this.vertices);
         const q = [];
         for (let i = 0; i < v.length; i += 3) q.push(P(v[i], v[i + 1], v[i + 2]));
@@ -245,6 +249,8 @@
         for (let i = 0; i < F.length; i += 3) {
           const a = F[i] * 3, b = F[i + 1] * 3, c = F[i + 2] * 3;
           const pa = q[F[i]], pb = q[F[i + 1]], pc = q[F[i + 2]];
+          // A ghost shows its front faces only (screen y points down: front faces turn clockwise).
+          if (!shade && (pb[0] - pa[0]) * (pc[1] - pa[1]) - (pb[1] - pa[1]) * (pc[0] - pa[0]) > 0) continue;
           let tone = 1;
           if (shade) {
             const u = [v[b] - v[a], v[b + 1] - v[a + 1], v[b + 2] - v[a + 2]];
@@ -253,7 +259,7 @@
             const len = Math.hypot(n[0], n[1], n[2]) || 1;
             tone = 0.45 + 0.55 * Math.abs((n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len);
           }
-          items.push([
+          into.push([
             (pa[2] + pb[2] + pc[2]) / 3,
             () => {
               ctx.beginPath();
@@ -268,18 +274,19 @@
           ]);
         }
       };
-      if (ep.truth) addMesh(ep.truth, [150, 162, 178], 0.9, true);
+      // The base: the truth, or with no truth (a live session) the best mode. Translucent, so that
+      // what lies behind it shows faintly; the modes are ghosts over it, opaque as they weigh.
       const modes = f.modes || (f.pose ? [[1, ...f.pose]] : []);
+      if (ep.truth) addMesh(ep.truth, [150, 162, 178], 0.8, true, items);
+      else if (modes.length) addMesh(modes[0].slice(1), [232, 114, 12], 0.75, true, items);
       modes.forEach((m, i) => {
-        const colour = MODE_COLOURS[i % MODE_COLOURS.length];
-        // The best mode drawn solid enough to read; the others by their weight.
-        const alpha = ep.truth ? 0.05 + 0.25 * m[0] : 0.25 + 0.6 * m[0];
-        if (ep.truth) addMesh(m.slice(1), colour, alpha, false);
-        else addMesh(m.slice(1), i === 0 ? [232, 114, 12] : [123, 63, 181], alpha, true);
+        if (!ep.truth && i === 0) return;
+        const colour = ep.truth ? MODE_COLOURS[i % MODE_COLOURS.length] : MODE_COLOURS[1 + ((i - 1) % 7)];
+        addMesh(m.slice(1), colour, 0.05 + 0.25 * m[0], false, ghosts);
       });
-      const line = (a, b, colour, width, dash) => {
+      const line = (a, b, colour, width, dash, into = items) => {
         const pa = P(a[0], a[1], a[2]), pb = P(b[0], b[1], b[2]);
-        items.push([
+        into.push([
           (pa[2] + pb[2]) / 2,
           () => {
             ctx.globalAlpha = 1;
@@ -296,10 +303,11 @@
       };
       const dot = (p, colour, r, ring) => {
         const q = P(p[0], p[1], p[2]);
-        items.push([
+        overlay.push([
           q[2] - 1e-6,
           () => {
-            ctx.globalAlpha = 1;
+            // Behind the object's centre: fainter, as seen through it.
+            ctx.globalAlpha = q[2] > 0 ? 0.45 : 1;
             ctx.beginPath();
             ctx.arc(q[0], q[1], r, 0, 2 * Math.PI);
             if (ring) {
@@ -326,7 +334,7 @@
         const lo = Math.min(...s), hi = Math.max(...s);
         f.candidates.forEach((c) => line(m(c.slice(0, 3)), m(c.slice(3, 6)), viridis(hi > lo ? (c[6] - lo) / (hi - lo) : 0.5), 1.3));
       }
-      if (f.ray) line(m(f.ray.slice(0, 3)), m(f.ray.slice(3, 6)), "#e0201b", 3.5);
+      if (f.ray) line(m(f.ray.slice(0, 3)), m(f.ray.slice(3, 6)), "#e0201b", 3.5, null, overlay);
       const outliers = new Set(f.outliers || []);
       const falses = new Set(ep.false || []);
       ep.contacts.slice(0, f.contacts).forEach((c, i) => {
@@ -336,7 +344,9 @@
         if (outliers.has(i)) dot(p, "#d62728", 8, true);
       });
       items.sort((a, b) => b[0] - a[0]);
-      for (const [, paint] of items) paint();
+      ghosts.sort((a, b) => b[0] - a[0]);
+      overlay.sort((a, b) => b[0] - a[0]);
+      for (const layer of [items, ghosts, overlay]) for (const [, paint] of layer) paint();
       ctx.globalAlpha = 1;
       this.canvas.dataset.contacts = String(f.contacts);
     }
@@ -359,7 +369,7 @@
       if ((ep.false || []).some((i) => i < f.contacts)) add("false contacts (simulated)", ep.false.filter((i) => i < f.contacts).map((i) => i + 1).join(", "));
       const dl = el("dl", { class: "at-numbers" }, ...rows);
       dl.dataset.contacts = String(f.contacts);
-      this.info.replaceChildren(el("h3", {}, this.options.title || ""), dl);
+      this.info.replaceChildren(...(this.options.title ? [el("h3", {}, this.options.title)] : []), dl);
     }
 
     _trackChart() {
