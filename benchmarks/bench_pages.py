@@ -96,7 +96,7 @@ def shots(folder: Path, run: str, out: Path, chromium: str, replays: Path | None
     out.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
-        page = browser.new_page(viewport={"width": 1280, "height": 1100})
+        page = browser.new_page(viewport={"width": 1560, "height": 1150})
         page.goto((folder / "report.html").as_uri())
         page.wait_for_selector("body[data-ready='1']")
         page.screenshot(path=str(out / "report.png"))

@@ -1,4 +1,4 @@
-"""``activetouch plot DIR``: the figures and summary.md again, from DIR/results.csv."""
+"""``activetouch plot DIR``: the figures, summary.md and report.html again, from DIR/results.csv."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["add_parser"]
 
 def add_parser(sub: Any) -> None:
     """Add ``plot`` to the subcommands."""
-    plot = sub.add_parser("plot", help="redraw the figures and summary.md from DIR/results.csv")
+    plot = sub.add_parser("plot", help="redraw the figures, summary.md and report.html from DIR/results.csv (and DIR/replay/)")
     plot.add_argument("folder", metavar="DIR")
     plot.add_argument(
         "--workers", type=int, default=None, help="processes drawing the figures (default: one per core)"
