@@ -10,7 +10,7 @@
     numbers into BIG (their numbers repeat; only the sizes mean anything), then its
     report.html written and timed.
 
-``python benchmarks/bench_pages.py shots DIR --run OBJECT/ESTIMATOR/POLICY/RUN [--replays DIR2] --out docs/images``
+``python benchmarks/bench_pages.py shots DIR --run OBJ/ESTIMATOR/POLICY/RUN [--replays D2] --out docs/images``
     Screenshots in headless Chromium (``--chromium``, default /usr/bin/chromium): the
     report's top, the replay of that run at its last touch, and a live session's view
     from a real server with a few simulated touches.

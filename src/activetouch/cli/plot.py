@@ -14,7 +14,9 @@ __all__ = ["add_parser"]
 
 def add_parser(sub: Any) -> None:
     """Add ``plot`` to the subcommands."""
-    plot = sub.add_parser("plot", help="redraw the figures, summary.md and report.html from DIR/results.csv (and DIR/replay/)")
+    plot = sub.add_parser(
+        "plot", help="redraw the figures, summary.md and report.html from DIR/results.csv (and DIR/replay/)"
+    )
     plot.add_argument("folder", metavar="DIR")
     plot.add_argument(
         "--workers", type=int, default=None, help="processes drawing the figures (default: one per core)"
