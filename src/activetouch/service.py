@@ -15,6 +15,12 @@ but ``mesh`` optional), the estimate routes answer
 touch is :meth:`Proposal.to_dict <activetouch.planning.planner.Proposal.to_dict>`.
 Every answer that is not 2xx is ``{"error": "<one line>"}``.
 
+A person watches a session at ``GET /v1/sessions/{id}/view``: a page (``experiment.pages``)
+that draws the session in 3-D and asks ``GET /v1/sessions/{id}/scene`` again every
+second, redrawing when the evidence, or the proposal made at it, changed. Behind the
+token like every route; the page alone may take it as ``?token=``, since a browser
+cannot send a header when it opens an address.
+
 The server cannot be worn down: a body that arrives slower than ``read_timeout_s``
 gets 408 and its connection is closed; at most ``max_sessions`` sessions are held in
 memory (503 beyond); a session unused for ``idle_timeout_s`` leaves memory, its log
@@ -303,7 +309,8 @@ class SessionStore:
         for event in events[1:]:
             ((kind, body),) = event.items()
             _apply(session, kind, body)
-        entry = _Entry(session, log, spec)
+        # The revision goes on from the events replayed: an open view of the session sees no step back.
+        entry = _Entry(session, log, spec, revision=len(events) - 1)
         with self._lock:
             self._sessions[sid] = entry
         return entry

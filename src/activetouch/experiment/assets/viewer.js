@@ -362,7 +362,12 @@
       if (f.rotation_deg !== undefined) add("rotation error", `${fmt(f.rotation_deg)}°` + (f.floor_deg !== undefined ? ` (floor ${fmt(f.floor_deg)}°)` : ""));
       if (f.position_mm !== undefined) add("position error", `${fmt(f.position_mm)} mm`);
       if (f.confidence !== undefined) add("confidence", fmt(f.confidence, 3));
-      if (f.modes) add("modes (weight)", f.modes.map((m, i) => `${i + 1}: ${fmt(m[0], 3)}`).join(", "));
+      if (f.modes) {
+        // Each mode's weight beside a swatch of its ghost's colour.
+        const colourOf = (i) => (ep.truth ? MODE_COLOURS[i % MODE_COLOURS.length] : i === 0 ? MODE_COLOURS[0] : MODE_COLOURS[1 + ((i - 1) % 7)]);
+        const items = f.modes.map((m, i) => el("span", { class: "at-mode" }, el("span", { class: "sw", style: `background:${colourOf(i)}` }), fmt(m[0], 3)));
+        add("modes (weight)", el("span", {}, ...items));
+      }
       if (f.ray) add("chosen ray", `${f.criterion} score ${f.score}` + (f.hit_probability !== undefined ? `, hits with p ${fmt(f.hit_probability)}` : "") + (f.fallback ? " (random fallback)" : ""));
       else if (ep.truth) add("chosen ray", "none: the first touches are random");
       if (f.outliers) add("likely false contacts", f.outliers.map((i) => i + 1).join(", "));
