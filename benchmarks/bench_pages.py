@@ -103,6 +103,7 @@ def shots(folder: Path, run: str, out: Path, chromium: str, replays: Path | None
         if replays is not None:
             page.goto((replays / "report.html").as_uri())
             page.wait_for_selector("body[data-ready='1']")
+        page.set_viewport_size({"width": 1100, "height": 1150})  # the replay's own width
         page.locator(f"tr[data-run='{run}']").click()
         page.locator("#replay").screenshot(path=str(out / "replay.png"))
         print(f"wrote {out / 'report.png'}, {out / 'replay.png'}")
