@@ -191,6 +191,10 @@ def test_a_click_on_a_run_opens_its_replay_and_the_slider_moves_the_scene(browse
     assert _changed(at_end, at_start) > 0.005
     # The numbers beside the scene are the frame's.
     assert f"{replay['frames'][0]['rotation_deg']:.2f}°" in panel.locator("dl.at-numbers").inner_text()
+    # A point of the runs' scatter (confidence against error) opens its run too.
+    page.locator("#figures circle[data-run='potato/hypotheses/random/0']").click()
+    assert panel.get_attribute("data-run") == "potato/hypotheses/random/0"
+    assert canvas.get_attribute("data-contacts") == "8"
     assert watched.problems == [], watched.problems
 
 

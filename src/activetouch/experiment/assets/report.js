@@ -87,6 +87,25 @@
     draw();
   }
 
+  // --- every run: its confidence against its error, a click replays it ------------------------
+  const withConfidence = data.runs.filter((r) => r.confidence !== null && r.confidence !== undefined && !r.failure);
+  function scatter() {
+    if (!withConfidence.length) return;
+    const policies = [...new Set(withConfidence.map((r) => r.policy))];
+    AT.chart(box("Every run: confidence against rotation error", "at the last touch (log scale), one point per run; upper right is confident and wrong. Click a point to replay its run."), {
+      width: 460, height: 300, x: { label: "confidence", min: 0, max: 1 }, y: { label: "rotation error (deg)", log: true },
+      series: policies.map((p) => ({
+        name: p, colour: colour[p], line: false, band: false, pointRadius: 4,
+        points: withConfidence.filter((r) => r.policy === p).map((r) => ({
+          x: r.confidence, y: Math.max(r.rotation_deg, 0.01), id: keyOf(r), onclick: () => open(r),
+          tip: `${r.object} run ${r.run} (${r.estimator}): ${f2(r.rotation_deg)}°, confidence ${r.confidence}`,
+        })),
+      })),
+      vlines: [{ x: 0.9, label: "0.9" }],
+      hlines: [{ y: 10, label: "10°" }],
+    });
+  }
+
   // --- runs and their replays ---------------------------------------------------------------
   // The folder this page is in: the sweep's, which `activetouch view` reads.
   const folder = location.protocol === "file:" ? decodeURIComponent(location.pathname.replace(/\/[^/]*$/, "")) : "DIR";
@@ -138,6 +157,7 @@
     for (const tr of body.rows) tr.hidden = !words.every((w) => tr.textContent.toLowerCase().includes(w));
   });
   document.getElementById("runs-body").append(filter, el("div", { class: "at-scroll" }, table));
+  scatter();
   for (const t of document.querySelectorAll("table")) AT.sortable(t);
   const hash = decodeURIComponent(location.hash.replace(/^#run=/, ""));
   const linked = data.runs.find((r) => keyOf(r) === hash);

@@ -542,9 +542,11 @@
         const band = pts.map((p) => `${X(p.x)},${Y(p.hi)}`).concat(pts.slice().reverse().map((p) => `${X(p.x)},${Y(p.lo)}`));
         g.append(svg("polygon", { points: band.join(" "), fill: s.colour, "fill-opacity": 0.12, stroke: "none" }));
       }
-      g.append(svg("polyline", { points: pts.map((p) => `${X(p.x)},${Y(p.y)}`).join(" "), fill: "none", stroke: s.colour, "stroke-width": s.width || 2, "stroke-dasharray": s.dash || "", "stroke-opacity": s.opacity ?? 1 }));
+      if (s.line !== false)
+        g.append(svg("polyline", { points: pts.map((p) => `${X(p.x)},${Y(p.y)}`).join(" "), fill: "none", stroke: s.colour, "stroke-width": s.width || 2, "stroke-dasharray": s.dash || "", "stroke-opacity": s.opacity ?? 1 }));
       for (const p of pts) {
-        const c = svg("circle", { cx: X(p.x), cy: Y(p.y), r: s.pointRadius ?? spec.pointRadius ?? 3.5, fill: s.colour, class: "at-point" });
+        const c = svg("circle", { cx: X(p.x), cy: Y(p.y), r: s.pointRadius ?? spec.pointRadius ?? 3.5, fill: s.colour, class: "at-point", "fill-opacity": s.line === false ? 0.7 : 1 });
+        if (p.id) c.dataset.run = p.id;
         hover(c, `${s.name}: ${p.tip}`, p.onclick);
         g.append(c);
       }
