@@ -267,3 +267,17 @@ def test_the_live_view_is_behind_the_token_and_follows_the_session(browser: Any,
             assert all(u.startswith(server.url) for u in watched.requests)
     finally:
         server.stop()
+
+
+def test_a_sweep_without_replays_says_so_when_a_run_is_clicked(browser: Any, tmp_path: Path) -> None:
+    config = ExperimentConfig(
+        object="potato", runs=1, touches=5, estimators=("hypotheses",), policies=("mi",)
+    )
+    out = run_experiment(config, tmp_path / "bare", replay=False).out
+    write_report(out)
+    watched = Watched(browser, (out / "report.html").as_uri())
+    page = watched.open((out / "report.html").as_uri())
+    page.locator("tr[data-run='potato/hypotheses/mi/0']").click()
+    assert "stored no replays" in page.locator("#replay").inner_text()
+    assert page.locator("#replay canvas").count() == 0
+    assert watched.problems == [], watched.problems

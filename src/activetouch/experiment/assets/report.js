@@ -119,11 +119,13 @@
     const title = `${run.object} · ${run.estimator} · ${run.policy} · run ${run.run}`;
     if (!replay) {
       scene = null;
-      panel.replaceChildren(
-        el("h3", {}, title),
-        el("p", {}, run.failure ? `This episode failed: ${run.failure}` : "This run's replay is not embedded in the page (the page holds at most " + data.limit + "). Open it on its own:"),
-        run.failure ? "" : el("pre", {}, `activetouch view ${folder} --object ${run.object} --estimator ${run.estimator} --policy ${run.policy} --run ${run.run}`)
-      );
+      const command = `activetouch view ${folder} --object ${run.object} --estimator ${run.estimator} --policy ${run.policy} --run ${run.run}`;
+      const why = run.failure
+        ? [el("p", {}, `This episode failed: ${run.failure}`)]
+        : data.stored === 0
+          ? [el("p", {}, "This sweep stored no replays (it ran before activetouch 0.6.0, or with --no-replay): run it again to replay its runs.")]
+          : [el("p", {}, `This run's replay is not embedded in the page (the page holds at most ${data.limit}). Open it on its own:`), el("pre", {}, command)];
+      panel.replaceChildren(el("h3", {}, title), ...why);
     } else {
       scene = new AT.Scene(panel, replay, data.meshes[run.object], { title });
     }
