@@ -11,11 +11,16 @@ from numpy.typing import NDArray
 from .errors import BackendError, InputError
 from .experiment.replay import UNIT, encode_evidence, encode_frame
 from .geometry.pose import Pose
+from .objects.display import display_mesh
 from .objects.model import ObjectModel
 from .planning.planner import Proposal
 from .session import LibrarySession, TouchSession
 
 __all__ = ["plot_session", "session_scene"]
+
+#: Faces drawn at most: a PNG draws fast with a few thousand; plotly's WebGL takes many more.
+STATIC_FACES = 6000
+HTML_FACES = 40000
 
 FloatArray = NDArray[np.float64]
 
@@ -47,14 +52,6 @@ def session_scene(
         "frames": [frame],
         "revision": revision,
     }
-
-
-def _faces_for_display(model: ObjectModel, limit: int = 6000) -> NDArray[np.int64]:
-    """A seeded subset of faces: enough to see the shape, few enough to draw fast."""
-    if len(model.faces) <= limit:
-        return model.faces
-    keep = np.sort(np.random.default_rng(0).choice(len(model.faces), limit, replace=False))
-    return model.faces[keep]
 
 
 def _ray_segments(proposal: Proposal) -> tuple[FloatArray, FloatArray]:
@@ -92,12 +89,11 @@ def _plot_static(
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    vertices = pose.apply(model.vertices)
+    shown, faces = display_mesh(model, STATIC_FACES)
+    vertices = pose.apply(shown)
     fig = plt.figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
-    mesh = Poly3DCollection(
-        vertices[_faces_for_display(model)], alpha=0.25, facecolor="#9aa7b8", edgecolor="none"
-    )
+    mesh = Poly3DCollection(vertices[faces], alpha=0.25, facecolor="#9aa7b8", edgecolor="none")
     ax.add_collection3d(mesh)
     if len(contacts):
         ax.scatter(*contacts.T, color="black", s=18, label=f"{len(contacts)} contacts", depthshade=False)
@@ -159,8 +155,8 @@ def _plot_html(
         raise BackendError(
             "an .html plot needs plotly: run 'pip install plotly' (or use a .png file)"
         ) from None
-    vertices = pose.apply(model.vertices)
-    faces = _faces_for_display(model, 40000)
+    shown, faces = display_mesh(model, HTML_FACES)
+    vertices = pose.apply(shown)
     data = [
         go.Mesh3d(
             x=vertices[:, 0],
