@@ -24,9 +24,9 @@ import activetouch as at
 from activetouch.estimation.log import EvidenceLog
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import episode_poses
-from activetouch.experiment.sensor import SimulatedSensor, random_touch
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.planner import NextBestTouch
+from activetouch.sensors import SimulatedSensor, random_touch
 
 CRITERIA = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
 

@@ -5,7 +5,7 @@
 For each radius, ``--rays`` rays split evenly over the objects (0.15 m, a random pose
 each), drawn from the faces of each object's bounding box grown by 3 cm plus the
 radius. Each ray is swept by :meth:`ObjectModel.cast` (``radius=r``) and by the Bullet
-fingertip (:class:`activetouch.experiment.bullet.BulletSensor.first_contact`). Reported:
+fingertip (:class:`activetouch.sensors.bullet.BulletSensor.first_contact`). Reported:
 how often they disagree on hit or miss, the travel's difference (Bullet minus ours, mm)
 in quantiles, and the angle between Bullet's contact normal and the offset surface's.
 Needs the ``physics`` extra. Writes JSON with ``--out``.
@@ -21,9 +21,9 @@ import time
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment.bullet import BulletSensor
 from activetouch.geometry.quaternion import quaternion_from_rotation
 from activetouch.planning.candidates import box_rays
+from activetouch.sensors.bullet import BulletSensor
 
 QUANTILES = (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99)
 

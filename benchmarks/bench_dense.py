@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment.metrics import rotation_error_deg
-from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.report.metrics import rotation_error_deg
+from activetouch.sensors import SimulatedSensor
 
 TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
 INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])

@@ -185,8 +185,8 @@ def table(out: Path) -> None:
 
 
 def criteria_table(folder: Path, name: str) -> None:
-    from activetouch.experiment.results import load_results
-    from activetouch.experiment.statistics import agreement, paired_tests
+    from activetouch.report.results import load_results
+    from activetouch.report.statistics import agreement, paired_tests
 
     results = load_results(folder / "results.csv")
     print(f"\n### {name}: how often the criteria choose dopt's ray, and paired tests against dopt\n")

@@ -19,11 +19,11 @@ import activetouch as at
 from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.estimation.log import EvidenceLog
 from activetouch.estimation.modes import Mode
-from activetouch.experiment.sensor import SimulatedSensor, random_touch
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.planner import make_planner
+from activetouch.sensors import SimulatedSensor, random_touch
 
 
 def main() -> None:

@@ -35,9 +35,9 @@ def _size(path: Path) -> int:
 
 
 def sizes(folders: list[Path], repeats: int) -> None:
-    from activetouch.experiment.pages import report_data, write_report_page
-    from activetouch.experiment.results import load_results
-    from activetouch.experiment.summary import summary_text
+    from activetouch.report.pages import report_data, write_report_page
+    from activetouch.report.results import load_results
+    from activetouch.report.summary import summary_text
 
     print(
         "| sweep | episodes | rows | results.csv | replay/ | summary.md | report.html | replays in the page "
@@ -69,8 +69,9 @@ def scale(folder: Path, runs: int, out: Path) -> None:
     import json
     import shutil
 
-    from activetouch.experiment.replay import EPISODES, read_replays
-    from activetouch.experiment.storage import csv_block, read_rows
+    from activetouch.experiment.storage import csv_block
+    from activetouch.report.replay import EPISODES, read_replays
+    from activetouch.report.rows import read_rows
 
     rows = read_rows(folder / "results.csv")
     have = 1 + max(int(r["run"]) for r in rows)
@@ -120,8 +121,8 @@ def _live(browser: Any, path: Path) -> None:
     from bench_service import INITIAL, TRUTH, start_server
 
     import activetouch as at
-    from activetouch.experiment.sensor import SimulatedSensor
     from activetouch.files import pose_to_dict
+    from activetouch.sensors import SimulatedSensor
 
     server, url = start_server()
     try:

@@ -10,7 +10,7 @@ import argparse
 import json
 
 from activetouch import ObjectModel
-from activetouch.experiment.bench import decision_latency
+from activetouch.cli.latency import decision_latency
 from activetouch.planning.criteria import CRITERIA
 
 

@@ -25,7 +25,7 @@ import httpx
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.sensors import SimulatedSensor
 
 TRUTH = at.Pose.from_euler("xyz", [20, -10, 35], [0.3, 0.1, 0.05], degrees=True)
 INITIAL = at.Pose.from_euler("xyz", [5, 0, 25], [0.31, 0.09, 0.06], degrees=True)

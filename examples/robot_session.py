@@ -12,10 +12,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import activetouch as at
-from activetouch.experiment.metrics import rotation_error_deg
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
 from activetouch.planning.floor import cramer_rao, floor_rms
+from activetouch.report.metrics import rotation_error_deg
+from activetouch.sensors import SimulatedSensor
 
 
 def main(touches: int = 12, seed: int = 3) -> list[float]:

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 import activetouch as at
-from activetouch.experiment.metrics import rotation_error_deg
-from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.report.metrics import rotation_error_deg
+from activetouch.sensors import SimulatedSensor
 
 
 def call(method: str, url: str, body: dict[str, Any] | None = None) -> Any:

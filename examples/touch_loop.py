@@ -10,9 +10,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import activetouch as at
-from activetouch.experiment.metrics import position_error, rotation_error_deg
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from activetouch.report.metrics import position_error, rotation_error_deg
+from activetouch.sensors import SimulatedSensor
 
 
 def main(touches: int = 12, seed: int = 1) -> list[float]:

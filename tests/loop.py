@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import activetouch as at
-from activetouch.experiment.sensor import SimulatedSensor
+from activetouch.sensors import SimulatedSensor
 
 
 def touch_once(session: at.TouchSession, sensor: SimulatedSensor, noise: float | None = None) -> at.Proposal:

@@ -11,7 +11,7 @@ import activetouch as at
 PACKAGE = Path(at.__file__).resolve().parent
 ARCHITECTURE = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
 #: The layers in the order they may import: a module imports only from its own layer or below.
-ORDER = ("0", "1", "2", "3", "4", "5", "top")
+ORDER = ("0", "1", "2", "3", "4", "5", "6", "top")
 
 
 def _private(name: str) -> bool:
@@ -62,9 +62,9 @@ def test_the_check_catches_both_kinds(tmp_path: Path) -> None:
 
 
 def test_subpackages_keep_every_public_name_flat() -> None:
-    from activetouch import estimation, experiment
+    from activetouch import estimation, sensors
 
-    assert at.SimulatedSensor is experiment.sensor.SimulatedSensor
+    assert at.SimulatedSensor is sensors.SimulatedSensor
     assert at.PosePrior is estimation.PosePrior
     assert at.SessionSpec is at.TouchSession(at.ObjectModel.load("potato"), at.Pose.identity()).spec.__class__
 

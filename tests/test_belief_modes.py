@@ -16,10 +16,10 @@ from activetouch.estimation import kernels
 from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.fit import fit_test
 from activetouch.estimation.modes import Mode, confidence, find_modes, gaussian_draws, sobol_normal_draws
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
+from activetouch.sensors import SimulatedSensor
 
 from . import reference
 from .test_hypotheses import _lopsided_box, _pose, _touch

@@ -22,10 +22,10 @@ import pytest
 import activetouch as at
 from activetouch.cli import main
 from activetouch.experiment.config import ExperimentConfig
-from activetouch.experiment.replay import read_replays
-from activetouch.experiment.report import write_report
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.experiment.sweep import run_experiment
+from activetouch.report.replay import read_replays
+from activetouch.report.writer import write_report
+from activetouch.sensors import SimulatedSensor
 
 from .test_service import SPEC, TRUTH, Server
 

@@ -7,12 +7,12 @@ import pytest
 
 import activetouch as at
 from activetouch.errors import InputError
-from activetouch.experiment.bullet import bullet_available
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning.candidates import box_rays
+from activetouch.sensors.bullet import bullet_available
 
 pytestmark = pytest.mark.skipif(
     not bullet_available(), reason="pybullet is not installed (pip install 'activetouch[physics]')"
@@ -22,7 +22,7 @@ RADIUS = 0.005
 
 
 def _sensor(model: at.ObjectModel, pose: at.Pose, noise: float = 0.0) -> object:
-    from activetouch.experiment.bullet import BulletSensor
+    from activetouch.sensors.bullet import BulletSensor
 
     return BulletSensor(model, pose, noise, np.random.default_rng(0), probe_radius=RADIUS)
 
@@ -60,7 +60,7 @@ def test_bullet_sensor_reports_noisy_centres_and_misses(potato: at.ObjectModel) 
     assert abs(distance - RADIUS) < 0.005  # a centre a radius off the surface, with 1 mm noise
     assert sensor.touch(below + np.array([1.0, 0.0, 0.0]), up) is None
     assert sensor.misses == 1
-    from activetouch.experiment.bullet import BulletSensor
+    from activetouch.sensors.bullet import BulletSensor
 
     with pytest.raises(InputError, match="probe_radius must be above 0"):
         BulletSensor(potato, pose, 0.001, np.random.default_rng(0), probe_radius=0.0)

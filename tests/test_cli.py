@@ -77,7 +77,7 @@ def test_ray_accounting_counts_the_rays_and_the_bare_cast_agrees(capsys: pytest.
     import numpy as np
 
     import activetouch as at
-    from activetouch.experiment.bench import BareEmbree, RayRecorder
+    from activetouch.cli.latency import BareEmbree, RayRecorder
 
     model = at.ObjectModel.load("potato")
     rng = np.random.default_rng(0)

@@ -12,10 +12,11 @@ import pytest
 import activetouch as at
 from activetouch.cli import main
 from activetouch.estimation.log import EvidenceLog
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry.quaternion import multiply
+from activetouch.sensors import SimulatedSensor
 from activetouch.spec import SPEC_FIELDS, SessionSpec
 
+from .helpers import saved_data
 from .loop import touch_until
 
 DATA = Path(__file__).parent / "data"
@@ -120,7 +121,7 @@ def test_the_cli_prints_the_librarys_json(
 
 def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: Path) -> None:
     # Written by activetouch 0.1.0 (flat fields, TIQF options under "options"), with its estimate then.
-    expected = json.loads((DATA / "session_v1_expected.json").read_text())
+    expected = json.loads(saved_data("session_v1_expected.json").read_text())
     session = at.TouchSession.load(DATA / "session_v1.json", potato)
     assert session.estimate.quaternion.tolist() == expected["quaternion"]
     assert session.estimate.covariance.tolist() == expected["covariance"]
@@ -217,7 +218,7 @@ def test_a_batch_is_one_update_and_a_saved_batch_replays_as_one(
     batch.add_contacts(one_by_one.contacts, 0.002, origins=rays[:, :3], directions=rays[:, 3:])
     assert batch.to_dict()["updates"] == [len(one_by_one.contacts)]
     # The same evidence: both estimates are near the truth and near each other.
-    from activetouch.experiment.metrics import rotation_error_deg
+    from activetouch.report.metrics import rotation_error_deg
 
     assert rotation_error_deg(batch.estimate.pose, TRUTH) < 5.0
     assert rotation_error_deg(batch.estimate.pose, one_by_one.estimate.pose) < 2.0
@@ -238,7 +239,7 @@ def test_a_version_2_session_file_reloads_with_the_estimate_it_was_saved_with(
     potato: at.ObjectModel, tmp_path: Path
 ) -> None:
     """Files from 0.2.0 and 0.3.0 know no outlier model and no anneal: both stay off for them."""
-    from activetouch.experiment.sensor import SimulatedSensor
+    from activetouch.sensors import SimulatedSensor
 
     from .loop import touch_until
 

@@ -20,9 +20,9 @@ import pytest
 import activetouch as at
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
-from activetouch.experiment.report import load_results, quartile_series, write_report
-from activetouch.experiment.storage import COLUMNS, read_rows
 from activetouch.experiment.sweep import run_experiment
+from activetouch.report.rows import COLUMNS, read_rows
+from activetouch.report.writer import load_results, quartile_series, write_report
 
 
 def _rows(folder: Path) -> list[tuple[str, ...]]:
@@ -271,8 +271,8 @@ def test_floor_falls_with_touches_and_equals_the_bound_of_the_rays(
     # information from finite differences of the hit distances, not with cramer_rao.
     from activetouch.estimation.log import EvidenceLog
     from activetouch.experiment.episode import Stream, _stream, episode_poses
-    from activetouch.experiment.sensor import SimulatedSensor, random_touch
     from activetouch.planning.candidates import CandidateSampler
+    from activetouch.sensors import SimulatedSensor, random_touch
 
     truth, initial = episode_poses(SMALL, 0)
     rng = _stream(SMALL, 0, Stream.FIRST_TOUCHES)
@@ -394,7 +394,7 @@ def test_report_of_a_multi_object_sweep(multi_run: Path) -> None:
     summary = (multi_run / "summary.md").read_text()
     assert "| all | 5 | hypotheses | dopt |" in summary and "| crystal | 5 | tiqf | random |" in summary
     results = load_results(multi_run)
-    shares = at.experiment.report.agreement(results)
+    shares = at.report.writer.agreement(results)
     same, total = shares["kl, renyi, bhattacharyya, dopt"]
     assert total == 2 * 2 * (6 - 3) * 2 and same >= 0.9 * total  # every 6-D decision, both policies
     ids, _ = results.select("dopt", 5, "rotation_error_deg", "hypotheses")

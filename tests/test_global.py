@@ -15,14 +15,14 @@ from activetouch.errors import InputError
 from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.estimation.log import EvidenceLog
 from activetouch.estimation.prior import BOX_WALL, UNIFORM_ROTATION_VARIANCE, PosePrior
-from activetouch.experiment import metrics
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
-from activetouch.experiment.sensor import SimulatedSensor, random_touch
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.geometry.sampling import super_fibonacci, uniform_rotations
 from activetouch.planning.candidates import CandidateSampler
+from activetouch.report import metrics
+from activetouch.sensors import SimulatedSensor, random_touch
 
 from .loop import touch_until
 

@@ -13,11 +13,11 @@ from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.hypotheses import HypothesesOptions, HypothesisFilter, estimate_pose
 from activetouch.estimation.likelihood import Likelihood, lm_proposal
 from activetouch.estimation.prior import PosePrior
-from activetouch.experiment import metrics
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning.planner import RandomTouch
+from activetouch.report import metrics
+from activetouch.sensors import SimulatedSensor
 
 from . import reference
 from .loop import touch_until

@@ -17,10 +17,10 @@ from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.estimation.library import library_belief
 from activetouch.estimation.likelihood import Likelihood
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry import so3
 from activetouch.objects.shapes import clipped
 from activetouch.planning.planner import LibraryPlanner, make_planner
+from activetouch.sensors import SimulatedSensor
 
 from .loop import touch_until
 

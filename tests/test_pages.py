@@ -16,8 +16,11 @@ import activetouch as at
 from activetouch.cli import main
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode, simulate_episode
-from activetouch.experiment.pages import markdown_html, report_data, report_page
-from activetouch.experiment.replay import (
+from activetouch.experiment.sweep import run_experiment
+from activetouch.geometry.quaternion import matrix_from_quaternion
+from activetouch.objects.display import display_mesh
+from activetouch.report.pages import markdown_html, report_data, report_page
+from activetouch.report.replay import (
     EPISODES,
     REPLAY_CANDIDATES,
     UNIT,
@@ -25,12 +28,9 @@ from activetouch.experiment.replay import (
     replay_key,
     write_replay,
 )
-from activetouch.experiment.results import load_results
-from activetouch.experiment.storage import read_rows
-from activetouch.experiment.summary import summary_text
-from activetouch.experiment.sweep import run_experiment
-from activetouch.geometry.quaternion import matrix_from_quaternion
-from activetouch.objects.display import display_mesh
+from activetouch.report.results import load_results
+from activetouch.report.rows import read_rows
+from activetouch.report.summary import summary_text
 
 CONFIG = ExperimentConfig(
     object="potato", runs=2, touches=7, estimators=("hypotheses",), policies=("mi", "random"), seed=2

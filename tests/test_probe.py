@@ -18,13 +18,13 @@ from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.hypotheses import HypothesesOptions
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.estimation.prior import PosePrior
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.objects import raycast
 from activetouch.objects.sweep import FACE
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.floor import cramer_rao
+from activetouch.sensors import SimulatedSensor
 
 from . import reference
 

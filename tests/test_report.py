@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from activetouch.experiment.report import holm, load_results, paired_tests, summary_rows, write_report
-from activetouch.experiment.storage import COLUMNS
+from activetouch.report.rows import COLUMNS
+from activetouch.report.writer import holm, load_results, paired_tests, summary_rows, write_report
 
 
 def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] = (3, 5, 10, 15)) -> Path:
@@ -110,7 +110,7 @@ def test_bad_results_files(tmp_path: Path) -> None:
 def test_wilson_interval_is_scipys(rng: np.random.Generator) -> None:
     from scipy.stats import binomtest
 
-    from activetouch.experiment.report import wilson_interval
+    from activetouch.report.writer import wilson_interval
 
     cases = [(0, 1), (1, 1), (0, 30), (30, 30), (1, 2), (7, 300)]
     cases += [(int(k), int(n)) for n in rng.integers(1, 500, 40) for k in (0, rng.integers(0, n + 1), n)]
@@ -123,7 +123,7 @@ def test_wilson_interval_is_scipys(rng: np.random.Generator) -> None:
 
 
 def test_wilson_interval_matches_a_hand_computation() -> None:
-    from activetouch.experiment.report import wilson_interval
+    from activetouch.report.writer import wilson_interval
 
     # Wilson score interval for 5 of 10 at 95 %: 0.5 ± 1.96 sqrt(0.025 + 0.96 / 400) / (1 + 0.384)
     z = 1.959963984540054
@@ -137,7 +137,7 @@ def test_wilson_interval_matches_a_hand_computation() -> None:
 
 
 def test_bootstrap_median_interval_matches_the_asymptotic_width() -> None:
-    from activetouch.experiment.report import median_interval
+    from activetouch.report.writer import median_interval
 
     values = np.random.default_rng(3).normal(size=2000)
     median, lo, hi = median_interval(values)
@@ -168,7 +168,7 @@ def test_the_summary_opens_with_its_answer(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("comparisons", "runs"), [(1, 6), (3, 7), (15, 10), (21, 10)])
 def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int, runs: int) -> None:
-    from activetouch.experiment.report import runs_for_significance
+    from activetouch.report.writer import runs_for_significance
 
     # The smallest two-sided exact p over n runs is 2 / 2**n; Holm's first bar is 0.05 / m.
     assert runs_for_significance(comparisons) == runs
@@ -176,7 +176,7 @@ def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int
 
 
 def test_calibration_against_a_hand_computation() -> None:
-    from activetouch.experiment.report import calibration
+    from activetouch.report.writer import calibration
 
     conf = np.array([0.05, 0.15, 0.95, 0.92, 0.91, 0.55, 0.99, 0.3])
     ok = np.array([False, False, True, True, False, True, True, False])
@@ -266,7 +266,7 @@ def test_the_statistics_need_no_figures() -> None:
     import sys
 
     code = (
-        "import sys; import activetouch.experiment.statistics, activetouch.experiment.summary; "
+        "import sys; import activetouch.report.statistics, activetouch.report.summary; "
         "sys.exit('matplotlib' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
@@ -275,7 +275,7 @@ def test_the_statistics_need_no_figures() -> None:
 def test_the_efficient_ratio_of_error_to_floor() -> None:
     from scipy.stats import chi2
 
-    from activetouch.experiment.statistics import EFFICIENT_MEDIAN_RATIO, EFFICIENT_MEDIAN_RATIO_1D, rms_ratio
+    from activetouch.report.statistics import EFFICIENT_MEDIAN_RATIO, EFFICIENT_MEDIAN_RATIO_1D, rms_ratio
 
     # Closed forms: the median of chi_3 / sqrt(3), and of |z|.
     assert pytest.approx(np.sqrt(chi2.ppf(0.5, 3) / 3), abs=1e-4) == EFFICIENT_MEDIAN_RATIO

@@ -10,6 +10,8 @@ since; with ``patience=0`` the code gives the earlier rows (``*_unsettled.csv``)
 In version 0.2.0 the ``ambiguous`` column changed meaning on purpose (other modes weigh
 more than 0.1, where it was "confidence below 0.9", which contradicted a single mode):
 only that column was rewritten in these files, every other column is as it was.
+On a machine without AVX-512 the same code gives other last bits, and the rows drift
+apart; ``tests/data/avx2/rows`` holds the same files written there (``helpers.saved_data``).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-from pathlib import Path
 
 import pytest
 
@@ -26,7 +27,9 @@ from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
 from activetouch.experiment.storage import csv_block
 
-ROWS = Path(__file__).parent / "data" / "rows"
+from .helpers import saved_data
+
+ROWS = saved_data("rows")
 #: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it
 #: on), the twins and mi's candidates at every mode (0.5.0).
 OFF = {"outlier_rate": 0.0, "max_twins": 0}
@@ -96,4 +99,12 @@ def test_without_settling_the_rows_are_those_before_it(potato: at.ObjectModel, n
     rows = [r for policy in config.policies for r in run_episode(potato, config, policy, 0, estimator)]
     saved = _rows((ROWS / f"{name}_unsettled.csv").read_text())
     assert _rows(csv_block(rows, header=True)) == saved
-    assert saved != _rows((ROWS / f"{name}.csv").read_text())
+
+
+def test_settling_changes_the_saved_rows() -> None:
+    # The two tests above compare different rows: settling changed at least one episode
+    # (on the AVX2 arithmetic the global one settles to the same rows).
+    assert any(
+        _rows((ROWS / f"{name}_unsettled.csv").read_text()) != _rows((ROWS / f"{name}.csv").read_text())
+        for name in ("local", "global")
+    )

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.files import pose_to_dict
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.sensors import SimulatedSensor
 from activetouch.service import pose_with_covariance
 
 from .loop import touch_once, touch_until

@@ -11,10 +11,10 @@ from scipy.spatial.transform import Rotation
 
 import activetouch as at
 from activetouch.cli import main
-from activetouch.experiment.metrics import rotation_error_deg
-from activetouch.experiment.sensor import SimulatedSensor
 from activetouch.files import read_contacts, read_pose
 from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_from_quaternion
+from activetouch.report.metrics import rotation_error_deg
+from activetouch.sensors import SimulatedSensor
 from activetouch.session import TouchSession
 
 from .loop import touch_until
@@ -271,7 +271,7 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert len(estimate["hypotheses"]["scores"]) >= 1
     assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
     pose = at.Pose.from_dict(estimate["pose"])
-    assert at.experiment.metrics.rotation_error_deg(pose, truth) < 3
+    assert at.report.metrics.rotation_error_deg(pose, truth) < 3
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
     tiqf = json.loads(capsys.readouterr().out)["estimate"]
     assert np.array(tiqf["quaternion_covariance"]).shape == (4, 4) and len(tiqf["rotation_sd"]) == 3

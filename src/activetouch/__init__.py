@@ -31,7 +31,6 @@ from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBeli
 from .estimation.library import LibraryBelief
 from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
-from .experiment.sensor import SimulatedSensor
 from .geometry.plane import SupportPlane
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
@@ -39,6 +38,7 @@ from .objects.raycast import RayHits
 from .planning.candidates import CandidateSampler
 from .planning.criteria import register_criterion
 from .planning.planner import Candidates, NextBestTouch, PlannerOptions, Proposal, RandomTouch, make_planner
+from .sensors.simulated import SimulatedSensor
 from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec
 

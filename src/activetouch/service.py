@@ -15,7 +15,7 @@ but ``mesh`` optional), the estimate routes answer
 touch is :meth:`Proposal.to_dict <activetouch.planning.planner.Proposal.to_dict>`.
 Every answer that is not 2xx is ``{"error": "<one line>"}``.
 
-A person watches a session at ``GET /v1/sessions/{id}/view``: a page (``experiment.pages``)
+A person watches a session at ``GET /v1/sessions/{id}/view``: a page (``report.pages``)
 that draws the session in 3-D and asks ``GET /v1/sessions/{id}/scene`` again every
 second, redrawing when the evidence, or the proposal made at it, changed. Behind the
 token like every route; the page alone may take it as ``?token=``, since a browser
@@ -50,10 +50,10 @@ from typing import Any
 from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
 from .estimation.belief import pose_with_covariance
-from .experiment.pages import live_page
-from .experiment.replay import encode_mesh
 from .objects.model import ObjectModel
 from .planning.planner import Proposal
+from .report.pages import live_page
+from .report.replay import encode_mesh
 from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec
 from .visualize import session_scene

@@ -9,11 +9,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import BackendError, InputError
-from .experiment.replay import UNIT, encode_evidence, encode_frame
 from .geometry.pose import Pose
 from .objects.display import display_mesh
 from .objects.model import ObjectModel
 from .planning.planner import Proposal
+from .report.replay import UNIT, encode_evidence, encode_frame
 from .session import LibrarySession, TouchSession
 
 __all__ = ["plot_session", "session_scene"]
@@ -28,7 +28,7 @@ FloatArray = NDArray[np.float64]
 def session_scene(
     session: TouchSession | LibrarySession, proposal: Proposal | None = None, revision: str = ""
 ) -> dict[str, Any]:
-    """A session as the pages' scene (:mod:`activetouch.experiment.replay`'s format): its evidence,
+    """A session as the pages' scene (:mod:`activetouch.report.replay`'s format): its evidence,
     its estimate with its modes, and ``proposal``, the touch proposed at this evidence, if any.
 
     A library session shows its most probable object, with that object's probability.

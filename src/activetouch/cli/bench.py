@@ -1,6 +1,6 @@
 """``activetouch bench``: decision latency of the planner, or the estimator's per-touch update.
 
-The measurements are :mod:`activetouch.experiment.bench`'s; this module parses the
+The measurements are :mod:`activetouch.cli.latency`'s; this module parses the
 command and prints their tables.
 """
 
@@ -78,7 +78,7 @@ def add_parser(sub: Any) -> None:
 
 
 def _bench_global(args: argparse.Namespace, model: Any) -> int:
-    from ..experiment.bench import global_update_latency
+    from .latency import global_update_latency
 
     result = global_update_latency(model, repetitions=args.repetitions, seed=args.seed)
     if args.json:
@@ -103,7 +103,7 @@ def _bench_global(args: argparse.Namespace, model: Any) -> int:
 
 def _bench_dense(args: argparse.Namespace, model: Any) -> int:
     from .._validation import check_probe_radius
-    from ..experiment.bench import dense_update_latency
+    from .latency import dense_update_latency
 
     repetitions = 3 if args.repetitions == 30 else args.repetitions  # 30 is the latency default
     result = dense_update_latency(
@@ -129,7 +129,7 @@ def _bench_dense(args: argparse.Namespace, model: Any) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from ..experiment.bench import decision_latency, update_latency
+    from .latency import decision_latency, update_latency
 
     if args.repetitions < 1:
         raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")
@@ -235,7 +235,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _bench_mixture(args: argparse.Namespace, model: Any) -> int:
     """``bench --criterion mi``: mi against dopt on the same belief, in the same run."""
-    from ..experiment.bench import mixture_latency
+    from .latency import mixture_latency
 
     report = mixture_latency(model, args.candidates, repetitions=args.repetitions, seed=args.seed)
     if args.json:

@@ -25,7 +25,7 @@ def add_parser(sub: Any) -> None:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from ..experiment.report import write_report
+    from ..report.writer import write_report
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be at least 1; received {args.workers}")

@@ -118,9 +118,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     import time
 
     from ..experiment.config import ExperimentConfig
-    from ..experiment.report import write_report
     from ..experiment.sweep import run_experiment
     from ..planning.planner import policy_names
+    from ..report.writer import write_report
 
     # Every argument error comes before any mesh is loaded or any work is done.
     if args.workers is not None and args.workers < 1:

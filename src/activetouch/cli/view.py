@@ -35,8 +35,8 @@ def add_parser(sub: Any) -> None:
 def _cmd_view(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..experiment.pages import write_episode_page
-    from ..experiment.replay import stored_episodes
+    from ..report.pages import write_episode_page
+    from ..report.replay import stored_episodes
 
     folder = Path(args.folder)
     if not folder.is_dir():

@@ -14,13 +14,12 @@ from ..estimation.estimators import ESTIMATORS, estimator_info
 from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.tiqf import TIQFOptions
 from ..planning.planner import PlannerOptions
+from ..sensors.factory import SENSORS
 
-__all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "SENSORS", "ExperimentConfig", "object_name"]
+__all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object_name"]
 
 DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
 DEFAULT_ESTIMATORS = ESTIMATORS
-#: Who executes a sweep's touches: the project's own geometry, or the Bullet physics engine.
-SENSORS = ("simulated", "bullet")
 
 
 def object_name(spec: str) -> str:
@@ -99,7 +98,7 @@ class ExperimentConfig:
         Who executes the touches: ``"simulated"`` (default), the project's own
         geometry (the ray's first hit, or the exact swept ball with a radius), or
         ``"bullet"``, a sphere fingertip in the Bullet physics engine
-        (:class:`~activetouch.experiment.bullet.BulletSensor`; needs the
+        (:class:`~activetouch.sensors.bullet.BulletSensor`; needs the
         ``physics`` extra and ``probe_radius > 0``).
     probe_radius : float
         The fingertip's radius, metres; 0 (default) is the paper's ideal point probe.
@@ -117,7 +116,7 @@ class ExperimentConfig:
     false_contacts : float
         The share of the policy's touches (after the random first ones) that stop
         early, at a uniform depth between the ray's origin and the object
-        (:class:`~activetouch.experiment.sensor.FalseContacts`); 0 (default): none.
+        (:class:`~activetouch.sensors.FalseContacts`); 0 (default): none.
         The estimator's model of them is ``hypotheses={"outlier_rate": ε}``.
     table : bool
         The object rests on a table, the plane ``z = 0``: the truth is one of its

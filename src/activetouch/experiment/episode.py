@@ -26,10 +26,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ActiveTouchError
-from ..estimation.estimators import estimator_info, make_estimator
-from ..estimation.hypotheses import HypothesesOptions, as_registration
-from ..estimation.information import ContactNormals
-from ..estimation.log import EvidenceLog
+from ..estimation.estimators import estimator_info
+from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.prior import PosePrior, RestingPrior
 from ..estimation.tiqf import TIQFOptions
 from ..geometry import so3
@@ -38,14 +36,14 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix, quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
 from ..objects.symmetry import nearest_equivalent, symmetries
-from ..planning.beliefs import belief_kind
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import MIXTURE_CRITERION, Proposal, make_planner
-from . import metrics
+from ..planning.planner import MIXTURE_CRITERION, Proposal
+from ..report import metrics
+from ..report.replay import EpisodeReplay
+from ..sensors import FalseContacts, FrontOfBall, TouchSensor, execute, make_sensor, random_touch
+from ..tracking.tracker import Tracker
 from .config import ExperimentConfig
-from .replay import EpisodeReplay
-from .sensor import FalseContacts, FrontOfBall, TouchSensor, execute, make_sensor, random_touch
 
 __all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode", "simulate_episode"]
 
@@ -154,107 +152,51 @@ def metric_points(model: ObjectModel, count: int) -> np.ndarray:
     return model.vertices[index]
 
 
-class _Track:
-    """The evidence of one episode and the estimator that turns it into an estimate."""
+def episode_prior(model: ObjectModel, config: ExperimentConfig, truth: Pose, initial: Pose) -> PosePrior:
+    """The prior of an episode's estimator: the table's, an unknown orientation, or the protocol's."""
+    if config.table:
+        return table_prior(model, config) if config.table_prior else _table_ignored(model, config)
+    if config.global_search:
+        # Orientation unknown: the box is centred at the true centroid moved by the
+        # initial translation error, so the centroid is uniform in the box.
+        centre = initial.translation + truth.rotation @ model.centroid
+        return PosePrior.unknown_orientation(centre, config.init_translation_m)
+    # The moment-matched Gaussian of the protocol's uniform initial error; a zero bound
+    # still needs a proper (tiny) prior.
+    return PosePrior.uniform(
+        initial,
+        max(np.radians(config.init_rotation_deg), MIN_PRIOR_ROTATION),
+        max(config.init_translation_m, MIN_PRIOR_TRANSLATION),
+    )
 
-    def __init__(
-        self,
-        model: ObjectModel,
-        config: ExperimentConfig,
-        estimator: str,
-        policy: str,
-        run: int,
-        truth: Pose,
-        initial: Pose,
-    ):
-        self.model = model
-        self.probe_radius = float(config.probe_radius)
-        self.normal_noise = config.normal_noise
-        self.options = TIQFOptions.build(**config.options)
-        self.noise = max(config.noise, MIN_NOISE)
-        self.log = EvidenceLog()
-        # The contacts (indices in the log) that stopped early on something else.
-        self.false: list[int] = []
-        self.prior: PosePrior
-        if config.table:
-            self.prior = table_prior(model, config) if config.table_prior else _table_ignored(model, config)
-        elif config.global_search:
-            # Orientation unknown: the box is centred at the true centroid moved by the
-            # initial translation error, so the centroid is uniform in the box.
-            centre = initial.translation + truth.rotation @ model.centroid
-            self.prior = PosePrior.unknown_orientation(centre, config.init_translation_m)
-        else:
-            # The moment-matched Gaussian of the protocol's uniform initial error; a
-            # zero bound still needs a proper (tiny) prior.
-            self.prior = PosePrior.uniform(
-                initial,
-                max(np.radians(config.init_rotation_deg), MIN_PRIOR_ROTATION),
-                max(config.init_translation_m, MIN_PRIOR_TRANSLATION),
-            )
-        self.estimator = make_estimator(
-            estimator,
-            model,
-            self.prior,
-            tiqf_options=self.options,
-            hypotheses_options=_hypotheses_options(config),
-            default_noise=self.noise,
-            seed=_seed_int(config, run),
-        )
-        info = estimator_info(estimator)
-        self.is_bank = info.modes  # its estimate is a PoseBelief: the bank's, with modes
-        self.belief: Any = None
-        if policy == MIXTURE_CRITERION:
-            self.planning_belief = "mixture"
-        else:
-            self.planning_belief = config.belief if config.belief != "auto" else info.belief
 
-    @property
-    def contacts(self) -> np.ndarray:
-        return self.log.contacts
+def _floor(
+    model: ObjectModel, config: ExperimentConfig, prior: PosePrior, rays: np.ndarray, truth: Pose
+) -> tuple[float, float]:
+    """Cramér-Rao floors (rotation degrees, position metres) of the touches ``rays`` (n, 6).
 
-    def for_planner(self, estimate: Any) -> Any:
-        """What the planner scores: the estimate itself, or the TIQF belief at the bank's estimate."""
-        if self.is_bank and belief_kind(self.planning_belief).registration:
-            return as_registration(self.model, estimate, self.contacts, self.options)
-        return estimate
-
-    def floor(self, truth: Pose) -> tuple[float, float]:
-        """Cramér-Rao floors (rotation degrees, position metres) of the touches so far.
-
-        The physical probe's rows (a ball's, whatever the estimator is told), so that
-        the floor is what the touches allowed; a grazing touch that the exact ball
-        misses at the truth adds nothing, and neither does a false contact (what an
-        oracle that knew which contacts were false would have).
-        """
-        rays = np.delete(self.log.rays, self.false, axis=0)
-        if self.probe_radius > 0:
-            # Another engine's touch may graze where the exact ball passes a hair's breadth clear
-            # (Bullet stops within its tolerance): such a touch carries no information of the model's.
-            hit = self.model.intersect(rays[:, :3], rays[:, 3:], truth, radius=self.probe_radius).hit
-            rays = rays[hit]
-        cov = cramer_rao(
-            self.model,
-            truth,
-            rays[:, :3],
-            rays[:, 3:],
-            self.noise,
-            self.prior,
-            probe_radius=self.probe_radius,
-            normal_noise=self.normal_noise,
-        )
-        return floor_rms(cov, truth, self.model.centroid)
-
-    def measured_normals(self) -> ContactNormals | None:
-        """The contacts' measured normals for the planner (``None`` without normals)."""
-        normals, sd = self.log.normals, self.log.normal_noise
-        return None if normals is None or sd is None else ContactNormals(normals, sd)
-
-    def register(self) -> Any:
-        """Estimate from every contact so far (``None`` while they fix no pose)."""
-        estimate = self.estimator.update(self.log)
-        if self.is_bank:
-            self.belief = estimate
-        return estimate
+    The physical probe's rows (a ball's, whatever the estimator is told), so that the
+    floor is what the touches allowed; a grazing touch that the exact ball misses at
+    the truth adds nothing, and neither does a false contact (the caller leaves them
+    out: what an oracle that knew which contacts were false would have).
+    """
+    radius = float(config.probe_radius)
+    if radius > 0:
+        # Another engine's touch may graze where the exact ball passes a hair's breadth clear
+        # (Bullet stops within its tolerance): such a touch carries no information of the model's.
+        hit = model.intersect(rays[:, :3], rays[:, 3:], truth, radius=radius).hit
+        rays = rays[hit]
+    cov = cramer_rao(
+        model,
+        truth,
+        rays[:, :3],
+        rays[:, 3:],
+        max(config.noise, MIN_NOISE),
+        prior,
+        probe_radius=radius,
+        normal_noise=config.normal_noise,
+    )
+    return floor_rms(cov, truth, model.centroid)
 
 
 def _hypotheses_options(config: ExperimentConfig) -> HypothesesOptions:
@@ -302,7 +244,7 @@ def simulate_episode(
     """
     episode = _Episode(model, config, policy, run, estimator)
     rows = episode.run()
-    return rows, episode.replay.to_dict(episode.track.log, episode.track.false)
+    return rows, episode.replay.to_dict(episode.tracker.log, episode.false_contacts)
 
 
 class _Episode:
@@ -317,34 +259,47 @@ class _Episode:
             estimator,
         )
         self.truth, self.initial = episode_poses(config, run, model)
-        self.track = _Track(model, config, estimator, policy, run, self.truth, self.initial)
-        kwargs: dict[str, Any] = {
-            "tiqf_options": self.track.options,
+        noise = max(config.noise, MIN_NOISE)
+        self.table = TABLE if config.table else None
+        planner: dict[str, Any] = {
             "max_incidence_deg": config.max_incidence_deg,
+            "alpha": config.alpha,
+            # mi plans on the mixture of modes; the others on the sweep's belief or the estimator's own.
+            "belief": "mixture"
+            if policy == MIXTURE_CRITERION
+            else (config.belief if config.belief != "auto" else estimator_info(estimator).belief),
+            "noise": noise,
         }
+        if config.normal_noise is not None:
+            planner["normal_noise"] = config.normal_noise
+        if config.estimator_probe_radius > 0:
+            planner["hypotheses_options"] = _hypotheses_options(config)
+        if self.table is not None and config.table_prior:
+            planner["support_plane"] = self.table
+        planner.update(config.planner)
+        self.tracker = Tracker(
+            model,
+            episode_prior(model, config, self.truth, self.initial),
+            estimator=estimator,
+            policy=policy,
+            n_candidates=config.candidates,
+            tiqf_options=TIQFOptions.build(**config.options),
+            hypotheses_options=_hypotheses_options(config),
+            default_noise=noise,
+            seed=_seed_int(config, run),
+            planner=planner,
+        )
+        # The contacts (indices in the log) that stopped early on something else.
+        self.false_contacts: list[int] = []
         self.first = CandidateSampler(
             model,
             1,
             max_incidence_deg=config.max_incidence_deg,
             support_plane=TABLE if config.table and config.table_prior else None,
         )
-        kwargs.update(belief=self.track.planning_belief, noise=self.track.noise)
-        if config.normal_noise is not None:
-            kwargs["normal_noise"] = config.normal_noise
-        if config.estimator_probe_radius > 0:
-            kwargs["hypotheses_options"] = _hypotheses_options(config)
-        self.table = TABLE if config.table else None
         # A contact this close to the table is the table's: logged as a miss of the object.
-        self.table_rule = (
-            None if self.table is None else (self.table, config.estimator_probe_radius, self.track.noise)
-        )
-        if self.table is not None and config.table_prior:
-            kwargs["support_plane"] = self.table
-        kwargs.update(config.planner)
-        self.planner = make_planner(model, policy, config.candidates, alpha=config.alpha, **kwargs)
-        self.fallback_planner = make_planner(model, "random", config.candidates, **kwargs)
-        kind = self.planner.kind
-        self.plan_prior = self.track.prior if kind.needs_prior else None
+        self.table_rule = None if self.table is None else (self.table, config.estimator_probe_radius, noise)
+        kind = self.tracker.planner.kind
         # The criteria's choices on the same candidates, where a hit rule picks among them.
         self.compare = COMPARED if kind.hit_weighted and not kind.needs_modes else ()
         self.points = metric_points(model, config.metric_points)
@@ -388,13 +343,13 @@ class _Episode:
         policy_rng = _stream(self.config, self.run_index, Stream.POLICY, _policy_key(self.policy))
         if self.false is not None:
             self.false.active = True  # the first touches are the robot's own, clean
-        while len(self.track.log.contacts) < self.config.touches:
+        while len(self.tracker.log.contacts) < self.config.touches:
             estimate = self._policy_touch(estimate, policy_rng)
         return self.rows
 
     def _first_touches(self) -> tuple[Any, int]:
         """Random touches aimed where the prior lets the object be, until the contacts fix a pose."""
-        track, rng = self.track, self.sensor.rng
+        tracker, rng = self.tracker, self.sensor.rng
         misses = 0
         estimate = None
         while estimate is None:
@@ -404,9 +359,9 @@ class _Episode:
                 random_touch(
                     self.sensor,
                     self.first,
-                    track.prior,
+                    tracker.prior,
                     rng,
-                    track.log,
+                    tracker.log,
                     backoff=self.backoff,
                     table=self.table_rule,
                 )
@@ -414,26 +369,19 @@ class _Episode:
             ):
                 misses += 1
                 continue
-            if len(track.log.contacts) >= self.config.random_touches:
-                estimate = track.register()
+            if len(tracker.log.contacts) >= self.config.random_touches:
+                estimate = tracker.update()
         return estimate, misses
 
     def _policy_touch(self, estimate: Any, rng: np.random.Generator) -> Any:
         """One planned touch: plan, execute, and plan again after a miss (randomly after ``max_misses``)."""
-        track = self.track
+        tracker = self.tracker
         misses = 0
         decision = 0.0
         while True:
             fallback = misses >= self.config.max_misses
             start = time.perf_counter()
-            proposal = (self.fallback_planner if fallback else self.planner).propose(
-                track.for_planner(estimate),
-                track.contacts,
-                rng,
-                prior=self.plan_prior,
-                compare=self.compare,
-                normals=track.measured_normals(),
-            )
+            proposal = tracker.propose(rng, fallback=fallback, compare=self.compare)
             decision += time.perf_counter() - start
             origin, contact = execute(self.sensor, proposal.origin, proposal.direction, self.backoff)
             if contact is not None and self.table_rule is not None:
@@ -443,16 +391,16 @@ class _Episode:
             if contact is not None:
                 break
             misses += 1
-            track.log.add_miss(origin, proposal.direction)
+            # Logged without an update: the protocol plans again on the same estimate.
+            tracker.log.add_miss(origin, proposal.direction)
             if misses > HARD_MISS_LIMIT:
                 raise EpisodeError(f"{misses} rays in a row missed the object, random ones included")
         if self.false is not None and self.false.last_false:
-            track.false.append(len(track.log.contacts))
-        track.log.add_contact(
+            self.false_contacts.append(len(tracker.log.contacts))
+        estimate = tracker.add_contact(
             contact, None, origin, proposal.direction, self.sensor.last_normal, self.sensor.normal_noise
         )
         choices = ";".join(f"{name}={index}" for name, index in proposal.choices.items())
-        estimate = track.register()
         self._record(estimate, decision, misses=misses, fallback=fallback, choices=choices, proposal=proposal)
         return estimate
 
@@ -469,8 +417,15 @@ class _Episode:
         points, model = self.points, self.model
         pose = estimate.pose
         truth = nearest_equivalent(pose, self.truth, self.symmetric, model.centroid)
-        belief = self.track.belief
-        crb_rotation, crb_position = self.track.floor(self.truth)
+        tracker = self.tracker
+        belief = tracker.belief
+        crb_rotation, crb_position = _floor(
+            model,
+            self.config,
+            tracker.prior,
+            np.delete(tracker.log.rays, self.false_contacts, axis=0),
+            self.truth,
+        )
         self.rows.append(
             {
                 "object": model.name,
@@ -478,7 +433,7 @@ class _Episode:
                 "policy": self.policy,
                 "run": self.run_index,
                 "seed": self.config.seed,
-                "touch": len(self.track.log.contacts),
+                "touch": len(tracker.log.contacts),
                 "position_error_m": metrics.position_error(pose, truth),
                 "rotation_error_deg": metrics.rotation_error_deg(pose, truth),
                 "add_m": metrics.add(points, pose, truth),
@@ -491,18 +446,18 @@ class _Episode:
                 "converged": estimate.converged,
                 "nees": "" if belief is None else belief.nees(truth),
                 "ambiguous": "" if belief is None else belief.ambiguous,
-                "belief": self.track.planning_belief,
+                "belief": tracker.planner.belief,
                 "crb_rotation_deg": crb_rotation,
                 "crb_position_m": crb_position,
                 "choices": choices,
                 "failure": "",
                 "confidence": "" if belief is None else belief.confidence,
                 "modes": "" if belief is None else len(belief.modes),
-                "false_contacts": len(self.track.false),
+                "false_contacts": len(self.false_contacts),
                 "outliers": "" if belief is None else len(belief.likely_outliers),
                 "outliers_caught": ""
                 if belief is None
-                else len(set(belief.likely_outliers) & set(self.track.false)),
+                else len(set(belief.likely_outliers) & set(self.false_contacts)),
             }
         )
-        self.replay.add(self.track.log, estimate, proposal, self.rows[-1])
+        self.replay.add(tracker.log, estimate, proposal, self.rows[-1])

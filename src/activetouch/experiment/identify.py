@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import replace_text
 from ..errors import InputError
 from ..estimation.estimators import make_estimator
 from ..estimation.hypotheses import HypothesesOptions, PoseBelief, library_evidence
@@ -36,10 +37,10 @@ from ..objects.model import ObjectModel
 from ..objects.shapes import clipped
 from ..planning.candidates import CandidateSampler
 from ..planning.planner import LibraryPlanner, make_planner
+from ..report.rows import format_value
+from ..sensors import SimulatedSensor, execute, random_touch
 from .config import ExperimentConfig
 from .episode import episode_poses
-from .sensor import SimulatedSensor, execute, random_touch
-from .storage import format_value, replace_text
 
 __all__ = [
     "DEFAULT_LIBRARY",

@@ -19,23 +19,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..atomic import append_text, replace_text
 from ..errors import ActiveTouchError, BackendError, InputError
 from ..objects.model import ObjectModel
+from ..report.replay import keep_replays, replay_key, sort_replays, write_meshes, write_replay
+from ..report.rows import RESULTS, read_rows
 from .config import ExperimentConfig, object_name
 from .episode import simulate_episode
-from .replay import keep_replays, replay_key, sort_replays, write_meshes, write_replay
-from .storage import (
-    CONFIG,
-    LEDGER,
-    RESULTS,
-    append_text,
-    csv_block,
-    failure_row,
-    read_rows,
-    replace_text,
-    sort_key,
-    versions,
-)
+from .storage import CONFIG, LEDGER, csv_block, failure_row, sort_key, versions
 
 __all__ = ["SweepReport", "run_experiment"]
 

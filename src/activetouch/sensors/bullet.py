@@ -31,7 +31,7 @@ from ..errors import BackendError, InputError
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .sensor import noisy_normal
+from .noise import noisy_normal
 
 __all__ = ["BulletSensor", "bullet_available"]
 

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from .storage import COLUMNS, read_rows
+from .rows import COLUMNS, read_rows
 
 SUMMARY_TOUCHES = (5, 10, 15, 30, 50)
 

@@ -24,13 +24,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..atomic import append_bytes, replace_bytes, replace_text
 from ..errors import InputError
 from ..estimation.log import EvidenceLog
 from ..geometry.pose import Pose
 from ..objects.display import display_mesh
 from ..objects.model import ObjectModel
 from ..planning.planner import Proposal
-from .storage import append_bytes, replace_bytes, replace_text
 
 __all__ = [
     "EPISODES",

@@ -358,7 +358,7 @@ def mixture_latency(
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
     from ..planning.planner import make_planner
-    from .sensor import SimulatedSensor, random_touch
+    from ..sensors import SimulatedSensor, random_touch
 
     rng = np.random.default_rng(seed)
     truth, initial = _paper_start(seed, rng)
@@ -424,7 +424,7 @@ def update_latency(
     from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
-    from .sensor import SimulatedSensor, random_touch
+    from ..sensors import SimulatedSensor, random_touch
 
     if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
         from ..errors import InputError
@@ -512,7 +512,7 @@ def dense_update_latency(
     from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
-    from .sensor import SimulatedSensor
+    from ..sensors import SimulatedSensor
 
     options = HypothesesOptions(probe_radius=probe_radius)
     results: dict[str, Any] = {}
@@ -570,7 +570,7 @@ def global_update_latency(
     from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
-    from .sensor import SimulatedSensor, random_touch
+    from ..sensors import SimulatedSensor, random_touch
 
     if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
         from ..errors import InputError

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import replace_text
 from ..errors import InputError
 from .metrics import success
 from .replay import Key, read_meshes, read_replays, stored_episodes
@@ -35,7 +36,6 @@ from .statistics import (
     success_counts,
     wilson_interval,
 )
-from .storage import replace_text
 
 __all__ = [
     "REPORT",
@@ -60,7 +60,7 @@ COMPRESS_ABOVE = 20_000
 
 
 def _asset(name: str) -> str:
-    return (files("activetouch.experiment") / "assets" / name).read_text(encoding="utf-8")
+    return (files("activetouch.report") / "assets" / name).read_text(encoding="utf-8")
 
 
 def _data_element(data: Any) -> str:

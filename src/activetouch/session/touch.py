@@ -1,0 +1,448 @@
+"""The touch session: the loop a robot integrator closes, one contact at a time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import as_positive
+from ..errors import InputError
+from ..estimation.estimators import estimator_info
+from ..estimation.evidence import check_ray
+from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.log import EvidenceLog
+from ..estimation.prior import PosePrior, RestingPrior
+from ..estimation.tiqf import RegistrationResult, TIQFOptions
+from ..geometry.pose import Pose
+from ..objects.model import ObjectModel
+from ..planning.planner import DEFAULT_CRITERION, Proposal
+from ..spec import DEFAULT_NOISE, SessionSpec
+from ..tracking.tracker import Tracker
+from . import checks
+from .file import FORMAT, VERSION, read_one_object, read_session_file, write_json
+
+__all__ = ["TouchSession"]
+
+FloatArray = NDArray[np.float64]
+
+
+class TouchSession:
+    """State of one object being touched: contacts, estimate, next proposal.
+
+    Every keyword but the last four is a field of the session contract,
+    :class:`~activetouch.spec.SessionSpec`, and documented there; :meth:`from_spec`
+    builds a session from one, and :attr:`spec` gives it back. The command line and
+    the service build their sessions the same way. The evidence, the estimator and the
+    planner meet in the session's :class:`~activetouch.tracking.Tracker`.
+
+    Parameters
+    ----------
+    model : ObjectModel
+        The object.
+    initial_pose : Pose or None
+        A rough pose (from vision, say), world frame; ``None`` with an
+        unknown-orientation ``prior`` (:meth:`PosePrior.unknown_orientation`).
+    tolerance : (float, float), optional
+        The tolerance of the estimate's confidence, (rotation radians, frame-origin
+        metres); default the success test, 5 degrees and 5 mm. A shorthand for
+        ``hypotheses_options``' ``tolerance_rotation`` and ``tolerance_translation``.
+    evidence : EvidenceLog, optional
+        Evidence to start from (values already validated), taken in its order as
+        if it came one event at a time; :meth:`load` uses it.
+    source : dict, optional
+        How to reload the model (``{"mesh": path, "scale_to": value}``); stored by
+        :meth:`save`. Default: the model's own :attr:`~ObjectModel.source`.
+    planner_options : dict, optional
+        Extra :func:`~activetouch.planning.planner.make_planner` keywords
+        (``forbidden_directions``, ``workspace``, ``max_incidence_deg``, ``belief``,
+        ``normal_noise`` ...).
+    """
+
+    def __init__(
+        self,
+        model: ObjectModel,
+        initial_pose: Pose | None,
+        *,
+        estimator: str = "hypotheses",
+        prior: PosePrior | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
+        criterion: str = DEFAULT_CRITERION,
+        n_candidates: int = 100,
+        seed: int = 0,
+        default_noise: float = DEFAULT_NOISE,
+        check_units: bool = True,
+        tiqf_options: TIQFOptions | None = None,
+        planner_options: dict[str, Any] | None = None,
+        source: dict[str, Any] | None = None,
+        evidence: EvidenceLog | None = None,
+        tolerance: tuple[float, float] | None = None,
+        probe_radius: float = 0.0,
+    ) -> None:
+        if not isinstance(model, ObjectModel):
+            raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        options = hypotheses_options if hypotheses_options is not None else HypothesesOptions()
+        if tolerance is not None:
+            try:
+                rotation, translation = tolerance
+            except (TypeError, ValueError):
+                raise InputError("tolerance must be (radians, metres)") from None
+            options = HypothesesOptions.build(
+                options,
+                tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
+                tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
+            )
+        self.source = dict(source) if source else dict(model.source)
+        spec = SessionSpec(
+            mesh=str(self.source.get("mesh") or model.name),
+            scale_to=self.source.get("scale_to"),
+            initial_pose=initial_pose,
+            prior=prior,
+            estimator=estimator,
+            criterion=criterion,
+            n_candidates=n_candidates,
+            seed=seed,
+            default_noise=default_noise,
+            check_units=check_units,
+            hypotheses_options=options,
+            tiqf_options=tiqf_options if tiqf_options is not None else TIQFOptions(),
+            planner_options=planner_options or {},
+            probe_radius=probe_radius,
+        )
+        self._start(model, spec, evidence)
+
+    @classmethod
+    def from_spec(
+        cls, spec: SessionSpec, model: ObjectModel | None = None, *, evidence: EvidenceLog | None = None
+    ) -> TouchSession:
+        """A session from its contract; the model is loaded from ``spec.mesh`` unless given."""
+        if not isinstance(spec, SessionSpec):
+            raise InputError(f"spec must be an activetouch.SessionSpec; received {type(spec).__name__}")
+        if len(spec.meshes) > 1:
+            raise InputError(
+                f"the spec names {len(spec.meshes)} meshes: a library session (LibrarySession.from_spec, "
+                "or open_session)"
+            )
+        if model is None:
+            model = ObjectModel.load(spec.mesh, scale_to=spec.scale_to)
+        session = cls.__new__(cls)
+        session.source = {**model.source, "mesh": model.source.get("mesh") or spec.mesh}
+        cls._start(session, model, spec, evidence)
+        return session
+
+    @property
+    def spec(self) -> SessionSpec:
+        """The session's contract: everything that determines it but its evidence."""
+        return self._spec
+
+    def _start(self, model: ObjectModel, spec: SessionSpec, evidence: EvidenceLog | None) -> None:
+        initial_pose, prior = spec.initial_pose, spec.prior
+        info = estimator_info(spec.estimator)
+        if prior is not None and not prior.orientation_known:
+            initial_pose = prior.pose  # a placeholder: make_estimator refuses one that needs a real pose
+        assert initial_pose is not None  # the spec refuses a missing pose with a known orientation
+        if prior is None:
+            prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
+        elif prior.orientation_known and not (
+            np.allclose(prior.pose.quaternion, initial_pose.quaternion)
+            and np.allclose(prior.pose.translation, initial_pose.translation)
+        ):
+            raise InputError("the prior's pose must be the session's initial_pose")
+        if isinstance(prior, RestingPrior):
+            prior = prior.bound(model)  # its stable poses are the model's
+        self._spec = spec
+        self.model = model
+        self.initial_pose = initial_pose
+        self.prior = prior
+        planning: dict[str, Any] = {
+            # The 6-D belief with the hypotheses estimator, TIQF's 4x4 with tiqf, unless told.
+            "belief": info.belief,
+            "noise": spec.default_noise,
+            "hypotheses_options": spec.hypotheses_options,
+        }
+        if isinstance(prior, RestingPrior):
+            planning["support_plane"] = prior.plane  # no ray through the table
+        planning.update(spec.planner_options)
+        self.tracker = Tracker(
+            model,
+            prior,
+            estimator=spec.estimator,
+            policy=spec.criterion,
+            n_candidates=spec.n_candidates,
+            tiqf_options=spec.tiqf_options,
+            hypotheses_options=spec.hypotheses_options,
+            default_noise=spec.default_noise,
+            seed=spec.seed,
+            planner=planning,
+        )
+        if evidence is not None:
+            self.tracker.replay(evidence)
+
+    # The spec's fields, read where the session is used.
+    estimator = property(lambda self: self._spec.estimator)
+    criterion = property(lambda self: self._spec.criterion)
+    n_candidates = property(lambda self: self._spec.n_candidates)
+    seed = property(lambda self: self._spec.seed)
+    default_noise = property(lambda self: self._spec.default_noise)
+    check_units = property(lambda self: self._spec.check_units)
+    probe_radius = property(lambda self: self._spec.probe_radius)
+    hypotheses_options = property(lambda self: self._spec.hypotheses_options)
+    tiqf_options = property(lambda self: self._spec.tiqf_options)
+    planner_options = property(lambda self: dict(self._spec.planner_options))
+    planner = property(lambda self: self.tracker.planner)
+
+    @property
+    def contacts(self) -> FloatArray:
+        """Contacts so far, world frame, metres, shape (n, 3)."""
+        return self.tracker.log.contacts
+
+    @property
+    def misses(self) -> int:
+        """Rays reported as missing the object."""
+        return self.tracker.log.misses
+
+    @property
+    def noise(self) -> FloatArray | None:
+        """Per-contact standard deviations (m), or ``None`` when no contact gave one."""
+        return self.tracker.log.noise(self.default_noise)
+
+    @property
+    def evidence(self) -> EvidenceLog:
+        """The session's evidence in the order it came (read it; add through the session)."""
+        return self.tracker.log
+
+    @property
+    def estimate(self) -> PoseBelief | RegistrationResult | None:
+        """The latest estimate (``None`` before three usable contacts).
+
+        A :class:`~activetouch.estimation.hypotheses.PoseBelief` (6x6 covariance, hypotheses,
+        ambiguity) with the ``hypotheses`` estimator, a
+        :class:`~activetouch.estimation.tiqf.RegistrationResult` (4x4 quaternion covariance)
+        with ``tiqf``.
+        """
+        return self.tracker.estimate
+
+    def summary(self) -> dict[str, Any]:
+        """The session's state as JSON: ``contacts`` and ``misses`` (counts) and ``estimate``.
+
+        ``estimate`` is ``None`` before three usable contacts, otherwise the estimate's
+        own ``to_dict()`` (:meth:`PoseBelief.to_dict
+        <activetouch.estimation.hypotheses.PoseBelief.to_dict>` or
+        :meth:`RegistrationResult.to_dict
+        <activetouch.estimation.tiqf.RegistrationResult.to_dict>`). ``activetouch
+        estimate --json`` and the service's ``/estimate`` print exactly this.
+        """
+        estimate = self.estimate
+        return {
+            "contacts": len(self.contacts),
+            "misses": self.misses,
+            "estimate": None if estimate is None else estimate.to_dict(),
+        }
+
+    @property
+    def pose(self) -> Pose:
+        """Current pose estimate, or the initial pose before the first estimate."""
+        estimate = self.estimate
+        return estimate.pose if estimate is not None else self.initial_pose
+
+    def add_contact(
+        self,
+        point: Any,
+        noise: float | None = None,
+        *,
+        origin: Any = None,
+        direction: Any = None,
+        normal: Any = None,
+        normal_noise: float | None = None,
+    ) -> PoseBelief | RegistrationResult | None:
+        """Add one contact (3,), metres, optionally with its s.d. and executed ray; re-estimate.
+
+        Parameters
+        ----------
+        point : array-like, shape (3,)
+            The contact, world frame, metres.
+        noise : float, optional
+            Its standard deviation, metres (default ``default_noise``).
+        origin, direction : array-like, shape (3,), optional
+            The ray the robot executed (unit direction). The ``hypotheses``
+            estimator then uses the exact ray likelihood; without it the contact is
+            scored point-to-plane.
+        normal : array-like, shape (3,), optional
+            The measured contact normal (an F/T fingertip, a tactile skin): unit,
+            world frame, pointing **out of the object, towards the probe**. The
+            ``hypotheses`` estimator scores it with a von Mises-Fisher term
+            (``docs/estimators.md``); a contact without one scores as before.
+        normal_noise : float, optional
+            Its standard deviation, radians (default :data:`DEFAULT_NORMAL_NOISE`, 10°).
+
+        Returns the new estimate, or ``None`` while fewer than three (non-collinear)
+        contacts are known.
+        """
+        p, sigma, o, d = checks.checked_contact(
+            point, noise, origin, direction, default_noise=self.default_noise
+        )
+        n, n_sd = checks.checked_normal(normal, normal_noise, d, self.estimator)
+        return self._add([(p, sigma, o, d, n, n_sd)], single=True)
+
+    def add_contacts(
+        self,
+        points: Any,
+        noise: Any = None,
+        *,
+        origins: Any = None,
+        directions: Any = None,
+        normals: Any = None,
+        normal_noise: Any = None,
+    ) -> PoseBelief | RegistrationResult | None:
+        """Add many contacts at once (a tactile array, a sliding finger, a file) with one update.
+
+        Parameters
+        ----------
+        points : array-like, shape (n, 3)
+            The contacts, world frame, metres, in the order they came.
+        noise : float or sequence of shape (n,), optional
+            Their standard deviations, metres; ``None`` (for all, or per contact)
+            means ``default_noise``.
+        origins, directions : array-like, shape (n, 3), optional
+            The executed rays; a row of NaN marks a contact without its ray.
+        normals : array-like, shape (n, 3), optional
+            Measured outward normals (see :meth:`add_contact`); a row of NaN marks a
+            contact without one.
+        normal_noise : float or array-like, shape (n,), optional
+            Their standard deviations, radians (default 10°).
+
+        One update of the estimator for the whole batch, so the cost grows with the
+        contacts once, not once per contact; the bank's estimate can differ slightly
+        from that of the same contacts added one by one (its refinement is
+        incremental). A saved session replays the batch as one update.
+        """
+        rows = checks.checked_batch(
+            points,
+            noise,
+            origins,
+            directions,
+            normals,
+            normal_noise,
+            default_noise=self.default_noise,
+            estimator=self.estimator,
+        )
+        return self._add(rows, single=False)
+
+    def _add(self, rows: list[checks.Contact], *, single: bool) -> PoseBelief | RegistrationResult | None:
+        """Log checked contacts with one update; those on a resting prior's table as misses."""
+        points = np.array([row[0] for row in rows]).reshape(-1, 3)
+        table = checks.on_table(
+            self.prior, points, [row[1] for row in rows], self.default_noise, self.probe_radius
+        )
+        if np.any(table):
+            if any(rows[k][2] is None for k in np.flatnonzero(table)):
+                first = int(np.flatnonzero(table)[0]) + 1
+                where = "the contact is" if single else f"contact {first} of {len(rows)} is"
+                raise InputError(
+                    f"{where} on the table the object rests on, not on the object; give its ray "
+                    f"to record it as a miss{' of the object' if single else ''}, or leave it out"
+                )
+            checks.warn_table(int(np.count_nonzero(table)))
+        if self.check_units and not np.all(table):
+            what = "the contact" if single else "the contacts"
+            checks.check_units(self.model, self.prior, self.initial_pose, points[~table], what)
+        log = self.tracker.log
+        for k, row in enumerate(rows):
+            if table[k]:
+                log.add_miss(row[2], row[3])
+            else:
+                log.add_contact(*row)
+        if rows:
+            self.tracker.update()
+        return self.estimate
+
+    def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
+        """Report that the ray ``(origin, direction)`` touched nothing; re-estimate.
+
+        The ``hypotheses`` estimator takes it as evidence against every pose at
+        which that ray would hit; with either estimator the next proposal differs.
+        """
+        o, d = check_ray(origin, direction, "the missed ray")
+        return self.tracker.add_miss(o, d)
+
+    def add_misses(self, origins: Any, directions: Any) -> PoseBelief | RegistrationResult | None:
+        """Report many rays (n, 3) that touched nothing, with one update."""
+        rays = checks.checked_misses(origins, directions)
+        for ray in rays:
+            self.tracker.log.add_miss(*ray)
+        if rays and self.tracker.estimator.uses_misses:
+            self.tracker.update()
+        return self.estimate
+
+    def retract(self, index: int, kind: str = "contact") -> PoseBelief | RegistrationResult | None:
+        """Take back a contact (or, with ``kind="miss"``, a missed ray), as if it had never come.
+
+        Parameters
+        ----------
+        index : int
+            Its position among the session's contacts (or misses), 0-based, in the
+            order they came: after a retraction the later ones move up by one.
+        kind : {"contact", "miss"}
+
+        Returns
+        -------
+        The estimate of the session without it, bit for bit the same as a session
+        that never received it: the evidence is replayed without it, with the same
+        updates (the bank is incremental, so re-estimating from the rest at once
+        would settle elsewhere where the likelihood has several basins).
+        """
+        if kind not in ("contact", "miss"):
+            raise InputError(f"kind must be 'contact' or 'miss'; received {kind!r}")
+        count = len(self.contacts) if kind == "contact" else self.misses
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
+            held = f"{count} {'contacts' if kind == 'contact' else 'misses'}"
+            raise InputError(
+                f"no {kind} {index!r} to retract: the session holds {held}"
+                + (f", numbered 0 to {count - 1}" if count else "")
+            )
+        self._start(self.model, self.spec, self.tracker.log.without(kind, int(index)))
+        return self.estimate
+
+    def propose(self) -> Proposal:
+        """The next touch: the planner's choice, or a random ray before the first estimate.
+
+        Before the first estimate the ray is aimed at a pose drawn from the prior
+        (:meth:`~activetouch.planning.candidates.CandidateSampler.aim`); its
+        ``predicted_contact`` is where it touches the object at that draw.
+        """
+        return self.tracker.propose(np.random.default_rng([self.seed, len(self.contacts), self.misses]))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready state: the spec, the model's identity and the evidence (the estimate is
+        recomputed on load, identically)."""
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "spec": self.spec.to_dict(),
+            "model": {**self.source, "name": self.model.name, "faces": len(self.model.faces)},
+            **self.tracker.log.to_dict(),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the session to a JSON file (atomically)."""
+        return write_json(Path(path), self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path, model: ObjectModel | None = None) -> TouchSession:
+        """Read a session saved by :meth:`save`; the model is reloaded from its source if not given."""
+        file = Path(path)
+        data = read_session_file(file)
+        if "models" in data:
+            raise InputError(f"{file}: a session over a library of objects; load it with LibrarySession.load")
+        try:
+            spec, model, source, evidence = read_one_object(data, file, model)
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"{file}: a damaged session file ({type(exc).__name__}: {exc})") from None
+        session = cls.__new__(cls)
+        session.source = source
+        cls._start(session, model, spec, evidence)
+        return session

@@ -1,0 +1,87 @@
+"""Which object: the belief over (object, pose) from one tracker per library object, and its touch."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from ..estimation.belief import PoseBelief
+from ..estimation.hypotheses import library_evidence
+from ..estimation.library import LibraryBelief, library_belief
+from ..planning.planner import LibraryPlanner, Proposal
+from .tracker import Tracker
+
+__all__ = ["LibraryTracker"]
+
+
+class LibraryTracker:
+    """The trackers of a library's objects, which take the same touches, and the belief over them.
+
+    Each object's evidence is over its bank's modes and every other bank's, refitted to
+    it (:func:`~activetouch.estimation.hypotheses.library_evidence`), computed once per
+    update of the trackers; ``mi`` proposes the touch that tells objects and their
+    modes apart (:class:`~activetouch.planning.planner.LibraryPlanner`).
+
+    Parameters
+    ----------
+    trackers : sequence of Tracker
+        One per object, in the library's order, with the ``hypotheses`` estimator and
+        the same evidence (one shared log, or equal copies of it).
+    names : sequence of str
+        The objects' names.
+    """
+
+    def __init__(self, trackers: Sequence[Tracker], names: Sequence[str]) -> None:
+        self.trackers = tuple(trackers)
+        self.names = tuple(names)
+        self._belief: tuple[tuple[object, ...], LibraryBelief] | None = None
+
+    def update(self) -> LibraryBelief | None:
+        """Update every tracker once on the shared log (marked once), and return the belief."""
+        first = self.trackers[0]
+        for tracker in self.trackers:
+            tracker.estimate = tracker.estimator.update(first.log)
+        first.log.mark_update()
+        return self.belief
+
+    @property
+    def belief(self) -> LibraryBelief | None:
+        """The belief over (object, pose); ``None`` while any object has no estimate."""
+        beliefs = [t.estimate for t in self.trackers]
+        if any(b is None for b in beliefs):
+            return None
+        log = self.trackers[0].log
+        key = (len(log), tuple(log.updates), *(id(b) for b in beliefs))
+        if self._belief is not None and self._belief[0] == key:
+            return self._belief[1]
+        assert all(isinstance(b, PoseBelief) for b in beliefs)  # the library needs the bank
+        first = self.trackers[0]
+        options = first.hypotheses_options
+        log_z = library_evidence(
+            [t.model for t in self.trackers],
+            beliefs,  # type: ignore[arg-type]
+            first.prior,
+            log.touches(first.default_noise),
+            options,
+        )
+        belief = library_belief(
+            self.names,
+            tuple(beliefs),  # type: ignore[arg-type]
+            confidence_threshold=options.confidence_threshold,
+            log_evidence=log_z,
+        )
+        self._belief = (key, belief)
+        return belief
+
+    def propose(self, rng: np.random.Generator) -> Proposal:
+        """The next touch on the belief over (object, pose); a random ray before the first estimate."""
+        belief = self.belief
+        first = self.trackers[0]
+        if belief is None:
+            return first.propose(rng)
+        if first.planner.kind.registration:
+            raise InputError("a library session plans on the 6-D belief or the mixture; not the TIQF belief")
+        planner = LibraryPlanner([t.planner for t in self.trackers])
+        return planner.propose(belief, first.log.contacts, rng, prior=first.prior, normals=first.normals())

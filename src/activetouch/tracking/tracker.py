@@ -1,0 +1,191 @@
+"""The tracker: where the evidence, the estimator and the planner of one object meet.
+
+A robot's session (:class:`~activetouch.session.TouchSession`), a simulated episode
+(:mod:`activetouch.experiment.episode`) and identification over a library
+(:mod:`.library`) all drive a :class:`Tracker`, so the simulation runs the robot's
+code path by construction: the same log, the same estimator adapter, the same
+conversion of the estimate into what the planner scores, the same proposal.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..estimation.belief import PoseBelief
+from ..estimation.estimators import estimator_info, make_estimator
+from ..estimation.hypotheses import HypothesesOptions, as_registration
+from ..estimation.information import ContactNormals
+from ..estimation.log import EvidenceLog
+from ..estimation.prior import PosePrior
+from ..estimation.registration import RegistrationResult
+from ..estimation.tiqf import TIQFOptions
+from ..objects.model import ObjectModel
+from ..planning.planner import NextBestTouch, Proposal, RandomTouch, make_planner
+
+__all__ = ["Estimate", "Tracker"]
+
+FloatArray = NDArray[np.float64]
+#: What an estimator gives: the bank's belief, TIQF's registration, or nothing yet.
+Estimate = PoseBelief | RegistrationResult | None
+
+
+class Tracker:
+    """One object's evidence log, its estimator and its planner, and the estimate between them.
+
+    Parameters
+    ----------
+    model : ObjectModel
+    prior : PosePrior
+        The prior the estimator starts from and the planner plans with (a resting prior
+        already bound to ``model``).
+    estimator : {"hypotheses", "tiqf"}
+    policy : str
+        The planner's policy: a criterion, ``"mi"`` or ``"random"``.
+    n_candidates : int
+        Candidate rays per proposal.
+    tiqf_options, hypotheses_options : TIQFOptions, HypothesesOptions
+        The estimators' options (TIQF's also build the TIQF belief the planner may score).
+    default_noise : float
+        The s.d. (m) of a contact logged without one.
+    seed : int
+        The seed of the estimator's draws.
+    planner : dict, optional
+        Every other :func:`~activetouch.planning.planner.make_planner` keyword
+        (``belief``, ``noise``, the sampler's, :class:`~activetouch.planning.planner.PlannerOptions` fields).
+    log : EvidenceLog, optional
+        The log to add to; a new one by default. Trackers of a library share one.
+    """
+
+    def __init__(
+        self,
+        model: ObjectModel,
+        prior: PosePrior,
+        *,
+        estimator: str,
+        policy: str,
+        n_candidates: int,
+        tiqf_options: TIQFOptions,
+        hypotheses_options: HypothesesOptions,
+        default_noise: float,
+        seed: int,
+        planner: dict[str, Any] | None = None,
+        log: EvidenceLog | None = None,
+    ) -> None:
+        self.model = model
+        self.prior = prior
+        self.tiqf_options = tiqf_options
+        self.hypotheses_options = hypotheses_options
+        self.default_noise = default_noise
+        self.info = estimator_info(estimator)
+        self.log = log if log is not None else EvidenceLog()
+        self.estimator = make_estimator(
+            estimator,
+            model,
+            prior,
+            tiqf_options=tiqf_options,
+            hypotheses_options=hypotheses_options,
+            default_noise=default_noise,
+            seed=seed,
+        )
+        self._planning = {"tiqf_options": tiqf_options, **(planner or {})}
+        self._n_candidates = n_candidates
+        self.planner: NextBestTouch | RandomTouch = make_planner(
+            model, policy, n_candidates, **self._planning
+        )
+        self._fallback: NextBestTouch | RandomTouch | None = None
+        self.estimate: Estimate = None
+        self._planner_input: RegistrationResult | None = None
+
+    @property
+    def belief(self) -> PoseBelief | None:
+        """The estimate where it is the bank's belief (with modes and a confidence), else ``None``."""
+        return self.estimate if isinstance(self.estimate, PoseBelief) else None
+
+    @property
+    def fallback(self) -> NextBestTouch | RandomTouch:
+        """A random planner with the same candidates, for when the policy's rays keep missing."""
+        if self._fallback is None:
+            self._fallback = make_planner(self.model, "random", self._n_candidates, **self._planning)
+        return self._fallback
+
+    def update(self) -> Estimate:
+        """Estimate from all the evidence in the log, and mark the update in it."""
+        self.estimate = self.estimator.update(self.log)
+        self.log.mark_update()
+        self._planner_input = None
+        return self.estimate
+
+    def add_contact(self, *values: Any) -> Estimate:
+        """Log one contact (:meth:`EvidenceLog.add_contact`'s values, checked already) and update."""
+        self.log.add_contact(*values)
+        return self.update()
+
+    def add_miss(self, origin: FloatArray, direction: FloatArray) -> Estimate:
+        """Log a missed ray; update where the estimator learns from misses."""
+        self.log.add_miss(origin, direction)
+        return self.update() if self.estimator.uses_misses else self.estimate
+
+    def replay(self, evidence: EvidenceLog) -> Estimate:
+        """Take the evidence of a log in its order, updating where that log was updated.
+
+        The bank is incremental: replaying the evidence in its order, with its updates
+        where they came, reproduces it exactly. TIQF registers all contacts at once, so
+        it needs only the last update.
+        """
+        marks = set(evidence.updates)
+        for count, (kind, values) in enumerate(evidence.events(), start=1):
+            if kind == "c":
+                self.log.add_contact(*values)
+            else:
+                self.log.add_miss(*values)
+            if (self.estimator.uses_misses and count in marks) or count == len(evidence):
+                self.update()
+        return self.estimate
+
+    def planner_input(self) -> PoseBelief | RegistrationResult:
+        """What the planner scores: the estimate, or TIQF's belief at the bank's estimate.
+
+        Raises ``ValueError`` before the first estimate.
+        """
+        estimate = self.estimate
+        if estimate is None:
+            raise ValueError("no estimate to plan on yet")
+        if isinstance(estimate, PoseBelief) and self.planner.kind.registration:
+            if self._planner_input is None:
+                self._planner_input = as_registration(
+                    self.model, estimate, self.log.contacts, self.tiqf_options
+                )
+            return self._planner_input
+        return estimate
+
+    def normals(self) -> ContactNormals | None:
+        """The contacts' measured normals for the planner (``None`` without normals)."""
+        normals, sd = self.log.normals, self.log.normal_noise
+        return None if normals is None or sd is None else ContactNormals(normals, sd)
+
+    def propose(
+        self, rng: np.random.Generator, *, fallback: bool = False, compare: tuple[str, ...] = ()
+    ) -> Proposal:
+        """The next touch on the estimate: the policy's (or, with ``fallback``, a random one).
+
+        ``compare`` names criteria whose choices among the same candidates are recorded
+        (:attr:`Proposal.choices`). Before the first estimate, a random ray aimed where
+        the prior lets the object be.
+        """
+        if self.estimate is None:
+            cands = self.planner.sampler.aim(self.prior, rng)
+            return Proposal(
+                cands.origins[0], cands.directions[0], cands.contacts[0], 0.0, 0, "random", cands, np.zeros(1)
+            )
+        planner = self.fallback if fallback else self.planner
+        return planner.propose(
+            self.planner_input(),
+            self.log.contacts,
+            rng,
+            prior=self.prior,
+            compare=compare,
+            normals=self.normals(),
+        )
