@@ -26,9 +26,7 @@ import numpy as np
 
 from ..atomic import replace_text
 from ..errors import InputError
-from ..estimation.estimators import make_estimator
-from ..estimation.hypotheses import HypothesesOptions, PoseBelief, library_evidence
-from ..estimation.library import library_belief
+from ..estimation.hypotheses import HypothesesOptions, PoseBelief
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import TIQFOptions
@@ -36,9 +34,9 @@ from ..geometry import so3
 from ..objects.model import ObjectModel
 from ..objects.shapes import clipped
 from ..planning.candidates import CandidateSampler
-from ..planning.planner import LibraryPlanner, make_planner
 from ..report.rows import format_value
 from ..sensors import SimulatedSensor, execute, random_touch
+from ..tracking import LibraryTracker, Tracker
 from .config import ExperimentConfig
 from .episode import episode_poses
 
@@ -143,34 +141,34 @@ def _episode(
         truth_model, truth, config.noise, np.random.default_rng([config.seed, run, 7002])
     )
     options = HypothesesOptions()
-    estimators = [
-        make_estimator(
-            "hypotheses",
-            m,
-            prior,
-            tiqf_options=TIQFOptions(),
-            hypotheses_options=options,
-            default_noise=config.noise,
-            seed=config.seed + run,
-        )
-        for m in models
-    ]
-    planners = [
-        make_planner(
-            m, policy, config.candidates, belief="6d", noise=config.noise, hypotheses_options=options
-        )
-        for m in models
-    ]
-    planner = LibraryPlanner(planners)
+    log = EvidenceLog()  # one log: every object takes the same touches
+    library = LibraryTracker(
+        [
+            Tracker(
+                m,
+                prior,
+                estimator="hypotheses",
+                policy=policy,
+                n_candidates=config.candidates,
+                tiqf_options=TIQFOptions(),
+                hypotheses_options=options,
+                default_noise=config.noise,
+                seed=config.seed + run,
+                planner={"belief": "6d", "noise": config.noise, "hypotheses_options": options},
+                log=log,
+            )
+            for m in models
+        ],
+        [m.name for m in models],
+    )
     aim = CandidateSampler(models[0], 1)
-    log = EvidenceLog()
     rows: list[dict[str, Any]] = []
     belief = None
     while len(log.contacts) < config.touches and len(log) < 4 * config.touches:
         if belief is None or len(log.contacts) < config.random_touches:
             random_touch(sensor, aim, prior, rng, log)
         else:
-            proposal = planner.propose(belief, log.contacts, rng, prior=prior)
+            proposal = library.propose(rng)
             origin, contact = execute(sensor, proposal.origin, proposal.direction)
             if contact is None:
                 log.add_miss(origin, proposal.direction)
@@ -178,12 +176,10 @@ def _episode(
                 log.add_contact(contact, None, origin, proposal.direction)
         if len(log.contacts) < 3 or (log.last_event == "m" and belief is not None):
             continue
-        beliefs = [e.update(log) for e in estimators]
-        if any(b is None for b in beliefs):
+        updated = library.update()
+        if updated is None:
             continue
-        log.mark_update()
-        log_z = library_evidence(models, beliefs, prior, log.touches(config.noise), options)  # type: ignore[arg-type]
-        belief = library_belief(tuple(m.name for m in models), tuple(beliefs), log_evidence=log_z)  # type: ignore[arg-type]
+        belief = updated
         rows.append(_row(policy, run, truth_model.name, len(log.contacts), belief, truth, truth_index))
     return rows
 

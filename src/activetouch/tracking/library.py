@@ -52,8 +52,10 @@ class LibraryTracker:
         beliefs = [t.estimate for t in self.trackers]
         if any(b is None for b in beliefs):
             return None
+        # A new estimate is a new object: the belief is the one of the trackers' last updates
+        # (the cached belief holds them, so their ids stay theirs), whatever came after them.
+        key = tuple(id(b) for b in beliefs)
         log = self.trackers[0].log
-        key = (len(log), tuple(log.updates), *(id(b) for b in beliefs))
         if self._belief is not None and self._belief[0] == key:
             return self._belief[1]
         assert all(isinstance(b, PoseBelief) for b in beliefs)  # the library needs the bank
