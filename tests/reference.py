@@ -19,7 +19,7 @@ from activetouch.estimation.likelihood import Likelihood, NormalEquations
 from activetouch.geometry import so3
 from activetouch.objects import raycast
 from activetouch.objects.model import ObjectModel
-from activetouch.objects.sweep import sphere_cast
+from activetouch.objects.sphere_cast import sphere_cast
 
 FloatArray = NDArray[np.float64]
 

@@ -184,3 +184,60 @@ def test_dir_shows_only_the_public_api() -> None:
     assert sorted(dir(at)) == sorted(at.__all__)
     for name in at.__all__:
         assert name in vars(at), name
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of a graph (module to the modules it imports): its strongly connected
+    components of more than one module, or of one that imports itself (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for other in sorted(edges.get(node, ())):
+            if other not in index:
+                visit(other)
+                low[node] = min(low[node], low[other])
+            elif other in stack:
+                low[node] = min(low[node], index[other])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                top = stack.pop()
+                component.append(top)
+                if top == node:
+                    break
+            if len(component) > 1 or node in edges.get(node, ()):
+                found.append(sorted(component))
+
+    for node in sorted(edges):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Every module of the package and the package modules it imports, lazily or not."""
+    graph: dict[str, set[str]] = {}
+    for file in sorted(PACKAGE.rglob("*.py")):
+        module = _module_of(file)
+        graph[module] = {target for _, target in _imports(file) if _is_module_path(target)} - {module}
+    return graph
+
+
+def test_no_import_cycle_anywhere() -> None:
+    # An import inside a function counts too: a cycle broken by importing late is still one.
+    graph = _import_graph()
+    assert len(graph) > 80 and "session.touch" in graph["session"]
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_check_finds_a_cycle() -> None:
+    graph = _import_graph()
+    # The old cycle of the sensors: the simulated sensor's module importing Bullet's, and back.
+    graph["sensors.bullet"] = graph["sensors.bullet"] | {"sensors.factory"}
+    assert ["sensors.bullet", "sensors.factory"] in _cycles(graph)
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

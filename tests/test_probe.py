@@ -21,7 +21,7 @@ from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.objects import raycast
-from activetouch.objects.sweep import FACE
+from activetouch.objects.sphere_cast import FACE
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.floor import cramer_rao
 from activetouch.sensors import SimulatedSensor

@@ -194,7 +194,7 @@ class HypothesesOptions:
         contact is the first hit of its ray. Above 0 a contact is the centre of a
         ball of this radius at first contact along its ray, and a hypothesis predicts
         it by sweeping the ball along the ray (the ray against the mesh offset by the
-        radius, exact: :mod:`activetouch.objects.sweep`); a missed ray means the
+        radius, exact: :mod:`activetouch.objects.sphere_cast`); a missed ray means the
         swept ball touched nothing. Not a tunable: the sensor's geometry.
     """
 

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from .._validation import as_float_array, as_points, as_positive, as_positive_int, check_probe_radius
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
-from . import grid, kdtree, raycast, shapes, sweep
+from . import grid, kdtree, raycast, shapes, sphere_cast
 from .data import NAMED_MESHES, SHIPPED_BUNNY, bunny_path, file_sha256, named_mesh_path
 from .raycast import RayHits
 
@@ -111,7 +111,7 @@ class ObjectModel:
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
         self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
-        self._triangle_tree: sweep.TriangleTree | None = None
+        self._triangle_tree: sphere_cast.TriangleTree | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -422,10 +422,10 @@ class ObjectModel:
             found.hit, _nan_rows(centres, found.hit), found.triangle, found.distance, found.normal @ rot.T
         )
 
-    def sweep(self, origins: FloatArray, directions: FloatArray, radius: float) -> sweep.SphereHits:
+    def sweep(self, origins: FloatArray, directions: FloatArray, radius: float) -> sphere_cast.SphereHits:
         """A ball of ``radius`` (m) swept along object-frame rays (unit directions): its first contacts.
 
-        Exact (faces, edges and vertices, :mod:`activetouch.objects.sweep`); the tree
+        Exact (faces, edges and vertices, :mod:`activetouch.objects.sphere_cast`); the tree
         of the triangles is built on first use. The point ray's first hit (the ray
         caster's, cheap) bounds each search: the ball touches by the time its centre
         reaches the surface, so only what lies before that hit is searched.
@@ -434,12 +434,12 @@ class ObjectModel:
         if tree is None:
             with self._lock:
                 if self._triangle_tree is None:
-                    self._triangle_tree = sweep.triangle_tree(self.vertices, self.faces)
+                    self._triangle_tree = sphere_cast.triangle_tree(self.vertices, self.faces)
                 tree = self._triangle_tree
         point = self.cast(origins, directions)
         # A slack of the radius: the caster rounds to float32, the bound must not cut the contact.
         upper = np.where(point.hit, point.distances + radius, np.inf)
-        return sweep.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree, upper)
+        return sphere_cast.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree, upper)
 
     def hit_normals(self, hits: RayHits, pose: Pose) -> FloatArray:
         """World-frame unit normals ``(n, 3)`` of the triangles that :meth:`cast` at ``pose`` hit.

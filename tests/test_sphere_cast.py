@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch.objects.sweep import EDGE, FACE, VERTEX, sphere_cast
+from activetouch.objects.sphere_cast import EDGE, FACE, VERTEX, sphere_cast
 
 
 def _rays(model: at.ObjectModel, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
