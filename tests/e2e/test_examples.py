@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.py"))
+EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.py"))
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
@@ -27,7 +27,7 @@ def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_every_example_is_named_in_the_docs_and_every_named_one_exists() -> None:
     # The docs point newcomers at examples: a renamed or removed script breaks a promise there.
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     docs = "\n".join(p.read_text(encoding="utf-8") for p in [root / "README.md", *root.glob("docs/*.md")])
     named = set(re.findall(r"examples/(\w+\.py)", docs))
     assert named, "the docs name no example"

@@ -16,8 +16,7 @@ from activetouch.geometry.quaternion import quaternion_from_rotation, rotation_f
 from activetouch.report.metrics import rotation_error_deg
 from activetouch.sensors import SimulatedSensor
 from activetouch.session import TouchSession
-
-from .loop import touch_until
+from tests.loop import touch_until
 
 
 def _scene(seed: int = 3) -> tuple[at.Pose, at.Pose]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import activetouch as at
 
 PACKAGE = Path(at.__file__).resolve().parent
-ARCHITECTURE = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
+ARCHITECTURE = Path(__file__).resolve().parents[2] / "docs" / "architecture.md"
 #: The layers in the order they may import: a module imports only from its own layer or below.
 ORDER = ("0", "1", "2", "3", "4", "5", "6", "top")
 

@@ -9,9 +9,8 @@ import activetouch as at
 from activetouch.estimation import kernels, tiqf
 from activetouch.geometry.quaternion import matrix_from_quaternion
 from activetouch.objects import kdtree
-
-from .reference import scipy_tree
-from .test_tiqf import _paper_case
+from tests.helpers import paper_case
+from tests.reference import scipy_tree
 
 
 def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -> None:
@@ -56,8 +55,8 @@ def test_compiled_loop_equals_numpy_loop(
 ) -> None:
     rng = np.random.default_rng(99)
     # Easy and hard inputs: few noisy contacts stall, many clean ones converge by the steps.
-    cases = [_paper_case(potato, rng, 20, noise=0.001) for _ in range(8)]
-    cases += [_paper_case(potato, rng, 6, noise=0.01) for _ in range(8)]
+    cases = [paper_case(potato, rng, 20, noise=0.001) for _ in range(8)]
+    cases += [paper_case(potato, rng, 6, noise=0.01) for _ in range(8)]
     options = at.TIQFOptions(correspondence=correspondence, covariance_mode=covariance, rho=0.01)
     compiled = [at.register_to_model(potato, c, p, options=options) for _, c, p in cases]
     plain = [_numpy_registration(potato, c, p, options) for _, c, p in cases]
@@ -126,7 +125,7 @@ def _numpy_registration(
 
 @pytest.mark.parametrize("patience", [0, 2])
 def test_refinement_bookkeeping_matches_numpy(patience: int, rng: np.random.Generator) -> None:
-    from .reference import lm_accept
+    from tests.reference import lm_accept
 
     count, n = 40, 7
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import activetouch as at
 from activetouch.objects.data import SHIPPED_BUNNY, file_sha256
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_the_changelog_opens_with_the_version_of_pyproject() -> None:

@@ -26,8 +26,7 @@ import activetouch as at
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
 from activetouch.experiment.storage import csv_block
-
-from .helpers import saved_data
+from tests.helpers import saved_data
 
 ROWS = saved_data("rows")
 #: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it

@@ -14,15 +14,12 @@ from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning import criteria
 from activetouch.planning.floor import cramer_rao, floor_rms
 from activetouch.planning.planner import NextBestTouch, PlannerOptions
-
-
-def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
-    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
+from tests.helpers import pose_from_rotvec
 
 
 @pytest.fixture(scope="module")
 def state(potato: at.ObjectModel) -> tuple:
-    pose = _pose([0.3, -0.2, 0.4], [0.1, 0.0, 0.2])
+    pose = pose_from_rotvec([0.3, -0.2, 0.4], [0.1, 0.0, 0.2])
     rng = np.random.default_rng(7)
     local = potato.surface_points[rng.choice(len(potato.surface_points), 8, replace=False)]
     contacts = pose.apply(local) + rng.normal(scale=0.002, size=local.shape)
@@ -130,7 +127,7 @@ def _ellipsoid() -> at.ObjectModel:
 
 def test_cramer_rao_is_the_inverse_of_a_finite_difference_fisher_information() -> None:
     model = _ellipsoid()
-    pose = _pose([0.2, 0.1, -0.3], [0.0, 0.0, 0.1])
+    pose = pose_from_rotvec([0.2, 0.1, -0.3], [0.0, 0.0, 0.1])
     rng = np.random.default_rng(3)
     directions = rng.normal(size=(40, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)

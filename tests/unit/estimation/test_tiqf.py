@@ -14,15 +14,7 @@ from activetouch.estimation import quaternion_filter as _filter
 from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.estimation.tiqf import TIQFOptions, pair_indices
 from activetouch.geometry import quaternion as Q
-
-
-def _random_quaternion(rng: np.random.Generator) -> np.ndarray:
-    return Q.quaternion_from_rotation(Rotation.random(random_state=int(rng.integers(2**31))))
-
-
-def _perturbed(q: np.ndarray, rng: np.random.Generator, max_deg: float = 30.0) -> np.ndarray:
-    error = Rotation.from_euler("xyz", rng.uniform(-max_deg, max_deg, 3), degrees=True)
-    return Q.quaternion_from_rotation(error * Q.rotation_from_quaternion(q))
+from tests.helpers import paper_case, random_quaternion
 
 
 def _angle(p: np.ndarray, q: np.ndarray) -> float:
@@ -48,7 +40,7 @@ def test_covariance_and_information_forms_agree(seed: int, pairs: int, rho: floa
 
 
 def test_forms_agree_inside_a_registration(bunny: at.ObjectModel, rng: np.random.Generator) -> None:
-    q = _random_quaternion(rng)
+    q = random_quaternion(rng)
     o = bunny.vertices[rng.choice(len(bunny.vertices), 15, replace=False)]
     s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.005, size=o.shape)
     a = at.register(o, s, form="information")
@@ -79,7 +71,7 @@ def test_noise_free_from_any_initial_rotation(
 ) -> None:
     errors = []
     for trial in range(20):
-        q = _random_quaternion(rng)
+        q = random_quaternion(rng)
         o = rng.uniform(-0.08, 0.08, size=(12, 3))
         t = rng.uniform(-0.5, 0.5, 3)
         s = o @ Q.matrix_from_quaternion(q).T + t
@@ -89,7 +81,7 @@ def test_noise_free_from_any_initial_rotation(
             q0 = Q.multiply(q, np.concatenate([[0.0], axis]))
             assert _angle(q0, q) == pytest.approx(np.pi)
         else:
-            q0 = _random_quaternion(rng)
+            q0 = random_quaternion(rng)
         result = at.register(
             o,
             s,
@@ -116,7 +108,7 @@ def test_noisy_bunny_is_close_to_kabsch(bunny: at.ObjectModel) -> None:
     rng = np.random.default_rng(2022)
     tiqf, kabsch = [], []
     for _ in range(200):
-        q = _random_quaternion(rng)
+        q = random_quaternion(rng)
         o = bunny.vertices[rng.choice(len(bunny.vertices), 15, replace=False)]
         s = o @ Q.matrix_from_quaternion(q).T + rng.uniform(-0.1, 0.1, 3)
         s += rng.normal(scale=0.005, size=s.shape)
@@ -130,7 +122,7 @@ def test_noisy_bunny_is_close_to_kabsch(bunny: at.ObjectModel) -> None:
 def test_all_pairs_equal_kabsch(rng: np.random.Generator) -> None:
     # Σ_{i<j} |s_ij - R o_ij|² = n Σ_i |s_i - s̄ - R(o_i - ō)|²: same minimiser as Kabsch.
     for _ in range(10):
-        q = _random_quaternion(rng)
+        q = random_quaternion(rng)
         o = rng.uniform(-0.1, 0.1, size=(20, 3))
         s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.01, size=o.shape)
         result = at.register(o, s, pairing="all", rotation_tol=1e-10, translation_tol=1e-10)
@@ -139,7 +131,7 @@ def test_all_pairs_equal_kabsch(rng: np.random.Generator) -> None:
 
 
 def test_carried_covariance_shrinks_faster_than_iterated(rng: np.random.Generator) -> None:
-    q = _random_quaternion(rng)
+    q = random_quaternion(rng)
     o = rng.uniform(-0.08, 0.08, size=(15, 3))
     s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.003, size=o.shape)
     carried = at.register(o, s, covariance_mode="carried", rho=1.0, max_iterations=50)
@@ -150,7 +142,7 @@ def test_carried_covariance_shrinks_faster_than_iterated(rng: np.random.Generato
 
 
 def test_small_rho_with_carried_covariance_warns(rng: np.random.Generator) -> None:
-    q = _random_quaternion(rng)
+    q = random_quaternion(rng)
     o = rng.uniform(-0.08, 0.08, size=(15, 3))
     s = o @ Q.matrix_from_quaternion(q).T + rng.normal(scale=0.005, size=o.shape)
     with pytest.warns(at.CovarianceWarning, match="covariance_mode='iterated' or increase rho"):
@@ -181,21 +173,12 @@ def test_pairings() -> None:
 SUCCESS_BAR = 0.45
 
 
-def _paper_case(model: at.ObjectModel, rng: np.random.Generator, n: int, noise: float = 0.0):
-    q = _random_quaternion(rng)
-    true = at.Pose(q, rng.uniform(-0.2, 0.2, 3))
-    surface = model.surface_points[rng.choice(len(model.surface_points), n, replace=False)]
-    contacts = true.apply(surface) + rng.normal(scale=noise, size=(n, 3)) if noise else true.apply(surface)
-    initial = at.Pose(_perturbed(q, rng), true.translation + rng.uniform(-0.05, 0.05, 3))
-    return true, contacts, initial
-
-
 @pytest.mark.slow
 def test_unknown_correspondences_from_paper_initial_error(bunny: at.ObjectModel) -> None:
     rng = np.random.default_rng(7)
     errors, start = [], []
     for _ in range(100):
-        true, contacts, initial = _paper_case(bunny, rng, 30)
+        true, contacts, initial = paper_case(bunny, rng, 30)
         result = at.register_to_model(bunny, contacts, initial)
         errors.append(np.degrees(_angle(result.quaternion, true.quaternion)))
         start.append(np.degrees(_angle(initial.quaternion, true.quaternion)))
@@ -207,7 +190,7 @@ def test_unknown_correspondences_from_paper_initial_error(bunny: at.ObjectModel)
     rng = np.random.default_rng(7)
     raw = []
     for _ in range(100):
-        true, contacts, initial = _paper_case(bunny, rng, 30)
+        true, contacts, initial = paper_case(bunny, rng, 30)
         result = at.register_to_model(bunny, contacts, initial, correspondence="sample")
         raw.append(np.degrees(_angle(result.quaternion, true.quaternion)))
     assert success > np.mean(np.array(raw) < 1.0) + 0.15
@@ -216,7 +199,7 @@ def test_unknown_correspondences_from_paper_initial_error(bunny: at.ObjectModel)
 def test_registration_improves_on_initial_pose(potato: at.ObjectModel, rng: np.random.Generator) -> None:
     before, after = [], []
     for _ in range(10):
-        true, contacts, initial = _paper_case(potato, rng, 20)
+        true, contacts, initial = paper_case(potato, rng, 20)
         result = at.register_to_model(potato, contacts, initial)
         before.append(_angle(initial.quaternion, true.quaternion))
         after.append(_angle(result.quaternion, true.quaternion))
@@ -227,7 +210,7 @@ def test_registration_improves_on_initial_pose(potato: at.ObjectModel, rng: np.r
 
 
 def test_incremental_equals_batch(potato: at.ObjectModel, rng: np.random.Generator) -> None:
-    _true, contacts, initial = _paper_case(potato, rng, 12, noise=0.002)
+    _true, contacts, initial = paper_case(potato, rng, 12, noise=0.002)
     touch = at.TouchFilter(potato, initial)
     assert touch.add(contacts[0]) is None and touch.add(contacts[1]) is None
     assert touch.pose == initial
@@ -296,7 +279,7 @@ def test_register_to_model_rejects_bad_input(potato: at.ObjectModel) -> None:
 
 
 def test_incremental_with_noise_equals_batch(potato: at.ObjectModel, rng: np.random.Generator) -> None:
-    _, contacts, initial = _paper_case(potato, rng, 8, noise=0.002)
+    _, contacts, initial = paper_case(potato, rng, 8, noise=0.002)
     sigma = [0.001, None, 0.004, None, 0.002, 0.001, None, 0.003]
     touch = at.TouchFilter(potato, initial, default_noise=0.002)
     for point, s in zip(contacts, sigma, strict=True):
@@ -316,7 +299,7 @@ def test_noisy_registrations_converge(potato: at.ObjectModel) -> None:
     rng = np.random.default_rng(21)
     results, steps_only = [], []
     for _ in range(40):
-        _true, contacts, initial = _paper_case(potato, rng, 15, noise=0.005)
+        _true, contacts, initial = paper_case(potato, rng, 15, noise=0.005)
         results.append(at.register_to_model(potato, contacts, initial))
         steps_only.append(at.register_to_model(potato, contacts, initial, stall_patience=1000))
     rate = np.mean([r.converged for r in results])
@@ -329,7 +312,7 @@ def test_noisy_registrations_converge(potato: at.ObjectModel) -> None:
 
 
 def test_no_file_cites_a_spec_outside_the_repository() -> None:
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[3]
     files = [root / "README.md", *root.glob("docs/*.md"), *root.glob("src/activetouch/*.py")]
     files += [*root.glob("benchmarks/*.py"), *root.glob("examples/*.py")]
     offenders = [f.name for f in files if "ALGORITHM.md" in f.read_text(encoding="utf-8")]

@@ -26,8 +26,7 @@ from activetouch.experiment.sweep import run_experiment
 from activetouch.report.replay import read_replays
 from activetouch.report.writer import write_report
 from activetouch.sensors import SimulatedSensor
-
-from .test_service import SPEC, TRUTH, Server
+from tests.server import SPEC, TRUTH, Server
 
 pytestmark = pytest.mark.slow
 

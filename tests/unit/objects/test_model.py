@@ -87,7 +87,7 @@ def test_nearest_vertex_distance_is_scipys(
 @pytest.mark.parametrize("name", ["potato", "crystal"])
 def test_compiled_hit_geometry_is_numpys_bit_for_bit(name: str, rng: np.random.Generator) -> None:
     # The estimators' rows depend on every bit of every predicted contact.
-    from .reference import first_hits
+    from tests.reference import first_hits
 
     model = at.ObjectModel.load(name, n_samples=1000)
     intersector, triangles, normals = model._ray_data()
@@ -191,7 +191,7 @@ def test_direct_embree_calls_pick_trimeshs_triangles(name: str, rng: np.random.G
 def test_rays_reach_embree_as_trimesh_prepares_them(rng: np.random.Generator) -> None:
     # The compiled conversion, bit for bit NumPy's: unit, long, axis-aligned (with
     # rounding noise), tiny and zero directions.
-    from .reference import embree_rays
+    from tests.reference import embree_rays
 
     n = 50_000
     origins = rng.normal(scale=0.3, size=(n, 3))

@@ -10,8 +10,7 @@ from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.planning import criteria
 from activetouch.planning.candidates import box_rays
 from activetouch.planning.planner import NextBestTouch, PlannerOptions, RandomTouch, make_planner
-
-from .test_tiqf import _paper_case
+from tests.helpers import paper_case
 
 CRITERIA = ["kl", "renyi", "fisher", "bhattacharyya", "wasserstein"]
 
@@ -19,7 +18,7 @@ CRITERIA = ["kl", "renyi", "fisher", "bhattacharyya", "wasserstein"]
 @pytest.fixture(scope="module")
 def situation(potato: at.ObjectModel) -> tuple[at.RegistrationResult, np.ndarray]:
     rng = np.random.default_rng(3)
-    _, contacts, initial = _paper_case(potato, rng, 6, noise=0.002)
+    _, contacts, initial = paper_case(potato, rng, 6, noise=0.002)
     return at.register_to_model(potato, contacts, initial), contacts
 
 
@@ -63,7 +62,7 @@ def test_box_faces_are_numpys_choice_from_the_same_stream() -> None:
 
 
 def test_box_rays_are_the_numpy_expressions_bit_for_bit() -> None:
-    from . import reference
+    from tests import reference
 
     flat = np.array([[-0.1, -0.05, 0.0], [0.1, 0.05, 0.0]])  # a face of zero area without margin
     for trial, bounds in enumerate([np.array([[-0.1, -0.05, -0.02], [0.1, 0.05, 0.02]]), flat] * 3):
@@ -95,8 +94,7 @@ def test_the_shortlist_is_the_head_of_a_stable_sort() -> None:
 def test_the_hit_test_casts_the_rays_numpy_moves_and_gets_their_hits(potato: at.ObjectModel) -> None:
     from activetouch.geometry.linalg import symmetrize
     from activetouch.planning import hits
-
-    from . import reference
+    from tests import reference
 
     rng = np.random.default_rng(5)
     pose = at.Pose(np.array([0.8, -0.2, 0.5, 0.1]), np.array([0.3, -0.1, 0.2]))

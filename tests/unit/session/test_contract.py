@@ -15,11 +15,10 @@ from activetouch.estimation.log import EvidenceLog
 from activetouch.geometry.quaternion import multiply
 from activetouch.sensors import SimulatedSensor
 from activetouch.spec import SPEC_FIELDS, SessionSpec
+from tests.helpers import saved_data
+from tests.loop import touch_until
 
-from .helpers import saved_data
-from .loop import touch_until
-
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[2] / "data"
 INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
 TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
 
@@ -240,8 +239,7 @@ def test_a_version_2_session_file_reloads_with_the_estimate_it_was_saved_with(
 ) -> None:
     """Files from 0.2.0 and 0.3.0 know no outlier model and no anneal: both stay off for them."""
     from activetouch.sensors import SimulatedSensor
-
-    from .loop import touch_until
+    from tests.loop import touch_until
 
     truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
     initial = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])

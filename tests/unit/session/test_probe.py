@@ -25,14 +25,10 @@ from activetouch.objects.sphere_cast import FACE
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.planning.floor import cramer_rao
 from activetouch.sensors import SimulatedSensor
-
-from . import reference
+from tests import reference
+from tests.helpers import pose_from_rotvec
 
 RADIUS = 0.006
-
-
-def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
-    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
 
 
 def _ball_touches(model: at.ObjectModel, truth: at.Pose, count: int, noise: float, seed: int) -> tuple:
@@ -47,7 +43,7 @@ def _ball_touches(model: at.ObjectModel, truth: at.Pose, count: int, noise: floa
 
 @pytest.fixture(scope="module")
 def ball_scene(potato: at.ObjectModel) -> tuple:
-    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    truth = pose_from_rotvec([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
     return truth, _ball_touches(potato, truth, 12, 0.002, seed=4)
 
 
@@ -142,8 +138,8 @@ def test_floor_rows_are_the_swept_distance_derivatives(potato: at.ObjectModel, b
 
 
 def test_session_with_the_ball_finds_the_pose_that_the_point_model_misses(potato: at.ObjectModel) -> None:
-    truth = _pose([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
-    start = _pose([0.35, -0.25, 0.2], [0.07, -0.02, 0.04])
+    truth = pose_from_rotvec([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
+    start = pose_from_rotvec([0.35, -0.25, 0.2], [0.07, -0.02, 0.04])
     centres, origins, directions = _ball_touches(potato, truth, 20, 0.0005, seed=2)
     errors = {}
     for radius, contacts in ((RADIUS, centres), (0.0, centres + RADIUS * directions)):
@@ -189,7 +185,7 @@ def test_probe_radius_in_the_contract(potato: at.ObjectModel) -> None:
 
 
 def test_ball_candidates_start_clear_and_predict_the_ball(potato: at.ObjectModel) -> None:
-    truth = _pose([0.1, 0.2, -0.3], [0.0, 0.05, 0.0])
+    truth = pose_from_rotvec([0.1, 0.2, -0.3], [0.0, 0.05, 0.0])
     sampler = CandidateSampler(potato, 50, probe_radius=RADIUS)
     cands = sampler.draw(truth, np.random.default_rng(1))
     # Each origin's ball is clear of the object, and each predicted contact is a ball's centre.
@@ -204,7 +200,7 @@ def test_ball_session_file_and_command_line(
     potato: at.ObjectModel, ball_scene: tuple, tmp_path: Path
 ) -> None:
     _, (centres, origins, directions) = ball_scene
-    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    start = pose_from_rotvec([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
     session = at.TouchSession(potato, start, probe_radius=RADIUS, default_noise=0.002)
     session.add_contacts(centres, origins=origins, directions=directions)
     path = tmp_path / "ball.json"
@@ -315,7 +311,7 @@ def test_normals_in_the_session_and_its_file(
     normals = _noisy(
         _true_normals(potato, truth, origins, directions, RADIUS), 0.03, np.random.default_rng(2)
     )
-    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    start = pose_from_rotvec([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
     session = at.TouchSession(potato, start, probe_radius=RADIUS, default_noise=0.002)
     session.add_contacts(
         centres[:6], origins=origins[:6], directions=directions[:6], normals=normals[:6], normal_noise=0.05
@@ -339,8 +335,8 @@ def test_normals_in_the_session_and_its_file(
 
 def test_normals_sharpen_the_orientation(potato: at.ObjectModel) -> None:
     """Few touches: with good normals, the bank's rotation covariance shrinks (rank-3 touches)."""
-    truth = _pose([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
-    start = _pose([0.25, -0.05, 0.35], [0.055, 0.004, 0.018])
+    truth = pose_from_rotvec([0.2, -0.1, 0.3], [0.05, 0.0, 0.02])
+    start = pose_from_rotvec([0.25, -0.05, 0.35], [0.055, 0.004, 0.018])
     centres, origins, directions = _ball_touches(potato, truth, 6, 0.001, seed=5)
     normals = _noisy(
         _true_normals(potato, truth, origins, directions, RADIUS), 0.02, np.random.default_rng(3)
@@ -408,7 +404,7 @@ def test_contacts_file_with_normals(potato: at.ObjectModel, ball_scene: tuple, t
     csv.write_text("\n".join(lines) + "\n")
     read, sd = read_contact_normals(csv)
     assert np.isnan(read[4]).all() and np.isnan(sd[4]) and np.allclose(read[:4], normals[:4])
-    start = _pose([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
+    start = pose_from_rotvec([0.32, -0.15, 0.45], [0.11, 0.19, 0.06])
     # The command's prior, as it states it (s.d. per axis).
     prior = PosePrior(start, math.radians(30.0 / 3**0.5), 0.05 / 3**0.5)
     session = at.TouchSession(potato, start, prior=prior, probe_radius=RADIUS, default_noise=0.002)

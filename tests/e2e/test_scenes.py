@@ -15,8 +15,7 @@ from activetouch.cli import main
 from activetouch.estimation.fit import miss_depths
 from activetouch.estimation.log import EvidenceLog
 from activetouch.sensors import SimulatedSensor
-
-from .loop import touch_until
+from tests.loop import touch_until
 
 RADIUS = 0.05
 TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])

@@ -15,8 +15,7 @@ import pytest
 
 import activetouch as at
 from activetouch.objects import data
-
-from .conftest import BUNNY
+from activetouch.objects.data import SHIPPED_BUNNY as BUNNY
 
 
 def _archive(member: str, payload: bytes) -> bytes:

@@ -21,8 +21,7 @@ from activetouch.geometry import so3
 from activetouch.objects.shapes import clipped
 from activetouch.planning.planner import LibraryPlanner, make_planner
 from activetouch.sensors import SimulatedSensor
-
-from .loop import touch_until
+from tests.loop import touch_until
 
 TRUTH = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
 INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])

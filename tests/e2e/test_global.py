@@ -23,8 +23,7 @@ from activetouch.geometry.sampling import super_fibonacci, uniform_rotations
 from activetouch.planning.candidates import CandidateSampler
 from activetouch.report import metrics
 from activetouch.sensors import SimulatedSensor, random_touch
-
-from .loop import touch_until
+from tests.loop import touch_until
 
 
 def _nearest_neighbour_angles(q: np.ndarray) -> np.ndarray:

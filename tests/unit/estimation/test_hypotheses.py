@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-import trimesh
 
 import activetouch as at
 from activetouch.estimation.evidence import make_touches
@@ -15,37 +14,11 @@ from activetouch.estimation.likelihood import Likelihood, lm_proposal
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
-from activetouch.planning.planner import RandomTouch
 from activetouch.report import metrics
 from activetouch.sensors import SimulatedSensor
-
-from . import reference
-from .loop import touch_until
-
-
-def _pose(rotvec: list[float], translation: list[float]) -> at.Pose:
-    return at.Pose(quaternion_from_matrix(so3.exp(np.array(rotvec))), np.array(translation))
-
-
-def _touch(model: at.ObjectModel, truth: at.Pose, rays: int, noise: float, seed: int) -> tuple:
-    """Random box rays executed on ``model`` at ``truth``: contacts with their rays, and misses."""
-    rng = np.random.default_rng(seed)
-    sensor = SimulatedSensor(model, truth, noise, rng)
-    planner = RandomTouch(model, 1)
-    contacts, origins, directions, misses = [], [], [], []
-    while len(contacts) < rays:
-        ray = planner.candidates(truth, rng)
-        # Candidates hit at the pose they are drawn for; shift the origin a little so some miss.
-        o = ray.origins[0] + rng.normal(scale=0.01, size=3)
-        d = ray.directions[0]
-        contact = sensor.touch(o, d)
-        if contact is None:
-            misses.append((o, d))
-            continue
-        contacts.append(contact)
-        origins.append(o)
-        directions.append(d)
-    return np.array(contacts), np.array(origins), np.array(directions), misses
+from tests import reference
+from tests.helpers import lopsided_box, pose_from_rotvec, touch_randomly
+from tests.loop import touch_until
 
 
 def test_so3_maps_are_inverse() -> None:
@@ -73,8 +46,8 @@ def test_left_jacobian_inverse_against_finite_differences() -> None:
 
 @pytest.fixture(scope="module")
 def scene(potato: at.ObjectModel) -> tuple:
-    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
-    return truth, _touch(potato, truth, 12, 0.003, seed=3)
+    truth = pose_from_rotvec([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    return truth, touch_randomly(potato, truth, 12, 0.003, seed=3)
 
 
 @pytest.mark.parametrize("use_rays", [True, False])
@@ -85,7 +58,7 @@ def test_residual_jacobian_against_finite_differences(
     # sigma = 1 m keeps every contact below the cost cap, so no row is zeroed; the sensor
     # model's rows, without the outlier mixture's weights (which depend on the pose).
     touches = make_touches(contacts, origins, directions, noise=1.0)
-    prior = PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+    prior = PosePrior(pose_from_rotvec([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
     like = Likelihood(potato, prior, touches, HypothesesOptions(outlier_rate=0.0))
     rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
     u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
@@ -109,8 +82,8 @@ def test_residual_jacobian_against_finite_differences(
 
 
 def test_noise_free_episode_converges(potato: at.ObjectModel) -> None:
-    truth = _pose([0.4, 0.1, -0.3], [0.0, 0.1, 0.2])
-    contacts, origins, directions, misses = _touch(potato, truth, 20, 0.0, seed=4)
+    truth = pose_from_rotvec([0.4, 0.1, -0.3], [0.0, 0.1, 0.2])
+    contacts, origins, directions, misses = touch_randomly(potato, truth, 20, 0.0, seed=4)
     initial = at.Pose(
         quaternion_from_matrix(so3.exp(np.radians([15.0, -10.0, 12.0])) @ truth.rotation),
         truth.translation + np.array([0.02, -0.015, 0.01]),
@@ -131,17 +104,8 @@ def test_noise_free_episode_converges(potato: at.ObjectModel) -> None:
     assert belief.weights.sum() == pytest.approx(1.0) and belief.weights[0] == belief.weights.max()
 
 
-def _lopsided_box() -> at.ObjectModel:
-    """A slab with a small block on its +x end: 180 deg about z changes only that end."""
-    slab = trimesh.creation.box(extents=(0.12, 0.06, 0.02))
-    block = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
-    block.apply_translation((0.05, 0.0, 0.02))
-    mesh = trimesh.util.concatenate([slab, block])
-    return at.ObjectModel(mesh.vertices, mesh.faces, name="lopsided")
-
-
 def test_a_missed_ray_removes_the_hypothesis_it_contradicts() -> None:
-    model = _lopsided_box()
+    model = lopsided_box()
     truth = at.Pose.identity()
     flipped = at.Pose(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))  # 180 deg about z
     # Three downward touches on the slab's middle: the same contacts under both poses.
@@ -183,8 +147,8 @@ def test_incremental_replay_is_exact_and_agrees_with_a_fresh_bank_in_one_basin(
     # Incremental and rebuilt banks draw different hypotheses by construction (the
     # incremental one carries its best across touches), so they agree bit for bit only
     # on a replay; where one basin dominates they agree on the pose.
-    truth = _pose([-0.2, 0.3, 0.1], [0.05, 0.0, 0.1])
-    contacts, origins, directions, _ = _touch(potato, truth, 15, 0.0005, seed=6)
+    truth = pose_from_rotvec([-0.2, 0.3, 0.1], [0.05, 0.0, 0.1])
+    contacts, origins, directions, _ = touch_randomly(potato, truth, 15, 0.0005, seed=6)
     initial = at.Pose(
         quaternion_from_matrix(so3.exp(np.radians([5.0, -4.0, 3.0])) @ truth.rotation),
         truth.translation + np.array([0.005, 0.0, -0.004]),
@@ -216,7 +180,7 @@ def test_settled_hypotheses_stop_costing_and_leave_the_estimate_alone(
     touches = make_touches(
         contacts, origins, directions, noise=0.003, miss_origins=miss_o, miss_directions=miss_d
     )
-    prior = PosePrior(_pose([0.5, -0.4, 0.7], [0.12, 0.17, 0.07]), 0.4, 0.05)
+    prior = PosePrior(pose_from_rotvec([0.5, -0.4, 0.7], [0.12, 0.17, 0.07]), 0.4, 0.05)
     evaluated: list[int] = []
     system = Likelihood.system
 
@@ -247,8 +211,8 @@ def test_calibrated_covariance_on_average(potato: at.ObjectModel) -> None:
     runs = 24
     values = []
     for seed in range(runs):
-        truth = _pose(list(np.random.default_rng(seed).normal(scale=1.0, size=3)), [0.0, 0.0, 0.1])
-        contacts, origins, directions, _ = _touch(potato, truth, 12, 0.003, seed=100 + seed)
+        truth = pose_from_rotvec(list(np.random.default_rng(seed).normal(scale=1.0, size=3)), [0.0, 0.0, 0.1])
+        contacts, origins, directions, _ = touch_randomly(potato, truth, 12, 0.003, seed=100 + seed)
         initial = at.Pose(
             quaternion_from_matrix(so3.exp(np.radians([8.0, 5.0, -6.0])) @ truth.rotation),
             truth.translation + np.array([0.01, -0.01, 0.005]),
@@ -286,7 +250,7 @@ def test_bad_inputs_are_named(call, message: str) -> None:  # type: ignore[no-un
 
 
 def test_session_round_trip_with_rays_and_misses(potato: at.ObjectModel, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    truth = _pose([0.1, 0.2, 0.3], [0.0, 0.0, 0.1])
+    truth = pose_from_rotvec([0.1, 0.2, 0.3], [0.0, 0.0, 0.1])
     initial = at.Pose(
         quaternion_from_matrix(so3.exp(np.radians([10.0, 0.0, -8.0])) @ truth.rotation),
         truth.translation + np.array([0.01, 0.0, 0.0]),
@@ -307,7 +271,7 @@ def _prior_of_kind(kind: str, truth: at.Pose, centroid: np.ndarray) -> PosePrior
     """A Gaussian prior, or an unknown orientation whose box the true centroid leaves by 5 mm in x."""
     u = truth.translation + truth.rotation @ centroid
     if kind == "gaussian":
-        return PosePrior(_pose([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
+        return PosePrior(pose_from_rotvec([0.25, -0.15, 0.45], [0.11, 0.19, 0.06]), 0.3, 0.05)
     if kind == "box":
         return PosePrior.unknown_orientation(u + np.array([0.025, 0.0, -0.01]), [0.02, 0.05, 0.03])
     return PosePrior.unknown_orientation(u + np.array([0.01, -0.02, 0.0]), translation_sd=[0.02, 0.03, 0.01])

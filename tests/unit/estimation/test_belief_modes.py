@@ -20,9 +20,8 @@ from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
 from activetouch.sensors import SimulatedSensor
-
-from . import reference
-from .test_hypotheses import _lopsided_box, _pose, _touch
+from tests import reference
+from tests.helpers import lopsided_box, pose_from_rotvec, touch_randomly
 
 
 def _mode(pose: at.Pose, cov: np.ndarray, weight: float = 1.0) -> Mode:
@@ -128,7 +127,7 @@ def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
 
 def test_two_equal_modes_are_found_and_share_the_weight() -> None:
     # The lopsided box seen only from above: flipped by 180 deg about z, it fits the same.
-    model = _lopsided_box()
+    model = lopsided_box()
     truth, flipped = at.Pose.identity(), at.Pose(np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))
     rot = np.stack([truth.rotation, flipped.rotation])
     u = rot @ model.centroid
@@ -157,8 +156,8 @@ def test_the_fit_test_passes_correct_touches_at_the_stated_rate(potato: at.Objec
     cases, n = 200, 10
     statistics, failures = [], 0
     for seed in range(cases):
-        truth = _pose(list(rng.normal(size=3)), [0.0, 0.0, 0.1])
-        contacts, origins, directions, _ = _touch(potato, truth, n, 0.002, seed=1000 + seed)
+        truth = pose_from_rotvec(list(rng.normal(size=3)), [0.0, 0.0, 0.1])
+        contacts, origins, directions, _ = touch_randomly(potato, truth, n, 0.002, seed=1000 + seed)
         touches = make_touches(contacts, origins, directions, noise=0.002)
         fit = fit_test(potato, touches, truth, alpha=0.2, max_distance_sd=50.0)
         statistics.append(fit.statistic)
@@ -169,8 +168,8 @@ def test_the_fit_test_passes_correct_touches_at_the_stated_rate(potato: at.Objec
 
 
 def test_the_fit_test_flags_contacts_moved_off_the_surface(potato: at.ObjectModel) -> None:
-    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
-    contacts, origins, directions, _ = _touch(potato, truth, 12, 0.002, seed=3)
+    truth = pose_from_rotvec([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    contacts, origins, directions, _ = touch_randomly(potato, truth, 12, 0.002, seed=3)
     good = fit_test(potato, make_touches(contacts, origins, directions, noise=0.002), truth)
     assert good.ok and good.reason is None and good.dof == 12
     moved = contacts + 0.02 * directions  # 2 cm further along each ray: ten noise s.d.
@@ -235,8 +234,8 @@ def test_the_cli_says_why_it_does_not_trust_the_fit(
 
 
 def test_mi_on_one_mode_is_dopt_times_the_hit_probability(potato: at.ObjectModel) -> None:
-    truth = _pose([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
-    contacts, origins, directions, _misses = _touch(potato, truth, 10, 0.003, seed=5)
+    truth = pose_from_rotvec([0.3, -0.2, 0.5], [0.1, 0.2, 0.05])
+    contacts, origins, directions, _misses = touch_randomly(potato, truth, 10, 0.003, seed=5)
     prior = at.PosePrior(truth, math.radians(5), 0.01)
     touches = make_touches(contacts, origins, directions, noise=0.003)
     belief = at.estimate_pose(potato, touches, prior, seed=1)
