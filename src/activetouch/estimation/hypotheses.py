@@ -33,7 +33,7 @@ from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
 from ..objects.model import ObjectModel
 from ..objects.symmetry import NearSymmetries, near_symmetries
-from . import kernels, quaternion_filter
+from . import bank_kernels, quaternion_filter
 from .belief import PoseBelief, pose_with_covariance
 from .evidence import Touches
 from .fit import fit_test
@@ -320,7 +320,7 @@ def _refine(
     when the refinement has settled, whatever the damping did.
     """
     lin = like.system(rot, u, use_rays)
-    state = kernels.LMState(
+    state = bank_kernels.LMState(
         rot.copy(),
         u.copy(),
         lin.cost,
@@ -331,7 +331,7 @@ def _refine(
         np.zeros(len(u), dtype=np.int64),
         np.full(len(u), np.inf),
     )
-    schedule = kernels.DampingSchedule(
+    schedule = bank_kernels.DampingSchedule(
         DAMPING_DOWN, DAMPING_UP, MIN_DAMPING, MAX_DAMPING, int(patience), float(settle_nats)
     )
     # The best hypothesis is always active, so a settled bank still has one to refine.
@@ -347,7 +347,7 @@ def _refine(
             like.opts.max_translation_step,
         )
         trial = like.system(trial_rot, trial_u, use_rays, lin.matches[active])
-        active, finite = kernels.lm_accept(
+        active, finite = bank_kernels.lm_accept(
             active, trial_rot, trial_u, trial.cost, trial.a, trial.b, trial.matches, size, state, schedule
         )
         if not finite:

@@ -72,7 +72,7 @@ from numpy.typing import NDArray
 from ..errors import NumericalError
 from ..objects import raycast
 from ..objects.model import ObjectModel
-from . import kernels
+from . import bank_kernels
 from .evidence import Touches
 from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
 
@@ -149,7 +149,7 @@ class Likelihood:
             scale = np.where(kappa > 0, scale / (2.0 * np.maximum(kappa, 1e-300)), scale)
         else:
             scale = np.zeros(len(data))
-        self._evidence = kernels.RayEvidence(
+        self._evidence = bank_kernels.RayEvidence(
             data.contacts,
             self.inv_noise,
             self.ray_of,
@@ -161,7 +161,9 @@ class Likelihood:
             kappa,
             scale,
         )
-        self._mesh = kernels.MeshData(model.face_normals, model.face_origins, model.point_tree, self.centroid)
+        self._mesh = bank_kernels.MeshData(
+            model.face_normals, model.face_origins, model.point_tree, self.centroid
+        )
         pose = prior.pose
         # The kernel takes both kinds in one record: a Gaussian prior's box terms are unused.
         box = (
@@ -169,7 +171,7 @@ class Likelihood:
             if isinstance(prior, UnknownOrientationPrior)
             else (np.zeros(3), np.zeros(3), np.zeros(3))
         )
-        self._prior = kernels.PriorData(
+        self._prior = bank_kernels.PriorData(
             prior.orientation_known,
             pose.rotation,
             pose.translation,
@@ -185,7 +187,7 @@ class Likelihood:
             if isinstance(self.prior, RestingPrior) and len(data.miss_origins)
             else None
         )
-        self._costs = kernels.CostOptions(
+        self._costs = bank_kernels.CostOptions(
             float(options.min_cos), float(options.miss_penalty), float(options.cost_cap), self.probe_radius
         )
 
@@ -200,7 +202,7 @@ class Likelihood:
         """Objective and normal equations at hypotheses ``rot`` (H, 3, 3), ``u`` (H, 3).
 
         One ray cast for all hypotheses and rays, then one compiled kernel
-        (:func:`activetouch.estimation.kernels.bank_objective`). ``use_rays=False``
+        (:func:`activetouch.estimation.bank_kernels.bank_objective`). ``use_rays=False``
         is the pre-fit: point-to-plane residuals for every contact, no ray
         penalties. With rays, the closest-point search runs only for the contacts
         whose ray gives no usable hit at a hypothesis. ``guess`` (H, n) seeds that
@@ -228,7 +230,7 @@ class Likelihood:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
         outliers = np.zeros((count, n) if want_outliers else (0, 0))
-        cost, a, b = kernels.bank_objective(
+        cost, a, b = bank_kernels.bank_objective(
             rot,
             u,
             tri,
@@ -317,7 +319,7 @@ def lm_proposal(
     NumericalError
         A system is singular.
     """
-    trial_rot, trial_u, size, ok = kernels.lm_proposal(
+    trial_rot, trial_u, size, ok = bank_kernels.lm_proposal(
         rot, u, a, b, damping, max_rotation_step, max_translation_step
     )
     if not ok:

@@ -33,7 +33,7 @@ from ..geometry import so3
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
-from . import kernels
+from . import bank_kernels
 
 __all__ = ["Mode", "confidence", "find_modes", "gaussian_draws", "sobol_normal_draws"]
 
@@ -240,7 +240,7 @@ def confidence(
         values, vectors = np.linalg.eigh(mode.covariance)
         root = vectors * np.sqrt(np.maximum(values, 0.0))
         mode_rot = mode.pose.rotation
-        inside = kernels.mass_within(
+        inside = bank_kernels.mass_within(
             z,
             root,
             mode_rot,

@@ -36,7 +36,7 @@ from ..geometry.quaternion import (
     geodesic_angle,
     matrix_from_quaternion,
 )
-from . import kernels, quaternion_filter
+from . import quaternion_filter, tiqf_kernels
 from .log import EvidenceLog
 from .quaternion_filter import pseudo_measurement_matrix
 from .registration import RegistrationResult
@@ -421,7 +421,7 @@ def _register_compiled(
 ) -> RegistrationResult:
     """:func:`register_to_model` through the compiled loop (same algorithm as :func:`_run`)."""
     i, j = pair_indices(scene.shape[0], opts)
-    x, t, cov, matched, dist, iterations, converged, norm = kernels.tiqf_loop(
+    x, t, cov, matched, dist, iterations, converged, norm = tiqf_kernels.tiqf_loop(
         scene,
         i.astype(np.int64),
         j.astype(np.int64),

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from .._jit import jit
 from .._validation import as_float_array, check_finite
 from ..errors import InputError
 
@@ -202,3 +203,20 @@ def geodesic_angle(p: FloatArray, q: FloatArray) -> FloatArray:
     diff = np.linalg.norm(p - q, axis=-1)
     total = np.linalg.norm(p + q, axis=-1)
     return 4.0 * np.arctan2(np.minimum(diff, total), np.maximum(diff, total))
+
+
+@jit
+def quaternion_matrix(q: FloatArray) -> FloatArray:
+    """Rotation matrix of a unit quaternion (w, x, y, z), compiled; NumPy: :func:`matrix_from_quaternion`."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r = np.empty((3, 3))
+    r[0, 0] = 1 - 2 * (y * y + z * z)
+    r[0, 1] = 2 * (x * y - w * z)
+    r[0, 2] = 2 * (x * z + w * y)
+    r[1, 0] = 2 * (x * y + w * z)
+    r[1, 1] = 1 - 2 * (x * x + z * z)
+    r[1, 2] = 2 * (y * z - w * x)
+    r[2, 0] = 2 * (x * z - w * y)
+    r[2, 1] = 2 * (y * z + w * x)
+    r[2, 2] = 1 - 2 * (x * x + y * y)
+    return r

@@ -102,3 +102,58 @@ def left_jacobian_inverse(phi: FloatArray) -> FloatArray:
     safe = np.where(small, 1.0, angle)
     coef = np.where(small, 1.0 / 12.0, (1.0 - 0.5 * safe * np.sin(safe) / (1.0 - np.cos(safe))) / safe**2)
     return np.eye(3) - 0.5 * k + coef * (k @ k)
+
+
+@jit
+def log_matrix(m: FloatArray) -> FloatArray:
+    """Rotation vector of a 3x3 rotation matrix, compiled (the NumPy reference is :func:`log`)."""
+    v = np.empty(3)
+    v[0] = 0.5 * (m[2, 1] - m[1, 2])
+    v[1] = 0.5 * (m[0, 2] - m[2, 0])
+    v[2] = 0.5 * (m[1, 0] - m[0, 1])
+    s = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    c = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)
+    theta = np.arctan2(s, c)
+    if theta <= np.pi - 0.01:
+        scale = 1.0 if s < 1e-8 else theta / s
+        return v * scale
+    # Near pi the skew part vanishes. The symmetric part is cos I + (1 - cos) a a^T:
+    # its column at the largest diagonal entry, less cos on the diagonal, is along a.
+    k = 0
+    if m[1, 1] > m[k, k]:
+        k = 1
+    if m[2, 2] > m[k, k]:
+        k = 2
+    axis = np.empty(3)
+    for r in range(3):
+        axis[r] = 0.5 * (m[r, k] + m[k, r])
+    axis[k] = m[k, k] - c
+    norm = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    axis /= norm
+    if axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0.0:
+        axis = -axis
+    return axis * theta
+
+
+@jit
+def rotate(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``m @ (x, y, z)`` for a 3x3 ``m``, as three floats.
+
+    Spelled out and allocation-free: numba's ``@`` calls BLAS (microseconds a call)
+    and a small array per contact and hypothesis would dominate the inner loop.
+    """
+    return (
+        m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
+        m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
+        m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
+    )
+
+
+@jit
+def rotate_back(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """``m.T @ (x, y, z)`` for a 3x3 ``m``, as three floats."""
+    return (
+        m[0, 0] * x + m[1, 0] * y + m[2, 0] * z,
+        m[0, 1] * x + m[1, 1] * y + m[2, 1] * z,
+        m[0, 2] * x + m[1, 2] * y + m[2, 2] * z,
+    )

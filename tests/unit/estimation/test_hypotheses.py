@@ -340,7 +340,6 @@ def test_compiled_gradient_against_finite_differences_of_compiled_cost(
 
 
 def test_compiled_log_map_near_pi() -> None:
-    from activetouch.estimation import kernels
 
     rng = np.random.default_rng(3)
     axes = rng.normal(size=(50, 3))
@@ -348,8 +347,8 @@ def test_compiled_log_map_near_pi() -> None:
     angles = np.concatenate([rng.uniform(0, math.pi, 40), math.pi - np.geomspace(1e-9, 1e-2, 10)])
     phi = axes * angles[:, None]
     for m in so3.exp(phi):
-        np.testing.assert_allclose(kernels._log_rotation(m), so3.log(m[None])[0], atol=1e-7)
-        np.testing.assert_allclose(so3.exp(kernels._log_rotation(m)[None])[0], m, atol=1e-9)
+        np.testing.assert_allclose(so3.log_matrix(m), so3.log(m[None])[0], atol=1e-7)
+        np.testing.assert_allclose(so3.exp(so3.log_matrix(m)[None])[0], m, atol=1e-9)
 
 
 @pytest.mark.parametrize("rate", [0.02, 0.2])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import activetouch as at
-from activetouch.estimation import kernels, tiqf
+from activetouch.estimation import bank_kernels, tiqf, tiqf_kernels
 from activetouch.geometry.quaternion import matrix_from_quaternion
 from activetouch.objects import kdtree
 from tests.helpers import paper_case
@@ -44,7 +44,7 @@ def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
     for _ in range(50):
         a = rng.normal(size=(4, 4))
         a = a @ a.T + 1e-3 * np.eye(4)
-        assert np.allclose(kernels._inv4(a) @ a, np.eye(4), atol=1e-9)
+        assert np.allclose(tiqf_kernels._inv4(a) @ a, np.eye(4), atol=1e-9)
 
 
 @pytest.mark.filterwarnings("ignore::activetouch.CovarianceWarning")
@@ -80,7 +80,7 @@ def test_both_paths_fail_loudly_on_a_collapsed_update(
     scene = potato.surface_points[:10] + 0.01
     tree = potato.point_tree
     i = np.arange(9, dtype=np.int64)
-    out = kernels.tiqf_loop(
+    out = tiqf_kernels.tiqf_loop(
         scene,
         i,
         i + 1,
@@ -144,12 +144,12 @@ def test_refinement_bookkeeping_matches_numpy(patience: int, rng: np.random.Gene
         "rejected": rng.integers(0, 4, count),
         "last_step": rng.uniform(size=count),
     }
-    schedule = kernels.DampingSchedule(3.0, 4.0, 1e-9, 1e9, patience, 20.0)
+    schedule = bank_kernels.DampingSchedule(3.0, 4.0, 1e-9, 1e9, patience, 20.0)
     active = np.sort(rng.choice(count, 25, replace=False))
     trial = bank(len(active)) | {"size": rng.uniform(size=len(active))}
     theirs = {key: value.copy() for key, value in ours.items()}
-    state = kernels.LMState(*(ours[key] for key in kernels.LMState._fields))
-    got, finite = kernels.lm_accept(
+    state = bank_kernels.LMState(*(ours[key] for key in bank_kernels.LMState._fields))
+    got, finite = bank_kernels.lm_accept(
         active,
         *(trial[key] for key in ("rot", "u", "cost", "a", "b", "matches", "size")),
         state,
@@ -158,7 +158,7 @@ def test_refinement_bookkeeping_matches_numpy(patience: int, rng: np.random.Gene
     expected = lm_accept(active, trial, theirs, tuple(schedule))
     assert finite and np.array_equal(got, expected)
     assert 0 < len(expected) < count if patience else len(expected) == count
-    for key in kernels.LMState._fields:
+    for key in bank_kernels.LMState._fields:
         assert np.array_equal(ours[key], theirs[key]), key
     ours["cost"][3] = np.nan
-    assert not kernels.lm_accept(active[:0], *(trial[key][:0] for key in trial), state, schedule)[1]
+    assert not bank_kernels.lm_accept(active[:0], *(trial[key][:0] for key in trial), state, schedule)[1]

@@ -1,19 +1,12 @@
-"""Compiled kernels (numba) of the two estimators: the TIQF loop and the bank's objective.
-
-The TIQF loop with unknown correspondences runs up to 100 iterations of a nearest-
-neighbour search and a 4x4 update; in NumPy each iteration pays ~300 µs of call
-overhead, compiled it costs a few µs. ``tiqf_loop`` is the same algorithm as
-:func:`activetouch.estimation.tiqf._run` (information form, "sample" or "plane"
-correspondences); ``tests/test_kernels.py`` checks that the two agree.
+"""The bank's compiled kernels (numba): the hypotheses' objective, their LM step, the confidence's count.
 
 ``bank_objective`` (the hypothesis objective and its normal equations),
 ``lm_proposal`` (its damped Gauss-Newton step) and ``lm_accept`` (the step's
 acceptance and the damping schedule) have NumPy references in
 ``tests/reference.py``; the tests compare them, finite differences included.
 ``mass_within`` counts the draws of the confidence integral (the belief's modes)
-that fall within the success tolerance.
-Compiled code is cached on disk (``cache=True``), so only the first run on a
-machine compiles.
+that fall within the success tolerance. Compiled code is cached on disk
+(``cache=True``), so only the first run on a machine compiles.
 """
 
 from __future__ import annotations
@@ -24,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._jit import jit
-from ..geometry.so3 import exp_matrix
-from ..objects.kdtree import PointTree, nearest, nearest_one
+from ..geometry.so3 import exp_matrix, log_matrix, rotate, rotate_back
+from ..objects.kdtree import PointTree, nearest_one
 
 __all__ = [
     "CostOptions",
@@ -38,7 +31,6 @@ __all__ = [
     "lm_accept",
     "lm_proposal",
     "mass_within",
-    "tiqf_loop",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -146,271 +138,6 @@ class CostOptions(NamedTuple):
 
 
 @jit
-def _rotation(q: FloatArray) -> FloatArray:
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    r = np.empty((3, 3))
-    r[0, 0] = 1 - 2 * (y * y + z * z)
-    r[0, 1] = 2 * (x * y - w * z)
-    r[0, 2] = 2 * (x * z + w * y)
-    r[1, 0] = 2 * (x * y + w * z)
-    r[1, 1] = 1 - 2 * (x * x + z * z)
-    r[1, 2] = 2 * (y * z - w * x)
-    r[2, 0] = 2 * (x * z - w * y)
-    r[2, 1] = 2 * (y * z + w * x)
-    r[2, 2] = 1 - 2 * (x * x + y * y)
-    return r
-
-
-@jit
-def _correspond(
-    scene: FloatArray,
-    x: FloatArray,
-    t: FloatArray,
-    plane: bool,
-    tree: PointTree,
-    guess: IntArray,
-) -> tuple[FloatArray, FloatArray]:
-    rot = _rotation(x)
-    local = (scene - t) @ rot
-    index, dist2 = nearest(local, tree, guess)
-    pts, normals = tree.points, tree.normals
-    guess[:] = index
-    matched = np.empty_like(local)
-    dist = np.empty(local.shape[0])
-    for a in range(local.shape[0]):
-        k = index[a]
-        if plane:
-            n = normals[k]
-            off = (
-                (local[a, 0] - pts[k, 0]) * n[0]
-                + (local[a, 1] - pts[k, 1]) * n[1]
-                + (local[a, 2] - pts[k, 2]) * n[2]
-            )
-            for ax in range(3):
-                matched[a, ax] = local[a, ax] - off * n[ax]
-            dist[a] = abs(off)
-        else:
-            for ax in range(3):
-                matched[a, ax] = pts[k, ax]
-            dist[a] = np.sqrt(dist2[a])
-    return matched, dist
-
-
-@jit
-def _inv4(a: FloatArray) -> FloatArray:
-    """Inverse of a 4x4 matrix by Gauss-Jordan elimination with partial pivoting.
-
-    LAPACK through numba costs microseconds of call overhead on a 4x4; this is the
-    same elimination, inline.
-    """
-    m = a.copy()
-    inv = np.eye(4)
-    for col in range(4):
-        pivot = col
-        for r in range(col + 1, 4):
-            if abs(m[r, col]) > abs(m[pivot, col]):
-                pivot = r
-        if pivot != col:
-            for c in range(4):
-                m[col, c], m[pivot, c] = m[pivot, c], m[col, c]
-                inv[col, c], inv[pivot, c] = inv[pivot, c], inv[col, c]
-        p = m[col, col]
-        for c in range(4):
-            m[col, c] /= p
-            inv[col, c] /= p
-        for r in range(4):
-            if r != col:
-                f = m[r, col]
-                if f != 0.0:
-                    for c in range(4):
-                        m[r, c] -= f * m[col, c]
-                        inv[r, c] -= f * inv[col, c]
-    return inv
-
-
-@jit
-def tiqf_loop(
-    scene: FloatArray,
-    pair_i: IntArray,
-    pair_j: IntArray,
-    x0: FloatArray,
-    t0: FloatArray,
-    prior: FloatArray,
-    rho: float,
-    carried: bool,
-    max_iterations: int,
-    rotation_tol: float,
-    translation_tol: float,
-    plane: bool,
-    tree: PointTree,
-    pair_scale: FloatArray,
-    objective_tol: float,
-    stall_patience: int,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, bool, float]:
-    """The TIQF loop of :func:`activetouch.estimation.tiqf._run`, information form, compiled.
-
-    Returns x, t, cov, the model points matched in the last update, the contacts'
-    distances to the surface at the final estimate, iterations, converged, and the
-    last unnormalised state norm (not finite or below 1e-12: the update collapsed,
-    and the returned state is the one before it).
-    """
-    n = scene.shape[0]
-    m = pair_i.shape[0]
-    scene_mean = np.zeros(3)
-    for a in range(n):
-        scene_mean += scene[a]
-    scene_mean /= n
-    ds = scene[pair_j] - scene[pair_i]
-    x = x0.copy()
-    t = t0.copy()
-    cov = prior.copy()
-    eye = np.eye(4)
-    guess = np.full(n, -1, dtype=np.int64)
-    matched, dist = _correspond(scene, x, t, plane, tree, guess)
-    best_objective = np.mean(dist * dist)
-    best_x, best_cov, best_t, best_matched = x.copy(), cov.copy(), t.copy(), matched.copy()
-    stalled = 0
-    converged = False
-    last_norm = 1.0
-    iteration = 0
-    h = np.zeros((4, 4))
-    for iteration in range(1, max_iterations + 1):
-        base = cov if carried else prior
-        mm = np.outer(x, x) + base
-        noise = (rho / 4.0) * ((mm[0, 0] + mm[1, 1] + mm[2, 2] + mm[3, 3]) * eye - mm)
-        weight = _inv4(noise)
-        info = np.zeros((4, 4))
-        for k in range(m):
-            s = ds[k]
-            o = matched[pair_j[k]] - matched[pair_i[k]]
-            f = pair_scale[k]
-            d0, d1, d2 = f * (s[0] - o[0]), f * (s[1] - o[1]), f * (s[2] - o[2])
-            p0, p1, p2 = f * (s[0] + o[0]), f * (s[1] + o[1]), f * (s[2] + o[2])
-            h[0, 0] = 0.0
-            h[0, 1], h[0, 2], h[0, 3] = -d0, -d1, -d2
-            h[1, 0], h[2, 0], h[3, 0] = d0, d1, d2
-            h[1, 1], h[1, 2], h[1, 3] = 0.0, -p2, p1
-            h[2, 1], h[2, 2], h[2, 3] = p2, 0.0, -p0
-            h[3, 1], h[3, 2], h[3, 3] = -p1, p0, 0.0
-            # info += h^T W h, spelled out: small matmuls allocate and dominate otherwise.
-            # Each entry sums (h[u, r] W[u, v]) h[v, c] over u, then v; the four entries of
-            # a row share the first product, formed once.
-            for r in range(4):
-                a0 = a1 = a2 = a3 = 0.0
-                for u in range(4):
-                    hu_r = h[u, r]
-                    if hu_r != 0.0:
-                        for v in range(4):
-                            hw = hu_r * weight[u, v]
-                            a0 += hw * h[v, 0]
-                            a1 += hw * h[v, 1]
-                            a2 += hw * h[v, 2]
-                            a3 += hw * h[v, 3]
-                info[r, 0] += a0
-                info[r, 1] += a1
-                info[r, 2] += a2
-                info[r, 3] += a3
-        prior_info = _inv4(base)
-        prior_info = 0.5 * (prior_info + prior_info.T)
-        post_info = prior_info + 0.5 * (info + info.T)
-        post_cov = _inv4(post_info)
-        post_cov = 0.5 * (post_cov + post_cov.T)
-        x_new = post_cov @ (prior_info @ x)
-        norm = np.sqrt(np.sum(x_new * x_new))
-        last_norm = norm
-        if not norm >= 1e-12 or not np.all(np.isfinite(post_cov)):
-            return x, t, cov, matched, dist, iteration, False, norm
-        x_new /= norm
-        post_cov /= norm * norm
-        if np.dot(x_new, x) < 0.0:
-            x_new = -x_new
-        rot = _rotation(x_new)
-        model_mean = np.zeros(3)
-        for a in range(n):
-            model_mean += matched[a]
-        model_mean /= n
-        t_new = scene_mean - rot @ model_mean
-        diff = np.sqrt(np.sum((x - x_new) ** 2))
-        total = np.sqrt(np.sum((x + x_new) ** 2))
-        step_rot = 4.0 * np.arctan2(min(diff, total), max(diff, total))
-        step_trans = np.sqrt(np.sum((t_new - t) ** 2))
-        x, cov, t = x_new, post_cov, t_new
-        if step_rot < rotation_tol and step_trans < translation_tol:
-            converged = True
-            break
-        matched, dist = _correspond(scene, x, t, plane, tree, guess)
-        # The stall test of tiqf._run: the best state after stall_patience iterations without a new best.
-        objective = np.mean(dist * dist)
-        if objective < best_objective * (1.0 - objective_tol):
-            best_objective = objective
-            best_x, best_cov, best_t, best_matched = x.copy(), cov.copy(), t.copy(), matched.copy()
-            stalled = 0
-        else:
-            stalled += 1
-        if stalled >= stall_patience:
-            x, cov, t, matched = best_x, best_cov, best_t, best_matched
-            converged = True
-            break
-    _, dist = _correspond(scene, x, t, plane, tree, guess)
-    return x, t, cov, matched, dist, iteration, converged, last_norm
-
-
-@jit
-def _log_rotation(m: FloatArray) -> FloatArray:
-    """Rotation vector of a rotation matrix (the NumPy reference is ``so3.log``)."""
-    v = np.empty(3)
-    v[0] = 0.5 * (m[2, 1] - m[1, 2])
-    v[1] = 0.5 * (m[0, 2] - m[2, 0])
-    v[2] = 0.5 * (m[1, 0] - m[0, 1])
-    s = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    c = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)
-    theta = np.arctan2(s, c)
-    if theta <= np.pi - 0.01:
-        scale = 1.0 if s < 1e-8 else theta / s
-        return v * scale
-    # Near pi the skew part vanishes. The symmetric part is cos I + (1 - cos) a a^T:
-    # its column at the largest diagonal entry, less cos on the diagonal, is along a.
-    k = 0
-    if m[1, 1] > m[k, k]:
-        k = 1
-    if m[2, 2] > m[k, k]:
-        k = 2
-    axis = np.empty(3)
-    for r in range(3):
-        axis[r] = 0.5 * (m[r, k] + m[k, r])
-    axis[k] = m[k, k] - c
-    norm = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
-    axis /= norm
-    if axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2] < 0.0:
-        axis = -axis
-    return axis * theta
-
-
-@jit
-def _rotate(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """``m @ (x, y, z)`` for a 3x3 ``m``, as three floats.
-
-    Spelled out and allocation-free: numba's ``@`` calls BLAS (microseconds a call)
-    and a small array per contact and hypothesis would dominate the inner loop.
-    """
-    return (
-        m[0, 0] * x + m[0, 1] * y + m[0, 2] * z,
-        m[1, 0] * x + m[1, 1] * y + m[1, 2] * z,
-        m[2, 0] * x + m[2, 1] * y + m[2, 2] * z,
-    )
-
-
-@jit
-def _rotate_back(m: FloatArray, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """``m.T @ (x, y, z)`` for a 3x3 ``m``, as three floats."""
-    return (
-        m[0, 0] * x + m[1, 0] * y + m[2, 0] * z,
-        m[0, 1] * x + m[1, 1] * y + m[2, 1] * z,
-        m[0, 2] * x + m[1, 2] * y + m[2, 2] * z,
-    )
-
-
-@jit
 def bank_objective(
     rot: FloatArray,
     u: FloatArray,
@@ -474,7 +201,7 @@ def bank_objective(
     res = np.empty(3)
     for h in range(count):
         r_mat = rot[h]
-        rc0, rc1, rc2 = _rotate(r_mat, centroid[0], centroid[1], centroid[2])
+        rc0, rc1, rc2 = rotate(r_mat, centroid[0], centroid[1], centroid[2])
         t0, t1, t2 = u[h, 0] - rc0, u[h, 1] - rc1, u[h, 2] - rc2
         u0, u1, u2 = u[h, 0], u[h, 1], u[h, 2]
         total = 0.0
@@ -496,7 +223,7 @@ def bank_objective(
                 if f >= 0 and radius > 0.0:
                     # The ball: the offset surface's plane at the centre, whose travel is known.
                     bn = ball_normal[h, j]
-                    n0, n1, n2 = _rotate(r_mat, bn[0], bn[1], bn[2])
+                    n0, n1, n2 = rotate(r_mat, bn[0], bn[1], bn[2])
                     d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
                     cos = n0 * d0 + n1 * d1 + n2 * d2
                     if abs(cos) >= min_cos:
@@ -514,14 +241,14 @@ def bank_objective(
                         jac[5] = -n2 / cos
                 elif f >= 0:
                     fn = face_normals[f]
-                    n0, n1, n2 = _rotate(r_mat, fn[0], fn[1], fn[2])
+                    n0, n1, n2 = rotate(r_mat, fn[0], fn[1], fn[2])
                     d0, d1, d2 = ray_d[j, 0], ray_d[j, 1], ray_d[j, 2]
                     cos = n0 * d0 + n1 * d1 + n2 * d2
                     if abs(cos) >= min_cos:
                         usable = True
                         v = face_v0[f]
                         o0, o1, o2 = ray_o[j, 0], ray_o[j, 1], ray_o[j, 2]
-                        v0, v1, v2 = _rotate(r_mat, v[0], v[1], v[2])
+                        v0, v1, v2 = rotate(r_mat, v[0], v[1], v[2])
                         w0, w1, w2 = v0 + t0 - o0, v1 + t1 - o1, v2 + t2 - o2
                         lam = (n0 * w0 + n1 * w1 + n2 * w2) / cos
                         r = lam_obs[j] - lam
@@ -540,13 +267,13 @@ def bank_objective(
             if not usable:
                 # R^T (s - t), the contact in the object frame.
                 e0, e1, e2 = s0 - t0, s1 - t1, s2 - t2
-                l0, l1, l2 = _rotate_back(r_mat, e0, e1, e2)
+                l0, l1, l2 = rotate_back(r_mat, e0, e1, e2)
                 idx, _ = nearest_one(l0, l1, l2, tree, matches[h, i], stack, bounds)
                 matches[h, i] = idx
                 nl = tree.normals[idx]
                 pt = tree.points[idx]
                 off = (l0 - pt[0]) * nl[0] + (l1 - pt[1]) * nl[1] + (l2 - pt[2]) * nl[2]
-                n0, n1, n2 = _rotate(r_mat, nl[0], nl[1], nl[2])
+                n0, n1, n2 = rotate(r_mat, nl[0], nl[1], nl[2])
                 q0, q1, q2 = s0 - off * n0 - u0, s1 - off * n1 - u1, s2 - off * n2 - u2
                 r = off
                 if radius > 0.0:  # the ball's centre lies the radius off the surface
@@ -571,7 +298,7 @@ def bank_objective(
                     # The touched triangle's normal, for the ball too: constant over the face, so
                     # that its rows are exact (a ball's own normal turns as it rolls over an edge).
                     fn = face_normals[tri[h, j]]
-                    n0, n1, n2 = _rotate(r_mat, fn[0], fn[1], fn[2])
+                    n0, n1, n2 = rotate(r_mat, fn[0], fn[1], fn[2])
                     flip = n0 * ray_d[j, 0] + n1 * ray_d[j, 1] + n2 * ray_d[j, 2] > 0.0
                 else:
                     flip = n0 * m0 + n1 * m1 + n2 * m2 < 0.0
@@ -659,7 +386,7 @@ def _gaussian_prior(
             rel[x, y] = (
                 r_mat[x, 0] * prior_rot[y, 0] + r_mat[x, 1] * prior_rot[y, 1] + r_mat[x, 2] * prior_rot[y, 2]
             )
-    e_rot = _log_rotation(rel)
+    e_rot = log_matrix(rel)
     theta = np.sqrt(e_rot[0] ** 2 + e_rot[1] ** 2 + e_rot[2] ** 2)
     kx = np.zeros((3, 3))
     kx[0, 1], kx[0, 2] = -e_rot[2], e_rot[1]
