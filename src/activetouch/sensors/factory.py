@@ -8,6 +8,7 @@ from ..errors import InputError
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
+from .bullet import BulletSensor
 from .interface import TouchSensor
 from .simulated import SimulatedSensor
 
@@ -32,28 +33,17 @@ def make_sensor(
     """A sensor by name: ``"simulated"`` (:class:`SimulatedSensor`) or ``"bullet"``
     (:class:`~activetouch.sensors.bullet.BulletSensor`), both with the same interface
     (and the same table, given ``support_plane``)."""
-    if kind == "simulated":
-        return SimulatedSensor(
-            model,
-            true_pose,
-            noise,
-            rng,
-            probe_radius=probe_radius,
-            normal_noise=normal_noise,
-            normal_rng=normal_rng,
-            support_plane=support_plane,
-        )
-    if kind == "bullet":
-        from .bullet import BulletSensor
-
-        return BulletSensor(
-            model,
-            true_pose,
-            noise,
-            rng,
-            probe_radius=probe_radius,
-            normal_noise=normal_noise,
-            normal_rng=normal_rng,
-            support_plane=support_plane,
-        )
-    raise InputError(f"sensor must be one of {', '.join(SENSORS)}; received {kind!r}")
+    if kind not in SENSORS:
+        raise InputError(f"sensor must be one of {', '.join(SENSORS)}; received {kind!r}")
+    # Bullet's module imports pybullet (the optional physics extra) only when a sensor starts.
+    sensor: type[SimulatedSensor] | type[BulletSensor] = BulletSensor if kind == "bullet" else SimulatedSensor
+    return sensor(
+        model,
+        true_pose,
+        noise,
+        rng,
+        probe_radius=probe_radius,
+        normal_noise=normal_noise,
+        normal_rng=normal_rng,
+        support_plane=support_plane,
+    )
