@@ -113,7 +113,8 @@ def speed(repeats: int) -> None:
     from activetouch.estimation.hypotheses import HypothesisFilter, library_evidence
     from activetouch.estimation.library import library_belief
     from activetouch.experiment.identify import IdentifyConfig, library_models
-    from activetouch.planning.planner import LibraryPlanner, make_planner
+    from activetouch.planning.library import LibraryPlanner
+    from activetouch.planning.planner import make_planner
 
     def median_time(work: Any) -> float:
         times = []

@@ -26,8 +26,9 @@ from .errors import (
     TableContactWarning,
     UnitsWarning,
 )
+from .estimation.bank_options import HypothesesOptions
 from .estimation.evidence import Touches, make_touches
-from .estimation.hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .estimation.hypotheses import HypothesisFilter, PoseBelief, estimate_pose
 from .estimation.library import LibraryBelief
 from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
@@ -35,9 +36,11 @@ from .geometry.plane import SupportPlane
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
 from .objects.raycast import RayHits
-from .planning.candidates import CandidateSampler
+from .planning.candidates import Candidates, CandidateSampler
 from .planning.criteria import register_criterion
-from .planning.planner import Candidates, NextBestTouch, PlannerOptions, Proposal, RandomTouch, make_planner
+from .planning.options import PlannerOptions
+from .planning.planner import NextBestTouch, RandomTouch, make_planner
+from .planning.proposal import Proposal
 from .sensors.simulated import SimulatedSensor
 from .session import LibrarySession, TouchSession, open_session
 from .spec import SessionSpec

@@ -51,7 +51,7 @@ from . import __version__
 from .errors import ActiveTouchError, BackendError, InputError
 from .estimation.belief import pose_with_covariance
 from .objects.model import ObjectModel
-from .planning.planner import Proposal
+from .planning.proposal import Proposal
 from .report.pages import live_page
 from .report.replay import encode_mesh
 from .session import LibrarySession, TouchSession, open_session

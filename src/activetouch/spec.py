@@ -23,8 +23,8 @@ from typing import Any
 
 from ._validation import as_positive, as_positive_int, check_probe_radius, check_seed
 from .errors import InputError
+from .estimation.bank_options import HypothesesOptions
 from .estimation.estimators import ESTIMATORS, estimator_info
-from .estimation.hypotheses import HypothesesOptions
 from .estimation.prior import PosePrior
 from .estimation.tiqf import TIQFOptions
 from .geometry.pose import Pose

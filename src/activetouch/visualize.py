@@ -12,7 +12,7 @@ from .errors import BackendError, InputError
 from .geometry.pose import Pose
 from .objects.display import display_mesh
 from .objects.model import ObjectModel
-from .planning.planner import Proposal
+from .planning.proposal import Proposal
 from .report.replay import UNIT, encode_evidence, encode_frame
 from .session import LibrarySession, TouchSession
 

@@ -19,7 +19,8 @@ from activetouch.estimation.library import library_belief
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.geometry import so3
 from activetouch.objects.shapes import clipped
-from activetouch.planning.planner import LibraryPlanner, make_planner
+from activetouch.planning.library import LibraryPlanner
+from activetouch.planning.planner import make_planner
 from activetouch.sensors import SimulatedSensor
 from tests.loop import touch_until
 

@@ -31,7 +31,8 @@ from ..objects.model import ObjectModel
 from ..planning.beliefs import belief_kind
 from ..planning.criteria import get_criterion
 from ..planning.hits import hit_probability
-from ..planning.planner import PHASES, NextBestTouch
+from ..planning.planner import NextBestTouch
+from ..planning.proposal import PHASES
 
 __all__ = [
     "BareEmbree",
@@ -508,7 +509,8 @@ def dense_update_latency(
         Per count, the median and worst time (s) over ``repetitions``; the inputs and
         the machine.
     """
-    from ..estimation.hypotheses import HypothesesOptions, HypothesisFilter
+    from ..estimation.bank_options import HypothesesOptions
+    from ..estimation.hypotheses import HypothesisFilter
     from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler

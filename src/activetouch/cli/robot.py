@@ -253,7 +253,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _spec(args: argparse.Namespace, criterion: str) -> Any:
     """The session contract the arguments describe (nothing is loaded yet)."""
     from .._validation import as_positive
-    from ..estimation.hypotheses import HypothesesOptions
+    from ..estimation.bank_options import HypothesesOptions
     from ..estimation.prior import PosePrior
     from ..estimation.tiqf import TIQFOptions
     from ..files import read_pose

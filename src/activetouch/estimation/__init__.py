@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from .bank_options import HypothesesOptions
 from .estimators import ESTIMATORS
 from .evidence import Touches, make_touches
-from .hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief, estimate_pose
+from .hypotheses import HypothesisFilter, PoseBelief, estimate_pose
 from .information import contact_information, information_rows
+from .library import LibraryBelief
 from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 
@@ -13,6 +15,7 @@ __all__ = [
     "ESTIMATORS",
     "HypothesesOptions",
     "HypothesisFilter",
+    "LibraryBelief",
     "PoseBelief",
     "PosePrior",
     "RegistrationResult",

@@ -17,7 +17,8 @@ from typing import Any, Protocol
 from ..errors import InputError, ObservabilityError
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .hypotheses import HypothesesOptions, HypothesisFilter, PoseBelief
+from .bank_options import HypothesesOptions
+from .hypotheses import HypothesisFilter, PoseBelief
 from .log import EvidenceLog
 from .prior import PosePrior
 from .tiqf import RegistrationResult, TIQFOptions, check_observable, register_to_model

@@ -10,10 +10,10 @@ import numpy as np
 
 from .._validation import check_probe_radius
 from ..errors import InputError
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import ESTIMATORS, estimator_info
-from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.tiqf import TIQFOptions
-from ..planning.planner import PlannerOptions
+from ..planning.options import PlannerOptions
 from ..sensors.factory import SENSORS
 
 __all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object_name"]

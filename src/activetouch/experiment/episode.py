@@ -26,8 +26,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ActiveTouchError
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
-from ..estimation.hypotheses import HypothesesOptions
 from ..estimation.prior import PosePrior, RestingPrior
 from ..estimation.tiqf import TIQFOptions
 from ..geometry import so3
@@ -38,7 +38,8 @@ from ..objects.model import ObjectModel
 from ..objects.symmetry import nearest_equivalent, symmetries
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import MIXTURE_CRITERION, Proposal
+from ..planning.planner import MIXTURE_CRITERION
+from ..planning.proposal import Proposal
 from ..report import metrics
 from ..report.replay import EpisodeReplay
 from ..sensors import FalseContacts, FrontOfBall, TouchSensor, execute, make_sensor, random_touch

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..atomic import replace_text
 from ..errors import InputError
-from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.bank_options import HypothesesOptions
+from ..estimation.hypotheses import PoseBelief
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import TIQFOptions

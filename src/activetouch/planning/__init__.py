@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion, register_criterion
 from .floor import cramer_rao, floor_rms
-from .planner import Candidates, NextBestTouch, Proposal, RandomTouch, make_planner
+from .library import LibraryPlanner
+from .options import PlannerOptions
+from .planner import NextBestTouch, RandomTouch, make_planner
+from .proposal import Proposal
 
 __all__ = [
     "CRITERIA",
+    "CandidateSampler",
     "Candidates",
+    "LibraryPlanner",
     "NextBestTouch",
+    "PlannerOptions",
     "Proposal",
     "RandomTouch",
     "cramer_rao",

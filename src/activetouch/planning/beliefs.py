@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from .._validation import as_positive_int
 from ..errors import InputError, NumericalError
 from ..estimation import quaternion_filter
-from ..estimation.hypotheses import HypothesesOptions
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.information import ContactNormals, contact_information, information_rows
 from ..estimation.prior import PosePrior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix

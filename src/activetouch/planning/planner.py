@@ -13,19 +13,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_points, as_positive_int, build_options
+from .._validation import as_points
 from ..errors import InputError, PlanningError
-from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.hypotheses import PoseBelief
 from ..estimation.information import ContactNormals, contact_information
-from ..estimation.library import LibraryBelief
 from ..estimation.prior import PosePrior
-from ..estimation.tiqf import RegistrationResult, TIQFOptions
+from ..estimation.tiqf import RegistrationResult
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -34,6 +32,8 @@ from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion
 from .hits import HitCache, HitRule, hit_probability, sampling_covariance
 from .mixture import RANKING_NODES, MixtureBelief, MixtureLookahead
+from .options import SAMPLER_KEYWORDS, PlannerOptions
+from .proposal import PHASES, Proposal
 
 #: The criterion of the mixture belief: the mutual information of the outcome and the pose.
 MIXTURE_CRITERION = "mi"
@@ -46,162 +46,15 @@ DEFAULT_CRITERION = "dopt"
 __all__ = [
     "DEFAULT_CRITERION",
     "MIXTURE_CRITERION",
-    "PHASES",
-    "LibraryPlanner",
     "NextBestTouch",
-    "PlannerOptions",
-    "Proposal",
     "RandomTouch",
     "make_planner",
+    "mixture_choice",
     "policy_names",
+    "without_outliers",
 ]
 
 FloatArray = NDArray[np.float64]
-PHASES = ("sampling", "raycast", "lookahead", "scoring", "hits")
-
-
-@dataclass(frozen=True)
-class Proposal:
-    """The chosen touch and everything that was weighed to choose it.
-
-    Attributes
-    ----------
-    origin, direction : ndarray, shape (3,)
-        The ray to execute, world frame; ``direction`` is a unit vector.
-    predicted_contact : ndarray, shape (3,)
-        Where the ray should touch if the estimate is right.
-    score : float
-        The criterion's value for this ray (0 for the random policy).
-    index : int
-        Index of the chosen ray in ``candidates``.
-    criterion : str
-        The criterion's name, or ``"random"``.
-    candidates : Candidates
-        Every valid candidate.
-    scores : ndarray, shape (B,)
-        Criterion value of every candidate.
-    timings : dict of str to float
-        Seconds spent in each phase: sampling, raycast, lookahead, scoring, hits.
-    hit_probability : float or None
-        Predicted probability that the ray touches the object, from poses drawn from
-        the 6-D belief; ``None`` where no prior was given to weigh it with.
-    choices : dict of str to int
-        With ``compare=`` on the 6-D belief: the candidate each named criterion would
-        have chosen among the same candidates, by the same rule.
-    """
-
-    origin: FloatArray
-    direction: FloatArray
-    predicted_contact: FloatArray
-    score: float
-    index: int
-    criterion: str
-    candidates: Candidates = field(repr=False)
-    scores: FloatArray = field(repr=False)
-    timings: dict[str, float] = field(default_factory=dict)
-    hit_probability: float | None = None
-    choices: dict[str, int] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The touch to execute as JSON: what ``next-touch --json`` and the service print.
-
-        Keys: ``origin``, ``direction`` (world frame, m; unit), ``predicted_contact``
-        (m), ``score`` (the criterion's value), ``criterion``, ``hit_probability``
-        (``null`` where it was not weighed) and ``candidates`` (how many were weighed).
-        """
-        return {
-            "origin": self.origin.tolist(),
-            "direction": self.direction.tolist(),
-            "predicted_contact": self.predicted_contact.tolist(),
-            "score": self.score,
-            "criterion": self.criterion,
-            "hit_probability": self.hit_probability,
-            "candidates": len(self.candidates),
-        }
-
-
-@dataclass(frozen=True)
-class PlannerOptions:
-    """How a planner weighs the candidates: everything but where they come from.
-
-    Where candidates may come from is the :class:`~.candidates.CandidateSampler`'s
-    (``margin``, ``forbidden_directions``, ``workspace``, ``max_draws``,
-    ``max_incidence_deg``, ``support_plane``), given to the planner as ``sampler=``.
-
-    Attributes
-    ----------
-    alpha : float
-        Order of the Rényi divergence.
-    noise : float
-        Contact noise standard deviation σ (m) of the 6-D look-ahead.
-    tangent, lookahead_iterations : bool, int
-        The TIQF belief's look-ahead: see :class:`~.beliefs.TIQFBelief`.
-    tiqf_options : TIQFOptions
-        Filter options (rho, pairing) of the TIQF look-ahead, as in the registration.
-    hypotheses_options : HypothesesOptions
-        Likelihood options (``min_cos``, ``cost_cap``) of the 6-D belief's
-        information, as in the estimator.
-    hit_samples, hit_shortlist, min_hit_probability : int, int, float or None
-        The hit rule: see :class:`~.hits.HitRule`.
-    normal_noise : float or None
-        The s.d. (radians) of the normal each next touch will measure, for the 6-D
-        look-ahead: a touch is then a rank-3 update (its ray's row and the normal's
-        two). ``None`` (default): the touches measure no normal.
-    mode_candidates : int
-        ``mi`` with more than one mode: this many more candidates, drawn at the
-        other modes' poses (shared evenly, at least one each), besides the
-        ``n_candidates`` drawn at the estimate's, so that rays aimed where only
-        another mode has a feature are proposed at all. The look-ahead costs up to
-        ``1 + mode_candidates / n_candidates`` times as much. 0 (the default): only
-        at the estimate. Measured on the near-symmetric shapes (``docs/twins.md``),
-        100 did not raise ``mi``'s success (60 of 90 runs against 65) and more than
-        doubled the notched box's confident half turns (10 runs of 30 against 4), so
-        it is off unless asked for. A library of objects draws at the other objects'
-        poses by its own count (:class:`LibraryPlanner`).
-    """
-
-    alpha: float = 0.3
-    noise: float = 0.005
-    tangent: bool = False
-    lookahead_iterations: int = 0
-    tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
-    hypotheses_options: HypothesesOptions = field(default_factory=HypothesesOptions)
-    hit_samples: int = 16
-    hit_shortlist: int = 32
-    min_hit_probability: float | None = 0.7
-    normal_noise: float | None = None
-    mode_candidates: int = 0
-
-    def __post_init__(self) -> None:
-        as_positive_int(self.mode_candidates, "mode_candidates", minimum=0)
-        if self.normal_noise is not None and not (
-            isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi
-        ):
-            raise InputError(
-                f"normal_noise must be radians in (0, pi], or None; received {self.normal_noise!r}"
-            )
-        if not (isinstance(self.noise, (int, float)) and np.isfinite(self.noise) and self.noise > 0):
-            raise InputError(f"noise must be a positive number of metres; received {self.noise!r}")
-        if not isinstance(self.tiqf_options, TIQFOptions):
-            raise InputError("tiqf_options must be an activetouch.TIQFOptions")
-        if not isinstance(self.hypotheses_options, HypothesesOptions):
-            raise InputError("hypotheses_options must be an activetouch.HypothesesOptions")
-
-    @classmethod
-    def build(cls, options: PlannerOptions | None = None, **overrides: Any) -> PlannerOptions:
-        """Options from an optional base and keyword overrides, with a clear error."""
-        return build_options(cls, options, overrides, "planner")
-
-
-#: The keywords of :func:`make_planner` that go to the candidate sampler.
-SAMPLER_KEYWORDS = (
-    "margin",
-    "forbidden_directions",
-    "workspace",
-    "max_draws",
-    "max_incidence_deg",
-    "support_plane",
-)
 
 
 _CANDIDATE_ARRAYS = ("origins", "directions", "contacts", "model_points", "normals")
@@ -438,7 +291,7 @@ class NextBestTouch(_Planner):
         Proposal
         """
         points = self.check(estimate, contacts, rng, prior)
-        points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
+        points, normals = without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
         if self.kind.needs_modes and len(estimate.modes) > 1:
@@ -547,7 +400,7 @@ class NextBestTouch(_Planner):
         look = self.mixture_belief.lookahead(
             estimate, points, prior, cands, normals, drawn_at_estimate=len(cands) == self.n_candidates
         )
-        return _mixture_choice(
+        return mixture_choice(
             look,
             lambda short: self.mixture_belief.hit_probabilities(estimate, cands, short),
             self.hit_rule,
@@ -558,7 +411,7 @@ class NextBestTouch(_Planner):
         )
 
 
-def _mixture_choice(
+def mixture_choice(
     look: MixtureLookahead,
     hit_probabilities: Callable[[NDArray[np.intp]], FloatArray],
     hit_rule: HitRule,
@@ -632,7 +485,7 @@ class RandomTouch(_Planner):
     ) -> Proposal:
         """A uniformly random candidate (the same arguments as :meth:`NextBestTouch.propose`)."""
         points = self.check(estimate, contacts, rng, prior)
-        points, normals = _without_outliers(estimate, points, normals, self.kind.registration)
+        points, normals = without_outliers(estimate, points, normals, self.kind.registration)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
         cands = self.sampler.draw(estimate.pose, rng, timings)
         info: FloatArray | None = None
@@ -664,88 +517,7 @@ class RandomTouch(_Planner):
         )
 
 
-class LibraryPlanner:
-    """Chooses the next touch on the belief over (object, pose) of a library of models.
-
-    ``mi`` scores the mixture of every object's modes, weighted by the object's
-    probability times the mode's weight, so it tells objects apart as it tells modes
-    apart; its candidates are drawn at the most probable object's estimate
-    (``n_candidates``) and ``object_candidates`` more at the other objects' and modes'
-    poses (shared evenly). Every other policy plans on the most probable object's
-    belief with that object's planner.
-
-    Parameters
-    ----------
-    planners : sequence of NextBestTouch or RandomTouch
-        One per model, in the library's order, all of one policy.
-    min_probability : float
-        Objects less probable than this are left out of ``mi``'s mixture.
-    object_candidates : int
-        Candidates drawn at the other objects' and modes' poses: another object may
-        stand elsewhere, where no ray drawn at the estimate goes (the identification
-        sweep of ``docs/twins.md`` ran with 100).
-    """
-
-    def __init__(self, planners: Any, min_probability: float = 1e-3, object_candidates: int = 100) -> None:
-        self.planners = tuple(planners)
-        if not self.planners or len({type(p) for p in self.planners}) != 1:
-            raise InputError("a library planner needs one planner per model, all of one kind")
-        self.criterion = self.planners[0].criterion
-        self.kind = self.planners[0].kind
-        self.min_probability = float(min_probability)
-        self.object_candidates = as_positive_int(object_candidates, "object_candidates", minimum=0)
-
-    def propose(
-        self,
-        belief: LibraryBelief,
-        contacts: Any,
-        rng: np.random.Generator,
-        *,
-        prior: PosePrior | None = None,
-        normals: ContactNormals | None = None,
-    ) -> Proposal:
-        """The next touch (arguments as :meth:`NextBestTouch.propose`, on a :class:`LibraryBelief`)."""
-        best = belief.best
-        planner = self.planners[best]
-        if not self.kind.needs_modes:
-            return planner.propose(belief.estimate, contacts, rng, prior=prior, normals=normals)
-        assert isinstance(planner, NextBestTouch)
-        points = planner.check(belief.estimate, contacts, rng, prior)
-        assert prior is not None
-        kept = [k for k in range(len(belief.names)) if belief.probabilities[k] >= self.min_probability]
-        timings: dict[str, float] = {name: 0.0 for name in PHASES}
-        cands = planner.sampler.draw(belief.estimate.pose, rng, timings)
-        # The other objects' and modes' poses, where the rays that tell them apart are.
-        poses = [m.pose for m in belief.estimate.modes[1:]]
-        poses += [m.pose for k in kept if k != best for m in belief.beliefs[k].modes]
-        cands = planner.with_candidates_at(
-            belief.estimate.pose, cands, poses, rng, timings, count=self.object_candidates
-        )
-        start = time.perf_counter()
-        looks, own = [], []
-        for k in kept:
-            estimate_k = belief.beliefs[k]
-            points_k, normals_k = _without_outliers(estimate_k, points, normals, False)
-            mixture = self.planners[k].mixture_belief
-            looks.append(
-                mixture.lookahead(estimate_k, points_k, prior, cands, normals_k, drawn_at_estimate=False)
-            )
-            own.append((mixture, estimate_k))
-        look = MixtureLookahead.joined(looks, belief.probabilities[kept] / belief.probabilities[kept].sum())
-        return _mixture_choice(
-            look,
-            lambda short: np.concatenate(
-                [mixture.hit_probabilities(estimate_k, cands, short) for mixture, estimate_k in own], axis=1
-            ),
-            planner.hit_rule,
-            cands,
-            self.criterion,
-            timings,
-            start,
-        )
-
-
-def _without_outliers(
+def without_outliers(
     estimate: Any, points: FloatArray, normals: ContactNormals | None, registration: bool
 ) -> tuple[FloatArray, ContactNormals | None]:
     """The contacts that carry information: without those the estimate reads as false.

@@ -30,7 +30,7 @@ from ..estimation.log import EvidenceLog
 from ..geometry.pose import Pose
 from ..objects.display import display_mesh
 from ..objects.model import ObjectModel
-from ..planning.planner import Proposal
+from ..planning.proposal import Proposal
 
 __all__ = [
     "EPISODES",

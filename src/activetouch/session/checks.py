@@ -16,12 +16,14 @@ from numpy.typing import NDArray
 
 from .._validation import MAX_COORDINATE, as_float_array, as_positive, check_finite, check_magnitude
 from ..errors import InputError, TableContactWarning
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
 from ..estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
 from ..estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
 from ..frames import check_contact_units, check_contacts_in_box
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
+from ..spec import SessionSpec
 
 __all__ = [
     "Contact",
@@ -31,7 +33,8 @@ __all__ = [
     "checked_misses",
     "checked_normal",
     "on_table",
-    "warn_table",
+    "session_prior",
+    "with_tolerance",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -208,23 +211,38 @@ def checked_misses(origins: Any, directions: Any) -> list[tuple[FloatArray, Floa
 
 
 def on_table(
-    prior: PosePrior, points: FloatArray, sd: list[Any], default_noise: float, probe_radius: float
+    rows: list[Contact], prior: PosePrior, default_noise: float, probe_radius: float, *, single: bool
 ) -> NDArray[np.bool_]:
-    """Which contacts lie on the support plane (a resting prior's), not on the object."""
+    """Which checked contacts lie on the support plane (a resting prior's), not on the object.
+
+    They are logged as misses along their rays, with a warning; one given without its
+    ray is refused (``single``: the message of a lone contact, not of a batch's).
+    """
     if not isinstance(prior, RestingPrior):
-        return np.zeros(len(points), dtype=bool)
-    noise = np.array([default_noise if v is None else v for v in sd], dtype=np.float64)
-    return prior.plane.touches(points, probe_radius, noise)
+        return np.zeros(len(rows), dtype=bool)
+    points = np.array([row[0] for row in rows]).reshape(-1, 3)
+    noise = np.array([default_noise if row[1] is None else row[1] for row in rows], dtype=np.float64)
+    table = prior.plane.touches(points, probe_radius, noise)
+    if np.any(table):
+        if any(rows[k][2] is None for k in np.flatnonzero(table)):
+            first = int(np.flatnonzero(table)[0]) + 1
+            where = "the contact is" if single else f"contact {first} of {len(rows)} is"
+            raise InputError(
+                f"{where} on the table the object rests on, not on the object; give its ray "
+                f"to record it as a miss{' of the object' if single else ''}, or leave it out"
+            )
+        _warn_table(int(np.count_nonzero(table)))
+    return table
 
 
-def warn_table(count: int) -> None:
+def _warn_table(count: int) -> None:
     """Say that ``count`` contacts were the table's, recorded as misses."""
     many = count > 1
     warnings.warn(
         f"{count} contact{'s' if many else ''} on the table, not the object: recorded as "
         f"{'misses' if many else 'a miss'} of the object along {'their rays' if many else 'its ray'}",
         TableContactWarning,
-        stacklevel=3,
+        stacklevel=5,
     )
 
 
@@ -236,3 +254,41 @@ def check_units(
         check_contacts_in_box(model, prior, points, what=what)
     else:
         check_contact_units(model, initial_pose, points, what=what)
+
+
+def with_tolerance(options: HypothesesOptions, tolerance: Any) -> HypothesesOptions:
+    """The options with the confidence's tolerance ``(radians, metres)`` if one is given."""
+    if tolerance is None:
+        return options
+    try:
+        rotation, translation = tolerance
+    except (TypeError, ValueError):
+        raise InputError("tolerance must be (radians, metres)") from None
+    return HypothesesOptions.build(
+        options,
+        tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
+        tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
+    )
+
+
+def session_prior(spec: SessionSpec, model: ObjectModel) -> tuple[Pose, PosePrior]:
+    """The initial pose and the prior a session starts from.
+
+    The default prior is the paper's uniform ±30° / ±50 mm about the initial pose; a
+    prior with an orientation must be stated about that pose; an unknown orientation's
+    pose is only a placeholder; a resting prior is bound to the model's stable poses.
+    """
+    initial_pose, prior = spec.initial_pose, spec.prior
+    if prior is not None and not prior.orientation_known:
+        initial_pose = prior.pose  # a placeholder: make_estimator refuses one that needs a real pose
+    assert initial_pose is not None  # the spec refuses a missing pose with a known orientation
+    if prior is None:
+        prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
+    elif prior.orientation_known and not (
+        np.allclose(prior.pose.quaternion, initial_pose.quaternion)
+        and np.allclose(prior.pose.translation, initial_pose.translation)
+    ):
+        raise InputError("the prior's pose must be the session's initial_pose")
+    if isinstance(prior, RestingPrior):
+        prior = prior.bound(model)  # its stable poses are the model's
+    return initial_pose, prior

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ..estimation.hypotheses import HypothesesOptions
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
 from ..estimation.tiqf import TIQFOptions

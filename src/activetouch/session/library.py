@@ -15,7 +15,7 @@ from ..estimation.library import LibraryBelief
 from ..estimation.log import EvidenceLog
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from ..planning.planner import Proposal
+from ..planning.proposal import Proposal
 from ..spec import SessionSpec
 from ..tracking.library import LibraryTracker
 from .file import FORMAT, VERSION, read_session_file, write_json

@@ -8,17 +8,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_positive
 from ..errors import InputError
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
 from ..estimation.evidence import check_ray
-from ..estimation.hypotheses import HypothesesOptions, PoseBelief
+from ..estimation.hypotheses import PoseBelief
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior, RestingPrior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from ..planning.planner import DEFAULT_CRITERION, Proposal
+from ..planning.planner import DEFAULT_CRITERION
+from ..planning.proposal import Proposal
 from ..spec import DEFAULT_NOISE, SessionSpec
 from ..tracking.tracker import Tracker
 from . import checks
@@ -83,17 +84,7 @@ class TouchSession:
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
-        options = hypotheses_options if hypotheses_options is not None else HypothesesOptions()
-        if tolerance is not None:
-            try:
-                rotation, translation = tolerance
-            except (TypeError, ValueError):
-                raise InputError("tolerance must be (radians, metres)") from None
-            options = HypothesesOptions.build(
-                options,
-                tolerance_rotation=as_positive(rotation, "tolerance rotation (radians)"),
-                tolerance_translation=as_positive(translation, "tolerance translation (metres)"),
-            )
+        options = checks.with_tolerance(hypotheses_options or HypothesesOptions(), tolerance)
         self.source = dict(source) if source else dict(model.source)
         spec = SessionSpec(
             mesh=str(self.source.get("mesh") or model.name),
@@ -138,20 +129,8 @@ class TouchSession:
         return self._spec
 
     def _start(self, model: ObjectModel, spec: SessionSpec, evidence: EvidenceLog | None) -> None:
-        initial_pose, prior = spec.initial_pose, spec.prior
+        initial_pose, prior = checks.session_prior(spec, model)
         info = estimator_info(spec.estimator)
-        if prior is not None and not prior.orientation_known:
-            initial_pose = prior.pose  # a placeholder: make_estimator refuses one that needs a real pose
-        assert initial_pose is not None  # the spec refuses a missing pose with a known orientation
-        if prior is None:
-            prior = PosePrior.uniform(initial_pose, np.radians(30.0), 0.05)
-        elif prior.orientation_known and not (
-            np.allclose(prior.pose.quaternion, initial_pose.quaternion)
-            and np.allclose(prior.pose.translation, initial_pose.translation)
-        ):
-            raise InputError("the prior's pose must be the session's initial_pose")
-        if isinstance(prior, RestingPrior):
-            prior = prior.bound(model)  # its stable poses are the model's
         self._spec = spec
         self.model = model
         self.initial_pose = initial_pose
@@ -332,22 +311,11 @@ class TouchSession:
 
     def _add(self, rows: list[checks.Contact], *, single: bool) -> PoseBelief | RegistrationResult | None:
         """Log checked contacts with one update; those on a resting prior's table as misses."""
-        points = np.array([row[0] for row in rows]).reshape(-1, 3)
-        table = checks.on_table(
-            self.prior, points, [row[1] for row in rows], self.default_noise, self.probe_radius
-        )
-        if np.any(table):
-            if any(rows[k][2] is None for k in np.flatnonzero(table)):
-                first = int(np.flatnonzero(table)[0]) + 1
-                where = "the contact is" if single else f"contact {first} of {len(rows)} is"
-                raise InputError(
-                    f"{where} on the table the object rests on, not on the object; give its ray "
-                    f"to record it as a miss{' of the object' if single else ''}, or leave it out"
-                )
-            checks.warn_table(int(np.count_nonzero(table)))
+        table = checks.on_table(rows, self.prior, self.default_noise, self.probe_radius, single=single)
         if self.check_units and not np.all(table):
+            points = np.array([row[0] for k, row in enumerate(rows) if not table[k]])
             what = "the contact" if single else "the contacts"
-            checks.check_units(self.model, self.prior, self.initial_pose, points[~table], what)
+            checks.check_units(self.model, self.prior, self.initial_pose, points, what)
         log = self.tracker.log
         for k, row in enumerate(rows):
             if table[k]:

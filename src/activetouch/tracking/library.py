@@ -10,7 +10,8 @@ from ..errors import InputError
 from ..estimation.belief import PoseBelief
 from ..estimation.hypotheses import library_evidence
 from ..estimation.library import LibraryBelief, library_belief
-from ..planning.planner import LibraryPlanner, Proposal
+from ..planning.library import LibraryPlanner
+from ..planning.proposal import Proposal
 from .tracker import Tracker
 
 __all__ = ["LibraryTracker"]

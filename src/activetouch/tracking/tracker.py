@@ -14,16 +14,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.belief import PoseBelief
 from ..estimation.estimators import estimator_info, make_estimator
-from ..estimation.hypotheses import HypothesesOptions, as_registration
+from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
 from ..estimation.registration import RegistrationResult
 from ..estimation.tiqf import TIQFOptions
 from ..objects.model import ObjectModel
-from ..planning.planner import NextBestTouch, Proposal, RandomTouch, make_planner
+from ..planning.planner import NextBestTouch, RandomTouch, make_planner
+from ..planning.proposal import Proposal
 
 __all__ = ["Estimate", "Tracker"]
 

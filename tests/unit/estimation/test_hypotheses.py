@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import activetouch as at
+from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.estimation.evidence import make_touches
-from activetouch.estimation.hypotheses import HypothesesOptions, HypothesisFilter, estimate_pose
+from activetouch.estimation.hypotheses import HypothesisFilter, estimate_pose
 from activetouch.estimation.likelihood import Likelihood, lm_proposal
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3

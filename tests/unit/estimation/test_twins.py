@@ -9,13 +9,15 @@ import pytest
 import trimesh
 
 import activetouch as at
+from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.estimation.evidence import make_touches
-from activetouch.estimation.hypotheses import HypothesesOptions, HypothesisFilter
+from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.objects.shapes import BUILTIN
 from activetouch.objects.symmetry import near_symmetries, symmetries
-from activetouch.planning.planner import NextBestTouch, PlannerOptions
+from activetouch.planning.options import PlannerOptions
+from activetouch.planning.planner import NextBestTouch
 
 #: The notched box's slot, object frame (x range, z above): no test touch lands there
 #: or where a half turn takes it, but for the touches meant to tell the twins apart.

@@ -13,7 +13,8 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.planning import criteria
 from activetouch.planning.floor import cramer_rao, floor_rms
-from activetouch.planning.planner import NextBestTouch, PlannerOptions
+from activetouch.planning.options import PlannerOptions
+from activetouch.planning.planner import NextBestTouch
 from tests.helpers import pose_from_rotvec
 
 

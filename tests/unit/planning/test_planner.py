@@ -9,7 +9,8 @@ from activetouch.estimation import quaternion_filter as _filter
 from activetouch.estimation.quaternion_filter import pseudo_measurement_matrix
 from activetouch.planning import criteria
 from activetouch.planning.candidates import box_rays
-from activetouch.planning.planner import NextBestTouch, PlannerOptions, RandomTouch, make_planner
+from activetouch.planning.options import PlannerOptions
+from activetouch.planning.planner import NextBestTouch, RandomTouch, make_planner
 from tests.helpers import paper_case
 
 CRITERIA = ["kl", "renyi", "fisher", "bhattacharyya", "wasserstein"]

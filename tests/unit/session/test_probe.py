@@ -14,8 +14,8 @@ import pytest
 import activetouch as at
 from activetouch.cli import main
 from activetouch.errors import InputError
+from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.estimation.evidence import make_touches
-from activetouch.estimation.hypotheses import HypothesesOptions
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
