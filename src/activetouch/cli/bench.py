@@ -78,7 +78,7 @@ def add_parser(sub: Any) -> None:
 
 
 def _bench_global(args: argparse.Namespace, model: Any) -> int:
-    from .latency import global_update_latency
+    from .update_latency import global_update_latency
 
     result = global_update_latency(model, repetitions=args.repetitions, seed=args.seed)
     if args.json:
@@ -103,7 +103,7 @@ def _bench_global(args: argparse.Namespace, model: Any) -> int:
 
 def _bench_dense(args: argparse.Namespace, model: Any) -> int:
     from .._validation import check_probe_radius
-    from .latency import dense_update_latency
+    from .update_latency import dense_update_latency
 
     repetitions = 3 if args.repetitions == 30 else args.repetitions  # 30 is the latency default
     result = dense_update_latency(
@@ -129,7 +129,8 @@ def _bench_dense(args: argparse.Namespace, model: Any) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .latency import decision_latency, update_latency
+    from .latency import decision_latency
+    from .update_latency import update_latency
 
     if args.repetitions < 1:
         raise InputError(f"--repetitions must be at least 1; received {args.repetitions}")

@@ -4,8 +4,7 @@
 ``lm_proposal`` (its damped Gauss-Newton step) and ``lm_accept`` (the step's
 acceptance and the damping schedule) have NumPy references in
 ``tests/reference.py``; the tests compare them, finite differences included.
-``mass_within`` counts the draws of the confidence integral (the belief's modes)
-that fall within the success tolerance. Compiled code is cached on disk
+Compiled code is cached on disk
 (``cache=True``), so only the first run on a machine compiles.
 """
 
@@ -30,7 +29,6 @@ __all__ = [
     "bank_objective",
     "lm_accept",
     "lm_proposal",
-    "mass_within",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -575,55 +573,3 @@ def lm_accept(
             keep[count] = h
             count += 1
     return keep[:count], finite
-
-
-@jit
-def mass_within(
-    z: FloatArray,
-    root: FloatArray,
-    mode_rot: FloatArray,
-    mode_u: FloatArray,
-    centroid: FloatArray,
-    reported_rot: FloatArray,
-    reported_t: FloatArray,
-    tolerance_rotation: float,
-    tolerance_translation: float,
-) -> int:
-    """How many of a mode's draws lie within the tolerance of a reported pose.
-
-    Draw ``k`` is ``δ = root @ z[k]`` (``z`` (N, 6) standard normal, ``root`` a
-    square root of the mode's covariance), the pose ``R = exp([φ]_x) R_mode``,
-    ``u = u_mode + δu`` (centroid coordinates, ``u_mode`` the mode's centroid in
-    the world); it counts when ``angle(R R̂^T) < tolerance_rotation`` and its frame
-    origin ``u - R c`` is closer than ``tolerance_translation`` to ``reported_t``.
-    The NumPy computation is in ``tests/reference.py``; the tests compare them.
-    """
-    inside = 0
-    e = np.empty(6)
-    for k in range(z.shape[0]):
-        for x in range(6):
-            acc = 0.0
-            for y in range(6):
-                acc += root[x, y] * z[k, y]
-            e[x] = acc
-        g = exp_matrix(e[0], e[1], e[2])
-        # R = exp([phi]_x) R_mode, its trace against R̂ and R c, row by row.
-        trace = 0.0
-        rc0 = rc1 = rc2 = 0.0
-        for y in range(3):
-            r0 = g[0, 0] * mode_rot[0, y] + g[0, 1] * mode_rot[1, y] + g[0, 2] * mode_rot[2, y]
-            r1 = g[1, 0] * mode_rot[0, y] + g[1, 1] * mode_rot[1, y] + g[1, 2] * mode_rot[2, y]
-            r2 = g[2, 0] * mode_rot[0, y] + g[2, 1] * mode_rot[1, y] + g[2, 2] * mode_rot[2, y]
-            trace += r0 * reported_rot[0, y] + r1 * reported_rot[1, y] + r2 * reported_rot[2, y]
-            rc0 += r0 * centroid[y]
-            rc1 += r1 * centroid[y]
-            rc2 += r2 * centroid[y]
-        cos = min(max(0.5 * (trace - 1.0), -1.0), 1.0)
-        if np.arccos(cos) >= tolerance_rotation:
-            continue
-        d0 = mode_u[0] + e[3] - rc0 - reported_t[0]
-        d1 = mode_u[1] + e[4] - rc1 - reported_t[1]
-        d2 = mode_u[2] + e[5] - rc2 - reported_t[2]
-        if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < tolerance_translation:
-            inside += 1
-    return inside

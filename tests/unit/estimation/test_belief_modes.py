@@ -12,10 +12,16 @@ from scipy.stats import chi2
 
 import activetouch as at
 from activetouch.cli import main
-from activetouch.estimation import bank_kernels
 from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.fit import fit_test
-from activetouch.estimation.modes import Mode, confidence, find_modes, gaussian_draws, sobol_normal_draws
+from activetouch.estimation.modes import (
+    Mode,
+    confidence,
+    find_modes,
+    gaussian_draws,
+    mass_within,
+    sobol_normal_draws,
+)
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
@@ -120,7 +126,7 @@ def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
         math.radians(5.0),
         0.005,
     )
-    count = bank_kernels.mass_within(*args)
+    count = mass_within(*args)
     assert 0 < count < len(z)
     assert count == reference.mass_within(*args)
 
