@@ -241,3 +241,24 @@ def test_the_cycle_check_finds_a_cycle() -> None:
     graph["sensors.bullet"] = graph["sensors.bullet"] | {"sensors.factory"}
     assert ["sensors.bullet", "sensors.factory"] in _cycles(graph)
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def _unresolved(file: Path) -> list[str]:
+    """The package imports of a file that name no module of the package (a lazy one included)."""
+    return [
+        f"{_module_of(file)}:{line} imports {target}"
+        for line, target in _imports(file)
+        if not _is_module_path(target)
+    ]
+
+
+def test_every_import_names_a_module_of_the_package(tmp_path: Path) -> None:
+    # A relative import inside a function is only run when that function is: a wrong one
+    # (left behind when its module moved) would pass every other test until then.
+    assert [u for file in sorted(PACKAGE.rglob("*.py")) for u in _unresolved(file)] == []
+    moved = PACKAGE / "service" / "_moved_for_the_test.py"
+    moved.write_text("def f():\n    from .objects import shapes\n", encoding="utf-8")
+    try:
+        assert _unresolved(moved) == ["service._moved_for_the_test:2 imports service.objects"]
+    finally:
+        moved.unlink()

@@ -1,44 +1,11 @@
-"""``activetouch serve``: touch sessions over HTTP/JSON that survive a crash.
+"""The service's sessions: held in memory, logged to disk before each reply, reopened from the log."""
 
-A robot stack that runs elsewhere (a C++ controller, a ROS 2 node) creates a session,
-posts every contact or missed ray, and asks for the estimate and the next touch.
-The server holds the meshes (loaded once, shared by the sessions) and the banks of
-hypotheses. Every accepted contact or miss, and every retraction of one (``DELETE
-/v1/sessions/{id}/contacts/{index}``, ``.../misses/{index}``), is appended to the session's log under
-``--state-dir`` and fsynced before the reply; a restarted server replays the logs
-and has every session with the same estimate and the same next touch, bit for bit.
+from __future__ import annotations
 
-The JSON is the library's own: a session is created from a
-:class:`~activetouch.spec.SessionSpec` (``SessionSpec.to_dict()``'s keys, every one
-but ``mesh`` optional), the estimate routes answer
-:meth:`TouchSession.summary <activetouch.session.TouchSession.summary>` and the next
-touch is :meth:`Proposal.to_dict <activetouch.planning.planner.Proposal.to_dict>`.
-Every answer that is not 2xx is ``{"error": "<one line>"}``.
-
-A person watches a session at ``GET /v1/sessions/{id}/view``: a page (``report.pages``)
-that draws the session in 3-D and asks ``GET /v1/sessions/{id}/scene`` again every
-second, redrawing when the evidence, or the proposal made at it, changed. Behind the
-token like every route; the page alone may take it as ``?token=``, since a browser
-cannot send a header when it opens an address.
-
-The server cannot be worn down: a body that arrives slower than ``read_timeout_s``
-gets 408 and its connection is closed; at most ``max_sessions`` sessions are held in
-memory (503 beyond); a session unused for ``idle_timeout_s`` leaves memory, its log
-stays on disk, and the next request naming it reopens it from the log.
-
-Needs the ``serve`` extra (FastAPI and uvicorn): ``pip install "activetouch[serve]"``.
-"""
-
-# No ``from __future__ import annotations`` here: FastAPI reads the routes' annotations at
-# run time, and ``Request`` is imported inside ``create_app`` (the extra is optional).
-import asyncio
-import functools
-import hmac
 import json
 import math
 import os
 import re
-import sys
 import threading
 import time
 import uuid
@@ -47,18 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import __version__
-from .errors import ActiveTouchError, BackendError, InputError
-from .estimation.belief import pose_with_covariance
-from .objects.model import ObjectModel
-from .planning.proposal import Proposal
-from .report.pages import live_page
-from .report.replay import encode_mesh
-from .session import LibrarySession, TouchSession, open_session
-from .spec import SessionSpec
-from .visualize import session_scene
+from ..errors import ActiveTouchError, InputError
+from ..objects.model import ObjectModel
+from ..planning.proposal import Proposal
+from ..session import LibrarySession, TouchSession, open_session
+from ..spec import SessionSpec
 
-__all__ = ["ServiceError", "ServiceLimits", "SessionStore", "create_app", "pose_with_covariance", "serve"]
+__all__ = ["Entry", "ServiceError", "ServiceLimits", "SessionStore"]
 
 #: Largest request body, bytes: a contact with its ray is about 150, so a batch of about 7,000.
 MAX_BODY = 1024 * 1024
@@ -120,7 +82,7 @@ class ServiceLimits:
 
 
 @dataclass
-class _Entry:
+class Entry:
     session: TouchSession | LibrarySession
     log: Path
     spec: dict[str, Any]
@@ -153,7 +115,7 @@ class SessionStore:
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self.data_dir = None if data_dir is None else Path(data_dir).resolve()
         self.limits = limits if limits is not None else ServiceLimits()
-        self._sessions: dict[str, _Entry] = {}
+        self._sessions: dict[str, Entry] = {}
         self._models: dict[tuple[str, float | None], ObjectModel] = {}
         self._lock = threading.Lock()
         # A restarted server holds its sessions again: the most recently used first, up to the cap.
@@ -189,7 +151,7 @@ class SessionStore:
             return self._models[key]
 
     def _mesh_source(self, mesh: str) -> str:
-        from .objects import shapes
+        from ..objects import shapes
 
         if mesh in shapes.BUILTIN or mesh in _NAMED:
             return mesh
@@ -215,7 +177,7 @@ class SessionStore:
         self._make_room()
         session = self._build(spec)
         sid = uuid.uuid4().hex
-        entry = _Entry(session, self.state_dir / f"{sid}.jsonl", spec)
+        entry = Entry(session, self.state_dir / f"{sid}.jsonl", spec)
         _append(entry.log, {"create": spec})
         with self._lock:
             self._sessions[sid] = entry
@@ -250,7 +212,7 @@ class SessionStore:
                 del self._sessions[sid]
         return idle
 
-    def entry(self, sid: str) -> _Entry:
+    def entry(self, sid: str) -> Entry:
         """The live session ``sid``, reopened from its log if it expired."""
         with self._lock:
             found = self._sessions.get(sid)
@@ -292,7 +254,7 @@ class SessionStore:
             self._sessions.pop(sid, None)
         entry.log.unlink(missing_ok=True)
 
-    def _open(self, sid: str) -> _Entry:
+    def _open(self, sid: str) -> Entry:
         """Rebuild a session from its log (a last line cut short by a crash is dropped)."""
         log = self.state_dir / f"{sid}.jsonl"
         text = log.read_text(encoding="utf-8")
@@ -310,7 +272,7 @@ class SessionStore:
             ((kind, body),) = event.items()
             _apply(session, kind, body)
         # The revision goes on from the events replayed: an open view of the session sees no step back.
-        entry = _Entry(session, log, spec, revision=len(events) - 1)
+        entry = Entry(session, log, spec, revision=len(events) - 1)
         with self._lock:
             self._sessions[sid] = entry
         return entry
@@ -393,231 +355,3 @@ def _append(path: Path, record: dict[str, Any]) -> None:
         handle.write(json.dumps(record, allow_nan=False) + "\n")
         handle.flush()
         os.fsync(handle.fileno())
-
-
-def create_app(store: SessionStore, token: str | None = None) -> Any:
-    """The FastAPI application of a store (every route JSON; metres, radians, ``w, x, y, z``)."""
-    try:
-        from fastapi import FastAPI, Request
-        from fastapi.exceptions import RequestValidationError
-        from fastapi.responses import HTMLResponse, JSONResponse
-        from starlette.exceptions import HTTPException
-    except ImportError:
-        raise BackendError('the service needs the serve extra: pip install "activetouch[serve]"') from None
-
-    app = FastAPI(title="activetouch", version=__version__)
-    limits = store.limits
-
-    def fail(status: int, message: str) -> Any:
-        # A refused request whose body may still be arriving (408, 413) ends its connection.
-        headers = {"connection": "close"} if status in (408, 413) else None
-        return JSONResponse({"error": message.splitlines()[0]}, status_code=status, headers=headers)
-
-    @app.middleware("http")
-    async def guard(request: Request, call_next: Any) -> Any:
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > limits.max_body:
-            return fail(413, f"the body is larger than {limits.max_body} bytes")
-        if token is not None and request.url.path not in ("/v1/health",):
-            given = request.headers.get("authorization", "")
-            if not given and request.method == "GET" and request.url.path.endswith("/view"):
-                # A browser opening the live view cannot send a header: ?token= in its address.
-                given = f"Bearer {request.query_params.get('token', '')}"
-            if not hmac.compare_digest(given.encode(), f"Bearer {token}".encode()):
-                return fail(401, "missing or wrong token: send Authorization: Bearer <token>")
-        try:
-            return await call_next(request)
-        except Exception as exc:  # never a traceback to a client
-            return fail(500, f"internal error: {type(exc).__name__}")
-
-    @app.exception_handler(ServiceError)
-    async def service_error(request: Request, exc: ServiceError) -> Any:
-        return fail(exc.status, str(exc))
-
-    @app.exception_handler(ActiveTouchError)
-    async def input_error(request: Request, exc: ActiveTouchError) -> Any:
-        return fail(400 if isinstance(exc, InputError) else 422, str(exc))
-
-    @app.exception_handler(RequestValidationError)
-    async def bad_json(request: Request, exc: RequestValidationError) -> Any:
-        return fail(400, "the body is not valid JSON")
-
-    @app.exception_handler(HTTPException)
-    async def routing_error(request: Request, exc: HTTPException) -> Any:
-        words = {
-            404: f"no route {request.url.path}",
-            405: f"{request.method} is not allowed on {request.url.path}",
-        }
-        return fail(exc.status_code, words.get(exc.status_code, str(exc.detail)))
-
-    async def body_of(request: Request) -> Any:
-        try:
-            raw = await asyncio.wait_for(request.body(), limits.read_timeout_s)
-        except TimeoutError:
-            raise ServiceError(
-                408, f"the body did not arrive within {limits.read_timeout_s:g} s (--read-timeout)"
-            ) from None
-        if len(raw) > limits.max_body:
-            raise ServiceError(413, f"the body is larger than {limits.max_body} bytes")
-        try:
-            return json.loads(raw, parse_constant=_refuse_constant)
-        except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
-            raise ServiceError(400, f"the body is not valid JSON ({exc})") from None
-
-    @app.get("/v1/health")
-    def health() -> dict[str, Any]:
-        store.expire()
-        return {
-            "status": "ok",
-            "version": __version__,
-            "sessions": len(store),
-            "sessions_on_disk": store.on_disk,
-            "max_sessions": limits.max_sessions,
-            "meshes": store.meshes,
-        }
-
-    @app.post("/v1/sessions", status_code=201)
-    async def create(request: Request) -> dict[str, Any]:
-        spec = await body_of(request)
-        sid = await _off_loop(store.create, spec)
-        return {"id": sid, **store.entry(sid).session.summary()}
-
-    @app.post("/v1/sessions/{sid}/contacts")
-    async def contact(sid: str, request: Request) -> dict[str, Any]:
-        return await _off_loop(store.add, sid, "contact", await body_of(request))
-
-    @app.post("/v1/sessions/{sid}/misses")
-    async def miss(sid: str, request: Request) -> dict[str, Any]:
-        return await _off_loop(store.add, sid, "miss", await body_of(request))
-
-    @app.delete("/v1/sessions/{sid}/contacts/{index}")
-    async def retract_contact(sid: str, index: str) -> dict[str, Any]:
-        return await _off_loop(store.retract, sid, "contact", index)
-
-    @app.delete("/v1/sessions/{sid}/misses/{index}")
-    async def retract_miss(sid: str, index: str) -> dict[str, Any]:
-        return await _off_loop(store.retract, sid, "miss", index)
-
-    @app.get("/v1/sessions/{sid}/estimate")
-    def estimate(sid: str) -> dict[str, Any]:
-        entry = store.entry(sid)
-        with entry.lock:
-            return entry.session.summary()
-
-    @app.get("/v1/sessions/{sid}/next-touch")
-    def next_touch(sid: str) -> dict[str, Any]:
-        entry = store.entry(sid)
-        with entry.lock:
-            proposal = entry.session.propose()
-            entry.proposal = (entry.revision, proposal)
-            return proposal.to_dict()
-
-    def scene_of(entry: _Entry, with_mesh: bool) -> dict[str, Any]:
-        with entry.lock:
-            session = entry.session
-            shown = entry.proposal[1] if entry.proposal and entry.proposal[0] == entry.revision else None
-            # The revision the page compares: the evidence's, and whether a proposal is shown.
-            scene = session_scene(session, shown, f"{entry.revision}{'' if shown is None else '+'}")
-            if with_mesh:
-                scene["mesh"] = _display(session.model)
-        return scene
-
-    @app.get("/v1/sessions/{sid}/view")
-    def view(sid: str) -> Any:
-        scene = scene_of(store.entry(sid), with_mesh=True)
-        mesh = scene.pop("mesh")
-        title = f"session {sid[:8]} · {scene['object']}"
-        page = live_page(title, scene, mesh, f"/v1/sessions/{sid}/scene", LIVE_INTERVAL_MS)
-        return HTMLResponse(page, headers={"cache-control": "no-store"})
-
-    @app.get("/v1/sessions/{sid}/scene")
-    def scene(sid: str, shown: str | None = None) -> dict[str, Any]:
-        """The live view's data; the mesh only when the object differs from ``shown``."""
-        entry = store.entry(sid)
-        return scene_of(entry, with_mesh=shown != entry.session.model.name)
-
-    @app.get("/v1/sessions/{sid}")
-    def evidence(sid: str) -> dict[str, Any]:
-        entry = store.entry(sid)
-        with entry.lock:
-            data = entry.session.to_dict()
-        return {
-            "spec": data["spec"],
-            "contacts": data["contacts"],
-            "misses": data["misses"],
-            "events": data["events"],
-        }
-
-    @app.delete("/v1/sessions/{sid}")
-    def delete(sid: str) -> dict[str, Any]:
-        store.delete(sid)
-        return {"deleted": sid}
-
-    return app
-
-
-@functools.lru_cache(maxsize=32)
-def _display(model: ObjectModel) -> dict[str, Any]:
-    """A model's display mesh, made once per mesh: every view of its sessions shares it."""
-    return encode_mesh(model)
-
-
-def _refuse_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number the service accepts")
-
-
-async def _off_loop(fn: Any, *args: Any) -> Any:
-    """CPU-bound work in the thread pool, off the event loop (the kernels release the GIL)."""
-    from starlette.concurrency import run_in_threadpool
-
-    return await run_in_threadpool(fn, *args)
-
-
-def check_bind(host: str, token: str | None) -> None:
-    """Refuse a non-loopback address without a token."""
-    loopback = host in ("localhost", "::1") or host.startswith("127.")
-    if not loopback and token is None:
-        raise InputError(f"refusing to serve on {host} without a token: pass --token-file, or bind 127.0.0.1")
-
-
-def serve(
-    host: str,
-    port: int,
-    state_dir: Path,
-    data_dir: Path | None,
-    token_file: Path | None,
-    limits: ServiceLimits | None = None,
-) -> None:
-    """Run the server until interrupted; print one line with its URL once it listens."""
-    try:
-        import uvicorn
-    except ImportError:
-        raise BackendError('the service needs the serve extra: pip install "activetouch[serve]"') from None
-    token = None
-    if token_file is not None:
-        try:
-            token = Path(token_file).read_text(encoding="utf-8").strip()
-        except OSError as exc:
-            raise InputError(f"cannot read the token file {str(token_file)!r}: {exc.strerror}") from None
-        if not token:
-            raise InputError(f"the token file {str(token_file)!r} is empty")
-    check_bind(host, token)
-    if not math.isfinite(port) or not 0 <= port < 65536:
-        raise InputError(f"--port must be in 0..65535; received {port}")
-    store = SessionStore(state_dir, data_dir, limits)
-    config = uvicorn.Config(create_app(store, token), host=host, port=port, log_level="warning")
-
-    class _Announcing(uvicorn.Server):
-        async def startup(self, sockets: Any = None) -> None:
-            await super().startup(sockets)
-            if self.started:
-                bound = self.servers[0].sockets[0].getsockname()
-                where = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
-                print(
-                    f"activetouch serve: listening on http://{where}:{bound[1]} "
-                    f"({len(store)} sessions from {state_dir}; Ctrl-C stops)",
-                    flush=True,
-                )
-
-    _Announcing(config).run()
-    print("activetouch serve: stopped", file=sys.stderr)
