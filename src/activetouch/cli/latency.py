@@ -27,9 +27,9 @@ from ..geometry.quaternion import (
     rotation_from_quaternion,
 )
 from ..objects.model import ObjectModel
-from ..planning.beliefs import belief_kind
 from ..planning.criteria import get_criterion
 from ..planning.hits import hit_probability
+from ..planning.models import GaussianModel
 from ..planning.planner import NextBestTouch
 from ..planning.proposal import PHASES
 
@@ -150,7 +150,7 @@ def loop_decision(
     prior: Any = None,
 ) -> int:
     """The planner's decision with look-ahead and scoring in a Python loop over candidates."""
-    if planner.kind.hit_weighted:
+    if isinstance(planner.scoring, GaussianModel):
         return _loop_decision_6d(planner, estimate, contacts, rng, prior)
     cands = planner.candidates(estimate.pose, rng)
     score = get_criterion(planner.criterion, alpha=planner.alpha)
@@ -187,7 +187,7 @@ def _loop_decision_6d(
     pose = estimate.pose
     cands = planner.candidates(pose, rng)
     score = get_criterion(planner.criterion, alpha=planner.alpha)
-    info = planner.pose_belief.information(pose, contacts, prior)
+    info = planner.gaussian.information(pose, contacts, prior)
     cov = np.asarray(np.linalg.inv(info), dtype=np.float64)
     u = pose.translation + pose.rotation @ planner.model.centroid
     values = np.empty(len(cands))
@@ -289,7 +289,8 @@ def decision_latency(
     from ..estimation.prior import PosePrior
 
     estimate, points = _situation(model, contacts, seed)
-    prior = PosePrior(estimate.pose, 0.3, 0.03) if belief_kind(belief).needs_prior else None
+    needs_prior = NextBestTouch(model, criterion, 1, belief=belief).scoring.needs_prior
+    prior = PosePrior(estimate.pose, 0.3, 0.03) if needs_prior else None
     results: dict[str, Any] = {}
     for count in candidate_counts:
         planner = NextBestTouch(model, criterion, count, belief=belief)

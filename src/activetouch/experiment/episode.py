@@ -300,9 +300,6 @@ class _Episode:
         )
         # A contact this close to the table is the table's: logged as a miss of the object.
         self.table_rule = None if self.table is None else (self.table, config.estimator_probe_radius, noise)
-        kind = self.tracker.planner.kind
-        # The criteria's choices on the same candidates, where a hit rule picks among them.
-        self.compare = COMPARED if kind.hit_weighted and not kind.needs_modes else ()
         self.points = metric_points(model, config.metric_points)
         self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
         sensor = make_sensor(
@@ -382,7 +379,8 @@ class _Episode:
         while True:
             fallback = misses >= self.config.max_misses
             start = time.perf_counter()
-            proposal = tracker.propose(rng, fallback=fallback, compare=self.compare)
+            # The criteria's choices on the same candidates, where the belief model weighs hits (6-D).
+            proposal = tracker.propose(rng, fallback=fallback, compare=COMPARED)
             decision += time.perf_counter() - start
             origin, contact = execute(self.sensor, proposal.origin, proposal.direction, self.backoff)
             if contact is not None and self.table_rule is not None:

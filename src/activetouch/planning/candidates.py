@@ -26,7 +26,7 @@ from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 
-__all__ = ["CandidateSampler", "Candidates", "box_rays"]
+__all__ = ["CandidateSampler", "Candidates", "box_rays", "candidates_at"]
 
 FloatArray = NDArray[np.float64]
 #: Rays drawn at most per wanted candidate before giving up (unless ``max_draws`` is given).
@@ -69,6 +69,23 @@ class Candidates:
 
     def __len__(self) -> int:
         return int(self.origins.shape[0])
+
+
+def candidates_at(
+    model: ObjectModel, pose: Pose, candidates: Candidates, probe_radius: float = 0.0
+) -> Candidates:
+    """The same rays' first hits on ``model`` at another pose (NaN rows where they miss)."""
+    hits = model.cast(candidates.origins, candidates.directions, pose, radius=probe_radius)
+    normals = model.hit_normals(hits, pose).copy()
+    normals[~hits.hit] = np.nan
+    return Candidates(
+        candidates.origins,
+        candidates.directions,
+        hits.locations,
+        pose.inverse_apply(hits.locations),
+        normals,
+        candidates.drawn,
+    )
 
 
 def box_rays(

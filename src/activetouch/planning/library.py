@@ -12,8 +12,9 @@ from ..errors import InputError
 from ..estimation.information import ContactNormals
 from ..estimation.library import LibraryBelief
 from ..estimation.prior import PosePrior
-from .mixture import MixtureLookahead
-from .planner import NextBestTouch, mixture_choice, without_outliers
+from .mixture import MixtureLookahead, MixtureModel, mixture_choice
+from .models import without_outliers
+from .planner import NextBestTouch
 from .proposal import PHASES, Proposal
 
 __all__ = ["LibraryPlanner"]
@@ -46,7 +47,6 @@ class LibraryPlanner:
         if not self.planners or len({type(p) for p in self.planners}) != 1:
             raise InputError("a library planner needs one planner per model, all of one kind")
         self.criterion = self.planners[0].criterion
-        self.kind = self.planners[0].kind
         self.min_probability = float(min_probability)
         self.object_candidates = as_positive_int(object_candidates, "object_candidates", minimum=0)
 
@@ -62,10 +62,10 @@ class LibraryPlanner:
         """The next touch (arguments as :meth:`NextBestTouch.propose`, on a :class:`LibraryBelief`)."""
         best = belief.best
         planner = self.planners[best]
-        if not self.kind.needs_modes:
+        if not isinstance(planner.scoring, MixtureModel):
             return planner.propose(belief.estimate, contacts, rng, prior=prior, normals=normals)
         assert isinstance(planner, NextBestTouch)
-        points = planner.check(belief.estimate, contacts, rng, prior)
+        _, points = planner.prepared(belief.estimate, contacts, rng, prior)
         assert prior is not None
         kept = [k for k in range(len(belief.names)) if belief.probabilities[k] >= self.min_probability]
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
@@ -80,21 +80,22 @@ class LibraryPlanner:
         looks, own = [], []
         for k in kept:
             estimate_k = belief.beliefs[k]
-            points_k, normals_k = without_outliers(estimate_k, points, normals, False)
-            mixture = self.planners[k].mixture_belief
+            points_k, normals_k = without_outliers(estimate_k, points, normals)
+            mixture = self.planners[k].scoring
+            assert isinstance(mixture, MixtureModel)
             looks.append(
                 mixture.lookahead(estimate_k, points_k, prior, cands, normals_k, drawn_at_estimate=False)
             )
             own.append((mixture, estimate_k))
         look = MixtureLookahead.joined(looks, belief.probabilities[kept] / belief.probabilities[kept].sum())
-        return mixture_choice(
+        choice = mixture_choice(
             look,
             lambda short: np.concatenate(
                 [mixture.hit_probabilities(estimate_k, cands, short) for mixture, estimate_k in own], axis=1
             ),
             planner.hit_rule,
-            cands,
-            self.criterion,
             timings,
             start,
         )
+        decision = planner.decision(belief.estimate, points, prior, cands, normals, (), timings)
+        return planner.proposal(decision, choice, self.criterion)

@@ -22,21 +22,25 @@ the hit probability. A miss that only one mode predicts is worth as much as a hi
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import InputError
 from ..estimation.hypotheses import PoseBelief
 from ..estimation.information import ContactNormals
 from ..estimation.prior import PosePrior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
-from .beliefs import Gaussian6D
-from .candidates import Candidates
-from .hits import hit_probability
+from .candidates import Candidates, candidates_at
+from .hits import HitRule, hit_probability
+from .models import BeliefModel, Choice, Decision, GaussianModel
 
-__all__ = ["RANKING_NODES", "MixtureBelief", "MixtureLookahead", "mixture_information"]
+__all__ = ["RANKING_NODES", "MixtureLookahead", "MixtureModel", "mixture_choice", "mixture_information"]
 
 FloatArray = NDArray[np.float64]
 #: Gauss-Hermite nodes of the entropy quadrature of the final choice (exact for a
@@ -159,13 +163,17 @@ class MixtureLookahead:
         )
 
 
-class MixtureBelief:
+class MixtureModel(BeliefModel):
     """The belief as the mixture of the estimator's modes (``"mixture"``), for ``mi``.
+
+    It needs the bank's :class:`PoseBelief`; with more than one mode, the planner draws
+    candidates at the other modes' poses too (:meth:`other_poses`), and the choice is
+    :func:`mixture_choice`'s.
 
     Parameters
     ----------
     model : ObjectModel
-    pose_belief : Gaussian6D
+    pose_belief : GaussianModel
         The per-mode Gaussian model: each mode's information is the prior's plus the
         contacts' point-to-plane information at the mode's pose, as in ``dopt``.
     samples : int
@@ -173,12 +181,45 @@ class MixtureBelief:
     """
 
     name = "mixture"
+    description = "the mixture"
 
     def __init__(
-        self, model: ObjectModel, pose_belief: Gaussian6D, samples: int, probe_radius: float = 0.0
+        self, model: ObjectModel, pose_belief: GaussianModel, samples: int, probe_radius: float = 0.0
     ) -> None:
-        self.model, self.pose_belief, self.samples = model, pose_belief, samples
+        self.model, self.gaussian, self.samples = model, pose_belief, samples
         self.probe_radius = probe_radius
+
+    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+        if not isinstance(estimate, PoseBelief):
+            raise InputError(
+                "planning on the mixture of modes (mi) needs the hypotheses estimator's PoseBelief; "
+                f"received {type(estimate).__name__}"
+            )
+        super().check(estimate, points, prior)
+
+    def other_poses(self, estimate: Any) -> list[Pose]:
+        """The other modes' poses, where the rays that tell them apart are."""
+        return [mode.pose for mode in estimate.modes[1:]]
+
+    def choose(self, decision: Decision) -> Choice:
+        start = time.perf_counter()
+        assert decision.prior is not None
+        estimate, cands = decision.estimate, decision.candidates
+        look = self.lookahead(
+            estimate,
+            decision.points,
+            decision.prior,
+            cands,
+            decision.normals,
+            drawn_at_estimate=len(cands) == decision.at_estimate,
+        )
+        return mixture_choice(
+            look,
+            lambda short: self.hit_probabilities(estimate, cands, short),
+            decision.hit_rule,
+            decision.timings,
+            start,
+        )
 
     def lookahead(
         self,
@@ -195,7 +236,7 @@ class MixtureBelief:
         ``drawn_at_estimate=False``: some candidates were drawn at other modes, so
         their hits at the estimate are cast too.
         """
-        noise = self.pose_belief.noise
+        noise = self.gaussian.noise
         modes = estimate.modes
         weights = np.array([m.weight for m in modes])
         weights = weights / weights.sum()
@@ -206,13 +247,15 @@ class MixtureBelief:
         for k, mode in enumerate(modes):
             # The rays drawn at the estimate hit it; those drawn at other modes may not.
             at_mode = (
-                candidates if k == 0 and drawn_at_estimate else self.candidates_at(mode.pose, candidates)
+                candidates
+                if k == 0 and drawn_at_estimate
+                else candidates_at(self.model, mode.pose, candidates, self.probe_radius)
             )
             hit = np.all(np.isfinite(at_mode.contacts), axis=1)
             # Every ray hits at the estimate where the candidates were drawn there: then the
             # rows are all of them, as views, not copies.
             rows = slice(None) if hit.all() else hit
-            look = self.pose_belief.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows), normals)
+            look = self.gaussian.lookahead(mode.pose, contacts, prior, _subset(at_mode, rows), normals)
             hits[:, k] = hit
             gamma[rows, k] = look.gamma
             lam[rows, k] = np.einsum(
@@ -233,20 +276,6 @@ class MixtureBelief:
             )
         return out
 
-    def candidates_at(self, pose: Pose, candidates: Candidates) -> Candidates:
-        """The same rays' first hits at another pose (NaN rows where they miss)."""
-        hits = self.model.cast(candidates.origins, candidates.directions, pose, radius=self.probe_radius)
-        normals = self.model.hit_normals(hits, pose).copy()
-        normals[~hits.hit] = np.nan
-        return Candidates(
-            candidates.origins,
-            candidates.directions,
-            hits.locations,
-            pose.inverse_apply(hits.locations),
-            normals,
-            candidates.drawn,
-        )
-
 
 def _subset(candidates: Candidates, keep: NDArray[np.bool_] | slice) -> Candidates:
     return Candidates(
@@ -257,3 +286,40 @@ def _subset(candidates: Candidates, keep: NDArray[np.bool_] | slice) -> Candidat
         candidates.normals[keep],
         candidates.drawn,
     )
+
+
+def mixture_choice(
+    look: MixtureLookahead,
+    hit_probabilities: Callable[[NDArray[np.intp]], FloatArray],
+    hit_rule: HitRule,
+    timings: dict[str, float],
+    start: float,
+) -> Choice:
+    """``mi``'s choice among the candidates: every candidate ranked with the components' mean hits,
+    the best ``hit_shortlist`` scored again with ``hit_probabilities(index)`` (B, K).
+
+    The choice follows the hit rule on the information per expected hit, ``mi / P(hit)``:
+    the best among the rays that touch with probability >= ``min_hit_probability``,
+    else the best ``mi``; with one mode this is exactly ``dopt``'s choice. (Choosing
+    the best ``mi`` outright, the expected gain, measured worse on the bunny and the
+    built-in shapes: 89 % success at 30 touches against 94 %, 50 paired runs each.)
+    """
+    middle = time.perf_counter()
+    timings["lookahead"] = middle - start
+    first = look.scores(look.hits.astype(np.float64), nodes=RANKING_NODES)
+    timings["scoring"] = time.perf_counter() - middle
+    middle = time.perf_counter()
+    short = hit_rule.shortlisted(first)
+    q = hit_probabilities(short)
+    exact = look.scores(q, short)
+    timings["hits"] = time.perf_counter() - middle
+    scores = first.copy()
+    scores[short] = exact
+    hit = q @ look.weights
+    threshold = hit_rule.min_probability
+    likely = hit >= threshold if threshold is not None else np.zeros(len(hit), dtype=bool)
+    if np.any(likely):
+        pick = int(np.argmax(np.where(likely, exact / np.maximum(hit, 1e-300), -np.inf)))
+    else:
+        pick = int(np.argmax(exact))  # the expected gain, as the hit rule's fallback
+    return Choice(int(short[pick]), scores, float(look.weights @ q[pick]))

@@ -30,7 +30,7 @@ class PlannerOptions:
     noise : float
         Contact noise standard deviation σ (m) of the 6-D look-ahead.
     tangent, lookahead_iterations : bool, int
-        The TIQF belief's look-ahead: see :class:`~.beliefs.TIQFBelief`.
+        The TIQF belief's look-ahead: see :class:`~.models.TIQFModel`.
     tiqf_options : TIQFOptions
         Filter options (rho, pairing) of the TIQF look-ahead, as in the registration.
     hypotheses_options : HypothesesOptions

@@ -11,6 +11,7 @@ from ..estimation.belief import PoseBelief
 from ..estimation.hypotheses import library_evidence
 from ..estimation.library import LibraryBelief, library_belief
 from ..planning.library import LibraryPlanner
+from ..planning.models import TIQFModel
 from ..planning.proposal import Proposal
 from .tracker import Tracker
 
@@ -84,7 +85,7 @@ class LibraryTracker:
         first = self.trackers[0]
         if belief is None:
             return first.propose(rng)
-        if first.planner.kind.registration:
+        if isinstance(first.planner.scoring, TIQFModel):
             raise InputError("a library session plans on the 6-D belief or the mixture; not the TIQF belief")
         planner = LibraryPlanner([t.planner for t in self.trackers])
         return planner.propose(belief, first.log.contacts, rng, prior=first.prior, normals=first.normals())

@@ -4,7 +4,7 @@ A robot's session (:class:`~activetouch.session.TouchSession`), a simulated epis
 (:mod:`activetouch.experiment.episode`) and identification over a library
 (:mod:`.library`) all drive a :class:`Tracker`, so the simulation runs the robot's
 code path by construction: the same log, the same estimator adapter, the same
-conversion of the estimate into what the planner scores, the same proposal.
+planner (whose belief model turns the estimate into what it scores), the same proposal.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.belief import PoseBelief
 from ..estimation.estimators import estimator_info, make_estimator
-from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import PosePrior
@@ -99,7 +98,6 @@ class Tracker:
         )
         self._fallback: NextBestTouch | RandomTouch | None = None
         self.estimate: Estimate = None
-        self._planner_input: RegistrationResult | None = None
 
     @property
     def belief(self) -> PoseBelief | None:
@@ -117,7 +115,6 @@ class Tracker:
         """Estimate from all the evidence in the log, and mark the update in it."""
         self.estimate = self.estimator.update(self.log)
         self.log.mark_update()
-        self._planner_input = None
         return self.estimate
 
     def add_contact(self, *values: Any) -> Estimate:
@@ -147,22 +144,6 @@ class Tracker:
                 self.update()
         return self.estimate
 
-    def planner_input(self) -> PoseBelief | RegistrationResult:
-        """What the planner scores: the estimate, or TIQF's belief at the bank's estimate.
-
-        Raises ``ValueError`` before the first estimate.
-        """
-        estimate = self.estimate
-        if estimate is None:
-            raise ValueError("no estimate to plan on yet")
-        if isinstance(estimate, PoseBelief) and self.planner.kind.registration:
-            if self._planner_input is None:
-                self._planner_input = as_registration(
-                    self.model, estimate, self.log.contacts, self.tiqf_options
-                )
-            return self._planner_input
-        return estimate
-
     def normals(self) -> ContactNormals | None:
         """The contacts' measured normals for the planner (``None`` without normals)."""
         normals, sd = self.log.normals, self.log.normal_noise
@@ -184,7 +165,7 @@ class Tracker:
             )
         planner = self.fallback if fallback else self.planner
         return planner.propose(
-            self.planner_input(),
+            self.estimate,
             self.log.contacts,
             rng,
             prior=self.prior,

@@ -36,7 +36,7 @@ def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state:
     pose, contacts, prior = state
     planner = NextBestTouch(potato, "dopt", 80, belief="6d", options=PlannerOptions(noise=0.003))
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(2), prior=prior)
-    info = planner.pose_belief.information(pose, contacts, prior)
+    info = planner.gaussian.information(pose, contacts, prior)
     cands = proposal.candidates
     u = pose.translation + pose.rotation @ potato.centroid
     loop = []
@@ -54,7 +54,7 @@ def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state:
 def test_information_6d_matches_the_point_to_plane_formula(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, prior = state
     planner = NextBestTouch(potato, "dopt", 10, belief="6d", options=PlannerOptions(noise=0.003))
-    info = planner.pose_belief.information(pose, contacts, prior)
+    info = planner.gaussian.information(pose, contacts, prior)
     # Independent: exact closest points on the triangles and their normals.
     local = pose.inverse_apply(contacts)
     closest, _, tri = trimesh.proximity.closest_point(potato.mesh, local)
@@ -83,10 +83,10 @@ def test_on_a_sphere_rotation_is_worthless_and_the_best_ray_is_the_analytic_argm
     planner = NextBestTouch(model, "dopt", 300, belief="6d", options=PlannerOptions(noise=0.002))
     contacts = np.array([[0.0, 0.0, 0.05]])
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(0), prior=prior)
-    g = planner.pose_belief.candidate_rows(pose, proposal.candidates)
+    g = planner.gaussian.candidate_rows(pose, proposal.candidates)
     # (p - u) is parallel to n on a sphere about its centroid: no rotation information at all.
     assert np.abs(g[:, :3]).max() < 0.01 * np.abs(g[:, 3:]).max()  # up to the faceting
-    info = planner.pose_belief.information(pose, contacts, prior)
+    info = planner.gaussian.information(pose, contacts, prior)
     cov = np.linalg.inv(info)
     analytic = 0.5 * np.log1p(np.einsum("bi,ij,bj->b", g, cov, g))
     np.testing.assert_allclose(proposal.scores, analytic, rtol=1e-9)

@@ -176,7 +176,7 @@ def test_iterated_lookahead_equals_per_candidate_registration(
     estimate, contacts = situation
     planner = NextBestTouch(potato, "kl", n_candidates=12, options=PlannerOptions(lookahead_iterations=3))
     cands = planner.candidates(estimate.pose, np.random.default_rng(2))
-    look = planner.tiqf_belief.lookahead(estimate, contacts, cands)
+    look = planner.scoring.lookahead(estimate, contacts, cands)
     means, covs = look.post_mean, look.post_cov
     for k in range(len(cands)):
         augmented = np.vstack([contacts, cands.contacts[k]])

@@ -351,7 +351,7 @@ def test_normals_sharpen_the_orientation(potato: at.ObjectModel) -> None:
 
 
 def test_rank_three_look_ahead_and_floor_with_normals(potato: at.ObjectModel, ball_scene: tuple) -> None:
-    from activetouch.planning.beliefs import Gaussian6D
+    from activetouch.planning.models import GaussianModel
 
     truth, (centres, origins, directions) = ball_scene
     sd = 0.1
@@ -359,8 +359,8 @@ def test_rank_three_look_ahead_and_floor_with_normals(potato: at.ObjectModel, ba
     sampler = CandidateSampler(potato, 20, probe_radius=RADIUS)
     cands = sampler.draw(truth, np.random.default_rng(7))
     options = HypothesesOptions(probe_radius=RADIUS)
-    plain = Gaussian6D(potato, 0.002, options).lookahead(truth, centres, prior, cands)
-    normal = Gaussian6D(potato, 0.002, options, normal_noise=sd).lookahead(truth, centres, prior, cands)
+    plain = GaussianModel(potato, 0.002, options).lookahead(truth, centres, prior, cands)
+    normal = GaussianModel(potato, 0.002, options, normal_noise=sd).lookahead(truth, centres, prior, cands)
     # The posterior is the inverse of the information plus the ray's row and the normal's two.
     for b in (0, 7):
         n = cands.normals[b]

@@ -1,24 +1,29 @@
-"""Belief models: what a candidate's predicted contact would do to the belief, for any criterion.
+"""Belief models: what the planner scores, and how a candidate is chosen on it.
 
-A belief model takes the current estimate and the candidates and returns a
-:class:`Lookahead`: the belief now and after each candidate's predicted contact,
-which any criterion then scores (``scores(name)``), so that several criteria can
-be compared on the same candidates with one look-ahead.
+A belief model (:class:`BeliefModel`) turns the estimate into what it scores
+(:meth:`~BeliefModel.prepare`), says what it needs of the caller
+(:meth:`~BeliefModel.check`), and chooses among the candidates
+(:meth:`~BeliefModel.choose`) from a :class:`Lookahead`: the belief now and after each
+candidate's predicted contact, which any criterion then scores (``scores(name)``), so
+that several criteria can be compared on the same candidates with one look-ahead. The
+planner (:mod:`.planner`) is the template around them: a new belief is one class.
 
-* :class:`TIQFBelief` (``"tiqf"``, the paper): the TIQF 4x4 Gaussian on the
+* :class:`TIQFModel` (``"tiqf"``, the paper): the TIQF 4x4 Gaussian on the
   quaternion, updated by one TIQF step per candidate (or K full iterations).
-* :class:`Gaussian6D` (``"6d"``): a Gaussian on the 6-D pose perturbation in
+* :class:`GaussianModel` (``"6d"``): a Gaussian on the 6-D pose perturbation in
   centroid coordinates, whose information is the prior's plus the point-to-plane
   information of the contacts at the estimate; a candidate with predicted hit
   ``p`` and normal ``n`` adds ``g gᵀ / σ²`` with ``g = [(p - u) × n ; n]``. The
   mean does not move, so the look-ahead is exact and cheap (Sherman-Morrison).
+* :class:`~.mixture.MixtureModel` (``"mixture"``, ``mi``): the modes of the bank.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
-from typing import Protocol
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +32,8 @@ from .._validation import as_positive_int
 from ..errors import InputError, NumericalError
 from ..estimation import quaternion_filter
 from ..estimation.bank_options import HypothesesOptions
+from ..estimation.belief import PoseBelief
+from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals, contact_information, information_rows
 from ..estimation.prior import PosePrior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix
@@ -37,17 +44,19 @@ from ..geometry.quaternion import align_sign
 from ..objects.model import ObjectModel
 from .candidates import Candidates
 from .criteria import get_criterion, rank_one_scores
+from .hits import HitCache, HitRule, sampling_covariance
 
 __all__ = [
     "BELIEFS",
-    "BELIEF_KINDS",
-    "BeliefKind",
-    "Gaussian6D",
+    "BeliefModel",
+    "Choice",
+    "Decision",
+    "GaussianModel",
     "Lookahead",
     "PoseLookahead",
     "QuaternionLookahead",
-    "TIQFBelief",
-    "belief_kind",
+    "TIQFModel",
+    "without_outliers",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -56,51 +65,128 @@ BELIEFS = ("tiqf", "6d")
 
 
 @dataclass(frozen=True)
-class BeliefKind:
-    """What a criterion scores, and what that asks of whoever calls the planner.
+class Decision:
+    """What one decision weighs: the estimate as the model scores it, the contacts, the candidates.
 
     Attributes
     ----------
-    name : str
-        ``"tiqf"``, ``"6d"`` or ``"mixture"``: the results column ``belief``.
-    needs_prior : bool
-        :meth:`NextBestTouch.propose <activetouch.planning.planner.NextBestTouch.propose>`
-        needs the pose prior.
-    needs_modes : bool
-        The estimate must be the bank's :class:`PoseBelief`, whose modes it scores.
-    registration : bool
-        The estimate must be a TIQF :class:`RegistrationResult`; a bank's estimate is
-        turned into one first (:func:`~activetouch.estimation.hypotheses.as_registration`).
-    hit_weighted : bool
-        The best candidates are weighed by their probability of touching the object,
-        and ``compare=`` reports what the other criteria would choose.
+    estimate : PoseBelief or RegistrationResult
+        The estimate, after :meth:`BeliefModel.prepare`.
+    points : ndarray, shape (n, 3)
+        The contacts that carry information (:meth:`BeliefModel.informative`).
+    prior : PosePrior or None
+    candidates : Candidates
+    normals : ContactNormals or None
+        The contacts' measured normals.
+    criterion : str
+    alpha : float
+        Order of the Rényi divergence.
+    hit_rule : HitRule
+    compare : tuple of str
+        Criteria whose choices among the same candidates are reported, where the model
+        weighs hits (the 6-D belief).
+    timings : dict of str to float
+        Seconds per phase, filled in by the model.
+    at_estimate : int
+        How many of the candidates (the first) were drawn at the estimate's pose.
     """
 
-    name: str
-    needs_prior: bool
-    needs_modes: bool
-    registration: bool
-    hit_weighted: bool
+    estimate: Any
+    points: FloatArray
+    prior: PosePrior | None
+    candidates: Candidates
+    normals: ContactNormals | None
+    criterion: str
+    alpha: float
+    hit_rule: HitRule
+    compare: tuple[str, ...]
+    timings: dict[str, float]
+    at_estimate: int
 
 
-#: Every belief a planner can score, by name.
-BELIEF_KINDS = {
-    "tiqf": BeliefKind("tiqf", needs_prior=False, needs_modes=False, registration=True, hit_weighted=False),
-    "6d": BeliefKind("6d", needs_prior=True, needs_modes=False, registration=False, hit_weighted=True),
-    "mixture": BeliefKind(
-        "mixture", needs_prior=True, needs_modes=True, registration=False, hit_weighted=True
-    ),
-}
+@dataclass(frozen=True)
+class Choice:
+    """A model's choice: the candidate's index, every candidate's score, and what it weighed.
+
+    ``hit_probability`` is ``None`` where the model did not weigh hits (the planner then
+    computes the chosen ray's, given a prior); ``information`` is the 6-D information it
+    used, if any, so that the planner need not build it again.
+    """
+
+    index: int
+    scores: FloatArray
+    hit_probability: float | None = None
+    choices: dict[str, int] = field(default_factory=dict)
+    information: FloatArray | None = None
 
 
-def belief_kind(name: str) -> BeliefKind:
-    """The kind of belief ``name``; :class:`InputError` naming the known ones otherwise."""
-    try:
-        return BELIEF_KINDS[name]
-    except (KeyError, TypeError):
-        raise InputError(
-            f"belief must be one of {', '.join(BELIEFS)} (mixture comes with mi); received {name!r}"
-        ) from None
+class BeliefModel:
+    """What a criterion scores, and what that asks of whoever calls the planner.
+
+    Subclasses set :attr:`name` (the results column ``belief``) and implement
+    :meth:`choose`; the defaults below are the 6-D belief's.
+    """
+
+    #: ``"tiqf"``, ``"6d"`` or ``"mixture"``.
+    name: ClassVar[str]
+    #: What a refusal calls it.
+    description: ClassVar[str]
+    #: Whether :meth:`NextBestTouch.propose <activetouch.planning.planner.NextBestTouch.propose>`
+    #: needs the pose prior.
+    needs_prior: ClassVar[bool] = True
+
+    def prepare(self, estimate: Any, contacts: FloatArray) -> Any:
+        """The estimate as this model scores it (the estimate itself by default)."""
+        return estimate
+
+    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+        """Refuse an estimate or a missing prior the model cannot plan on."""
+        if not isinstance(estimate, (RegistrationResult, PoseBelief)):
+            raise InputError(
+                "estimate must be an activetouch.PoseBelief or RegistrationResult; "
+                f"received {type(estimate).__name__}"
+            )
+        if self.needs_prior and prior is None:
+            raise InputError(
+                f"planning on {self.description} needs the pose prior: pass prior=PosePrior(...)"
+            )
+
+    def informative(
+        self, estimate: Any, points: FloatArray, normals: ContactNormals | None
+    ) -> tuple[FloatArray, ContactNormals | None]:
+        """The contacts that carry information: without those the estimate reads as false."""
+        return without_outliers(estimate, points, normals)
+
+    def other_poses(self, estimate: Any) -> list[Pose]:
+        """Poses where more candidates are drawn besides the estimate's (none by default)."""
+        return []
+
+    def choose(self, decision: Decision) -> Choice:
+        """The candidate this model's criterion prefers."""
+        raise NotImplementedError
+
+    def compare_choices(self, decision: Decision) -> Choice | None:
+        """The criteria's choices among a random planner's candidates (``None``: it weighs none)."""
+        return None
+
+
+def without_outliers(
+    estimate: Any, points: FloatArray, normals: ContactNormals | None
+) -> tuple[FloatArray, ContactNormals | None]:
+    """The contacts that carry information: without those the estimate reads as false.
+
+    A contact the outlier model (``outlier_rate > 0``) holds more likely false than
+    not carries no information about the pose, in the estimator's Gauss-Newton
+    system as here.
+    """
+    if not isinstance(estimate, PoseBelief):
+        return points, normals
+    false = estimate.outlier_probabilities
+    if len(false) != len(points) or not np.any(false > 0.5):
+        return points, normals
+    keep = false <= 0.5
+    kept = None if normals is None else ContactNormals(normals.normals[keep], normals.noise[keep])
+    return points[keep], kept
 
 
 class Lookahead(Protocol):
@@ -144,8 +230,11 @@ class QuaternionLookahead:
         return np.asarray(scores, dtype=np.float64)
 
 
-class TIQFBelief:
+class TIQFModel(BeliefModel):
     """The paper's belief: TIQF's 4x4 quaternion Gaussian.
+
+    A bank's estimate is turned into TIQF's belief at its pose first (:meth:`prepare`);
+    every contact counts (the paper registers them all); the best score wins.
 
     Parameters
     ----------
@@ -162,6 +251,8 @@ class TIQFBelief:
     """
 
     name = "tiqf"
+    description = "the TIQF belief"
+    needs_prior = False
 
     def __init__(
         self, model: ObjectModel, options: TIQFOptions, lookahead_iterations: int = 0, tangent: bool = False
@@ -170,6 +261,47 @@ class TIQFBelief:
         self.options = options
         self.lookahead_iterations = as_positive_int(lookahead_iterations, "lookahead_iterations", minimum=0)
         self.tangent = bool(tangent)
+        # The last bank estimate turned into TIQF's belief, with its contact count: a
+        # planner asked again on the same estimate (after a miss) reuses it.
+        self._prepared: tuple[PoseBelief, int, RegistrationResult] | None = None
+
+    def prepare(self, estimate: Any, contacts: FloatArray) -> Any:
+        """A bank's :class:`PoseBelief` as TIQF's belief at its pose
+        (:func:`~activetouch.estimation.hypotheses.as_registration`); TIQF's own as it is."""
+        if not isinstance(estimate, PoseBelief):
+            return estimate
+        cached = self._prepared
+        if cached is None or cached[0] is not estimate or cached[1] != len(contacts):
+            points = np.asarray(contacts, dtype=np.float64)
+            cached = (estimate, len(contacts), as_registration(self.model, estimate, points, self.options))
+            self._prepared = cached
+        return cached[2]
+
+    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+        super().check(estimate, points, prior)
+        if not isinstance(estimate, RegistrationResult):
+            raise InputError(
+                f"estimate must be an activetouch.RegistrationResult; received {type(estimate).__name__}"
+            )
+        if points.shape != estimate.model_points.shape:
+            raise InputError(
+                f"contacts must be the {len(estimate.model_points)} points the estimate registered; "
+                f"received {len(points)}"
+            )
+
+    def informative(
+        self, estimate: Any, points: FloatArray, normals: ContactNormals | None
+    ) -> tuple[FloatArray, ContactNormals | None]:
+        return points, normals  # the paper's belief registers every contact
+
+    def choose(self, decision: Decision) -> Choice:
+        start = time.perf_counter()
+        look = self.lookahead(decision.estimate, decision.points, decision.candidates)
+        middle = time.perf_counter()
+        scores = look.scores(decision.criterion, decision.alpha)
+        decision.timings["lookahead"] = middle - start
+        decision.timings["scoring"] = time.perf_counter() - middle
+        return Choice(int(np.argmax(scores)), scores)
 
     def lookahead(
         self, estimate: RegistrationResult, contacts: FloatArray, candidates: Candidates
@@ -283,8 +415,12 @@ class PoseLookahead:
         return np.asarray(scores, dtype=np.float64)
 
 
-class Gaussian6D:
+class GaussianModel(BeliefModel):
     """A Gaussian on the 6-D pose perturbation in centroid coordinates (``"6d"``).
+
+    The best ``hit_shortlist`` candidates are weighed by their probability of touching
+    the object (:class:`~.hits.HitRule`), with poses drawn from the estimate's own
+    covariance (a :class:`PoseBelief`'s) or the planning information's inverse.
 
     Parameters
     ----------
@@ -297,12 +433,54 @@ class Gaussian6D:
     """
 
     name = "6d"
+    description = "the 6-D belief"
 
     def __init__(
-        self, model: ObjectModel, noise: float, options: HypothesesOptions, normal_noise: float | None = None
+        self,
+        model: ObjectModel,
+        noise: float,
+        options: HypothesesOptions,
+        normal_noise: float | None = None,
+        probe_radius: float = 0.0,
     ) -> None:
         self.model, self.noise, self.options = model, noise, options
         self.normal_noise = normal_noise
+        self.probe_radius = probe_radius
+
+    def hits(self, estimate: Any, look: PoseLookahead, candidates: Candidates, samples: int) -> HitCache:
+        """The candidates' hit probabilities under poses drawn from the belief, computed as asked."""
+        cov = sampling_covariance(estimate, look.info)
+        return HitCache(self.model, estimate.pose, cov, candidates, samples, self.probe_radius)
+
+    def choose(self, decision: Decision) -> Choice:
+        start = time.perf_counter()
+        assert decision.prior is not None  # check() refused a missing prior
+        estimate, rule, alpha = decision.estimate, decision.hit_rule, decision.alpha
+        look = self.lookahead(
+            estimate.pose, decision.points, decision.prior, decision.candidates, decision.normals
+        )
+        middle = time.perf_counter()
+        decision.timings["lookahead"] = middle - start
+        hits = self.hits(estimate, look, decision.candidates, rule.samples)
+        scores = look.scores(decision.criterion, alpha)
+        decision.timings["scoring"] = time.perf_counter() - middle
+        middle = time.perf_counter()
+        index, hit_p = rule.pick(scores, hits)
+        decision.timings["hits"] = time.perf_counter() - middle
+        choices = {name: rule.pick(look.scores(name, alpha), hits)[0] for name in decision.compare}
+        return Choice(index, scores, hit_p, choices, look.info)
+
+    def compare_choices(self, decision: Decision) -> Choice | None:
+        if not decision.compare:
+            return None
+        assert decision.prior is not None
+        estimate, rule = decision.estimate, decision.hit_rule
+        look = self.lookahead(
+            estimate.pose, decision.points, decision.prior, decision.candidates, decision.normals
+        )
+        hits = self.hits(estimate, look, decision.candidates, rule.samples)
+        choices = {name: rule.pick(look.scores(name, decision.alpha), hits)[0] for name in decision.compare}
+        return Choice(-1, np.zeros(len(decision.candidates)), None, choices, look.info)
 
     def information(
         self, pose: Pose, contacts: FloatArray, prior: PosePrior, normals: ContactNormals | None = None
