@@ -30,7 +30,7 @@ from .estimation.bank_options import HypothesesOptions
 from .estimation.evidence import Touches, make_touches
 from .estimation.hypotheses import HypothesisFilter, PoseBelief, estimate_pose
 from .estimation.library import LibraryBelief
-from .estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
+from .estimation.prior import PosePrior, Prior, RestingPrior, UnknownOrientationPrior
 from .estimation.tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 from .geometry.plane import SupportPlane
 from .geometry.pose import Pose
@@ -72,6 +72,7 @@ __all__ = [
     "Pose",
     "PoseBelief",
     "PosePrior",
+    "Prior",
     "Proposal",
     "RandomTouch",
     "RayFallbackWarning",

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from ._validation import check_magnitude
 from .errors import InputError
-from .estimation.prior import UnknownOrientationPrior
+from .estimation.prior import Prior
 from .geometry.pose import Pose
 from .objects.model import ObjectModel
 
@@ -58,11 +58,12 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
 
 
 def check_contacts_in_box(
-    model: ObjectModel, prior: UnknownOrientationPrior, contacts: FloatArray, what: str = "contacts"
+    model: ObjectModel, prior: Prior, contacts: FloatArray, what: str = "contacts"
 ) -> None:
     """Raise :class:`InputError` when contacts cannot lie on the object anywhere the prior lets it be.
 
-    For an unknown-orientation prior: a contact on the object lies within the
+    For a prior that holds the centroid in a box (:attr:`Prior.box`: an unknown
+    orientation, a table): a contact on the object lies within the
     object's radius (the farthest vertex from the centroid) of the centroid's box;
     a median distance beyond twice that (and beyond 5 cm) means other units or
     another frame.
@@ -70,8 +71,12 @@ def check_contacts_in_box(
     if len(contacts) == 0:
         return
     check_magnitude(np.asarray(contacts, dtype=np.float64), what)
-    reach = prior.half_extent + 3.0 * (prior.wall if not prior.is_box else 0.0)
-    outside = np.maximum(np.abs(contacts - prior.centre) - reach, 0.0)
+    if prior.box is None:
+        raise InputError("the contacts' box check needs a prior that holds the centroid in a box")
+    centre, half_extent, wall = prior.box
+    # A Gaussian position (no half extent) reaches three of its s.d. about the centre.
+    reach = half_extent + 3.0 * (wall if not np.all(half_extent > 0) else 0.0)
+    outside = np.maximum(np.abs(contacts - centre) - reach, 0.0)
     distance = float(np.median(np.linalg.norm(outside, axis=1)))
     radius = float(np.max(np.linalg.norm(model.vertices - model.centroid, axis=1)))
     if distance > max(2.0 * radius, 0.05):

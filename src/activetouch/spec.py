@@ -25,7 +25,7 @@ from ._validation import as_positive, as_positive_int, check_probe_radius, check
 from .errors import InputError
 from .estimation.bank_options import HypothesesOptions
 from .estimation.estimators import ESTIMATORS, estimator_info
-from .estimation.prior import PosePrior
+from .estimation.prior import PosePrior, Prior
 from .estimation.tiqf import TIQFOptions
 from .geometry.pose import Pose
 from .planning.planner import DEFAULT_CRITERION, policy_names
@@ -50,7 +50,7 @@ class SessionSpec:
         Longest side of the mesh after rescaling, metres.
     initial_pose : Pose or None
         A rough pose, world frame; ``None`` with an unknown-orientation prior.
-    prior : PosePrior or None
+    prior : Prior or None
         The pose's prior; ``None``: the paper's uniform ±30° / ±50 mm about
         ``initial_pose`` (moment-matched, :meth:`PosePrior.uniform`).
     estimator : str
@@ -83,7 +83,7 @@ class SessionSpec:
     mesh: str
     scale_to: float | None = None
     initial_pose: Pose | None = None
-    prior: PosePrior | None = None
+    prior: Prior | None = None
     estimator: str = "hypotheses"
     criterion: str = DEFAULT_CRITERION
     n_candidates: int = 100
@@ -115,7 +115,7 @@ class SessionSpec:
             raise InputError(
                 f"initial_pose must be an activetouch.Pose; received {type(self.initial_pose).__name__}"
             )
-        if self.prior is not None and not isinstance(self.prior, PosePrior):
+        if self.prior is not None and not isinstance(self.prior, Prior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(self.prior).__name__}")
         unknown_orientation = self.prior is not None and not self.prior.orientation_known
         if unknown_orientation and self.initial_pose is not None:
@@ -229,7 +229,7 @@ class SessionSpec:
 SPEC_FIELDS = tuple(f.name for f in dataclasses.fields(SessionSpec))
 
 
-def prior_from_dict(value: Any, initial: Pose | None) -> PosePrior | None:
+def prior_from_dict(value: Any, initial: Pose | None) -> Prior | None:
     """A prior from its JSON form (full or short, see :meth:`SessionSpec.from_dict`); ``None`` stays."""
     if value is None:
         return None

@@ -254,7 +254,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     """The session contract the arguments describe (nothing is loaded yet)."""
     from .._validation import as_positive
     from ..estimation.bank_options import HypothesesOptions
-    from ..estimation.prior import PosePrior
+    from ..estimation.prior import PosePrior, Prior
     from ..estimation.tiqf import TIQFOptions
     from ..files import read_pose
     from ..spec import SessionSpec
@@ -269,7 +269,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
 
     if args.box is not None and not estimator_info(args.estimator).global_search:
         raise InputError("--box (orientation unknown) needs --estimator hypotheses")
-    prior: PosePrior
+    prior: Prior
     if args.table is not None:
         from ..geometry.plane import SupportPlane
 
@@ -314,7 +314,6 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[i
     import warnings
 
     from ..errors import RayFallbackWarning
-    from ..estimation.prior import UnknownOrientationPrior
     from ..files import read_contact_normals, read_misses, read_touches
     from ..frames import check_contact_units, check_contacts_in_box
     from ..session import open_session
@@ -336,7 +335,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[i
     if not args.no_unit_check:
         what = f"the contacts of {args.contacts}"
         for model in models:
-            if isinstance(spec.prior, UnknownOrientationPrior):
+            if spec.prior is not None and not spec.prior.orientation_known:
                 check_contacts_in_box(model, spec.prior, contacts, what=what)
             else:
                 check_contact_units(model, spec.initial_pose, contacts, what=what)

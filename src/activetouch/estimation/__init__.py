@@ -8,7 +8,7 @@ from .evidence import Touches, make_touches
 from .hypotheses import HypothesisFilter, PoseBelief, estimate_pose
 from .information import contact_information, information_rows
 from .library import LibraryBelief
-from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
+from .prior import PosePrior, Prior, RestingPrior, UnknownOrientationPrior
 from .tiqf import RegistrationResult, TIQFOptions, TouchFilter, register, register_to_model
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "LibraryBelief",
     "PoseBelief",
     "PosePrior",
+    "Prior",
     "RegistrationResult",
     "RestingPrior",
     "TIQFOptions",

@@ -20,7 +20,7 @@ from ..objects.model import ObjectModel
 from .bank_options import HypothesesOptions
 from .hypotheses import HypothesisFilter, PoseBelief
 from .log import EvidenceLog
-from .prior import PosePrior
+from .prior import Prior
 from .tiqf import RegistrationResult, TIQFOptions, check_observable, register_to_model
 
 __all__ = [
@@ -81,7 +81,7 @@ class BankEstimator:
     def __init__(
         self,
         model: ObjectModel,
-        prior: PosePrior,
+        prior: Prior,
         options: HypothesesOptions,
         default_noise: float,
         seed: int,
@@ -170,7 +170,7 @@ def estimator_info(name: str) -> EstimatorInfo:
 def make_estimator(
     name: str,
     model: ObjectModel,
-    prior: PosePrior,
+    prior: Prior,
     *,
     tiqf_options: TIQFOptions,
     hypotheses_options: HypothesesOptions,

@@ -36,7 +36,7 @@ from .fit import fit_test
 from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
 from .modes import Mode, confidence, find_modes
-from .prior import PosePrior, RestingPrior
+from .prior import Prior
 from .quaternion_filter import pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
@@ -132,7 +132,7 @@ class HypothesisFilter:
     ----------
     model : ObjectModel
         The object.
-    prior : PosePrior
+    prior : Prior
         Belief about the pose before any touch; its pose is the initial estimate.
     options : HypothesesOptions, optional
     seed : int
@@ -158,17 +158,17 @@ class HypothesisFilter:
     def __init__(
         self,
         model: ObjectModel,
-        prior: PosePrior,
+        prior: Prior,
         options: HypothesesOptions | None = None,
         *,
         seed: int = 0,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
-        if not isinstance(prior, PosePrior):
+        if not isinstance(prior, Prior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         self.model = model
-        self.prior = prior.bound(model) if isinstance(prior, RestingPrior) else prior
+        self.prior = prior.bound(model)
         self.options = options if options is not None else HypothesesOptions()
         self.seed = check_seed(seed)
         self._rot: FloatArray = np.zeros((0, 3, 3))
@@ -379,7 +379,7 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
 def library_evidence(
     models: list[ObjectModel],
     beliefs: list[PoseBelief],
-    prior: PosePrior,
+    prior: Prior,
     touches: Touches,
     options: HypothesesOptions | None = None,
 ) -> FloatArray:
@@ -404,7 +404,7 @@ def library_evidence(
     trans0 = np.array([p.translation for p in poses])
     out = np.empty(len(models))
     for k, model in enumerate(models):
-        bound = prior.bound(model) if isinstance(prior, RestingPrior) else prior
+        bound = prior.bound(model)
         like = Likelihood(model, bound, touches, opts)
         u0 = trans0 + rot0 @ like.centroid
         rot, u, lin, _ = _refine(like, rot0, u0, opts.iterations, use_rays=True)
@@ -418,7 +418,7 @@ def library_evidence(
 def estimate_pose(
     model: ObjectModel,
     touches: Touches,
-    prior: PosePrior,
+    prior: Prior,
     options: HypothesesOptions | None = None,
     *,
     seed: int = 0,
@@ -430,7 +430,7 @@ def estimate_pose(
     model : ObjectModel
     touches : Touches
         Contacts with their executed rays, and missed rays (see :func:`make_touches`).
-    prior : PosePrior
+    prior : Prior
     options : HypothesesOptions, optional
     seed : int
 
@@ -513,7 +513,7 @@ def _belief(
         centre=u[0],
         outlier_probabilities=outliers,
         outlier_rate=opts.outlier_rate,
-        support_plane=like.prior.plane if isinstance(like.prior, RestingPrior) else None,
+        support_plane=like.prior.support_plane,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)

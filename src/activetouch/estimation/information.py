@@ -26,7 +26,7 @@ from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .evidence import Touches
 from .likelihood import Likelihood
-from .prior import PosePrior
+from .prior import Prior
 
 __all__ = ["ContactNormals", "contact_information", "information_rows"]
 
@@ -78,7 +78,7 @@ def contact_information(
     pose: Pose,
     contacts: FloatArray,
     noise: float,
-    prior: PosePrior,
+    prior: Prior,
     options: object,
     normals: ContactNormals | None = None,
 ) -> FloatArray:
@@ -97,7 +97,7 @@ def contact_information(
         World frame, metres.
     noise : float
         Contact noise standard deviation, metres.
-    prior : PosePrior
+    prior : Prior
     options : HypothesesOptions
         ``cost_cap`` (and the other likelihood options) are read.
     normals : ContactNormals, optional

@@ -74,7 +74,7 @@ from ..objects import raycast
 from ..objects.model import ObjectModel
 from . import bank_kernels
 from .evidence import Touches
-from .prior import PosePrior, RestingPrior, UnknownOrientationPrior
+from .prior import Prior
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -117,17 +117,15 @@ class Likelihood:
     Parameters
     ----------
     model : ObjectModel
-    prior : PosePrior
+    prior : Prior
     data : Touches
     options : HypothesesOptions
         ``min_cos``, ``miss_penalty``, ``cost_cap`` and ``probe_radius`` are read.
     """
 
-    def __init__(self, model: ObjectModel, prior: PosePrior, data: Touches, options: Any) -> None:
+    def __init__(self, model: ObjectModel, prior: Prior, data: Touches, options: Any) -> None:
         self.model = model
-        if isinstance(prior, RestingPrior):
-            prior = prior.bound(model)
-        self.prior = prior
+        self.prior = prior = prior.bound(model)
         self.data = data
         self.opts = options
         self.centroid = model.centroid
@@ -166,11 +164,7 @@ class Likelihood:
         )
         pose = prior.pose
         # The kernel takes both kinds in one record: a Gaussian prior's box terms are unused.
-        box = (
-            (prior.centre, prior.half_extent, prior.wall)
-            if isinstance(prior, UnknownOrientationPrior)
-            else (np.zeros(3), np.zeros(3), np.zeros(3))
-        )
+        box = prior.box if prior.box is not None else (np.zeros(3), np.zeros(3), np.zeros(3))
         self._prior = bank_kernels.PriorData(
             prior.orientation_known,
             pose.rotation,
@@ -183,8 +177,8 @@ class Likelihood:
         # On a table every ray ends where it comes down to it: a missed ray (a touch of the
         # table, say) says nothing of what lies beyond that point, under the table.
         self._miss_limit = (
-            self.prior.plane.ray_distance(data.miss_origins, data.miss_directions, self.probe_radius)
-            if isinstance(self.prior, RestingPrior) and len(data.miss_origins)
+            plane.ray_distance(data.miss_origins, data.miss_directions, self.probe_radius)
+            if (plane := self.prior.support_plane) is not None and len(data.miss_origins)
             else None
         )
         self._costs = bank_kernels.CostOptions(
@@ -244,9 +238,10 @@ class Likelihood:
             self._costs,
             outliers,
         )
-        if isinstance(self.prior, RestingPrior):
+        support = self.prior.support_terms(rot, u)
+        if support is not None:
             # The table: the lowest point on the plane, the tilt from a stable pose.
-            extra_cost, extra_a, extra_b = self.prior.support_terms(rot, u)
+            extra_cost, extra_a, extra_b = support
             cost, a, b = cost + extra_cost, a + extra_a, b + extra_b
         return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
 

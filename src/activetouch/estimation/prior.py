@@ -1,12 +1,13 @@
 """The pose prior: what is known about the pose before any touch.
 
-Three kinds behind one interface (``sample``, ``cost``, ``residual``, ``to_dict``,
-``covariance``, ``orientation_known``): :class:`PosePrior`, a Gaussian about an
+Three siblings behind one interface, :class:`Prior` (``sample``, ``cost``, ``residual``,
+``to_dict``, ``covariance``, ``orientation_known``, ``box``, ``support_plane``,
+``bound``): :class:`PosePrior`, a Gaussian about an
 initial estimate (from vision, say); :class:`UnknownOrientationPrior`, an unknown
 orientation (uniform on SO(3)) with the object's centroid in a box or about a point,
-for global localization (:meth:`PosePrior.unknown_orientation` builds one); and
+for global localization (:meth:`Prior.unknown_orientation` builds one); and
 :class:`RestingPrior`, an object resting on a table in one of its stable poses
-(:meth:`PosePrior.resting_on`).
+(:meth:`Prior.resting_on`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ __all__ = [
     "RESTING_TILT_SD",
     "UNIFORM_ROTATION_VARIANCE",
     "PosePrior",
+    "Prior",
     "RestingPrior",
     "UnknownOrientationPrior",
 ]
@@ -57,7 +59,150 @@ RESTING_TILT_SD = math.radians(2.0)
 RESTING_HEIGHT_SD = 0.002
 
 
-class PosePrior:
+class Prior:
+    """What is known about the pose before any touch: the interface every kind of prior shares.
+
+    Three siblings implement it: :class:`PosePrior` (a Gaussian about an initial pose),
+    :class:`UnknownOrientationPrior` (no orientation, the centroid in a box or about a
+    point) and :class:`RestingPrior` (on a table, in a stable pose). The estimator and
+    the planner ask the prior what they need instead of asking which kind it is: its
+    cost and whitened residuals, draws, whether the orientation is known, the box the
+    centroid is held in (:attr:`box`), the table it rests on (:attr:`support_plane`).
+
+    Attributes
+    ----------
+    pose : Pose
+        The prior's pose: the initial estimate, or (orientation unknown) a placeholder
+        at the centre of the box.
+    covariance : ndarray, shape (6, 6)
+        The covariance of ``e = (log(R R0^T), t - t0)`` (moment-matched where the cost is
+        not Gaussian).
+    whitening : ndarray, shape (6, 6)
+        ``L^-1`` with ``C = L L^T``: whitened residuals are ``L^-1 e``.
+    """
+
+    #: Whether the orientation is known up to the Gaussian.
+    orientation_known: bool = True
+    pose: Pose
+    covariance: FloatArray
+    whitening: FloatArray
+
+    def _gaussian(self, pose: Pose, covariance: FloatArray) -> None:
+        """Set the pose, the covariance and their Cholesky factor and whitening."""
+        self.pose = pose
+        self.covariance = covariance
+        self._chol = np.linalg.cholesky(covariance)
+        self.whitening = np.linalg.inv(self._chol)
+
+    @staticmethod
+    def unknown_orientation(
+        centre: Any, half_extent: Any = None, *, translation_sd: Any = None
+    ) -> UnknownOrientationPrior:
+        """An :class:`UnknownOrientationPrior`: no knowledge of the orientation, the centroid in a
+        box (``half_extent``) or Gaussian about a point (``translation_sd``), metres."""
+        return UnknownOrientationPrior(centre, half_extent, translation_sd=translation_sd)
+
+    @staticmethod
+    def resting_on(
+        plane: SupportPlane,
+        centre: Any,
+        half_extent: Any,
+        *,
+        model: ObjectModel | None = None,
+        tilt_sd: float = RESTING_TILT_SD,
+        height_sd: float = RESTING_HEIGHT_SD,
+    ) -> RestingPrior:
+        """A :class:`RestingPrior`: the object rests on ``plane`` in one of its stable poses, its
+        centroid over the rectangle ``centre ± half_extent`` of the plane (metres)."""
+        return RestingPrior(plane, centre, half_extent, tilt_sd=tilt_sd, height_sd=height_sd, model=model)
+
+    @property
+    def flat_information_root(self) -> FloatArray:
+        """Square roots (6,) of the information the normal equations carry where an
+        unknown orientation's cost is flat: one over the moment-matched s.d.s."""
+        return np.sqrt(np.diag(self.whitening.T @ self.whitening))
+
+    @property
+    def rotation_sd(self) -> FloatArray:
+        """Standard deviations of the rotation components, radians, shape (3,)."""
+        return np.sqrt(np.diag(self.covariance)[:3])
+
+    @property
+    def translation_sd(self) -> FloatArray:
+        """Standard deviations of the translation components, metres, shape (3,)."""
+        return np.sqrt(np.diag(self.covariance)[3:])
+
+    @property
+    def box(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """``(centre, half_extent, wall)`` (3,) each, metres, where the centroid is held in a box
+        (an unknown orientation, a table); ``None`` for a Gaussian about a pose."""
+        return None
+
+    @property
+    def support_plane(self) -> SupportPlane | None:
+        """The table the object rests on, or ``None``."""
+        return None
+
+    def bound(self, model: ObjectModel) -> Prior:
+        """This prior for ``model`` (a resting prior learns its stable poses; the others are themselves)."""
+        return self
+
+    def support_terms(
+        self, rot: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """The table's cost and Gauss-Newton terms beyond :meth:`residual`'s (``None``: no table)."""
+        return None
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Prior:
+        """Inverse of :meth:`to_dict`, of either kind (an unknown orientation says so)."""
+        try:
+            if data.get("orientation") == "resting":
+                extra = {k: data[k] for k in ("tilt_sd", "height_sd") if k in data}
+                unknown = sorted(
+                    set(data) - {"orientation", "plane", "centre", "half_extent", "tilt_sd", "height_sd"}
+                )
+                if unknown:
+                    raise InputError(f"unknown resting prior field(s) {', '.join(unknown)}")
+                return RestingPrior(
+                    SupportPlane.from_dict(data["plane"]), data["centre"], data["half_extent"], **extra
+                )
+            if data.get("orientation") == "unknown":
+                return UnknownOrientationPrior(
+                    data["centre"], data.get("half_extent"), translation_sd=data.get("translation_sd")
+                )
+            pose = Pose(np.array(data["quaternion"]), np.array(data["translation"]))
+            return PosePrior(pose, covariance=data["covariance"])
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise InputError(
+                "a prior needs quaternion, translation and covariance, orientation 'unknown' with "
+                "centre and half_extent or translation_sd, or orientation 'resting' with plane, centre "
+                f"and half_extent; {exc}"
+            ) from None
+
+    def cost(self, rot: FloatArray, trans: FloatArray, centroid: FloatArray) -> FloatArray:
+        """Negative log density (nats, up to a constant) of poses ``(H, 3, 3)``, ``(H, 3)``."""
+        w, _ = self.residual(rot, trans, centroid)
+        return 0.5 * np.einsum("hi,hi->h", w, w)
+
+    def sample(
+        self, rng: np.random.Generator, count: int, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Draw ``count`` poses: rotations ``(count, 3, 3)`` and centroid positions ``(count, 3)``."""
+        raise NotImplementedError
+
+    def residual(
+        self, rot: FloatArray, trans: FloatArray, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Whitened residuals (H, 6) of poses and their Jacobians (H, 6, 6) in ``delta``."""
+        raise NotImplementedError
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (:meth:`from_dict` reads every kind back)."""
+        raise NotImplementedError
+
+
+class PosePrior(Prior):
     """Belief about the pose before any touch: a Gaussian about an initial estimate.
 
     The cost of a pose ``(R, t)`` is ``1/2 e^T C^-1 e`` with
@@ -83,9 +228,6 @@ class PosePrior:
     >>> paper = PosePrior.uniform(Pose.identity(), np.radians(30), 0.05)
     >>> lost = PosePrior.unknown_orientation([0.4, 0.0, 0.1], 0.05)
     """
-
-    #: Whether the orientation is known up to the Gaussian (an :class:`UnknownOrientationPrior`'s is not).
-    orientation_known: bool = True
 
     def __init__(
         self,
@@ -120,11 +262,7 @@ class PosePrior:
                     f"(degrees? use math.radians)"
                 )
             cov = np.diag([r * r] * 3 + [t * t] * 3)
-        self.pose = pose
-        self.covariance: FloatArray = cov
-        self._chol = np.linalg.cholesky(cov)
-        self.whitening: FloatArray = np.linalg.inv(self._chol)
-        """``L^-1`` (6, 6), with ``C = L L^T``: whitened residuals are ``L^-1 e``."""
+        self._gaussian(pose, cov)
 
     @classmethod
     def uniform(cls, pose: Pose, rotation_bound: float, translation_bound: float) -> PosePrior:
@@ -138,45 +276,6 @@ class PosePrior:
         tb = as_positive(translation_bound, "translation_bound (metres)")
         return cls(pose, rb / math.sqrt(3.0), tb / math.sqrt(3.0))
 
-    @classmethod
-    def unknown_orientation(
-        cls, centre: Any, half_extent: Any = None, *, translation_sd: Any = None
-    ) -> UnknownOrientationPrior:
-        """An :class:`UnknownOrientationPrior`: no knowledge of the orientation, the centroid in a
-        box (``half_extent``) or Gaussian about a point (``translation_sd``), metres."""
-        return UnknownOrientationPrior(centre, half_extent, translation_sd=translation_sd)
-
-    @classmethod
-    def resting_on(
-        cls,
-        plane: SupportPlane,
-        centre: Any,
-        half_extent: Any,
-        *,
-        model: ObjectModel | None = None,
-        tilt_sd: float = RESTING_TILT_SD,
-        height_sd: float = RESTING_HEIGHT_SD,
-    ) -> RestingPrior:
-        """A :class:`RestingPrior`: the object rests on ``plane`` in one of its stable poses, its
-        centroid over the rectangle ``centre ± half_extent`` of the plane (metres)."""
-        return RestingPrior(plane, centre, half_extent, tilt_sd=tilt_sd, height_sd=height_sd, model=model)
-
-    @property
-    def flat_information_root(self) -> FloatArray:
-        """Square roots (6,) of the information the normal equations carry where an
-        unknown orientation's cost is flat: one over the moment-matched s.d.s."""
-        return np.sqrt(np.diag(self.whitening.T @ self.whitening))
-
-    @property
-    def rotation_sd(self) -> FloatArray:
-        """Standard deviations of the rotation components, radians, shape (3,)."""
-        return np.sqrt(np.diag(self.covariance)[:3])
-
-    @property
-    def translation_sd(self) -> FloatArray:
-        """Standard deviations of the translation components, metres, shape (3,)."""
-        return np.sqrt(np.diag(self.covariance)[3:])
-
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: the pose and the covariance."""
         return {
@@ -184,33 +283,6 @@ class PosePrior:
             "translation": self.pose.translation.tolist(),
             "covariance": self.covariance.tolist(),
         }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PosePrior:
-        """Inverse of :meth:`to_dict`, of either kind (an unknown orientation says so)."""
-        try:
-            if data.get("orientation") == "resting":
-                extra = {k: data[k] for k in ("tilt_sd", "height_sd") if k in data}
-                unknown = sorted(
-                    set(data) - {"orientation", "plane", "centre", "half_extent", "tilt_sd", "height_sd"}
-                )
-                if unknown:
-                    raise InputError(f"unknown resting prior field(s) {', '.join(unknown)}")
-                return RestingPrior(
-                    SupportPlane.from_dict(data["plane"]), data["centre"], data["half_extent"], **extra
-                )
-            if data.get("orientation") == "unknown":
-                return UnknownOrientationPrior(
-                    data["centre"], data.get("half_extent"), translation_sd=data.get("translation_sd")
-                )
-            pose = Pose(np.array(data["quaternion"]), np.array(data["translation"]))
-            return cls(pose, covariance=data["covariance"])
-        except (KeyError, TypeError, AttributeError) as exc:
-            raise InputError(
-                "a prior needs quaternion, translation and covariance, orientation 'unknown' with "
-                "centre and half_extent or translation_sd, or orientation 'resting' with plane, centre "
-                f"and half_extent; {exc}"
-            ) from None
 
     def sample(
         self, rng: np.random.Generator, count: int, centroid: FloatArray
@@ -222,11 +294,6 @@ class PosePrior:
         e = rng.standard_normal((count, 6)) @ self._chol.T
         rot = so3.exp(e[:, :3]) @ self.pose.rotation
         return rot, self.pose.translation + e[:, 3:] + rot @ centroid
-
-    def cost(self, rot: FloatArray, trans: FloatArray, centroid: FloatArray) -> FloatArray:
-        """Negative log density (nats, up to a constant) of poses ``(H, 3, 3)``, ``(H, 3)``."""
-        w, _ = self.residual(rot, trans, centroid)
-        return 0.5 * np.einsum("hi,hi->h", w, w)
 
     def residual(
         self, rot: FloatArray, trans: FloatArray, centroid: FloatArray
@@ -259,7 +326,7 @@ class PosePrior:
         return e @ whiten.T, whiten @ jac
 
 
-class UnknownOrientationPrior(PosePrior):
+class UnknownOrientationPrior(Prior):
     """No knowledge of the orientation (uniform on SO(3)); the centroid in a box or about a point.
 
     Parameters
@@ -312,7 +379,7 @@ class UnknownOrientationPrior(PosePrior):
         else:
             half, wall, sd = np.zeros(3), spread, spread
         cov = np.diag(np.concatenate([np.full(3, UNIFORM_ROTATION_VARIANCE), sd**2]))
-        super().__init__(Pose(np.array([1.0, 0.0, 0.0, 0.0]), c), covariance=cov)
+        self._gaussian(Pose(np.array([1.0, 0.0, 0.0, 0.0]), c), symmetrize(cov))
         self.centre: FloatArray = c
         self.half_extent: FloatArray = half
         self.wall: FloatArray = wall
@@ -321,6 +388,10 @@ class UnknownOrientationPrior(PosePrior):
     def is_box(self) -> bool:
         """Whether the centroid is uniform in a box (given ``half_extent``), not Gaussian about a point."""
         return bool(np.all(self.half_extent > 0))
+
+    @property
+    def box(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        return self.centre, self.half_extent, self.wall
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: ``orientation: "unknown"`` and the position's terms."""
@@ -366,7 +437,7 @@ class UnknownOrientationPrior(PosePrior):
         return res, jac
 
 
-class RestingPrior(UnknownOrientationPrior):
+class RestingPrior(Prior):
     """The object rests on a support plane: in one of its stable poses, turned freely about the normal.
 
     The orientation is ``R = exp(τ) F Rz(ψ) R_k``: ``R_k`` the model's ``k``-th stable
@@ -375,8 +446,9 @@ class RestingPrior(UnknownOrientationPrior):
     and ``τ`` a small tilt about the plane's own axes, s.d. ``tilt_sd``. The
     centroid lies over a rectangle of the plane, at the height the pose gives.
 
-    Besides the box of :class:`UnknownOrientationPrior` (the rectangle, and the
-    stable heights), the cost has two terms (:meth:`support_terms`): the lowest point
+    Its centroid is held in a box as an :class:`UnknownOrientationPrior`'s is (the
+    rectangle, at the stable heights), whose cost, draws' spread and moment-matched
+    Gaussian it shares; besides it the cost has two terms (:meth:`support_terms`): the lowest point
     of the posed model lies on the plane, with s.d. ``height_sd`` (an object through
     the table, or floating above it, is all but impossible), and the tilt from the
     nearest stable pose, a mixture over the stable poses of Gaussians of s.d.
@@ -449,7 +521,45 @@ class RestingPrior(UnknownOrientationPrior):
             ]
         )
         lo, hi = corners.min(axis=0), corners.max(axis=0)
-        super().__init__(0.5 * (lo + hi), 0.5 * (hi - lo))
+        #: The box that holds the centroid: its cost and moment-matched Gaussian are this prior's.
+        self.region_box = UnknownOrientationPrior(0.5 * (lo + hi), 0.5 * (hi - lo))
+        self._gaussian(self.region_box.pose, self.region_box.covariance)
+
+    orientation_known = False
+
+    @property
+    def centre(self) -> FloatArray:
+        """The middle of the box that holds the centroid, world frame, metres."""
+        return self.region_box.centre
+
+    @property
+    def half_extent(self) -> FloatArray:
+        """Half sides of the box that holds the centroid (3,), metres."""
+        return self.region_box.half_extent
+
+    @property
+    def wall(self) -> FloatArray:
+        """S.d. (3,) of the cost beyond the box's walls, metres."""
+        return self.region_box.wall
+
+    @property
+    def is_box(self) -> bool:
+        return True
+
+    @property
+    def box(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        return self.region_box.box
+
+    @property
+    def support_plane(self) -> SupportPlane | None:
+        return self.plane
+
+    def residual(
+        self, rot: FloatArray, trans: FloatArray, centroid: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The box's residuals (:meth:`UnknownOrientationPrior.residual`); the table's terms are
+        :meth:`support_terms`."""
+        return self.region_box.residual(rot, trans, centroid)
 
     @property
     def is_bound(self) -> bool:
@@ -504,7 +614,9 @@ class RestingPrior(UnknownOrientationPrior):
         u = self.region_centre + spot @ f[:, :2].T + stable.heights[k, None] * f[:, 2]
         return rot, u
 
-    def support_terms(self, rot: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def support_terms(
+        self, rot: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """The plane's cost (H,) and its Gauss-Newton terms ``J^T J`` (H, 6, 6), ``J^T r`` (H, 6).
 
         The height term: the lowest hull vertex ``p`` of each hypothesis (centroid

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import ActiveTouchError
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
-from ..estimation.prior import PosePrior, RestingPrior
+from ..estimation.prior import PosePrior, Prior, RestingPrior
 from ..estimation.tiqf import TIQFOptions
 from ..geometry import so3
 from ..geometry.plane import SupportPlane
@@ -108,7 +108,7 @@ def table_prior(model: ObjectModel, config: ExperimentConfig) -> RestingPrior:
     return PosePrior.resting_on(TABLE, np.zeros(3), config.table_half_extent, model=model)
 
 
-def _table_ignored(model: ObjectModel, config: ExperimentConfig) -> PosePrior:
+def _table_ignored(model: ObjectModel, config: ExperimentConfig) -> Prior:
     """The prior of an estimator that does not know of the table: the box that holds every
     resting centroid, and any orientation."""
     resting = table_prior(model, config)
@@ -153,7 +153,7 @@ def metric_points(model: ObjectModel, count: int) -> np.ndarray:
     return model.vertices[index]
 
 
-def episode_prior(model: ObjectModel, config: ExperimentConfig, truth: Pose, initial: Pose) -> PosePrior:
+def episode_prior(model: ObjectModel, config: ExperimentConfig, truth: Pose, initial: Pose) -> Prior:
     """The prior of an episode's estimator: the table's, an unknown orientation, or the protocol's."""
     if config.table:
         return table_prior(model, config) if config.table_prior else _table_ignored(model, config)
@@ -172,7 +172,7 @@ def episode_prior(model: ObjectModel, config: ExperimentConfig, truth: Pose, ini
 
 
 def _floor(
-    model: ObjectModel, config: ExperimentConfig, prior: PosePrior, rays: np.ndarray, truth: Pose
+    model: ObjectModel, config: ExperimentConfig, prior: Prior, rays: np.ndarray, truth: Pose
 ) -> tuple[float, float]:
     """Cramér-Rao floors (rotation degrees, position metres) of the touches ``rays`` (n, 6).
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from .._jit import jit
 from .._validation import as_float_array, as_positive_int, check_finite, check_probe_radius
 from ..errors import InputError, PlanningError
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -282,7 +282,7 @@ class CandidateSampler:
             found += valid
         return parts, drawn
 
-    def aim(self, prior: PosePrior, rng: np.random.Generator, count: int = 1) -> Candidates:
+    def aim(self, prior: Prior, rng: np.random.Generator, count: int = 1) -> Candidates:
         """``count`` rays aimed where the prior lets the object be, each hitting the mesh at its own draw.
 
         Each ray is drawn on the enlarged bounding box of a pose drawn from

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..estimation.information import information_rows
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.so3 import skew
@@ -44,7 +44,7 @@ def cramer_rao(
     origins: FloatArray,
     directions: FloatArray,
     noise: float,
-    prior: PosePrior | None = None,
+    prior: Prior | None = None,
     *,
     min_cos: float = 0.3,
     probe_radius: float = 0.0,
@@ -61,7 +61,7 @@ def cramer_rao(
         The executed rays that touched the object (unit directions).
     noise : float
         Contact noise standard deviation σ, metres.
-    prior : PosePrior, optional
+    prior : Prior, optional
         Adds the prior's information (evaluated at ``pose``).
     min_cos : float
         Lower cap on ``|cos|``.

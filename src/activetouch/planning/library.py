@@ -11,7 +11,7 @@ from .._validation import as_positive_int
 from ..errors import InputError
 from ..estimation.information import ContactNormals
 from ..estimation.library import LibraryBelief
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from .mixture import MixtureLookahead, MixtureModel, mixture_choice
 from .models import without_outliers
 from .planner import NextBestTouch
@@ -56,7 +56,7 @@ class LibraryPlanner:
         contacts: Any,
         rng: np.random.Generator,
         *,
-        prior: PosePrior | None = None,
+        prior: Prior | None = None,
         normals: ContactNormals | None = None,
     ) -> Proposal:
         """The next touch (arguments as :meth:`NextBestTouch.propose`, on a :class:`LibraryBelief`)."""

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..estimation.hypotheses import PoseBelief
 from ..estimation.information import ContactNormals
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 from .candidates import Candidates, candidates_at
@@ -189,7 +189,7 @@ class MixtureModel(BeliefModel):
         self.model, self.gaussian, self.samples = model, pose_belief, samples
         self.probe_radius = probe_radius
 
-    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+    def check(self, estimate: Any, points: FloatArray, prior: Prior | None) -> None:
         if not isinstance(estimate, PoseBelief):
             raise InputError(
                 "planning on the mixture of modes (mi) needs the hypotheses estimator's PoseBelief; "
@@ -225,7 +225,7 @@ class MixtureModel(BeliefModel):
         self,
         estimate: PoseBelief,
         contacts: FloatArray,
-        prior: PosePrior,
+        prior: Prior,
         candidates: Candidates,
         normals: ContactNormals | None = None,
         *,

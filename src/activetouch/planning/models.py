@@ -35,7 +35,7 @@ from ..estimation.bank_options import HypothesesOptions
 from ..estimation.belief import PoseBelief
 from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals, contact_information, information_rows
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
 from ..geometry.linalg import symmetrize
@@ -74,7 +74,7 @@ class Decision:
         The estimate, after :meth:`BeliefModel.prepare`.
     points : ndarray, shape (n, 3)
         The contacts that carry information (:meth:`BeliefModel.informative`).
-    prior : PosePrior or None
+    prior : Prior or None
     candidates : Candidates
     normals : ContactNormals or None
         The contacts' measured normals.
@@ -93,7 +93,7 @@ class Decision:
 
     estimate: Any
     points: FloatArray
-    prior: PosePrior | None
+    prior: Prior | None
     candidates: Candidates
     normals: ContactNormals | None
     criterion: str
@@ -139,7 +139,7 @@ class BeliefModel:
         """The estimate as this model scores it (the estimate itself by default)."""
         return estimate
 
-    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+    def check(self, estimate: Any, points: FloatArray, prior: Prior | None) -> None:
         """Refuse an estimate or a missing prior the model cannot plan on."""
         if not isinstance(estimate, (RegistrationResult, PoseBelief)):
             raise InputError(
@@ -277,7 +277,7 @@ class TIQFModel(BeliefModel):
             self._prepared = cached
         return cached[2]
 
-    def check(self, estimate: Any, points: FloatArray, prior: PosePrior | None) -> None:
+    def check(self, estimate: Any, points: FloatArray, prior: Prior | None) -> None:
         super().check(estimate, points, prior)
         if not isinstance(estimate, RegistrationResult):
             raise InputError(
@@ -483,7 +483,7 @@ class GaussianModel(BeliefModel):
         return Choice(-1, np.zeros(len(decision.candidates)), None, choices, look.info)
 
     def information(
-        self, pose: Pose, contacts: FloatArray, prior: PosePrior, normals: ContactNormals | None = None
+        self, pose: Pose, contacts: FloatArray, prior: Prior, normals: ContactNormals | None = None
     ) -> FloatArray:
         """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``
         (and of their measured normals)."""
@@ -499,7 +499,7 @@ class GaussianModel(BeliefModel):
         self,
         pose: Pose,
         contacts: FloatArray,
-        prior: PosePrior,
+        prior: Prior,
         candidates: Candidates,
         normals: ContactNormals | None = None,
     ) -> PoseLookahead:

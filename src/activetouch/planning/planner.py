@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from .._validation import as_points
 from ..errors import InputError, PlanningError
 from ..estimation.information import ContactNormals
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -136,7 +136,7 @@ class _Planner:
         return self.sampler.draw(pose, rng, timings)
 
     def prepared(
-        self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: PosePrior | None
+        self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: Prior | None
     ) -> tuple[Any, FloatArray]:
         """The estimate as the belief model scores it and the contacts, both checked."""
         if not isinstance(rng, np.random.Generator):
@@ -144,7 +144,7 @@ class _Planner:
                 "rng must be a numpy.random.Generator (np.random.default_rng(seed)); "
                 f"received {type(rng).__name__}"
             )
-        if prior is not None and not isinstance(prior, PosePrior):
+        if prior is not None and not isinstance(prior, Prior):
             raise InputError(f"prior must be an activetouch.PosePrior; received {type(prior).__name__}")
         points = as_points(contacts, "contacts", min_points=1)
         estimate = self.scoring.prepare(estimate, points)
@@ -155,7 +155,7 @@ class _Planner:
         self,
         estimate: Any,
         points: FloatArray,
-        prior: PosePrior | None,
+        prior: Prior | None,
         cands: Candidates,
         normals: ContactNormals | None,
         compare: tuple[str, ...],
@@ -324,7 +324,7 @@ class NextBestTouch(_Planner):
         contacts: Any,
         rng: np.random.Generator,
         *,
-        prior: PosePrior | None = None,
+        prior: Prior | None = None,
         compare: tuple[str, ...] = (),
         normals: ContactNormals | None = None,
     ) -> Proposal:
@@ -342,7 +342,7 @@ class NextBestTouch(_Planner):
             The contacts that the estimate used, in acquisition order.
         rng : numpy.random.Generator
             Source of the candidate rays.
-        prior : PosePrior, optional
+        prior : Prior, optional
             The pose prior; needed by the 6-D belief, and with the TIQF belief it
             adds the chosen ray's hit probability to the proposal.
         compare : tuple of str
@@ -382,7 +382,7 @@ class RandomTouch(_Planner):
         contacts: Any,
         rng: np.random.Generator,
         *,
-        prior: PosePrior | None = None,
+        prior: Prior | None = None,
         compare: tuple[str, ...] = (),
         normals: ContactNormals | None = None,
     ) -> Proposal:

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..estimation.log import EvidenceLog
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..planning.candidates import CandidateSampler
@@ -47,7 +47,7 @@ class TouchSensor(Protocol):
 def random_touch(
     sensor: TouchSensor,
     sampler: CandidateSampler,
-    target: Pose | PosePrior,
+    target: Pose | Prior,
     rng: np.random.Generator,
     log: EvidenceLog,
     *,
@@ -71,7 +71,7 @@ def random_touch(
     ndarray, shape (3,), or None
         The noisy contact, or ``None`` for a miss.
     """
-    ray = sampler.aim(target, rng) if isinstance(target, PosePrior) else sampler.draw(target, rng, count=1)
+    ray = sampler.aim(target, rng) if isinstance(target, Prior) else sampler.draw(target, rng, count=1)
     direction = ray.directions[0]
     origin, contact = execute(sensor, ray.origins[0], direction, backoff)
     if contact is not None and table is not None and table[0].touches(contact[None], table[1], table[2])[0]:

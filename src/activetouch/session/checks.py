@@ -19,7 +19,7 @@ from ..errors import InputError, TableContactWarning
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
 from ..estimation.evidence import DEFAULT_NORMAL_NOISE, check_contact_on_ray, check_ray, valid_rays
-from ..estimation.prior import PosePrior, RestingPrior, UnknownOrientationPrior
+from ..estimation.prior import PosePrior, Prior
 from ..frames import check_contact_units, check_contacts_in_box
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -211,18 +211,19 @@ def checked_misses(origins: Any, directions: Any) -> list[tuple[FloatArray, Floa
 
 
 def on_table(
-    rows: list[Contact], prior: PosePrior, default_noise: float, probe_radius: float, *, single: bool
+    rows: list[Contact], prior: Prior, default_noise: float, probe_radius: float, *, single: bool
 ) -> NDArray[np.bool_]:
     """Which checked contacts lie on the support plane (a resting prior's), not on the object.
 
     They are logged as misses along their rays, with a warning; one given without its
     ray is refused (``single``: the message of a lone contact, not of a batch's).
     """
-    if not isinstance(prior, RestingPrior):
+    plane = prior.support_plane
+    if plane is None:
         return np.zeros(len(rows), dtype=bool)
     points = np.array([row[0] for row in rows]).reshape(-1, 3)
     noise = np.array([default_noise if row[1] is None else row[1] for row in rows], dtype=np.float64)
-    table = prior.plane.touches(points, probe_radius, noise)
+    table = plane.touches(points, probe_radius, noise)
     if np.any(table):
         if any(rows[k][2] is None for k in np.flatnonzero(table)):
             first = int(np.flatnonzero(table)[0]) + 1
@@ -246,11 +247,9 @@ def _warn_table(count: int) -> None:
     )
 
 
-def check_units(
-    model: ObjectModel, prior: PosePrior, initial_pose: Pose, points: FloatArray, what: str
-) -> None:
+def check_units(model: ObjectModel, prior: Prior, initial_pose: Pose, points: FloatArray, what: str) -> None:
     """Refuse contacts far from the mesh: from the prior's box, or from the mesh at the initial pose."""
-    if isinstance(prior, UnknownOrientationPrior):
+    if not prior.orientation_known:
         check_contacts_in_box(model, prior, points, what=what)
     else:
         check_contact_units(model, initial_pose, points, what=what)
@@ -271,7 +270,7 @@ def with_tolerance(options: HypothesesOptions, tolerance: Any) -> HypothesesOpti
     )
 
 
-def session_prior(spec: SessionSpec, model: ObjectModel) -> tuple[Pose, PosePrior]:
+def session_prior(spec: SessionSpec, model: ObjectModel) -> tuple[Pose, Prior]:
     """The initial pose and the prior a session starts from.
 
     The default prior is the paper's uniform ±30° / ±50 mm about the initial pose; a
@@ -289,6 +288,5 @@ def session_prior(spec: SessionSpec, model: ObjectModel) -> tuple[Pose, PosePrio
         and np.allclose(prior.pose.translation, initial_pose.translation)
     ):
         raise InputError("the prior's pose must be the session's initial_pose")
-    if isinstance(prior, RestingPrior):
-        prior = prior.bound(model)  # its stable poses are the model's
+    prior = prior.bound(model)  # a resting prior's stable poses are the model's
     return initial_pose, prior

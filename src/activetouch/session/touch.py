@@ -14,7 +14,7 @@ from ..estimation.estimators import estimator_info
 from ..estimation.evidence import check_ray
 from ..estimation.hypotheses import PoseBelief
 from ..estimation.log import EvidenceLog
-from ..estimation.prior import PosePrior, RestingPrior
+from ..estimation.prior import Prior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -68,7 +68,7 @@ class TouchSession:
         initial_pose: Pose | None,
         *,
         estimator: str = "hypotheses",
-        prior: PosePrior | None = None,
+        prior: Prior | None = None,
         hypotheses_options: HypothesesOptions | None = None,
         criterion: str = DEFAULT_CRITERION,
         n_candidates: int = 100,
@@ -141,8 +141,8 @@ class TouchSession:
             "noise": spec.default_noise,
             "hypotheses_options": spec.hypotheses_options,
         }
-        if isinstance(prior, RestingPrior):
-            planning["support_plane"] = prior.plane  # no ray through the table
+        if prior.support_plane is not None:
+            planning["support_plane"] = prior.support_plane  # no ray through the table
         planning.update(spec.planner_options)
         self.tracker = Tracker(
             model,

@@ -19,7 +19,7 @@ from ..estimation.belief import PoseBelief
 from ..estimation.estimators import estimator_info, make_estimator
 from ..estimation.information import ContactNormals
 from ..estimation.log import EvidenceLog
-from ..estimation.prior import PosePrior
+from ..estimation.prior import Prior
 from ..estimation.registration import RegistrationResult
 from ..estimation.tiqf import TIQFOptions
 from ..objects.model import ObjectModel
@@ -39,7 +39,7 @@ class Tracker:
     Parameters
     ----------
     model : ObjectModel
-    prior : PosePrior
+    prior : Prior
         The prior the estimator starts from and the planner plans with (a resting prior
         already bound to ``model``).
     estimator : {"hypotheses", "tiqf"}
@@ -63,7 +63,7 @@ class Tracker:
     def __init__(
         self,
         model: ObjectModel,
-        prior: PosePrior,
+        prior: Prior,
         *,
         estimator: str,
         policy: str,
