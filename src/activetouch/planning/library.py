@@ -98,4 +98,4 @@ class LibraryPlanner:
             start,
         )
         decision = planner.decision(belief.estimate, points, prior, cands, normals, (), timings)
-        return planner.proposal(decision, choice, self.criterion)
+        return planner.proposal(decision, choice)

@@ -452,16 +452,19 @@ class GaussianModel(BeliefModel):
         cov = sampling_covariance(estimate, look.info)
         return HitCache(self.model, estimate.pose, cov, candidates, samples, self.probe_radius)
 
+    def _looked(self, decision: Decision) -> tuple[PoseLookahead, HitCache]:
+        """The look-ahead on the decision's candidates and their hit probabilities (as asked)."""
+        assert decision.prior is not None  # check() refused a missing prior
+        estimate, cands = decision.estimate, decision.candidates
+        look = self.lookahead(estimate.pose, decision.points, decision.prior, cands, decision.normals)
+        return look, self.hits(estimate, look, cands, decision.hit_rule.samples)
+
     def choose(self, decision: Decision) -> Choice:
         start = time.perf_counter()
-        assert decision.prior is not None  # check() refused a missing prior
-        estimate, rule, alpha = decision.estimate, decision.hit_rule, decision.alpha
-        look = self.lookahead(
-            estimate.pose, decision.points, decision.prior, decision.candidates, decision.normals
-        )
+        look, hits = self._looked(decision)
         middle = time.perf_counter()
         decision.timings["lookahead"] = middle - start
-        hits = self.hits(estimate, look, decision.candidates, rule.samples)
+        rule, alpha = decision.hit_rule, decision.alpha
         scores = look.scores(decision.criterion, alpha)
         decision.timings["scoring"] = time.perf_counter() - middle
         middle = time.perf_counter()
@@ -473,13 +476,9 @@ class GaussianModel(BeliefModel):
     def compare_choices(self, decision: Decision) -> Choice | None:
         if not decision.compare:
             return None
-        assert decision.prior is not None
-        estimate, rule = decision.estimate, decision.hit_rule
-        look = self.lookahead(
-            estimate.pose, decision.points, decision.prior, decision.candidates, decision.normals
-        )
-        hits = self.hits(estimate, look, decision.candidates, rule.samples)
-        choices = {name: rule.pick(look.scores(name, decision.alpha), hits)[0] for name in decision.compare}
+        look, hits = self._looked(decision)
+        rule, alpha = decision.hit_rule, decision.alpha
+        choices = {name: rule.pick(look.scores(name, alpha), hits)[0] for name in decision.compare}
         return Choice(-1, np.zeros(len(decision.candidates)), None, choices, look.info)
 
     def information(

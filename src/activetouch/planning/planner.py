@@ -63,6 +63,9 @@ class _Planner:
     weighed none, and returns the :class:`~.proposal.Proposal`.
     """
 
+    #: The criterion's name, or ``"random"``.
+    criterion: str
+
     def __init__(
         self,
         model: ObjectModel,
@@ -169,7 +172,7 @@ class _Planner:
             prior,
             cands,
             normals,
-            getattr(self, "criterion", "random"),
+            self.criterion,
             self.alpha,
             self.hit_rule,
             compare,
@@ -177,7 +180,7 @@ class _Planner:
             self.n_candidates,
         )
 
-    def proposal(self, decision: Decision, choice: Choice, criterion: str) -> Proposal:
+    def proposal(self, decision: Decision, choice: Choice) -> Proposal:
         """The chosen touch, with its hit probability where the model weighed none and a prior is known."""
         hit_p, index, cands = choice.hit_probability, choice.index, decision.candidates
         if hit_p is None and decision.prior is not None:
@@ -190,7 +193,7 @@ class _Planner:
             predicted_contact=cands.contacts[index],
             score=float(choice.scores[index]),
             index=index,
-            criterion=criterion,
+            criterion=self.criterion,
             candidates=cands,
             scores=choice.scores,
             timings=decision.timings,
@@ -362,7 +365,7 @@ class NextBestTouch(_Planner):
             estimate.pose, cands, self.scoring.other_poses(estimate), rng, timings
         )
         decision = self.decision(estimate, points, prior, cands, normals, compare, timings)
-        return self.proposal(decision, self.scoring.choose(decision), self.criterion)
+        return self.proposal(decision, self.scoring.choose(decision))
 
 
 class RandomTouch(_Planner):
@@ -400,7 +403,7 @@ class RandomTouch(_Planner):
             {} if compared is None else compared.choices,
             None if compared is None else compared.information,
         )
-        return self.proposal(decision, choice, self.criterion)
+        return self.proposal(decision, choice)
 
 
 def make_planner(
