@@ -48,11 +48,8 @@ class PlannerOptions:
         ``n_candidates`` drawn at the estimate's, so that rays aimed where only
         another mode has a feature are proposed at all. The look-ahead costs up to
         ``1 + mode_candidates / n_candidates`` times as much. 0 (the default): only
-        at the estimate. Measured on the near-symmetric shapes (``docs/twins.md``),
-        100 did not raise ``mi``'s success (60 of 90 runs against 65) and more than
-        doubled the notched box's confident half turns (10 runs of 30 against 4), so
-        it is off unless asked for. A library of objects draws at the other objects'
-        poses by its own count (:class:`LibraryPlanner`).
+        at the estimate (why: ``docs/twins.md``). A library of objects draws at the
+        other objects' poses by its own count (:class:`~.library.LibraryPlanner`).
     """
 
     alpha: float = 0.3
