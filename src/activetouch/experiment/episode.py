@@ -46,7 +46,14 @@ from ..sensors import FalseContacts, FrontOfBall, TouchSensor, execute, make_sen
 from ..tracking.tracker import Tracker
 from .config import ExperimentConfig
 
-__all__ = ["EpisodeError", "episode_poses", "metric_points", "run_episode", "simulate_episode"]
+__all__ = [
+    "EpisodeError",
+    "episode_poses",
+    "episode_tracker",
+    "metric_points",
+    "run_episode",
+    "simulate_episode",
+]
 
 #: Criteria whose choices are recorded at every decision on the 6-D belief (``choices``).
 COMPARED = ("dopt", "kl", "renyi", "bhattacharyya", "fisher", "wasserstein")
@@ -246,6 +253,19 @@ def simulate_episode(
     episode = _Episode(model, config, policy, run, estimator)
     rows = episode.run()
     return rows, episode.replay.to_dict(episode.tracker.log, episode.false_contacts)
+
+
+def episode_tracker(
+    model: ObjectModel, config: ExperimentConfig, policy: str, run: int, estimator: str = "tiqf"
+) -> Tracker:
+    """The tracker of one simulated episode, after its last touch: its evidence, estimate and planner.
+
+    The episode is :func:`run_episode`'s; a :class:`~activetouch.session.TouchSession`
+    reopened from the tracker's log with its options has the same estimate, bit for bit.
+    """
+    episode = _Episode(model, config, policy, run, estimator)
+    episode.run()
+    return episode.tracker
 
 
 class _Episode:

@@ -80,6 +80,7 @@ class Tracker:
         self.tiqf_options = tiqf_options
         self.hypotheses_options = hypotheses_options
         self.default_noise = default_noise
+        self.seed = seed
         self.info = estimator_info(estimator)
         self.log = log if log is not None else EvidenceLog()
         self.estimator = make_estimator(
