@@ -21,8 +21,10 @@ import activetouch as at
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import run_episode
 from activetouch.experiment.sweep import run_experiment
+from activetouch.report.results import load_results
 from activetouch.report.rows import COLUMNS, read_rows
-from activetouch.report.writer import load_results, quartile_series, write_report
+from activetouch.report.statistics import quartile_series
+from activetouch.report.writer import write_report
 
 
 def _rows(folder: Path) -> list[tuple[str, ...]]:

@@ -1,8 +1,7 @@
 """A sweep's report: ``summary.md``, ``report.html`` and the figures from ``results.csv``, side by side.
 
 The parts: :mod:`.results` (loading), :mod:`.statistics` (pure functions of the
-table), :mod:`.summary` (the text), :mod:`.figures` and :mod:`.pages` (the page). Their public names are
-re-exported here.
+table), :mod:`.summary` (the text), :mod:`.figures` and :mod:`.pages` (the page).
 """
 
 from __future__ import annotations
@@ -17,47 +16,9 @@ from typing import Any
 from .figures import FIGURES
 from .pages import write_report_page
 from .results import Results, load_results
-from .statistics import (
-    Calibration,
-    PairedTest,
-    agreement,
-    calibration,
-    calibration_groups,
-    estimator_tests,
-    holm,
-    interval_rows,
-    median_interval,
-    paired_tests,
-    quartile_series,
-    rms_ratio,
-    runs_for_significance,
-    summary_rows,
-    wilson_interval,
-)
-from .summary import summary_text, write_summary
+from .summary import summary_text
 
-__all__ = [
-    "Calibration",
-    "PairedTest",
-    "Results",
-    "agreement",
-    "calibration",
-    "calibration_groups",
-    "estimator_tests",
-    "holm",
-    "interval_rows",
-    "load_results",
-    "median_interval",
-    "paired_tests",
-    "quartile_series",
-    "rms_ratio",
-    "runs_for_significance",
-    "summary_rows",
-    "wilson_interval",
-    "write_figures",
-    "write_report",
-    "write_summary",
-]
+__all__ = ["write_figures", "write_report"]
 
 
 def write_figures(results: Results, out: Path, workers: int = 1) -> list[Path]:

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from activetouch.report.results import load_results
 from activetouch.report.rows import COLUMNS
-from activetouch.report.writer import holm, load_results, paired_tests, summary_rows, write_report
+from activetouch.report.statistics import holm, paired_tests, summary_rows
+from activetouch.report.writer import write_report
 
 
 def _table(path: Path, values: dict[str, np.ndarray], touches: tuple[int, ...] = (3, 5, 10, 15)) -> Path:
@@ -110,7 +112,7 @@ def test_bad_results_files(tmp_path: Path) -> None:
 def test_wilson_interval_is_scipys(rng: np.random.Generator) -> None:
     from scipy.stats import binomtest
 
-    from activetouch.report.writer import wilson_interval
+    from activetouch.report.statistics import wilson_interval
 
     cases = [(0, 1), (1, 1), (0, 30), (30, 30), (1, 2), (7, 300)]
     cases += [(int(k), int(n)) for n in rng.integers(1, 500, 40) for k in (0, rng.integers(0, n + 1), n)]
@@ -123,7 +125,7 @@ def test_wilson_interval_is_scipys(rng: np.random.Generator) -> None:
 
 
 def test_wilson_interval_matches_a_hand_computation() -> None:
-    from activetouch.report.writer import wilson_interval
+    from activetouch.report.statistics import wilson_interval
 
     # Wilson score interval for 5 of 10 at 95 %: 0.5 ± 1.96 sqrt(0.025 + 0.96 / 400) / (1 + 0.384)
     z = 1.959963984540054
@@ -137,7 +139,7 @@ def test_wilson_interval_matches_a_hand_computation() -> None:
 
 
 def test_bootstrap_median_interval_matches_the_asymptotic_width() -> None:
-    from activetouch.report.writer import median_interval
+    from activetouch.report.statistics import median_interval
 
     values = np.random.default_rng(3).normal(size=2000)
     median, lo, hi = median_interval(values)
@@ -168,7 +170,7 @@ def test_the_summary_opens_with_its_answer(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("comparisons", "runs"), [(1, 6), (3, 7), (15, 10), (21, 10)])
 def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int, runs: int) -> None:
-    from activetouch.report.writer import runs_for_significance
+    from activetouch.report.statistics import runs_for_significance
 
     # The smallest two-sided exact p over n runs is 2 / 2**n; Holm's first bar is 0.05 / m.
     assert runs_for_significance(comparisons) == runs
@@ -176,7 +178,7 @@ def test_runs_for_significance_matches_the_exact_wilcoxon_floor(comparisons: int
 
 
 def test_calibration_against_a_hand_computation() -> None:
-    from activetouch.report.writer import calibration
+    from activetouch.report.statistics import calibration
 
     conf = np.array([0.05, 0.15, 0.95, 0.92, 0.91, 0.55, 0.99, 0.3])
     ok = np.array([False, False, True, True, False, True, True, False])
