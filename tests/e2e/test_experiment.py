@@ -23,7 +23,7 @@ from activetouch.experiment.episode import run_episode
 from activetouch.experiment.sweep import run_experiment
 from activetouch.report.results import load_results
 from activetouch.report.rows import COLUMNS, read_rows
-from activetouch.report.statistics import quartile_series
+from activetouch.report.statistics import agreement, quartile_series
 from activetouch.report.writer import write_report
 
 
@@ -396,7 +396,7 @@ def test_report_of_a_multi_object_sweep(multi_run: Path) -> None:
     summary = (multi_run / "summary.md").read_text()
     assert "| all | 5 | hypotheses | dopt |" in summary and "| crystal | 5 | tiqf | random |" in summary
     results = load_results(multi_run)
-    shares = at.report.writer.agreement(results)
+    shares = agreement(results)
     same, total = shares["kl, renyi, bhattacharyya, dopt"]
     assert total == 2 * 2 * (6 - 3) * 2 and same >= 0.9 * total  # every 6-D decision, both policies
     ids, _ = results.select("dopt", 5, "rotation_error_deg", "hypotheses")
