@@ -14,6 +14,7 @@ import activetouch as at
 from activetouch.cli import main
 from activetouch.estimation.fit import miss_depths
 from activetouch.estimation.log import EvidenceLog
+from activetouch.report.metrics import rotation_error_deg
 from activetouch.sensors import SimulatedSensor
 from tests.loop import touch_until
 
@@ -83,7 +84,7 @@ def test_misses_through_a_right_estimate_drive_its_confidence_down_and_misses_be
 ) -> None:
     sensor = SimulatedSensor(potato, TRUTH, 0.002, np.random.default_rng(0))
     session = touch_until(_session(potato), sensor, 20, 0.002)
-    assert at.report.metrics.rotation_error_deg(session.pose, TRUTH) < 3
+    assert rotation_error_deg(session.pose, TRUTH) < 3
     rng = np.random.default_rng(1)
     beside = _session(potato)
     beside.add_contacts(session.contacts, 0.002, **_rays(session))
@@ -297,7 +298,7 @@ def test_a_session_on_a_table_finds_the_pose_and_never_proposes_a_ray_through_it
                 warnings.simplefilter("ignore", at.TableContactWarning)
                 session.add_contact(contact, 0.001, origin=proposal.origin, direction=proposal.direction)
     estimate = session.estimate
-    assert at.report.metrics.rotation_error_deg(estimate.pose, truth) < 3
+    assert rotation_error_deg(estimate.pose, truth) < 3
     assert np.linalg.norm(estimate.translation - truth.translation) < 0.005
     assert session.planner.sampler.support_plane is session.prior.plane
     # A contact on the table is a miss of the object, said once.
@@ -423,7 +424,7 @@ def test_the_cli_on_a_table_and_naming_false_contacts(
     assert main([*base, "--json"]) == 0
     estimate = json.loads(capsys.readouterr().out)["estimate"]
     assert estimate["outliers"]["likely"] == [5]
-    assert at.report.metrics.rotation_error_deg(at.Pose.from_dict(estimate["pose"]), truth) < 3
+    assert rotation_error_deg(at.Pose.from_dict(estimate["pose"]), truth) < 3
     assert main([*base, "--exclude-contacts", "6", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["estimate"]["outliers"]["likely"] == []
     assert (

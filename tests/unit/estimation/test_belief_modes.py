@@ -22,6 +22,7 @@ from activetouch.estimation.modes import (
     mass_within,
     sobol_normal_draws,
 )
+from activetouch.experiment.config import ExperimentConfig
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
@@ -306,7 +307,7 @@ def test_mi_is_a_policy_and_needs_the_bank() -> None:
     model = at.ObjectModel.load("potato")
     assert make_planner(model, "mi", 10).belief == "mixture"
     with pytest.raises(at.InputError, match="hypotheses"):
-        at.experiment.ExperimentConfig(object="potato", policies=("mi",), estimators=("tiqf", "hypotheses"))
+        ExperimentConfig(object="potato", policies=("mi",), estimators=("tiqf", "hypotheses"))
     with pytest.raises(at.InputError, match="scored by 'mi'"):
         NextBestTouch(model, "kl", 10, belief="mixture")
 

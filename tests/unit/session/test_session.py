@@ -270,7 +270,7 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert len(estimate["hypotheses"]["scores"]) >= 1
     assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
     pose = at.Pose.from_dict(estimate["pose"])
-    assert at.report.metrics.rotation_error_deg(pose, truth) < 3
+    assert rotation_error_deg(pose, truth) < 3
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
     tiqf = json.loads(capsys.readouterr().out)["estimate"]
     assert np.array(tiqf["quaternion_covariance"]).shape == (4, 4) and len(tiqf["rotation_sd"]) == 3
