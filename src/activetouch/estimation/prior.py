@@ -30,6 +30,7 @@ from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..geometry.sampling import uniform_rotations
 from ..objects.model import ObjectModel
+from .resting import region_bounds, resting_poses, support_terms
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -510,17 +511,7 @@ class RestingPrior(Prior):
             self._hull: FloatArray = (
                 np.asarray(model.mesh.convex_hull.vertices, dtype=np.float64) - model.centroid
             )
-        # The box of the centroid (world axes) that holds the rectangle at every stable height.
-        f = self.frame
-        corners = np.array(
-            [
-                self.region_centre + sx * half[0] * f[:, 0] + sy * half[1] * f[:, 1] + h * f[:, 2]
-                for sx in (-1, 1)
-                for sy in (-1, 1)
-                for h in (heights.min() - 0.01, heights.max() + 0.01)
-            ]
-        )
-        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        lo, hi = region_bounds(self.region_centre, half, self.frame, heights)
         #: The box that holds the centroid: its cost and moment-matched Gaussian are this prior's.
         self.region_box = UnknownOrientationPrior(0.5 * (lo + hi), 0.5 * (hi - lo))
         self._gaussian(self.region_box.pose, self.region_box.covariance)
@@ -536,15 +527,6 @@ class RestingPrior(Prior):
     def half_extent(self) -> FloatArray:
         """Half sides of the box that holds the centroid (3,), metres."""
         return self.region_box.half_extent
-
-    @property
-    def wall(self) -> FloatArray:
-        """S.d. (3,) of the cost beyond the box's walls, metres."""
-        return self.region_box.wall
-
-    @property
-    def is_box(self) -> bool:
-        return True
 
     @property
     def box(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
@@ -600,58 +582,13 @@ class RestingPrior(Prior):
         """Draw ``count`` resting poses: a stable pose by its probability, a uniform turn, a small tilt,
         and the centroid over the region at that pose's height."""
         self._require_model()
-        if count == 0:
-            return np.zeros((0, 3, 3)), np.zeros((0, 3))
-        stable = self.stable
-        k = rng.choice(len(stable), size=count, p=stable.probabilities)
-        psi = rng.uniform(0.0, 2.0 * math.pi, count)
-        turn = np.zeros((count, 3))
-        turn[:, 2] = psi
-        f = self.frame
-        tilt = (rng.standard_normal((count, 2)) * self.tilt_sd) @ f[:, :2].T
-        rot = so3.exp(tilt) @ f @ so3.exp(turn) @ stable.rotations[k]
-        spot = rng.uniform(-1.0, 1.0, (count, 2)) * self.region_half
-        u = self.region_centre + spot @ f[:, :2].T + stable.heights[k, None] * f[:, 2]
-        return rot, u
+        return resting_poses(
+            rng, count, self.stable, self.frame, self.tilt_sd, self.region_centre, self.region_half
+        )
 
     def support_terms(
         self, rot: FloatArray, u: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        """The plane's cost (H,) and its Gauss-Newton terms ``J^T J`` (H, 6, 6), ``J^T r`` (H, 6).
-
-        The height term: the lowest hull vertex ``p`` of each hypothesis (centroid
-        coordinates: ``R``, ``u``) lies on the plane, residual ``(n · p - h) / height_sd``
-        with row ``[(p - u) × n ; n] / height_sd``. The tilt term:
-        ``-log Σ_k π_k exp(-|e_k|² / (2 tilt_sd²))``, ``e_k = (R d_k) × (-n)`` the sine
-        of the tilt between the hypothesis' down and stable pose ``k``'s down ``d_k``;
-        its Gauss-Newton terms are the poses' Gaussians' weighted by their responsibilities.
-        """
+        """The plane's cost (H,) and its Gauss-Newton terms (:func:`~.support.support_terms`)."""
         self._require_model()
-        n = self.plane.normal
-        count = len(u)
-        # The lowest hull vertex in the normal's direction, for every hypothesis at once.
-        local_n = np.einsum("hji,j->hi", rot, n)  # R^T n
-        lowest = np.argmin(self._hull @ local_n.T, axis=0)
-        p = u + np.einsum("hij,hj->hi", rot, self._hull[lowest])
-        r_h = (p @ n - self.plane.offset) / self.height_sd
-        g = np.zeros((count, 6))
-        g[:, :3] = np.cross(p - u, n) / self.height_sd
-        g[:, 3:] = n / self.height_sd
-        cost = 0.5 * r_h**2
-        a = np.einsum("hi,hj->hij", g, g)
-        b = g * r_h[:, None]
-        # The tilt: each stable pose's down, moved by the hypothesis, against the world's down.
-        down = -n
-        w = np.einsum("hij,kj->hki", rot, self.stable.down)  # (H, K, 3)
-        e = np.cross(w, down) / self.tilt_sd
-        tilt_cost = 0.5 * np.einsum("hki,hki->hk", e, e) - np.log(self.stable.probabilities)[None]
-        low = tilt_cost.min(axis=1)
-        weight = np.exp(-(tilt_cost - low[:, None]))
-        cost += low - np.log(weight.sum(axis=1))
-        weight /= weight.sum(axis=1, keepdims=True)
-        # d e_k / d φ = (w_k aᵀ - (a · w_k) I) / tilt_sd, a = -n, for R ← exp(φ) R; the
-        # mixture's gradient weighs each pose's by its responsibility.
-        jac = (np.einsum("hki,j->hkij", w, down) - (w @ down)[..., None, None] * np.eye(3)) / self.tilt_sd
-        a[:, :3, :3] += np.einsum("hk,hkli,hklj->hij", weight, jac, jac)
-        b[:, :3] += np.einsum("hk,hkli,hkl->hi", weight, jac, e)
-        return cost, a, b
+        return support_terms(self.plane, self._hull, self.stable, self.height_sd, self.tilt_sd, rot, u)
