@@ -80,8 +80,8 @@ class TIQFOptions:
         ``"iterated"`` (default) restarts every iteration from the registration's
         prior covariance, so each measurement enters the final covariance once;
         ``"carried"`` (the paper) feeds the posterior of one iteration to the next,
-        which re-applies the same data and is slow and over-confident (measured in
-        ``benchmarks/bench_tiqf.py``).
+        which re-applies the same data and is slow and over-confident
+        (``docs/method.md``, ``benchmarks/bench_tiqf.py``).
     form : {"information", "covariance"}
         Information form (4x4 algebra, default) or Kalman-gain form (``4m x 4m``);
         they agree to round-off.
@@ -101,17 +101,13 @@ class TIQFOptions:
         Unknown correspondences: the loop also stops, as converged, after
         ``stall_patience`` iterations that did not lower the mean squared distance
         of the contacts to their matches by this fraction below its best, and
-        returns the best state. Under noise the correspondences keep shifting and
-        the step tolerances alone were met in only 12-35 % of the registrations of
-        a sweep (``docs/method.md`` §2).
+        returns the best state (why: ``docs/method.md`` §2).
     correspondence : {"plane", "sample", "exact"}
         Unknown correspondences only. ``"plane"`` (default): the nearest point of
         the model's dense surface sample (k-d tree), then the contact projected
         onto that point's tangent plane; ``"sample"``: the sample point itself;
-        ``"exact"``: the closest point on the triangles (about 40 times slower).
-        From the paper's initial error with 30 noise-free contacts on the bunny,
-        57 % / 23 % / 61 % of registrations end below 1 degree
-        (``benchmarks/bench_tiqf.py``).
+        ``"exact"``: the closest point on the triangles (about 40 times slower;
+        how often each converges: ``docs/method.md``).
     """
 
     pairing: str = "consecutive"
