@@ -92,6 +92,16 @@ def as_positive(value: Any, name: str) -> float:
 MAX_PROBE_RADIUS = 0.05
 
 
+def check_threshold(value: Any, name: str = "threshold") -> float:
+    """A confidence to stop at: a number in (0, 1], as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"{name} must be a confidence in (0, 1]; received {_describe(value)}")
+    out = float(value)
+    if not 0.0 < out <= 1.0:
+        raise InputError(f"{name} must be a confidence in (0, 1]; received {out:g}")
+    return out
+
+
 def check_probe_radius(value: Any) -> float:
     """Validate a probe radius: metres, ``0 <= r <= MAX_PROBE_RADIUS``."""
     try:

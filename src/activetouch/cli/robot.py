@@ -214,6 +214,13 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         help="... and the frame origin within this many metres of the truth (default 0.005)",
     )
     parser.add_argument(
+        "--stop-at",
+        type=float,
+        default=0.9,
+        metavar="C",
+        help="the confidence at which the session says it is done: stop touching and act (default 0.9)",
+    )
+    parser.add_argument(
         "--probe-radius",
         type=float,
         default=0.0,
@@ -252,7 +259,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _spec(args: argparse.Namespace, criterion: str) -> Any:
     """The session contract the arguments describe (nothing is loaded yet)."""
-    from .._validation import as_positive
+    from .._validation import as_positive, check_threshold
     from ..estimation.bank_options import HypothesesOptions
     from ..estimation.prior import PosePrior, Prior
     from ..estimation.tiqf import TIQFOptions
@@ -289,6 +296,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         "tolerance_rotation", math.radians(as_positive(args.tolerance_deg, "--tolerance-deg"))
     )
     hypotheses.setdefault("tolerance_translation", as_positive(args.tolerance_m, "--tolerance-m"))
+    hypotheses.setdefault("confidence_threshold", check_threshold(args.stop_at, "--stop-at"))
     return SessionSpec(
         mesh=args.mesh,
         scale_to=args.scale_to,
@@ -413,7 +421,12 @@ def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | N
     )
     tolerance = f"{math.degrees(e.tolerance_rotation):g} deg / {e.tolerance_translation * 1e3:g} mm"
     sure = library if library is not None else e
-    verdict = "confident: trust it" if sure.confident else "not confident: touch more before trusting it"
+    stop_at = session.summary()["stop_at"]
+    verdict = (
+        f"done at {stop_at:g}: stop touching and act on it"
+        if session.done()
+        else f"not done at {stop_at:g}: touch more before trusting it"
+    )
     what = "the object is right and its pose" if library is not None else "the pose"
     print(f"confidence     {sure.confidence:.2f} that {what} is within {tolerance} of the truth ({verdict})")
     if not e.fit.ok:

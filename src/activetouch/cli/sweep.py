@@ -160,6 +160,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         table=args.table,
         table_half_extent=args.table_half_extent,
         table_prior=not args.table_ignored,
+        stop_at=tuple(args.stop_at),
         hypotheses={} if args.outlier_rate is None else {"outlier_rate": args.outlier_rate},
     )
     unknown = [p for p in config.policies if p not in policy_names()]
@@ -379,6 +380,15 @@ def _add_sweep_arguments(
         metavar="SHARE",
         help="this share of the policy's touches stop early, at a random depth before the object "
         "(default 0), e.g. 0.1",
+    )
+    rep.add_argument(
+        "--stop-at",
+        type=float,
+        nargs="+",
+        default=list(d("stop_at")),
+        metavar="C",
+        help="confidences at which the report reads where a robot would have stopped, the first "
+        "touch of each run that reaches each (default 0.9 0.95 0.99); the runs touch on to --touches",
     )
     rep.add_argument(
         "--outlier-rate",

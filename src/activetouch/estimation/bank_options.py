@@ -42,6 +42,10 @@ class HypothesesOptions:
     miss_penalty : float
         Nats paid where a touch's ray misses a hypothesis, and where a missed ray
         would hit it.
+    soft_miss : bool
+        A contact whose ray misses a hypothesis pays its point-to-plane cost ``½ (d/σ)²``
+        once more, capped at ``miss_penalty``, instead of the flat ``miss_penalty``
+        (:mod:`~activetouch.estimation.likelihood`; why: ``docs/stop.md``).
     cost_cap : float
         Largest cost of one contact, nats.
     max_rotation_step, max_translation_step : float
@@ -86,7 +90,8 @@ class HypothesesOptions:
         Draws from the whole space that go on to the ray likelihood after the
         pre-fit: the best by one evaluation of the objective.
     local_draws : int
-        Draws around the previous update's modes (unknown orientation only), with
+        Draws around the previous update's modes (unknown orientation only; the renewed
+        search draws about the modes whatever the prior), with
         s.d. ``local_rotation_sd`` (radians) and ``local_translation_sd`` (metres):
         the refinement stage of a coarse-to-fine search.
     coarse_noise : float
@@ -126,6 +131,26 @@ class HypothesesOptions:
         ``1/k``. The modes carried grow by ``max_modes`` per twin.
     max_twins : int
         Near-symmetries used at most (the best aligned first); 0 turns twins off.
+    objective_test : bool
+        Whether the test of fit also tests the best objective found against what the
+        true pose would score (:mod:`~activetouch.estimation.fit`): a pose whose
+        contacts each fit, but whose objective (missed rays that would hit it, contacts
+        explained as false, rays that miss it) is far worse than the truth's would be,
+        is not the posterior's mode, and its confidence is 0 (why: ``docs/stop.md``).
+    recheck_draws : int
+        The renewed search (``docs/stop.md``): when an update's confidence reaches
+        ``recheck_threshold`` on a pose the search has not confirmed (a new best pose,
+        or contacts grown ``recheck_growth``-fold since it last did), this many
+        independent draws from the prior (from no orientation: the best
+        ``global_survivors`` of them), every mode turned by half and quarter turns
+        about the principal axes, and a quarter as many draws about the modes (s.d.
+        ``local_rotation_sd``, ``local_translation_sd``) are refined with the bank
+        before the estimate is reported. A basin found that scores better takes over; one close behind
+        shares the confidence. 0 turns it off.
+    recheck_threshold : float
+        The confidence at which the renewed search runs.
+    recheck_growth : float
+        The factor by which the contacts must grow before a confirmed pose is searched again.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
@@ -144,6 +169,7 @@ class HypothesesOptions:
     settle_nats: float = 20.0
     min_cos: float = 0.3
     miss_penalty: float = 12.5
+    soft_miss: bool = True
     cost_cap: float = 50.0
     max_rotation_step: float = 0.1
     max_translation_step: float = 0.01
@@ -171,6 +197,10 @@ class HypothesesOptions:
     outlier_rate: float = 0.02
     twin_tolerance: float = 0.5
     max_twins: int = 3
+    objective_test: bool = True
+    recheck_draws: int = 512
+    recheck_threshold: float = 0.5
+    recheck_growth: float = 1.5
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
@@ -193,6 +223,7 @@ class HypothesesOptions:
             "local_draws",
             "anneal_iterations",
             "max_twins",
+            "recheck_draws",
         ):
             as_positive_int(getattr(self, name), name, minimum=0)
         for name in (
@@ -216,6 +247,10 @@ class HypothesesOptions:
             "twin_tolerance",
         ):
             as_positive(getattr(self, name), name)
+        if not 0.0 < self.recheck_threshold <= 1.0:
+            raise InputError(f"recheck_threshold must be in (0, 1]; received {self.recheck_threshold!r}")
+        if not self.recheck_growth >= 1.0:
+            raise InputError(f"recheck_growth must be at least 1; received {self.recheck_growth!r}")
         if not 0.0 < self.confidence_threshold <= 1.0:
             raise InputError(
                 f"confidence_threshold must be in (0, 1]; received {self.confidence_threshold!r}"

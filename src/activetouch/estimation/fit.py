@@ -8,6 +8,15 @@ quantile, or contacts whose median distance to the posed surface is many noise
 standard deviations, means that no pose found explains the touches: the object, the
 mesh, its units or the frame is wrong (or the noise is far larger than stated).
 
+The search is tested too. The objective of the best pose found (the whole ray
+likelihood: residuals, contacts whose ray misses the pose, missed rays that would hit
+it, measured normals, the prior) is at most what the true pose would score, had the
+search found the basin that holds it; and at the true pose twice the objective is about
+``χ²`` with one degree of freedom per contact (three with a normal) and six for a
+Gaussian prior. A best objective far above that quantile means a better pose exists that
+the search has not found: the contacts may each fit, yet the pose is wrong (a twin
+that explains a contact as false, or whose silhouette the missed rays cross).
+
 Missed rays are tested too. A ray that touched nothing, but whose path at the
 estimate runs deep inside the object, is impossible there: the estimate, the mesh or
 the frame is wrong. Its depth (how far inside the posed surface its path reaches,
@@ -80,6 +89,9 @@ class Fit:
     reason: str | None
     misses_inside: int = 0
     max_miss_depth: float = 0.0
+    objective: float = 0.0
+    objective_dof: int = 0
+    objective_p_value: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form; an infinite median distance (no contact hit) is ``null``."""
@@ -92,6 +104,9 @@ class Fit:
             "median_distance_sd": self.median_distance_sd if math.isfinite(self.median_distance_sd) else None,
             "misses_inside": self.misses_inside,
             "max_miss_depth": self.max_miss_depth,
+            "objective": self.objective,
+            "objective_dof": self.objective_dof,
+            "objective_p_value": self.objective_p_value,
         }
 
     @classmethod
@@ -107,6 +122,9 @@ class Fit:
             data["reason"],
             int(data.get("misses_inside", 0)),
             float(data.get("max_miss_depth", 0.0)),
+            float(data.get("objective", 0.0)),
+            int(data.get("objective_dof", 0)),
+            float(data.get("objective_p_value", 1.0)),
         )
 
 
@@ -273,6 +291,7 @@ def fit_test(
     outlier_probabilities: FloatArray | None = None,
     outlier_rate: float = 0.0,
     support_plane: SupportPlane | None = None,
+    objective: tuple[float, int] | None = None,
 ) -> Fit:
     """Test whether the touches fit the mesh at ``pose``: a χ² test, a distance test, and the misses.
 
@@ -310,6 +329,11 @@ def fit_test(
     outlier_rate : float
     support_plane : SupportPlane, optional
         The table the object rests on: a missed ray's path ends where it comes down to it.
+    objective : (float, int), optional
+        The best pose's objective (nats) over the contacts not read as false, with the
+        missed rays and the prior, and its degrees of freedom: it fails the test when
+        ``P(χ²_dof ≥ 2 objective) < alpha`` (a better pose exists that the search did
+        not find; the module's docstring).
     """
     # chi2.sf is this function behind scipy.stats' dispatch, which costs more than the test.
     from scipy.special import bdtrc, chdtrc
@@ -360,6 +384,16 @@ def fit_test(
                 f"{inside} missed ray{'s' if inside > 1 else ''} of {len(depth)} pass through the "
                 f"estimated object, up to {1000 * deepest:.3g} mm inside ({float(over.max()):.3g} s.d.)"
             )
+    objective_nats, objective_dof, objective_p = 0.0, 0, 1.0
+    if objective is not None:
+        objective_nats, objective_dof = float(objective[0]), int(objective[1])
+        objective_p = float(chdtrc(objective_dof, 2.0 * objective_nats)) if objective_dof else 1.0
+        if objective_p < alpha:
+            problems.append(
+                f"the best pose found scores {objective_nats:.4g} nats, more than the true pose would "
+                f"(p = {objective_p:.2g} on {objective_dof} degrees of freedom): "
+                "a better pose is not found yet"
+            )
     reason = None if not problems else f"{NO_FIT} ({'; '.join(problems)})"
     return Fit(
         statistic,
@@ -370,4 +404,7 @@ def fit_test(
         reason,
         inside,
         deepest,
+        objective_nats,
+        objective_dof,
+        objective_p,
     )

@@ -27,7 +27,7 @@ from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
 from ..objects.model import ObjectModel
-from ..objects.symmetry import NearSymmetries, near_symmetries
+from ..objects.symmetry import NearSymmetries, near_symmetries, principal_turns
 from . import bank_kernels, quaternion_filter
 from .bank_options import HypothesesOptions
 from .belief import PoseBelief, pose_with_covariance
@@ -178,6 +178,8 @@ class HypothesisFilter:
         self._twins: NearSymmetries | None = None
         self._result: PoseBelief | None = None
         self._warned = False
+        # The renewed search: the best mode it last confirmed, and the contacts then.
+        self._checked: tuple[FloatArray, FloatArray, int] | None = None
 
     @property
     def result(self) -> PoseBelief | None:
@@ -260,12 +262,115 @@ class HypothesisFilter:
             threshold=opts.mode_threshold,
             max_modes=opts.max_modes * (1 + len(twins)),
         )
-        keep = _distinct_best(rot, u, lin.cost, opts, carried=reps)
+        belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
+        if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches)):
+            # The renewed search (docs/stop.md): before the estimate says it is sure,
+            # independent draws and the best mode's turns look for a basin the bank
+            # missed. One that scores better takes over; one close behind shares the mass.
+            new_rot, new_u = self._renewed_draws(like, coarse, touches, rot[reps], u[reps])
+            new_rot, new_u, _, new_step = _refine(
+                like,
+                new_rot,
+                new_u,
+                opts.iterations,
+                use_rays=True,
+                patience=opts.patience,
+                settle_nats=opts.settle_nats,
+            )
+            rot, u = np.concatenate([rot[keep], new_rot]), np.concatenate([u[keep], new_u])
+            step = np.concatenate([step[keep], new_step])
+            lin = like.system(rot, u, use_rays=True)
+            modes, reps = find_modes(
+                rot,
+                u,
+                lin.cost,
+                lin.a,
+                centroid,
+                threshold=opts.mode_threshold,
+                max_modes=opts.max_modes * (1 + len(twins)),
+            )
+            belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
+            self._checked = (rot[keep[0]], u[keep[0]], len(touches))
+        self._result = belief
+        return belief
+
+    def _settle(
+        self,
+        like: Likelihood,
+        rot: FloatArray,
+        u: FloatArray,
+        lin: NormalEquations,
+        step: FloatArray,
+        modes: list[Mode],
+        reps: list[int],
+    ) -> tuple[PoseBelief, list[int], list[int]]:
+        """Cut the refined bank to the hypotheses carried on, and their belief."""
+        keep = _distinct_best(rot, u, lin.cost, self.options, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
         self._modes = (rot[reps], u[reps])
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
-        self._result = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, opts)
-        return self._result
+        return _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options), keep, reps
+
+    def _recheck_due(self, belief: PoseBelief, rot: FloatArray, u: FloatArray, contacts: int) -> bool:
+        """Whether this update renews the search: the estimate would say it is sure (or its
+        objective says a better pose exists), and the search has not tried from this pose
+        yet, or not since the contacts grew ``recheck_growth``-fold."""
+        opts = self.options
+        # The objective's test failing says the same louder: a better basin exists.
+        unfound = belief.fit.objective_p_value < opts.fit_alpha
+        if opts.recheck_draws == 0 or (belief.confidence < opts.recheck_threshold and not unfound):
+            return False
+        if self._checked is None:
+            return True
+        checked_rot, checked_u, checked_contacts = self._checked
+        moved = (
+            so3.angle(rot @ checked_rot.T) > opts.tolerance_rotation
+            or float(np.linalg.norm(u - checked_u)) > opts.tolerance_translation
+        )
+        return bool(moved or contacts >= opts.recheck_growth * checked_contacts)
+
+    def _renewed_draws(
+        self, like: Likelihood, coarse: Likelihood, touches: Touches, mode_rot: FloatArray, mode_u: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The renewed search's new hypotheses: independent draws from the prior (their own
+        stream; pre-fitted), every mode turned by half and quarter turns about the principal
+        axes, and ``recheck_draws // 4`` draws about the modes (``local_rotation_sd``,
+        ``local_translation_sd``)."""
+        opts = self.options
+        rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins), 1])
+        if self.prior.orientation_known:
+            rot, u = self.prior.sample(rng, opts.recheck_draws, like.centroid)
+            if opts.prefit_iterations:
+                rot, u, _, _ = _refine(_prefit(like, opts), rot, u, opts.prefit_iterations, use_rays=False)
+        else:
+            rot, u = self.prior.sample(rng, opts.recheck_draws, like.centroid)
+            if opts.prefit_iterations:
+                rot, u, _, _ = _refine(_prefit(coarse, opts), rot, u, opts.prefit_iterations, use_rays=False)
+            cost = coarse.system(rot, u, use_rays=True).cost
+            best = np.argsort(cost, kind="stable")[: opts.global_survivors]
+            rot, u = rot[best], u[best]
+        turns = principal_turns(self.model)
+        turned_rot = np.einsum("mij,sjk->msik", mode_rot, turns).reshape(-1, 3, 3)
+        turned_u = np.repeat(mode_u, len(turns), axis=0)
+        # Near the modes too: a basin a few degrees from the best one, which the prior's
+        # draws are too sparse to reach and the refinement of the mode never leaves.
+        near = opts.recheck_draws // 4
+        which = np.arange(near) % len(mode_u)
+        near_rot = so3.exp(rng.standard_normal((near, 3)) * opts.local_rotation_sd) @ mode_rot[which]
+        near_u = mode_u[which] + rng.standard_normal((near, 3)) * opts.local_translation_sd
+        rot = np.concatenate([rot, turned_rot, near_rot])
+        u = np.concatenate([u, turned_u, near_u])
+        if coarse is not like and opts.anneal_iterations:
+            rot, u, _, _ = _refine(
+                _prefit(coarse, opts),
+                rot,
+                u,
+                opts.anneal_iterations,
+                use_rays=True,
+                patience=opts.patience,
+                settle_nats=opts.settle_nats,
+            )
+        return rot, u
 
     @property
     def twins(self) -> NearSymmetries | None:
@@ -362,8 +467,13 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
     if n <= opts.prefit_contacts:
         return like
     index = np.unique(np.linspace(0, n - 1, opts.prefit_contacts).round().astype(np.int64))
+    return Likelihood(like.model, like.prior, _subset(data, index), like.opts)
+
+
+def _subset(data: Touches, index: NDArray[np.int64]) -> Touches:
+    """The contacts ``index`` of ``data``, with every missed ray."""
     normals, normal_sd = data.normals, data.normal_noise
-    subset = Touches(
+    return Touches(
         data.contacts[index],
         data.origins[index],
         data.directions[index],
@@ -373,7 +483,6 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
         None if normals is None else normals[index],
         None if normal_sd is None else normal_sd[index],
     )
-    return Likelihood(like.model, like.prior, subset, like.opts)
 
 
 def library_evidence(
@@ -514,6 +623,7 @@ def _belief(
         outlier_probabilities=outliers,
         outlier_rate=opts.outlier_rate,
         support_plane=like.prior.support_plane,
+        objective=_objective(like, rot[0], u[0], outliers) if opts.objective_test else None,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)
@@ -544,6 +654,25 @@ def _belief(
         tolerance_translation=opts.tolerance_translation,
         confident=bool(conf >= opts.confidence_threshold),
     )
+
+
+def _objective(like: Likelihood, rot: FloatArray, u: FloatArray, outliers: FloatArray) -> tuple[float, int]:
+    """The objective at one pose over the contacts not read as false, and its degrees of freedom.
+
+    The contacts more likely false than not leave it (the test of fit counts them apart,
+    against the outlier rate); the rest keep their whole cost, a ray that misses the pose
+    included, with every missed ray and the prior. At the true pose twice this is about
+    χ² on one degree of freedom per contact, two more per measured normal and six for a
+    Gaussian prior (:func:`~activetouch.estimation.fit.fit_test`).
+    """
+    data = like.data
+    true = outliers <= 0.5
+    if not np.all(true):
+        like = Likelihood(like.model, like.prior, _subset(data, np.flatnonzero(true)), like.opts)
+        data = like.data
+    cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
+    dof = len(data) + 2 * int(np.count_nonzero(data.has_normal)) + (6 if like.prior.orientation_known else 0)
+    return cost, dof
 
 
 def as_registration(

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import check_probe_radius
+from .._validation import check_probe_radius, check_threshold
 from ..errors import InputError
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import ESTIMATORS, estimator_info
@@ -140,6 +140,12 @@ class ExperimentConfig:
         What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
         ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
         and the 6-D belief with ``hypotheses``. Recorded per row in ``belief``.
+    stop_at : tuple of float
+        The confidences at which the report reads where a robot would have stopped:
+        the first touch of each run whose confidence reaches each one
+        (:mod:`activetouch.report.stops`). The episodes touch on to ``touches`` either
+        way, so this changes the report, not the rows (and a sweep resumes with other
+        values).
     """
 
     object: str = "bunny"
@@ -172,6 +178,7 @@ class ExperimentConfig:
     table: bool = False
     table_half_extent: float = 0.15
     table_prior: bool = True
+    stop_at: tuple[float, ...] = (0.9, 0.95, 0.99)
 
     def __post_init__(self) -> None:
         if self.belief not in ("auto", "tiqf", "6d"):
@@ -258,6 +265,11 @@ class ExperimentConfig:
             )
         if not (isinstance(self.false_contacts, (int, float)) and 0 <= self.false_contacts < 1):
             raise InputError(f"false_contacts must be a share in [0, 1); received {self.false_contacts!r}")
+        if not self.stop_at:
+            raise InputError("stop_at must name at least one confidence, e.g. (0.9,)")
+        object.__setattr__(
+            self, "stop_at", tuple(sorted({check_threshold(c, "stop_at") for c in self.stop_at}))
+        )
         if self.normal_noise is not None:
             if not (isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= np.pi):
                 raise InputError(f"normal_noise must be radians in (0, pi]; received {self.normal_noise!r}")
@@ -277,6 +289,7 @@ class ExperimentConfig:
         data["policies"] = list(self.policies)
         data["estimators"] = list(self.estimators)
         data["objects"] = list(self.objects)
+        data["stop_at"] = list(self.stop_at)
         return data
 
     @property

@@ -28,6 +28,9 @@ from .config import ExperimentConfig, object_name
 from .episode import simulate_episode
 from .storage import CONFIG, LEDGER, csv_block, failure_row, sort_key, versions
 
+#: Configuration fields that change the report, not the rows: a sweep resumes with other values.
+REPORT_ONLY = ("stop_at",)
+
 __all__ = ["SweepReport", "run_experiment"]
 
 MAX_POOL_RESTARTS = 3
@@ -272,11 +275,21 @@ def _prepare(
             "rerun without --resume into a new --out"
         ) from None
     current = config.to_dict()
-    differing = sorted(k for k in current if saved.get(k) != current[k])
+    differing = sorted(k for k in current if k not in REPORT_ONLY and saved.get(k) != current[k])
     if differing:
         raise InputError(
             f"cannot resume {folder}: its sweep used different {', '.join(differing)} "
             f"({', '.join(f'{k}={saved.get(k)!r}' for k in differing)})"
+        )
+    ran_with = str(
+        json.loads(config_path.read_text(encoding="utf-8")).get("versions", {}).get("activetouch", "")
+    )
+    if _release(ran_with) != _release(versions()["activetouch"]):
+        # Defaults change between releases (the estimator's, the planner's): the rows of two
+        # releases are two methods, and one results.csv must hold one.
+        raise InputError(
+            f"cannot resume {folder}: its sweep ran with activetouch {ran_with or 'of an unknown version'}, "
+            f"this is {versions()['activetouch']}; rerun into a new --out"
         )
     entries: dict[Episode, dict[str, Any]] = {}
     if ledger.exists():
@@ -301,6 +314,11 @@ def _prepare(
     replace_text(ledger, "".join(json.dumps(entries[key]) + "\n" for key in sorted(entries)))
     failures = {key: entry["failed"] for key, entry in entries.items() if "failed" in entry}
     return set(entries), failures
+
+
+def _release(version: str) -> str:
+    """A version's major and minor numbers (``0.7`` of ``0.7.1``), the release of its defaults."""
+    return ".".join(version.split(".")[:2])
 
 
 def _execute(

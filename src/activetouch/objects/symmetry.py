@@ -34,7 +34,14 @@ from ..geometry.quaternion import quaternion_from_matrix
 from . import kdtree
 from .model import ObjectModel
 
-__all__ = ["ORDERS", "NearSymmetries", "near_symmetries", "nearest_equivalent", "symmetries"]
+__all__ = [
+    "ORDERS",
+    "NearSymmetries",
+    "near_symmetries",
+    "nearest_equivalent",
+    "principal_turns",
+    "symmetries",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -209,6 +216,19 @@ def near_symmetries(model: ObjectModel) -> NearSymmetries:
         np.array([k[2] for k in kept]),
         np.array([k[3] for k in kept]),
     )
+
+
+@functools.lru_cache(maxsize=16)
+def principal_turns(model: ObjectModel) -> FloatArray:
+    """The half turns and quarter turns about the surface's principal axes, ``(9, 3, 3)``.
+
+    Where a part is nearly symmetric, a wrong estimate is most often one of these turns
+    of the right one (a flipped box, a plate turned over): the renewed search of the
+    ``hypotheses`` estimator tries them from its best mode.
+    """
+    axes = np.linalg.eigh(_surface_moment(model))[1].T
+    angles = (math.pi, 0.5 * math.pi, -0.5 * math.pi)
+    return np.array([so3.exp(angle * axis) for angle in angles for axis in axes])
 
 
 def surface_deviation(model: ObjectModel, points: FloatArray) -> FloatArray:

@@ -36,6 +36,7 @@ from .statistics import (
     success_counts,
     wilson_interval,
 )
+from .stops import STOP_THRESHOLDS, RunStop, run_stops
 
 __all__ = [
     "REPORT",
@@ -222,8 +223,21 @@ def _calibration(results: Results) -> list[dict[str, Any]]:
 _CALIBRATED = ("confidence", "rotation_error_deg", "position_error_m", "nees")
 
 
-def _runs(results: Results) -> list[dict[str, Any]]:
-    """One row per episode: its last touch's numbers, and how often it was confident and wrong."""
+def _stop_entry(stop: RunStop | None) -> dict[str, Any]:
+    """A run's stop for the page: its touch, its errors and whether it was a success."""
+    if stop is None or not stop.stopped:
+        return {"stop_touch": None}
+    return {
+        "stop_touch": stop.touch,
+        "stop_rotation_deg": _finite(stop.rotation_error_deg),
+        "stop_position_mm": _finite(stop.position_error_m * 1e3),
+        "stop_success": stop.success,
+    }
+
+
+def _runs(results: Results, threshold: float = STOP_THRESHOLDS[0]) -> list[dict[str, Any]]:
+    """One row per episode: its last touch's numbers, how often it was confident and wrong, and
+    where it would have stopped at ``threshold``."""
     cols = results.columns
     keys = list(
         zip(
@@ -241,6 +255,8 @@ def _runs(results: Results) -> list[dict[str, Any]]:
     rotation = cols["rotation_error_deg"]
     wrong = np.nan_to_num(confidence, nan=0.0) >= CONFIDENT
     wrong &= rotation > FAILURE_DEG
+    # Where a robot would have stopped: the first touch at the sweep's lowest stop threshold.
+    stops = {(s.object, s.estimator, s.policy, s.run): s for s in run_stops(results, (threshold,))}
     runs: list[dict[str, Any]] = []
     for key, rows in groups.items():
         index = np.array(rows)
@@ -262,6 +278,7 @@ def _runs(results: Results) -> list[dict[str, Any]]:
                 "misses": int(np.sum(cols["missed_rays"][index])),
                 "success": bool(success(rotation[last], cols["position_error_m"][last])),
                 "confident_wrong": int(np.sum(wrong[index])),
+                **_stop_entry(stops.get(key)),
             }
         )
     for failed in results.failures:
@@ -287,7 +304,11 @@ def _embedded(runs: list[dict[str, Any]], available: set[Key], limit: int) -> se
     keyed = [(r, k) for r, k in keyed if k in available]
     if len(keyed) <= limit:
         return {k for _, k in keyed}
-    wrong = sorted((x for x in keyed if x[0]["confident_wrong"]), key=lambda x: -x[0]["confident_wrong"])
+    # A wrong stop is the failure that matters most: those first, then the confidently wrong.
+    wrong = sorted(
+        (x for x in keyed if x[0]["confident_wrong"] or x[0].get("stop_success") is False),
+        key=lambda x: (x[0].get("stop_success") is not False, -x[0]["confident_wrong"]),
+    )
     failed = sorted(
         (x for x in keyed if not x[0]["confident_wrong"] and not x[0]["success"]),
         key=lambda x: -(x[0]["rotation_deg"] or 0.0),
@@ -301,9 +322,12 @@ def _embedded(runs: list[dict[str, Any]], available: set[Key], limit: int) -> se
     return set(chosen)
 
 
-def report_data(results: Results, folder: Path, limit: int = REPORT_REPLAYS) -> dict[str, Any]:
-    """What report.html draws: the curves, the calibration, every run, and up to ``limit`` replays."""
-    runs = _runs(results)
+def report_data(
+    results: Results, folder: Path, limit: int = REPORT_REPLAYS, stop_at: float = STOP_THRESHOLDS[0]
+) -> dict[str, Any]:
+    """What report.html draws: the curves, the calibration, every run (with its stop at
+    ``stop_at``), and up to ``limit`` replays."""
+    runs = _runs(results, stop_at)
     stored = stored_episodes(folder)
     keep = _embedded(runs, set(stored), limit)
     replays = read_replays(folder, keep)
@@ -314,6 +338,7 @@ def report_data(results: Results, folder: Path, limit: int = REPORT_REPLAYS) -> 
         "replays": {"/".join(map(str, key)): replays[key] for key in replays if key in keep},
         "meshes": read_meshes(folder) if keep else {},
         "stored": len(stored),
+        "stop_at": stop_at,
     }
 
 
@@ -343,7 +368,9 @@ def report_page(results: Results, folder: Path, markdown: str, limit: int = REPO
         '<div id="calibration-body"></div></section>\n'
         '<section id="runs"><h2>Runs</h2>'
         f"<p>Every episode at its last touch; red rows were confident (≥ {CONFIDENT:g}) and more than "
-        f"{FAILURE_DEG:g}° off at some touch. Click a run to replay it. {replays}</p>"
+        f"{FAILURE_DEG:g}° off at some touch. <b>stop</b>: the first touch at confidence ≥ "
+        f"{data['stop_at']:g}, where a robot would have acted, and its rotation error (bold red: not a "
+        f"success). Click a run to replay it, from its stop where it has one. {replays}</p>"
         '<div id="replay" hidden></div><div id="runs-body"></div></section>\n'
         f'<section id="details">{markdown_html(rest)}</section>'
     )

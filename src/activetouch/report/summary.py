@@ -34,6 +34,7 @@ from .statistics import (
     summary_rows,
     wilson_interval,
 )
+from .stops import STOP_THRESHOLDS, WRONG_DEG, stop_rows
 
 __all__ = ["summary_text", "write_summary"]
 
@@ -351,6 +352,44 @@ def _calibration_lines(results: Results, available: set[int]) -> list[str]:
     return [*lines, ""]
 
 
+def _stop_lines(results: Results, thresholds: tuple[float, ...]) -> list[str]:
+    """Where a robot that acts on the first confident estimate would have stopped, and how right it was."""
+    rows = stop_rows(results, thresholds)
+    if not rows:
+        return []
+    lines = [
+        "## Stop rule: acting on the first confident estimate",
+        "",
+        "A robot touches until the confidence first reaches c, then acts. Per run, the first touch "
+        "whose confidence is at least c (the runs touch on, so the other tables are unchanged): "
+        "**stopped**, the runs that reached c by their last touch; **touches**, median (quartiles) "
+        "at the stop; **success at the stop** with its 95 % Wilson interval, which must reach c for "
+        f"a calibrated confidence; **stops > {WRONG_DEG:g}°**, stops on a pose more than "
+        f"{WRONG_DEG:g}° off; **ever wrong**, runs confident (≥ c) and more than {WRONG_DEG:g}° off "
+        "at any touch.",
+        "",
+        "| object | estimator | policy | c | stopped | touches | success at the stop | "
+        f"stops > {WRONG_DEG:g}° | ever wrong |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r.stopped:
+            rate, low, high = r.success_interval
+            success_cell = f"{r.successes} of {r.stopped}, {rate:.0%} ({low:.0%}–{high:.0%})"
+            if not r.calibrated:
+                success_cell = f"**{success_cell}**"
+            med, q1, q3 = r.touches
+            touches = f"{med:g} ({q1:g}–{q3:g})"
+        else:
+            success_cell, touches = "–", "–"
+        lines.append(
+            f"| {r.object} | {r.estimator} | {r.policy} | {r.threshold:g} | {r.stopped} of {r.runs} | "
+            f"{touches} | {success_cell} | {r.wrong} | {r.ever_wrong} |"
+        )
+    lines += ["", "In bold: success at the stop whose interval lies below c.", ""]
+    return lines
+
+
 def write_summary(results: Results, out: Path, config: dict[str, Any] | None = None) -> Path:
     """Write ``summary.md``."""
     path = out / "summary.md"
@@ -431,6 +470,8 @@ def summary_text(results: Results, config: dict[str, Any] | None = None) -> str:
     lines += _interval_lines(results)
     lines += _floor_lines(results, available)
     lines += _calibration_lines(results, available)
+    saved = (config or {}).get("config", config or {})
+    lines += _stop_lines(results, tuple(saved.get("stop_at", STOP_THRESHOLDS)))
     lines += _agreement_lines(results)
     lines += ["## Details: every paired test in words", ""]
     if len(results.estimators) >= 2:

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validation import check_threshold
 from ..errors import InputError
 from ..estimation.library import LibraryBelief
 from ..estimation.log import EvidenceLog
@@ -125,13 +126,21 @@ class LibrarySession:
         return estimate.pose if estimate is not None else self.sessions[0].pose
 
     def summary(self) -> dict[str, Any]:
-        """``contacts``, ``misses`` and ``estimate`` (:meth:`LibraryBelief.to_dict`, or ``None``)."""
+        """``contacts``, ``misses``, ``estimate`` (:meth:`LibraryBelief.to_dict`, or ``None``),
+        and ``done`` (:meth:`done`) at ``stop_at``."""
         estimate = self.estimate
         return {
             "contacts": len(self.contacts),
             "misses": self.misses,
             "estimate": None if estimate is None else estimate.to_dict(),
+            "stop_at": self.sessions[0].tracker.hypotheses_options.confidence_threshold,
+            "done": self._tracker().done(),
         }
+
+    def done(self, threshold: float | None = None) -> bool:
+        """Whether the robot may stop: the most probable object *and* its pose are right
+        with at least ``threshold`` (default ``hypotheses_options.confidence_threshold``)."""
+        return self._tracker().done(None if threshold is None else check_threshold(threshold))
 
     def _each(self, method: str, *args: Any, **kwargs: Any) -> LibraryBelief | None:
         """Call ``method`` on every object's session; the first validates, and a later refusal

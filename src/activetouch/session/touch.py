@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validation import check_threshold
 from ..errors import InputError
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
@@ -204,7 +205,8 @@ class TouchSession:
         return self.tracker.estimate
 
     def summary(self) -> dict[str, Any]:
-        """The session's state as JSON: ``contacts`` and ``misses`` (counts) and ``estimate``.
+        """The session's state as JSON: ``contacts`` and ``misses`` (counts), ``estimate``,
+        and with the ``hypotheses`` estimator ``done`` (:meth:`done`) at ``stop_at``.
 
         ``estimate`` is ``None`` before three usable contacts, otherwise the estimate's
         own ``to_dict()`` (:meth:`PoseBelief.to_dict
@@ -214,11 +216,33 @@ class TouchSession:
         estimate --json`` and the service's ``/estimate`` print exactly this.
         """
         estimate = self.estimate
-        return {
+        out: dict[str, Any] = {
             "contacts": len(self.contacts),
             "misses": self.misses,
             "estimate": None if estimate is None else estimate.to_dict(),
         }
+        if self.tracker.info.modes:  # an estimator with a confidence to stop on
+            out["stop_at"] = self.tracker.hypotheses_options.confidence_threshold
+            out["done"] = self.tracker.done()
+        return out
+
+    def done(self, threshold: float | None = None) -> bool:
+        """Whether the robot may stop touching and act on :attr:`pose`.
+
+        True once the latest estimate's confidence (the posterior mass within the
+        tolerance) reaches ``threshold``: by default ``hypotheses_options.
+        confidence_threshold`` (0.9). Among sessions that stop this way, the share
+        whose pose is within the tolerance should be at least the threshold; the
+        measurements are in docs/stop.md.
+
+        Raises
+        ------
+        InputError
+            A threshold outside (0, 1], or the ``tiqf`` estimator (it has no confidence).
+        """
+        if not self.tracker.info.modes:
+            raise InputError("the tiqf estimator has no confidence to stop on: use estimator='hypotheses'")
+        return self.tracker.done(None if threshold is None else check_threshold(threshold))
 
     @property
     def pose(self) -> Pose:

@@ -79,6 +79,14 @@ class LibraryTracker:
         self._belief = (key, belief)
         return belief
 
+    def done(self, threshold: float | None = None) -> bool:
+        """Whether a robot may stop: the object *and* its pose are right with at least
+        ``threshold`` (default the estimators' ``confidence_threshold``)."""
+        belief = self.belief
+        if belief is None:
+            return False
+        return belief.confidence >= (belief.confidence_threshold if threshold is None else threshold)
+
     def propose(self, rng: np.random.Generator) -> Proposal:
         """The next touch on the belief over (object, pose); a random ray before the first estimate."""
         belief = self.belief

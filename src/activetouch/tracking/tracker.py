@@ -112,6 +112,17 @@ class Tracker:
             self._fallback = make_planner(self.model, "random", self._n_candidates, **self._planning)
         return self._fallback
 
+    def done(self, threshold: float | None = None) -> bool:
+        """Whether a robot may stop and act: the estimate's confidence reaches ``threshold``.
+
+        ``threshold`` defaults to the estimator's ``confidence_threshold`` (0.9). Nothing
+        is done before the first estimate; TIQF has no confidence to stop on (the
+        session refuses to ask).
+        """
+        belief = self.belief
+        limit = self.hypotheses_options.confidence_threshold if threshold is None else threshold
+        return belief is not None and belief.confidence >= limit
+
     def update(self) -> Estimate:
         """Estimate from all the evidence in the log, and mark the update in it."""
         self.estimate = self.estimator.update(self.log)

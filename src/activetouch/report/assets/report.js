@@ -112,7 +112,7 @@
   const keyOf = (r) => `${r.object}/${r.estimator}/${r.policy}/${r.run}`;
   const panel = document.getElementById("replay");
   let scene = null;
-  function open(run) {
+  function open(run, atStop = true) {
     const key = keyOf(run);
     const replay = data.replays[key];
     panel.hidden = false;
@@ -128,6 +128,9 @@
       panel.replaceChildren(el("h3", {}, title), ...why);
     } else {
       scene = new AT.Scene(panel, replay, data.meshes[run.object], { title });
+      // Open where the robot would have stopped: the frame of that touch.
+      const at = atStop && run.stop_touch ? replay.frames.findIndex((f) => f.contacts === run.stop_touch) : -1;
+      if (at >= 0) scene.show(at);
     }
     panel.dataset.run = key;
     history.replaceState(null, "", "#run=" + encodeURIComponent(key));
@@ -139,6 +142,7 @@
     ["position (mm)", (r) => f2(r.position_mm)], ["ADI (mm)", (r) => f2(r.adi_mm)], ["confidence", (r) => (r.confidence ?? "–")],
     ["modes", (r) => r.modes ?? "–"], ["missed rays", (r) => r.misses ?? "–"], ["success", (r) => (r.failure ? "failed" : r.success ? "yes" : "no")],
     ["confident and wrong", (r) => (r.confident_wrong ? `${r.confident_wrong} touches` : "")],
+    [`stop (≥ ${data.stop_at})`, (r) => (r.stop_touch ? `touch ${r.stop_touch}: ${f2(r.stop_rotation_deg)}°` : "–")],
   ];
   const table = el("table", { class: "at-runs", id: "runs-table" });
   table.append(el("thead", {}, el("tr", {}, ...columns.map(([name]) => el("th", {}, name)))));
@@ -146,6 +150,10 @@
   for (const run of data.runs) {
     const tr = el("tr", { tabindex: "0", "data-run": keyOf(run), title: "replay this run" }, ...columns.map(([, get]) => el("td", {}, String(get(run)))));
     if (run.confident_wrong) tr.classList.add("at-bad");
+    if (run.stop_success === false) {
+      tr.classList.add("at-wrong-stop");
+      tr.lastChild.title = `a wrong stop: ${f2(run.stop_rotation_deg)}° and ${f2(run.stop_position_mm)} mm off`;
+    }
     if (run.failure) tr.classList.add("at-failed");
     if (!data.replays[keyOf(run)]) tr.classList.add("at-no-replay");
     tr.addEventListener("click", () => open(run));

@@ -1,0 +1,154 @@
+"""The stop rule: is a robot that stops at the first confident estimate as right as it is told?
+
+``python benchmarks/bench_stop.py run OUT [--only NAME ...] [--hypotheses JSON]`` runs
+paired sweeps (one folder each, the same seed: run ``r`` of every sweep has the same
+true pose, initial error and first rays), hypotheses only, at 0.15 m:
+
+- ``point-local``, ``point-global``: the project's point probe, σ 1 mm, 30 runs;
+- ``ball-local``, ``ball-global``: Bullet's 5 mm ball (its centre given), σ 1 mm, 15 runs;
+- ``s05``, ``s2``, ``s5``: the point probe locally at σ 0.5, 2 and 5 mm, 15 runs;
+- ``s5-global``: σ 5 mm from no orientation, 15 runs;
+- ``table``: resting on a table (its prior), 20 touches, 15 runs;
+- ``false``: 10 % false contacts, 15 runs;
+- ``held-out``: spot and the teapot, local and global, 15 runs (reported, never tuned on).
+
+Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation. The objects
+are the bunny and the built-in shapes (near-twins, flats, a thin plate). ``--hypotheses``
+passes :class:`~activetouch.HypothesesOptions` fields to every sweep (``'{"recheck": 0}'``
+gives the estimator without the renewed search at the crossing).
+
+``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables of
+``docs/stop.md`` from those folders, and with a second folder the paired comparison.
+Needs the ``physics`` extra for the ball's sweeps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+OBJECTS = ("bunny", "potato", "notched-box", "crystal", "flatted-cylinder", "holed-plate")
+FEW = ("potato", "notched-box", "crystal", "flatted-cylinder")
+HELD_OUT = ("spot", "teapot")
+LOCAL = {"policies": ("dopt",)}
+GLOBAL = {"policies": ("mi",), "init_rotation_deg": 180.0, "random_touches": 5}
+
+
+def sweeps() -> dict[str, dict[str, Any]]:
+    """Every sweep's configuration, by folder name."""
+    ball = {"sensor": "bullet", "probe_radius": 0.005}
+    out: dict[str, dict[str, Any]] = {
+        "point-local": {**LOCAL, "objects": OBJECTS, "runs": 30, "noise": 0.001},
+        "point-global": {**GLOBAL, "objects": OBJECTS, "runs": 30, "noise": 0.001},
+        "ball-local": {**LOCAL, **ball, "objects": FEW, "runs": 15, "noise": 0.001},
+        "ball-global": {**GLOBAL, **ball, "objects": FEW, "runs": 10, "noise": 0.001},
+        "s05": {**LOCAL, "objects": FEW, "runs": 15, "noise": 0.0005},
+        "s2": {**LOCAL, "objects": FEW, "runs": 15, "noise": 0.002},
+        "s5": {**LOCAL, "objects": FEW, "runs": 15, "noise": 0.005},
+        "s5-global": {**GLOBAL, "objects": FEW, "runs": 15, "noise": 0.005},
+        "table": {**GLOBAL, "objects": FEW, "runs": 15, "noise": 0.001, "table": True, "touches": 20},
+        "false": {**LOCAL, "objects": FEW, "runs": 15, "noise": 0.001, "false_contacts": 0.1},
+        "held-out-local": {**LOCAL, "objects": HELD_OUT, "runs": 15, "noise": 0.001},
+        "held-out-global": {**GLOBAL, "objects": HELD_OUT, "runs": 15, "noise": 0.001},
+    }
+    for settings in out.values():
+        if settings.get("table"):
+            settings.pop("init_rotation_deg")
+    return out
+
+
+def run(out: Path, only: list[str], workers: int, hypotheses: dict[str, Any]) -> None:
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.sweep import run_experiment
+
+    for name, settings in sweeps().items():
+        if only and name not in only:
+            continue
+        folder = out / name
+        config = ExperimentConfig(
+            scale_to=0.15,
+            estimators=("hypotheses",),
+            touches=settings.pop("touches", 30),
+            hypotheses=hypotheses,
+            **settings,
+        )
+        start = time.perf_counter()
+        report = run_experiment(config, folder, workers=workers, resume=(folder / "results.csv").exists())
+        took = time.perf_counter() - start
+        print(f"{name}: {report.episodes} episodes, {len(report.failures)} failed, {took:.0f} s")
+
+
+# The tables -----------------------------------------------------------------------------
+
+
+def _median(values: list[int]) -> float:
+    return float(sorted(values)[len(values) // 2]) if values else math.nan
+
+
+def table(out: Path, other: Path | None) -> None:
+    from activetouch.report.results import load_results
+    from activetouch.report.stops import run_stops, stop_rows
+
+    for name in sweeps():
+        if not (out / name / "results.csv").exists():
+            continue
+        results = load_results(out / name)
+        print(f"\n### {name}\n")
+        print(
+            "| object | c | stopped | touches (IQR) | success at stop (95 % Wilson) "
+            "| stops > 10° | runs ever confident > 10° |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        for s in stop_rows(results):
+            lo, hi = s.success_interval[1:]
+            rate = f"{s.successes}/{s.stopped} ({100 * lo:.0f}-{100 * hi:.0f} %)" if s.stopped else "-"
+            med, q1, q3 = s.touches
+            touches = f"{med:.0f} ({q1:.0f}-{q3:.0f})" if s.stopped else "-"
+            print(
+                f"| {s.object} | {s.threshold} | {s.stopped}/{s.runs} | {touches} | {rate} "
+                f"| {s.wrong} | {s.ever_wrong} |"
+            )
+        if other is not None and (other / name / "results.csv").exists():
+            before = {(s.object, s.run, s.threshold): s for s in run_stops(load_results(other / name))}
+            after = {(s.object, s.run, s.threshold): s for s in run_stops(results)}
+            for c in (0.9, 0.99):
+                pairs = [(before[k], after[k]) for k in after if k[2] == c and k in before]
+                wrong_b = sum(b.stopped and not b.success for b, _ in pairs)
+                wrong_a = sum(a.stopped and not a.success for _, a in pairs)
+                stop_b = [b.touch for b, _ in pairs if b.touch is not None]
+                stop_a = [a.touch for _, a in pairs if a.touch is not None]
+                ever_b = sum(b.ever_wrong for b, _ in pairs)
+                ever_a = sum(a.ever_wrong for _, a in pairs)
+                print(
+                    f"\npaired at c={c}: wrong stops {wrong_b}/{len(stop_b)} -> {wrong_a}/{len(stop_a)}; "
+                    f"median touches to stop {_median(stop_b)} -> {_median(stop_a)}; "
+                    f"ever confident > 10°: {ever_b} -> {ever_a}"
+                )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("out", type=Path)
+    r.add_argument("--only", nargs="*", default=[])
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--hypotheses", type=json.loads, default={})
+    t = sub.add_parser("table")
+    t.add_argument("out", type=Path)
+    t.add_argument("other", type=Path, nargs="?")
+    args = parser.parse_args()
+    if args.command == "run":
+        run(args.out, args.only, args.workers, args.hypotheses)
+    else:
+        table(args.out, args.other)
+
+
+if __name__ == "__main__":
+    main()
