@@ -24,6 +24,8 @@ from activetouch.cli import main
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.sweep import run_experiment
 from activetouch.report.replay import read_replays
+from activetouch.report.results import load_results
+from activetouch.report.stops import run_stops
 from activetouch.report.writer import write_report
 from activetouch.sensors import SimulatedSensor
 from tests.server import SPEC, TRUTH, Server
@@ -177,11 +179,22 @@ def test_a_click_on_a_run_opens_its_replay_and_the_slider_moves_the_scene(browse
     panel = page.locator("#replay")
     assert panel.is_visible() and panel.get_attribute("data-run") == "potato/hypotheses/mi/1"
     canvas = panel.locator("canvas")
-    last = replay["frames"][-1]["contacts"]
-    assert canvas.get_attribute("data-contacts") == str(last) == "8"
+    # It opens where a robot would have stopped (the first confidence >= 0.9), else at the end.
+    stops = {(s.object, s.estimator, s.policy, s.run): s for s in run_stops(load_results(sweep), (0.9,))}
+
+    def opened_at(key: tuple) -> str:
+        stop = stops[key]
+        return str(stop.touch) if stop.stopped else "8"
+
+    assert canvas.get_attribute("data-contacts") == opened_at(("potato", "hypotheses", "mi", 1))
+    stop_cell = page.locator("tr[data-run='potato/hypotheses/mi/1'] td").last.inner_text()
+    stop = stops[("potato", "hypotheses", "mi", 1)]
+    assert stop_cell == (f"touch {stop.touch}: {stop.rotation_error_deg:.2f}°" if stop.stopped else "–")
+    slider = panel.locator("input.at-slider")
+    slider.fill(str(len(replay["frames"]) - 1))
+    assert canvas.get_attribute("data-contacts") == str(replay["frames"][-1]["contacts"]) == "8"
     at_end = canvas.screenshot()
     _not_blank(at_end)
-    slider = panel.locator("input.at-slider")
     slider.fill("0")
     first = replay["frames"][0]["contacts"]
     assert canvas.get_attribute("data-contacts") == str(first) == "3"
@@ -193,7 +206,7 @@ def test_a_click_on_a_run_opens_its_replay_and_the_slider_moves_the_scene(browse
     # A point of the runs' scatter (confidence against error) opens its run too.
     page.locator("#figures circle[data-run='potato/hypotheses/random/0']").click()
     assert panel.get_attribute("data-run") == "potato/hypotheses/random/0"
-    assert canvas.get_attribute("data-contacts") == "8"
+    assert canvas.get_attribute("data-contacts") == opened_at(("potato", "hypotheses", "random", 0))
     assert watched.problems == [], watched.problems
 
 

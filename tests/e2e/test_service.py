@@ -81,6 +81,24 @@ def test_the_service_equals_the_library(server: Server) -> None:
         assert client.get(f"{server.url}/v1/health").json()["sessions"] == 1
 
 
+def test_the_stop_over_http_is_the_sessions(server: Server) -> None:
+    model = at.ObjectModel.load("potato")
+    with httpx.Client(timeout=60) as client:
+        url = f"{server.url}/v1/sessions/{client.post(f'{server.url}/v1/sessions', json=SPEC).json()['id']}"
+        sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+        local, mine = _library(), SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(0))
+        for _ in range(8):
+            reply = _touch(client, url, sensor)
+            _library_touch(local, mine)
+            assert reply["stop_at"] == 0.9 and reply["done"] is local.done()
+        confidence = local.estimate.confidence
+        for asked in (max(confidence - 0.01, 0.01), min(confidence + 0.01, 1.0)):
+            at_threshold = client.get(f"{url}/estimate", params={"stop_at": asked}).json()
+            assert at_threshold["stop_at"] == asked and at_threshold["done"] is local.done(asked)
+        refused = client.get(f"{url}/estimate", params={"stop_at": "1.5"})
+        assert refused.status_code == 400 and "(0, 1]" in refused.json()["error"]
+
+
 def test_a_killed_server_loses_nothing(tmp_path: Path) -> None:
     model = at.ObjectModel.load("potato")
     state = tmp_path / "state"

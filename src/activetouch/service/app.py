@@ -126,10 +126,20 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
         return await _off_loop(store.retract, sid, "miss", index)
 
     @app.get("/v1/sessions/{sid}/estimate")
-    def estimate(sid: str) -> dict[str, Any]:
+    def estimate(sid: str, stop_at: str | None = None) -> dict[str, Any]:
+        """The estimate; ``done`` at the session's stop, or at ``?stop_at=C`` when given."""
         entry = store.entry(sid)
         with entry.lock:
-            return entry.session.summary()
+            summary = entry.session.summary()
+            if stop_at is not None and "done" in summary:
+                try:
+                    threshold = float(stop_at)
+                except ValueError:
+                    raise InputError(
+                        f"stop_at must be a confidence in (0, 1]; received {stop_at!r}"
+                    ) from None
+                summary.update(stop_at=threshold, done=entry.session.done(threshold))
+            return summary
 
     @app.get("/v1/sessions/{sid}/next-touch")
     def next_touch(sid: str) -> dict[str, Any]:

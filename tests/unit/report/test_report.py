@@ -244,6 +244,15 @@ def test_the_summary_reports_the_calibration_of_the_confidence(tmp_path: Path) -
     )
     assert "| dopt | 30 | 0.9-1.0 | 4 | 0.95 | 1.00 | -0.05 |" in summary
     assert (tmp_path / "reliability.png").is_file()
+    # The stop: the four runs at 0.95 stop at their first row, all successes; Wilson's
+    # interval of 4 of 4 by hand: centre (1 + z²/8) / (1 + z²/4), half-width
+    # z / (1 + z²/4) sqrt(z²/64), z = 1.96: 0.510 to 1. None reaches 0.99.
+    assert "## Stop rule" in summary
+    assert (
+        "| synthetic | hypotheses | dopt | 0.9 | 4 of 10 | 10 (10–10) | 4 of 4, 100% (51%–100%) | 0 | 0 |"
+        in summary
+    )
+    assert "| synthetic | hypotheses | dopt | 0.99 | 0 of 10 | – | – | 0 | 0 |" in summary
 
 
 def test_a_report_drawn_in_two_processes_is_the_serial_one(tmp_path: Path) -> None:

@@ -271,6 +271,16 @@ def test_cli_estimate_with_rays_and_misses(tmp_path: Path, capsys: pytest.Captur
     assert "1 of 8 contacts" in captured.err and "point-to-plane" in captured.err
     pose = at.Pose.from_dict(estimate["pose"])
     assert rotation_error_deg(pose, truth) < 3
+    assert out["stop_at"] == 0.9 and out["done"] is (estimate["confidence"] >= 0.9)
+    # Asked at a threshold just above and just below the confidence, it says so.
+    for offset in (-0.01, 0.01):
+        stop = min(max(estimate["confidence"] + offset, 0.01), 1.0)
+        code = main(["estimate", *base, "--misses", str(misses), "--stop-at", str(stop), "--json"])
+        asked = json.loads(capsys.readouterr().out)
+        assert code == 0 and asked["stop_at"] == stop
+        assert asked["done"] is (asked["estimate"]["confidence"] >= stop)
+    assert main(["estimate", *base, "--stop-at", "90"]) == 2
+    assert "--stop-at must be a confidence in (0, 1]" in capsys.readouterr().err
     assert main(["estimate", *base, "--estimator", "tiqf", "--json"]) == 0
     tiqf = json.loads(capsys.readouterr().out)["estimate"]
     assert np.array(tiqf["quaternion_covariance"]).shape == (4, 4) and len(tiqf["rotation_sd"]) == 3
@@ -489,3 +499,30 @@ def test_a_dense_batch_is_checked_at_once_and_estimated_like_the_whole(potato: a
     with pytest.raises(at.InputError, match=r"contact 151 of 320: the contact .* from its ray"):
         session.add_contacts(bad, origins=rays.origins, directions=rays.directions)
     assert len(session.contacts) == 0
+
+
+def test_done_is_the_confidence_at_the_stop(potato: at.ObjectModel) -> None:
+    from tests.loop import touch_once
+
+    truth, initial = _scene()
+    session = TouchSession(potato, initial, prior=at.PosePrior(initial, 0.3, 0.02), seed=2)
+    assert not session.done() and session.summary()["done"] is False  # no estimate yet
+    sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(5))
+    seen = []
+    for _ in range(60):
+        if session.done() or len(session.contacts) >= 25:
+            break
+        touch_once(session, sensor, 0.001)
+        if session.estimate is not None:
+            conf = session.estimate.confidence
+            seen.append(conf)
+            assert session.done() is (conf >= 0.9) and session.done(0.5) is (conf >= 0.5)
+            assert session.summary()["done"] is session.done() and session.summary()["stop_at"] == 0.9
+    assert session.done() and max(seen[:-1], default=0.0) < 0.9  # it stopped at the first crossing
+    assert rotation_error_deg(session.pose, truth) < 5.0
+    with pytest.raises(at.InputError, match=r"\(0, 1\]"):
+        session.done(1.5)
+    tiqf = TouchSession(potato, initial, estimator="tiqf")
+    with pytest.raises(at.InputError, match="no confidence"):
+        tiqf.done()
+    assert "done" not in tiqf.summary()
