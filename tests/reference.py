@@ -83,9 +83,6 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
         tri = np.where(hit_t, hits.triangles.reshape(count, -1)[:, :k], 0)
         normal = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
     miss_penalty = opts.miss_penalty * np.count_nonzero(hit[:, k:], axis=1)
-    miss_rows = (np.zeros((count, 0)), np.zeros((count, 0, 6)))
-    if opts.soft_miss and hit.shape[1] > k:
-        miss_penalty, miss_rows = _soft_misses(like, rot, trans, u, hit)
     d = like.ray_directions[:k]
     cos = np.einsum("hki,ki->hk", normal, d)
     usable = hit_t & (np.abs(cos) >= opts.min_cos)
@@ -94,45 +91,7 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     g = np.stack([information_rows(point[h], normal[h], u[h]) for h in range(count)]) / safe_cos[..., None]
     # The normal term's prediction is the touched triangle's normal, for either probe.
     face = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
-    return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t, face, miss_rows
-
-
-def _soft_misses(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray, hit: Any) -> tuple:
-    """The missed rays' soft penalty: ``½ (depth / σ)²`` at the chord's midpoint, up to the flat one.
-
-    The chord (the likelihood's ``miss_chords``, one cast each way) is the geometry both
-    share; the depth (SciPy's tree), the cap and the rows are this reference's own.
-    """
-    opts, count, k = like.opts, u.shape[0], len(like.ray_index)
-    moved_o, moved_d = raycast.rays_in_frames(rot, u, like.centroid, like.ray_origins, like.ray_directions)
-    mid = like.miss_chords(np.where(hit, 0, -1), moved_o, moved_d)
-    m = hit.shape[1] - k
-    penalty = np.zeros(count)
-    res = np.zeros((count, m))
-    jac = np.zeros((count, m, 6))
-    w = 1.0 / np.median(like.data.noise)
-    for h in range(count):
-        for j in range(m):
-            if not hit[h, k + j]:
-                continue
-            if mid[h, j] < 0:
-                penalty[h] += opts.miss_penalty
-                continue
-            point = like.ray_origins[k + j] + mid[h, j] * like.ray_directions[k + j]
-            local = rot[h].T @ (point - trans[h])
-            offset, normal_local, _ = _surface(like, local[None])
-            sign = 1.0 if offset[0] >= 0 else -1.0
-            depth = sign * offset[0] + like.probe_radius
-            if 0.5 * (depth * w) ** 2 >= opts.miss_penalty:
-                penalty[h] += opts.miss_penalty
-                continue
-            penalty[h] += 0.5 * (depth * w) ** 2
-            normal = rot[h] @ normal_local[0]
-            closest = point - offset[0] * normal
-            res[h, j] = depth * w
-            jac[h, j, :3] = -sign * np.cross(closest - u[h], normal) * w
-            jac[h, j, 3:] = -sign * normal * w
-    return penalty, (res, jac)
+    return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t, face
 
 
 def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -> Linearisation:
@@ -150,9 +109,8 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
     # Each contact's predicted normal (world, unoriented) and whether it came from a usable ray hit.
     predicted = np.zeros((count, n, 3))
     from_ray = np.zeros((count, n), dtype=bool)
-    miss_rows = (np.zeros((count, 0)), np.zeros((count, 0, 6)))
     if use_rays and len(like.ray_origins):
-        extra, ray_res, ray_jac, usable, missed, ray_normal, miss_rows = _rays(like, rot, trans, u)
+        extra, ray_res, ray_jac, usable, missed, ray_normal = _rays(like, rot, trans, u)
         k = like.ray_index
         predicted[:, k] = ray_normal
         from_ray[:, k] = usable
@@ -233,8 +191,8 @@ def evaluate(like: Likelihood, rot: FloatArray, u: FloatArray, use_rays: bool) -
     total = cost.sum(axis=1) + extra + 0.5 * np.einsum("hi,hi->h", prior_res, prior_res)
     return Linearisation(
         total,
-        np.concatenate([residual, normal_res, miss_rows[0], prior_res], axis=1),
-        np.concatenate([jac, normal_jac, miss_rows[1], prior_jac], axis=1),
+        np.concatenate([residual, normal_res, prior_res], axis=1),
+        np.concatenate([jac, normal_jac, prior_jac], axis=1),
         matches,
         extra_gradient,
     )

@@ -63,8 +63,6 @@ class RayEvidence(NamedTuple):
     #: The outlier mixture (all 0: off): each contact's ``ε/(1-ε) σ sqrt(2π)`` (times
     #: ``1/(2κ)`` with a normal) (n,).
     outlier_scale: FloatArray
-    #: The inverse noise s.d. of the missed rays' soft penalty (m,): the contacts' median.
-    miss_inv_noise: FloatArray
 
 
 class MeshData(NamedTuple):
@@ -146,7 +144,6 @@ def bank_objective(
     tri: IntArray,
     ball_lam: FloatArray,
     ball_normal: FloatArray,
-    miss_mid: FloatArray,
     use_rays: bool,
     matches: IntArray,
     evidence: RayEvidence,
@@ -171,12 +168,6 @@ def bank_objective(
     :meth:`~activetouch.objects.model.ObjectModel.sweep`; the contact is the
     centre, so the point-to-plane residual is the centre's offset less the radius.
     A point probe passes empty arrays and computes its hit from the triangle.
-
-    The soft miss (``costs.soft_miss``): ``miss_mid`` (H, m) is the distance along each
-    missed ray to the midpoint of its chord through the posed mesh where the ray hits
-    it (-1: no chord, or none computed; (0, 0) for none at all); the ray then costs
-    ``½ (depth / σ)²`` up to ``miss_penalty``, ``depth`` that point's distance to the
-    surface (plus the ball's radius), instead of the flat penalty.
 
     The outlier mixture (``evidence.outlier_scale > 0``): a contact that lies before
     the predicted surface along its ray (a usable hit at distance ``L``) may also
@@ -218,44 +209,8 @@ def bank_objective(
         b = np.zeros(6)
         if use_rays:  # missed rays that would hit this hypothesis
             for j in range(n_touch_rays, k_all):
-                if tri[h, j] < 0:
-                    continue
-                lam_mid = miss_mid[h, j - n_touch_rays] if miss_mid.shape[0] > 0 else -1.0
-                if not costs.soft_miss or lam_mid < 0.0:
+                if tri[h, j] >= 0:
                     total += miss_penalty
-                    continue
-                # The soft miss: how deep the ray cuts into the posed object, at its chord's
-                # midpoint, a point held fixed in the world (Gauss-Newton); the ball's centre
-                # cuts a radius deeper. Capped at the flat penalty, where its rows stop.
-                m0 = ray_o[j, 0] + lam_mid * ray_d[j, 0]
-                m1 = ray_o[j, 1] + lam_mid * ray_d[j, 1]
-                m2 = ray_o[j, 2] + lam_mid * ray_d[j, 2]
-                l0, l1, l2 = rotate_back(r_mat, m0 - t0, m1 - t1, m2 - t2)
-                idx, _ = nearest_one(l0, l1, l2, tree, -1, stack, bounds)
-                nl = tree.normals[idx]
-                pt = tree.points[idx]
-                off = (l0 - pt[0]) * nl[0] + (l1 - pt[1]) * nl[1] + (l2 - pt[2]) * nl[2]
-                sign = 1.0 if off >= 0.0 else -1.0
-                depth = sign * off + radius
-                wm = evidence.miss_inv_noise[j - n_touch_rays]
-                c_m = 0.5 * (depth * wm) ** 2
-                if c_m >= miss_penalty:
-                    total += miss_penalty
-                    continue
-                total += c_m
-                n0, n1, n2 = rotate(r_mat, nl[0], nl[1], nl[2])
-                q0, q1, q2 = m0 - off * n0 - u0, m1 - off * n1 - u1, m2 - off * n2 - u2
-                jac[0] = -sign * (q1 * n2 - q2 * n1)
-                jac[1] = -sign * (q2 * n0 - q0 * n2)
-                jac[2] = -sign * (q0 * n1 - q1 * n0)
-                jac[3] = -sign * n0
-                jac[4] = -sign * n1
-                jac[5] = -sign * n2
-                w2 = wm * wm
-                for x in range(6):
-                    b[x] += jac[x] * depth * w2
-                    for y in range(6):
-                        a[x, y] += jac[x] * jac[y] * w2
         for i in range(n):
             s0, s1, s2 = contacts[i, 0], contacts[i, 1], contacts[i, 2]
             usable = False

@@ -253,12 +253,6 @@ class HypothesisFilter:
         rot, u, lin, step = _refine(
             like, rot, u, iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
         )
-        # The soft miss is for the search (a slope toward where the ray hits); the belief is
-        # scored with the sensor's own likelihood, where a ray that would hit cannot miss.
-        score = like
-        if opts.soft_miss:
-            score = Likelihood(self.model, self.prior, touches, replace(opts, soft_miss=False))
-            lin = score.system(rot, u, use_rays=True)
         modes, reps = find_modes(
             rot,
             u,
@@ -268,7 +262,7 @@ class HypothesisFilter:
             threshold=opts.mode_threshold,
             max_modes=opts.max_modes * (1 + len(twins)),
         )
-        belief, keep, reps = self._settle(score, rot, u, lin, step, modes, reps)
+        belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
         if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches)):
             # The renewed search (docs/stop.md): before the estimate says it is sure,
             # independent draws and the best mode's turns look for a basin the bank
@@ -285,7 +279,7 @@ class HypothesisFilter:
             )
             rot, u = np.concatenate([rot[keep], new_rot]), np.concatenate([u[keep], new_u])
             step = np.concatenate([step[keep], new_step])
-            lin = score.system(rot, u, use_rays=True)
+            lin = like.system(rot, u, use_rays=True)
             modes, reps = find_modes(
                 rot,
                 u,
@@ -295,7 +289,7 @@ class HypothesisFilter:
                 threshold=opts.mode_threshold,
                 max_modes=opts.max_modes * (1 + len(twins)),
             )
-            belief, keep, reps = self._settle(score, rot, u, lin, step, modes, reps)
+            belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
             self._checked = (rot[keep[0]], u[keep[0]], len(touches))
         self._result = belief
         return belief

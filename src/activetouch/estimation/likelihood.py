@@ -89,8 +89,6 @@ __all__ = ["Likelihood", "NormalEquations"]
 
 #: A point probe's (empty) ball arrays for the kernel.
 _NO_BALL = (np.zeros((0, 0)), np.zeros((0, 0, 3)))
-#: No chords of missed rays (the flat miss penalty, or no missed ray hits).
-_NO_CHORDS = np.zeros((0, 0))
 
 
 @dataclass
@@ -165,7 +163,6 @@ class Likelihood:
             normals,
             kappa,
             scale,
-            np.full(len(data.miss_origins), 1.0 / float(np.median(data.noise))),
         )
         self._mesh = bank_kernels.MeshData(
             model.face_normals, model.face_origins, model.point_tree, self.centroid
@@ -219,7 +216,6 @@ class Likelihood:
         count, n = u.shape[0], len(self.data)
         k_all = len(self.ray_origins)
         ball_lam, ball_normal = _NO_BALL
-        miss_mid = _NO_CHORDS
         if use_rays and k_all:
             origins, directions = raycast.rays_in_frames(
                 rot, u, self.centroid, self.ray_origins, self.ray_directions
@@ -233,8 +229,6 @@ class Likelihood:
                 tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
             if self._miss_limit is not None:
                 tri = self._cut_at_table(tri, ball_lam, origins, directions, count, k_all)
-            if self.opts.soft_miss and k_all > len(self.ray_index):
-                miss_mid = self.miss_chords(tri, origins, directions)
         else:
             tri = np.full((count, max(k_all, 1)), -1, dtype=np.int64)
         matches = np.full((count, n), -1, dtype=np.int64) if guess is None else guess.copy()
@@ -245,7 +239,6 @@ class Likelihood:
             tri,
             ball_lam,
             ball_normal,
-            miss_mid,
             bool(use_rays and k_all),
             matches,
             self._evidence,
@@ -260,33 +253,6 @@ class Likelihood:
             extra_cost, extra_a, extra_b = support
             cost, a, b = cost + extra_cost, a + extra_a, b + extra_b
         return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
-
-    def miss_chords(self, tri: NDArray[np.int64], origins: FloatArray, directions: FloatArray) -> FloatArray:
-        """Where each missed ray that hits a hypothesis cuts deepest: its chord's midpoint.
-
-        ``tri`` (H, k) are the first triangles of every ray at each hypothesis and
-        ``origins``, ``directions`` the rays in the hypotheses' frames, ``(H * k, 3)``.
-        Returns the distance along each missed ray (H, m) to the midpoint between its
-        first entry into the posed mesh and its last exit (a point ray cast each way,
-        the ball's centre line too); -1 where the ray misses the hypothesis or its point
-        ray does not pass through the mesh.
-        """
-        count, k_all = tri.shape
-        first = len(self.ray_index)
-        out = np.full((count, k_all - first), -1.0)
-        h, j = np.nonzero(tri[:, first:] >= 0)
-        if len(h) == 0:
-            return out
-        rows = h * k_all + first + j
-        o, d = origins[rows], directions[rows]
-        enter = self.model.cast(o, d)
-        # From beyond the far side, back along the ray: its last exit.
-        reach = enter.distances + 2.0 * float(np.linalg.norm(self.model.extents)) + 1.0
-        leave = self.model.cast(o + np.where(enter.hit, reach, 0.0)[:, None] * d, -d)
-        exit_at = reach - leave.distances
-        ok = enter.hit & leave.hit & (exit_at > enter.distances)
-        out[h[ok], j[ok]] = 0.5 * (enter.distances[ok] + exit_at[ok])
-        return out
 
     def _cut_at_table(
         self,

@@ -16,7 +16,6 @@ from activetouch.estimation.hypotheses import HypothesisFilter, _objective
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
-from activetouch.objects.raycast import rays_in_frames
 from activetouch.objects.symmetry import principal_turns
 from activetouch.sensors import SimulatedSensor
 from tests.helpers import lopsided_box, pose_from_rotvec, touch_randomly
@@ -176,40 +175,37 @@ def test_off_the_renewed_search_and_the_objective_test_leave_the_bank(potato: at
     assert a.fit.objective_dof == 0 and b.fit.objective_dof == 10 + 6
 
 
-def test_a_missed_ray_that_cuts_a_hypothesis_shallowly_costs_its_depth(potato: at.ObjectModel) -> None:
-    from dataclasses import replace
 
+def test_a_contact_whose_ray_misses_a_hypothesis_costs_its_distance_twice(potato: at.ObjectModel) -> None:
     from tests import reference
 
     truth = pose_from_rotvec([0.1, 0.2, -0.3], [0.0, 0.0, 0.1])
-    contacts, origins, directions, _ = touch_randomly(potato, truth, 8, 0.002, seed=11)
-    # A ray along the tangent plane of a surface point, 1 mm inside it: it cuts the part
-    # shallowly near that point (at the truth it would have touched: here it missed).
-    world = truth.apply(potato.surface_points[:1])[0]
-    normal = truth.rotation @ potato.surface_normals[0]
-    along = np.cross(normal, [1.0, 0.0, 0.0])
-    along /= np.linalg.norm(along)
-    origin = world - 0.2 * along - 0.001 * normal * np.sign(normal @ (world - _centre(truth, potato)))
-    touches = _with_misses(contacts, origins, directions, 0.002, [(origin, along)])
+    contacts, origins, directions, _ = touch_randomly(potato, truth, 12, 0.002, seed=11)
+    touches = make_touches(contacts, origins, directions, noise=0.002)
     prior = PosePrior.unknown_orientation(_centre(truth, potato), 0.05)
+    # Hypotheses slid a few millimetres across the rays: some rays pass beside them, their
+    # contacts still near the surface.
     rng = np.random.default_rng(2)
-    rot = so3.exp(rng.normal(scale=0.003, size=(4, 3))) @ truth.rotation
-    u = _centre(truth, potato) + rng.normal(scale=0.0005, size=(4, 3))
-    soft = Likelihood(potato, prior, touches, HypothesesOptions())
-    flat = Likelihood(potato, prior, touches, HypothesesOptions(soft_miss=False))
-    chords = soft.miss_chords(
-        np.zeros((4, len(touches) + 1), dtype=np.int64),
-        *rays_in_frames(rot, u, potato.centroid, soft.ray_origins, soft.ray_directions),
-    )
-    assert np.all(chords[:, 0] > 0)  # the ray passes through every hypothesis
+    rot = np.repeat(truth.rotation[None], 6, axis=0)
+    u = _centre(truth, potato) + rng.normal(scale=0.006, size=(6, 3))
+    soft, flat = (Likelihood(potato, prior, touches, HypothesesOptions(soft_miss=s)) for s in (True, False))
     compiled = soft.system(rot, u, use_rays=True)
     expected = reference.normal_equations(reference.evaluate(soft, rot, u, use_rays=True))
     np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
     np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
-    # The soft penalty is the depth's, far below the flat 12.5 nats, and it has a slope.
+    # Where a ray misses, the soft cost is below the flat one by at most the flat penalty each.
+    missed = np.array(
+        [
+            np.count_nonzero(~potato.cast(origins, directions, _pose(r, uu, potato)).hit)
+            for r, uu in zip(rot, u, strict=True)
+        ]
+    )
     gap = flat.system(rot, u, use_rays=True).cost - compiled.cost
-    assert np.all(gap > 10.0) and np.all(gap < 12.5), gap
-    without = replace(touches, miss_origins=np.zeros((0, 3)), miss_directions=np.zeros((0, 3)))
-    bare = Likelihood(potato, prior, without, HypothesesOptions()).system(rot, u, use_rays=True)
-    assert np.all(np.linalg.norm(compiled.b - bare.b, axis=1) > 0)
+    assert np.any(missed > 0)
+    assert np.all(gap >= -1e-9) and np.all(gap <= 12.5 * missed + 1e-9)
+    assert np.all((gap > 0) == (missed > 0))
+
+
+def _pose(rot: np.ndarray, u: np.ndarray, model: at.ObjectModel) -> at.Pose:
+    return at.Pose.from_matrix(_matrix(rot, u - rot @ model.centroid))
