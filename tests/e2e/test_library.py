@@ -240,5 +240,17 @@ def test_reproduce_identify_writes_its_rows_and_tables(
         assert 0.0 <= float(r["probability"]) <= 1.0 and float(r["truth_probability"]) <= 1.0
     summary = (out / "identify.md").read_text()
     assert "| mi | 6 | 2 |" in summary and "Reliability of the object probability" in summary
+    # The stop rule, against the rows by hand: each run's first row at confidence >= 0.9.
+    for policy in ("mi", "random"):
+        firsts = []
+        for run in ("0", "1"):
+            mine = sorted(
+                (r for r in rows if (r["policy"], r["run"]) == (policy, run)), key=lambda r: int(r["touch"])
+            )
+            firsts += [next((r for r in mine if float(r["confidence"]) >= 0.9), None)]
+        stopped = [r for r in firsts if r is not None]
+        wins = sum(r["success"] == "true" for r in stopped)
+        line = next(x for x in summary.splitlines() if x.startswith(f"| {policy} | 0.9 |"))
+        assert f"| {len(stopped)}/2 |" in line and (f"| {wins}/{len(stopped)} (" in line or not stopped)
     config = json.loads((out / "config.json").read_text())["identify"]
     assert config["objects"] == ["potato", "crystal"] and config["touches"] == 6

@@ -43,13 +43,10 @@ class HypothesesOptions:
         Nats paid where a touch's ray misses a hypothesis, and where a missed ray
         would hit it.
     soft_miss : bool
-        The search refines with a soft miss: a contact whose ray misses a hypothesis pays
-        its point-to-plane cost ``½ (d/σ)²`` once more, and a missed ray that cuts it the
-        depth of its chord's midpoint ``½ (depth/σ)²``, each capped at ``miss_penalty``,
-        instead of the flat ``miss_penalty`` (:mod:`~activetouch.estimation.likelihood`),
-        so that the refinement has a slope toward the poses where the rays agree. The
-        modes, their weights, the confidence and the test of fit are scored with the
-        flat penalty, the sensor's own likelihood (why: ``docs/stop.md``).
+        A contact whose ray misses a hypothesis pays its point-to-plane cost ``½ (d/σ)²``
+        once more, capped at ``miss_penalty``, instead of the flat ``miss_penalty``: a
+        slope toward the poses where its ray hits (:mod:`~activetouch.estimation.likelihood`;
+        why: ``docs/stop.md``). Missed rays keep the flat penalty.
     cost_cap : float
         Largest cost of one contact, nats.
     max_rotation_step, max_translation_step : float

@@ -36,6 +36,8 @@ from ..objects.model import ObjectModel
 from ..objects.shapes import clipped
 from ..planning.candidates import CandidateSampler
 from ..report.rows import format_value
+from ..report.statistics import wilson_interval
+from ..report.stops import STOP_THRESHOLDS
 from ..sensors import SimulatedSensor, execute, random_touch
 from ..tracking import LibraryTracker, Tracker
 from .config import ExperimentConfig
@@ -277,6 +279,7 @@ def identify_summary(rows: list[dict[str, Any]], touches: tuple[int, ...] = (5, 
                 f"{_share(sum((not a) and b for a, b in zip(right, sure, strict=True)), n)} | "
                 f"{_share(sum(success), n)} | {sum(wrong)} |"
             )
+    lines += ["", *identify_stop_lines(rows)]
     lines += [
         "",
         "Reliability of the object probability (every touch of every run):",
@@ -300,6 +303,46 @@ def identify_summary(rows: list[dict[str, Any]], touches: tuple[int, ...] = (5, 
                     f"{_share(hits, len(inside))} |"
                 )
     return "\n".join(lines) + "\n"
+
+
+#: A run of an identification sweep: its policy and its index.
+RunKey = tuple[str, int]
+
+
+def identify_stops(rows: list[dict[str, Any]], threshold: float) -> dict[RunKey, dict[str, Any] | None]:
+    """Each (policy, run)'s first row whose confidence (object *and* pose) reaches ``threshold``."""
+    out: dict[RunKey, dict[str, Any] | None] = {}
+    for r in sorted(rows, key=lambda r: (str(r["policy"]), int(r["run"]), int(r["touch"]))):
+        key = (str(r["policy"]), int(r["run"]))
+        out.setdefault(key, None)
+        if out[key] is None and float(r["confidence"]) >= threshold:
+            out[key] = r
+    return out
+
+
+def identify_stop_lines(
+    rows: list[dict[str, Any]], thresholds: tuple[float, ...] = STOP_THRESHOLDS
+) -> list[str]:
+    """The stop rule of an identification sweep: acting on "object k, pose x" at the first
+    confidence ≥ c, is the object right and the pose a success?"""
+    lines = [
+        "Stop rule: the first touch whose confidence (object and pose) reaches c; success at the "
+        "stop is the right object and a successful pose, with its 95 % Wilson interval.",
+        "",
+        "| policy | c | stopped | median touches | success at the stop | wrong object at the stop |",
+        "|---|---|---|---|---|---|",
+    ]
+    for policy in sorted({str(r["policy"]) for r in rows}):
+        for c in thresholds:
+            stops = [v for k, v in identify_stops(rows, c).items() if k[0] == policy]
+            stopped = [r for r in stops if r is not None]
+            wins = sum(_true(r["success"]) for r in stopped)
+            _, low, high = wilson_interval(wins, len(stopped))
+            cell = f"{wins}/{len(stopped)} ({100 * low:.0f}-{100 * high:.0f} %)" if stopped else "–"
+            med = f"{np.median([int(r['touch']) for r in stopped]):g}" if stopped else "–"
+            wrong = sum(not _true(r["right"]) for r in stopped)
+            lines.append(f"| {policy} | {c:g} | {len(stopped)}/{len(stops)} | {med} | {cell} | {wrong} |")
+    return lines
 
 
 def _true(value: Any) -> bool:

@@ -145,6 +145,13 @@ def run_experiment(
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"--out names a file, {str(folder)!r}; the output is a folder")
+    specs = config.object_specs
+    if model is not None and len(specs) > 1:
+        raise InputError("pass model= only for a one-object sweep; several objects are loaded by name")
+    # The meshes load before anything is written: a missing one leaves no folder to resume.
+    obj = model if model is not None else ObjectModel.load(specs[0], scale_to=config.scale_to)
+    # Which file ran, by its sha256: "bunny" (shipped) and "stanford-bunny" (the scan) differ.
+    models = [obj] + [ObjectModel.load(spec, scale_to=config.scale_to) for spec in specs[1:]]
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -152,12 +159,6 @@ def run_experiment(
     results, ledger, config_path = folder / RESULTS, folder / LEDGER, folder / CONFIG
     done, failures = _prepare(folder, config, resume, retry_failed)
     keep_replays(folder, done)
-    specs = config.object_specs
-    if model is not None and len(specs) > 1:
-        raise InputError("pass model= only for a one-object sweep; several objects are loaded by name")
-    obj = model if model is not None else ObjectModel.load(specs[0], scale_to=config.scale_to)
-    # Which file ran, by its sha256: "bunny" (shipped) and "stanford-bunny" (the scan) differ.
-    models = [obj] + [ObjectModel.load(spec, scale_to=config.scale_to) for spec in specs[1:]]
     meshes = {
         object_name(spec): {**m.source, "faces": len(m.faces)} for spec, m in zip(specs, models, strict=True)
     }

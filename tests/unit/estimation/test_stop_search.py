@@ -175,7 +175,6 @@ def test_off_the_renewed_search_and_the_objective_test_leave_the_bank(potato: at
     assert a.fit.objective_dof == 0 and b.fit.objective_dof == 10 + 6
 
 
-
 def test_a_contact_whose_ray_misses_a_hypothesis_costs_its_distance_twice(potato: at.ObjectModel) -> None:
     from tests import reference
 
