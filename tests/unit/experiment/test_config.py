@@ -42,5 +42,5 @@ def test_a_sweep_resumes_with_other_stops_but_not_across_releases(tmp_path: Path
     saved = json.loads((out / "config.json").read_text())
     saved["versions"]["activetouch"] = "0.6.1"
     (out / "config.json").write_text(json.dumps(saved))
-    with pytest.raises(InputError, match="ran with activetouch 0.6.1"):
+    with pytest.raises(InputError, match=r"ran with activetouch 0\.6\.1"):
         run_experiment(SMALL, out, resume=True, progress=False)
