@@ -17,8 +17,10 @@ are the bunny and the built-in shapes (near-twins, flats, a thin plate). ``--hyp
 passes :class:`~activetouch.HypothesesOptions` fields to every sweep (``'{"recheck": 0}'``
 gives the estimator without the renewed search at the crossing).
 
-``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables of
-``docs/stop.md`` from those folders, and with a second folder the paired comparison.
+``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables per
+object from those folders, and with a second folder the paired counts;
+``python benchmarks/bench_stop.py compare OUT BEFORE`` the one-row-per-sweep table of
+``docs/stop.md``.
 Needs the ``physics`` extra for the ball's sweeps.
 """
 
@@ -130,6 +132,55 @@ def table(out: Path, other: Path | None) -> None:
                 )
 
 
+def _final(results: object) -> tuple[int, int, int, int]:
+    """At each run's last touch: runs, successes, and the successes that were confident (>= 0.9)."""
+    from activetouch.report.metrics import success
+
+    cols = results.columns  # type: ignore[attr-defined]
+    last: dict[tuple[str, int], int] = {}
+    for i, key in enumerate(zip(cols["object"].tolist(), cols["run"].astype(int).tolist(), strict=True)):
+        if key not in last or cols["touch"][i] > cols["touch"][last[key]]:
+            last[key] = i
+    index = list(last.values())
+    good = success(cols["rotation_error_deg"][index], cols["position_error_m"][index])
+    sure = cols["confidence"][index] >= 0.9
+    return len(index), int(good.sum()), int((good & sure).sum()), int(sure.sum())
+
+
+def compare(out: Path, before: Path) -> None:
+    """One row per sweep, before -> after, for the closing tables of docs/stop.md."""
+    from activetouch.report.results import load_results
+    from activetouch.report.statistics import wilson_interval
+    from activetouch.report.stops import run_stops
+
+    print(
+        "| sweep | runs | c | success at the stop, before → after (95 % Wilson of after) "
+        "| ever confident > 10° | median touches to the stop | success at the end | confident of those |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name in sweeps():
+        if not ((out / name / "results.csv").exists() and (before / name / "results.csv").exists()):
+            continue
+        a_res, b_res = load_results(out / name), load_results(before / name)
+        fa, fb = _final(a_res), _final(b_res)
+        for c in (0.9, 0.99):
+            a = [s for s in run_stops(a_res, (c,))]
+            b = [s for s in run_stops(b_res, (c,))]
+            sa, sb = [s for s in a if s.stopped], [s for s in b if s.stopped]
+            wa, wb = sum(s.success for s in sa), sum(s.success for s in sb)
+            _, lo, hi = wilson_interval(wa, len(sa))
+            rate_a = f"{100 * wa / len(sa):.0f} %" if sa else "–"
+            rate_b = f"{100 * wb / len(sb):.0f} %" if sb else "–"
+            ever_b, ever_a = sum(s.ever_wrong for s in b), sum(s.ever_wrong for s in a)
+            touches_b = _median([s.touch for s in sb if s.touch])
+            touches_a = _median([s.touch for s in sa if s.touch])
+            print(
+                f"| {name} | {len(a)} | {c:g} | {wb}/{len(sb)} ({rate_b}) → {wa}/{len(sa)} ({rate_a}; "
+                f"{100 * lo:.0f}-{100 * hi:.0f} %) | {ever_b} → {ever_a} | {touches_b:g} → {touches_a:g} "
+                f"| {fb[1]}/{fb[0]} → {fa[1]}/{fa[0]} | {fb[2]}/{fb[1]} → {fa[2]}/{fa[1]} |"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -143,9 +194,14 @@ def main() -> None:
     t = sub.add_parser("table")
     t.add_argument("out", type=Path)
     t.add_argument("other", type=Path, nargs="?")
+    c = sub.add_parser("compare")
+    c.add_argument("out", type=Path)
+    c.add_argument("before", type=Path)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.only, args.workers, args.hypotheses)
+    elif args.command == "compare":
+        compare(args.out, args.before)
     else:
         table(args.out, args.other)
 

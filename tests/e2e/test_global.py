@@ -21,6 +21,7 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.geometry.sampling import super_fibonacci, uniform_rotations
 from activetouch.planning.candidates import CandidateSampler
+from activetouch.planning.floor import cramer_rao, floor_rms
 from activetouch.report import metrics
 from activetouch.sensors import SimulatedSensor, random_touch
 from tests.loop import touch_until
@@ -243,7 +244,12 @@ def test_a_session_localizes_with_no_initial_pose_and_reloads_exactly(
     sensor = SimulatedSensor(potato, truth, 0.001, np.random.default_rng(3))
     touch_until(session, sensor, 20, noise=0.001)
     estimate = session.estimate
-    assert metrics.rotation_error_deg(estimate.pose, truth) < 2.0
+    # Within three times the Cramér-Rao floor of the touches it took (about 1.1° here).
+    rays = session.evidence.rays
+    floor_deg, _ = floor_rms(
+        cramer_rao(potato, truth, rays[:, :3], rays[:, 3:], 0.001, prior), truth, potato.centroid
+    )
+    assert metrics.rotation_error_deg(estimate.pose, truth) < 3.0 * floor_deg
     assert estimate.confidence > 0.5
     path = session.save(tmp_path / "global.json")
     assert json.loads(path.read_text())["spec"]["initial_pose"] is None

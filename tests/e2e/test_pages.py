@@ -161,8 +161,16 @@ def test_the_report_embeds_its_data_compressed_and_the_worst_runs_first(tmp_path
     # No address outside the page: no src=, no href= to anywhere, no URL but the test's own text.
     assert not re.search(r"\b(src|href)=", page)
     assert "http://" not in page.replace("http://www.w3.org/2000/svg", "")
-    # Over the limit the page holds the runs that went worst.
-    worst = max(data["runs"], key=lambda r: (r["confident_wrong"], not r["success"], r["rotation_deg"]))
+
+    # Over the limit the page holds the runs that went worst: a wrong stop first, then the
+    # confidently wrong, then the failed by their rotation error.
+    def rank(r: dict) -> tuple:
+        stopped_wrong = r.get("stop_success") is False
+        if stopped_wrong or r["confident_wrong"]:
+            return (2, stopped_wrong, r["confident_wrong"], 0.0)
+        return (1, False, 0, r["rotation_deg"]) if not r["success"] else (0, False, 0, 0.0)
+
+    worst = max(data["runs"], key=rank)
     one = report_data(results, out, limit=1)
     assert list(one["replays"]) == ["/".join(str(worst[k]) for k in ("object", "estimator", "policy", "run"))]
     assert page.index('id="answer"') < page.index('id="figures"') < page.index('id="details"')

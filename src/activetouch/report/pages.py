@@ -297,8 +297,9 @@ def _runs(results: Results, threshold: float = STOP_THRESHOLDS[0]) -> list[dict[
 def _embedded(runs: list[dict[str, Any]], available: set[Key], limit: int) -> set[Key]:
     """The episodes whose replay the page holds: all of them, or ``limit`` with the worst first.
 
-    Over the limit: the confidently wrong runs (most touches first), then the failed
-    ones (largest rotation error first), then runs spread evenly over the rest.
+    Over the limit: the wrong stops and the confidently wrong runs (wrong stops first,
+    then most confident touches), then the failed ones (largest rotation error first),
+    then runs spread evenly over the rest.
     """
     keyed = [(r, (r["object"], r["estimator"], r["policy"], r["run"])) for r in runs if "failure" not in r]
     keyed = [(r, k) for r, k in keyed if k in available]
@@ -313,8 +314,9 @@ def _embedded(runs: list[dict[str, Any]], available: set[Key], limit: int) -> se
         (x for x in keyed if not x[0]["confident_wrong"] and not x[0]["success"]),
         key=lambda x: -(x[0]["rotation_deg"] or 0.0),
     )
-    chosen = [k for _, k in wrong[: limit // 2]]
-    chosen += [k for _, k in failed[: (3 * limit) // 4 - len(chosen)]]
+    # At least one of each kind where the limit allows any: a page of one replay shows the worst.
+    chosen = [k for _, k in wrong[: max(1, limit // 2)]]
+    chosen += [k for _, k in failed[: max(0, max(1, (3 * limit) // 4) - len(chosen))]]
     rest = [k for _, k in keyed if k not in set(chosen)]
     room = limit - len(chosen)
     if room > 0 and rest:
