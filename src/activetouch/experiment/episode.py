@@ -189,11 +189,12 @@ def _floor(
     out: what an oracle that knew which contacts were false would have).
     """
     radius = float(config.probe_radius)
-    if radius > 0:
-        # Another engine's touch may graze where the exact ball passes a hair's breadth clear
-        # (Bullet stops within its tolerance): such a touch carries no information of the model's.
-        hit = model.intersect(rays[:, :3], rays[:, 3:], truth, radius=radius).hit
-        rays = rays[hit]
+    # Another engine's touch may graze where the exact ball passes a hair's breadth clear
+    # (Bullet stops within its tolerance), and on a table a touch of the table whose noise
+    # lifts it out of the table's band is logged as a contact: a ray that misses the true pose
+    # carries no information of the model's.
+    hit = model.intersect(rays[:, :3], rays[:, 3:], truth, radius=radius).hit
+    rays = rays[hit]
     cov = cramer_rao(
         model,
         truth,
