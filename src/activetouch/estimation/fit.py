@@ -46,6 +46,8 @@ FloatArray = NDArray[np.float64]
 
 #: The reason given when the test fails.
 NO_FIT = "the touches do not fit the mesh at any pose found: wrong mesh, units or frame?"
+#: The reason when only the objective's test fails: the search, not the mesh.
+NOT_FOUND = "a better pose than any found must exist: touch more, and the search looks again"
 #: Points sampled along a missed ray's path through the posed object, for its depth.
 MISS_SAMPLES = 64
 #: Crossings of the mesh followed along one missed ray, and the step past each, metres.
@@ -384,6 +386,7 @@ def fit_test(
                 f"{inside} missed ray{'s' if inside > 1 else ''} of {len(depth)} pass through the "
                 f"estimated object, up to {1000 * deepest:.3g} mm inside ({float(over.max()):.3g} s.d.)"
             )
+    others = len(problems)
     objective_nats, objective_dof, objective_p = 0.0, 0, 1.0
     if objective is not None:
         objective_nats, objective_dof = float(objective[0]), int(objective[1])
@@ -394,7 +397,9 @@ def fit_test(
                 f"(p = {objective_p:.2g} on {objective_dof} degrees of freedom): "
                 "a better pose is not found yet"
             )
-    reason = None if not problems else f"{NO_FIT} ({'; '.join(problems)})"
+    # Every other test passed: the contacts fit the mesh, and only the search fell short.
+    headline = NOT_FOUND if others == 0 and len(problems) == 1 else NO_FIT
+    reason = None if not problems else f"{headline} ({'; '.join(problems)})"
     return Fit(
         statistic,
         dof,

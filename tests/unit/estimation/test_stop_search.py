@@ -119,6 +119,8 @@ def test_a_turned_pose_whose_contacts_fit_fails_on_the_rays_it_would_stop() -> N
         assert fit.p_value > 1e-3  # the contacts alone fit either pose
         assert (fit.objective_p_value < 1e-3) is fails, fit
         assert fails is ("a better pose is not found yet" in (fit.reason or ""))
+        # The contacts fit either pose: the reason blames the search, not the mesh.
+        assert fails is (fit.reason or "").startswith("a better pose than any found must exist")
 
 
 def test_principal_turns_are_half_and_quarter_turns_about_orthogonal_axes(potato: at.ObjectModel) -> None:
