@@ -151,7 +151,9 @@ class HypothesesOptions:
     recheck_threshold : float
         The confidence at which the renewed search runs.
     recheck_growth : float
-        The factor by which the contacts must grow before a confirmed pose is searched again.
+        The factor by which the contacts must grow before a confirmed pose is searched again;
+        1 searches at every update from ``recheck_threshold`` on: surer at the stop, at
+        about six times the time (``docs/stop.md``).
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
