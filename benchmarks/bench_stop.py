@@ -20,7 +20,7 @@ gives the estimator without the renewed search at the crossing).
 ``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables per
 object from those folders, and with a second folder the paired counts;
 ``python benchmarks/bench_stop.py compare OUT BEFORE`` the one-row-per-sweep table of
-``docs/stop.md``.
+``docs/stop.md``; ``python benchmarks/bench_stop.py time`` the median seconds per episode.
 Needs the ``physics`` extra for the ball's sweeps.
 """
 
@@ -181,6 +181,33 @@ def compare(out: Path, before: Path) -> None:
             )
 
 
+def timing() -> None:
+    """Median seconds per 30-touch episode, σ 1 mm, point probe: three runs each of the bunny,
+    the potato, the notched box and the holed plate, local (dopt) and from no orientation (mi),
+    in this process after one warm-up episode. Run it with each version on a quiet machine."""
+    import statistics
+
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.episode import run_episode
+    from activetouch.experiment.sweep import _model_for
+
+    for start in (LOCAL, GLOBAL):
+        seconds = []
+        for obj in ("bunny", "potato", "notched-box", "holed-plate"):
+            config = ExperimentConfig(
+                object=obj, scale_to=0.15, runs=3, noise=0.001, estimators=("hypotheses",), **start
+            )
+            model = _model_for(config, obj)
+            if not seconds:
+                run_episode(model, config, config.policies[0], 0, "hypotheses")  # compiled code, caches
+            for run in range(3):
+                begin = time.perf_counter()
+                run_episode(model, config, config.policies[0], run, "hypotheses")
+                seconds.append(time.perf_counter() - begin)
+        where = "global" if start is GLOBAL else "local"
+        print(f"{where}: median {statistics.median(seconds):.3f} s per episode over {len(seconds)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -194,12 +221,15 @@ def main() -> None:
     t = sub.add_parser("table")
     t.add_argument("out", type=Path)
     t.add_argument("other", type=Path, nargs="?")
+    sub.add_parser("time")
     c = sub.add_parser("compare")
     c.add_argument("out", type=Path)
     c.add_argument("before", type=Path)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.only, args.workers, args.hypotheses)
+    elif args.command == "time":
+        timing()
     elif args.command == "compare":
         compare(args.out, args.before)
     else:
