@@ -202,7 +202,6 @@ class HypothesisFilter:
         opts = self.options
         like = Likelihood(self.model, self.prior, touches, opts)
         rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins)])
-        centroid = like.centroid
         coarse = like
         if np.any(touches.noise < opts.coarse_noise):
             # Scaling Series' annealing: a precise sensor's narrow likelihood gives the
@@ -253,16 +252,8 @@ class HypothesisFilter:
         rot, u, lin, step = _refine(
             like, rot, u, iterations, use_rays=True, patience=opts.patience, settle_nats=opts.settle_nats
         )
-        modes, reps = find_modes(
-            rot,
-            u,
-            lin.cost,
-            lin.a,
-            centroid,
-            threshold=opts.mode_threshold,
-            max_modes=opts.max_modes * (1 + len(twins)),
-        )
-        belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
+        max_modes = opts.max_modes * (1 + len(twins))
+        belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
         if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches)):
             # The renewed search (docs/stop.md): before the estimate says it is sure,
             # independent draws and the best mode's turns look for a basin the bank
@@ -280,16 +271,7 @@ class HypothesisFilter:
             rot, u = np.concatenate([rot[keep], new_rot]), np.concatenate([u[keep], new_u])
             step = np.concatenate([step[keep], new_step])
             lin = like.system(rot, u, use_rays=True)
-            modes, reps = find_modes(
-                rot,
-                u,
-                lin.cost,
-                lin.a,
-                centroid,
-                threshold=opts.mode_threshold,
-                max_modes=opts.max_modes * (1 + len(twins)),
-            )
-            belief, keep, reps = self._settle(like, rot, u, lin, step, modes, reps)
+            belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
             self._checked = (rot[keep[0]], u[keep[0]], len(touches))
         self._result = belief
         return belief
@@ -301,10 +283,19 @@ class HypothesisFilter:
         u: FloatArray,
         lin: NormalEquations,
         step: FloatArray,
-        modes: list[Mode],
-        reps: list[int],
+        max_modes: int,
     ) -> tuple[PoseBelief, list[int], list[int]]:
-        """Cut the refined bank to the hypotheses carried on, and their belief."""
+        """Group the refined bank into modes, cut it to the hypotheses carried on, and
+        their belief; the kept and the modes' indices."""
+        modes, reps = find_modes(
+            rot,
+            u,
+            lin.cost,
+            lin.a,
+            like.centroid,
+            threshold=self.options.mode_threshold,
+            max_modes=max_modes,
+        )
         keep = _distinct_best(rot, u, lin.cost, self.options, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
         self._modes = (rot[reps], u[reps])
@@ -338,14 +329,13 @@ class HypothesisFilter:
         ``local_translation_sd``)."""
         opts = self.options
         rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins), 1])
-        if self.prior.orientation_known:
-            rot, u = self.prior.sample(rng, opts.recheck_draws, like.centroid)
-            if opts.prefit_iterations:
-                rot, u, _, _ = _refine(_prefit(like, opts), rot, u, opts.prefit_iterations, use_rays=False)
-        else:
-            rot, u = self.prior.sample(rng, opts.recheck_draws, like.centroid)
-            if opts.prefit_iterations:
-                rot, u, _, _ = _refine(_prefit(coarse, opts), rot, u, opts.prefit_iterations, use_rays=False)
+        # From no orientation the draws are pre-fitted and ranked as the coarse bank's are.
+        known = self.prior.orientation_known
+        rot, u = self.prior.sample(rng, opts.recheck_draws, like.centroid)
+        if opts.prefit_iterations:
+            fit = _prefit(like if known else coarse, opts)
+            rot, u, _, _ = _refine(fit, rot, u, opts.prefit_iterations, use_rays=False)
+        if not known:
             cost = coarse.system(rot, u, use_rays=True).cost
             best = np.argsort(cost, kind="stable")[: opts.global_survivors]
             rot, u = rot[best], u[best]
@@ -354,10 +344,7 @@ class HypothesisFilter:
         turned_u = np.repeat(mode_u, len(turns), axis=0)
         # Near the modes too: a basin a few degrees from the best one, which the prior's
         # draws are too sparse to reach and the refinement of the mode never leaves.
-        near = opts.recheck_draws // 4
-        which = np.arange(near) % len(mode_u)
-        near_rot = so3.exp(rng.standard_normal((near, 3)) * opts.local_rotation_sd) @ mode_rot[which]
-        near_u = mode_u[which] + rng.standard_normal((near, 3)) * opts.local_translation_sd
+        near_rot, near_u = _near_modes(rng, opts.recheck_draws // 4, mode_rot, mode_u, opts)
         rot = np.concatenate([rot, turned_rot, near_rot])
         u = np.concatenate([u, turned_u, near_u])
         if coarse is not like and opts.anneal_iterations:
@@ -426,11 +413,7 @@ class HypothesisFilter:
             rot, u = rot[best], u[best]
         mode_rot, mode_u = self._modes
         if len(mode_u) and opts.local_draws:
-            which = np.arange(opts.local_draws) % len(mode_u)
-            phi = rng.standard_normal((opts.local_draws, 3)) * opts.local_rotation_sd
-            du = rng.standard_normal((opts.local_draws, 3)) * opts.local_translation_sd
-            near_rot = so3.exp(phi) @ mode_rot[which]
-            near_u = mode_u[which] + du
+            near_rot, near_u = _near_modes(rng, opts.local_draws, mode_rot, mode_u, opts)
             if opts.prefit_iterations:
                 near_rot, near_u, _, _ = _refine(
                     prefit,
@@ -443,6 +426,16 @@ class HypothesisFilter:
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
+
+
+def _near_modes(
+    rng: np.random.Generator, count: int, mode_rot: FloatArray, mode_u: FloatArray, opts: HypothesesOptions
+) -> tuple[FloatArray, FloatArray]:
+    """``count`` draws about the modes in turn, s.d. ``local_rotation_sd`` and ``local_translation_sd``."""
+    which = np.arange(count) % len(mode_u)
+    phi = rng.standard_normal((count, 3)) * opts.local_rotation_sd
+    du = rng.standard_normal((count, 3)) * opts.local_translation_sd
+    return so3.exp(phi) @ mode_rot[which], mode_u[which] + du
 
 
 def _with_twins(
@@ -623,7 +616,7 @@ def _belief(
         outlier_probabilities=outliers,
         outlier_rate=opts.outlier_rate,
         support_plane=like.prior.support_plane,
-        objective=_objective(like, rot[0], u[0], outliers) if opts.objective_test else None,
+        objective=_objective(like, rot[0], u[0], float(scores[0]), outliers) if opts.objective_test else None,
     )
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)
@@ -656,8 +649,12 @@ def _belief(
     )
 
 
-def _objective(like: Likelihood, rot: FloatArray, u: FloatArray, outliers: FloatArray) -> tuple[float, int]:
+def _objective(
+    like: Likelihood, rot: FloatArray, u: FloatArray, cost: float, outliers: FloatArray
+) -> tuple[float, int]:
     """The objective at one pose over the contacts not read as false, and its degrees of freedom.
+
+    ``cost`` is the objective there over every contact: the answer when none reads as false.
 
     The contacts more likely false than not leave it (the test of fit counts them apart,
     against the outlier rate); the rest keep their whole cost, a ray that misses the pose
@@ -670,7 +667,7 @@ def _objective(like: Likelihood, rot: FloatArray, u: FloatArray, outliers: Float
     if not np.all(true):
         like = Likelihood(like.model, like.prior, _subset(data, np.flatnonzero(true)), like.opts)
         data = like.data
-    cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
+        cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
     dof = len(data) + 2 * int(np.count_nonzero(data.has_normal)) + (6 if like.prior.orientation_known else 0)
     return cost, dof
 

@@ -23,6 +23,11 @@ from tests.helpers import lopsided_box, pose_from_rotvec, touch_randomly
 EXACT = HypothesesOptions(outlier_rate=0.0)
 
 
+def _objective_at(like: Likelihood, rot: np.ndarray, u: np.ndarray, outliers: np.ndarray) -> tuple:
+    """The estimator's objective test statistic at one pose, its whole cost computed first."""
+    return _objective(like, rot, u, float(like.system(rot[None], u[None], use_rays=True).cost[0]), outliers)
+
+
 def _centre(pose: at.Pose, model: at.ObjectModel) -> np.ndarray:
     return pose.translation + pose.rotation @ model.centroid
 
@@ -35,7 +40,7 @@ def test_the_objective_at_the_truth_is_the_contacts_chi2_over_two(potato: at.Obj
     touches = make_touches(contacts, origins, directions, noise=0.002)
     prior = PosePrior.unknown_orientation(_centre(truth, potato), 0.05)
     like = Likelihood(potato, prior, touches, EXACT)
-    cost, dof = _objective(like, truth.rotation, _centre(truth, potato), np.zeros(len(touches)))
+    cost, dof = _objective_at(like, truth.rotation, _centre(truth, potato), np.zeros(len(touches)))
     r, _ = residuals(potato, touches, truth, EXACT.min_cos)
     assert dof == 15
     assert cost == pytest.approx(0.5 * float(np.sum((r / 0.002) ** 2)), rel=1e-6)
@@ -57,7 +62,7 @@ def test_twice_the_objective_at_the_truth_is_chi2_failing_at_the_stated_rate(pot
         contacts, origins, directions, misses = touch_randomly(potato, truth, n, 0.002, seed=2000 + seed)
         touches = _with_misses(contacts, origins, directions, 0.002, misses)
         like = Likelihood(potato, prior, touches, EXACT)
-        cost, dof = _objective(like, truth.rotation, _centre(truth, potato), np.zeros(n))
+        cost, dof = _objective_at(like, truth.rotation, _centre(truth, potato), np.zeros(n))
         assert dof == n + 6
         stats.append(2.0 * cost)
         fit = fit_test(potato, touches, truth, alpha=alpha, max_distance_sd=50.0, objective=(cost, dof))
@@ -114,7 +119,7 @@ def test_a_turned_pose_whose_contacts_fit_fails_on_the_rays_it_would_stop() -> N
     prior = PosePrior.unknown_orientation(model.centroid, 0.05)
     like = Likelihood(model, prior, touches, EXACT)
     for pose, fails in ((truth, False), (turned, True)):
-        objective = _objective(like, pose.rotation, _centre(pose, model), np.zeros(12))
+        objective = _objective_at(like, pose.rotation, _centre(pose, model), np.zeros(12))
         fit = fit_test(model, touches, pose, objective=objective, max_miss_depth_sd=1e9)
         assert fit.p_value > 1e-3  # the contacts alone fit either pose
         assert (fit.objective_p_value < 1e-3) is fails, fit
