@@ -237,10 +237,34 @@ def mass_within(
     reported_t: FloatArray,
     tolerance_rotation: float,
     tolerance_translation: float,
+    axis: FloatArray | None = None,
+    revolution: bool = False,
 ) -> int:
-    """The draws of a mode within the tolerance of a reported pose, batched in NumPy."""
+    """The draws of a mode within the tolerance of a reported pose, batched in NumPy.
+
+    With ``revolution`` each draw is spun about ``axis`` (object frame, through the
+    centroid) by the angle that brings it nearest the reported rotation, found by a
+    numeric search (a grid of 720 turns, then a bounded scalar minimisation), not by
+    the kernel's closed form.
+    """
+    from scipy.optimize import minimize_scalar
+
     e = z @ root.T
     rot = so3.exp(e[:, :3]) @ mode_rot
+    if revolution:
+        assert axis is not None
+        grid = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        for k in range(len(rot)):
+
+            def angle_at(theta: float, k: int = k) -> float:
+                return float(so3.angle(reported_rot.T @ rot[k] @ so3.exp(theta * axis)))
+
+            start = grid[int(np.argmin([angle_at(t) for t in grid]))]
+            step = grid[1]
+            best = minimize_scalar(
+                angle_at, bounds=(start - step, start + step), method="bounded", options={"xatol": 1e-12}
+            )
+            rot[k] = rot[k] @ so3.exp(best.x * axis)
     trans = mode_u + e[:, 3:] - rot @ centroid
     inside = (so3.angle(rot @ reported_rot.T) < tolerance_rotation) & (
         np.linalg.norm(trans - reported_t, axis=1) < tolerance_translation

@@ -18,6 +18,7 @@ __all__ = [
     "ObservabilityError",
     "PlanningError",
     "RayFallbackWarning",
+    "SymmetryWarning",
     "UnitsWarning",
 ]
 
@@ -64,6 +65,10 @@ class CovarianceWarning(UserWarning):
 
 class RayFallbackWarning(UserWarning):
     """Some contacts came without their executed ray; they are scored point-to-plane."""
+
+
+class SymmetryWarning(UserWarning):
+    """A symmetry group that could not be detected or used in full (a sphere, turns that do not close)."""
 
 
 class TableContactWarning(UserWarning):

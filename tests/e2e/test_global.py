@@ -12,6 +12,7 @@ import trimesh
 
 import activetouch as at
 from activetouch.errors import InputError
+from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.estimation.log import EvidenceLog
 from activetouch.estimation.prior import BOX_WALL, UNIFORM_ROTATION_VARIANCE, PosePrior
@@ -118,7 +119,7 @@ def test_unknown_orientation_prior_rejects_bad_input(kwargs: dict, message: str)
 
 
 def _global_run(
-    model: at.ObjectModel, seed: int, noise: float, assumed_noise: float, touches: int
+    model: at.ObjectModel, seed: int, noise: float, assumed_noise: float, touches: int, symmetry: bool = True
 ) -> tuple[at.Pose, object, list[object]]:
     rng = np.random.default_rng(seed)
     truth = at.Pose(quaternion_from_matrix(uniform_rotations(rng, 1)[0]), rng.uniform(-0.1, 0.1, 3))
@@ -126,7 +127,7 @@ def _global_run(
     prior = PosePrior.unknown_orientation(centroid + rng.uniform(-0.05, 0.05, 3), 0.05)
     sensor = SimulatedSensor(model, truth, noise, rng)
     sampler, log = CandidateSampler(model, 1), EvidenceLog()
-    bank = HypothesisFilter(model, prior, seed=seed)
+    bank = HypothesisFilter(model, prior, HypothesesOptions(symmetry=symmetry), seed=seed)
     beliefs = []
     while len(log.contacts) < touches:
         if random_touch(sensor, sampler, prior, rng, log) is not None:
@@ -145,26 +146,30 @@ def test_noise_free_global_case_finds_the_pose(potato: at.ObjectModel, seed: int
     assert beliefs[2].confidence < 0.5
 
 
-def test_a_symmetric_object_keeps_several_modes_and_no_false_confidence() -> None:
-    """A cuboid has four rotations onto itself: several must stay modes, and none may be claimed."""
-    from activetouch.objects.symmetry import symmetries
+def test_a_symmetric_object_is_known_up_to_its_group_and_says_so() -> None:
+    """A cuboid has four rotations onto itself: they are one pose, and the estimate is sure of it.
 
+    With the group switched off (``HypothesesOptions(symmetry=False)``) the same touches
+    leave the modes at the truth's equivalents and the confidence split among them.
+    """
     box = trimesh.creation.box(extents=(0.15, 0.08, 0.04))
     model = at.ObjectModel(np.asarray(box.vertices), np.asarray(box.faces), name="cuboid")
-    group = symmetries(model)
-    for seed in range(3):
+    group = model.symmetry
+    assert len(group.rotations) == 4 and not group.continuous
+    # Seeds whose random touches pin the position (seed 0 leaves 27 mm free along a face).
+    for seed in (1, 2):
         truth, belief, _ = _global_run(model, seed, 0.001, 0.001, 20)
-        assert belief.fit.ok
-        assert belief.confidence < 0.9
-        # Every mode is turned like one of the truth's four equivalents (within 5 deg;
-        # its centroid may be slid along a face that no touch pinned), and the modes
-        # hold at least two of them.
-        found = set()
-        for mode in belief.modes:
-            angles = [so3.angle(mode.pose.rotation.T @ truth.rotation @ sym) for sym in group]
-            assert min(angles) < math.radians(5.0)
-            found.add(int(np.argmin(angles)))
-        assert len(found) >= 2, (seed, found)
+        assert belief.fit.ok and belief.confident
+        assert belief.modes[0].weight > 0.9
+        # Right up to the group, and reported at the equivalent nearest the prior's rotation.
+        assert math.degrees(group.angle(belief.rotation[None], truth.rotation)[0]) < 3.0
+        equivalents = truth.rotation @ group.rotations
+        chosen = int(np.argmin(so3.angle(np.swapaxes(equivalents, 1, 2) @ belief.rotation)))
+        nearest_identity = int(np.argmin(so3.angle(equivalents)))
+        assert chosen == nearest_identity
+        assert belief.to_dict()["symmetry"]["label"] == "4 rotations"
+        _, off, _ = _global_run(model, seed, 0.001, 0.001, 20, symmetry=False)
+        assert off.confidence < 0.9 and len(off.modes) >= 2
 
 
 def test_a_global_episode_records_its_prior_and_refuses_tiqf(potato: at.ObjectModel, tmp_path: Path) -> None:
@@ -185,32 +190,6 @@ def test_a_global_episode_records_its_prior_and_refuses_tiqf(potato: at.ObjectMo
         ExperimentConfig(init_rotation_deg=180.0, estimators=("tiqf", "hypotheses"))
     with pytest.raises(InputError, match="at most 180"):
         ExperimentConfig(init_rotation_deg=200.0, estimators=("hypotheses",))
-
-
-def test_symmetries_of_boxes_and_none_for_asymmetric_shapes(potato: at.ObjectModel) -> None:
-    from activetouch.objects.symmetry import nearest_equivalent, symmetries
-
-    cuboid = trimesh.creation.box(extents=(0.15, 0.08, 0.04))
-    square = trimesh.creation.box(extents=(0.1, 0.1, 0.05))
-    groups = {}
-    for name, mesh in (("cuboid", cuboid), ("square", square)):
-        model = at.ObjectModel(np.asarray(mesh.vertices), np.asarray(mesh.faces), name=name)
-        groups[name] = symmetries(model)
-        # Every element maps the vertex set onto itself (an independent check of the surface test).
-        for rot in groups[name]:
-            moved = model.vertices @ rot.T
-            gap = np.min(np.linalg.norm(moved[:, None] - model.vertices[None], axis=2), axis=1)
-            assert np.max(gap) < 1e-9
-    assert len(groups["cuboid"]) == 4 and len(groups["square"]) == 8  # D2 and D4
-    assert len(symmetries(potato)) == 1
-    # The nearest equivalent of a half-turned truth is the estimate itself, centroid kept.
-    model = at.ObjectModel(np.asarray(cuboid.vertices), np.asarray(cuboid.faces), name="cuboid")
-    truth = at.Pose.from_rotvec([0.3, -0.2, 0.5], [0.1, 0.0, 0.2])
-    flipped = at.Pose(quaternion_from_matrix(truth.rotation @ groups["cuboid"][2]), truth.translation)
-    near = nearest_equivalent(flipped, truth, groups["cuboid"], model.centroid)
-    assert metrics.rotation_error_deg(flipped, near) < 1e-6
-    assert metrics.position_error(flipped, near) < 1e-9
-    assert nearest_equivalent(flipped, truth, np.eye(3)[None], model.centroid) is truth
 
 
 def test_episode_errors_go_to_the_nearest_symmetric_equivalent(tmp_path: Path) -> None:
@@ -302,27 +281,3 @@ def test_the_command_line_estimates_inside_a_box(
     far = ",".join(str(v) for v in [*(prior.centre + np.array([2.0, 0.0, 0.0])), 0.05])
     assert main(["estimate", "--mesh", "potato", "--contacts", str(contacts), "--box", far]) == 2
     assert "beyond the prior's box" in capsys.readouterr().err
-
-
-def test_the_chunked_symmetry_check_decides_as_the_whole_percentile(potato: at.ObjectModel) -> None:
-    """Stopping once too many samples are off the surface gives the full 99th-percentile rule's answer."""
-    from scipy.spatial import cKDTree
-
-    from activetouch.objects import symmetry
-
-    cylinder = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=12)
-    shapes = [potato, at.ObjectModel(np.asarray(cylinder.vertices), np.asarray(cylinder.faces), name="prism")]
-    rng = np.random.default_rng(4)
-    for model in shapes:
-        points = model.surface_points[rng.choice(len(model.surface_points), 4000, replace=False)]
-        tree = cKDTree(model.surface_points)
-        tolerance = symmetry.RELATIVE_TOLERANCE * float(np.max(model.extents))
-        axes = np.linalg.eigh(symmetry._surface_moment(model))[1].T
-        turns = [so3.exp(2 * math.pi / k * a) for a in axes for k in symmetry.ORDERS]
-        turns += [so3.exp(v) for v in rng.normal(scale=[[0.01], [0.05], [0.3]], size=(3, 3))]
-        for rot in turns:
-            moved = (points - model.centroid) @ rot.T + model.centroid
-            _, index = tree.query(moved)
-            offsets = np.einsum("ij,ij->i", moved - model.surface_points[index], model.surface_normals[index])
-            expected = bool(np.quantile(np.abs(offsets), symmetry.QUANTILE) < tolerance)
-            assert symmetry._maps_onto_itself(model, points, rot, tolerance) == expected

@@ -154,6 +154,14 @@ class HypothesesOptions:
         The factor by which the contacts must grow before a confirmed pose is searched again;
         1 searches at every update from ``recheck_threshold`` on: surer at the stop, at
         about six times the time (``docs/stop.md``).
+    symmetry : bool
+        Whether poses equal up to the model's symmetry group
+        (:attr:`ObjectModel.symmetry <activetouch.objects.model.ObjectModel.symmetry>`,
+        declared or detected) are one pose: one mode, reported at the equivalent
+        nearest the prior's rotation, a confidence counted up to the group, and a
+        covariance with no variance about an axis of revolution, which is named free
+        (``docs/symmetry.md``). Off, a symmetric part's confidence splits among its
+        equivalents.
     probe_radius : float
         The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
         contact is the first hit of its ray. Above 0 a contact is the centre of a
@@ -204,6 +212,7 @@ class HypothesesOptions:
     recheck_draws: int = 512
     recheck_threshold: float = 0.5
     recheck_growth: float = 1.5
+    symmetry: bool = True
     probe_radius: float = 0.0
 
     def __post_init__(self) -> None:

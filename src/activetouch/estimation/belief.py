@@ -77,6 +77,14 @@ class PoseBelief:
         all 0 with the outlier model off (``outlier_rate=0``). Above 0.5: more
         likely false than not; :meth:`TouchSession.retract
         <activetouch.session.TouchSession.retract>` takes one back.
+    symmetry : dict
+        The symmetry group the estimate is up to
+        (:meth:`SymmetryGroup.to_dict <activetouch.objects.symmetry.SymmetryGroup.to_dict>`:
+        its ``label``, ``source``, axis and BOP form); empty for an estimate saved
+        before groups.
+    free_axes : ndarray, shape (k, 3)
+        World directions (k ≤ 1) about which the part turns freely: its axis of
+        revolution, along which :attr:`covariance` has no variance.
     """
 
     quaternion: FloatArray
@@ -99,6 +107,8 @@ class PoseBelief:
     tolerance_translation: float = field(repr=False)
     confident: bool
     outlier_probabilities: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    symmetry: dict[str, Any] = field(default_factory=dict, repr=False)
+    free_axes: FloatArray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
     @property
     def likely_outliers(self) -> list[int]:
@@ -127,7 +137,8 @@ class PoseBelief:
         ``fit``, ``outliers`` (each contact's ``probabilities`` of being false, and
         the ``likely`` ones, above 0.5), ``residual`` (m), ``refinement`` (the last update's iterations, and
         whether its last step was below the tolerance), ``hypotheses`` (the kept
-        bank) and ``pose_with_covariance`` (ROS order).
+        bank), ``pose_with_covariance`` (ROS order), ``symmetry`` (the group the
+        estimate is up to) and ``free_axes`` (world axes it turns freely about).
         """
         here = self.rotation
         return {
@@ -163,6 +174,8 @@ class PoseBelief:
                 "weights": self.weights.tolist(),
             },
             "pose_with_covariance": pose_with_covariance(self),
+            "symmetry": self.symmetry,
+            "free_axes": self.free_axes.tolist(),
         }
 
     @classmethod
@@ -194,6 +207,9 @@ class PoseBelief:
                 outlier_probabilities=np.asarray(
                     data.get("outliers", {}).get("probabilities", []), dtype=np.float64
                 ),
+                # An estimate written before symmetry groups has neither.
+                symmetry=dict(data.get("symmetry", {})),
+                free_axes=np.asarray(data.get("free_axes", []), dtype=np.float64).reshape(-1, 3),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"not a hypotheses estimate ({type(exc).__name__}: {exc})") from None
@@ -215,6 +231,10 @@ class PoseBelief:
             self.translation + self.rotation @ self.centroid
         )
         e = np.concatenate([phi, du])
+        if len(self.free_axes):
+            # No variance about a free axis: the error is measured on the other directions
+            # (``truth`` is the equivalent nearest the estimate, so its spin error is about 0).
+            return float(e @ np.linalg.pinv(self.covariance, hermitian=True, rcond=1e-10) @ e)
         return float(e @ np.linalg.solve(self.covariance, e))
 
 

@@ -27,7 +27,8 @@ from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
 from ..objects.model import ObjectModel
-from ..objects.symmetry import NearSymmetries, near_symmetries, principal_turns
+from ..objects.near_symmetry import NearSymmetries, near_symmetries, principal_turns
+from ..objects.symmetry import SymmetryGroup
 from . import bank_kernels, quaternion_filter
 from .bank_options import HypothesesOptions
 from .belief import PoseBelief, pose_with_covariance
@@ -35,7 +36,7 @@ from .evidence import Touches
 from .fit import fit_test
 from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
-from .modes import Mode, confidence, find_modes
+from .modes import Mode, confidence, find_modes, up_to_symmetry
 from .prior import Prior
 from .quaternion_filter import pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
@@ -180,6 +181,8 @@ class HypothesisFilter:
         self._warned = False
         # The renewed search: the best mode it last confirmed, and the contacts then.
         self._checked: tuple[FloatArray, FloatArray, int] | None = None
+        # Poses equal up to the part's symmetry are one (found once per model).
+        self.group = model.symmetry if self.options.symmetry else SymmetryGroup.trivial()
 
     @property
     def result(self) -> PoseBelief | None:
@@ -295,12 +298,16 @@ class HypothesisFilter:
             like.centroid,
             threshold=self.options.mode_threshold,
             max_modes=max_modes,
+            group=self.group,
+            reference=self.prior.pose.rotation,
+            count_equivalents=not self.prior.orientation_known,
         )
         keep = _distinct_best(rot, u, lin.cost, self.options, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
         self._modes = (rot[reps], u[reps])
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
-        return _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options), keep, reps
+        belief = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options, self.group)
+        return belief, keep, reps
 
     def _recheck_due(self, belief: PoseBelief, rot: FloatArray, u: FloatArray, contacts: int) -> bool:
         """Whether this update renews the search: the estimate would say it is sure (or its
@@ -511,7 +518,16 @@ def library_evidence(
         u0 = trans0 + rot0 @ like.centroid
         rot, u, lin, _ = _refine(like, rot0, u0, opts.iterations, use_rays=True)
         modes, _ = find_modes(
-            rot, u, lin.cost, lin.a, like.centroid, threshold=opts.mode_threshold, max_modes=len(poses)
+            rot,
+            u,
+            lin.cost,
+            lin.a,
+            like.centroid,
+            threshold=opts.mode_threshold,
+            max_modes=len(poses),
+            group=model.symmetry if opts.symmetry else None,
+            reference=bound.pose.rotation,
+            count_equivalents=not bound.orientation_known,
         )
         out[k] = modes_log_evidence(modes)
     return out
@@ -583,20 +599,28 @@ def _belief(
     residual: float,
     like: Likelihood,
     opts: HypothesesOptions,
+    group: SymmetryGroup,
 ) -> PoseBelief:
     scores = lin.cost[keep]
     info = lin.a[keep[0]]
-    try:
-        cov = np.linalg.inv(symmetrize(info))
-    except np.linalg.LinAlgError:
-        raise NumericalError("the information at the estimate is singular") from None
-    cov = symmetrize(cov)
+    if group.continuous:
+        # Singular about the axis of revolution: the other five directions' covariance.
+        cov = up_to_symmetry(info[None], rot[:1], group, False)[0][0]
+    else:
+        try:
+            cov = np.linalg.inv(symmetrize(info))
+        except np.linalg.LinAlgError:
+            raise NumericalError("the information at the estimate is singular") from None
+        cov = symmetrize(cov)
     weights = np.exp(-(scores - scores[0]))
     weights /= weights.sum()
     quats = quaternion_from_matrix(rot)
     centroid = like.centroid
     trans = u - rot @ centroid
-    estimate = Pose(quats[0], trans[0])
+    # The test of fit at the best hypothesis itself; the estimate reported is its
+    # equivalent by the modes' rule (the same pose up to the part's symmetry).
+    best = Pose(quats[0], trans[0])
+    estimate = best if group.is_trivial else modes[0].pose
     outliers = np.zeros(len(like.data))
     if opts.outlier_rate > 0:
         found = like.system(rot[:1], u[:1], use_rays=True, want_outliers=True).outliers
@@ -605,7 +629,7 @@ def _belief(
     fit = fit_test(
         like.model,
         like.data,
-        estimate,
+        best,
         min_cos=opts.min_cos,
         alpha=opts.fit_alpha,
         max_distance_sd=opts.fit_max_distance_sd,
@@ -621,14 +645,16 @@ def _belief(
     reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
     ambiguity = float(1.0 - modes[0].weight)
     conf = (
-        confidence(list(modes), estimate, centroid, opts.tolerance_rotation, opts.tolerance_translation)
+        confidence(
+            list(modes), estimate, centroid, opts.tolerance_rotation, opts.tolerance_translation, group=group
+        )
         if fit.ok
         else 0.0
     )
     return PoseBelief(
         outlier_probabilities=outliers,
-        quaternion=quats[0],
-        translation=trans[0],
+        quaternion=quats[0] if group.is_trivial else estimate.quaternion,
+        translation=trans[0] if group.is_trivial else estimate.translation,
         covariance=cov,
         centroid=centroid,
         hypothesis_quaternions=quats,
@@ -646,6 +672,8 @@ def _belief(
         tolerance_rotation=opts.tolerance_rotation,
         tolerance_translation=opts.tolerance_translation,
         confident=bool(conf >= opts.confidence_threshold),
+        symmetry=group.to_dict(),
+        free_axes=group.free_axes(estimate.rotation),
     )
 
 

@@ -16,7 +16,6 @@ run, so serial, multi-process and Dask sweeps write identical files.
 
 from __future__ import annotations
 
-import functools
 import time
 import zlib
 from enum import IntEnum
@@ -35,7 +34,7 @@ from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix, quaternion_from_rotation, rotation_from_quaternion
 from ..objects.model import ObjectModel
-from ..objects.symmetry import nearest_equivalent, symmetries
+from ..objects.symmetry import SymmetryGroup
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
 from ..planning.planner import MIXTURE_CRITERION
@@ -179,14 +178,20 @@ def episode_prior(model: ObjectModel, config: ExperimentConfig, truth: Pose, ini
 
 
 def _floor(
-    model: ObjectModel, config: ExperimentConfig, prior: Prior, rays: np.ndarray, truth: Pose
+    model: ObjectModel,
+    config: ExperimentConfig,
+    prior: Prior,
+    rays: np.ndarray,
+    truth: Pose,
+    group: SymmetryGroup,
 ) -> tuple[float, float]:
     """Cramér-Rao floors (rotation degrees, position metres) of the touches ``rays`` (n, 6).
 
     The physical probe's rows (a ball's, whatever the estimator is told), so that the
     floor is what the touches allowed; a grazing touch that the exact ball misses at
     the truth adds nothing, and neither does a false contact (the caller leaves them
-    out: what an oracle that knew which contacts were false would have).
+    out: what an oracle that knew which contacts were false would have). Up to the
+    part's ``group``: on the directions other than a free spin.
     """
     radius = float(config.probe_radius)
     # Another engine's touch may graze where the exact ball passes a hair's breadth clear
@@ -204,6 +209,7 @@ def _floor(
         prior,
         probe_radius=radius,
         normal_noise=config.normal_noise,
+        group=group,
     )
     return floor_rms(cov, truth, model.centroid)
 
@@ -213,12 +219,6 @@ def _hypotheses_options(config: ExperimentConfig) -> HypothesesOptions:
     radius = config.estimator_probe_radius
     extra: dict[str, Any] = {"probe_radius": radius} if radius > 0 else {}
     return HypothesesOptions.build(None, **config.hypotheses, **extra)
-
-
-@functools.lru_cache(maxsize=8)
-def _symmetries(model: ObjectModel) -> np.ndarray:
-    """The mesh's symmetries, found once per model and process."""
-    return symmetries(model)
 
 
 def _seed_int(config: ExperimentConfig, run: int) -> int:
@@ -322,7 +322,8 @@ class _Episode:
         # A contact this close to the table is the table's: logged as a miss of the object.
         self.table_rule = None if self.table is None else (self.table, config.estimator_probe_radius, noise)
         self.points = metric_points(model, config.metric_points)
-        self.symmetric = _symmetries(model) if config.symmetry else np.eye(3)[None]
+        # Errors up to the part's symmetry group (declared or detected, found once per model).
+        self.group = model.symmetry if config.symmetry else SymmetryGroup.trivial()
         sensor = make_sensor(
             config.sensor,
             model,
@@ -436,7 +437,7 @@ class _Episode:
     ) -> None:
         points, model = self.points, self.model
         pose = estimate.pose
-        truth = nearest_equivalent(pose, self.truth, self.symmetric, model.centroid)
+        truth = self.group.nearest(pose, self.truth, model.centroid)
         tracker = self.tracker
         belief = tracker.belief
         crb_rotation, crb_position = _floor(
@@ -445,6 +446,7 @@ class _Episode:
             tracker.prior,
             np.delete(tracker.log.rays, self.false_contacts, axis=0),
             self.truth,
+            self.group,
         )
         self.rows.append(
             {

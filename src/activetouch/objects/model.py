@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from .._validation import as_float_array, as_points, as_positive, as_positive_int, check_probe_radius
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
-from . import grid, kdtree, raycast, shapes, sphere_cast
+from . import grid, kdtree, raycast, shapes, sphere_cast, symmetry
 from .data import NAMED_MESHES, SHIPPED_BUNNY, bunny_path, file_sha256, named_mesh_path
 from .raycast import RayHits
 
@@ -102,6 +102,9 @@ class ObjectModel:
         self.surface_points, face = _sample_surface(triangles, doubled, self.n_samples, self.sample_seed)
         self.surface_normals = cross[face] / doubled[face, None]
         self.source: dict[str, Any] = {}
+        # The user's declared symmetry (None: detect), and the group, found on first use.
+        self.declared_symmetry: Any = None
+        self._symmetry: symmetry.SymmetryGroup | None = None
         self._reset_caches()
 
     def _reset_caches(self) -> None:
@@ -218,6 +221,50 @@ class ObjectModel:
             names = ", ".join((SHIPPED_BUNNY_NAME, FULL_BUNNY_NAME, *NAMED_MESHES, *shapes.BUILTIN))
             raise MeshError(f"{key!r} is neither a known object ({names}) nor an existing mesh file")
         return cls.from_file(key, scale_to=scale_to, **kwargs)
+
+    # symmetry -----------------------------------------------------------------------
+
+    @property
+    def symmetry(self) -> symmetry.SymmetryGroup:
+        """The part's symmetry group: the declared one (:meth:`with_symmetry`), else detected.
+
+        Detected on first use (:func:`~activetouch.objects.symmetry.detect_symmetry`,
+        a fraction of a second) and kept, also when the model is sent to a worker.
+        """
+        if self._symmetry is None:
+            with self._lock:
+                if self._symmetry is None:
+                    self._symmetry = symmetry.symmetry_from(self.declared_symmetry, self)
+        return self._symmetry
+
+    def with_symmetry(self, declared: Any) -> ObjectModel:
+        """This model with a declared symmetry group, which overrides detection.
+
+        Parameters
+        ----------
+        declared : str or mapping or None
+            ``"detect"`` or ``None`` (detect), ``"none"``, a short form such as
+            ``"revolution:z"`` or ``"cylinder:z"``
+            (:data:`~activetouch.objects.symmetry.SHORT_FORMS`), or a BOP
+            ``models_info.json`` entry (``symmetries_discrete``, 4x4 row-major with
+            translations in mm; ``symmetries_continuous``, axis and offset in mm).
+
+        Returns
+        -------
+        ObjectModel
+            A copy sharing this model's arrays; the declaration is checked now.
+
+        Raises
+        ------
+        InputError
+            The declaration is not understood or does not keep the part's centroid.
+        """
+        state = self.__getstate__()
+        state.update(declared_symmetry=None if declared in (None, "detect") else declared, _symmetry=None)
+        model = ObjectModel.__new__(ObjectModel)
+        model.__setstate__(state)
+        model.symmetry  # noqa: B018 - checked now, where the user declared it
+        return model
 
     # geometry -----------------------------------------------------------------------
 

@@ -5,7 +5,13 @@ few touches. The three *near-twins* are the hard case of real parts: a symmetric
 body with one small feature that breaks the symmetry (a box with one notch, a
 cylinder with one flat, a plate with one hole). Turned by 180 degrees their
 surfaces move only at the feature, so only a touch there tells the turned part
-from the true one (:func:`activetouch.objects.symmetry.near_symmetries`).
+from the true one (:func:`activetouch.objects.near_symmetry.near_symmetries`).
+
+The *symmetric* shapes are everyday parts whose pose is known only up to their
+symmetry group (:mod:`activetouch.objects.symmetry`): a can (``cylinder``: any turn
+about its axis and a half turn across it), a ``bottle`` and a ``cone`` (any turn
+about the axis), a ``box`` (three half turns) and a hexagonal ``hex-prism`` (twelve
+rotations). Their sizes span 3 to 20 cm.
 """
 
 from __future__ import annotations
@@ -17,7 +23,21 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 
-__all__ = ["BUILTIN", "clipped", "crystal", "flatted_cylinder", "holed_plate", "notched_box", "potato"]
+__all__ = [
+    "BUILTIN",
+    "SYMMETRIC",
+    "bottle",
+    "box",
+    "clipped",
+    "cone",
+    "crystal",
+    "cylinder",
+    "flatted_cylinder",
+    "hex_prism",
+    "holed_plate",
+    "notched_box",
+    "potato",
+]
 
 Mesh = tuple[NDArray[np.float64], NDArray[np.int64]]
 
@@ -88,6 +108,67 @@ def flatted_cylinder(size: float = 0.15) -> Mesh:
     return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
 
 
+def cylinder(size: float = 0.12) -> Mesh:
+    """A can: a cylinder of height ``size`` along z and diameter 0.55 ``size``, 64 sides."""
+    import trimesh
+
+    mesh = trimesh.creation.cylinder(radius=0.275 * size, height=size, sections=64)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def bottle(size: float = 0.2) -> Mesh:
+    """A bottle: a body of revolution about z, height ``size``, a shoulder and a neck, 64 sides.
+
+    Its profile (radius against height, shares of ``size``): a body of radius 0.16 to
+    0.6 of the height, a shoulder narrowing to a neck of radius 0.06, and a flat
+    mouth; flat at the bottom. No half turn across its axis maps it onto itself.
+    """
+    import trimesh
+
+    profile = np.array(
+        [
+            [0.0, 0.0],
+            [0.16, 0.0],
+            [0.16, 0.6],
+            [0.13, 0.7],
+            [0.08, 0.77],
+            [0.06, 0.82],
+            [0.06, 1.0],
+            [0.0, 1.0],
+        ]
+    )
+    mesh = trimesh.creation.revolve(profile * size, sections=64)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    v[:, 2] -= 0.5 * size
+    return v, np.asarray(mesh.faces, dtype=np.int64)
+
+
+def cone(size: float = 0.08) -> Mesh:
+    """A cone: height ``size`` along z, base diameter 0.75 ``size``, 64 sides."""
+    import trimesh
+
+    mesh = trimesh.creation.cone(radius=0.375 * size, height=size, sections=64)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    v[:, 2] -= 0.5 * size
+    return v, np.asarray(mesh.faces, dtype=np.int64)
+
+
+def box(size: float = 0.16) -> Mesh:
+    """A cereal box: ``size`` x 0.65 ``size`` x 0.25 ``size`` (three distinct sides)."""
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=(size, 0.65 * size, 0.25 * size))
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def hex_prism(size: float = 0.05) -> Mesh:
+    """A hexagonal prism (a nut without its hole): 0.6 ``size`` high along z, corners ``size`` apart."""
+    import trimesh
+
+    mesh = trimesh.creation.cylinder(radius=0.5 * size, height=0.6 * size, sections=6)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
 def clipped(vertices: NDArray[np.float64], faces: NDArray[np.int64], depth: float, axis: int = 2) -> Mesh:
     """A near-twin of a mesh that differs in one feature: its top cut flat.
 
@@ -141,4 +222,11 @@ BUILTIN: dict[str, Callable[[], Mesh]] = {
     "notched-box": notched_box,
     "flatted-cylinder": flatted_cylinder,
     "holed-plate": holed_plate,
+    "cylinder": cylinder,
+    "bottle": bottle,
+    "cone": cone,
+    "box": box,
+    "hex-prism": hex_prism,
 }
+#: The built-in shapes that are exactly symmetric (the others are not, or only nearly).
+SYMMETRIC = ("cylinder", "bottle", "cone", "box", "hex-prism")

@@ -1,52 +1,95 @@
-"""Rotational symmetries of a mesh: the rotations about its centroid that map its surface onto itself.
+"""Symmetry groups of a part: the motions that map its surface onto itself, detected or declared.
 
-An object with a true symmetry has several right answers: a cuboid posed upside
-down is the same cuboid. The error of an estimate is then its error to the
-nearest symmetric equivalent of the truth (:func:`nearest_equivalent`).
+A symmetric part has several right answers: a can turned about its axis, or a box
+turned upside down, is the same physical pose. A :class:`SymmetryGroup` holds
 
-Detection tries the rotations by ``2 pi / k`` (``k`` in :data:`ORDERS`) about each
-principal axis of the surface's second moment, keeps those under which the
-surface samples stay on the surface, and closes the set under composition. It
-finds the symmetries of boxes, prisms and bodies of revolution (whose continuous
-symmetry it reports as the largest order it tries) whose principal axes are
-distinct; a symmetry about an axis that is not principal is not found.
+* **discrete elements** ``(S_i, o_i)``: a rotation and an offset in the model frame,
+  a point ``p`` of the surface mapping to ``S_i p + o_i``;
+* at most one **continuous axis**: a unit direction ``a`` through a point ``p_a``,
+  every turn about it mapping the surface onto itself (a body of revolution).
 
-A **near-symmetry** (:func:`near_symmetries`) is weaker: a rigid motion under
-which most of the surface lands within a touch's noise of itself, while the rest
-(a notch, a flat, a hole) moves. Such a part is *not* symmetric, so a turned
-estimate is wrong, but few touches cannot tell the two apart: the estimator keeps
-every near-symmetric *twin* of its modes in its bank until the evidence decides.
+Poses ``(R, t)`` and ``(R S, t + R o)`` are one physical pose. Every element keeps
+the area centroid ``c`` in place (``S c + o = c``; a declared group is checked for
+it), so in the estimator's centroid coordinates ``(R, u = R c + t)`` the group acts on
+the rotation alone, ``R -> R S``, and a spin about the axis is the world turn
+``exp(θ [R a]_x) R``, with ``u`` unchanged.
+
+**Detection** (:func:`detect_symmetry`). The candidate axes are the principal axes of
+the surface's second moment and the normals of its largest planar faces: where two
+or three principal moments are equal (a hexagonal prism, a cube, a cylinder of some
+proportions) the principal axes are not unique, but the faces still name the
+axes. An axis is one of **revolution** when three turns by unrelated angles
+(1, √2 and 7/3 radians) each map the surface samples onto the surface (99 % of
+them within 0.5 % of the longest side, :data:`RELATIVE_TOLERANCE`). A body of
+revolution then gets the half turn across its axis if it has one (a cylinder does,
+a cone or a bottle does not). Otherwise the turns by ``2 π / k`` (``k`` in
+:data:`ORDERS`) about each candidate axis are tried and the ones found closed under
+composition. It finds boxes, cubes, regular prisms and pyramids, cylinders, cones
+and other bodies of revolution. It does not find a symmetry about an axis that is
+neither principal nor normal to a large face, an order not in :data:`ORDERS`
+(7, or above 8 short of revolution), reflections (a mirror image is no rigid
+motion) or symmetries a mesh's defects break by more than the tolerance. A
+sphere (revolution about every axis) is reported with one free axis and a warning.
+
+A **near-symmetry** (a flat, a notch, a hole: :mod:`.near_symmetry`) fails the
+test: the feature moves more than 1 % of the samples, so its turned pose stays an
+error and the estimator carries it as a twin.
+
+**Declared** (:func:`symmetry_from`). A user's group overrides detection: BOP's
+``models_info.json`` entry (``symmetries_discrete``: row-major 4x4 matrices,
+translations in mm; ``symmetries_continuous``: ``{"axis": [..], "offset": [..]}`` in
+mm), or a short form such as ``"revolution:z"`` (:data:`SHORT_FORMS`).
 """
 
 from __future__ import annotations
 
-import functools
 import math
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import InputError, SymmetryWarning
 from ..geometry import so3
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
-from . import kdtree
-from .model import ObjectModel
+
+
+class Surface(Protocol):
+    """What the group needs of a model (:class:`~activetouch.objects.model.ObjectModel` has it)."""
+
+    name: str
+    vertices: FloatArray
+    faces: NDArray[np.int64]
+    centroid: FloatArray
+    surface_points: FloatArray
+
+    @property
+    def extents(self) -> FloatArray: ...
+
+    def plane_offsets(self, points: FloatArray) -> FloatArray: ...
+
 
 __all__ = [
     "ORDERS",
-    "NearSymmetries",
-    "near_symmetries",
-    "nearest_equivalent",
-    "principal_turns",
-    "symmetries",
+    "SHORT_FORMS",
+    "SymmetryGroup",
+    "detect_symmetry",
+    "maps_onto_itself",
+    "surface_moment",
+    "symmetry_from",
 ]
 
 FloatArray = NDArray[np.float64]
 
-#: Orders of the rotations tried about each principal axis.
+#: Orders of the rotations tried about each candidate axis.
 ORDERS = (2, 3, 4, 5, 6, 8)
+#: Turns (radians) that test an axis for revolution: no two are commensurate with each
+#: other or with a full turn, so a part of finite order fails at least one.
+REVOLUTION_TEST_ANGLES = (1.0, math.sqrt(2.0), 7.0 / 3.0)
 #: A rotation is a symmetry when 99 % of the surface samples land within this share of
 #: the mesh's longest side of the surface (0.5 %: 0.75 mm at 0.15 m, below a touch's noise).
 RELATIVE_TOLERANCE = 0.005
@@ -56,236 +99,301 @@ CHECK_POINTS = 4000
 CHUNK = 500
 #: The share of the checked samples that must lie within the tolerance.
 QUANTILE = 0.99
+#: Planar faces whose normals are candidate axes: at most this many, each at least
+#: :data:`FACE_SHARE` of the area, faces within :data:`FACE_ANGLE` of one normal.
+FACE_CANDIDATES = 8
+FACE_SHARE = 0.02
+FACE_ANGLE = math.radians(2.0)
+#: Elements of a detected discrete group at most (the icosahedron's rotations are 60, a
+#: prism's of order 8 16): beyond it the generators do not close, and detection stops.
+MAX_ORDER = 120
+#: A declared element may move the centroid by at most this share of the longest side
+#: (2 %, 3 mm at 0.15 m) before the declaration is refused as being in other units or frame.
+DECLARED_SHARE = 0.02
+#: The short forms of a declared group (``AXIS``: ``x``, ``y``, ``z`` or three numbers
+#: ``ax,ay,az`` in the model frame; every axis passes through the area centroid).
+SHORT_FORMS = {
+    "detect": "detect the group from the mesh (the default)",
+    "none": "no symmetry: every turned pose is an error",
+    "revolution:AXIS": "any turn about AXIS (a cone, a bottle)",
+    "cylinder:AXIS": "any turn about AXIS and a half turn across it (a can)",
+    "cyclic:N:AXIS": "the N turns by 2 pi / N about AXIS",
+    "dihedral:N:AXIS": "cyclic:N:AXIS and the half turns across AXIS, one of them about the next model axis",
+}
 
 
-def symmetries(model: ObjectModel, tolerance: float | None = None) -> FloatArray:
-    """The rotations ``S`` (object frame, about the centroid) that map the surface onto itself, (S, 3, 3).
-
-    ``S[0]`` is the identity; a mesh with no symmetry gives only it. A point ``p``
-    of the surface maps to ``c + S (p - c)``, with ``c`` the area centroid.
-
-    Parameters
-    ----------
-    model : ObjectModel
-    tolerance : float, optional
-        Largest distance (m) of the mapped samples (99th percentile) to the
-        surface; default 0.5 % of the longest side.
-    """
-    tol = RELATIVE_TOLERANCE * float(np.max(model.extents)) if tolerance is None else float(tolerance)
-    axes = np.linalg.eigh(_surface_moment(model))[1].T
-    # A fixed subset of the samples is plenty to refute a rotation that is no symmetry.
-    count = len(model.surface_points)
-    pick = np.random.default_rng(0).choice(count, min(count, CHECK_POINTS), replace=False)
-    points = model.surface_points[pick]
-    found = [np.eye(3)]
-    for axis in axes:
-        for order in ORDERS:
-            rot = so3.exp((2.0 * math.pi / order) * axis)
-            if not _contains(found, rot) and _maps_onto_itself(model, points, rot, tol):
-                found.append(rot)
-    return _closure(found)
-
-
-@dataclass(frozen=True)
-class NearSymmetries:
-    """The rigid motions that map a surface nearly onto itself, best aligned (smallest 90th percentile) first.
-
-    A surface point ``p`` (object frame) maps to ``rotations[k] (p - c) + c + offsets[k]``
-    with ``c`` the area centroid.
+@dataclass(frozen=True, eq=False)
+class SymmetryGroup:
+    """The motions that map a part onto itself (model frame, metres).
 
     Attributes
     ----------
-    rotations : ndarray, shape (K, 3, 3)
-    offsets : ndarray, shape (K, 3)
-        Metres.
-    median, p90 : ndarray, shape (K,)
-        The median and 90th percentile of the mapped samples' distances to the
-        surface, metres (:func:`surface_deviation`).
+    rotations : ndarray, shape (S, 3, 3)
+        The discrete elements' rotations, the identity first; closed under
+        composition (with the axis, the elements besides the turns about it).
+    offsets : ndarray, shape (S, 3)
+        Their offsets: a surface point ``p`` maps to ``rotations[i] @ p + offsets[i]``.
+    axis : ndarray, shape (3,), or None
+        A unit axis of revolution (model frame), or ``None``.
+    axis_point : ndarray, shape (3,), or None
+        A point of that axis (the centroid for a detected one).
+    source : {"detected", "declared"}
+        Where the group came from.
     """
 
     rotations: FloatArray
     offsets: FloatArray
-    median: FloatArray
-    p90: FloatArray
-
-    def __len__(self) -> int:
-        return len(self.median)
+    axis: FloatArray | None = None
+    axis_point: FloatArray | None = None
+    source: str = "detected"
 
     @classmethod
-    def none(cls) -> NearSymmetries:
-        """No near-symmetry."""
-        return cls(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    def trivial(cls, source: str = "detected") -> SymmetryGroup:
+        """The identity alone: no symmetry."""
+        return cls(np.eye(3)[None], np.zeros((1, 3)), source=source)
 
-    def within(self, tolerance: float, limit: int) -> NearSymmetries:
-        """The first ``limit`` (the best aligned) whose median deviation is below ``tolerance`` (m)."""
-        keep = np.flatnonzero(self.median < tolerance)[:limit]
-        return NearSymmetries(self.rotations[keep], self.offsets[keep], self.median[keep], self.p90[keep])
+    @property
+    def is_trivial(self) -> bool:
+        """No element but the identity."""
+        return len(self.rotations) == 1 and self.axis is None
+
+    @property
+    def continuous(self) -> bool:
+        """The group holds the turns about an axis."""
+        return self.axis is not None
+
+    @property
+    def label(self) -> str:
+        """A short name: ``"none"``, ``"revolution"``, ``"revolution and a half turn"``, ``"4 rotations"``."""
+        if self.axis is not None:
+            return "revolution" if len(self.rotations) == 1 else "revolution and a half turn"
+        return "none" if len(self.rotations) == 1 else f"{len(self.rotations)} rotations"
+
+    def describe(self) -> str:
+        """One line for a person: the group, its axis, where it came from."""
+        if self.axis is not None:
+            axis = ", ".join(f"{v:.3g}" for v in np.round(self.axis, 6) + 0.0)
+            extra = "" if len(self.rotations) == 1 else ", and a half turn across it"
+            return f"revolution about ({axis}) (the spin about it is free){extra} ({self.source})"
+        if len(self.rotations) == 1:
+            return f"none ({self.source})"
+        return f"{len(self.rotations)} rotations onto itself ({self.source})"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: each motion's rotation angle (degrees), axis, offset and deviations (mm)."""
-        out = []
-        for rot, off, med, p90 in zip(self.rotations, self.offsets, self.median, self.p90, strict=True):
-            vec = so3.log(rot[None])[0]
-            angle = float(np.linalg.norm(vec))
-            out.append(
-                {
-                    "angle_deg": math.degrees(angle),
-                    "axis": (vec / angle).tolist() if angle > 0 else [0.0, 0.0, 1.0],
-                    "offset_mm": (1000.0 * off).tolist(),
-                    "median_mm": 1000.0 * float(med),
-                    "p90_mm": 1000.0 * float(p90),
-                }
-            )
-        return {"near_symmetries": out}
+        """JSON-ready: the label, the source, the free axis and the BOP form (:meth:`to_bop`)."""
+        return {
+            "label": self.label,
+            "source": self.source,
+            "discrete": len(self.rotations),
+            "axis": None if self.axis is None else self.axis.tolist(),
+            **self.to_bop(),
+        }
+
+    def to_bop(self) -> dict[str, Any]:
+        """BOP's ``models_info.json`` keys: row-major 4x4 matrices and axis offsets in millimetres.
+
+        The identity is left out, as BOP does; :func:`symmetry_from` reads this back.
+        """
+        out: dict[str, Any] = {}
+        discrete = []
+        for rot, off in zip(self.rotations[1:], self.offsets[1:], strict=True):
+            matrix = np.eye(4)
+            matrix[:3, :3], matrix[:3, 3] = rot, 1000.0 * off
+            discrete.append(matrix.ravel().tolist())
+        if discrete:
+            out["symmetries_discrete"] = discrete
+        if self.axis is not None:
+            assert self.axis_point is not None  # set with the axis
+            out["symmetries_continuous"] = [
+                {"axis": self.axis.tolist(), "offset": (1000.0 * self.axis_point).tolist()}
+            ]
+        return out
+
+    def align(self, rotations: FloatArray, reference: FloatArray) -> FloatArray:
+        """Each rotation's equivalent nearest to ``reference``, shape (N, 3, 3).
+
+        Parameters
+        ----------
+        rotations : ndarray, shape (N, 3, 3)
+            Pose rotations (model to world).
+        reference : ndarray, shape (3, 3) or (N, 3, 3)
+
+        Notes
+        -----
+        The equivalents of ``R`` are ``R S_i exp(θ [a]_x)``. For each ``S_i`` the best
+        ``θ`` has a closed form: with ``M = Rᵣᵀ R S_i``, ``tr(M exp(θ[a]_x)) = A cos θ +
+        B sin θ + aᵀMa`` for ``A = tr M - aᵀMa``, ``B = tr(M [a]_x)``, largest (the
+        angle to the reference smallest) at ``θ = atan2(B, A)``.
+        """
+        if self.is_trivial:
+            return rotations
+        ref = np.broadcast_to(reference, rotations.shape)
+        cand = rotations[:, None] @ self.rotations[None]
+        rel = np.swapaxes(ref, -1, -2)[:, None] @ cand
+        if self.axis is not None:
+            a = self.axis
+            k = so3.skew(a)
+            along = np.einsum("i,nsij,j->ns", a, rel, a)
+            theta = np.arctan2(np.einsum("nsij,ji->ns", rel, k), np.trace(rel, axis1=-2, axis2=-1) - along)
+            spin = _turns(a, theta)
+            cand = cand @ spin
+            rel = rel @ spin
+        best = np.argmin(so3.angle(rel), axis=1)
+        return np.asarray(cand[np.arange(len(cand)), best], dtype=np.float64)
+
+    def angle(self, rotations: FloatArray, reference: FloatArray) -> FloatArray:
+        """The rotation angle (radians) from ``reference`` to each rotation's nearest equivalent, (N,).
+
+        With an axis of revolution it is the angle between the two poses' axes
+        (``R a`` and ``Rᵣ a``), minimised together with the discrete elements.
+        """
+        return np.asarray(
+            so3.angle(
+                np.swapaxes(np.broadcast_to(reference, rotations.shape), -1, -2)
+                @ self.align(rotations, reference)
+            ),
+            dtype=np.float64,
+        )
+
+    def nearest(self, estimate: Pose, truth: Pose, centroid: FloatArray) -> Pose:
+        """The equivalent of ``truth`` nearest to ``estimate`` in rotation, centroid kept in place.
+
+        ``(R', t + R c - R' c)`` for the nearest equivalent rotation ``R'``: every
+        element keeps the centroid ``c``; ``truth`` itself for the trivial group.
+        """
+        if self.is_trivial:
+            return truth
+        rot = self.align(truth.rotation[None], estimate.rotation)[0]
+        if np.allclose(rot, truth.rotation, atol=1e-12):
+            return truth
+        return Pose(
+            quaternion_from_matrix(rot), truth.translation + truth.rotation @ centroid - rot @ centroid
+        )
+
+    def free_axes(self, rotation: FloatArray) -> FloatArray:
+        """The world directions about which a pose of this rotation turns freely, shape (k, 3), k ≤ 1."""
+        if self.axis is None:
+            return np.zeros((0, 3))
+        return np.asarray((rotation @ self.axis)[None], dtype=np.float64)
 
 
-#: Largest median deviation (share of the longest side) of a near-symmetry worth keeping:
-#: 5 %, 7.5 mm at 0.15 m, above any sensor's half noise a session would use it at.
-NEAR_RELATIVE_TOLERANCE = 0.05
-#: Point-to-plane steps that align a near-symmetry's motion to the surface.
-ALIGN_STEPS = 8
-#: Samples the alignment steps use (the first of the checked ones).
-ALIGN_POINTS = 600
-#: The alignment uses the samples within this many times the median distance (or 0.1 mm).
-TRIM = 2.5
-#: Surface samples checked per candidate near-symmetry.
-NEAR_CHECK_POINTS = 2000
-#: Turns closer than this are one twin, and a turn closer than this to the identity is
-#: none: within it the bank's own draws around a mode already reach (radians, 30 degrees).
-TWIN_SEPARATION = math.radians(30.0)
+def _turns(axis: FloatArray, theta: FloatArray) -> FloatArray:
+    """``exp(θ [a]_x)`` for one unit axis and angles of any shape, shape (*theta.shape, 3, 3)."""
+    k = so3.skew(axis)
+    s, c = np.sin(theta)[..., None, None], np.cos(theta)[..., None, None]
+    return np.asarray(np.eye(3) + s * k + (1.0 - c) * (k @ k), dtype=np.float64)
 
 
-@functools.lru_cache(maxsize=16)
-def near_symmetries(model: ObjectModel) -> NearSymmetries:
-    """The model's near-symmetries that are not exact symmetries, found once per model.
+# detection ------------------------------------------------------------------------
 
-    Candidates are the turns by ``2 pi j / k`` (``k`` in :data:`ORDERS`) about each
-    principal axis of the surface, as for :func:`symmetries`. Each is aligned by a
-    few trimmed point-to-plane steps (its rotation and an offset: the feature that
-    breaks the symmetry also moves the centroid, so a turn about it does not land
-    the rest of the surface on itself), and kept when its median deviation is below
-    :data:`NEAR_RELATIVE_TOLERANCE` of the longest side. Turns within
-    :data:`TWIN_SEPARATION` of each other (up to an exact symmetry) are one twin,
-    the best aligned; a turn that close to the identity or to an exact symmetry is
-    none.
+
+def detect_symmetry(model: Surface, tolerance: float | None = None) -> SymmetryGroup:
+    """The rotations about the centroid that map the surface onto itself (module docstring).
+
+    Parameters
+    ----------
+    model : Surface
+    tolerance : float, optional
+        Largest distance (m) of the mapped samples (99th percentile) to the
+        surface; default 0.5 % of the longest side.
 
     Returns
     -------
-    NearSymmetries
-        Best aligned first; empty for a part with none.
+    SymmetryGroup
+        ``source="detected"``; the trivial group for a part with no symmetry.
     """
-    cap = NEAR_RELATIVE_TOLERANCE * float(np.max(model.extents))
-    exact = symmetries(model)
-    axes = np.linalg.eigh(_surface_moment(model))[1].T
+    tol = RELATIVE_TOLERANCE * float(np.max(model.extents)) if tolerance is None else float(tolerance)
+    # A fixed subset of the samples is plenty to refute a rotation that is no symmetry.
     count = len(model.surface_points)
-    pick = np.random.default_rng(1).choice(count, min(count, NEAR_CHECK_POINTS), replace=False)
+    pick = np.random.default_rng(0).choice(count, min(count, CHECK_POINTS), replace=False)
     points = model.surface_points[pick]
     c = model.centroid
-    found: list[tuple[FloatArray, FloatArray, float, float]] = []
+    axes = candidate_axes(model)
+
+    def maps(rot: FloatArray) -> bool:
+        return maps_onto_itself(model, points, rot, tol)
+
+    revolution = [a for a in axes if all(maps(so3.exp(angle * a)) for angle in REVOLUTION_TEST_ANGLES)]
+    if revolution:
+        axis = revolution[0]
+        if len(revolution) > 1:
+            warnings.warn(
+                f"{model.name!r} turns onto itself about {len(revolution)} axes (a sphere?): its "
+                "orientation cannot be known; only one axis is treated as free",
+                SymmetryWarning,
+                stacklevel=2,
+            )
+        across = [b for b in axes if abs(float(b @ axis)) < 0.02] + [_perpendicular(axis)]
+        # With every spin about the axis in the group, one half turn across it is all of them.
+        flip = next((f for f in (so3.exp(math.pi * b) for b in across[:4]) if maps(f)), None)
+        rot = np.eye(3)[None] if flip is None else np.stack([np.eye(3), flip])
+        return SymmetryGroup(rot, c - rot @ c, axis, c.copy(), "detected")
+    found = [np.eye(3)]
     for axis in axes:
         for order in ORDERS:
-            for j in range(1, order):
-                rot = so3.exp((2.0 * math.pi * j / order) * axis)
-                if _near_any(exact, rot, [np.eye(3)], TWIN_SEPARATION):
-                    continue
-                # A turn that leaves most of the surface far away is no near-symmetry, aligned
-                # or not: only the centroid's shift needs the alignment.
-                moved = (points - c) @ rot.T + c
-                if np.median(surface_deviation(model, moved)) > 2.0 * cap:
-                    continue
-                rot_a, offset = _align(model, points[:ALIGN_POINTS], rot, cap)
-                dev = surface_deviation(model, (points - c) @ rot_a.T + c + offset)
-                med = float(np.median(dev))
-                if med < cap and not _near_any(exact, rot_a, [np.eye(3)], TWIN_SEPARATION):
-                    found.append((rot_a, offset, med, float(np.quantile(dev, 0.9))))
-    # Best aligned first: the 90th percentile tells a turn that moves one feature (a half
-    # turn of a plate) from one that moves whole sides (a quarter turn of it), where the
-    # median of both is about 0.
-    found.sort(key=lambda f: (f[3], f[2]))
-    kept: list[tuple[FloatArray, FloatArray, float, float]] = []
-    for motion in found:
-        # One twin per place the part can be turned to: turns closer than TWIN_SEPARATION
-        # (or than that to E S, E an exact symmetry) are one twin, the best aligned.
-        if not _near_any(exact, motion[0], [k[0] for k in kept], TWIN_SEPARATION):
-            kept.append(motion)
-    if not kept:
-        return NearSymmetries.none()
-    return NearSymmetries(
-        np.array([k[0] for k in kept]),
-        np.array([k[1] for k in kept]),
-        np.array([k[2] for k in kept]),
-        np.array([k[3] for k in kept]),
-    )
+            rot = so3.exp((2.0 * math.pi / order) * axis)
+            if not _contains(np.asarray(found), rot) and maps(rot):
+                found.append(rot)
+    group = _closure(found, model.name)
+    return SymmetryGroup(group, c - group @ c, source="detected")
 
 
-@functools.lru_cache(maxsize=16)
-def principal_turns(model: ObjectModel) -> FloatArray:
-    """The half turns and quarter turns about the surface's principal axes, ``(9, 3, 3)``.
+def candidate_axes(model: Surface) -> FloatArray:
+    """The principal axes of the surface and the normals of its largest planar faces, (k, 3), distinct.
 
-    Where a part is nearly symmetric, a wrong estimate is most often one of these turns
-    of the right one (a flipped box, a plate turned over): the renewed search of the
-    ``hypotheses`` estimator tries them from its best mode.
+    Axes within 1° of each other (either sign) are one.
     """
-    axes = np.linalg.eigh(_surface_moment(model))[1].T
-    angles = (math.pi, 0.5 * math.pi, -0.5 * math.pi)
-    return np.array([so3.exp(angle * axis) for angle in angles for axis in axes])
+    axes = list(np.linalg.eigh(surface_moment(model))[1].T)
+    for normal in _face_directions(model):
+        if all(abs(float(normal @ a)) < math.cos(math.radians(1.0)) for a in axes):
+            axes.append(normal)
+    return np.asarray(axes, dtype=np.float64)
 
 
-def surface_deviation(model: ObjectModel, points: FloatArray) -> FloatArray:
-    """Distance (m) of object-frame points ``(n, 3)`` to the surface, from the dense sample.
+def _face_directions(model: Surface) -> list[FloatArray]:
+    """Normals of the planar faces holding at least :data:`FACE_SHARE` of the area, largest first.
 
-    The larger of the distance to the nearest sample's tangent plane and the
-    distance to the nearest sample less the samples' spacing ``sqrt(area / n)``:
-    the plane alone calls a point in a face's plane but beyond its edge (over a
-    slot) on the surface; the sample alone adds its spacing to every distance.
+    Faces whose normals lie within :data:`FACE_ANGLE` of a seed face's (either sign)
+    are one face; the seeds are the largest faces not yet grouped, tried
+    ``4 FACE_CANDIDATES`` times at most (a smooth scan has no planar face at all).
     """
-    tree = model.point_tree
-    index, dist2 = kdtree.nearest(points, tree, np.full(len(points), -1, dtype=np.int64))
-    plane = np.abs(np.einsum("ij,ij->i", points - tree.points[index], tree.normals[index]))
-    spacing = math.sqrt(model.area / len(model.surface_points))
-    return np.asarray(np.maximum(plane, np.sqrt(dist2) - spacing), dtype=np.float64)
-
-
-def _near_any(exact: FloatArray, rot: FloatArray, others: list[FloatArray], angle: float) -> bool:
-    """Whether ``rot`` is within ``angle`` (radians) of ``E S``, ``E`` exact, ``S`` one of ``others``."""
-    if not others:
-        return False
-    products = np.einsum("eij,sjk->esik", exact, np.asarray(others)).reshape(-1, 3, 3)
-    return bool(np.any(so3.angle(products @ rot.T) < angle))
-
-
-def _align(
-    model: ObjectModel, points: FloatArray, rot: FloatArray, cap: float
-) -> tuple[FloatArray, FloatArray]:
-    """The motion ``p -> R (p - c) + c + o`` from ``R = rot, o = 0``, refined: trimmed point-to-plane.
-
-    Only the samples that land within ``cap`` of the surface pull (the feature's
-    do not: they have nothing to land on). The step ``(phi, dt)`` moves a point
-    ``m = R (p - c) + c + o`` to ``m + phi x R (p - c) + dt``.
-    """
-    c = model.centroid
-    tree = model.point_tree
-    offset = np.zeros(3)
-    for _ in range(ALIGN_STEPS):
-        arm = (points - c) @ rot.T
-        moved = arm + c + offset
-        index, _ = kdtree.nearest(moved, tree, np.full(len(moved), -1, dtype=np.int64))
-        normal = tree.normals[index]
-        r = np.einsum("ij,ij->i", moved - tree.points[index], normal)
-        # Trimmed: the feature's samples, with nothing to land on, would pull the rest off.
-        use = np.abs(r) < min(cap, max(TRIM * float(np.median(np.abs(r))), 1e-4))
-        if np.count_nonzero(use) < 6:
+    tri = model.vertices[model.faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    doubled = np.linalg.norm(cross, axis=1)
+    valid = doubled > 0
+    normals = cross[valid] / doubled[valid, None]
+    area = doubled[valid] / doubled[valid].sum()
+    free = np.ones(len(area), dtype=bool)
+    order = np.argsort(-area, kind="stable")
+    found: list[tuple[float, FloatArray]] = []
+    cos = math.cos(FACE_ANGLE)
+    seeds = 0
+    for seed in order:
+        if len(found) >= FACE_CANDIDATES or seeds >= 4 * FACE_CANDIDATES:
             break
-        jac = np.concatenate([np.cross(arm[use], normal[use]), normal[use]], axis=1)
-        step = np.linalg.lstsq(jac, -r[use], rcond=None)[0]
-        rot = so3.exp(step[:3]) @ rot
-        offset = offset + step[3:]
-        if np.linalg.norm(step[:3]) + 100.0 * np.linalg.norm(step[3:]) < 1e-7:
-            break
-    return rot, offset
+        if not free[seed]:
+            continue
+        seeds += 1
+        dots = normals @ normals[seed]
+        member = free & (np.abs(dots) > cos)
+        free &= ~member
+        share = float(area[member].sum())
+        if share >= FACE_SHARE:
+            signed = normals[member] * np.sign(dots[member])[:, None]
+            mean = area[member] @ signed
+            found.append((share, mean / np.linalg.norm(mean)))
+    found.sort(key=lambda f: -f[0])
+    return [f[1] for f in found]
 
 
-def _surface_moment(model: ObjectModel) -> FloatArray:
+def _perpendicular(axis: FloatArray) -> FloatArray:
+    """A unit vector perpendicular to ``axis``: across it from the model axis least aligned with it."""
+    other = np.eye(3)[int(np.argmin(np.abs(axis)))]
+    v = np.cross(axis, other)
+    return np.asarray(v / np.linalg.norm(v), dtype=np.float64)
+
+
+def surface_moment(model: Surface) -> FloatArray:
     """The surface's second moment about the centroid, exact per triangle, (3, 3).
 
     For a triangle of area ``A`` and corners ``a, b, c``:
@@ -299,10 +407,11 @@ def _surface_moment(model: ObjectModel) -> FloatArray:
     return np.asarray(np.einsum("f,fij->ij", area / 12.0, outer), dtype=np.float64)
 
 
-def _maps_onto_itself(model: ObjectModel, points: FloatArray, rot: FloatArray, tolerance: float) -> bool:
+def maps_onto_itself(model: Surface, points: FloatArray, rot: FloatArray, tolerance: float) -> bool:
     """Whether the 99th percentile of the moved samples' distances to the surface is below ``tolerance``.
 
-    The distance is to the nearest sample's tangent plane: free of the samples'
+    The samples ``points`` (object frame) turn by ``rot`` about the centroid. The
+    distance is to the nearest sample's tangent plane: free of the samples'
     spacing. The samples are searched a chunk at a time: once ``n - j`` of them lie
     beyond the tolerance, with ``j = floor(0.99 (n - 1))``, the two order statistics
     that the percentile interpolates between lie beyond it too, so the rotation fails
@@ -323,46 +432,174 @@ def _maps_onto_itself(model: ObjectModel, points: FloatArray, rot: FloatArray, t
     return bool(np.quantile(distances, QUANTILE) < tolerance)
 
 
-def _contains(group: list[FloatArray], rot: FloatArray) -> bool:
-    return any(np.allclose(g, rot, atol=1e-6) for g in group)
+def _contains(group: FloatArray, rot: FloatArray) -> bool:
+    """Whether ``rot`` is within 1e-4 rad of an element of ``group`` (S, 3, 3)."""
+    return bool(np.any(so3.angle(group @ rot.T) < 1e-4))
 
 
-def _closure(generators: list[FloatArray]) -> FloatArray:
-    """The set of all products of ``generators`` (a finite group of rotations), identity first."""
+def _closure(generators: list[FloatArray], name: str) -> FloatArray:
+    """All products of ``generators`` (a finite group of rotations), identity first.
+
+    Elements within 1e-4 rad are one (a mesh's axes carry round-off); past
+    :data:`MAX_ORDER` elements the generators do not close, and the group is cut
+    to them with a warning.
+    """
     group = np.eye(3)[None]
     frontier = list(generators)
     while frontier:
         rot = frontier.pop()
-        if np.any(np.all(np.abs(group - rot) < 1e-6, axis=(1, 2))):
+        if _contains(group, rot):
             continue
+        if len(group) >= MAX_ORDER:
+            warnings.warn(
+                f"the turns that map {name!r} onto itself do not close into a group of at most "
+                f"{MAX_ORDER}; only the {len(generators)} found are used (declare the group if it is known)",
+                SymmetryWarning,
+                stacklevel=3,
+            )
+            others = [g for g in generators if so3.angle(g) > 1e-4]
+            return np.concatenate([np.eye(3)[None], np.asarray(others).reshape(-1, 3, 3)])
         group = np.concatenate([group, rot[None]])
         frontier.extend(rot @ g for g in generators)
     return group
 
 
-def nearest_equivalent(estimate: Pose, truth: Pose, symmetric: FloatArray, centroid: FloatArray) -> Pose:
-    """The symmetric equivalent of ``truth`` nearest to ``estimate`` in rotation.
+# declaration ----------------------------------------------------------------------
+
+
+def symmetry_from(declared: Any, model: Surface) -> SymmetryGroup:
+    """The group a user declares, checked against the model.
 
     Parameters
     ----------
-    estimate, truth : Pose
-    symmetric : ndarray, shape (S, 3, 3)
-        The mesh's symmetries (:func:`symmetries`).
-    centroid : ndarray, shape (3,)
-        The model's area centroid (object frame), which every equivalent keeps in place.
+    declared : str or mapping or None
+        ``None`` or ``"detect"``: :func:`detect_symmetry`. A short form
+        (:data:`SHORT_FORMS`), or a BOP ``models_info.json`` entry (a mapping with
+        ``symmetries_discrete`` and/or ``symmetries_continuous``; an entry with
+        neither declares no symmetry).
+    model : Surface
 
-    Returns
-    -------
-    Pose
-        ``(R S, t + R c - R S c)`` for the ``S`` whose rotation is nearest to the
-        estimate's; ``truth`` itself when the mesh has no symmetry.
+    Raises
+    ------
+    InputError
+        A form not understood, a matrix that is no rotation, or an element that moves
+        the part's centroid by more than 2 % of its longest side (a declaration in
+        metres, or in another frame).
     """
-    if len(symmetric) <= 1:
-        return truth
-    rot = truth.rotation @ symmetric
-    angles = so3.angle(estimate.rotation.T[None] @ rot)
-    best = int(np.argmin(angles))
-    if best == 0:
-        return truth
-    r = rot[best]
-    return Pose(quaternion_from_matrix(r), truth.translation + truth.rotation @ centroid - r @ centroid)
+    if declared is None or declared == "detect":
+        return detect_symmetry(model)
+    if isinstance(declared, str):
+        return _from_short_form(declared.strip(), model)
+    if isinstance(declared, Mapping):
+        return _from_bop(declared, model)
+    raise InputError(
+        f"a symmetry is declared as a short form ({', '.join(SHORT_FORMS)}) or a BOP models_info "
+        f"entry; received {type(declared).__name__}"
+    )
+
+
+def _axis_of(text: str) -> FloatArray:
+    named = {"x": 0, "y": 1, "z": 2}
+    if text in named:
+        return np.eye(3)[named[text]]
+    try:
+        axis = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        axis = np.zeros(0)
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
+        raise InputError(f"a symmetry axis is x, y, z or three numbers 'ax,ay,az'; received {text!r}")
+    return np.asarray(axis / np.linalg.norm(axis), dtype=np.float64)
+
+
+def _from_short_form(text: str, model: Surface) -> SymmetryGroup:
+    c = model.centroid
+    kind, _, rest = text.partition(":")
+    if kind == "none" and not rest:
+        return SymmetryGroup.trivial("declared")
+    if kind in ("revolution", "cylinder") and rest:
+        axis = _axis_of(rest)
+        rot = [np.eye(3)] + ([so3.exp(math.pi * _perpendicular(axis))] if kind == "cylinder" else [])
+        rotations = np.asarray(rot)
+        return SymmetryGroup(rotations, c - rotations @ c, axis, c.copy(), "declared")
+    if kind in ("cyclic", "dihedral"):
+        order, _, axis_text = rest.partition(":")
+        if not order.isdigit() or not 2 <= int(order) <= 60 or not axis_text:
+            raise InputError(
+                f"{kind} symmetry is written {kind}:N:AXIS with N from 2 to 60; received {text!r}"
+            )
+        axis = _axis_of(axis_text)
+        generators = [so3.exp((2.0 * math.pi / int(order)) * axis)]
+        if kind == "dihedral":
+            generators.append(so3.exp(math.pi * _perpendicular(axis)))
+        rotations = _closure(generators, model.name)
+        return SymmetryGroup(rotations, c - rotations @ c, source="declared")
+    raise InputError(
+        f"unknown symmetry {text!r}; the short forms are {', '.join(SHORT_FORMS)} (or a BOP entry)"
+    )
+
+
+def _rotation_of(values: Any, what: str) -> tuple[FloatArray, FloatArray]:
+    """A BOP 4x4 (16 numbers, row-major; or 4 rows) as a rotation and an offset in metres."""
+    try:
+        matrix = np.asarray(values, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be 16 numbers (a row-major 4x4 matrix); received {values!r}") from None
+    if not np.all(np.isfinite(matrix)):
+        raise InputError(f"{what} holds a non-finite number")
+    rot = matrix[:3, :3]
+    # BOP files round their matrices: orthonormalised, but a matrix far from a rotation is refused.
+    u, _, vt = np.linalg.svd(rot)
+    nearest = u @ vt
+    if np.linalg.det(nearest) < 0 or np.max(np.abs(nearest - rot)) > 1e-3:
+        raise InputError(f"{what} is no rotation (its 3x3 block is not orthonormal with determinant 1)")
+    return nearest, matrix[:3, 3] / 1000.0
+
+
+def _from_bop(entry: Mapping[str, Any], model: Surface) -> SymmetryGroup:
+    known = {"symmetries_discrete", "symmetries_continuous"}
+    c = model.centroid
+    allowed = DECLARED_SHARE * float(np.max(model.extents))
+    discrete = entry.get("symmetries_discrete", []) or []
+    continuous = entry.get("symmetries_continuous", []) or []
+    if not isinstance(discrete, list) or not isinstance(continuous, list):
+        raise InputError(f"{sorted(known)} are lists in BOP's models_info format")
+    rotations, offsets = [np.eye(3)], [np.zeros(3)]
+    for i, values in enumerate(discrete):
+        rot, off = _rotation_of(values, f"symmetries_discrete[{i}]")
+        moved = float(np.linalg.norm(rot @ c + off - c))
+        if moved > allowed:
+            raise InputError(
+                f"symmetries_discrete[{i}] moves the part's centroid by {1000 * moved:.1f} mm: a symmetry "
+                "keeps it in place (translations are in millimetres, in the model's frame)"
+            )
+        if not _contains(np.asarray(rotations), rot):
+            rotations.append(rot)
+            offsets.append(off)
+    axis = point = None
+    if len(continuous) > 1:
+        raise InputError("more than one continuous axis (a sphere) is not supported; declare one")
+    if continuous:
+        item = continuous[0]
+        if not isinstance(item, Mapping) or "axis" not in item:
+            raise InputError('symmetries_continuous[0] is {"axis": [ax, ay, az], "offset": [x, y, z] in mm}')
+        axis = _axis_of(",".join(str(float(v)) for v in np.ravel(item["axis"])))
+        try:
+            point = np.asarray(item.get("offset", [0.0, 0.0, 0.0]), dtype=np.float64).reshape(3) / 1000.0
+        except (TypeError, ValueError):
+            raise InputError("symmetries_continuous[0].offset is three numbers, millimetres") from None
+        off_axis = float(np.linalg.norm(c - point - float((c - point) @ axis) * axis))
+        if off_axis > allowed:
+            raise InputError(
+                f"the declared axis passes {1000 * off_axis:.1f} mm from the part's centroid: an axis "
+                "of revolution passes through it (its offset is in millimetres, model frame)"
+            )
+        for i, rot in enumerate(rotations[1:], start=1):
+            if abs(abs(float(axis @ rot @ axis)) - 1.0) > 1e-3:
+                raise InputError(
+                    f"symmetries_discrete[{i - 1}] does not map the continuous axis onto itself; "
+                    "with an axis, list only the half turns across it"
+                )
+    rot_all = _closure(rotations[1:], model.name)
+    # The offsets that keep the centroid exactly (the declared ones do within the check above),
+    # also for the products the closure adds.
+    return SymmetryGroup(rot_all, c - rot_all @ c, axis, None if point is None else point, "declared")

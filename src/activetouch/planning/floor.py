@@ -27,11 +27,13 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from ..estimation.information import information_rows
+from ..estimation.modes import up_to_symmetry
 from ..estimation.prior import Prior
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.so3 import skew
 from ..objects.model import ObjectModel
+from ..objects.symmetry import SymmetryGroup
 
 __all__ = ["cramer_rao", "floor_rms"]
 
@@ -49,6 +51,7 @@ def cramer_rao(
     min_cos: float = 0.3,
     probe_radius: float = 0.0,
     normal_noise: float | None = None,
+    group: SymmetryGroup | None = None,
 ) -> FloatArray:
     """Cramér-Rao bound (6, 6) at ``pose`` for touches along the given rays.
 
@@ -72,6 +75,10 @@ def cramer_rao(
         Each touch also measured its normal with this s.d. (radians): it adds
         ``κ (I - n nᵀ)`` to the rotation block, ``n`` the touched face's normal (the
         estimator's model of a normal), ``κ = 1 / s.d.²``.
+    group : SymmetryGroup, optional
+        The part's symmetry: with an axis of revolution, whose spin no touch measures,
+        the bound is on the other five directions (zero along the spin; the Schur
+        complement, :func:`~activetouch.estimation.modes.up_to_symmetry`).
 
     Returns
     -------
@@ -103,6 +110,10 @@ def cramer_rao(
     if prior is not None:
         _, jac = prior.residual(pose.rotation[None], pose.translation[None], model.centroid)
         info += jac[0].T @ jac[0]
+    if group is not None and group.continuous:
+        return np.asarray(
+            up_to_symmetry(info[None], pose.rotation[None], group, False)[0][0], dtype=np.float64
+        )
     try:
         cov = np.linalg.inv(symmetrize(info))
     except np.linalg.LinAlgError:

@@ -35,6 +35,7 @@ from ..estimation.bank_options import HypothesesOptions
 from ..estimation.belief import PoseBelief
 from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals, contact_information, information_rows
+from ..estimation.modes import free_directions
 from ..estimation.prior import Prior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
@@ -60,6 +61,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: Information (rad⁻²) the look-ahead gives the spin about a free axis of the part's symmetry:
+#: a s.d. of 0.1 mrad, so that no touch's row along it changes the criteria.
+FREE_INFORMATION = 1e8
 #: The beliefs a user chooses (``"mixture"`` comes with the ``mi`` criterion, never alone).
 BELIEFS = ("tiqf", "6d")
 
@@ -485,8 +489,17 @@ class GaussianModel(BeliefModel):
         self, pose: Pose, contacts: FloatArray, prior: Prior, normals: ContactNormals | None = None
     ) -> FloatArray:
         """Information (6, 6) at ``pose``: prior plus point-to-plane information of ``contacts``
-        (and of their measured normals)."""
-        return contact_information(self.model, pose, contacts, self.noise, prior, self.options, normals)
+        (and of their measured normals).
+
+        About a free axis of the part's symmetry group (``options.symmetry``) the spin is
+        counted as known (:data:`FREE_INFORMATION`): no touch can measure it, so the
+        look-ahead gives no value to a touch for it, on a faceted mesh neither.
+        """
+        info = contact_information(self.model, pose, contacts, self.noise, prior, self.options, normals)
+        if self.options.symmetry and self.model.symmetry.continuous:
+            v = free_directions(self.model.symmetry, pose.rotation[None])[0]
+            info = info + FREE_INFORMATION * (v.T @ v)
+        return info
 
     def candidate_rows(self, pose: Pose, candidates: Candidates) -> FloatArray:
         """Whitened measurement rows ``g / σ`` (B, 6) of the candidates' predicted contacts."""

@@ -23,6 +23,7 @@ from activetouch.estimation.modes import (
     sobol_normal_draws,
 )
 from activetouch.experiment.config import ExperimentConfig
+from activetouch.geometry import so3
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
@@ -126,10 +127,50 @@ def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
         reported_t,
         math.radians(5.0),
         0.005,
+        np.zeros(3),
+        False,
     )
     count = mass_within(*args)
     assert 0 < count < len(z)
     assert count == reference.mass_within(*args)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_mass_up_to_a_spin_counts_what_a_numeric_search_counts(seed: int) -> None:
+    # A mode spun far about the axis from the reported pose: the closed-form spin of the
+    # kernel must find the equivalent a grid-and-refine search finds, draw by draw.
+    rng = np.random.default_rng(10 + seed)
+    spread = rng.normal(size=(6, 6)) * np.array([0.05] * 3 + [0.004] * 3)[:, None]
+    cov = spread @ spread.T
+    values, vectors = np.linalg.eigh(cov)
+    root = vectors * np.sqrt(values)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    centroid = rng.normal(scale=0.05, size=3)
+    mode = at.Pose.from_rotvec(rng.normal(size=3))
+    spun = mode.rotation @ so3.exp(rng.uniform(0.5, 3.0) * axis)
+    reported_rot = so3.exp(rng.normal(scale=0.04, size=3)) @ spun
+    u = mode.translation + mode.rotation @ centroid
+    reported_t = u - reported_rot @ centroid + rng.normal(scale=0.002, size=3)
+    z = gaussian_draws()[:256]
+    args = (
+        z,
+        root,
+        mode.rotation,
+        u,
+        centroid,
+        reported_rot,
+        reported_t,
+        math.radians(5.0),
+        0.005,
+        axis,
+        True,
+    )
+    count = mass_within(*args)
+    assert 0 < count < len(z)
+    assert count == reference.mass_within(*args)
+    # Without the spin the same draws are all far off: the spin is what counts them.
+    assert mass_within(*args[:-2], np.zeros(3), False) == 0
 
 
 def test_two_equal_modes_are_found_and_share_the_weight() -> None:

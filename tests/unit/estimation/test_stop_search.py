@@ -16,7 +16,7 @@ from activetouch.estimation.hypotheses import HypothesisFilter, _objective
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
-from activetouch.objects.symmetry import principal_turns
+from activetouch.objects.near_symmetry import principal_turns
 from activetouch.sensors import SimulatedSensor
 from tests.helpers import lopsided_box, pose_from_rotvec, touch_randomly
 

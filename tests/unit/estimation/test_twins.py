@@ -14,8 +14,8 @@ from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.objects.near_symmetry import near_symmetries
 from activetouch.objects.shapes import BUILTIN
-from activetouch.objects.symmetry import near_symmetries, symmetries
 from activetouch.planning.options import PlannerOptions
 from activetouch.planning.planner import NextBestTouch
 
@@ -39,7 +39,7 @@ def _exact_deviations(model: at.ObjectModel, rot: np.ndarray, offset: np.ndarray
 
 
 def test_the_notched_box_has_three_half_turn_twins_and_no_exact_symmetry(box: at.ObjectModel) -> None:
-    assert len(symmetries(box)) == 1  # the slot breaks every symmetry of the block
+    assert box.symmetry.is_trivial  # the slot breaks every symmetry of the block
     found = near_symmetries(box)
     close = found.within(0.001, 10)
     assert len(close) == 3
@@ -67,11 +67,11 @@ def test_an_asymmetric_lump_is_far_from_any_twin(box: at.ObjectModel, potato: at
 def test_the_true_cylinder_flat_keeps_its_exact_half_turn() -> None:
     v, f = BUILTIN["flatted-cylinder"]()
     model = at.ObjectModel(v, f, name="flatted")
-    assert len(symmetries(model)) == 2
+    assert len(model.symmetry.rotations) == 2 and not model.symmetry.continuous
     twins = near_symmetries(model)
     # Turns about the axis move only the flat; none of them is the exact symmetry.
     assert len(twins.within(0.001, 10)) >= 3
-    exact = symmetries(model)[1]
+    exact = model.symmetry.rotations[1]
     for rot in twins.rotations:
         assert so3.angle(rot @ exact.T) > math.radians(30.0)
 
