@@ -265,10 +265,15 @@ def up_to_symmetry(
         if a_vv > tiny:
             a_cv = basis.T @ info @ vk
             a_cc = a_cc - np.outer(a_cv, a_cv) / a_vv
-        inner = laplace_covariances(a_cc[None])[0]
-        sign, det = np.linalg.slogdet(inner)
-        logdet[k] = det if sign > 0 else -np.inf
-        cov[k] = symmetrize(basis @ inner @ basis.T)
+        # The inverse from a clipped eigendecomposition, embedded through its square root:
+        # positive semi-definite to the last bit (the planner factors it), whatever the
+        # round-off of the complement.
+        values, vectors = np.linalg.eigh(symmetrize(a_cc))
+        floor = 1e-12 * max(float(values[-1]), 1e-300)
+        clipped = np.maximum(values, floor)
+        logdet[k] = -float(np.sum(np.log(clipped)))
+        root = basis @ (vectors / np.sqrt(clipped))
+        cov[k] = symmetrize(root @ root.T)
         orbit = 2.0 * math.pi if a_vv <= tiny else min(2.0 * math.pi, math.sqrt(2.0 * math.pi / a_vv))
         extra[k] = math.log(orbit) + count
     return cov, logdet, extra

@@ -71,7 +71,13 @@ def hit_probability(
     """
     key = np.frombuffer(np.concatenate([pose.quaternion, pose.translation, cov.ravel()]).tobytes(), np.uint32)
     rng = np.random.default_rng(key)
-    chol = np.linalg.cholesky(symmetrize(cov) + CHOLESKY_JITTER * np.eye(6))
+    try:
+        chol = np.linalg.cholesky(symmetrize(cov) + CHOLESKY_JITTER * np.eye(6))
+    except np.linalg.LinAlgError:
+        # Singular beyond the jitter's reach (no variance about a free axis of revolution,
+        # round-off of a wide mode's): a symmetric square root with the negative parts clipped.
+        values, vectors = np.linalg.eigh(symmetrize(cov))
+        chol = vectors * np.sqrt(np.maximum(values, 0.0))
     e = rng.standard_normal((samples, 6)) @ chol.T
     local_o, local_d = _rays_at_draws(e, pose.rotation, pose.translation, model.centroid, origins, directions)
     hit = model.first_triangles(local_o, local_d, radius=probe_radius) >= 0

@@ -9,6 +9,7 @@ planner (whose belief model turns the estimate into what it scores), the same pr
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -93,6 +94,10 @@ class Tracker:
             seed=seed,
         )
         self._planning = {"tiqf_options": tiqf_options, **(planner or {})}
+        if not hypotheses_options.symmetry:
+            # The planner plans up to the same symmetry as the estimator estimates.
+            base = self._planning.get("hypotheses_options", HypothesesOptions())
+            self._planning["hypotheses_options"] = replace(base, symmetry=False)
         self._n_candidates = n_candidates
         self.planner: NextBestTouch | RandomTouch = make_planner(
             model, policy, n_candidates, **self._planning

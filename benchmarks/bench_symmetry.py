@@ -1,0 +1,165 @@
+"""Symmetric parts: is the pose right up to the part's symmetry, and does the session say so?
+
+``python benchmarks/bench_symmetry.py run OUT [--only NAME ...] [--off]`` runs paired
+sweeps (one folder each, the same seed: run ``r`` of every sweep has the same true pose,
+initial error and first rays), hypotheses only, 30 touches, the shapes at their own
+sizes (3 to 20 cm). ``--off`` runs the estimator and planner without the group
+(``HypothesesOptions(symmetry=False)``): the "before" of the same runs. Errors are up
+to each part's true group in both (the detected one: the built-in shapes' groups are
+known, and ``tests/unit/objects/test_symmetry.py`` checks that detection finds them).
+
+- ``sym-{point,ball}-{global,local}``: the symmetric shapes (``cylinder``, ``bottle``,
+  ``cone``, ``box``, ``hex-prism``), σ 1 mm, the point probe (30 runs) or Bullet's 5 mm
+  ball (10 runs, its centre given);
+- ``sym-s5-{global,local}``: the same at σ 5 mm, point probe, 15 runs;
+- ``near-point-{global,local}``: the near-symmetric shapes (``notched-box``,
+  ``flatted-cylinder``, ``holed-plate``) at 0.15 m, point probe, σ 1 mm, 30 runs;
+- ``asym-local``: the bunny and the potato at 0.15 m, 10 runs (their rows must not change).
+
+Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation.
+
+``python benchmarks/bench_symmetry.py compare AFTER BEFORE`` prints one row per sweep
+and shape: right up to symmetry at 30 touches, confident of those, confident and more
+than 10° off (ever, and at the end), success at the first stop ≥ 0.9, and the median
+touches to it. Needs the ``physics`` extra for the ball's sweeps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+SYMMETRIC = ("cylinder", "bottle", "cone", "box", "hex-prism")
+NEAR = ("notched-box", "flatted-cylinder", "holed-plate")
+LOCAL = {"policies": ("dopt",)}
+GLOBAL = {"policies": ("mi",), "init_rotation_deg": 180.0, "random_touches": 5}
+BALL = {"sensor": "bullet", "probe_radius": 0.005}
+
+
+def sweeps() -> dict[str, dict[str, Any]]:
+    """Every sweep's configuration, by folder name."""
+    out: dict[str, dict[str, Any]] = {}
+    for where, start in (("global", GLOBAL), ("local", LOCAL)):
+        out[f"sym-point-{where}"] = {**start, "objects": SYMMETRIC, "runs": 30, "noise": 0.001}
+        out[f"near-point-{where}"] = {**start, "objects": NEAR, "runs": 30, "noise": 0.001, "scale_to": 0.15}
+        out[f"sym-s5-{where}"] = {**start, "objects": SYMMETRIC, "runs": 15, "noise": 0.005}
+        out[f"sym-ball-{where}"] = {**start, **BALL, "objects": SYMMETRIC, "runs": 10, "noise": 0.001}
+    out["asym-local"] = {**LOCAL, "objects": ("bunny", "potato"), "runs": 10, "noise": 0.001, "scale_to": 0.15}
+    return out
+
+
+def run(out: Path, only: list[str], workers: int, off: bool) -> None:
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.sweep import run_experiment
+
+    for name, settings in sweeps().items():
+        if only and name not in only:
+            continue
+        folder = out / name
+        config = ExperimentConfig(
+            estimators=("hypotheses",), touches=30, hypotheses={"symmetry": False} if off else {}, **settings
+        )
+        start = time.perf_counter()
+        report = run_experiment(config, folder, workers=workers, resume=(folder / "results.csv").exists())
+        took = time.perf_counter() - start
+        print(f"{name}: {report.episodes} episodes, {len(report.failures)} failed, {took:.0f} s", flush=True)
+
+
+def _runs(results: Any) -> dict[tuple[str, int], list[int]]:
+    """Each (object, run)'s row indices, in touch order."""
+    cols = results.columns
+    runs: dict[tuple[str, int], list[int]] = {}
+    for i, key in enumerate(zip(cols["object"].tolist(), cols["run"].astype(int).tolist(), strict=True)):
+        runs.setdefault(key, []).append(i)
+    for rows in runs.values():
+        rows.sort(key=lambda i: cols["touch"][i])
+    return runs
+
+
+def summarise(results: Any, obj: str) -> dict[str, Any]:
+    """One shape's figures: at the end, at the first stop >= 0.9, and confidently wrong."""
+    from activetouch.report.metrics import success
+
+    cols = results.columns
+    ok = success(cols["rotation_error_deg"], cols["position_error_m"])
+    conf = cols["confidence"].astype(float)
+    rot = cols["rotation_error_deg"].astype(float)
+    out = {"runs": 0, "right": 0, "sure_right": 0, "wrong_end": 0, "ever": 0, "stops": 0, "stop_ok": 0, "touches": []}
+    for (name, _), rows in _runs(results).items():
+        if name != obj:
+            continue
+        last = rows[-1]
+        out["runs"] += 1
+        out["right"] += bool(ok[last])
+        out["sure_right"] += bool(ok[last] and conf[last] >= 0.9)
+        out["wrong_end"] += bool(conf[last] >= 0.9 and rot[last] > 10.0)
+        out["ever"] += any(conf[i] >= 0.9 and rot[i] > 10.0 for i in rows)
+        stop = next((i for i in rows if conf[i] >= 0.9), None)
+        if stop is not None:
+            out["stops"] += 1
+            out["stop_ok"] += bool(ok[stop])
+            out["touches"].append(int(cols["touch"][stop]))
+    return out
+
+
+def _median(values: list[int]) -> str:
+    return f"{sorted(values)[len(values) // 2]}" if values else "–"
+
+
+def compare(after: Path, before: Path) -> None:
+    from activetouch.report.results import load_results
+    from activetouch.report.statistics import wilson_interval
+
+    print(
+        "| sweep | shape | runs | right at 30 | confident of the right | confident and > 10° off (ever) "
+        "| success at the first stop ≥ 0.9 (95 % Wilson of after) | median touches to it |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, settings in sweeps().items():
+        if not ((after / name / "results.csv").exists() and (before / name / "results.csv").exists()):
+            continue
+        a_res, b_res = load_results(after / name), load_results(before / name)
+        for obj in (*settings["objects"], "all"):
+            objs = settings["objects"] if obj == "all" else (obj,)
+            a = _sum(summarise(a_res, o) for o in objs)
+            b = _sum(summarise(b_res, o) for o in objs)
+            _, lo, hi = wilson_interval(a["stop_ok"], a["stops"]) if a["stops"] else (0, math.nan, math.nan)
+            print(
+                f"| {name} | {obj} | {a['runs']} | {b['right']} → {a['right']} "
+                f"| {b['sure_right']}/{b['right']} → {a['sure_right']}/{a['right']} | {b['ever']} → {a['ever']} "
+                f"| {b['stop_ok']}/{b['stops']} → {a['stop_ok']}/{a['stops']} ({100 * lo:.0f}-{100 * hi:.0f} %) "
+                f"| {_median(b['touches'])} → {_median(a['touches'])} |"
+            )
+
+
+def _sum(parts: Any) -> dict[str, Any]:
+    total: dict[str, Any] = {}
+    for part in parts:
+        for key, value in part.items():
+            total[key] = total.get(key, [] if isinstance(value, list) else 0) + value
+    return total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("out", type=Path)
+    r.add_argument("--only", nargs="*", default=[])
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--off", action="store_true", help="without the symmetry group (the before)")
+    c = sub.add_parser("compare")
+    c.add_argument("after", type=Path)
+    c.add_argument("before", type=Path)
+    args = parser.parse_args()
+    if args.command == "run":
+        run(args.out, args.only, args.workers, args.off)
+    else:
+        compare(args.after, args.before)
+
+
+if __name__ == "__main__":
+    main()
