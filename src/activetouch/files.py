@@ -43,6 +43,7 @@ __all__ = [
     "read_contacts",
     "read_misses",
     "read_pose",
+    "read_symmetry",
     "read_touches",
 ]
 
@@ -338,3 +339,50 @@ def pose_from_dict(data: Any, where: str = "pose") -> Pose:
 def pose_to_dict(pose: Pose) -> dict[str, Any]:
     """JSON-ready form of a pose (:meth:`Pose.to_dict`): translation (m), quaternion (w, x, y, z), matrix."""
     return pose.to_dict()
+
+
+#: The keys of a BOP ``models_info.json`` entry that declare a symmetry.
+_BOP_SYMMETRY_KEYS = ("symmetries_discrete", "symmetries_continuous")
+
+
+def read_symmetry(text: str) -> str | dict[str, Any] | None:
+    """A declared symmetry from a command-line value: a short form, or a BOP ``models_info.json``.
+
+    ``"detect"`` gives ``None`` (detect it). A short form (``none``, ``revolution:z``,
+    ``cyclic:4:z`` ...) is returned as is, checked against the mesh later. An existing
+    file, or ``FILE:ID``, is read as BOP's ``models_info.json`` (``{id: entry}``: the
+    entry ``ID``, or the only one) or as one entry; the entry's symmetry keys are
+    returned (``symmetries_discrete``: 4x4 row-major with translations in mm;
+    ``symmetries_continuous``: axis and offset in mm).
+    """
+    value = text.strip()
+    if value == "detect":
+        return None
+    name, key = value, None
+    if not Path(value).is_file() and ".json:" in value:
+        name, _, key = value.rpartition(":")
+    if not Path(name).is_file():
+        if name.endswith(".json"):
+            raise InputError(f"{name}: no such file (a BOP models_info.json, or FILE:ID)")
+        return value
+    file, body = _read_text(name)
+    try:
+        data = json.loads(body)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{file}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{file}: a models_info.json is a JSON object of models (or one model's entry)")
+    if not any(k in data for k in (*_BOP_SYMMETRY_KEYS, "diameter")):
+        ids = sorted(data, key=lambda k: (len(k), k))
+        if key is None and len(ids) != 1:
+            more = ", ..." if len(ids) > 8 else ""
+            raise InputError(
+                f"{file} holds {len(ids)} models (ids {', '.join(ids[:8])}{more}); name one: {file}:ID"
+            )
+        chosen = ids[0] if key is None else key
+        if chosen not in data:
+            raise InputError(f"{file} has no model {chosen!r}; its ids are {', '.join(ids[:8])}")
+        data = data[chosen]
+        if not isinstance(data, dict):
+            raise InputError(f"{file}: model {chosen!r} is not a JSON object")
+    return {k: data[k] for k in _BOP_SYMMETRY_KEYS if k in data}

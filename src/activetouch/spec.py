@@ -78,6 +78,12 @@ class SessionSpec:
     planner_options : mapping
         Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
         (``forbidden_directions``, ``workspace``, ``max_incidence_deg``, ...).
+    symmetry : str or mapping or None
+        The part's symmetry group, declared: ``None`` or ``"detect"`` (detect it from
+        the mesh), ``"none"``, a short form such as ``"revolution:z"`` or
+        ``"cylinder:z"`` (:data:`~activetouch.objects.symmetry.SHORT_FORMS`), or a BOP
+        ``models_info.json`` entry (``symmetries_discrete`` / ``symmetries_continuous``,
+        millimetres). Checked against the mesh when the session starts; one mesh only.
     """
 
     mesh: str
@@ -94,6 +100,7 @@ class SessionSpec:
     tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
     planner_options: Mapping[str, Any] = field(default_factory=dict)
     probe_radius: float = 0.0
+    symmetry: str | Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.mesh, (list, tuple)) and all(isinstance(m, str) for m in self.mesh):
@@ -154,6 +161,18 @@ class SessionSpec:
         if not isinstance(self.planner_options, Mapping):
             raise InputError("planner_options must be a mapping of NextBestTouch keyword arguments")
         object.__setattr__(self, "planner_options", dict(self.planner_options))
+        if self.symmetry == "detect":
+            object.__setattr__(self, "symmetry", None)
+        if self.symmetry is not None:
+            if not isinstance(self.symmetry, (str, Mapping)):
+                raise InputError(
+                    "symmetry must be 'detect', 'none', a short form such as 'revolution:z', or a BOP "
+                    f"models_info entry; received {type(self.symmetry).__name__}"
+                )
+            if len(names) > 1:
+                raise InputError("a declared symmetry is for one mesh; a library's objects are detected")
+            if isinstance(self.symmetry, Mapping):
+                object.__setattr__(self, "symmetry", dict(self.symmetry))
 
     @property
     def meshes(self) -> tuple[str, ...]:
@@ -186,6 +205,7 @@ class SessionSpec:
             "tiqf_options": _fields(self.tiqf_options),
             "planner_options": dict(self.planner_options),
             "probe_radius": self.probe_radius,
+            "symmetry": self.symmetry,
         }
 
     @classmethod

@@ -239,6 +239,14 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         help="any HypothesesOptions field (repeatable), e.g. keep=32",
     )
     parser.add_argument(
+        "--symmetry",
+        default="detect",
+        metavar="SPEC",
+        help="the part's symmetry group: detect (default: from the mesh), none, revolution:AXIS (any "
+        "turn about AXIS: x, y, z or ax,ay,az), cylinder:AXIS (and a half turn across it), cyclic:N:AXIS, "
+        "dihedral:N:AXIS, or a BOP models_info.json (FILE, or FILE:ID); the estimate is then up to it",
+    )
+    parser.add_argument(
         "--tiqf-option",
         type=_option,
         action="append",
@@ -263,7 +271,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     from ..estimation.bank_options import HypothesesOptions
     from ..estimation.prior import PosePrior, Prior
     from ..estimation.tiqf import TIQFOptions
-    from ..files import read_pose
+    from ..files import read_pose, read_symmetry
     from ..spec import SessionSpec
 
     if args.table is not None and args.box is None:
@@ -313,6 +321,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         tiqf_options=TIQFOptions.build(None, **dict(args.tiqf_option)),
         planner_options=dict(args.planner_option),
         probe_radius=args.probe_radius,
+        symmetry=read_symmetry(args.symmetry),
     )
 
 
@@ -415,10 +424,18 @@ def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | N
         )
         return
     sd = np.sqrt(np.diag(e.covariance))
+    free = " (none about the free axis)" if len(e.free_axes) else ""
     print(
-        f"uncertainty    rotation s.d. {np.array2string(np.degrees(sd[:3]), precision=2)} deg, "
+        f"uncertainty    rotation s.d. {np.array2string(np.degrees(sd[:3]), precision=2)} deg{free}, "
         f"centroid s.d. {np.array2string(sd[3:] * 1e3, precision=2)} mm (of the estimate's mode)"
     )
+    if e.symmetry:
+        print(f"symmetry       {e.symmetry['description']}")
+    for axis in e.free_axes:
+        print(
+            f"free axis      [{axis[0]: .4f} {axis[1]: .4f} {axis[2]: .4f}] (world): any turn about it "
+            "is the same pose, and no touch can tell one from another"
+        )
     tolerance = f"{math.degrees(e.tolerance_rotation):g} deg / {e.tolerance_translation * 1e3:g} mm"
     sure = library if library is not None else e
     stop_at = session.summary()["stop_at"]
@@ -446,7 +463,8 @@ def _print_estimate(session: Any, noise_source: str, session_rows: list[int] | N
             f"probability {odds}"
         )
     if len(e.modes) == 1:
-        print("modes          1: no other pose fits the touches")
+        upto = ", up to the part's symmetry" if e.symmetry.get("label", "none") != "none" else ""
+        print(f"modes          1: no other pose fits the touches{upto}")
     else:
         words = "ambiguous: other poses fit too" if e.ambiguous else "the others are unlikely"
         weights = ", ".join(f"{m.weight:.2f}" for m in e.modes)

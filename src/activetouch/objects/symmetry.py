@@ -174,18 +174,20 @@ class SymmetryGroup:
         if self.axis is not None:
             axis = ", ".join(f"{v:.3g}" for v in np.round(self.axis, 6) + 0.0)
             extra = "" if len(self.rotations) == 1 else ", and a half turn across it"
-            return f"revolution about ({axis}) (the spin about it is free){extra} ({self.source})"
+            free = "in the model frame: the spin about it is free"
+            return f"revolution about ({axis}) {free}{extra} ({self.source})"
         if len(self.rotations) == 1:
             return f"none ({self.source})"
         return f"{len(self.rotations)} rotations onto itself ({self.source})"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: the label, the source, the free axis and the BOP form (:meth:`to_bop`)."""
+        """JSON-ready: the label, the description, the source, the axis and the BOP form (:meth:`to_bop`)."""
         return {
             "label": self.label,
+            "description": self.describe(),
             "source": self.source,
             "discrete": len(self.rotations),
-            "axis": None if self.axis is None else self.axis.tolist(),
+            "axis": None if self.axis is None else _clean(self.axis),
             **self.to_bop(),
         }
 
@@ -199,13 +201,13 @@ class SymmetryGroup:
         for rot, off in zip(self.rotations[1:], self.offsets[1:], strict=True):
             matrix = np.eye(4)
             matrix[:3, :3], matrix[:3, 3] = rot, 1000.0 * off
-            discrete.append(matrix.ravel().tolist())
+            discrete.append(_clean(matrix.ravel()))
         if discrete:
             out["symmetries_discrete"] = discrete
         if self.axis is not None:
             assert self.axis_point is not None  # set with the axis
             out["symmetries_continuous"] = [
-                {"axis": self.axis.tolist(), "offset": (1000.0 * self.axis_point).tolist()}
+                {"axis": _clean(self.axis), "offset": _clean(1000.0 * self.axis_point)}
             ]
         return out
 
@@ -275,6 +277,11 @@ class SymmetryGroup:
         if self.axis is None:
             return np.zeros((0, 3))
         return np.asarray((rotation @ self.axis)[None], dtype=np.float64)
+
+
+def _clean(values: FloatArray) -> list[float]:
+    """Numbers for JSON, round-off below 1e-12 made 0 (a file a person reads)."""
+    return [float(v) for v in np.where(np.abs(values) < 1e-12, 0.0, values)]
 
 
 def _turns(axis: FloatArray, theta: FloatArray) -> FloatArray:

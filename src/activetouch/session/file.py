@@ -23,17 +23,19 @@ from ..spec import SessionSpec
 __all__ = ["FORMAT", "VERSION", "read_one_object", "read_session_file", "write_json"]
 
 FORMAT = "activetouch-session"
-#: Version 5 (0.7.0) saves the objective's test, the renewed search and the soft miss;
+#: Version 6 (0.8.0) saves the symmetry group's use and declaration; version 5 (0.7.0)
+#: the objective's test, the renewed search and the soft miss;
 #: version 4 (0.5.0) the twins; version 3 (0.4.0)
 #: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
 #: flat) still load.
-VERSION = 5
-#: Options that came with versions 3 to 5 and change estimates or proposals, with the
+VERSION = 6
+#: Options that came with versions 3 to 6 and change estimates or proposals, with the
 #: values that reproduce a file saved before them: it reloads with the estimate (and the
 #: proposal) it was saved with.
 _BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
 _BEFORE_VERSION_4 = {"max_twins": 0}
 _BEFORE_VERSION_5 = {"objective_test": False, "recheck_draws": 0, "soft_miss": False}
+_BEFORE_VERSION_6 = {"symmetry": False}
 
 
 def write_json(file: Path, data: dict[str, Any]) -> Path:
@@ -75,13 +77,15 @@ def read_one_object(
     if "spec" in data:
         fields = dict(data["spec"])
         version = data.get("version", 2)
-        if version < 5:
+        if version < 6:
             earlier = {**_BEFORE_VERSION_3} if version < 3 else {}
             if version < 4:
                 earlier.update(_BEFORE_VERSION_4)
+            if version < 5:
+                earlier.update(_BEFORE_VERSION_5)
             fields["hypotheses_options"] = {
                 **earlier,
-                **_BEFORE_VERSION_5,
+                **_BEFORE_VERSION_6,
                 **(fields.get("hypotheses_options") or {}),
             }
         spec = SessionSpec.from_dict(fields)
@@ -126,6 +130,7 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
                 **_BEFORE_VERSION_3,
                 **_BEFORE_VERSION_4,
                 **_BEFORE_VERSION_5,
+                **_BEFORE_VERSION_6,
                 **_known(HypothesesOptions, data.get("hypotheses_options", {})),
             }
         ),

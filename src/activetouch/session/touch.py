@@ -102,6 +102,7 @@ class TouchSession:
             tiqf_options=tiqf_options if tiqf_options is not None else TIQFOptions(),
             planner_options=planner_options or {},
             probe_radius=probe_radius,
+            symmetry=model.declared_symmetry,
         )
         self._start(model, spec, evidence)
 
@@ -130,6 +131,9 @@ class TouchSession:
         return self._spec
 
     def _start(self, model: ObjectModel, spec: SessionSpec, evidence: EvidenceLog | None) -> None:
+        if spec.symmetry != model.declared_symmetry:
+            # The spec's declaration, on a copy: a shared model (the service's) stays as it was.
+            model = model.with_symmetry(spec.symmetry)
         initial_pose, prior = checks.session_prior(spec, model)
         info = estimator_info(spec.estimator)
         self._spec = spec
