@@ -321,8 +321,14 @@ class HypothesisFilter:
         if self._checked is None:
             return True
         checked_rot, checked_u, checked_contacts = self._checked
+        # Up to the part's symmetry: a best pose that turned into an equivalent has not moved.
+        turned = (
+            so3.angle(rot @ checked_rot.T)
+            if self.group.is_trivial
+            else self.group.angle(rot[None], checked_rot)[0]
+        )
         moved = (
-            so3.angle(rot @ checked_rot.T) > opts.tolerance_rotation
+            turned > opts.tolerance_rotation
             or float(np.linalg.norm(u - checked_u)) > opts.tolerance_translation
         )
         return bool(moved or contacts >= opts.recheck_growth * checked_contacts)
