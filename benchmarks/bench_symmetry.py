@@ -47,7 +47,13 @@ def sweeps() -> dict[str, dict[str, Any]]:
         out[f"near-point-{where}"] = {**start, "objects": NEAR, "runs": 30, "noise": 0.001, "scale_to": 0.15}
         out[f"sym-s5-{where}"] = {**start, "objects": SYMMETRIC, "runs": 15, "noise": 0.005}
         out[f"sym-ball-{where}"] = {**start, **BALL, "objects": SYMMETRIC, "runs": 10, "noise": 0.001}
-    out["asym-local"] = {**LOCAL, "objects": ("bunny", "potato"), "runs": 10, "noise": 0.001, "scale_to": 0.15}
+    out["asym-local"] = {
+        **LOCAL,
+        "objects": ("bunny", "potato"),
+        "runs": 10,
+        "noise": 0.001,
+        "scale_to": 0.15,
+    }
     return out
 
 
@@ -87,7 +93,16 @@ def summarise(results: Any, obj: str) -> dict[str, Any]:
     ok = success(cols["rotation_error_deg"], cols["position_error_m"])
     conf = cols["confidence"].astype(float)
     rot = cols["rotation_error_deg"].astype(float)
-    out = {"runs": 0, "right": 0, "sure_right": 0, "wrong_end": 0, "ever": 0, "stops": 0, "stop_ok": 0, "touches": []}
+    out = {
+        "runs": 0,
+        "right": 0,
+        "sure_right": 0,
+        "wrong_end": 0,
+        "ever": 0,
+        "stops": 0,
+        "stop_ok": 0,
+        "touches": [],
+    }
     for (name, _), rows in _runs(results).items():
         if name != obj:
             continue
@@ -144,7 +159,9 @@ def _sum(parts: Any) -> dict[str, Any]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run")
     r.add_argument("out", type=Path)

@@ -598,3 +598,27 @@ def test_a_library_session_over_http_equals_the_library(server: Server) -> None:
     assert reply == local.summary()
     assert reply["estimate"]["object"] == "potato" and reply["estimate"]["probability"] > 0.5
     assert ray["origin"] == local.propose().origin.tolist()
+
+
+def test_a_symmetric_part_over_http_carries_its_group(server: Server) -> None:
+    model = at.ObjectModel.load("cylinder")
+    centroid = TRUTH.translation + TRUTH.rotation @ model.centroid
+    spec = {
+        "mesh": "cylinder",
+        "prior": {"orientation": "unknown", "centre": (centroid + 0.01).tolist(), "half_extent": 0.05},
+        "criterion": "mi",
+        "seed": 1,
+        "symmetry": "cylinder:z",
+    }
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(2))
+    with httpx.Client(timeout=60) as client:
+        created = client.post(f"{server.url}/v1/sessions", json=spec)
+        assert created.status_code == 201, created.text
+        url = f"{server.url}/v1/sessions/{created.json()['id']}"
+        for _ in range(8):
+            reply = _touch(client, url, sensor)
+        group = reply["estimate"]["symmetry"]
+        assert group["label"] == "revolution and a half turn" and group["source"] == "declared"
+        assert len(reply["estimate"]["free_axes"]) == 1
+        refused = client.post(f"{server.url}/v1/sessions", json=dict(spec, symmetry="spiral:z"))
+        assert refused.status_code == 400 and "unknown symmetry" in refused.json()["error"]
