@@ -143,7 +143,8 @@ def compare(after: Path, before: Path) -> None:
             b = _sum(summarise(b_res, o) for o in objs)
             _, lo, hi = wilson_interval(a["stop_ok"], a["stops"]) if a["stops"] else (0, math.nan, math.nan)
             sure = f"{b['sure_right']}/{b['right']} → {a['sure_right']}/{a['right']}"
-            stops = f"{b['stop_ok']}/{b['stops']} → {a['stop_ok']}/{a['stops']} ({100 * lo:.0f}-{100 * hi:.0f} %)"
+            interval = f"({100 * lo:.0f}-{100 * hi:.0f} %)"
+            stops = f"{b['stop_ok']}/{b['stops']} → {a['stop_ok']}/{a['stops']} {interval}"
             print(
                 f"| {name} | {obj} | {a['runs']} | {b['right']} → {a['right']} | {sure} "
                 f"| {b['ever']} → {a['ever']} | {stops} | {_median(b['touches'])} → {_median(a['touches'])} |"
