@@ -18,6 +18,10 @@ known, and ``tests/unit/objects/test_symmetry.py`` checks that detection finds t
 
 Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation.
 
+``python benchmarks/bench_symmetry.py detect`` prints the group detection finds on the
+built-in shapes, a few of trimesh's primitives (a cube, a square prism, a coarse
+cylinder, a sphere) and the bunny, with the seconds it took (median of 3, fresh models).
+
 ``python benchmarks/bench_symmetry.py compare AFTER BEFORE`` prints one row per sweep
 and shape: right up to symmetry at 30 touches, confident of those, confident and more
 than 10° off (ever, and at the end), success at the first stop ≥ 0.9, and the median
@@ -159,6 +163,43 @@ def _sum(parts: Any) -> dict[str, Any]:
     return total
 
 
+def detect() -> None:
+    """The detected group and its time per shape."""
+    import statistics
+    import warnings
+
+    import numpy as np
+    import trimesh
+
+    from activetouch.objects.model import ObjectModel
+    from activetouch.objects.shapes import BUILTIN
+    from activetouch.objects.symmetry import detect_symmetry
+
+    meshes: dict[str, Any] = {name: (lambda n=name: ObjectModel.load(n)) for name in (*BUILTIN, "bunny")}
+    primitives = {
+        "cube 10 cm": trimesh.creation.box(extents=(0.1, 0.1, 0.1)),
+        "square prism 10 x 10 x 5 cm": trimesh.creation.box(extents=(0.1, 0.1, 0.05)),
+        "cylinder, 16 sides": trimesh.creation.cylinder(radius=0.03, height=0.1, sections=16),
+        "sphere 8 cm": trimesh.creation.icosphere(subdivisions=3, radius=0.04),
+    }
+    for label, mesh in primitives.items():
+        meshes[label] = lambda m=mesh, n=label: ObjectModel(
+            np.asarray(m.vertices), np.asarray(m.faces), name=n
+        )
+    print("| shape | group | seconds |")
+    print("|---|---|---|")
+    for name, build in meshes.items():
+        seconds = []
+        for _ in range(3):
+            model = build()
+            start = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                group = detect_symmetry(model)
+            seconds.append(time.perf_counter() - start)
+        print(f"| {name} | {group.describe()} | {statistics.median(seconds):.2f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -169,12 +210,15 @@ def main() -> None:
     r.add_argument("--only", nargs="*", default=[])
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--off", action="store_true", help="without the symmetry group (the before)")
+    sub.add_parser("detect")
     c = sub.add_parser("compare")
     c.add_argument("after", type=Path)
     c.add_argument("before", type=Path)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.only, args.workers, args.off)
+    elif args.command == "detect":
+        detect()
     else:
         compare(args.after, args.before)
 

@@ -104,8 +104,8 @@ QUANTILE = 0.99
 FACE_CANDIDATES = 8
 FACE_SHARE = 0.02
 FACE_ANGLE = math.radians(2.0)
-#: Elements of a detected discrete group at most (the icosahedron's rotations are 60, a
-#: prism's of order 8 16): beyond it the generators do not close, and detection stops.
+#: Elements of a discrete group at most (the icosahedron's rotations are 60, a prism's of
+#: order 8 16): beyond it the generators do not close.
 MAX_ORDER = 120
 #: A declared element may move the centroid by at most this share of the longest side
 #: (2 %, 3 mm at 0.15 m) before the declaration is refused as being in other units or frame.
@@ -335,13 +335,12 @@ def detect_symmetry(model: Surface, tolerance: float | None = None) -> SymmetryG
         flip = next((f for f in (so3.exp(math.pi * b) for b in across[:4]) if maps(f)), None)
         rot = np.eye(3)[None] if flip is None else np.stack([np.eye(3), flip])
         return SymmetryGroup(rot, c - rot @ c, axis, c.copy(), "detected")
-    found = [np.eye(3)]
+    group = np.eye(3)[None]
     for axis in axes:
         for order in ORDERS:
             rot = so3.exp((2.0 * math.pi / order) * axis)
-            if not _contains(np.asarray(found), rot) and maps(rot):
-                found.append(rot)
-    group = _closure(found, model.name)
+            if not _contains(group, rot) and maps(rot):
+                group = _grown(group, rot, maps)
     return SymmetryGroup(group, c - group @ c, source="detected")
 
 
@@ -444,12 +443,11 @@ def _contains(group: FloatArray, rot: FloatArray) -> bool:
     return bool(np.any(so3.angle(group @ rot.T) < 1e-4))
 
 
-def _closure(generators: list[FloatArray], name: str) -> FloatArray:
+def _closure(generators: list[FloatArray]) -> FloatArray | None:
     """All products of ``generators`` (a finite group of rotations), identity first.
 
-    Elements within 1e-4 rad are one (a mesh's axes carry round-off); past
-    :data:`MAX_ORDER` elements the generators do not close, and the group is cut
-    to them with a warning.
+    Elements within 1e-4 rad are one (a mesh's axes carry round-off); ``None`` past
+    :data:`MAX_ORDER` elements (the generators do not close).
     """
     group = np.eye(3)[None]
     frontier = list(generators)
@@ -458,17 +456,24 @@ def _closure(generators: list[FloatArray], name: str) -> FloatArray:
         if _contains(group, rot):
             continue
         if len(group) >= MAX_ORDER:
-            warnings.warn(
-                f"the turns that map {name!r} onto itself do not close into a group of at most "
-                f"{MAX_ORDER}; only the {len(generators)} found are used (declare the group if it is known)",
-                SymmetryWarning,
-                stacklevel=3,
-            )
-            others = [g for g in generators if so3.angle(g) > 1e-4]
-            return np.concatenate([np.eye(3)[None], np.asarray(others).reshape(-1, 3, 3)])
+            return None
         group = np.concatenate([group, rot[None]])
         frontier.extend(rot @ g for g in generators)
     return group
+
+
+def _grown(group: FloatArray, generator: FloatArray, maps: Any) -> FloatArray:
+    """``group`` and ``generator``'s closure, if every element it adds maps the part onto itself.
+
+    A turn that passes the test only nearly (an order-5 turn of a 16-sided prism) would
+    compose with the true ones into turns that do not: then the group stays as it was.
+    """
+    if _contains(group, generator):
+        return group
+    grown = _closure([*group[1:], generator])
+    if grown is None or not all(maps(r) for r in grown if not _contains(group, r)):
+        return group
+    return grown
 
 
 # declaration ----------------------------------------------------------------------
@@ -505,6 +510,13 @@ def symmetry_from(declared: Any, model: Surface) -> SymmetryGroup:
     )
 
 
+def _declared_closure(generators: list[FloatArray]) -> FloatArray:
+    group = _closure(generators)
+    if group is None:
+        raise InputError(f"the declared rotations do not close into a group of at most {MAX_ORDER} elements")
+    return group
+
+
 def _axis_of(text: str) -> FloatArray:
     named = {"x": 0, "y": 1, "z": 2}
     if text in named:
@@ -538,7 +550,7 @@ def _from_short_form(text: str, model: Surface) -> SymmetryGroup:
         generators = [so3.exp((2.0 * math.pi / int(order)) * axis)]
         if kind == "dihedral":
             generators.append(so3.exp(math.pi * _perpendicular(axis)))
-        rotations = _closure(generators, model.name)
+        rotations = _declared_closure(generators)
         return SymmetryGroup(rotations, c - rotations @ c, source="declared")
     raise InputError(
         f"unknown symmetry {text!r}; the short forms are {', '.join(SHORT_FORMS)} (or a BOP entry)"
@@ -606,7 +618,7 @@ def _from_bop(entry: Mapping[str, Any], model: Surface) -> SymmetryGroup:
                     f"symmetries_discrete[{i - 1}] does not map the continuous axis onto itself; "
                     "with an axis, list only the half turns across it"
                 )
-    rot_all = _closure(rotations[1:], model.name)
+    rot_all = _declared_closure(rotations[1:])
     # The offsets that keep the centroid exactly (the declared ones do within the check above),
     # also for the products the closure adds.
     return SymmetryGroup(rot_all, c - rot_all @ c, axis, None if point is None else point, "declared")

@@ -228,3 +228,17 @@ def test_the_model_keeps_its_declaration_apart_from_the_original(builtin: dict[s
     assert declared.vertices is box.vertices  # shared, not copied
     detected = detect_symmetry(box)
     assert len(symmetry_from(None, box).rotations) == len(detected.rotations)
+
+
+def test_a_turn_that_only_nearly_fits_does_not_spoil_the_group() -> None:
+    # A 16-sided prism: short of revolution at 0.5 % of its size, and some turns of orders
+    # it does not have (72 deg) nearly pass; the group found is its own 32 rotations, closed.
+    prism = _model(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=16), "prism16")
+    group = prism.symmetry
+    assert not group.continuous and len(group.rotations) == 32
+    for a in group.rotations:
+        products = a @ group.rotations
+        assert all(np.min(so3.angle(group.rotations @ p.T)) < 1e-6 for p in products)
+    tree = cKDTree(prism.vertices)
+    for rot, offset in zip(group.rotations, group.offsets, strict=True):
+        assert np.max(tree.query(prism.vertices @ rot.T + offset)[0]) < 1e-9
