@@ -125,14 +125,14 @@ def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: 
     assert session.estimate.quaternion.tolist() == expected["quaternion"]
     assert session.estimate.covariance.tolist() == expected["covariance"]
     assert session.propose().origin.tolist() == expected["next_origin"]
-    # Saved again, it is a version-5 file with the same state: the options it was saved with
+    # Saved again, it is a version-6 file with the same state: the options it was saved with
     # (the outlier model, the anneal, the twins, the objective's test, the renewed search, the
-    # soft miss off) are written out.
-    again = at.TouchSession.load(session.save(tmp_path / "v5.json"), potato)
-    saved = json.loads((tmp_path / "v5.json").read_text())
+    # soft miss and the symmetry group off) are written out.
+    again = at.TouchSession.load(session.save(tmp_path / "v6.json"), potato)
+    saved = json.loads((tmp_path / "v6.json").read_text())
     options = saved["spec"]["hypotheses_options"]
-    assert saved["version"] == 5 and options["outlier_rate"] == 0.0 and options["max_twins"] == 0
-    assert not options["objective_test"] and not options["soft_miss"]
+    assert saved["version"] == 6 and options["outlier_rate"] == 0.0 and options["max_twins"] == 0
+    assert not options["objective_test"] and not options["soft_miss"] and not options["symmetry"]
     assert options["recheck_draws"] == 0
     assert again.summary() == session.summary()
 
