@@ -160,7 +160,13 @@ def run_experiment(
     done, failures = _prepare(folder, config, resume, retry_failed)
     keep_replays(folder, done)
     meshes = {
-        object_name(spec): {**m.source, "faces": len(m.faces)} for spec, m in zip(specs, models, strict=True)
+        object_name(spec): {
+            **m.source,
+            "faces": len(m.faces),
+            # The group the errors are taken up to (and the estimator uses, unless told not to).
+            **({"symmetry": m.symmetry.label} if config.symmetry else {}),
+        }
+        for spec, m in zip(specs, models, strict=True)
     }
     replace_text(
         config_path,

@@ -425,6 +425,11 @@ def summary_text(results: Results, config: dict[str, Any] | None = None) -> str:
                 f"Mesh `{name}` ({where}): {mesh.get('faces')} faces"
                 + (f", sha256 `{digest[:16]}`" if digest else ", built in")
                 + (f", scaled to {mesh['scale_to']} m" if mesh.get("scale_to") else "")
+                + (
+                    f"; errors up to its symmetry ({mesh['symmetry']})"
+                    if mesh.get("symmetry", "none") != "none"
+                    else ""
+                )
                 + "."
             )
         if config.get("meshes"):
