@@ -3,8 +3,8 @@
 ``python benchmarks/bench_symmetry.py run OUT [--only NAME ...] [--off]`` runs paired
 sweeps (one folder each, the same seed: run ``r`` of every sweep has the same true pose,
 initial error and first rays), hypotheses only, 30 touches, the shapes at their own
-sizes (3 to 20 cm). ``--off`` runs the estimator and planner without the group
-(``HypothesesOptions(symmetry=False)``): the "before" of the same runs. Errors are up
+sizes (3 to 20 cm). ``--off`` runs the estimator and planner of 0.7.0, without the group
+(``HypothesesOptions(symmetry=False, max_twins=3)``): the "before" of the same runs. Errors are up
 to each part's true group in both (the detected one: the built-in shapes' groups are
 known, and ``tests/unit/objects/test_symmetry.py`` checks that detection finds them).
 
@@ -41,6 +41,8 @@ NEAR = ("notched-box", "flatted-cylinder", "holed-plate")
 LOCAL = {"policies": ("dopt",)}
 GLOBAL = {"policies": ("mi",), "init_rotation_deg": 180.0, "random_touches": 5}
 BALL = {"sensor": "bullet", "probe_radius": 0.005}
+#: The estimator of 0.7.0: no group, and its three twins.
+OFF = {"symmetry": False, "max_twins": 3}
 
 
 def sweeps() -> dict[str, dict[str, Any]]:
@@ -70,7 +72,7 @@ def run(out: Path, only: list[str], workers: int, off: bool) -> None:
             continue
         folder = out / name
         config = ExperimentConfig(
-            estimators=("hypotheses",), touches=30, hypotheses={"symmetry": False} if off else {}, **settings
+            estimators=("hypotheses",), touches=30, hypotheses=OFF if off else {}, **settings
         )
         start = time.perf_counter()
         report = run_experiment(config, folder, workers=workers, resume=(folder / "results.csv").exists())

@@ -348,6 +348,8 @@ def confidence(
         values, vectors = np.linalg.eigh(mode.covariance)
         root = vectors * np.sqrt(np.maximum(values, 0.0))
         mode_rot = mode.pose.rotation
+        # The mode's centroid in the world: every equivalent keeps it.
+        mode_u = mode.translation + mode_rot @ centroid
         if symmetric:
             assert group is not None
             mode_rot = group.align(mode_rot[None], r_hat)[0]
@@ -355,7 +357,7 @@ def confidence(
             z,
             root,
             mode_rot,
-            mode.translation + mode_rot @ centroid,
+            mode_u,
             centroid,
             r_hat,
             t_hat,

@@ -24,6 +24,8 @@ from activetouch.estimation.modes import (
 )
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.geometry import so3
+from activetouch.geometry.quaternion import quaternion_from_matrix
+from activetouch.objects.symmetry import SymmetryGroup
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
 from activetouch.planning.planner import NextBestTouch, make_planner
@@ -48,6 +50,44 @@ def test_confidence_is_the_exact_gaussian_mass_of_an_isotropic_rotation(sd_deg: 
     mode = _mode(at.Pose.identity(), cov)
     value = confidence([mode], at.Pose.identity(), np.zeros(3), math.radians(5.0), 0.005)
     assert value == pytest.approx(chi2(3).cdf((5.0 / sd_deg) ** 2), abs=5e-3)
+
+
+@pytest.mark.parametrize("sd_deg", [2.0, 4.0])
+def test_confidence_up_to_an_axis_is_the_mass_of_the_axis_tilt(sd_deg: float) -> None:
+    # A mode with no variance about its axis (as the estimator's is), reported spun by 75
+    # deg: up to the group the error is the tilt of the axis, |φ| of a 2-D Gaussian, exactly
+    # (the angle between exp(φ) R a and R a for φ ⊥ R a).
+    sd = math.radians(sd_deg)
+    rot0 = at.Pose.from_rotvec([0.3, -0.5, 0.2]).rotation
+    axis = rot0 @ np.array([0.0, 0.0, 1.0])
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = sd**2 * (np.eye(3) - np.outer(axis, axis))
+    cov[3:, 3:] = 1e-12 * np.eye(3)
+    mode = _mode(at.Pose(quaternion_from_matrix(rot0), np.zeros(3)), cov)
+    spun = at.Pose(quaternion_from_matrix(rot0 @ so3.exp(np.array([0.0, 0.0, 1.3]))), np.zeros(3))
+    group = SymmetryGroup(np.eye(3)[None], np.zeros((1, 3)), np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    draws = sobol_normal_draws(16384, 6)
+    value = confidence([mode], spun, np.zeros(3), math.radians(5.0), 0.005, draws=draws, group=group)
+    assert value == pytest.approx(chi2(2).cdf((5.0 / sd_deg) ** 2), abs=3e-3)
+    assert confidence([mode], spun, np.zeros(3), math.radians(5.0), 0.005, draws=draws) == 0.0
+
+
+def test_confidence_up_to_a_half_turn_counts_the_turned_mode() -> None:
+    sd_r, sd_t = math.radians(3.0), 0.004
+    cov = np.diag([sd_r**2] * 3 + [sd_t**2] * 3)
+    centroid = np.array([0.01, -0.02, 0.03])
+    half = so3.exp(np.array([math.pi, 0.0, 0.0]))
+    group = SymmetryGroup(np.stack([np.eye(3), half]), np.stack([np.zeros(3), centroid - half @ centroid]))
+    reported = at.Pose.from_rotvec([0.2, 0.1, -0.4], [0.1, 0.0, 0.0])
+    # The same physical pose, turned: its frame origin moves so that the centroid stays.
+    turned_rot = reported.rotation @ half
+    u = reported.translation + reported.rotation @ centroid
+    turned = _mode(at.Pose(quaternion_from_matrix(turned_rot), u - turned_rot @ centroid), cov)
+    plain = confidence([_mode(reported, cov)], reported, centroid, math.radians(5), 0.005)
+    assert confidence([turned], reported, centroid, math.radians(5), 0.005, group=group) == pytest.approx(
+        plain, abs=1e-12
+    )
+    assert confidence([turned], reported, centroid, math.radians(5), 0.005) == 0.0
 
 
 def test_confidence_is_the_exact_mass_of_a_product_and_a_mixture() -> None:
