@@ -74,6 +74,7 @@ def test_information_6d_matches_the_point_to_plane_formula(potato: at.ObjectMode
     assert np.linalg.norm(info - expected) < 0.05 * np.linalg.norm(expected)
 
 
+@pytest.mark.filterwarnings("ignore::activetouch.errors.SymmetryWarning")  # a sphere: one free axis only
 def test_on_a_sphere_rotation_is_worthless_and_the_best_ray_is_the_analytic_argmax() -> None:
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     model = at.ObjectModel(sphere.vertices, sphere.faces, name="sphere")
