@@ -14,7 +14,8 @@ known, and ``tests/unit/objects/test_symmetry.py`` checks that detection finds t
 - ``sym-s5-{global,local}``: the same at σ 5 mm, point probe, 15 runs;
 - ``near-point-{global,local}``: the near-symmetric shapes (``notched-box``,
   ``flatted-cylinder``, ``holed-plate``) at 0.15 m, point probe, σ 1 mm, 30 runs;
-- ``asym-local``: the bunny and the potato at 0.15 m, 10 runs (their rows must not change).
+- ``asym-local``: the bunny and the potato at 0.15 m, 10 runs, and ``asym-held-out``: spot
+  and the teapot, 5 runs (their rows must not change: ``same AFTER BEFORE`` checks it).
 
 Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation.
 
@@ -202,6 +203,25 @@ def detect() -> None:
         print(f"| {name} | {group.describe()} | {statistics.median(seconds):.2f} |")
 
 
+def same(after: Path, before: Path) -> None:
+    """Whether the asymmetric sweeps' rows are identical, every column but the decision's time."""
+    import csv
+
+    for name in ("asym-local", "asym-held-out"):
+        files = [folder / name / "results.csv" for folder in (after, before)]
+        if not all(f.exists() for f in files):
+            continue
+        tables = []
+        for file in files:
+            with file.open(newline="") as f:
+                rows = [{k: v for k, v in r.items() if k != "decision_time_s"} for r in csv.DictReader(f)]
+            tables.append(
+                sorted(rows, key=lambda r: (r["object"], r["policy"], int(r["run"]), int(r["touch"])))
+            )
+        differ = sum(a != b for a, b in zip(*tables, strict=False)) + abs(len(tables[0]) - len(tables[1]))
+        print(f"{name}: {len(tables[0])} rows after, {len(tables[1])} before, {differ} differ")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -213,6 +233,9 @@ def main() -> None:
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--off", action="store_true", help="without the symmetry group (the before)")
     sub.add_parser("detect")
+    d = sub.add_parser("same")
+    d.add_argument("after", type=Path)
+    d.add_argument("before", type=Path)
     c = sub.add_parser("compare")
     c.add_argument("after", type=Path)
     c.add_argument("before", type=Path)
@@ -221,6 +244,8 @@ def main() -> None:
         run(args.out, args.only, args.workers, args.off)
     elif args.command == "detect":
         detect()
+    elif args.command == "same":
+        same(args.after, args.before)
     else:
         compare(args.after, args.before)
 
