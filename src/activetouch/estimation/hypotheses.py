@@ -182,7 +182,7 @@ class HypothesisFilter:
         # The renewed search: the best mode it last confirmed, and the contacts then.
         self._checked: tuple[FloatArray, FloatArray, int] | None = None
         # Poses equal up to the part's symmetry are one (found once per model).
-        self.group = model.symmetry if self.options.symmetry else SymmetryGroup.trivial()
+        self.group = model.symmetry if self.options.symmetry else SymmetryGroup.trivial(source="off")
 
     @property
     def result(self) -> PoseBelief | None:

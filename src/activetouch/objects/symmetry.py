@@ -137,8 +137,9 @@ class SymmetryGroup:
         A unit axis of revolution (model frame), or ``None``.
     axis_point : ndarray, shape (3,), or None
         A point of that axis (the centroid for a detected one).
-    source : {"detected", "declared"}
-        Where the group came from.
+    source : {"detected", "declared", "off"}
+        Where the group came from; ``"off"``: the trivial group of an estimator told not
+        to use the part's (``HypothesesOptions(symmetry=False)``).
     """
 
     rotations: FloatArray
@@ -176,6 +177,8 @@ class SymmetryGroup:
             extra = "" if len(self.rotations) == 1 else ", and a half turn across it"
             free = "in the model frame: the spin about it is free"
             return f"revolution about ({axis}) {free}{extra} ({self.source})"
+        if self.source == "off":
+            return "not used (HypothesesOptions.symmetry is off): equivalent poses are separate modes"
         if len(self.rotations) == 1:
             return f"none ({self.source})"
         return f"{len(self.rotations)} rotations onto itself ({self.source})"
