@@ -131,10 +131,7 @@ class HypothesesOptions:
         is never lost, and the confidence of a tie between ``k`` of them reads about
         ``1/k``. The modes carried grow by ``max_modes`` per twin.
     max_twins : int
-        Near-symmetries used at most (the best aligned first); 0 turns twins off. 6, not
-        3 (0.7.0), since a part that is a body of revolution but for a flat has a twin at
-        every few tens of degrees about its axis; once its exact half turn is one pose
-        with it (``symmetry``), three left a turn uncovered (``docs/symmetry.md``).
+        Near-symmetries used at most (the best aligned first); 0 turns twins off.
     objective_test : bool
         Whether the test of fit also tests the best objective found against what the
         true pose would score (:mod:`~activetouch.estimation.fit`): a pose whose
@@ -210,7 +207,7 @@ class HypothesesOptions:
     prefit_contacts: int = 128
     outlier_rate: float = 0.02
     twin_tolerance: float = 0.5
-    max_twins: int = 6
+    max_twins: int = 3
     objective_test: bool = True
     recheck_draws: int = 512
     recheck_threshold: float = 0.5
