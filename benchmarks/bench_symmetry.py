@@ -4,7 +4,7 @@
 sweeps (one folder each, the same seed: run ``r`` of every sweep has the same true pose,
 initial error and first rays), hypotheses only, 30 touches, the shapes at their own
 sizes (3 to 20 cm). ``--off`` runs the estimator and planner of 0.7.0, without the group
-(``HypothesesOptions(symmetry=False, max_twins=3)``): the "before" of the same runs. Errors are up
+(``HypothesesOptions(symmetry=False)``): the "before" of the same runs. Errors are up
 to each part's true group in both (the detected one: the built-in shapes' groups are
 known, and ``tests/unit/objects/test_symmetry.py`` checks that detection finds them).
 
@@ -42,8 +42,8 @@ NEAR = ("notched-box", "flatted-cylinder", "holed-plate")
 LOCAL = {"policies": ("dopt",)}
 GLOBAL = {"policies": ("mi",), "init_rotation_deg": 180.0, "random_touches": 5}
 BALL = {"sensor": "bullet", "probe_radius": 0.005}
-#: The estimator of 0.7.0: no group, and its three twins.
-OFF = {"symmetry": False, "max_twins": 3}
+#: The estimator of 0.7.0: no group.
+OFF = {"symmetry": False}
 
 
 def sweeps() -> dict[str, dict[str, Any]]:
