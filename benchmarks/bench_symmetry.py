@@ -203,6 +203,45 @@ def detect() -> None:
         print(f"| {name} | {group.describe()} | {statistics.median(seconds):.2f} |")
 
 
+def plot(after: Path, before: Path, out: Path) -> None:
+    """Per symmetric shape: runs confident and right at 30 touches, and touches to the first stop."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from activetouch.report.results import load_results
+
+    names = [
+        n for n in ("sym-point-global", "sym-point-local") if (after / n).exists() and (before / n).exists()
+    ]
+    fig, axes = plt.subplots(len(names), 2, figsize=(10, 3.2 * len(names)), squeeze=False)
+    for row, name in zip(axes, names, strict=True):
+        a_res, b_res = load_results(after / name), load_results(before / name)
+        shapes = list(SYMMETRIC)
+        x = range(len(shapes))
+        sums = [(summarise(b_res, o), summarise(a_res, o)) for o in shapes]
+        for offset, label, k in ((-0.2, "0.7.0 (no group)", 0), (0.2, "0.8.0 (up to the group)", 1)):
+            share = [100.0 * s[k]["sure_right"] / max(s[k]["runs"], 1) for s in sums]
+            row[0].bar([i + offset for i in x], share, width=0.4, label=label)
+            touches = [
+                sorted(s[k]["touches"])[len(s[k]["touches"]) // 2] if s[k]["touches"] else 0 for s in sums
+            ]
+            row[1].bar([i + offset for i in x], touches, width=0.4, label=label)
+        for ax, title in zip(
+            row,
+            ("right and confident (≥ 0.9) at 30 touches, %", "median touches to 0.9 (0: never)"),
+            strict=True,
+        ):
+            ax.set_xticks(list(x), shapes)
+            ax.set_title(f"{name}: {title}", fontsize=9)
+        row[0].set_ylim(0, 105)
+        row[0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 def same(after: Path, before: Path) -> None:
     """Whether the asymmetric sweeps' rows are identical, every column but the decision's time."""
     import csv
@@ -233,6 +272,10 @@ def main() -> None:
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--off", action="store_true", help="without the symmetry group (the before)")
     sub.add_parser("detect")
+    p = sub.add_parser("plot")
+    p.add_argument("after", type=Path)
+    p.add_argument("before", type=Path)
+    p.add_argument("out", type=Path)
     d = sub.add_parser("same")
     d.add_argument("after", type=Path)
     d.add_argument("before", type=Path)
@@ -244,6 +287,8 @@ def main() -> None:
         run(args.out, args.only, args.workers, args.off)
     elif args.command == "detect":
         detect()
+    elif args.command == "plot":
+        plot(args.after, args.before, args.out)
     elif args.command == "same":
         same(args.after, args.before)
     else:
