@@ -87,6 +87,34 @@ def as_positive(value: Any, name: str) -> float:
     return number
 
 
+#: Largest contact noise s.d. accepted, metres: a touch sensor 5 cm off is no sensor (and a
+#: noise given in millimetres is 1000 times too large).
+MAX_NOISE = 0.05
+#: Largest spread (s.d. or half extent) of a prior's position accepted, metres: beyond any
+#: workspace a robot touches in (and a spread in millimetres is 1000 times too large).
+MAX_SPREAD = 2.0
+
+
+def as_noise(value: Any, name: str = "noise") -> float:
+    """A contact's noise s.d.: a positive number of metres, at most :data:`MAX_NOISE`."""
+    number = as_positive(value, name)
+    if number > MAX_NOISE:
+        raise InputError(
+            f"{name} is a standard deviation in metres, at most {MAX_NOISE:g}; received {value!r} "
+            "(millimetres? 2 mm is 0.002)"
+        )
+    return number
+
+
+def check_spread(values: FloatArray, name: str) -> None:
+    """Raise :class:`InputError` for a prior's position spread beyond :data:`MAX_SPREAD` metres."""
+    largest = float(np.max(values))
+    if largest > MAX_SPREAD:
+        raise InputError(
+            f"{name} is in metres, at most {MAX_SPREAD:g}; received {largest:g} (millimetres? 20 mm is 0.02)"
+        )
+
+
 #: Largest fingertip radius accepted, metres: a ball larger than this is not a fingertip
 #: (and is most likely a radius given in millimetres).
 MAX_PROBE_RADIUS = 0.05

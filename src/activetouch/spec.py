@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ._validation import as_positive, as_positive_int, check_probe_radius, check_seed
+from ._validation import as_noise, as_positive, as_positive_int, check_probe_radius, check_seed
 from .errors import InputError
 from .estimation.bank_options import HypothesesOptions
 from .estimation.estimators import ESTIMATORS, estimator_info
@@ -134,7 +134,7 @@ class SessionSpec:
             )
         object.__setattr__(self, "n_candidates", as_positive_int(self.n_candidates, "n_candidates"))
         object.__setattr__(self, "seed", check_seed(self.seed))
-        object.__setattr__(self, "default_noise", as_positive(self.default_noise, "default_noise"))
+        object.__setattr__(self, "default_noise", as_noise(self.default_noise, "default_noise"))
         if not isinstance(self.check_units, bool):
             raise InputError(f"check_units must be true or false; received {self.check_units!r}")
         if not isinstance(self.hypotheses_options, HypothesesOptions):

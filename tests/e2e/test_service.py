@@ -622,3 +622,18 @@ def test_a_symmetric_part_over_http_carries_its_group(server: Server) -> None:
         assert len(reply["estimate"]["free_axes"]) == 1
         refused = client.post(f"{server.url}/v1/sessions", json=dict(spec, symmetry="spiral:z"))
         assert refused.status_code == 400 and "unknown symmetry" in refused.json()["error"]
+
+
+def test_units_far_off_are_refused_over_http(server: Server) -> None:
+    with httpx.Client(timeout=60) as client:
+        for bad, words in (
+            ({**SPEC, "default_noise": 3}, "default_noise is a standard deviation in metres"),
+            ({**SPEC, "prior": {"rotation_sd": 0.2, "translation_sd": 20}}, "translation_sd is in metres"),
+        ):
+            refused = client.post(f"{server.url}/v1/sessions", json=bad)
+            assert refused.status_code == 400 and words in refused.json()["error"], refused.text
+        url = f"{server.url}/v1/sessions/{client.post(f'{server.url}/v1/sessions', json=SPEC).json()['id']}"
+        point = TRUTH.apply(at.ObjectModel.load("potato").surface_points[:1])[0].tolist()
+        refused = client.post(f"{url}/contacts", json={"point": point, "noise": 2})
+        assert refused.status_code == 400 and "millimetres? 2 mm is 0.002" in refused.json()["error"]
+        assert client.get(f"{url}/estimate").json()["contacts"] == 0

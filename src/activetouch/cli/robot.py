@@ -267,7 +267,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _spec(args: argparse.Namespace, criterion: str) -> Any:
     """The session contract the arguments describe (nothing is loaded yet)."""
-    from .._validation import as_positive, check_threshold
+    from .._validation import as_noise, as_positive, check_threshold
     from ..estimation.bank_options import HypothesesOptions
     from ..estimation.prior import PosePrior, Prior
     from ..estimation.tiqf import TIQFOptions
@@ -314,7 +314,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         criterion=criterion,
         n_candidates=args.candidates,
         seed=args.seed,
-        default_noise=DEFAULT_NOISE if args.noise is None else as_positive(args.noise, "--noise"),
+        default_noise=DEFAULT_NOISE if args.noise is None else as_noise(args.noise, "--noise"),
         # The command checks the file's contacts all at once, with a message naming the file.
         check_units=False,
         hypotheses_options=HypothesesOptions.build(None, **hypotheses),

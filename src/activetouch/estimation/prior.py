@@ -22,6 +22,7 @@ from .._validation import (
     as_float_array,
     as_positive,
     check_finite,
+    check_spread,
 )
 from ..errors import InputError
 from ..geometry import so3
@@ -257,6 +258,7 @@ class PosePrior(Prior):
                 raise InputError("the prior needs rotation_sd (radians) and translation_sd (metres)")
             r = as_positive(rotation_sd, "prior rotation_sd (radians)")
             t = as_positive(translation_sd, "prior translation_sd (metres)")
+            check_spread(np.array([t]), "prior translation_sd")
             if r > math.pi:
                 raise InputError(
                     f"prior rotation_sd is in radians and at most pi; received {rotation_sd!r} "
@@ -375,6 +377,7 @@ class UnknownOrientationPrior(Prior):
         check_finite(spread, name)
         if np.any(spread <= 0):
             raise InputError(f"the prior's {name} must be positive metres; received {spread.tolist()}")
+        check_spread(spread, f"the prior's {name}")
         if translation_sd is None:
             half, wall, sd = spread, np.full(3, BOX_WALL), spread / math.sqrt(3.0)
         else:

@@ -14,7 +14,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import MAX_COORDINATE, as_float_array, as_positive, check_finite, check_magnitude
+from .._validation import (
+    MAX_COORDINATE,
+    MAX_NOISE,
+    as_float_array,
+    as_noise,
+    as_positive,
+    check_finite,
+    check_magnitude,
+)
 from ..errors import InputError, TableContactWarning
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.estimators import estimator_info
@@ -51,7 +59,7 @@ def checked_contact(
         raise InputError(f"a contact must have shape (3,); received shape {p.shape}")
     check_finite(p, "contact")
     check_magnitude(p, "the contact")
-    sigma = None if noise is None else as_positive(noise, "noise")
+    sigma = None if noise is None else as_noise(noise, "noise")
     if origin is None and direction is None:
         return p, sigma, None, None
     if origin is None or direction is None:
@@ -178,6 +186,8 @@ def _bulk_checked(
     except (TypeError, ValueError):
         return None
     if points.shape != (len(given), 3) or not np.all(np.isfinite(points)) or np.any(sigma <= 0):
+        return None
+    if np.any(sigma > MAX_NOISE):
         return None
     if points.size and float(np.max(np.abs(points))) > MAX_COORDINATE:
         return None
