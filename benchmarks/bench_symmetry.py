@@ -54,13 +54,10 @@ def sweeps() -> dict[str, dict[str, Any]]:
         out[f"near-point-{where}"] = {**start, "objects": NEAR, "runs": 30, "noise": 0.001, "scale_to": 0.15}
         out[f"sym-s5-{where}"] = {**start, "objects": SYMMETRIC, "runs": 15, "noise": 0.005}
         out[f"sym-ball-{where}"] = {**start, **BALL, "objects": SYMMETRIC, "runs": 10, "noise": 0.001}
-    out["asym-local"] = {
-        **LOCAL,
-        "objects": ("bunny", "potato"),
-        "runs": 10,
-        "noise": 0.001,
-        "scale_to": 0.15,
-    }
+    asym = {**LOCAL, "runs": 10, "noise": 0.001, "scale_to": 0.15}
+    out["asym-local"] = {**asym, "objects": ("bunny", "potato")}
+    # Reported, never tuned on; needs ACTIVETOUCH_DATA_DIR naming a folder with spot.obj and teapot.obj.
+    out["asym-held-out"] = {**asym, "objects": ("spot", "teapot"), "runs": 5}
     return out
 
 
