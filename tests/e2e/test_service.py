@@ -637,3 +637,18 @@ def test_units_far_off_are_refused_over_http(server: Server) -> None:
         refused = client.post(f"{url}/contacts", json={"point": point, "noise": 2})
         assert refused.status_code == 400 and "millimetres? 2 mm is 0.002" in refused.json()["error"]
         assert client.get(f"{url}/estimate").json()["contacts"] == 0
+
+
+def test_an_unknown_mesh_is_named_before_any_other_field(server: Server) -> None:
+    with httpx.Client(timeout=60) as client:
+        for mesh, words in (
+            ("nosuch.stl", "unknown mesh 'nosuch.stl'"),
+            ("../token", "unknown mesh '../token'"),
+            ("/etc/passwd", "unknown mesh '/etc/passwd'"),
+            (["potato", "nosuch.stl"], "unknown mesh 'nosuch.stl'"),
+        ):
+            # No initial pose either: the mesh is what the user must fix first.
+            refused = client.post(f"{server.url}/v1/sessions", json={"mesh": mesh})
+            assert refused.status_code == 400 and words in refused.json()["error"], refused.text
+        refused = client.post(f"{server.url}/v1/sessions", json={"mesh": "potato"})
+        assert refused.status_code == 400 and "initial_pose is needed" in refused.json()["error"]

@@ -186,6 +186,11 @@ class SessionStore:
     def _build(self, spec: Any) -> TouchSession | LibrarySession:
         if not isinstance(spec, dict):
             raise ServiceError(400, "the body must be a JSON object")
+        # The mesh first: an unknown one is the problem to fix before any other field.
+        mesh = spec.get("mesh")
+        for name in mesh.split(",") if isinstance(mesh, str) else mesh if isinstance(mesh, list) else []:
+            if isinstance(name, str) and name.strip():
+                self._mesh_source(name.strip())
         contract = SessionSpec.from_dict(spec)
         # A library session (mesh naming several, or a list of them) has one bank per mesh.
         models = [self.model(mesh, contract.scale_to) for mesh in contract.meshes]
