@@ -49,9 +49,12 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
     if spread > 100 * size:
         hint = f" (their spread, {spread:.3g}, is {spread / size:.0f} times the mesh's: millimetres?)"
     elif np.max(np.abs(contacts)) > 100 * (size + np.linalg.norm(pose.translation)):
-        hint = " (their coordinates are 100 times larger than the scene: millimetres?)"
+        whose = "its" if len(contacts) == 1 else "their"
+        hint = f" ({whose} coordinates are 100 times larger than the scene: millimetres?)"
+    lies = f"{what} lies" if len(contacts) == 1 else f"{what} lie"
+    median = "" if len(contacts) == 1 else " on median"
     raise InputError(
-        f"{what} lie {distance:.3g} m from the mesh at the initial pose on median, "
+        f"{lies} {distance:.3g} m from the mesh at the initial pose{median}, "
         "more than the object's size "
         f"({size:.3g} m){hint}; check the units (metres expected) and that contacts and pose share one frame"
     )
@@ -80,8 +83,10 @@ def check_contacts_in_box(
     distance = float(np.median(np.linalg.norm(outside, axis=1)))
     radius = float(np.max(np.linalg.norm(model.vertices - model.centroid, axis=1)))
     if distance > max(2.0 * radius, 0.05):
+        lies = f"{what} lies" if len(contacts) == 1 else f"{what} lie"
+        median = "" if len(contacts) == 1 else " on median"
         raise InputError(
-            f"{what} lie {distance:.3g} m beyond the prior's box on median, where the object reaches only "
+            f"{lies} {distance:.3g} m beyond the prior's box{median}, where the object reaches only "
             f"{radius:.3g} m from its centroid; check the units (metres expected) and that contacts and "
             "box share one frame"
         )

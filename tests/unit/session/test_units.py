@@ -54,3 +54,12 @@ def test_the_command_line_names_its_own_option(
     err = capsys.readouterr().err
     assert "--noise is a standard deviation in metres" in err and "Traceback" not in err
     assert main([*argv, "--noise", "0.002"]) != 2  # accepted (its exit status is the fit's)
+
+
+def test_one_contact_far_off_is_one_contact(potato: at.ObjectModel) -> None:
+    session = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, 0.2, 0.02))
+    with pytest.raises(InputError, match=r"^the contact lies 300 m .*\(its coordinates") as one:
+        session.add_contact([300.4, 0.0, 0.1])
+    assert "on median" not in str(one.value)
+    with pytest.raises(InputError, match=r"^the contacts lie .* on median"):
+        session.add_contacts(np.array([[300.4, 0.0, 0.1], [301.0, 0.0, 0.1]]))
