@@ -233,8 +233,9 @@ def plot(after: Path, before: Path, out: Path) -> None:
             ax.set_xticks(list(x), shapes)
             ax.set_title(f"{name}: {title}", fontsize=9)
         row[0].set_ylim(0, 105)
-        row[0].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=2, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
