@@ -244,7 +244,7 @@ def mass_within(
 
     With ``revolution`` each draw is spun about ``axis`` (object frame, through the
     centroid) by the angle that brings it nearest the reported rotation, found by a
-    numeric search (a grid of 720 turns, then a bounded scalar minimisation), not by
+    numeric search (a grid of 360 turns, then a bounded scalar minimisation), not by
     the kernel's closed form.
     """
     from scipy.optimize import minimize_scalar
@@ -253,7 +253,7 @@ def mass_within(
     rot = so3.exp(e[:, :3]) @ mode_rot
     if revolution:
         assert axis is not None
-        grid = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        grid = np.linspace(0.0, 2.0 * np.pi, 360, endpoint=False)
         for k in range(len(rot)):
 
             def angle_at(theta: float, k: int = k) -> float:

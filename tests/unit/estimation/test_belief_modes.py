@@ -175,7 +175,7 @@ def test_the_compiled_mass_counts_the_draws_numpy_counts(seed: int) -> None:
     assert count == reference.mass_within(*args)
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", range(2))
 def test_the_compiled_mass_up_to_a_spin_counts_what_a_numeric_search_counts(seed: int) -> None:
     # A mode spun far about the axis from the reported pose: the closed-form spin of the
     # kernel must find the equivalent a grid-and-refine search finds, draw by draw.

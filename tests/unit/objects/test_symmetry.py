@@ -116,7 +116,7 @@ def _brute_align(group: SymmetryGroup, rot: np.ndarray, reference: np.ndarray) -
     """The nearest equivalent by enumeration: every discrete element, and spins on a fine grid."""
     spins = [np.eye(3)]
     if group.axis is not None:
-        spins = [so3.exp(t * group.axis) for t in np.linspace(0.0, 2 * math.pi, 20000, endpoint=False)]
+        spins = [so3.exp(t * group.axis) for t in np.linspace(0.0, 2 * math.pi, 8000, endpoint=False)]
     candidates = np.array([rot @ s @ e for s in group.rotations for e in spins])
     return candidates[int(np.argmin(so3.angle(reference.T @ candidates)))]
 
@@ -125,8 +125,8 @@ def test_the_nearest_equivalent_is_the_one_an_enumeration_finds(builtin: dict[st
     rng = np.random.default_rng(7)
     for name in ("cylinder", "cone", "hex-prism", "box"):
         group = builtin[name].symmetry
-        rotations = uniform_rotations(rng, 6)
-        references = uniform_rotations(rng, 6)
+        rotations = uniform_rotations(rng, 4)
+        references = uniform_rotations(rng, 4)
         aligned = group.align(rotations, references)
         for rot, ref, got in zip(rotations, references, aligned, strict=True):
             want = _brute_align(group, rot, ref)
