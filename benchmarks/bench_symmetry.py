@@ -23,6 +23,10 @@ Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation.
 built-in shapes, a few of trimesh's primitives (a cube, a square prism, a coarse
 cylinder, a sphere) and the bunny, with the seconds it took (median of 3, fresh models).
 
+``python benchmarks/bench_symmetry.py time`` prints the median seconds per episode with and
+without the group; ``plot AFTER BEFORE OUT.png`` draws the figure of ``docs/symmetry.md``;
+``same AFTER BEFORE`` compares the asymmetric sweeps' rows.
+
 ``python benchmarks/bench_symmetry.py compare AFTER BEFORE`` prints one row per sweep
 and shape: right up to symmetry at 30 touches, confident of those, confident and more
 than 10° off (ever, and at the end), success at the first stop ≥ 0.9, and the median
@@ -240,6 +244,40 @@ def plot(after: Path, before: Path, out: Path) -> None:
     print(f"wrote {out}")
 
 
+def timing() -> None:
+    """Median seconds per 30-touch episode on the cylinder, the box and the hex prism (3 runs
+    each, σ 1 mm, point probe), local and global, with and without the group, in this process
+    after one warm-up episode."""
+    import statistics
+
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.episode import run_episode
+    from activetouch.experiment.sweep import _model_for
+
+    for where, start in (("local", LOCAL), ("global", GLOBAL)):
+        for label, hypotheses in (("without the group (0.7.0)", OFF), ("up to the group", {})):
+            seconds: list[float] = []
+            for obj in ("cylinder", "box", "hex-prism"):
+                config = ExperimentConfig(
+                    object=obj,
+                    runs=3,
+                    noise=0.001,
+                    estimators=("hypotheses",),
+                    hypotheses=hypotheses,
+                    **start,
+                )
+                model = _model_for(config, obj)
+                if not seconds:
+                    run_episode(model, config, config.policies[0], 0, "hypotheses")  # compiled code, caches
+                for run in range(3):
+                    begin = time.perf_counter()
+                    run_episode(model, config, config.policies[0], run, "hypotheses")
+                    seconds.append(time.perf_counter() - begin)
+            print(
+                f"{where}, {label}: median {statistics.median(seconds):.2f} s per episode over {len(seconds)}"
+            )
+
+
 def same(after: Path, before: Path) -> None:
     """Whether the asymmetric sweeps' rows are identical, every column but the decision's time."""
     import csv
@@ -270,6 +308,7 @@ def main() -> None:
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--off", action="store_true", help="without the symmetry group (the before)")
     sub.add_parser("detect")
+    sub.add_parser("time")
     p = sub.add_parser("plot")
     p.add_argument("after", type=Path)
     p.add_argument("before", type=Path)
@@ -285,6 +324,8 @@ def main() -> None:
         run(args.out, args.only, args.workers, args.off)
     elif args.command == "detect":
         detect()
+    elif args.command == "time":
+        timing()
     elif args.command == "plot":
         plot(args.after, args.before, args.out)
     elif args.command == "same":
