@@ -24,7 +24,18 @@ def _describe(value: Any) -> str:
 
 
 def as_float_array(value: Any, name: str) -> FloatArray:
-    """Convert ``value`` to a float64 array or raise :class:`InputError`."""
+    """Convert ``value`` to a float64 array or raise :class:`InputError`.
+
+    Numbers only: a string (``"0.3"``), a ``None`` (JSON's ``null``) or a boolean among
+    the values is refused, naming it, where NumPy would convert it silently (or to NaN).
+    """
+    if not (isinstance(value, np.ndarray) and value.dtype.kind in "fiu"):
+        raw = np.asarray(value, dtype=object) if isinstance(value, (list, tuple, str)) else None
+        if raw is not None:
+            for item in raw.ravel() if raw.ndim else [raw.item()]:
+                if isinstance(item, (str, bool, np.bool_)) or item is None:
+                    kind = "null" if item is None else f"the {type(item).__name__} {item!r}"
+                    raise InputError(f"{name} must be numeric; it holds {kind}")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -39,7 +50,7 @@ def check_finite(arr: FloatArray, name: str) -> None:
         first = tuple(int(i) for i in bad[0])
         raise InputError(
             f"{name} contains {len(bad)} non-finite value(s) (NaN or inf), first at index "
-            f"{first}: {arr[first]!r}; expected finite numbers"
+            f"{first}: {float(arr[first])}; expected finite numbers"
         )
 
 

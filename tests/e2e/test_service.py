@@ -636,6 +636,9 @@ def test_units_far_off_are_refused_over_http(server: Server) -> None:
         point = TRUTH.apply(at.ObjectModel.load("potato").surface_points[:1])[0].tolist()
         refused = client.post(f"{url}/contacts", json={"point": point, "noise": 2})
         assert refused.status_code == 400 and "millimetres? 2 mm is 0.002" in refused.json()["error"]
+        for bad, words in ((["0.3", *point[1:]], "the str '0.3'"), ([None, *point[1:]], "holds null")):
+            refused = client.post(f"{url}/contacts", json={"point": bad})
+            assert refused.status_code == 400 and words in refused.json()["error"], refused.text
         assert client.get(f"{url}/estimate").json()["contacts"] == 0
 
 

@@ -181,7 +181,7 @@ def _bulk_checked(
     if not bool(np.isnan(measured).all()) or any(v is not None for v in normal_sd):
         return None  # normals: checked row by row
     try:
-        points = np.asarray(given, dtype=np.float64)
+        points = as_float_array(given, "contacts")  # a string, a null or a boolean: row by row
         sigma = np.array([default_noise if v is None else float(v) for v in sd])
     except (TypeError, ValueError):
         return None

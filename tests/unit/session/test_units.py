@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,3 +64,20 @@ def test_one_contact_far_off_is_one_contact(potato: at.ObjectModel) -> None:
     assert "on median" not in str(one.value)
     with pytest.raises(InputError, match=r"^the contacts lie .* on median"):
         session.add_contacts(np.array([[300.4, 0.0, 0.1], [301.0, 0.0, 0.1]]))
+
+
+def test_strings_nulls_and_booleans_are_not_numbers(potato: at.ObjectModel) -> None:
+    session = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, 0.2, 0.02))
+    point = INITIAL.apply(potato.surface_points[:1])[0]
+    for bad, words in (
+        (["0.3", point[1], point[2]], "it holds the str '0.3'"),
+        ([None, point[1], point[2]], "it holds null"),
+        ([True, point[1], point[2]], "it holds the bool True"),
+    ):
+        with pytest.raises(InputError, match=re.escape(words)):
+            session.add_contact(bad)
+        with pytest.raises(InputError, match=re.escape(words)):
+            session.add_contacts([point.tolist(), bad])
+    with pytest.raises(InputError, match=r"first at index \(0,\): nan; expected finite"):
+        session.add_contact([float("nan"), 0.0, 0.0])
+    assert len(session.contacts) == 0
