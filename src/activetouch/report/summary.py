@@ -39,6 +39,11 @@ from .stops import STOP_THRESHOLDS, WRONG_DEG, stop_rows
 __all__ = ["summary_text", "write_summary"]
 
 
+#: Estimates fewer than this cannot judge a confidence's calibration: the summary says so
+#: beside the Brier scores (6 runs of the quick start are too few).
+MIN_CALIBRATION_RUNS = 30
+
+
 def _sentence(test: PairedTest) -> str:
     unit, scale = ("mm", 1e3) if test.metric.endswith("_m") else ("deg", 1.0)
     verdict = "significant" if test.significant else "not significant"
@@ -179,9 +184,17 @@ def _headline(results: Results, available: set[int]) -> list[str]:
     lines = [
         "## Answer",
         "",
-        f"- **Best at {touch} touches: {estimator} with {policy}**, median rotation error {median:.2f} deg "
+        f"- **Lowest median rotation error at {touch} touches: {estimator} with {policy}**, {median:.2f} deg "
         f"(95 % interval {lo:.2f}-{hi:.2f}), success {wins} of {total} ({rate_lo:.0%}-{rate_hi:.0%}).",
     ]
+    # The lowest median need not succeed most often: say so when another did.
+    by_success = max(
+        ((*success_counts(results, p, touch, e), e, p) for _, e, p, _ in ranked),
+        key=lambda r: r[0] / max(r[1], 1),
+    )
+    if by_success[0] / max(by_success[1], 1) > wins / max(total, 1):
+        won, of, e_best, p_best = by_success
+        lines.append(f"- By success, {e_best} with {p_best} did better: {won} of {of}.")
     others = [r for r in ranked[1:] if r[1] == estimator]
     if others:
         tests = paired_tests(results, touch, estimator=estimator)
@@ -230,10 +243,15 @@ def _headline(results: Results, available: set[int]) -> list[str]:
             else f"{round(cal.failure_recall * cal.failures)} of the {cal.failures} estimates more than "
             f"{FAILURE_DEG:g} deg off were not"
         )
+        brier = f"Brier {cal.brier:.3f} against {cal.brier_constant:.3f} for a constant predictor"
+        if cal.estimates < MIN_CALIBRATION_RUNS:
+            brier = (
+                f"{cal.estimates} estimates are too few to judge its calibration ({brier}; "
+                f"a sweep of {MIN_CALIBRATION_RUNS} runs or more can)"
+            )
         lines.append(
             f"- Its confidence: {cal.confident} of {cal.estimates} estimates reached {CONFIDENT:g} and "
-            f"{right} of them succeeded; {flagged}; Brier {cal.brier:.3f} against "
-            f"{cal.brier_constant:.3f} for a constant predictor."
+            f"{right} of them succeeded; {flagged}; {brier}."
         )
     if results.failures:
         lines.append(

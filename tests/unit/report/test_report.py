@@ -160,12 +160,24 @@ def test_the_summary_opens_with_its_answer(tmp_path: Path) -> None:
     assert summary.index("## Answer") < summary.index("## Errors and success")
     # Rotation error is 200 * value: the median of 'good' at the last summary touch count (15).
     median = float(np.median(2.0 * base * 0.5 * 100))
-    assert f"**Best at 15 touches: tiqf with good**, median rotation error {median:.2f} deg" in answer
+    assert f"**Lowest median rotation error at 15 touches: tiqf with good**, {median:.2f} deg" in answer
+    assert "By success" not in answer  # good also succeeds most often
     # Against the runner-up (bad and same tie; the first in sweep order), all 10 runs better.
     assert "Against the runner-up policy bad (tiqf)" in answer and "significant." in answer
     assert 3 <= len([line for line in answer.splitlines() if line.startswith("- ")]) <= 5
     # The policy matrix: row minus column, bold where significant.
     assert "| good | **" in summary and "| row − column | bad | good | same |" in summary
+
+
+def test_the_answer_says_when_the_lowest_median_is_not_the_most_successful(tmp_path: Path) -> None:
+    # narrow: every rotation 2.4 deg but every position 20 mm (no success); wide: half the
+    # runs at 1 deg and 4 mm (successes), half at 8 deg (a higher median).
+    wide = np.array([0.005] * 5 + [0.04] * 5)
+    _table(tmp_path / "results.csv", {"narrow": np.full(10, 0.012), "wide": wide})
+    write_report(tmp_path)
+    answer = (tmp_path / "summary.md").read_text().split("## Answer")[1].split("##")[0]
+    assert "**Lowest median rotation error at 15 touches: tiqf with narrow**" in answer
+    assert "success 0 of 10" in answer and "- By success, tiqf with wide did better: 5 of 10." in answer
 
 
 @pytest.mark.parametrize(("comparisons", "runs"), [(1, 6), (3, 7), (15, 10), (21, 10)])
@@ -243,6 +255,9 @@ def test_the_summary_reports_the_calibration_of_the_confidence(tmp_path: Path) -
         in summary
     )
     assert "| dopt | 30 | 0.9-1.0 | 4 | 0.95 | 1.00 | -0.05 |" in summary
+    # Ten estimates cannot judge a calibration, and the answer says so beside the Brier scores.
+    answer = summary.split("## Answer")[1].split("##")[0]
+    assert f"10 estimates are too few to judge its calibration (Brier {brier:.3f} against 0.240" in answer
     assert (tmp_path / "reliability.png").is_file()
     # The stop: the four runs at 0.95 stop at their first row, all successes; Wilson's
     # interval of 4 of 4 by hand: centre (1 + z²/8) / (1 + z²/4), half-width
