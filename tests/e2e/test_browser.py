@@ -150,6 +150,10 @@ def test_the_report_opens_offline_with_the_answer_first_and_its_tables_sort(
     # The Answer is the page's first section.
     assert page.evaluate("document.querySelector('main section').id") == "answer"
     assert page.locator("#figures svg.at-chart").count() >= 3
+    # The page says it is drawing until the script has drawn (the file itself says so), then not.
+    raw = (sweep / "report.html").read_text(encoding="utf-8")
+    assert "Drawing the figures…" in raw and "Building the table of runs…" in raw
+    assert page.locator(".at-loading").count() == 0
     # Sorting the runs by rotation error, then the other way.
     header = page.locator("#runs-table th", has_text="rotation (°)")
     heads = "[...document.querySelectorAll('#runs-table th')]"

@@ -366,14 +366,15 @@ def report_page(results: Results, folder: Path, markdown: str, limit: int = REPO
         f'<section class="at-answer" id="answer">{markdown_html(answer)}</section>\n'
         '<section id="figures"><h2>Figures</h2>'
         "<p>Hover a point for its run count and interval.</p>"
-        '<div class="at-figures" id="figures-body"></div>'
+        '<div class="at-figures" id="figures-body"><p class="at-loading">Drawing the figures…</p></div>'
         '<div id="calibration-body"></div></section>\n'
         '<section id="runs"><h2>Runs</h2>'
         f"<p>Every episode at its last touch; red rows were confident (≥ {CONFIDENT:g}) and more than "
         f"{FAILURE_DEG:g}° off at some touch. <b>stop</b>: the first touch at confidence ≥ "
         f"{data['stop_at']:g}, where a robot would have acted, and its rotation error (bold red: not a "
         f"success). Click a run to replay it, from its stop where it has one. {replays}</p>"
-        '<div id="replay" hidden></div><div id="runs-body"></div></section>\n'
+        '<div id="replay" hidden></div><div id="runs-body"><p class="at-loading">Building the table of '
+        "runs…</p></div></section>\n"
         f'<section id="details">{markdown_html(rest)}</section>'
     )
     title = head.splitlines()[0].lstrip("# ") if head else "activetouch report"

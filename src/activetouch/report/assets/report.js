@@ -10,6 +10,7 @@
 
   // --- figures ------------------------------------------------------------------------------
   const figs = document.getElementById("figures-body");
+  figs.replaceChildren(); // the "drawing" placeholder, there until the script runs
   const estimators = [...new Set(data.figures.curves.map((c) => c.estimator))];
   const box = (title, note) => {
     const div = el("figure", { class: "at-figure" });
@@ -166,7 +167,7 @@
     const words = filter.value.toLowerCase().split(/\s+/).filter(Boolean);
     for (const tr of body.rows) tr.hidden = !words.every((w) => tr.textContent.toLowerCase().includes(w));
   });
-  document.getElementById("runs-body").append(filter, el("div", { class: "at-scroll" }, table));
+  document.getElementById("runs-body").replaceChildren(filter, el("div", { class: "at-scroll" }, table));
   scatter();
   for (const t of document.querySelectorAll("table")) AT.sortable(t);
   const hash = decodeURIComponent(location.hash.replace(/^#run=/, ""));

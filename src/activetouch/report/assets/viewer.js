@@ -522,7 +522,9 @@
     }
     for (const hl of spec.hlines || []) {
       root.append(svg("line", { x1: L, x2: W - R, y1: Y(hl.y), y2: Y(hl.y), class: "at-ref" }));
-      const t = svg("text", { x: W - R - 2, y: Y(hl.y) - 3, "text-anchor": "end", class: "at-reflabel" });
+      // Above its line, or below it where the line runs close under the legend.
+      const above = Y(hl.y) - 3;
+      const t = svg("text", { x: W - R - 2, y: above < T + 10 ? Y(hl.y) + 12 : above, "text-anchor": "end", class: "at-reflabel" });
       t.textContent = hl.label;
       root.append(t);
     }
