@@ -655,3 +655,26 @@ def test_an_unknown_mesh_is_named_before_any_other_field(server: Server) -> None
             assert refused.status_code == 400 and words in refused.json()["error"], refused.text
         refused = client.post(f"{server.url}/v1/sessions", json={"mesh": "potato"})
         assert refused.status_code == 400 and "initial_pose is needed" in refused.json()["error"]
+
+
+def test_a_warning_reaches_the_client_in_the_reply(server: Server) -> None:
+    model = at.ObjectModel.load("potato")
+    sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(4))
+    with httpx.Client(timeout=60) as client:
+        url = f"{server.url}/v1/sessions/{client.post(f'{server.url}/v1/sessions', json=SPEC).json()['id']}"
+        replies: list[dict] = []
+        for _ in range(40):
+            if len(replies) == 6:
+                break
+            ray = client.get(f"{url}/next-touch").json()
+            contact = sensor.touch(ray["origin"], ray["direction"])
+            if contact is None:
+                client.post(f"{url}/misses", json={"origin": ray["origin"], "direction": ray["direction"]})
+            else:  # the point alone, no ray: scored point-to-plane, and said so
+                replies.append(client.post(f"{url}/contacts", json={"point": contact.tolist()}).json())
+        assert len(replies) == 6 and replies[-1]["estimate"] is not None
+        said = [w for r in replies for w in r.get("warnings", [])]
+        assert len(said) == 1 and said[0].startswith(
+            "RayFallbackWarning: 3 of the first 3 contacts came without their ray"
+        )
+        assert "warnings" not in replies[-1]  # said once, where it happened

@@ -11,13 +11,13 @@ every default are in ``docs/estimators.md``.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _notices as notices
 from .._validation import (
     check_seed,
 )
@@ -195,7 +195,7 @@ class HypothesisFilter:
             raise InputError("the hypothesis estimator needs at least one contact")
         if not self._warned and not np.all(touches.has_ray):
             self._warned = True
-            warnings.warn(
+            notices.warn(
                 f"{int(np.count_nonzero(~touches.has_ray))} of the first {len(touches)} contacts came "
                 "without their ray: those, and any later contact without one, are scored point-to-plane "
                 "(give the executed ray, origin and unit direction, for the exact likelihood)",

@@ -10,7 +10,6 @@ ICP-like loop. Specification and corrections of the source paper (Murali et al.,
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _notices as notices
 from .._validation import (
     as_float_array,
     as_points,
@@ -285,7 +285,7 @@ def _check_covariance_inflation(cov: FloatArray, options: TIQFOptions, iteration
     """
     tangent = float(np.linalg.eigvalsh(cov)[2])
     if tangent > 100.0 * options.prior_covariance:
-        warnings.warn(
+        notices.warn(
             f"TIQF covariance inflated to {tangent:.3g} orthogonal to the state after {iterations} "
             f"iterations (prior {options.prior_covariance:g}): the normalisation divided by a shrinking "
             f"state norm. rho={options.rho:g} m^2 is too small"

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import _notices as notices
 from ..errors import ActiveTouchError, InputError
 from ..objects.model import ObjectModel
 from ..planning.proposal import Proposal
@@ -234,11 +235,12 @@ class SessionStore:
         entry = self.entry(sid)
         if not isinstance(body, (dict, list)):
             raise ServiceError(400, "the body must be a JSON object, or a list of them (a batch)")
-        with entry.lock:
+        with entry.lock, notices.collected() as notes:
             _apply(entry.session, kind, body)
             _append(entry.log, {kind: body})
             entry.revision += 1
-            return entry.session.summary()
+            # What the library would warn of on stderr, in the reply: the client is far away.
+            return {**entry.session.summary(), **({"warnings": notes} if notes else {})}
 
     def retract(self, sid: str, kind: str, index: str) -> dict[str, Any]:
         """Take back contact (or miss) ``index`` of a session; the retraction is logged as an event."""

@@ -8,12 +8,12 @@ passes goes into the evidence log as it is.
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _notices as notices
 from .._validation import (
     MAX_COORDINATE,
     MAX_NOISE,
@@ -249,7 +249,7 @@ def on_table(
 def _warn_table(count: int) -> None:
     """Say that ``count`` contacts were the table's, recorded as misses."""
     many = count > 1
-    warnings.warn(
+    notices.warn(
         f"{count} contact{'s' if many else ''} on the table, not the object: recorded as "
         f"{'misses' if many else 'a miss'} of the object along {'their rays' if many else 'its ray'}",
         TableContactWarning,
