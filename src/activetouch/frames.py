@@ -46,7 +46,13 @@ def check_contact_units(model: ObjectModel, pose: Pose, contacts: FloatArray, wh
     if distance <= max(size, 0.05):
         return
     hint = ""
-    if spread > 100 * size:
+    reach = float(np.linalg.norm(pose.translation))
+    if reach > 100.0 * max(float(np.max(np.linalg.norm(contacts, axis=1))), size):
+        hint = (
+            f" (the initial pose is {reach:.3g} m from the origin, 100 times farther than the contacts: "
+            "its translation in millimetres?)"
+        )
+    elif spread > 100 * size:
         hint = f" (their spread, {spread:.3g}, is {spread / size:.0f} times the mesh's: millimetres?)"
     elif np.max(np.abs(contacts)) > 100 * (size + np.linalg.norm(pose.translation)):
         whose = "its" if len(contacts) == 1 else "their"

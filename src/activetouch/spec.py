@@ -262,6 +262,10 @@ def prior_from_dict(value: Any, initial: Pose | None) -> Prior | None:
     if value.get("orientation") in ("unknown", "resting") or "quaternion" in value:
         return PosePrior.from_dict(dict(value))
     if initial is None:
+        # The values first: a wrong one is what to fix, before the pose it is stated about.
+        for key in ("rotation_sd", "translation_sd"):
+            if key in value:
+                as_positive(value[key], f"prior {key}")
         raise InputError("a Gaussian prior is stated about initial_pose: give initial_pose")
     if "covariance" in value:
         return PosePrior(initial, covariance=value["covariance"])

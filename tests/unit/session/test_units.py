@@ -81,3 +81,18 @@ def test_strings_nulls_and_booleans_are_not_numbers(potato: at.ObjectModel) -> N
     with pytest.raises(InputError, match=r"first at index \(0,\): nan; expected finite"):
         session.add_contact([float("nan"), 0.0, 0.0])
     assert len(session.contacts) == 0
+
+
+def test_a_pose_in_millimetres_is_named_and_a_bad_value_before_the_missing_pose(
+    potato: at.ObjectModel,
+) -> None:
+    in_mm = at.Pose([1, 0, 0, 0], [400.0, 0.0, 100.0])
+    session = at.TouchSession(potato, in_mm, prior=at.PosePrior(in_mm, 0.2, 0.02))
+    with pytest.raises(
+        InputError, match=r"the initial pose is 412 m from the origin.*translation in millimetres"
+    ):
+        session.add_contacts(INITIAL.apply(potato.surface_points[:5]))
+    with pytest.raises(InputError, match=r"prior rotation_sd must be a finite positive number; received -1"):
+        at.SessionSpec.from_dict({"mesh": "potato", "prior": {"rotation_sd": -1, "translation_sd": 0.02}})
+    with pytest.raises(InputError, match="stated about initial_pose"):
+        at.SessionSpec.from_dict({"mesh": "potato", "prior": {"rotation_sd": 0.2, "translation_sd": 0.02}})
