@@ -463,6 +463,8 @@
         ys.push(p.y, p.lo ?? p.y, p.hi ?? p.y);
       }
     for (const b of spec.bars || []) xs.push(b.x0, b.x1), ys.push(0, b.y);
+    // A reference line is inside the plot, clear of the legend above it.
+    for (const hl of spec.hlines || []) ys.push(hl.y);
     const log = !!spec.y.log;
     const pos = ys.filter((v) => Number.isFinite(v) && (!log || v > 0));
     let ylo = spec.y.min ?? Math.min(...pos), yhi = spec.y.max ?? Math.max(...pos);
