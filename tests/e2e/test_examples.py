@@ -5,7 +5,9 @@ from __future__ import annotations
 import re
 import runpy
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.py"))
@@ -35,32 +37,87 @@ def test_every_example_is_named_in_the_docs_and_every_named_one_exists() -> None
     assert {p.name for p in EXAMPLES} <= named, {p.name for p in EXAMPLES} - named
 
 
-def test_the_readme_s_robot_loop_runs_as_copied(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The README's first Python block, copied as a newcomer would: a part.stl and a robot.
+def _readme_blocks() -> list[str]:
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    return re.findall(r"```python\n(.*?)```", readme, re.S)
 
-    The part is the built-in crystal exported in metres; the robot is the simulated sensor
-    at a pose 3° and a few mm from the README's initial pose. The block must run unchanged
-    and end near the truth.
+
+def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's Python, as a newcomer copies it: a part.stl, a robot, and block after block.
+
+    The first block is the whole robot loop and runs unchanged; the others continue it,
+    with only the names their prose assumes (a ball's centre, a measured normal, a false
+    contact to take back, arrays of contacts and rays) given here. The part is the
+    built-in crystal exported in metres; the robot is the simulated sensor at a pose 3°
+    and a few mm from the README's initial pose.
     """
-    import numpy as np
+    import math
+
+    import trimesh
 
     import activetouch as at
     from activetouch.objects.shapes import crystal
     from activetouch.sensors import SimulatedSensor
 
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
-    block = re.findall(r"```python\n(.*?)```", readme, re.S)[0]
-    assert "robot.touch(" in block and '"part.stl"' in block
-    import trimesh
-
+    blocks = _readme_blocks()
+    assert len(blocks) == 7 and "robot.touch(" in blocks[0] and '"part.stl"' in blocks[0]
     vertices, faces = crystal()
     trimesh.Trimesh(vertices, faces).export(tmp_path / "part.stl")
     monkeypatch.chdir(tmp_path)
     truth = at.Pose.from_rotvec([0.03, -0.04, 0.02], [0.403, -0.002, 0.104])
-    model = at.ObjectModel.load(tmp_path / "part.stl")
-    robot = SimulatedSensor(model, truth, 0.002, np.random.default_rng(0))
-    namespace: dict = {"robot": robot}
-    exec(compile(block, "README.md", "exec"), namespace)
-    estimate = namespace["estimate"]
+    part = at.ObjectModel.load(tmp_path / "part.stl")
+    robot = SimulatedSensor(part, truth, 0.002, np.random.default_rng(0))
+    ns: dict = {"robot": robot}
+    run = lambda k: exec(compile(blocks[k], f"README.md, Python block {k + 1}", "exec"), ns)  # noqa: E731
+    run(0)
+    first = ns["session"]
     assert (tmp_path / "session.json").is_file()
-    assert np.linalg.norm(estimate.translation - truth.translation) < 0.005
+    assert np.linalg.norm(ns["estimate"].translation - truth.translation) < 0.005
+    # A ball fingertip: its centre at first contact, and a measured normal.
+    ball = SimulatedSensor(part, truth, 0.001, np.random.default_rng(1), probe_radius=0.005)
+    touch = ns["session"].propose()
+    ns.update(math=math, touch=touch, centre=ball.touch(touch.origin, touch.direction))
+    assert ns["centre"] is not None
+    ns["n"] = -touch.direction  # a unit normal, out of the object: roughly against the ray
+    run(1)
+    run(2)
+    # A false contact on the first block's session, 2 cm short of the surface along a ray
+    # that hits: then it is taken back.
+    session = ns["session"] = first
+    hit = _robot_rows(robot, truth, part, 1)[0]
+    session.add_contact(hit[:3] - 0.02 * hit[6:], noise=0.001, origin=hit[3:6], direction=hit[6:])
+    ns["estimate"] = session.estimate
+    assert ns["estimate"].likely_outliers
+    run(3)
+    run(4)
+    run(5)
+    rows = _robot_rows(robot, truth, part, 12)
+    ns.update(
+        np=np,
+        model=part,
+        initial=at.Pose([1, 0, 0, 0], [0.4, 0.0, 0.1]),
+        contacts=rows[:, :3],
+        origins=rows[:, 3:6],
+        directions=rows[:, 6:],
+        mo=np.array([[0.4, 0.3, 0.1]]),
+        md=np.array([[0.0, 1.0, 0.0]]),
+        model_points=part.surface_points[:20],
+        scene_points=truth.apply(part.surface_points[:20]),
+    )
+    run(6)
+    assert ns["proposal"].origin.shape == (3,)
+
+
+def _robot_rows(robot: Any, truth: Any, part: Any, count: int) -> np.ndarray:
+    """``count`` touches of the part that hit: rows x, y, z, ox, oy, oz, dx, dy, dz."""
+    rng = np.random.default_rng(count)
+    centre = truth.translation + truth.rotation @ part.centroid
+    out = []
+    while len(out) < count:
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        origin = centre - 0.3 * d + rng.normal(scale=0.01, size=3)
+        point = robot.touch(origin, d)
+        if point is not None:
+            out.append([*point, *origin, *d])
+    return np.array(out)
