@@ -678,3 +678,22 @@ def test_a_warning_reaches_the_client_in_the_reply(server: Server) -> None:
             "RayFallbackWarning: 3 of the first 3 contacts came without their ray"
         )
         assert "warnings" not in replies[-1]  # said once, where it happened
+
+
+def test_a_warning_at_creation_reaches_the_client(tmp_path: Path) -> None:
+    import trimesh
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=(12.0, 8.0, 4.0)).export(meshes / "big.stl")  # in cm, read as m
+    server = Server(tmp_path / "state", "--data-dir", str(meshes)).start()
+    try:
+        with httpx.Client(timeout=60) as client:
+            created = client.post(f"{server.url}/v1/sessions", json={**SPEC, "mesh": "big.stl"})
+            assert created.status_code == 201, created.text
+            said = created.json()["warnings"]
+            assert len(said) == 1 and said[0].startswith("UnitsWarning: mesh 'big' has a longest side of 12")
+            again = client.post(f"{server.url}/v1/sessions", json=SPEC)
+            assert "warnings" not in again.json()
+    finally:
+        server.stop()

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import logging
 import threading
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _notices as notices
 from .._validation import as_float_array, as_points, as_positive, as_positive_int, check_probe_radius
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
@@ -90,7 +90,7 @@ class ObjectModel:
         self.area = float(doubled.sum() / 2)
         longest = float(np.max(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
         if not 0.005 <= longest <= 5.0:
-            warnings.warn(
+            notices.warn(
                 f"mesh {self.name!r} has a longest side of {longest:.4g}: implausible in metres for an "
                 "object a robot touches (5 mm to 5 m); load it with scale_to=<longest side in metres>, "
                 "e.g. scale_to=0.15 (--scale-to 0.15)",

@@ -44,7 +44,6 @@ mm), or a short form such as ``"revolution:z"`` (:data:`SHORT_FORMS`).
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -52,6 +51,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _notices as notices
 from ..errors import InputError, SymmetryWarning
 from ..geometry import so3
 from ..geometry.pose import Pose
@@ -327,7 +327,7 @@ def detect_symmetry(model: Surface, tolerance: float | None = None) -> SymmetryG
     if revolution:
         axis = revolution[0]
         if len(revolution) > 1:
-            warnings.warn(
+            notices.warn(
                 f"{model.name!r} turns onto itself about {len(revolution)} axes (a sphere?): its "
                 "orientation cannot be known; only one axis is treated as free",
                 SymmetryWarning,

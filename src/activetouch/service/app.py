@@ -107,7 +107,8 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
     async def create(request: Request) -> dict[str, Any]:
         spec = await body_of(request)
         sid = await _off_loop(store.create, spec)
-        return {"id": sid, **store.entry(sid).session.summary()}
+        entry = store.entry(sid)
+        return {"id": sid, **entry.session.summary(), **({"warnings": entry.notes} if entry.notes else {})}
 
     @app.post("/v1/sessions/{sid}/contacts")
     async def contact(sid: str, request: Request) -> dict[str, Any]:

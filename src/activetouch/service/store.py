@@ -93,6 +93,8 @@ class Entry:
     revision: int = 0
     #: The last touch proposed, and the revision it was proposed at.
     proposal: tuple[int, Proposal] | None = None
+    #: What the library warned of while building the session (the mesh's size, its symmetry).
+    notes: list[str] = field(default_factory=list)
 
 
 class SessionStore:
@@ -176,9 +178,10 @@ class SessionStore:
     def create(self, spec: Any) -> str:
         """A new session from its specification; its log is written before the id is returned."""
         self._make_room()
-        session = self._build(spec)
+        with notices.collected() as notes:
+            session = self._build(spec)
         sid = uuid.uuid4().hex
-        entry = Entry(session, self.state_dir / f"{sid}.jsonl", spec)
+        entry = Entry(session, self.state_dir / f"{sid}.jsonl", spec, notes=notes)
         _append(entry.log, {"create": spec})
         with self._lock:
             self._sessions[sid] = entry
