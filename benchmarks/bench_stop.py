@@ -181,29 +181,37 @@ def compare(out: Path, before: Path) -> None:
             )
 
 
-def timing() -> None:
-    """Median seconds per 30-touch episode, σ 1 mm, point probe: three runs each of the bunny,
-    the potato, the notched box and the holed plate, local (dopt) and from no orientation (mi),
-    in this process after one warm-up episode. Run it with each version on a quiet machine."""
-    import statistics
-
+def episode_seconds(objects: tuple[str, ...], start: dict[str, Any], **settings: Any) -> list[float]:
+    """Seconds of each 30-touch episode, σ 1 mm, point probe, hypotheses: three runs of each
+    object, in this process after one warm-up episode (compiled code, caches). ``settings``
+    are further :class:`ExperimentConfig` fields (``scale_to``, ``hypotheses``)."""
     from activetouch.experiment.config import ExperimentConfig
     from activetouch.experiment.episode import run_episode
     from activetouch.experiment.sweep import _model_for
 
+    seconds: list[float] = []
+    for obj in objects:
+        config = ExperimentConfig(
+            object=obj, runs=3, noise=0.001, estimators=("hypotheses",), **start, **settings
+        )
+        model = _model_for(config, obj)
+        if not seconds:
+            run_episode(model, config, config.policies[0], 0, "hypotheses")
+        for run in range(3):
+            begin = time.perf_counter()
+            run_episode(model, config, config.policies[0], run, "hypotheses")
+            seconds.append(time.perf_counter() - begin)
+    return seconds
+
+
+def timing() -> None:
+    """Median seconds per episode (:func:`episode_seconds`) on the bunny, the potato, the
+    notched box and the holed plate at 0.15 m, local (dopt) and from no orientation (mi).
+    Run it with each version on a quiet machine."""
+    import statistics
+
     for start in (LOCAL, GLOBAL):
-        seconds = []
-        for obj in ("bunny", "potato", "notched-box", "holed-plate"):
-            config = ExperimentConfig(
-                object=obj, scale_to=0.15, runs=3, noise=0.001, estimators=("hypotheses",), **start
-            )
-            model = _model_for(config, obj)
-            if not seconds:
-                run_episode(model, config, config.policies[0], 0, "hypotheses")  # compiled code, caches
-            for run in range(3):
-                begin = time.perf_counter()
-                run_episode(model, config, config.policies[0], run, "hypotheses")
-                seconds.append(time.perf_counter() - begin)
+        seconds = episode_seconds(("bunny", "potato", "notched-box", "holed-plate"), start, scale_to=0.15)
         where = "global" if start is GLOBAL else "local"
         print(f"{where}: median {statistics.median(seconds):.3f} s per episode over {len(seconds)}")
 

@@ -41,10 +41,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bench_stop import GLOBAL, LOCAL, episode_seconds
+
 SYMMETRIC = ("cylinder", "bottle", "cone", "box", "hex-prism")
 NEAR = ("notched-box", "flatted-cylinder", "holed-plate")
-LOCAL = {"policies": ("dopt",)}
-GLOBAL = {"policies": ("mi",), "init_rotation_deg": 180.0, "random_touches": 5}
 BALL = {"sensor": "bullet", "probe_radius": 0.005}
 #: The estimator of 0.7.0: no group.
 OFF = {"symmetry": False}
@@ -245,34 +245,13 @@ def plot(after: Path, before: Path, out: Path) -> None:
 
 
 def timing() -> None:
-    """Median seconds per 30-touch episode on the cylinder, the box and the hex prism (3 runs
-    each, σ 1 mm, point probe), local and global, with and without the group, in this process
-    after one warm-up episode."""
+    """Median seconds per episode (``bench_stop.episode_seconds``) on the cylinder, the box and
+    the hex prism, local and global, with and without the group."""
     import statistics
-
-    from activetouch.experiment.config import ExperimentConfig
-    from activetouch.experiment.episode import run_episode
-    from activetouch.experiment.sweep import _model_for
 
     for where, start in (("local", LOCAL), ("global", GLOBAL)):
         for label, hypotheses in (("without the group (0.7.0)", OFF), ("up to the group", {})):
-            seconds: list[float] = []
-            for obj in ("cylinder", "box", "hex-prism"):
-                config = ExperimentConfig(
-                    object=obj,
-                    runs=3,
-                    noise=0.001,
-                    estimators=("hypotheses",),
-                    hypotheses=hypotheses,
-                    **start,
-                )
-                model = _model_for(config, obj)
-                if not seconds:
-                    run_episode(model, config, config.policies[0], 0, "hypotheses")  # compiled code, caches
-                for run in range(3):
-                    begin = time.perf_counter()
-                    run_episode(model, config, config.policies[0], run, "hypotheses")
-                    seconds.append(time.perf_counter() - begin)
+            seconds = episode_seconds(("cylinder", "box", "hex-prism"), start, hypotheses=hypotheses)
             print(
                 f"{where}, {label}: median {statistics.median(seconds):.2f} s per episode over {len(seconds)}"
             )

@@ -5,10 +5,11 @@ from __future__ import annotations
 import re
 import runpy
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
+
+from tests.helpers import touch_randomly
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.py"))
 
@@ -84,21 +85,23 @@ def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pyte
     # A false contact on the first block's session, 2 cm short of the surface along a ray
     # that hits: then it is taken back.
     session = ns["session"] = first
-    hit = _robot_rows(robot, truth, part, 1)[0]
-    session.add_contact(hit[:3] - 0.02 * hit[6:], noise=0.001, origin=hit[3:6], direction=hit[6:])
+    hits, origins, directions, _ = touch_randomly(part, truth, 1, 0.002, 1)
+    session.add_contact(
+        hits[0] - 0.02 * directions[0], noise=0.001, origin=origins[0], direction=directions[0]
+    )
     ns["estimate"] = session.estimate
     assert ns["estimate"].likely_outliers
     run(3)
     run(4)
     run(5)
-    rows = _robot_rows(robot, truth, part, 12)
+    contacts, origins, directions, _ = touch_randomly(part, truth, 12, 0.002, 12)
     ns.update(
         np=np,
         model=part,
         initial=at.Pose([1, 0, 0, 0], [0.4, 0.0, 0.1]),
-        contacts=rows[:, :3],
-        origins=rows[:, 3:6],
-        directions=rows[:, 6:],
+        contacts=contacts,
+        origins=origins,
+        directions=directions,
         mo=np.array([[0.4, 0.3, 0.1]]),
         md=np.array([[0.0, 1.0, 0.0]]),
         model_points=part.surface_points[:20],
@@ -106,18 +109,3 @@ def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pyte
     )
     run(6)
     assert ns["proposal"].origin.shape == (3,)
-
-
-def _robot_rows(robot: Any, truth: Any, part: Any, count: int) -> np.ndarray:
-    """``count`` touches of the part that hit: rows x, y, z, ox, oy, oz, dx, dy, dz."""
-    rng = np.random.default_rng(count)
-    centre = truth.translation + truth.rotation @ part.centroid
-    out = []
-    while len(out) < count:
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        origin = centre - 0.3 * d + rng.normal(scale=0.01, size=3)
-        point = robot.touch(origin, d)
-        if point is not None:
-            out.append([*point, *origin, *d])
-    return np.array(out)

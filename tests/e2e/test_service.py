@@ -254,15 +254,16 @@ def test_concurrent_sessions_all_answer(server: Server) -> None:
     assert health["sessions"] == 4 and health["meshes"] == 1  # the mesh loaded once
 
 
+def _unknown_orientation_spec(mesh: str, model: at.ObjectModel) -> dict:
+    """A session from no orientation, the centroid's box about 1 cm off the truth's, mi."""
+    centroid = TRUTH.translation + TRUTH.rotation @ model.centroid
+    prior = {"orientation": "unknown", "centre": (centroid + 0.01).tolist(), "half_extent": 0.05}
+    return {"mesh": mesh, "prior": prior, "criterion": "mi", "seed": 1}
+
+
 def test_a_session_with_an_unknown_orientation_over_http(server: Server) -> None:
     model = at.ObjectModel.load("potato")
-    centroid = TRUTH.translation + TRUTH.rotation @ model.centroid
-    spec = {
-        "mesh": "potato",
-        "prior": {"orientation": "unknown", "centre": (centroid + 0.01).tolist(), "half_extent": 0.05},
-        "criterion": "mi",
-        "seed": 1,
-    }
+    spec = _unknown_orientation_spec("potato", model)
     sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(2))
     with httpx.Client(timeout=60) as client:
         created = client.post(f"{server.url}/v1/sessions", json=spec)
@@ -602,14 +603,7 @@ def test_a_library_session_over_http_equals_the_library(server: Server) -> None:
 
 def test_a_symmetric_part_over_http_carries_its_group(server: Server) -> None:
     model = at.ObjectModel.load("cylinder")
-    centroid = TRUTH.translation + TRUTH.rotation @ model.centroid
-    spec = {
-        "mesh": "cylinder",
-        "prior": {"orientation": "unknown", "centre": (centroid + 0.01).tolist(), "half_extent": 0.05},
-        "criterion": "mi",
-        "seed": 1,
-        "symmetry": "cylinder:z",
-    }
+    spec = {**_unknown_orientation_spec("cylinder", model), "symmetry": "cylinder:z"}
     sensor = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(2))
     with httpx.Client(timeout=60) as client:
         created = client.post(f"{server.url}/v1/sessions", json=spec)

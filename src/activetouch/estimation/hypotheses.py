@@ -36,7 +36,7 @@ from .evidence import Touches
 from .fit import fit_test
 from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
-from .modes import Mode, confidence, find_modes, up_to_symmetry
+from .modes import Mode, confidence, find_modes
 from .prior import Prior
 from .quaternion_filter import pseudo_measurement_matrix
 from .tiqf import RegistrationResult, TIQFOptions, pair_indices
@@ -610,8 +610,9 @@ def _belief(
     scores = lin.cost[keep]
     info = lin.a[keep[0]]
     if group.continuous:
-        # Singular about the axis of revolution: the other five directions' covariance.
-        cov = up_to_symmetry(info[None], rot[:1], group, False)[0][0]
+        # Singular about the axis of revolution: the estimate's mode has the other five
+        # directions' covariance already (its best hypothesis is this one).
+        cov = modes[0].covariance
     else:
         try:
             cov = np.linalg.inv(symmetrize(info))

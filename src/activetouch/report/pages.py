@@ -239,15 +239,7 @@ def _runs(results: Results, threshold: float = STOP_THRESHOLDS[0]) -> list[dict[
     """One row per episode: its last touch's numbers, how often it was confident and wrong, and
     where it would have stopped at ``threshold``."""
     cols = results.columns
-    keys = list(
-        zip(
-            cols["object"].tolist(),
-            cols["estimator"].tolist(),
-            cols["policy"].tolist(),
-            cols["run"].astype(np.int64).tolist(),
-            strict=True,
-        )
-    )
+    keys = results.episode_keys
     groups: dict[Key, list[int]] = {}
     for row, key in enumerate(keys):
         groups.setdefault(key, []).append(row)

@@ -95,6 +95,20 @@ class Results:
         index = {o: i for i, o in enumerate(self.objects)}
         return np.array([index[o] for o in self.columns["object"].tolist()], dtype=np.int64)
 
+    @cached_property
+    def episode_keys(self) -> list[tuple[str, str, str, int]]:
+        """Each row's episode: ``(object, estimator, policy, run)``."""
+        cols = self.columns
+        return list(
+            zip(
+                cols["object"].tolist(),
+                cols["estimator"].tolist(),
+                cols["policy"].tolist(),
+                cols["run"].astype(np.int64).tolist(),
+                strict=True,
+            )
+        )
+
     @property
     def touches(self) -> NDArray[np.int64]:
         return np.unique(self.columns["touch"].astype(np.int64))

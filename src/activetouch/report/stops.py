@@ -95,15 +95,7 @@ def run_stops(results: Results, thresholds: tuple[float, ...] = STOP_THRESHOLDS)
     Runs of an estimator without a confidence (TIQF) never stop.
     """
     cols = results.columns
-    keys = list(
-        zip(
-            cols["object"].tolist(),
-            cols["estimator"].tolist(),
-            cols["policy"].tolist(),
-            cols["run"].astype(np.int64).tolist(),
-            strict=True,
-        )
-    )
+    keys = results.episode_keys
     rows_of: dict[tuple[str, str, str, int], list[int]] = {}
     for i, key in enumerate(keys):
         rows_of.setdefault(key, []).append(i)

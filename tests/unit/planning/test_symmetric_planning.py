@@ -12,6 +12,7 @@ from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.planning.floor import cramer_rao
 from activetouch.planning.options import PlannerOptions
 from activetouch.planning.planner import NextBestTouch
+from tests.helpers import touch_randomly
 
 
 @pytest.fixture(scope="module")
@@ -20,18 +21,9 @@ def can() -> at.ObjectModel:
 
 
 def _touches(model: at.ObjectModel, pose: at.Pose, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rays that hit the model at ``pose`` and their hits."""
-    rng = np.random.default_rng(seed)
-    centre = pose.translation + pose.rotation @ model.centroid
-    origins, directions = [], []
-    while len(origins) < count:
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        o = centre - 0.3 * d + rng.normal(scale=0.015, size=3)
-        if model.intersect(o[None], d[None], pose).hit[0]:
-            origins.append(o)
-            directions.append(d)
-    return np.array(origins), np.array(directions)
+    """Rays that hit the model at ``pose``."""
+    _, origins, directions, _ = touch_randomly(model, pose, count, 0.0, seed)
+    return origins, directions
 
 
 def _complement(v: np.ndarray) -> np.ndarray:

@@ -14,25 +14,15 @@ import activetouch as at
 from activetouch.cli import main
 from activetouch.errors import InputError
 from activetouch.files import read_symmetry
-from activetouch.sensors import SimulatedSensor
+from tests.helpers import touch_randomly
 
 TRUTH = at.Pose.from_rotvec([0.4, 0.2, -0.3], [0.3, 0.1, 0.05])
 
 
 def _contacts(model: at.ObjectModel, count: int, seed: int = 0) -> np.ndarray:
     """Rows x, y, z, ox, oy, oz, dx, dy, dz of random touches of ``model`` at ``TRUTH`` (σ 1 mm)."""
-    rng = np.random.default_rng(seed)
-    sensor = SimulatedSensor(model, TRUTH, 0.001, rng)
-    centre = TRUTH.translation + TRUTH.rotation @ model.centroid
-    rows = []
-    while len(rows) < count:
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        origin = centre - 0.3 * d + rng.normal(scale=0.02, size=3)
-        point = sensor.touch(origin, d)
-        if point is not None:
-            rows.append([*point, *origin, *d])
-    return np.array(rows)
+    contacts, origins, directions, _ = touch_randomly(model, TRUTH, count, 0.001, seed)
+    return np.hstack([contacts, origins, directions])
 
 
 def _csv(path: Path, rows: np.ndarray) -> Path:
