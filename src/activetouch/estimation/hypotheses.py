@@ -609,6 +609,7 @@ def _belief(
 ) -> PoseBelief:
     scores = lin.cost[keep]
     info = lin.a[keep[0]]
+    cov: NDArray[Any]
     if group.continuous:
         # Singular about the axis of revolution: the estimate's mode has the other five
         # directions' covariance already (its best hypothesis is this one).
