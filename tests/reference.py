@@ -361,3 +361,63 @@ def box_rays(
     normal = np.zeros((count, 3))
     normal[rows, axis] = np.where(positive, -1.0, 1.0)
     return local @ rotation.T + translation, normal @ rotation.T
+
+
+def ball_everywhere(
+    vertices: FloatArray, faces: NDArray[np.int64], origins: FloatArray, directions: FloatArray, radius: float
+) -> tuple[FloatArray, FloatArray]:
+    """A swept ball's first contact by every feature of every triangle, no tree, no pruning:
+    its travel ``λ`` (n,) (inf: none) and the touched point (n, 3) (NaN: none)."""
+    tri = vertices[faces]  # (f, 3, 3)
+    o, d = origins[:, None], directions[:, None]  # (n, 1, 3)
+    candidates: list[FloatArray] = []
+    points: list[FloatArray] = []
+    # Faces: the plane moved by r towards the centre, its foot inside the triangle.
+    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    n = np.cross(a, b)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    h = np.einsum("nfi,fi->nf", o - tri[None, :, 0], n)
+    dn = np.einsum("nfi,fi->nf", np.broadcast_to(d, (*h.shape, 3)), n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = np.where(np.abs(h) <= radius, 0.0, (np.sign(h) * radius - h) / dn)
+    lam = np.where((np.abs(h) > radius) & (dn * np.sign(h) >= 0), np.inf, lam)
+    centre = o + np.where(np.isfinite(lam), lam, 0.0)[..., None] * d
+    foot = centre - (h + np.where(np.isfinite(lam), lam, 0.0) * dn)[..., None] * n
+    # Barycentric coordinates by least squares on the two edge vectors.
+    m = np.stack([a, b], axis=2)  # (f, 3, 2)
+    coef = np.einsum("fij,nfj->nfi", np.linalg.pinv(m), foot - tri[None, :, 0])
+    inside = (coef[..., 0] >= -1e-12) & (coef[..., 1] >= -1e-12) & (coef.sum(axis=2) <= 1 + 1e-12)
+    candidates.append(np.where(inside, lam, np.inf))
+    points.append(foot)
+    if radius > 0:
+        for j in range(3):
+            p, q = tri[:, j], tri[:, (j + 1) % 3]
+            e = q - p
+            ee = (e * e).sum(1)
+            w = o - p[None]
+            we = np.einsum("nfi,fi->nf", w, e) / ee
+            de = np.einsum("ni,fi->nf", directions, e) / ee
+            pp = w - we[..., None] * e
+            qq = d - de[..., None] * e
+            aa, bb = (qq * qq).sum(2), (pp * qq).sum(2)
+            cc = (pp * pp).sum(2) - radius**2
+            disc = bb * bb - aa * cc
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = np.where(cc <= 0, 0.0, (-bb - np.sqrt(np.maximum(disc, 0))) / aa)
+            lam = np.where((cc > 0) & ((bb >= 0) | (disc < 0) | (aa <= 1e-300)), np.inf, lam)
+            t = we + np.where(np.isfinite(lam), lam, 0.0) * de
+            candidates.append(np.where((t >= 0) & (t <= 1), lam, np.inf))
+            points.append(p[None] + t[..., None] * e)
+            # The corner p: the quadratic |o + λ d - p|² = r².
+            c2 = (w * w).sum(2) - radius**2
+            b2 = np.einsum("nfi,ni->nf", w, directions)
+            disc2 = b2 * b2 - c2
+            lam = np.where(c2 <= 0, 0.0, -b2 - np.sqrt(np.maximum(disc2, 0)))
+            candidates.append(np.where((c2 > 0) & ((b2 >= 0) | (disc2 < 0)), np.inf, lam))
+            points.append(np.broadcast_to(p[None], w.shape))
+    every = np.concatenate(candidates, axis=1)  # (n, f * features)
+    where = np.concatenate(points, axis=1)
+    first = np.argmin(every, axis=1)
+    rows = np.arange(len(origins))
+    lam = every[rows, first]
+    return lam, np.where(np.isfinite(lam)[:, None], where[rows, first], np.nan)

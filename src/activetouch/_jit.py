@@ -11,7 +11,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 
-__all__ = ["acceleration", "jit"]
+__all__ = ["acceleration", "jit", "jit_inline"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -19,6 +19,12 @@ F = TypeVar("F", bound=Callable[..., Any])
 def jit(fn: F) -> F:
     """Compile ``fn`` in nopython mode, cached on disk, releasing the GIL."""
     return cast(F, numba.njit(cache=True, nogil=True)(fn))
+
+
+def jit_inline(fn: F) -> F:
+    """:func:`jit`, inlined into its compiled callers: a small helper called in an inner loop,
+    whose arrays would otherwise be reference-counted on every call."""
+    return cast(F, numba.njit(cache=True, nogil=True, inline="always")(fn))
 
 
 def acceleration() -> str:

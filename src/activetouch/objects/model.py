@@ -114,7 +114,7 @@ class ObjectModel:
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
         self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
-        self._triangle_tree: sphere_cast.TriangleTree | None = None
+        self._ball_features: sphere_cast.BallFeatures | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -124,7 +124,7 @@ class ObjectModel:
             "_mesh",
             "_ray_cache",
             "_face_origins",
-            "_triangle_tree",
+            "_ball_features",
         ):
             state[key] = None
         del state["_lock"]
@@ -472,21 +472,28 @@ class ObjectModel:
     def sweep(self, origins: FloatArray, directions: FloatArray, radius: float) -> sphere_cast.SphereHits:
         """A ball of ``radius`` (m) swept along object-frame rays (unit directions): its first contacts.
 
-        Exact (faces, edges and vertices, :mod:`activetouch.objects.sphere_cast`); the tree
-        of the triangles is built on first use. The point ray's first hit (the ray
-        caster's, cheap) bounds each search: the ball touches by the time its centre
-        reaches the surface, so only what lies before that hit is searched.
+        Exact (faces, edges and vertices, :mod:`activetouch.objects.sphere_cast`); the
+        features and their trees are gathered on first use. The point ray's first hit
+        (the ray caster's, cheap) bounds each search: the ball touches by the time its
+        centre reaches the surface, so only what lies before that hit is searched. It
+        also tells the side a ray comes from: one that misses, or whose first hit faces
+        it, starts outside, where a closed mesh's concave edges cannot be touched first.
         """
-        tree = self._triangle_tree
-        if tree is None:
+        features = self._ball_features
+        if features is None:
             with self._lock:
-                if self._triangle_tree is None:
-                    self._triangle_tree = sphere_cast.triangle_tree(self.vertices, self.faces)
-                tree = self._triangle_tree
+                if self._ball_features is None:
+                    self._ball_features = sphere_cast.ball_features(self.vertices, self.faces)
+                features = self._ball_features
         point = self.cast(origins, directions)
         # A slack of the radius: the caster rounds to float32, the bound must not cut the contact.
         upper = np.where(point.hit, point.distances + radius, np.inf)
-        return sphere_cast.sphere_cast(self.vertices, self.faces, origins, directions, radius, tree, upper)
+        # A ray that misses, or whose first hit faces it, starts outside a closed mesh.
+        facing = np.einsum("ij,ij->i", self.face_normals[np.where(point.hit, point.triangles, 0)], directions)
+        outside = ~point.hit | (facing < 0)
+        return sphere_cast.sphere_cast(
+            self.vertices, self.faces, origins, directions, radius, features, upper, outside
+        )
 
     def hit_normals(self, hits: RayHits, pose: Pose) -> FloatArray:
         """World-frame unit normals ``(n, 3)`` of the triangles that :meth:`cast` at ``pose`` hit.

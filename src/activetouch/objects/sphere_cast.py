@@ -4,14 +4,29 @@ The centre ``c(λ) = o + λ d`` of a ball of radius ``r`` moving along a unit ra
 touches the mesh at the smallest ``λ ≥ 0`` at which its distance to the mesh is ``r``:
 the ray against the mesh offset by ``r``. The offset of a triangle is exactly its two
 faces moved by ``±r`` along the normal, a cylinder of radius ``r`` about each edge
-and a sphere of radius ``r`` about each vertex; the first hit over those features of
-every triangle is the contact. No sampling, no grid: each feature's hit is a closed
-form (a plane, a quadratic).
+and a sphere of radius ``r`` about each vertex; the first hit over those features is
+the contact. No sampling, no grid: each feature's hit is a closed form (a plane, a
+quadratic).
 
-This module is the exact model and its compiled kernel, tested against an
-independent NumPy computation and against the mesh's distance field; it is the
-foundation of the ball fingertip, not yet the likelihood's. A tree of the triangles'
-boxes, each grown by the radius, keeps the search to the triangles a ball can reach.
+The search is exact and as short as this allows:
+
+- Each edge and each vertex is tested once, with one of the triangles that hold it
+  (:func:`ball_features`, once per mesh); a tree of the triangles' boxes keeps the
+  search to those a ball can reach.
+- A triangle whose plane the ball does not come within ``r`` of before the best
+  contact so far is passed over whole: all its features lie in that plane.
+- On a closed, consistently wound mesh, a ball coming from the side the normals face
+  (the outside) never touches a concave or flat edge first, nor a vertex whose edges
+  are all concave or flat: the nearest point of the mesh to a centre outside never
+  lies there (moving from such an edge into one of its faces, or from such a vertex
+  along one of its edges, comes nearer). Those rays leave them out. The point ray
+  tells the side: it misses, or its first hit faces it.
+- Rays are searched in the order of where they end, so that neighbours share the
+  cache.
+
+The answers are those of a search of every feature of every triangle
+(``tests/reference.py``), to rounding; a ball already touching at its origin
+(``λ = 0``) names one of the features it touches.
 """
 
 from __future__ import annotations
@@ -22,15 +37,23 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 
-__all__ = ["SphereHits", "TriangleTree", "sphere_cast", "triangle_tree"]
+__all__ = ["BallFeatures", "SphereHits", "ball_features", "sphere_cast"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Which part of a triangle the ball touched.
+#: Which part of the mesh the ball touched.
 FACE, EDGE, VERTEX = 0, 1, 2
+#: Triangles per leaf of the tree.
+LEAF_SIZE = 8
+#: An edge is convex when the far vertex of its second face lies behind the first face's
+#: plane by more than this fraction of its distance; flatter edges are left to the faces.
+FLAT = 1e-9
+#: Barycentric slack of a face's foot: a foot on the shared edge of two coplanar faces,
+#: which no edge test covers on the outside, is not lost to rounding.
+SLACK = 1e-12
 
 
 class SphereHits(NamedTuple):
@@ -42,9 +65,10 @@ class SphereHits(NamedTuple):
         ``λ`` (m) of the ball's centre along the ray at first contact; ``inf`` for a
         ray whose ball touches nothing; 0 for a ball already touching at the origin.
     triangle : ndarray, shape (n,)
-        The triangle touched (-1: none).
+        The triangle touched (-1: none). At an edge or a vertex, the one of its
+        triangles whose normal is nearest ``normal``.
     feature : ndarray, shape (n,)
-        ``0`` its face, ``1`` an edge, ``2`` a vertex (-1: none).
+        ``0`` a face, ``1`` an edge, ``2`` a vertex (-1: none).
     contact : ndarray, shape (n, 3)
         The point of the mesh the ball touches (NaN: none).
     normal : ndarray, shape (n, 3)
@@ -64,20 +88,55 @@ class SphereHits(NamedTuple):
         return np.asarray(self.triangle >= 0)
 
 
-class TriangleTree(NamedTuple):
-    """A bounding-box tree over a mesh's triangles (median splits of their centroids).
+class BallFeatures(NamedTuple):
+    """A mesh's faces, edges and vertices, gathered for the swept ball, and a tree of its triangles.
 
-    ``lo``, ``hi`` (nodes, 3) bound each node's triangles; ``left``, ``right`` are its
-    children (-1 at a leaf); a leaf holds ``order[start:stop]``. A ball's search grows
-    each box by its radius. ``centres`` (f, 3) and ``reach`` (f,) are a sphere about
-    each triangle (its vertices' mean and the distance to the farthest vertex): a ray
-    that passes farther than ``reach + r`` from it cannot bring the ball to the
-    triangle, a test much cheaper than the triangle's seven features.
+    Each edge and each vertex is tested with one of the triangles that hold it, its
+    owner: bit ``j`` of a triangle's mask is its edge from corner ``j`` to corner
+    ``j + 1``, bit ``3 + j`` its corner ``j``.
+
+    Attributes
+    ----------
+    triangles : ndarray, shape (f, 3, 3)
+    corners : ndarray of int, shape (f, 3)
+        The faces' vertex indices.
+    normals : ndarray, shape (f, 3)
+        Unit face normals by the winding (zero for a degenerate face).
+    barycentric : ndarray, shape (f, 2, 3)
+        Rows that give a point's barycentric coordinates ``β, γ`` on each face from its
+        offset to the face's first corner.
+    centres, reach : ndarray, shapes (f, 3) and (f,)
+        A sphere about each triangle (its corners' mean, the farthest corner): a ray
+        that passes farther than ``reach + r`` from it cannot bring the ball to it.
+    neighbours : ndarray of int, shape (f, 3)
+        The face across each edge (-1: none).
+    every : ndarray of int, shape (f,)
+        The edges and corners each triangle owns.
+    outside : ndarray of int, shape (f,)
+        Those of them a ball from the outside can touch first: convex edges and
+        corners on a convex edge (``every`` where the mesh is not closed).
+    vertex_faces, vertex_start : ndarray of int
+        The faces around vertex ``i``: ``vertex_faces[vertex_start[i]:vertex_start[i + 1]]``.
+    lo, hi, left, right, start, stop, order : ndarray
+        The tree: ``lo``, ``hi`` (nodes, 3) bound each node's triangles, ``left``,
+        ``right`` are its children (-1 at a leaf), a leaf holds ``order[start:stop]``.
+        A ball's search grows each box by its radius.
+    closed : bool
+        Whether the mesh is closed and consistently wound (each edge in two faces,
+        once each way), so that a ray's side is known from the point ray.
     """
 
     triangles: FloatArray
+    corners: IntArray
+    normals: FloatArray
+    barycentric: FloatArray
     centres: FloatArray
     reach: FloatArray
+    neighbours: IntArray
+    every: IntArray
+    outside: IntArray
+    vertex_faces: IntArray
+    vertex_start: IntArray
     lo: FloatArray
     hi: FloatArray
     left: IntArray
@@ -85,45 +144,135 @@ class TriangleTree(NamedTuple):
     start: IntArray
     stop: IntArray
     order: IntArray
+    closed: bool
 
 
-def triangle_tree(vertices: FloatArray, faces: IntArray, leaf_size: int = 8) -> TriangleTree:
-    """The tree of ``faces``' boxes, split at the median centroid along the widest axis."""
-    tri = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)])
-    tri_lo, tri_hi, centre = tri.min(axis=1), tri.max(axis=1), tri.mean(axis=1)
-    order = np.arange(len(tri), dtype=np.int64)
-    lo: list[FloatArray] = []
-    hi: list[FloatArray] = []
+def ball_features(vertices: FloatArray, faces: IntArray) -> BallFeatures:
+    """Gather ``faces``' triangles, edges and corners and the tree of the triangles, once per mesh."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    f = len(faces)
+    tri = np.ascontiguousarray(vertices[faces])
+    a, b = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    cross = np.cross(a, b)
+    norm = np.linalg.norm(cross, axis=1)
+    good = norm > 0
+    normals = np.zeros_like(cross)
+    normals[good] = cross[good] / norm[good, None]
+    d00, d01, d11 = (a * a).sum(1), (a * b).sum(1), (b * b).sum(1)
+    den = np.where(good, d00 * d11 - d01 * d01, 1.0)
+    bary = np.stack([d11[:, None] * a - d01[:, None] * b, d00[:, None] * b - d01[:, None] * a], axis=1)
+    bary = np.ascontiguousarray(bary / den[:, None, None])
+
+    # Every face's edge j (corner j to j + 1), grouped by its two vertices.
+    start_vertex = faces.T.ravel()
+    end_vertex = np.roll(faces, -1, axis=1).T.ravel()
+    owner = np.tile(np.arange(f, dtype=np.int64), 3)
+    local = np.repeat(np.arange(3, dtype=np.int64), f)
+    key = np.sort(np.stack([start_vertex, end_vertex], axis=1), axis=1)
+    rank = np.lexsort((owner, key[:, 1], key[:, 0]))
+    key = key[rank]
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = np.any(key[1:] != key[:-1], axis=1)
+    group = np.cumsum(first) - 1
+    count = np.bincount(group)[group]
+    lead = np.flatnonzero(first)[group]  # each row's first row in its group
+    # Each edge's second face is the neighbour of its first, and the other way round.
+    pair = (count == 2) & ~first
+    twin = np.full(3 * f, -1, dtype=np.int64)
+    twin[rank[pair]] = rank[lead[pair]]
+    twin[rank[lead[pair]]] = rank[pair]
+    # Closed and consistently wound: every edge in two faces, once each way. A degenerate face
+    # has no side to tell its edges' convexity by: leave such a mesh to the whole search.
+    closed = (
+        bool(np.all(count == 2))
+        and bool(np.all(start_vertex[rank[pair]] == end_vertex[rank[lead[pair]]]))
+        and bool(np.all(good))
+    )
+    neighbours = np.where(twin >= 0, owner[np.maximum(twin, 0)], -1).reshape(3, f).T.copy()
+    # An edge belongs to the first of its faces, a vertex to the first face around it.
+    every = np.zeros(f, dtype=np.int64)
+    np.bitwise_or.at(every, owner[rank[first]], 1 << local[rank[first]])
+
+    vertex_order = np.argsort(faces.ravel(), kind="stable")
+    vertex_faces = (vertex_order // 3).astype(np.int64)
+    vertex_start = np.searchsorted(faces.ravel()[vertex_order], np.arange(len(vertices) + 1)).astype(np.int64)
+    has_faces = vertex_start[1:] > vertex_start[:-1]
+    corner_owner = vertex_order[vertex_start[:-1][has_faces]]
+    every_corner = np.zeros(f, dtype=np.int64)
+    np.bitwise_or.at(every_corner, corner_owner // 3, 1 << (3 + corner_owner % 3))
+    every |= every_corner
+
+    if closed:
+        # An edge is convex when the far corner of the face across it lies behind its face's plane.
+        far_vertex = faces[owner[twin], (local[twin] + 2) % 3]
+        offset = vertices[far_vertex] - vertices[start_vertex]
+        height = np.einsum("ij,ij->i", normals[owner], offset)
+        convex = height < -FLAT * np.linalg.norm(offset, axis=1)
+        on_convex = np.zeros(len(vertices), dtype=bool)
+        on_convex[start_vertex[convex]] = True
+        on_convex[end_vertex[convex]] = True
+        outside_mask = np.zeros(f, dtype=np.int64)
+        chosen = rank[first][convex[rank[first]]]  # each convex edge at its owner
+        np.bitwise_or.at(outside_mask, owner[chosen], 1 << local[chosen])
+        corners = corner_owner[on_convex[np.flatnonzero(has_faces)]]
+        np.bitwise_or.at(outside_mask, corners // 3, 1 << (3 + corners % 3))
+    else:
+        outside_mask = every
+
+    centre = tri.mean(axis=1)
+    reach = np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)
+    tree = _tree(tri.min(axis=1), tri.max(axis=1), centre)
+    return BallFeatures(
+        tri,
+        np.ascontiguousarray(faces),
+        normals,
+        bary,
+        np.ascontiguousarray(centre),
+        reach,
+        neighbours,
+        every,
+        outside_mask,
+        vertex_faces,
+        vertex_start,
+        *tree,
+        closed,
+    )
+
+
+def _tree(
+    lo: FloatArray, hi: FloatArray, centre: FloatArray
+) -> tuple[FloatArray, FloatArray, IntArray, IntArray, IntArray, IntArray, IntArray]:
+    """The tree of boxes ``lo``, ``hi`` (m, 3), split at the median ``centre`` along the widest axis."""
+    order = np.arange(len(lo), dtype=np.int64)
+    node_lo: list[FloatArray] = []
+    node_hi: list[FloatArray] = []
     left: list[int] = []
     right: list[int] = []
     start: list[int] = []
     stop: list[int] = []
-    stack = [(0, len(tri), -1, 0)]
+    stack = [(0, len(lo), -1, 0)]
     while stack:
         begin, end, parent, side = stack.pop()
-        node = len(lo)
+        node = len(node_lo)
         members = order[begin:end]
-        lo.append(tri_lo[members].min(axis=0))
-        hi.append(tri_hi[members].max(axis=0))
+        node_lo.append(lo[members].min(axis=0))
+        node_hi.append(hi[members].max(axis=0))
         left.append(-1)
         right.append(-1)
         start.append(begin)
         stop.append(end)
         if parent >= 0:
             (left if side == 0 else right)[parent] = node
-        if end - begin > leaf_size:
+        if end - begin > LEAF_SIZE:
             axis = int(np.argmax(centre[members].max(axis=0) - centre[members].min(axis=0)))
             mid = (end - begin) // 2
             order[begin:end] = members[np.argpartition(centre[members, axis], mid)]
             stack.append((begin + mid, end, node, 1))
             stack.append((begin, begin + mid, node, 0))
-    reach = np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)
-    return TriangleTree(
-        tri,
-        np.ascontiguousarray(centre),
-        reach,
-        np.array(lo),
-        np.array(hi),
+    return (
+        np.array(node_lo),
+        np.array(node_hi),
         np.array(left, dtype=np.int64),
         np.array(right, dtype=np.int64),
         np.array(start, dtype=np.int64),
@@ -138,8 +287,9 @@ def sphere_cast(
     origins: FloatArray,
     directions: FloatArray,
     radius: float,
-    tree: TriangleTree | None = None,
+    features: BallFeatures | None = None,
     upper: FloatArray | None = None,
+    outside: NDArray[np.bool_] | None = None,
 ) -> SphereHits:
     """The first contact of a ball of ``radius`` (m) swept along each ray, in the mesh's frame.
 
@@ -152,38 +302,53 @@ def sphere_cast(
         The rays of the ball's centre; unit directions.
     radius : float
         The ball's radius, metres, ``>= 0``; 0 is a point probe (the ray cast).
-    tree : TriangleTree, optional
-        :func:`triangle_tree` of the mesh, when it is cast against more than once.
+    features : BallFeatures, optional
+        :func:`ball_features` of the mesh, when it is cast against more than once.
     upper : ndarray, shape (n,), optional
         A bound (m) that each first contact is known to come before (``inf``: none),
         to prune the search from the start: the point ray's own first hit is one,
         since the ball touches by the time its centre reaches the surface. A ray
         whose ball touches nothing before its bound is searched again without it,
         so a wrong bound costs time, never the answer.
+    outside : ndarray of bool, shape (n,), optional
+        The rays known to start on the side the normals face, of a closed mesh
+        (:attr:`BallFeatures.closed`): their search leaves out the features only a
+        ball from the other side can touch first. None: every feature for every ray.
     """
     o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
-    tree = triangle_tree(vertices, faces) if tree is None else tree
+    feats = ball_features(vertices, faces) if features is None else features
     bound = np.full(len(o), math.inf) if upper is None else np.ascontiguousarray(upper, dtype=np.float64)
-    lam, index, feature, contact = _cast(*tree, o, d, float(radius), bound)
-    tri = tree.triangles
-    centre = o + np.where(np.isfinite(lam), lam, 0.0)[:, None] * d
-    normal = np.full_like(contact, np.nan)
-    hit = index >= 0
-    if radius > 0:
-        normal[hit] = (centre[hit] - contact[hit]) / radius
-    else:
-        n = np.cross(tri[index[hit], 1] - tri[index[hit], 0], tri[index[hit], 2] - tri[index[hit], 0])
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        n *= -np.sign(np.einsum("ij,ij->i", n, d[hit]))[:, None]
-        normal[hit] = n
-    return SphereHits(lam, index, feature, contact, normal)
+    side = np.zeros(len(o), dtype=np.bool_)
+    if outside is not None and feats.closed:
+        side = np.ascontiguousarray(outside, dtype=np.bool_)
+    # Rays that end near each other are searched one after another, so that the parts of the
+    # tree they share are still in the cache: about a third faster on rays in a bank's order.
+    order = _coherent_order(feats, o, d, bound)
+    lam, index, feature, contact, normal = _cast(
+        *feats[:-1], o[order], d[order], float(radius), bound[order], side[order]
+    )
+    back = np.empty_like(order)
+    back[order] = np.arange(len(order))
+    return SphereHits(lam[back], index[back], feature[back], contact[back], normal[back])
 
 
-@jit
-def _sphere(o: FloatArray, d: FloatArray, v: FloatArray, r: float) -> float:
-    """First ``λ >= 0`` at which ``|o + λ d - v| <= r`` (inf: never)."""
-    w0, w1, w2 = o[0] - v[0], o[1] - v[1], o[2] - v[2]
+def _coherent_order(feats: BallFeatures, o: FloatArray, d: FloatArray, bound: FloatArray) -> IntArray:
+    """The rays sorted by the cell, 1/64 of the mesh's box a side, of where their search ends
+    (the bound, or the origin where there is none)."""
+    lo, hi = feats.lo[0], feats.hi[0]
+    end = o + np.where(np.isfinite(bound), bound, 0.0)[:, None] * d
+    cell = np.clip(((end - lo) / np.maximum(hi - lo, 1e-12) * 64).astype(np.int64), 0, 63)
+    return np.argsort((cell[:, 0] * 64 + cell[:, 1]) * 64 + cell[:, 2], kind="stable")
+
+
+@jit_inline
+def _sphere(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: float) -> float:
+    """First ``λ >= 0`` at which ``|o + λ d - v| <= r`` for corner ``j`` of triangle ``k`` (inf: never).
+
+    Indices rather than a view of the corner, here and below: a view costs a reference
+    count in compiled code, many times the arithmetic."""
+    w0, w1, w2 = o[0] - tri[k, j, 0], o[1] - tri[k, j, 1], o[2] - tri[k, j, 2]
     c = w0 * w0 + w1 * w1 + w2 * w2 - r * r
     if c <= 0.0:
         return 0.0
@@ -194,15 +359,18 @@ def _sphere(o: FloatArray, d: FloatArray, v: FloatArray, r: float) -> float:
     return -b - math.sqrt(disc)
 
 
-@jit
-def _cylinder(o: FloatArray, d: FloatArray, a: FloatArray, b: FloatArray, r: float) -> tuple[float, float]:
-    """First ``λ >= 0`` at which the centre is within ``r`` of segment ``a + t (b - a)``, ``t`` in
-    [0, 1], touching its side (not its ends, which are the vertex spheres); and that ``t``."""
-    e0, e1, e2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+@jit_inline
+def _cylinder(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: float) -> tuple[float, float]:
+    """First ``λ >= 0`` at which the centre is within ``r`` of triangle ``k``'s edge ``a + t (b - a)``
+    from corner ``j`` to the next, ``t`` in [0, 1], touching its side (not its ends, which are the
+    vertex spheres); and that ``t``."""
+    m = (j + 1) % 3
+    a0, a1, a2 = tri[k, j, 0], tri[k, j, 1], tri[k, j, 2]
+    e0, e1, e2 = tri[k, m, 0] - a0, tri[k, m, 1] - a1, tri[k, m, 2] - a2
     ee = e0 * e0 + e1 * e1 + e2 * e2
     if ee <= 0.0:
         return math.inf, 0.0
-    w0, w1, w2 = o[0] - a[0], o[1] - a[1], o[2] - a[2]
+    w0, w1, w2 = o[0] - a0, o[1] - a1, o[2] - a2
     we = (w0 * e0 + w1 * e1 + w2 * e2) / ee
     de = (d[0] * e0 + d[1] * e1 + d[2] * e2) / ee
     # The parts of w and d across the edge.
@@ -224,94 +392,87 @@ def _cylinder(o: FloatArray, d: FloatArray, a: FloatArray, b: FloatArray, r: flo
     return lam, t
 
 
-@jit
-def _face(o: FloatArray, d: FloatArray, t: FloatArray, r: float, foot: FloatArray) -> float:
-    """First ``λ >= 0`` at which the centre is within ``r`` of the triangle's interior along its
-    normal (the face moved by ``r`` towards the centre); ``foot`` receives the touched point."""
-    a0, a1, a2 = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1], t[1, 2] - t[0, 2]
-    b0, b1, b2 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
-    n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-    norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-    if norm <= 0.0:
-        return math.inf
-    n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
-    h = (o[0] - t[0, 0]) * n0 + (o[1] - t[0, 1]) * n1 + (o[2] - t[0, 2]) * n2
-    side = 1.0 if h >= 0.0 else -1.0
-    dn = d[0] * n0 + d[1] * n1 + d[2] * n2
-    if abs(h) <= r:
-        lam = 0.0
-    else:
-        if dn * side >= 0.0:  # moving away from (or along) the face
-            return math.inf
-        lam = (side * r - h) / dn
-    # The centre's foot on the plane, and its barycentric coordinates.
-    height = h + lam * dn
-    q0 = o[0] + lam * d[0] - height * n0
-    q1 = o[1] + lam * d[1] - height * n1
-    q2 = o[2] + lam * d[2] - height * n2
-    v0, v1, v2 = q0 - t[0, 0], q1 - t[0, 1], q2 - t[0, 2]
-    d00 = a0 * a0 + a1 * a1 + a2 * a2
-    d01 = a0 * b0 + a1 * b1 + a2 * b2
-    d11 = b0 * b0 + b1 * b1 + b2 * b2
-    d20 = v0 * a0 + v1 * a1 + v2 * a2
-    d21 = v0 * b0 + v1 * b1 + v2 * b2
-    den = d00 * d11 - d01 * d01
-    beta = (d11 * d20 - d01 * d21) / den
-    gamma = (d00 * d21 - d01 * d20) / den
-    if beta < 0.0 or gamma < 0.0 or beta + gamma > 1.0:
-        return math.inf
-    foot[0], foot[1], foot[2] = q0, q1, q2
-    return lam
-
-
-@jit
+@jit_inline
 def _triangle(
-    o: FloatArray, d: FloatArray, t: FloatArray, r: float, best: float, contact: FloatArray
-) -> tuple[float, int]:
-    """The ball's first contact with triangle ``t`` if before ``best``: (λ, feature), ``contact`` filled;
-    (``best``, -1) otherwise."""
-    found = -1
-    lam = _face(o, d, t, r, contact)
-    if lam < best:
-        best, found = lam, FACE
-    if r > 0.0:
+    o: FloatArray,
+    d: FloatArray,
+    tri: FloatArray,
+    normals: FloatArray,
+    bary: FloatArray,
+    k: int,
+    mask: int,
+    r: float,
+    best: float,
+) -> tuple[float, int, int, float]:
+    """The ball's first contact before ``best`` with triangle ``k``'s face and the edges and corners
+    in ``mask``: (λ, feature, which edge or corner, where along the edge); feature -1: none."""
+    n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+    if n0 != 0.0 or n1 != 0.0 or n2 != 0.0:
+        # Every feature lies in the plane: none is touched before the ball comes within r of it.
+        t0, t1, t2 = tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2]
+        h = (o[0] - t0) * n0 + (o[1] - t1) * n1 + (o[2] - t2) * n2
+        dn = d[0] * n0 + d[1] * n1 + d[2] * n2
+        if abs(h) <= r:
+            lam = 0.0
+        else:
+            side = 1.0 if h >= 0.0 else -1.0
+            if dn * side >= 0.0:  # moving away from (or along) the plane
+                return best, -1, 0, 0.0
+            lam = (side * r - h) / dn
+            if lam >= best:
+                return best, -1, 0, 0.0
+        # The centre's foot on the plane, and its barycentric coordinates.
+        height = h + lam * dn
+        v0 = o[0] + lam * d[0] - height * n0 - t0
+        v1 = o[1] + lam * d[1] - height * n1 - t1
+        v2 = o[2] + lam * d[2] - height * n2 - t2
+        beta = bary[k, 0, 0] * v0 + bary[k, 0, 1] * v1 + bary[k, 0, 2] * v2
+        gamma = bary[k, 1, 0] * v0 + bary[k, 1, 1] * v1 + bary[k, 1, 2] * v2
+        if beta >= -SLACK and gamma >= -SLACK and beta + gamma <= 1.0 + SLACK:
+            # Nothing of this triangle comes before the plane.
+            return lam, FACE, 0, 0.0
+    found, which, along = -1, 0, 0.0
+    if r > 0.0 and mask != 0:
         for j in range(3):
-            a = t[j]
-            b = t[(j + 1) % 3]
-            lam, s = _cylinder(o, d, a, b, r)
-            if lam < best:
-                best, found = lam, EDGE
-                for axis in range(3):
-                    contact[axis] = a[axis] + s * (b[axis] - a[axis])
-            lam = _sphere(o, d, a, r)
-            if lam < best:
-                best, found = lam, VERTEX
-                for axis in range(3):
-                    contact[axis] = a[axis]
-    return best, found
+            if mask & (1 << j):
+                lam, s = _cylinder(o, d, tri, k, j, r)
+                if lam < best:
+                    best, found, which, along = lam, EDGE, j, s
+            if mask & (8 << j):
+                lam = _sphere(o, d, tri, k, j, r)
+                if lam < best:
+                    best, found, which = lam, VERTEX, j
+    return best, found, which, along
 
 
-@jit
-def _box_entry(o: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray, r: float, best: float) -> float:
-    """Where the ray enters the box grown by ``r`` before ``best`` (inf: it does not)."""
+@jit_inline
+def _box_entry(
+    o: FloatArray, inv: FloatArray, lo: FloatArray, hi: FloatArray, node: int, r: float, best: float
+) -> float:
+    """Where the ray (its direction's reciprocal ``inv``) enters box ``node`` grown by ``r`` before
+    ``best`` (inf: it does not)."""
     enter, leave = 0.0, best
     for axis in range(3):
-        a, b = lo[axis] - r, hi[axis] + r
-        if abs(d[axis]) < 1e-300:
+        a, b = lo[node, axis] - r, hi[node, axis] + r
+        if math.isinf(inv[axis]):
             if o[axis] < a or o[axis] > b:
                 return math.inf
         else:
-            t0 = (a - o[axis]) / d[axis]
-            t1 = (b - o[axis]) / d[axis]
-            enter = max(enter, min(t0, t1))
-            leave = min(leave, max(t0, t1))
+            t0 = (a - o[axis]) * inv[axis]
+            t1 = (b - o[axis]) * inv[axis]
+            if t0 > t1:
+                t0, t1 = t1, t0
+            if t0 > enter:
+                enter = t0
+            if t1 < leave:
+                leave = t1
     return enter if enter <= leave else math.inf
 
 
-@jit
-def _may_touch(o: FloatArray, d: FloatArray, centre: FloatArray, reach: float, best: float) -> bool:
-    """Whether the ray enters the sphere of radius ``reach`` about ``centre`` before ``best``."""
-    w0, w1, w2 = centre[0] - o[0], centre[1] - o[1], centre[2] - o[2]
+@jit_inline
+def _may_touch(o: FloatArray, d: FloatArray, centres: FloatArray, k: int, reach: float, best: float) -> bool:
+    """Whether the ray enters the sphere of radius ``reach`` about ``centres[k]`` before ``best``."""
+    w0, w1, w2 = centres[k, 0] - o[0], centres[k, 1] - o[1], centres[k, 2] - o[2]
     along = w0 * d[0] + w1 * d[1] + w2 * d[2]
     across = w0 * w0 + w1 * w1 + w2 * w2 - along * along
     if across > reach * reach:
@@ -324,8 +485,16 @@ def _may_touch(o: FloatArray, d: FloatArray, centre: FloatArray, reach: float, b
 @jit
 def _cast(
     tri: FloatArray,
+    corners: IntArray,
+    normals: FloatArray,
+    bary: FloatArray,
     centres: FloatArray,
     reach: FloatArray,
+    neighbours: IntArray,
+    every: IntArray,
+    outside_mask: IntArray,
+    vertex_faces: IntArray,
+    vertex_start: IntArray,
     lo: FloatArray,
     hi: FloatArray,
     left: IntArray,
@@ -337,58 +506,90 @@ def _cast(
     directions: FloatArray,
     r: float,
     upper: FloatArray,
-) -> tuple[FloatArray, IntArray, IntArray, FloatArray]:
-    """Every ray through the tree of triangle boxes, nearer child first, pruned by the best contact
-    (at first by ``upper``; a ray that finds nothing before it is searched again without it)."""
+    outside: NDArray[np.bool_],
+) -> tuple[FloatArray, IntArray, IntArray, FloatArray, FloatArray]:
+    """Every ray through the tree, nearer box first, pruned by the best contact (at first by
+    ``upper``; a ray that finds nothing before it is searched again without it)."""
     n = origins.shape[0]
     lam_out = np.full(n, math.inf)
     index = np.full(n, -1, dtype=np.int64)
-    feature = np.full(n, -1, dtype=np.int64)
+    kind = np.full(n, -1, dtype=np.int64)
     contact = np.full((n, 3), np.nan)
+    normal = np.full((n, 3), np.nan)
     stack = np.empty(128, dtype=np.int64)
-    point = np.empty(3)
-    scratch = np.empty(3)
-    found = np.empty(2, dtype=np.int64)
+    inv = np.empty(3)
+    found = np.empty(4, dtype=np.int64)
+    along = np.empty(1)
     for i in range(n):
         o, d = origins[i], directions[i]
+        for axis in range(3):
+            inv[axis] = 1.0 / d[axis] if abs(d[axis]) >= 1e-300 else math.inf
+        masks = outside_mask if outside[i] else every
         bound = upper[i]
         while True:
-            found[0] = found[1] = -1
             best = _search(
-                tri,
-                centres,
-                reach,
-                lo,
-                hi,
-                left,
-                right,
-                start,
-                stop,
-                order,
-                o,
-                d,
-                r,
-                bound,
-                stack,
-                point,
-                scratch,
-                found,
-            )
-            if found[0] >= 0:
-                lam_out[i], index[i], feature[i] = best, found[0], found[1]
-                contact[i] = point
-                break
-            if bound == math.inf:
+                tri, normals, bary, centres, reach, masks, lo, hi, left, right, start, stop, order, o, d,
+                inv, r, bound, stack, found, along,
+            )  # fmt: skip
+            if found[0] >= 0 or bound == math.inf:
                 break
             bound = math.inf  # nothing before the bound: search the whole ray
-    return lam_out, index, feature, contact
+        k = found[0]
+        if k < 0:
+            continue
+        feature, which = found[1], found[2]
+        lam_out[i], kind[i], index[i] = best, feature, k
+        c0, c1, c2 = o[0] + best * d[0], o[1] + best * d[1], o[2] + best * d[2]
+        t = tri[k]
+        if feature == FACE:
+            nk = normals[k]
+            h = (c0 - t[0, 0]) * nk[0] + (c1 - t[0, 1]) * nk[1] + (c2 - t[0, 2]) * nk[2]
+            contact[i, 0], contact[i, 1], contact[i, 2] = c0 - h * nk[0], c1 - h * nk[1], c2 - h * nk[2]
+        elif feature == EDGE:
+            a, b = t[which], t[(which + 1) % 3]
+            for axis in range(3):
+                contact[i, axis] = a[axis] + along[0] * (b[axis] - a[axis])
+        else:
+            contact[i] = t[which]
+        if r > 0.0:
+            normal[i, 0] = (c0 - contact[i, 0]) / r
+            normal[i, 1] = (c1 - contact[i, 1]) / r
+            normal[i, 2] = (c2 - contact[i, 2]) / r
+        else:
+            nk = normals[k]
+            s = -1.0 if nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] > 0.0 else 1.0
+            normal[i, 0], normal[i, 1], normal[i, 2] = s * nk[0], s * nk[1], s * nk[2]
+        if feature != FACE:
+            # The edge's or the corner's face whose normal is nearest the ball's.
+            top = _alignment(normals[k], normal[i])
+            if feature == EDGE:
+                g = neighbours[k, which]
+                if g >= 0 and _alignment(normals[g], normal[i]) > top:
+                    index[i] = g
+            else:
+                v = corners[k, which]
+                for slot in range(vertex_start[v], vertex_start[v + 1]):
+                    g = vertex_faces[slot]
+                    dot = _alignment(normals[g], normal[i])
+                    if dot > top:
+                        top, index[i] = dot, g
+    return lam_out, index, kind, contact, normal
+
+
+@jit_inline
+def _alignment(a: FloatArray, b: FloatArray) -> float:
+    """``|a . b|`` of two 3-vectors."""
+    return abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
 
 
 @jit
 def _search(
     tri: FloatArray,
+    normals: FloatArray,
+    bary: FloatArray,
     centres: FloatArray,
     reach: FloatArray,
+    masks: IntArray,
     lo: FloatArray,
     hi: FloatArray,
     left: IntArray,
@@ -398,37 +599,39 @@ def _search(
     order: IntArray,
     o: FloatArray,
     d: FloatArray,
+    inv: FloatArray,
     r: float,
     best: float,
     stack: IntArray,
-    point: FloatArray,
-    candidate: FloatArray,
     found: IntArray,
+    along: FloatArray,
 ) -> float:
-    """One ray's first contact before ``best``: its λ, with ``found`` = (triangle, feature) and
-    ``point`` the touched point (``found`` left at -1 when there is none); ``candidate`` is scratch."""
+    """One ray's first contact before ``best``: its λ, with ``found`` = (triangle, feature, which
+    edge or corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none."""
+    found[0] = -1
     top = 0
-    if _box_entry(o, d, lo[0], hi[0], r, best) < math.inf:
+    if _box_entry(o, inv, lo, hi, 0, r, best) < math.inf:
         stack[0] = 0
         top = 1
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_entry(o, d, lo[node], hi[node], r, best) == math.inf:
+        if _box_entry(o, inv, lo, hi, node, r, best) == math.inf:
             continue  # the best so far came nearer since this node was pushed
         if left[node] < 0:
             for slot in range(start[node], stop[node]):
                 k = order[slot]
-                if not _may_touch(o, d, centres[k], reach[k] + r, best):
+                if not _may_touch(o, d, centres, k, reach[k] + r, best):
                     continue
-                lam, kind = _triangle(o, d, tri[k], r, best, candidate)
-                if kind >= 0:
-                    best, found[0], found[1] = lam, k, kind
-                    point[:] = candidate
+                lam, feature, which, s = _triangle(o, d, tri, normals, bary, k, masks[k], r, best)
+                if feature >= 0:
+                    best = lam
+                    found[0], found[1], found[2] = k, feature, which
+                    along[0] = s
             continue
         a, b = left[node], right[node]
-        ea = _box_entry(o, d, lo[a], hi[a], r, best)
-        eb = _box_entry(o, d, lo[b], hi[b], r, best)
+        ea = _box_entry(o, inv, lo, hi, a, r, best)
+        eb = _box_entry(o, inv, lo, hi, b, r, best)
         # Push the farther child first, so that the nearer one is searched first.
         if ea <= eb:
             if eb < math.inf:

@@ -7,7 +7,9 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch.objects.sphere_cast import EDGE, FACE, VERTEX, sphere_cast
+from activetouch.objects.sphere_cast import EDGE, FACE, VERTEX, ball_features, sphere_cast
+
+from ...reference import ball_everywhere
 
 
 def _rays(model: at.ObjectModel, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -76,3 +78,65 @@ def test_a_ball_against_one_triangle_in_closed_form() -> None:
     np.testing.assert_allclose(hits.contact[1], [0.5, 0.0, 0.0], atol=1e-12)
     # A ball that starts within r touches at once.
     assert sphere_cast(vertices, faces, [[0.2, 0.2, 0.05]], [[1.0, 0.0, 0.0]], 0.1).distance[0] == 0.0
+
+
+def _open(model: at.ObjectModel) -> tuple[np.ndarray, np.ndarray]:
+    """The model with a patch of faces taken out: open, so no ray's side is known."""
+    keep = np.linalg.norm(model.vertices[model.faces].mean(axis=1) - model.vertices[0], axis=1) > 0.02
+    return model.vertices, model.faces[keep]
+
+
+@pytest.mark.parametrize("closed", [True, False])
+@pytest.mark.parametrize("radius", [0.0, 0.004])
+def test_the_tree_search_is_the_search_of_every_feature(
+    potato: at.ObjectModel, closed: bool, radius: float
+) -> None:
+    # Rays from outside and from inside the part (the origin moved to the centroid's side of the
+    # surface), with and without the point ray's bound and side, against a brute-force search.
+    vertices, faces = (potato.vertices, potato.faces) if closed else _open(potato)
+    model = at.ObjectModel(vertices, faces)
+    o, d = _rays(model, 150, seed=3)
+    inner = model.centroid + 0.3 * (o[:40] - model.centroid) / 1.5
+    o = np.concatenate([o, inner])
+    d = np.concatenate([d, d[:40]])
+    features = ball_features(vertices, faces)
+    assert features.closed is closed
+    lam, point = ball_everywhere(vertices, faces, o, d, radius)
+    assert 0 < np.count_nonzero(np.isfinite(lam)) < len(o)
+    for hits in (sphere_cast(vertices, faces, o, d, radius), model.sweep(o, d, radius) if radius else None):
+        if hits is None:
+            continue
+        np.testing.assert_array_equal(hits.hit, np.isfinite(lam))
+        h = hits.hit
+        np.testing.assert_allclose(hits.distance[h], lam[h], rtol=0, atol=1e-12)
+        # Where the ball is not already touching at its origin, the contact is one point.
+        moving = h & (lam > 0)
+        np.testing.assert_allclose(hits.contact[moving], point[moving], atol=1e-9)
+
+
+def test_a_closed_mesh_and_its_convex_edges(potato: at.ObjectModel) -> None:
+    box = at.ObjectModel.load("notched-box")
+    features = ball_features(box.vertices, box.faces)
+    assert features.closed
+    # The notched box's slot has concave edges: a ball from outside leaves them out; the flat
+    # diagonals of its sides too; nothing is left out for a ball from inside.
+    edges_every = sum(bin(int(m) & 7).count("1") for m in features.every)
+    edges_outside = sum(bin(int(m) & 7).count("1") for m in features.outside)
+    assert edges_every == len(box.faces) * 3 // 2
+    assert 0 < edges_outside < edges_every
+    # A face turned the other way: not consistently wound, so not closed.
+    flipped = box.faces.copy()
+    flipped[0] = flipped[0, ::-1]
+    assert not ball_features(box.vertices, flipped).closed
+    assert not ball_features(*_open(potato)).closed
+
+
+def test_at_an_edge_the_triangle_is_the_face_most_like_the_ball_normal() -> None:
+    # Two faces meeting at a ridge along x, tilted ±30° about it; a ball dropped onto the ridge
+    # a little towards one side touches the edge, and names the face on that side.
+    s, c = np.sin(np.radians(30)), np.cos(np.radians(30))
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, c, -s], [1, c, -s], [0, -c, -s], [1, -c, -s]])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [0, 4, 5], [0, 5, 1]])
+    for y, side in ((0.02, {0, 1}), (-0.02, {2, 3})):
+        hits = sphere_cast(vertices, faces, [[0.5, y, 1.0]], [[0.0, 0.0, -1.0]], 0.1)
+        assert hits.feature[0] == EDGE and int(hits.triangle[0]) in side
