@@ -2,7 +2,7 @@
 
 ``python benchmarks/bench_ball.py rays OUT [--repetitions 5]`` times the swept ball
 (:meth:`ObjectModel.sweep`, 5 mm) and Embree's point ray (:meth:`ObjectModel.cast`) on
-the same rays, hits and misses apart, on the bunny, the potato and the holed plate at
+the same rays in the same batches, hits and misses apart, on the bunny, the potato and the holed plate at
 0.15 m. The rays are those the hypotheses estimator casts in one 30-touch episode with
 the ball (local start, dopt, σ 1 mm), in its order; they are saved in ``OUT`` on the
 first run and read back after, so that two versions of the package time the same rays
@@ -50,8 +50,9 @@ def _model(obj: str) -> Any:
     return _model_for(_config(obj, RADIUS), obj)
 
 
-def _episode_rays(obj: str) -> tuple[np.ndarray, np.ndarray]:
-    """Every ray the estimator sweeps the ball along in run 0 of a ball episode, in its order."""
+def _episode_rays(obj: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every ray the estimator sweeps the ball along in run 0 of a ball episode, in its order,
+    and where each of its batches starts."""
     from activetouch.experiment.episode import run_episode
 
     config = _config(obj, RADIUS)
@@ -67,7 +68,8 @@ def _episode_rays(obj: str) -> tuple[np.ndarray, np.ndarray]:
 
     model.sweep = record
     run_episode(model, config, "dopt", 0, "hypotheses")
-    return np.concatenate(origins), np.concatenate(directions)
+    starts = np.cumsum([0] + [len(o) for o in origins])[:-1]
+    return np.concatenate(origins), np.concatenate(directions), starts
 
 
 def _median_seconds(fn: Any, repetitions: int) -> float:
@@ -90,18 +92,23 @@ def rays(out: Path, repetitions: int) -> None:
     for obj in OBJECTS:
         path = out / f"rays-{obj}.npz"
         if not path.exists():
-            o, d = _episode_rays(obj)
-            np.savez_compressed(path, origins=o, directions=d)
+            o, d, starts = _episode_rays(obj)
+            np.savez_compressed(path, origins=o, directions=d, starts=starts)
         saved = np.load(path)
-        o, d = saved["origins"], saved["directions"]
+        o, d, starts = saved["origins"], saved["directions"], saved["starts"]
         model = _model(obj)
         hit = model.sweep(o, d, RADIUS).hit
         cells = [obj, f"{len(o):,}", f"{hit.mean():.0%}"]
         for rows in (np.ones(len(o), dtype=bool), hit, ~hit):
-            oo, dd = np.ascontiguousarray(o[rows]), np.ascontiguousarray(d[rows])
-            point = _median_seconds(lambda m=model, oo=oo, dd=dd: m.cast(oo, dd), repetitions)
-            ball = _median_seconds(lambda m=model, oo=oo, dd=dd: m.sweep(oo, dd, RADIUS), repetitions)
-            point, ball = point / len(oo) * 1e6, ball / len(oo) * 1e6
+            # In the estimator's batches (a few hundred rays each), its own order within each.
+            batches = [
+                (np.ascontiguousarray(o[i:j][rows[i:j]]), np.ascontiguousarray(d[i:j][rows[i:j]]))
+                for i, j in zip(starts, [*starts[1:], len(o)], strict=True)
+            ]
+            count = int(np.count_nonzero(rows))
+            point = _median_seconds(lambda m=model, b=batches: [m.cast(*x) for x in b], repetitions)
+            ball = _median_seconds(lambda m=model, b=batches: [m.sweep(*x, RADIUS) for x in b], repetitions)
+            point, ball = point / count * 1e6, ball / count * 1e6
             if rows.all():
                 cells += [f"{point:.2f}", f"{ball:.2f}", f"{ball / point:.1f}×"]
             else:

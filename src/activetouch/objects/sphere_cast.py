@@ -21,8 +21,6 @@ The search is exact and as short as this allows:
   lies there (moving from such an edge into one of its faces, or from such a vertex
   along one of its edges, comes nearer). Those rays leave them out. The point ray
   tells the side: it misses, or its first hit faces it.
-- Rays are searched in the order of where they end, so that neighbours share the
-  cache.
 
 The answers are those of a search of every feature of every triangle
 (``tests/reference.py``), to rounding; a ball already touching at its origin
@@ -91,60 +89,59 @@ class SphereHits(NamedTuple):
 class BallFeatures(NamedTuple):
     """A mesh's faces, edges and vertices, gathered for the swept ball, and a tree of its triangles.
 
-    Each edge and each vertex is tested with one of the triangles that hold it, its
-    owner: bit ``j`` of a triangle's mask is its edge from corner ``j`` to corner
-    ``j + 1``, bit ``3 + j`` its corner ``j``.
+    The triangles are stored in the tree's order (slot ``k`` is face ``faces[k]``), one
+    record of ``RECORD`` numbers each, so that a leaf's triangles lie side by side in
+    memory. Each edge and each vertex is tested with one of the triangles that hold
+    it, its owner: bit ``j`` of a triangle's mask is its edge from corner ``j`` to
+    corner ``j + 1``, bit ``3 + j`` its corner ``j``.
 
     Attributes
     ----------
-    triangles : ndarray, shape (f, 3, 3)
+    records : ndarray, shape (f, RECORD)
+        Per slot: the three corners (9), the unit normal by the winding (3; zero for a
+        degenerate face), the rows that give a point's barycentric coordinates ``β, γ``
+        from its offset to the first corner (6), and a sphere about the triangle (its
+        corners' mean, 3, and the farthest corner's distance, 1): a ray that passes
+        farther than that plus ``r`` from its centre cannot bring the ball to it.
+    faces : ndarray of int, shape (f,)
+        The face in each slot.
     corners : ndarray of int, shape (f, 3)
-        The faces' vertex indices.
-    normals : ndarray, shape (f, 3)
-        Unit face normals by the winding (zero for a degenerate face).
-    barycentric : ndarray, shape (f, 2, 3)
-        Rows that give a point's barycentric coordinates ``β, γ`` on each face from its
-        offset to the face's first corner.
-    centres, reach : ndarray, shapes (f, 3) and (f,)
-        A sphere about each triangle (its corners' mean, the farthest corner): a ray
-        that passes farther than ``reach + r`` from it cannot bring the ball to it.
+        Each slot's vertex indices.
     neighbours : ndarray of int, shape (f, 3)
-        The face across each edge (-1: none).
+        The slot across each edge (-1: none).
     every : ndarray of int, shape (f,)
-        The edges and corners each triangle owns.
+        The edges and corners each slot owns.
     outside : ndarray of int, shape (f,)
         Those of them a ball from the outside can touch first: convex edges and
         corners on a convex edge (``every`` where the mesh is not closed).
-    vertex_faces, vertex_start : ndarray of int
-        The faces around vertex ``i``: ``vertex_faces[vertex_start[i]:vertex_start[i + 1]]``.
-    lo, hi, left, right, start, stop, order : ndarray
-        The tree: ``lo``, ``hi`` (nodes, 3) bound each node's triangles, ``left``,
-        ``right`` are its children (-1 at a leaf), a leaf holds ``order[start:stop]``.
-        A ball's search grows each box by its radius.
+    vertex_slots, vertex_start : ndarray of int
+        The slots around vertex ``i``: ``vertex_slots[vertex_start[i]:vertex_start[i + 1]]``.
+    boxes : ndarray, shape (nodes, 6)
+        Each node's box, low corner then high corner; a ball's search grows it by ``r``.
+    links : ndarray of int, shape (nodes, 3)
+        Each node's right child (-1 at a leaf; its left child is the next node) and the
+        slots ``start:stop`` a leaf holds.
     closed : bool
         Whether the mesh is closed and consistently wound (each edge in two faces,
         once each way), so that a ray's side is known from the point ray.
     """
 
-    triangles: FloatArray
+    records: FloatArray
+    faces: IntArray
     corners: IntArray
-    normals: FloatArray
-    barycentric: FloatArray
-    centres: FloatArray
-    reach: FloatArray
     neighbours: IntArray
     every: IntArray
     outside: IntArray
-    vertex_faces: IntArray
+    vertex_slots: IntArray
     vertex_start: IntArray
-    lo: FloatArray
-    hi: FloatArray
-    left: IntArray
-    right: IntArray
-    start: IntArray
-    stop: IntArray
-    order: IntArray
+    boxes: FloatArray
+    links: IntArray
     closed: bool
+
+
+#: Numbers per triangle record: corners 0-8, normal 9-11, barycentric rows 12-17, sphere 18-21.
+RECORD = 22
+NORMAL, BARY, CENTRE, REACH = 9, 12, 18, 21
 
 
 def ball_features(vertices: FloatArray, faces: IntArray) -> BallFeatures:
@@ -162,7 +159,7 @@ def ball_features(vertices: FloatArray, faces: IntArray) -> BallFeatures:
     d00, d01, d11 = (a * a).sum(1), (a * b).sum(1), (b * b).sum(1)
     den = np.where(good, d00 * d11 - d01 * d01, 1.0)
     bary = np.stack([d11[:, None] * a - d01[:, None] * b, d00[:, None] * b - d01[:, None] * a], axis=1)
-    bary = np.ascontiguousarray(bary / den[:, None, None])
+    bary = bary / den[:, None, None]
 
     # Every face's edge j (corner j to j + 1), grouped by its two vertices.
     start_vertex = faces.T.ravel()
@@ -189,20 +186,17 @@ def ball_features(vertices: FloatArray, faces: IntArray) -> BallFeatures:
         and bool(np.all(start_vertex[rank[pair]] == end_vertex[rank[lead[pair]]]))
         and bool(np.all(good))
     )
-    neighbours = np.where(twin >= 0, owner[np.maximum(twin, 0)], -1).reshape(3, f).T.copy()
+    neighbours = np.where(twin >= 0, owner[np.maximum(twin, 0)], -1).reshape(3, f).T
     # An edge belongs to the first of its faces, a vertex to the first face around it.
     every = np.zeros(f, dtype=np.int64)
     np.bitwise_or.at(every, owner[rank[first]], 1 << local[rank[first]])
-
     vertex_order = np.argsort(faces.ravel(), kind="stable")
-    vertex_faces = (vertex_order // 3).astype(np.int64)
     vertex_start = np.searchsorted(faces.ravel()[vertex_order], np.arange(len(vertices) + 1)).astype(np.int64)
     has_faces = vertex_start[1:] > vertex_start[:-1]
     corner_owner = vertex_order[vertex_start[:-1][has_faces]]
     every_corner = np.zeros(f, dtype=np.int64)
     np.bitwise_or.at(every_corner, corner_owner // 3, 1 << (3 + corner_owner % 3))
     every |= every_corner
-
     if closed:
         # An edge is convex when the far corner of the face across it lies behind its face's plane.
         far_vertex = faces[owner[twin], (local[twin] + 2) % 3]
@@ -212,73 +206,60 @@ def ball_features(vertices: FloatArray, faces: IntArray) -> BallFeatures:
         on_convex = np.zeros(len(vertices), dtype=bool)
         on_convex[start_vertex[convex]] = True
         on_convex[end_vertex[convex]] = True
-        outside_mask = np.zeros(f, dtype=np.int64)
+        outside = np.zeros(f, dtype=np.int64)
         chosen = rank[first][convex[rank[first]]]  # each convex edge at its owner
-        np.bitwise_or.at(outside_mask, owner[chosen], 1 << local[chosen])
+        np.bitwise_or.at(outside, owner[chosen], 1 << local[chosen])
         corners = corner_owner[on_convex[np.flatnonzero(has_faces)]]
-        np.bitwise_or.at(outside_mask, corners // 3, 1 << (3 + corners % 3))
+        np.bitwise_or.at(outside, corners // 3, 1 << (3 + corners % 3))
     else:
-        outside_mask = every
+        outside = every
 
     centre = tri.mean(axis=1)
     reach = np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)
-    tree = _tree(tri.min(axis=1), tri.max(axis=1), centre)
+    boxes, links, order = _tree(tri.min(axis=1), tri.max(axis=1), centre)
+    slot_of = np.empty(f, dtype=np.int64)
+    slot_of[order] = np.arange(f)
+    records = np.concatenate(
+        [tri.reshape(f, 9), normals, bary.reshape(f, 6), centre, reach[:, None]], axis=1
+    )[order]
     return BallFeatures(
-        tri,
-        np.ascontiguousarray(faces),
-        normals,
-        bary,
-        np.ascontiguousarray(centre),
-        reach,
-        neighbours,
-        every,
-        outside_mask,
-        vertex_faces,
+        np.ascontiguousarray(records),
+        order,
+        np.ascontiguousarray(faces[order]),
+        np.ascontiguousarray(np.where(neighbours >= 0, slot_of[np.maximum(neighbours, 0)], -1)[order]),
+        every[order],
+        outside[order],
+        slot_of[vertex_order // 3],
         vertex_start,
-        *tree,
+        boxes,
+        links,
         closed,
     )
 
 
-def _tree(
-    lo: FloatArray, hi: FloatArray, centre: FloatArray
-) -> tuple[FloatArray, FloatArray, IntArray, IntArray, IntArray, IntArray, IntArray]:
-    """The tree of boxes ``lo``, ``hi`` (m, 3), split at the median ``centre`` along the widest axis."""
+def _tree(lo: FloatArray, hi: FloatArray, centre: FloatArray) -> tuple[FloatArray, IntArray, IntArray]:
+    """The tree of boxes ``lo``, ``hi`` (m, 3), split at the median ``centre`` along the widest axis,
+    in depth-first order (each left child right after its parent): the nodes' boxes and links,
+    and the boxes in the order of the leaves."""
     order = np.arange(len(lo), dtype=np.int64)
-    node_lo: list[FloatArray] = []
-    node_hi: list[FloatArray] = []
-    left: list[int] = []
-    right: list[int] = []
-    start: list[int] = []
-    stop: list[int] = []
-    stack = [(0, len(lo), -1, 0)]
+    boxes: list[FloatArray] = []
+    links: list[list[int]] = []
+    stack = [(0, len(lo), -1)]
     while stack:
-        begin, end, parent, side = stack.pop()
-        node = len(node_lo)
+        begin, end, parent = stack.pop()
+        node = len(boxes)
         members = order[begin:end]
-        node_lo.append(lo[members].min(axis=0))
-        node_hi.append(hi[members].max(axis=0))
-        left.append(-1)
-        right.append(-1)
-        start.append(begin)
-        stop.append(end)
+        boxes.append(np.concatenate([lo[members].min(axis=0), hi[members].max(axis=0)]))
+        links.append([-1, begin, end])
         if parent >= 0:
-            (left if side == 0 else right)[parent] = node
+            links[parent][0] = node  # a right child; a left one is created right after its parent
         if end - begin > LEAF_SIZE:
             axis = int(np.argmax(centre[members].max(axis=0) - centre[members].min(axis=0)))
             mid = (end - begin) // 2
             order[begin:end] = members[np.argpartition(centre[members, axis], mid)]
-            stack.append((begin + mid, end, node, 1))
-            stack.append((begin, begin + mid, node, 0))
-    return (
-        np.array(node_lo),
-        np.array(node_hi),
-        np.array(left, dtype=np.int64),
-        np.array(right, dtype=np.int64),
-        np.array(start, dtype=np.int64),
-        np.array(stop, dtype=np.int64),
-        order,
-    )
+            stack.append((begin + mid, end, node))
+            stack.append((begin, begin + mid, -1))
+    return np.array(boxes), np.array(links, dtype=np.int64), order
 
 
 def sphere_cast(
@@ -322,33 +303,17 @@ def sphere_cast(
     side = np.zeros(len(o), dtype=np.bool_)
     if outside is not None and feats.closed:
         side = np.ascontiguousarray(outside, dtype=np.bool_)
-    # Rays that end near each other are searched one after another, so that the parts of the
-    # tree they share are still in the cache: about a third faster on rays in a bank's order.
-    order = _coherent_order(feats, o, d, bound)
-    lam, index, feature, contact, normal = _cast(
-        *feats[:-1], o[order], d[order], float(radius), bound[order], side[order]
-    )
-    back = np.empty_like(order)
-    back[order] = np.arange(len(order))
-    return SphereHits(lam[back], index[back], feature[back], contact[back], normal[back])
-
-
-def _coherent_order(feats: BallFeatures, o: FloatArray, d: FloatArray, bound: FloatArray) -> IntArray:
-    """The rays sorted by the cell, 1/64 of the mesh's box a side, of where their search ends
-    (the bound, or the origin where there is none)."""
-    lo, hi = feats.lo[0], feats.hi[0]
-    end = o + np.where(np.isfinite(bound), bound, 0.0)[:, None] * d
-    cell = np.clip(((end - lo) / np.maximum(hi - lo, 1e-12) * 64).astype(np.int64), 0, 63)
-    return np.argsort((cell[:, 0] * 64 + cell[:, 1]) * 64 + cell[:, 2], kind="stable")
+    lam, index, feature, contact, normal = _cast(*feats[:-1], o, d, float(radius), bound, side)
+    return SphereHits(lam, index, feature, contact, normal)
 
 
 @jit_inline
-def _sphere(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: float) -> float:
+def _sphere(o: FloatArray, d: FloatArray, rec: FloatArray, k: int, j: int, r: float) -> float:
     """First ``λ >= 0`` at which ``|o + λ d - v| <= r`` for corner ``j`` of triangle ``k`` (inf: never).
 
     Indices rather than a view of the corner, here and below: a view costs a reference
     count in compiled code, many times the arithmetic."""
-    w0, w1, w2 = o[0] - tri[k, j, 0], o[1] - tri[k, j, 1], o[2] - tri[k, j, 2]
+    w0, w1, w2 = o[0] - rec[k, 3 * j], o[1] - rec[k, 3 * j + 1], o[2] - rec[k, 3 * j + 2]
     c = w0 * w0 + w1 * w1 + w2 * w2 - r * r
     if c <= 0.0:
         return 0.0
@@ -360,13 +325,13 @@ def _sphere(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: fl
 
 
 @jit_inline
-def _cylinder(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: float) -> tuple[float, float]:
+def _cylinder(o: FloatArray, d: FloatArray, rec: FloatArray, k: int, j: int, r: float) -> tuple[float, float]:
     """First ``λ >= 0`` at which the centre is within ``r`` of triangle ``k``'s edge ``a + t (b - a)``
     from corner ``j`` to the next, ``t`` in [0, 1], touching its side (not its ends, which are the
     vertex spheres); and that ``t``."""
-    m = (j + 1) % 3
-    a0, a1, a2 = tri[k, j, 0], tri[k, j, 1], tri[k, j, 2]
-    e0, e1, e2 = tri[k, m, 0] - a0, tri[k, m, 1] - a1, tri[k, m, 2] - a2
+    m = 3 * ((j + 1) % 3)
+    a0, a1, a2 = rec[k, 3 * j], rec[k, 3 * j + 1], rec[k, 3 * j + 2]
+    e0, e1, e2 = rec[k, m] - a0, rec[k, m + 1] - a1, rec[k, m + 2] - a2
     ee = e0 * e0 + e1 * e1 + e2 * e2
     if ee <= 0.0:
         return math.inf, 0.0
@@ -394,22 +359,14 @@ def _cylinder(o: FloatArray, d: FloatArray, tri: FloatArray, k: int, j: int, r: 
 
 @jit_inline
 def _triangle(
-    o: FloatArray,
-    d: FloatArray,
-    tri: FloatArray,
-    normals: FloatArray,
-    bary: FloatArray,
-    k: int,
-    mask: int,
-    r: float,
-    best: float,
+    o: FloatArray, d: FloatArray, rec: FloatArray, k: int, mask: int, r: float, best: float
 ) -> tuple[float, int, int, float]:
-    """The ball's first contact before ``best`` with triangle ``k``'s face and the edges and corners
-    in ``mask``: (λ, feature, which edge or corner, where along the edge); feature -1: none."""
-    n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+    """The ball's first contact before ``best`` with slot ``k``'s face and the edges and corners in
+    ``mask``: (λ, feature, which edge or corner, where along the edge); feature -1: none."""
+    n0, n1, n2 = rec[k, NORMAL], rec[k, NORMAL + 1], rec[k, NORMAL + 2]
     if n0 != 0.0 or n1 != 0.0 or n2 != 0.0:
         # Every feature lies in the plane: none is touched before the ball comes within r of it.
-        t0, t1, t2 = tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2]
+        t0, t1, t2 = rec[k, 0], rec[k, 1], rec[k, 2]
         h = (o[0] - t0) * n0 + (o[1] - t1) * n1 + (o[2] - t2) * n2
         dn = d[0] * n0 + d[1] * n1 + d[2] * n2
         if abs(h) <= r:
@@ -426,8 +383,8 @@ def _triangle(
         v0 = o[0] + lam * d[0] - height * n0 - t0
         v1 = o[1] + lam * d[1] - height * n1 - t1
         v2 = o[2] + lam * d[2] - height * n2 - t2
-        beta = bary[k, 0, 0] * v0 + bary[k, 0, 1] * v1 + bary[k, 0, 2] * v2
-        gamma = bary[k, 1, 0] * v0 + bary[k, 1, 1] * v1 + bary[k, 1, 2] * v2
+        beta = rec[k, BARY] * v0 + rec[k, BARY + 1] * v1 + rec[k, BARY + 2] * v2
+        gamma = rec[k, BARY + 3] * v0 + rec[k, BARY + 4] * v1 + rec[k, BARY + 5] * v2
         if beta >= -SLACK and gamma >= -SLACK and beta + gamma <= 1.0 + SLACK:
             # Nothing of this triangle comes before the plane.
             return lam, FACE, 0, 0.0
@@ -435,25 +392,23 @@ def _triangle(
     if r > 0.0 and mask != 0:
         for j in range(3):
             if mask & (1 << j):
-                lam, s = _cylinder(o, d, tri, k, j, r)
+                lam, s = _cylinder(o, d, rec, k, j, r)
                 if lam < best:
                     best, found, which, along = lam, EDGE, j, s
             if mask & (8 << j):
-                lam = _sphere(o, d, tri, k, j, r)
+                lam = _sphere(o, d, rec, k, j, r)
                 if lam < best:
                     best, found, which = lam, VERTEX, j
     return best, found, which, along
 
 
 @jit_inline
-def _box_entry(
-    o: FloatArray, inv: FloatArray, lo: FloatArray, hi: FloatArray, node: int, r: float, best: float
-) -> float:
+def _box_entry(o: FloatArray, inv: FloatArray, boxes: FloatArray, node: int, r: float, best: float) -> float:
     """Where the ray (its direction's reciprocal ``inv``) enters box ``node`` grown by ``r`` before
     ``best`` (inf: it does not)."""
     enter, leave = 0.0, best
     for axis in range(3):
-        a, b = lo[node, axis] - r, hi[node, axis] + r
+        a, b = boxes[node, axis] - r, boxes[node, 3 + axis] + r
         if math.isinf(inv[axis]):
             if o[axis] < a or o[axis] > b:
                 return math.inf
@@ -470,9 +425,10 @@ def _box_entry(
 
 
 @jit_inline
-def _may_touch(o: FloatArray, d: FloatArray, centres: FloatArray, k: int, reach: float, best: float) -> bool:
-    """Whether the ray enters the sphere of radius ``reach`` about ``centres[k]`` before ``best``."""
-    w0, w1, w2 = centres[k, 0] - o[0], centres[k, 1] - o[1], centres[k, 2] - o[2]
+def _may_touch(o: FloatArray, d: FloatArray, rec: FloatArray, k: int, r: float, best: float) -> bool:
+    """Whether the ray comes within ``r`` of slot ``k``'s sphere before ``best``."""
+    w0, w1, w2 = rec[k, CENTRE] - o[0], rec[k, CENTRE + 1] - o[1], rec[k, CENTRE + 2] - o[2]
+    reach = rec[k, REACH] + r
     along = w0 * d[0] + w1 * d[1] + w2 * d[2]
     across = w0 * w0 + w1 * w1 + w2 * w2 - along * along
     if across > reach * reach:
@@ -482,26 +438,24 @@ def _may_touch(o: FloatArray, d: FloatArray, centres: FloatArray, k: int, reach:
     return along - math.sqrt(max(reach * reach - across, 0.0)) < best
 
 
+@jit_inline
+def _alignment(rec: FloatArray, k: int, normal: FloatArray) -> float:
+    """``|n . normal|`` of slot ``k``'s normal ``n``."""
+    return abs(rec[k, NORMAL] * normal[0] + rec[k, NORMAL + 1] * normal[1] + rec[k, NORMAL + 2] * normal[2])
+
+
 @jit
 def _cast(
-    tri: FloatArray,
+    records: FloatArray,
+    faces: IntArray,
     corners: IntArray,
-    normals: FloatArray,
-    bary: FloatArray,
-    centres: FloatArray,
-    reach: FloatArray,
     neighbours: IntArray,
     every: IntArray,
     outside_mask: IntArray,
-    vertex_faces: IntArray,
+    vertex_slots: IntArray,
     vertex_start: IntArray,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    order: IntArray,
+    boxes: FloatArray,
+    links: IntArray,
     origins: FloatArray,
     directions: FloatArray,
     r: float,
@@ -518,7 +472,7 @@ def _cast(
     normal = np.full((n, 3), np.nan)
     stack = np.empty(128, dtype=np.int64)
     inv = np.empty(3)
-    found = np.empty(4, dtype=np.int64)
+    found = np.empty(3, dtype=np.int64)
     along = np.empty(1)
     for i in range(n):
         o, d = origins[i], directions[i]
@@ -527,10 +481,7 @@ def _cast(
         masks = outside_mask if outside[i] else every
         bound = upper[i]
         while True:
-            best = _search(
-                tri, normals, bary, centres, reach, masks, lo, hi, left, right, start, stop, order, o, d,
-                inv, r, bound, stack, found, along,
-            )  # fmt: skip
+            best = _search(records, masks, boxes, links, o, d, inv, r, bound, stack, found, along)
             if found[0] >= 0 or bound == math.inf:
                 break
             bound = math.inf  # nothing before the bound: search the whole ray
@@ -538,65 +489,58 @@ def _cast(
         if k < 0:
             continue
         feature, which = found[1], found[2]
-        lam_out[i], kind[i], index[i] = best, feature, k
+        lam_out[i], kind[i] = best, feature
         c0, c1, c2 = o[0] + best * d[0], o[1] + best * d[1], o[2] + best * d[2]
-        t = tri[k]
         if feature == FACE:
-            nk = normals[k]
-            h = (c0 - t[0, 0]) * nk[0] + (c1 - t[0, 1]) * nk[1] + (c2 - t[0, 2]) * nk[2]
-            contact[i, 0], contact[i, 1], contact[i, 2] = c0 - h * nk[0], c1 - h * nk[1], c2 - h * nk[2]
+            n0, n1, n2 = records[k, NORMAL], records[k, NORMAL + 1], records[k, NORMAL + 2]
+            h = (c0 - records[k, 0]) * n0 + (c1 - records[k, 1]) * n1 + (c2 - records[k, 2]) * n2
+            contact[i, 0], contact[i, 1], contact[i, 2] = c0 - h * n0, c1 - h * n1, c2 - h * n2
         elif feature == EDGE:
-            a, b = t[which], t[(which + 1) % 3]
+            m = (which + 1) % 3
             for axis in range(3):
-                contact[i, axis] = a[axis] + along[0] * (b[axis] - a[axis])
+                a = records[k, 3 * which + axis]
+                contact[i, axis] = a + along[0] * (records[k, 3 * m + axis] - a)
         else:
-            contact[i] = t[which]
+            for axis in range(3):
+                contact[i, axis] = records[k, 3 * which + axis]
         if r > 0.0:
             normal[i, 0] = (c0 - contact[i, 0]) / r
             normal[i, 1] = (c1 - contact[i, 1]) / r
             normal[i, 2] = (c2 - contact[i, 2]) / r
         else:
-            nk = normals[k]
-            s = -1.0 if nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] > 0.0 else 1.0
-            normal[i, 0], normal[i, 1], normal[i, 2] = s * nk[0], s * nk[1], s * nk[2]
+            s = (
+                -1.0
+                if records[k, NORMAL] * d[0] + records[k, NORMAL + 1] * d[1] + records[k, NORMAL + 2] * d[2]
+                > 0.0
+                else 1.0
+            )
+            for axis in range(3):
+                normal[i, axis] = s * records[k, NORMAL + axis]
+        slot = k
         if feature != FACE:
             # The edge's or the corner's face whose normal is nearest the ball's.
-            top = _alignment(normals[k], normal[i])
+            top = _alignment(records, k, normal[i])
             if feature == EDGE:
                 g = neighbours[k, which]
-                if g >= 0 and _alignment(normals[g], normal[i]) > top:
-                    index[i] = g
+                if g >= 0 and _alignment(records, g, normal[i]) > top:
+                    slot = g
             else:
                 v = corners[k, which]
-                for slot in range(vertex_start[v], vertex_start[v + 1]):
-                    g = vertex_faces[slot]
-                    dot = _alignment(normals[g], normal[i])
+                for at in range(vertex_start[v], vertex_start[v + 1]):
+                    g = vertex_slots[at]
+                    dot = _alignment(records, g, normal[i])
                     if dot > top:
-                        top, index[i] = dot, g
+                        top, slot = dot, g
+        index[i] = faces[slot]
     return lam_out, index, kind, contact, normal
-
-
-@jit_inline
-def _alignment(a: FloatArray, b: FloatArray) -> float:
-    """``|a . b|`` of two 3-vectors."""
-    return abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
 
 
 @jit
 def _search(
-    tri: FloatArray,
-    normals: FloatArray,
-    bary: FloatArray,
-    centres: FloatArray,
-    reach: FloatArray,
+    records: FloatArray,
     masks: IntArray,
-    lo: FloatArray,
-    hi: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    start: IntArray,
-    stop: IntArray,
-    order: IntArray,
+    boxes: FloatArray,
+    links: IntArray,
     o: FloatArray,
     d: FloatArray,
     inv: FloatArray,
@@ -606,32 +550,32 @@ def _search(
     found: IntArray,
     along: FloatArray,
 ) -> float:
-    """One ray's first contact before ``best``: its λ, with ``found`` = (triangle, feature, which
-    edge or corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none."""
+    """One ray's first contact before ``best``: its λ, with ``found`` = (slot, feature, which edge or
+    corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none."""
     found[0] = -1
     top = 0
-    if _box_entry(o, inv, lo, hi, 0, r, best) < math.inf:
+    if _box_entry(o, inv, boxes, 0, r, best) < math.inf:
         stack[0] = 0
         top = 1
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_entry(o, inv, lo, hi, node, r, best) == math.inf:
+        if _box_entry(o, inv, boxes, node, r, best) == math.inf:
             continue  # the best so far came nearer since this node was pushed
-        if left[node] < 0:
-            for slot in range(start[node], stop[node]):
-                k = order[slot]
-                if not _may_touch(o, d, centres, k, reach[k] + r, best):
+        right = links[node, 0]
+        if right < 0:
+            for k in range(links[node, 1], links[node, 2]):
+                if not _may_touch(o, d, records, k, r, best):
                     continue
-                lam, feature, which, s = _triangle(o, d, tri, normals, bary, k, masks[k], r, best)
+                lam, feature, which, s = _triangle(o, d, records, k, masks[k], r, best)
                 if feature >= 0:
                     best = lam
                     found[0], found[1], found[2] = k, feature, which
                     along[0] = s
             continue
-        a, b = left[node], right[node]
-        ea = _box_entry(o, inv, lo, hi, a, r, best)
-        eb = _box_entry(o, inv, lo, hi, b, r, best)
+        a, b = node + 1, right
+        ea = _box_entry(o, inv, boxes, a, r, best)
+        eb = _box_entry(o, inv, boxes, b, r, best)
         # Push the farther child first, so that the nearer one is searched first.
         if ea <= eb:
             if eb < math.inf:
