@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import json
+import math
+import os
 import re
 import runpy
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.helpers import touch_randomly
+from tests.server import Server
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*.py"))
 
@@ -52,8 +58,6 @@ def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pyte
     built-in crystal exported in metres; the robot is the simulated sensor at a pose 3°
     and a few mm from the README's initial pose.
     """
-    import math
-
     import trimesh
 
     import activetouch as at
@@ -109,3 +113,56 @@ def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pyte
     )
     run(6)
     assert ns["proposal"].origin.shape == (3,)
+
+
+def _readme_bash_block(marker: str) -> str:
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"```bash\n(.*?)```", readme, re.S) if marker in b]
+    return block
+
+
+@pytest.mark.slow
+def test_the_readme_curl_loop_runs_against_a_real_server(tmp_path: Path) -> None:
+    """The README's service loop, as written, in bash against ``activetouch serve`` (a free port
+    instead of 8750): every reply is JSON, and the estimate says what the README says of it."""
+    import activetouch as at
+    from activetouch.geometry.so3 import angle
+
+    block = _readme_bash_block("curl -s -X POST $U")
+    server = Server(tmp_path / "state").start()
+    script = block.replace("localhost:8750", f"127.0.0.1:{server.port}")
+    assert script != block
+    try:
+        # The README's `python -c` is this environment's Python, as in an activated venv.
+        path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"
+        done = subprocess.run(
+            ["bash", "-euo", "pipefail", "-c", script],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env={**os.environ, "PATH": path},
+        )
+    finally:
+        server.kill()
+    assert done.returncode == 0, done.stderr
+    decoder, text, replies = json.JSONDecoder(), done.stdout.strip(), []
+    while text:
+        value, end = decoder.raw_decode(text)
+        replies.append(value)
+        text = text[end:].lstrip()
+    # next-touch, the miss, the estimate, next-touch again, the retraction, the session, health.
+    assert len(replies) == 7, replies
+    first, _, summary, planned, retracted, session, health = replies
+    assert {"origin", "direction", "hit_probability"} <= set(first)
+    assert (summary["contacts"], summary["misses"], summary["stop_at"], summary["done"]) == (6, 1, 0.9, False)
+    estimate = summary["estimate"]
+    assert estimate["confident"] is False and len(estimate["modes"]) == 1 and estimate["fit"]["ok"]
+    # The potato lies 4°, -3° and 8° (x, y, z) off the guess: "6.5° and 0.3 mm from the truth".
+    truth = at.Pose.from_euler("xyz", np.radians([4.0, -3.0, 8.0]), [0.3, 0.1, 0.05])
+    pose = at.Pose.from_dict(estimate["pose"])
+    assert math.degrees(float(angle(pose.rotation.T @ truth.rotation))) < 10.0
+    assert np.linalg.norm(pose.translation - truth.translation) < 0.003
+    assert planned["criterion"] == "dopt" and planned["hit_probability"] > 0.9
+    assert retracted["contacts"] == 5
+    assert session["spec"]["mesh"] == "potato"
+    assert health["version"] == at.__version__
