@@ -13,7 +13,7 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["collected", "warn"]
+__all__ = ["collected", "repeat", "warn"]
 
 _local = threading.local()
 
@@ -35,3 +35,11 @@ def collected() -> Iterator[list[str]]:
         yield _local.notes
     finally:
         _local.notes = previous
+
+
+def repeat(notes: list[str]) -> None:
+    """Note warnings already given (``"Category: message"``) for the open :func:`collected` block,
+    without warning again: what loading a shared model said, for every session that uses it."""
+    current = getattr(_local, "notes", None)
+    if current is not None:
+        current.extend(notes)

@@ -687,6 +687,9 @@ def test_a_warning_at_creation_reaches_the_client(tmp_path: Path) -> None:
             assert created.status_code == 201, created.text
             said = created.json()["warnings"]
             assert len(said) == 1 and said[0].startswith("UnitsWarning: mesh 'big' has a longest side of 12")
+            # The model is shared: a second session on it is told too, one on another mesh is not.
+            second = client.post(f"{server.url}/v1/sessions", json={**SPEC, "mesh": "big.stl"})
+            assert second.json()["warnings"] == said
             again = client.post(f"{server.url}/v1/sessions", json=SPEC)
             assert "warnings" not in again.json()
     finally:

@@ -40,3 +40,12 @@ def test_blocks_nest_and_outside_nothing_is_kept() -> None:
             notices.warn("outer again", UserWarning)
     assert inner == ["UserWarning: inner"]
     assert outer == ["UserWarning: outer", "UserWarning: outer again"]
+
+
+def test_a_repeated_note_reaches_the_open_block_without_warning_again(
+    recwarn: pytest.WarningsRecorder,
+) -> None:
+    notices.repeat(["UserWarning: nobody listens"])  # no block: nothing kept, nothing raised
+    with notices.collected() as notes:
+        notices.repeat(["UnitsWarning: said at load"])
+    assert notes == ["UnitsWarning: said at load"] and len(recwarn) == 0

@@ -120,6 +120,7 @@ class SessionStore:
         self.limits = limits if limits is not None else ServiceLimits()
         self._sessions: dict[str, Entry] = {}
         self._models: dict[tuple[str, float | None], ObjectModel] = {}
+        self._model_notes: dict[tuple[str, float | None], list[str]] = {}
         self._lock = threading.Lock()
         # A restarted server holds its sessions again: the most recently used first, up to the cap.
         logs = sorted(self.state_dir.glob("*.jsonl"), key=lambda p: p.stat().st_mtime, reverse=True)
@@ -150,7 +151,11 @@ class SessionStore:
         key = (mesh, scale)
         with self._lock:
             if key not in self._models:
-                self._models[key] = ObjectModel.load(self._mesh_source(mesh), scale_to=scale)
+                with notices.collected() as notes:
+                    self._models[key] = ObjectModel.load(self._mesh_source(mesh), scale_to=scale)
+                self._model_notes[key] = list(notes)
+            # What loading it said (a mesh of implausible size) concerns every session on it.
+            notices.repeat(self._model_notes[key])
             return self._models[key]
 
     def _mesh_source(self, mesh: str) -> str:
