@@ -45,7 +45,7 @@ IntArray = NDArray[np.int64]
 #: Which part of the mesh the ball touched.
 FACE, EDGE, VERTEX = 0, 1, 2
 #: Triangles per leaf of the tree.
-LEAF_SIZE = 8
+LEAF_SIZE = 16
 #: An edge is convex when the far vertex of its second face lies behind the first face's
 #: plane by more than this fraction of its distance; flatter edges are left to the faces.
 FLAT = 1e-9
@@ -471,6 +471,7 @@ def _cast(
     contact = np.full((n, 3), np.nan)
     normal = np.full((n, 3), np.nan)
     stack = np.empty(128, dtype=np.int64)
+    entries = np.empty(128)
     inv = np.empty(3)
     found = np.empty(3, dtype=np.int64)
     along = np.empty(1)
@@ -481,7 +482,7 @@ def _cast(
         masks = outside_mask if outside[i] else every
         bound = upper[i]
         while True:
-            best = _search(records, masks, boxes, links, o, d, inv, r, bound, stack, found, along)
+            best = _search(records, masks, boxes, links, o, d, inv, r, bound, stack, entries, found, along)
             if found[0] >= 0 or bound == math.inf:
                 break
             bound = math.inf  # nothing before the bound: search the whole ray
@@ -547,20 +548,24 @@ def _search(
     r: float,
     best: float,
     stack: IntArray,
+    entries: FloatArray,
     found: IntArray,
     along: FloatArray,
 ) -> float:
     """One ray's first contact before ``best``: its λ, with ``found`` = (slot, feature, which edge or
-    corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none."""
+    corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none. ``entries``
+    holds where the ray enters each stacked node's box, so that a node the best has since passed
+    is dropped without testing its box again."""
     found[0] = -1
     top = 0
-    if _box_entry(o, inv, boxes, 0, r, best) < math.inf:
-        stack[0] = 0
+    entry = _box_entry(o, inv, boxes, 0, r, best)
+    if entry < math.inf:
+        stack[0], entries[0] = 0, entry
         top = 1
     while top > 0:
         top -= 1
         node = stack[top]
-        if _box_entry(o, inv, boxes, node, r, best) == math.inf:
+        if entries[top] >= best:
             continue  # the best so far came nearer since this node was pushed
         right = links[node, 0]
         if right < 0:
@@ -577,18 +582,12 @@ def _search(
         ea = _box_entry(o, inv, boxes, a, r, best)
         eb = _box_entry(o, inv, boxes, b, r, best)
         # Push the farther child first, so that the nearer one is searched first.
-        if ea <= eb:
-            if eb < math.inf:
-                stack[top] = b
-                top += 1
-            if ea < math.inf:
-                stack[top] = a
-                top += 1
-        else:
-            if ea < math.inf:
-                stack[top] = a
-                top += 1
-            if eb < math.inf:
-                stack[top] = b
-                top += 1
+        if ea > eb:
+            a, b, ea, eb = b, a, eb, ea
+        if eb < math.inf:
+            stack[top], entries[top] = b, eb
+            top += 1
+        if ea < math.inf:
+            stack[top], entries[top] = a, ea
+            top += 1
     return best
