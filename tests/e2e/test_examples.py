@@ -166,3 +166,42 @@ def test_the_readme_curl_loop_runs_against_a_real_server(tmp_path: Path) -> None
     assert retracted["contacts"] == 5
     assert session["spec"]["mesh"] == "potato"
     assert health["version"] == at.__version__
+
+
+def _readme_commands() -> list[list[str]]:
+    """Every ``activetouch`` command in the README's bash blocks as arguments, its comment cut off
+    and its optional ``[...]`` parts left out. A ``...`` stands for the arguments of the last
+    command of the same subcommand, as the prose means it."""
+    import shlex
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    commands: list[list[str]] = []
+    last: dict[str, list[str]] = {}
+    for block in re.findall(r"```bash\n(.*?)```", readme, re.S):
+        for line in block.splitlines():
+            for command in line.split(" #")[0].split("&&"):
+                command = re.sub(r"\[[^\]]*\]", "", command).strip()
+                if not command.startswith("activetouch "):
+                    continue
+                words = shlex.split(command.replace("...", ""))[1:]
+                # Options given twice: argparse keeps the later, the command's own.
+                args = [*last.get(words[0], [words[0]]), *words[1:]] if "..." in command else words
+                last[words[0]] = args
+                commands.append(args)
+    return commands
+
+
+def test_every_command_the_readme_shows_is_one_the_cli_takes() -> None:
+    """The commands too long to run in CI (hours of benchmark, a Dask cluster) and those on the
+    reader's own files: each is parsed by the CLI as written, so a renamed flag or subcommand
+    breaks this test instead of a newcomer's first try."""
+    from activetouch.cli import build_parser
+
+    commands = _readme_commands()
+    assert len(commands) >= 15, commands
+    parser = build_parser()
+    for args in commands:
+        try:
+            parser.parse_args(args)
+        except SystemExit as exc:  # argparse's way of refusing
+            raise AssertionError(f"the README's command is refused: activetouch {' '.join(args)}") from exc
