@@ -200,6 +200,9 @@ def test_every_command_the_readme_shows_is_one_the_cli_takes() -> None:
     commands = _readme_commands()
     assert len(commands) >= 15, commands
     parser = build_parser()
+    # As written: argparse would take a flag's unambiguous prefix, a renamed flag's old name too.
+    for sub in [parser, *parser._subparsers._group_actions[0].choices.values()]:  # type: ignore[union-attr]
+        sub.allow_abbrev = False
     for args in commands:
         try:
             parser.parse_args(args)
