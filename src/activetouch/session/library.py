@@ -92,8 +92,13 @@ class LibrarySession:
 
     @property
     def misses(self) -> int:
-        """Rays reported as missing the object."""
+        """How many rays were reported as missing the object: ``len(missed_rays)``."""
         return self.sessions[0].misses
+
+    @property
+    def missed_rays(self) -> FloatArray:
+        """The rays reported as missing the object, world frame: origin then unit direction, shape (k, 6)."""
+        return self.sessions[0].missed_rays
 
     @property
     def estimate(self) -> LibraryBelief | None:

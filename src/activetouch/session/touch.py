@@ -184,8 +184,13 @@ class TouchSession:
 
     @property
     def misses(self) -> int:
-        """Rays reported as missing the object."""
+        """How many rays were reported as missing the object: ``len(missed_rays)``."""
         return self.tracker.log.misses
+
+    @property
+    def missed_rays(self) -> FloatArray:
+        """The rays reported as missing the object, world frame: origin then unit direction, shape (k, 6)."""
+        return self.tracker.log.missed_rays
 
     @property
     def noise(self) -> FloatArray | None:

@@ -92,9 +92,12 @@ def test_the_cli_prints_the_librarys_json(
         contacts, table, delimiter=",", header="x,y,z,noise,ox,oy,oz,dx,dy,dz", comments="", fmt="%.17g"
     )
     misses = tmp_path / "misses.csv"
+    # The missed rays as the session gives them, and as its file holds them.
+    np.testing.assert_array_equal(session.missed_rays, np.array(session.to_dict()["misses"]).reshape(-1, 6))
+    assert len(session.missed_rays) == session.misses
     np.savetxt(
         misses,
-        np.array(session.to_dict()["misses"]).reshape(-1, 6),
+        session.missed_rays,
         delimiter=",",
         header="ox,oy,oz,dx,dy,dz",
         comments="",
@@ -112,7 +115,7 @@ def test_the_cli_prints_the_librarys_json(
     # The command adds the file's contacts in one batch, then its misses in another.
     fed = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, math.radians(10.0), 0.02), seed=3)
     fed.add_contacts(session.contacts, 0.002, origins=rays[:, :3], directions=rays[:, 3:])
-    miss_rays = np.array(session.to_dict()["misses"]).reshape(-1, 6)
+    miss_rays = session.missed_rays
     if len(miss_rays):
         fed.add_misses(miss_rays[:, :3], miss_rays[:, 3:])
     assert printed == json.loads(json.dumps(fed.summary()))
