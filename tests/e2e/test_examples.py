@@ -36,23 +36,32 @@ def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_every_example_is_named_in_the_docs_and_every_named_one_exists() -> None:
     # The docs point newcomers at examples: a renamed or removed script breaks a promise there.
-    root = Path(__file__).resolve().parents[2]
-    docs = "\n".join(p.read_text(encoding="utf-8") for p in [root / "README.md", *root.glob("docs/*.md")])
+    docs = "\n".join(p.read_text(encoding="utf-8") for p in [ROOT / "README.md", *ROOT.glob("docs/*.md")])
     named = set(re.findall(r"examples/(\w+\.py)", docs))
     assert named, "the docs name no example"
     assert named <= {p.name for p in EXAMPLES}, named - {p.name for p in EXAMPLES}
     assert {p.name for p in EXAMPLES} <= named, {p.name for p in EXAMPLES} - named
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _blocks(language: str, *pages: str) -> list[str]:
+    """The ``language`` code blocks of ``pages`` (paths from the repository's root), in order."""
+    text = "\n".join((ROOT / page).read_text(encoding="utf-8") for page in pages)
+    return re.findall(rf"```{language}\n(.*?)```", text, re.S)
+
+
 def _readme_blocks() -> list[str]:
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
-    return re.findall(r"```python\n(.*?)```", readme, re.S)
+    """The README's Python, then docs/robot.md's, which goes on from the README's loop."""
+    return _blocks("python", "README.md", "docs/robot.md")
 
 
 def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The README's Python, as a newcomer copies it: a part.stl, a robot, and block after block.
 
-    The first block is the whole robot loop and runs unchanged; the others continue it,
+    The first block, the README's, is the whole robot loop and runs unchanged; the others,
+    docs/robot.md's, continue it,
     with only the names their prose assumes (a ball's centre, a measured normal, a false
     contact to take back, arrays of contacts and rays) given here. The part is the
     built-in crystal exported in metres; the robot is the simulated sensor at a pose 3°
@@ -115,20 +124,19 @@ def test_every_python_block_of_the_readme_runs(tmp_path: Path, monkeypatch: pyte
     assert ns["proposal"].origin.shape == (3,)
 
 
-def _readme_bash_block(marker: str) -> str:
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
-    (block,) = [b for b in re.findall(r"```bash\n(.*?)```", readme, re.S) if marker in b]
+def _bash_block(page: str, marker: str) -> str:
+    (block,) = [b for b in _blocks("bash", page) if marker in b]
     return block
 
 
 @pytest.mark.slow
-def test_the_readme_curl_loop_runs_against_a_real_server(tmp_path: Path) -> None:
-    """The README's service loop, as written, in bash against ``activetouch serve`` (a free port
-    instead of 8750): every reply is JSON, and the estimate says what the README says of it."""
+def test_the_curl_loop_of_the_docs_runs_against_a_real_server(tmp_path: Path) -> None:
+    """docs/service.md's loop, as written, in bash against ``activetouch serve`` (a free port
+    instead of 8750): every reply is JSON, and the estimate says what the page says of it."""
     import activetouch as at
     from activetouch.geometry.so3 import angle
 
-    block = _readme_bash_block("curl -s -X POST $U")
+    block = _bash_block("docs/service.md", "curl -s -X POST $U")
     server = Server(tmp_path / "state").start()
     script = block.replace("localhost:8750", f"127.0.0.1:{server.port}")
     assert script != block
@@ -169,15 +177,15 @@ def test_the_readme_curl_loop_runs_against_a_real_server(tmp_path: Path) -> None
 
 
 def _readme_commands() -> list[list[str]]:
-    """Every ``activetouch`` command in the README's bash blocks as arguments, its comment cut off
-    and its optional ``[...]`` parts left out. A ``...`` stands for the arguments of the last
-    command of the same subcommand, as the prose means it."""
+    """Every ``activetouch`` command in the bash blocks of the README and docs/, as arguments: its
+    comment cut off and its optional ``[...]`` parts left out. A ``...`` stands for the arguments
+    of the last command of the same subcommand, as the prose means it."""
     import shlex
 
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    pages = ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))]
     commands: list[list[str]] = []
     last: dict[str, list[str]] = {}
-    for block in re.findall(r"```bash\n(.*?)```", readme, re.S):
+    for block in _blocks("bash", *pages):
         for line in block.splitlines():
             for command in line.split(" #")[0].split("&&"):
                 command = re.sub(r"\[[^\]]*\]", "", command).strip()
@@ -191,7 +199,7 @@ def _readme_commands() -> list[list[str]]:
     return commands
 
 
-def test_every_command_the_readme_shows_is_one_the_cli_takes() -> None:
+def test_every_command_the_docs_show_is_one_the_cli_takes() -> None:
     """The commands too long to run in CI (hours of benchmark, a Dask cluster) and those on the
     reader's own files: each is parsed by the CLI as written, so a renamed flag or subcommand
     breaks this test instead of a newcomer's first try."""
@@ -207,4 +215,4 @@ def test_every_command_the_readme_shows_is_one_the_cli_takes() -> None:
         try:
             parser.parse_args(args)
         except SystemExit as exc:  # argparse's way of refusing
-            raise AssertionError(f"the README's command is refused: activetouch {' '.join(args)}") from exc
+            raise AssertionError(f"a command of the docs is refused: activetouch {' '.join(args)}") from exc
