@@ -126,6 +126,20 @@ def check_spread(values: FloatArray, name: str) -> None:
         )
 
 
+#: Farthest a plane or position may lie from the world origin, metres: beyond any workspace a
+#: robot touches in (and a table's height in millimetres is 1000 times too far).
+MAX_REACH = 10.0
+
+
+def check_reach(value: float, name: str) -> None:
+    """Raise :class:`InputError` for a position or offset beyond :data:`MAX_REACH` metres."""
+    if abs(value) > MAX_REACH:
+        raise InputError(
+            f"{name} is in metres, at most {MAX_REACH:g} from the origin; received {value:g} "
+            "(millimetres? a table 0.7 m high is 0.7)"
+        )
+
+
 #: Largest fingertip radius accepted, metres: a ball larger than this is not a fingertip
 #: (and is most likely a radius given in millimetres).
 MAX_PROBE_RADIUS = 0.05

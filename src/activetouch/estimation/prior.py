@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from .._validation import (
     as_float_array,
+    as_noise,
     as_positive,
     check_finite,
     check_spread,
@@ -497,7 +498,7 @@ class RestingPrior(Prior):
                 f"the resting region's half_extent must be positive metres; received {half.tolist()}"
             )
         self.tilt_sd = as_positive(tilt_sd, "tilt_sd (radians)")
-        self.height_sd = as_positive(height_sd, "height_sd (metres)")
+        self.height_sd = as_noise(height_sd, "height_sd")
         if self.tilt_sd > 0.5:
             raise InputError(f"tilt_sd is radians and at most 0.5; received {tilt_sd!r} (degrees?)")
         self.plane = plane

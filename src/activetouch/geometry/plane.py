@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import as_float_array, check_finite
+from .._validation import as_float_array, check_finite, check_reach
 from ..errors import InputError
 
 __all__ = ["SupportPlane"]
@@ -51,6 +51,7 @@ class SupportPlane:
             raise InputError(f"the support plane's offset must be metres; received {offset!r}") from None
         if not math.isfinite(h):
             raise InputError(f"the support plane's offset must be finite metres; received {offset!r}")
+        check_reach(h / length, "the support plane's offset")
         object.__setattr__(self, "normal", n / length)
         object.__setattr__(self, "offset", h / length)
 

@@ -96,3 +96,75 @@ def test_a_pose_in_millimetres_is_named_and_a_bad_value_before_the_missing_pose(
         at.SessionSpec.from_dict({"mesh": "potato", "prior": {"rotation_sd": -1, "translation_sd": 0.02}})
     with pytest.raises(InputError, match="stated about initial_pose"):
         at.SessionSpec.from_dict({"mesh": "potato", "prior": {"rotation_sd": 0.2, "translation_sd": 0.02}})
+
+
+def _cli(args: list[str], tmp_path: Path, potato: at.ObjectModel) -> int:
+    contacts = tmp_path / "c.csv"
+    np.savetxt(contacts, INITIAL.apply(potato.surface_points[:8]), delimiter=",", header="x,y,z", comments="")
+    pose = tmp_path / "pose.json"
+    pose.write_text(json.dumps(INITIAL.to_dict()))
+    return main(["estimate", "--mesh", "potato", "--contacts", str(contacts), *args])
+
+
+def _spec(**fields: object) -> at.SessionSpec:
+    """A session's specification from its JSON form: the path of session files and service bodies."""
+    return at.SessionSpec.from_dict({"mesh": "potato", "initial_pose": INITIAL.to_dict(), **fields})
+
+
+_PLANE = {"normal": [0, 0, 1], "offset": 0.0}
+_RESTING = {"orientation": "resting", "plane": _PLANE, "centre": [0.4, 0.0, 0.1], "half_extent": 0.05}
+# Each length and noise 1,000 times off (given in millimetres), on each path that takes it.
+FAR_OFF = {
+    "contact noise, library": lambda s, p, t: s.add_contact(p, noise=2.0),
+    "contact noise, batch": lambda s, p, t: s.add_contacts(p[None], noise=2.0),
+    "default noise, library": lambda s, p, t: at.SessionSpec(
+        mesh="potato", initial_pose=INITIAL, default_noise=2
+    ),
+    "default noise, file": lambda s, p, t: _spec(default_noise=2),
+    "default noise, CLI": lambda s, p, t: t(["--initial-pose", "pose.json", "--noise", "2"]),
+    "translation s.d., library": lambda s, p, t: at.PosePrior(INITIAL, 0.2, 20.0),
+    "translation s.d., file": lambda s, p, t: _spec(prior={"rotation_sd": 0.2, "translation_sd": 20}),
+    "translation s.d., CLI": lambda s, p, t: t(
+        ["--initial-pose", "pose.json", "--prior-translation-m", "20"]
+    ),
+    "half extent, library": lambda s, p, t: at.PosePrior.unknown_orientation([0.4, 0, 0.1], 50.0),
+    "half extent, file": lambda s, p, t: _spec(
+        initial_pose=None, prior={"orientation": "unknown", "centre": [0.4, 0, 0.1], "half_extent": 50}
+    ),
+    "half extent, CLI": lambda s, p, t: t(["--box", "0.4,0,0.1,50"]),
+    "probe radius, library": lambda s, p, t: at.SessionSpec(
+        mesh="potato", initial_pose=INITIAL, probe_radius=5
+    ),
+    "probe radius, file": lambda s, p, t: _spec(probe_radius=5),
+    "probe radius, CLI": lambda s, p, t: t(["--initial-pose", "pose.json", "--probe-radius", "5"]),
+    "table offset, library": lambda s, p, t: at.SupportPlane([0, 0, 1], 700.0),
+    "table offset, file": lambda s, p, t: _spec(
+        initial_pose=None, prior={**_RESTING, "plane": {**_PLANE, "offset": 700}}
+    ),
+    "table offset, CLI": lambda s, p, t: t(["--box", "0.4,0,0.1,0.05", "--table", "0,0,1,700"]),
+    "table height s.d., file": lambda s, p, t: _spec(initial_pose=None, prior={**_RESTING, "height_sd": 2}),
+}
+
+
+@pytest.mark.parametrize("case", list(FAR_OFF))
+def test_every_length_and_noise_1000_times_off_is_refused(
+    case: str,
+    potato: at.ObjectModel,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    session = at.TouchSession(potato, INITIAL, prior=at.PosePrior(INITIAL, 0.2, 0.02))
+    point = INITIAL.apply(potato.surface_points[:1])[0]
+    cli = lambda args: _cli(args, tmp_path, potato)  # noqa: E731
+    if case.endswith("CLI"):
+        assert FAR_OFF[case](session, point, cli) == 2
+        said = capsys.readouterr().err
+    else:
+        with pytest.raises(InputError) as refused:
+            FAR_OFF[case](session, point, cli)
+        said = str(refused.value)
+    # One line that names the unit, and nothing half-added.
+    assert "metres" in said and "millimetres?" in said and "Traceback" not in said, said
+    assert len(session.contacts) == 0
