@@ -441,7 +441,7 @@ def summary_text(results: Results, config: dict[str, Any] | None = None) -> str:
             where = f"the file `{Path(given).name}`" if Path(given).suffix else "by name"
             lines.append(
                 f"Mesh `{name}` ({where}): {mesh.get('faces')} faces"
-                + (f", sha256 `{digest[:16]}`" if digest else ", built in")
+                + (f", sha256 `{digest}`" if digest else ", built in")
                 + (f", scaled to {mesh['scale_to']} m" if mesh.get("scale_to") else "")
                 + (
                     f"; errors up to its symmetry ({mesh['symmetry']})"

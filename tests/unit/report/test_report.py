@@ -316,3 +316,14 @@ def test_the_efficient_ratio_of_error_to_floor() -> None:
     assert np.mean(errors / floors < 0.5) == pytest.approx(chi2.cdf(0.75, 3), abs=0.01)
     # An estimator twice as far off is twice the ratio.
     assert rms_ratio(2 * errors, floors) == pytest.approx(2 * rms_ratio(errors, floors))
+
+
+def test_the_summary_names_a_mesh_by_its_whole_sha256(tmp_path: Path) -> None:
+    import json
+
+    _table(tmp_path / "results.csv", {"a": np.full(4, 0.01), "b": np.full(4, 0.02)})
+    digest = "0123456789abcdef" * 4
+    meshes = {"part": {"mesh": "/data/part.stl", "faces": 12, "sha256": digest}}
+    (tmp_path / "config.json").write_text(json.dumps({"meshes": meshes}))
+    write_report(tmp_path)
+    assert f"sha256 `{digest}`" in (tmp_path / "summary.md").read_text()

@@ -103,6 +103,7 @@ def _cli(args: list[str], tmp_path: Path, potato: at.ObjectModel) -> int:
     np.savetxt(contacts, INITIAL.apply(potato.surface_points[:8]), delimiter=",", header="x,y,z", comments="")
     pose = tmp_path / "pose.json"
     pose.write_text(json.dumps(INITIAL.to_dict()))
+    args = [str(pose) if a == "pose.json" else a for a in args]
     return main(["estimate", "--mesh", "potato", "--contacts", str(contacts), *args])
 
 
@@ -168,3 +169,14 @@ def test_every_length_and_noise_1000_times_off_is_refused(
     # One line that names the unit, and nothing half-added.
     assert "metres" in said and "millimetres?" in said and "Traceback" not in said, said
     assert len(session.contacts) == 0
+
+
+def test_the_default_noise_is_said_once(
+    potato: at.ObjectModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The table says it on its "noise" line; JSON, which has no such line, gets the note.
+    for extra, out_has, err_has in (([], True, False), (["--json"], False, True)):
+        _cli(["--initial-pose", "pose.json", *extra], tmp_path, potato)
+        out, err = capsys.readouterr()
+        said = "5 mm per contact, the default" in out, "assumed 5 mm per contact" in err
+        assert said == (out_has, err_has), (extra, out, err)
