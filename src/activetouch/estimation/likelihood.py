@@ -220,7 +220,26 @@ class Likelihood:
             origins, directions = raycast.rays_in_frames(
                 rot, u, self.centroid, self.ray_origins, self.ray_directions
             )
-            if self.probe_radius > 0:
+            if self.probe_radius > 0 and self._miss_limit is None and len(self.ray_index) < k_all:
+                # The missed rays count only whether they would touch: the contacts' rays are
+                # swept in full, the others asked whether (touched), for the same objective.
+                k = len(self.ray_index)
+                o3, d3 = origins.reshape(count, k_all, 3), directions.reshape(count, k_all, 3)
+                swept = self.model.sweep(
+                    o3[:, :k].reshape(-1, 3), d3[:, :k].reshape(-1, 3), self.probe_radius
+                )
+                touched = self.model.touched(
+                    o3[:, k:].reshape(-1, 3), d3[:, k:].reshape(-1, 3), self.probe_radius
+                )
+                tri = np.concatenate(
+                    [swept.triangle.reshape(count, k), np.where(touched, 0, -1).reshape(count, k_all - k)],
+                    axis=1,
+                )
+                ball_lam = np.full((count, k_all), np.inf)
+                ball_lam[:, :k] = swept.distance.reshape(count, k)
+                ball_normal = np.full((count, k_all, 3), np.nan)
+                ball_normal[:, :k] = swept.normal.reshape(count, k, 3)
+            elif self.probe_radius > 0:
                 swept = self.model.sweep(origins, directions, self.probe_radius)
                 tri = swept.triangle.reshape(count, k_all)
                 ball_lam = swept.distance.reshape(count, k_all)

@@ -469,6 +469,16 @@ class ObjectModel:
             found.hit, _nan_rows(centres, found.hit), found.triangle, found.distance, found.normal @ rot.T
         )
 
+    def _features(self) -> sphere_cast.BallFeatures:
+        """The mesh's features for the swept ball, gathered on first use."""
+        features = self._ball_features
+        if features is None:
+            with self._lock:
+                if self._ball_features is None:
+                    self._ball_features = sphere_cast.ball_features(self.vertices, self.faces)
+                features = self._ball_features
+        return features
+
     def sweep(self, origins: FloatArray, directions: FloatArray, radius: float) -> sphere_cast.SphereHits:
         """A ball of ``radius`` (m) swept along object-frame rays (unit directions): its first contacts.
 
@@ -479,12 +489,7 @@ class ObjectModel:
         also tells the side a ray comes from: one that misses, or whose first hit faces
         it, starts outside, where a closed mesh's concave edges cannot be touched first.
         """
-        features = self._ball_features
-        if features is None:
-            with self._lock:
-                if self._ball_features is None:
-                    self._ball_features = sphere_cast.ball_features(self.vertices, self.faces)
-                features = self._ball_features
+        features = self._features()
         point = self.cast(origins, directions)
         # A slack of the radius: the caster rounds to float32, the bound must not cut the contact.
         upper = np.where(point.hit, point.distances + radius, np.inf)
@@ -494,6 +499,30 @@ class ObjectModel:
         return sphere_cast.sphere_cast(
             self.vertices, self.faces, origins, directions, radius, features, upper, outside
         )
+
+    def touched(self, origins: FloatArray, directions: FloatArray, radius: float) -> NDArray[np.bool_]:
+        """Whether a ball of ``radius`` (m) swept along each object-frame ray touches the mesh, shape (n,).
+
+        :meth:`sweep`'s ``hit``, for less: a ray whose point ray hits is touched (the ball
+        touches by the time its centre reaches the surface), and the others stop at the
+        first contact they find. ``radius = 0``: the point ray's hits.
+        """
+        touched = self.first_triangles(origins, directions) >= 0
+        rest = ~touched
+        if radius > 0 and np.any(rest):
+            # A ray that misses starts outside: a closed mesh's concave features cannot come first.
+            found = sphere_cast.sphere_cast(
+                self.vertices,
+                self.faces,
+                origins[rest],
+                directions[rest],
+                radius,
+                self._features(),
+                outside=np.ones(int(np.count_nonzero(rest)), dtype=bool),
+                any_hit=True,
+            )
+            touched[rest] = found.hit
+        return touched
 
     def hit_normals(self, hits: RayHits, pose: Pose) -> FloatArray:
         """World-frame unit normals ``(n, 3)`` of the triangles that :meth:`cast` at ``pose`` hit.

@@ -271,6 +271,7 @@ def sphere_cast(
     features: BallFeatures | None = None,
     upper: FloatArray | None = None,
     outside: NDArray[np.bool_] | None = None,
+    any_hit: bool = False,
 ) -> SphereHits:
     """The first contact of a ball of ``radius`` (m) swept along each ray, in the mesh's frame.
 
@@ -295,6 +296,10 @@ def sphere_cast(
         The rays known to start on the side the normals face, of a closed mesh
         (:attr:`BallFeatures.closed`): their search leaves out the features only a
         ball from the other side can touch first. None: every feature for every ray.
+    any_hit : bool
+        Stop each ray's search at the first contact found, not the first along the ray:
+        whether it touches is exact, where it touches is not (the planner and the missed
+        rays ask only whether).
     """
     o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
     d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -303,7 +308,7 @@ def sphere_cast(
     side = np.zeros(len(o), dtype=np.bool_)
     if outside is not None and feats.closed:
         side = np.ascontiguousarray(outside, dtype=np.bool_)
-    lam, index, feature, contact, normal = _cast(*feats[:-1], o, d, float(radius), bound, side)
+    lam, index, feature, contact, normal = _cast(*feats[:-1], o, d, float(radius), bound, side, any_hit)
     return SphereHits(lam, index, feature, contact, normal)
 
 
@@ -461,6 +466,7 @@ def _cast(
     r: float,
     upper: FloatArray,
     outside: NDArray[np.bool_],
+    any_hit: bool,
 ) -> tuple[FloatArray, IntArray, IntArray, FloatArray, FloatArray]:
     """Every ray through the tree, nearer box first, pruned by the best contact (at first by
     ``upper``; a ray that finds nothing before it is searched again without it)."""
@@ -482,7 +488,9 @@ def _cast(
         masks = outside_mask if outside[i] else every
         bound = upper[i]
         while True:
-            best = _search(records, masks, boxes, links, o, d, inv, r, bound, stack, entries, found, along)
+            best = _search(
+                records, masks, boxes, links, o, d, inv, r, bound, stack, entries, found, along, any_hit
+            )
             if found[0] >= 0 or bound == math.inf:
                 break
             bound = math.inf  # nothing before the bound: search the whole ray
@@ -551,6 +559,7 @@ def _search(
     entries: FloatArray,
     found: IntArray,
     along: FloatArray,
+    any_hit: bool,
 ) -> float:
     """One ray's first contact before ``best``: its λ, with ``found`` = (slot, feature, which edge or
     corner) and ``along`` where along the edge; ``found[0]`` is -1 when there is none. ``entries``
@@ -577,6 +586,8 @@ def _search(
                     best = lam
                     found[0], found[1], found[2] = k, feature, which
                     along[0] = s
+                    if any_hit:
+                        return best
             continue
         a, b = node + 1, right
         ea = _box_entry(o, inv, boxes, a, r, best)

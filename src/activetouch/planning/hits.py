@@ -80,7 +80,7 @@ def hit_probability(
         chol = vectors * np.sqrt(np.maximum(values, 0.0))
     e = rng.standard_normal((samples, 6)) @ chol.T
     local_o, local_d = _rays_at_draws(e, pose.rotation, pose.translation, model.centroid, origins, directions)
-    hit = model.first_triangles(local_o, local_d, radius=probe_radius) >= 0
+    hit = model.touched(local_o, local_d, probe_radius)
     # The count over the draws, divided: exactly the mean of the 0/1 outcomes.
     return np.count_nonzero(hit.reshape(samples, -1), axis=0) / samples
 

@@ -140,3 +140,19 @@ def test_at_an_edge_the_triangle_is_the_face_most_like_the_ball_normal() -> None
     for y, side in ((0.02, {0, 1}), (-0.02, {2, 3})):
         hits = sphere_cast(vertices, faces, [[0.5, y, 1.0]], [[0.0, 0.0, -1.0]], 0.1)
         assert hits.feature[0] == EDGE and int(hits.triangle[0]) in side
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_touched_is_the_sweeps_hit(potato: at.ObjectModel, closed: bool) -> None:
+    # Whether the ball touches, for less: the point ray's hits, and a search that stops at its first
+    # contact for the others. Grazing rays (aimed past the part) make both answers occur.
+    vertices, faces = (potato.vertices, potato.faces) if closed else _open(potato)
+    model = at.ObjectModel(vertices, faces)
+    o, d = _rays(model, 300, seed=4)
+    for radius in (0.0, 0.003, 0.01):
+        hit = model.sweep(o, d, radius).hit if radius else model.cast(o, d).hit
+        touched = model.touched(o, d, radius)
+        np.testing.assert_array_equal(touched, hit)
+        assert 0 < np.count_nonzero(touched) < len(o)
+    # Some rays miss as points and still touch as a 1 cm ball: the search, not the point ray, said so.
+    assert np.any(model.touched(o, d, 0.01) & ~model.touched(o, d, 0.0))
