@@ -10,8 +10,8 @@ first run and read back after, so that two versions of the package time the same
 The ball's time includes its own point cast (its bound and its side).
 
 ``python benchmarks/bench_ball.py episodes [--repetitions 5]`` times whole 30-touch
-episodes, the same runs with the point probe and with the 5 mm ball, on the same
-objects, after one warm-up episode each.
+episodes (``bench_stop.episode_seconds``: local start, dopt, σ 1 mm), the same runs with
+the point probe and with the 5 mm ball, on the same objects, after a warm-up episode.
 
 Medians of the repetitions; ratios within one run, on one machine.
 """
@@ -117,26 +117,16 @@ def rays(out: Path, repetitions: int) -> None:
 
 
 def episodes(repetitions: int) -> None:
-    from activetouch.experiment.episode import run_episode
+    from bench_stop import LOCAL, episode_seconds
 
     print("| object | point s | ball s | ratio |")
     print("|---|---|---|---|")
     for obj in OBJECTS:
-        model = _model(obj)
-        cells = [obj]
-        times = []
-        for radius in (0.0, RADIUS):
-            config = _config(obj, radius)
-            run_episode(model, config, "dopt", 0, "hypotheses")
-            seconds = []
-            for run in range(repetitions):
-                start = time.perf_counter()
-                run_episode(model, config, "dopt", run, "hypotheses")
-                seconds.append(time.perf_counter() - start)
-            times.append(statistics.median(seconds))
-            cells.append(f"{times[-1]:.2f}")
-        cells.append(f"{times[1] / times[0]:.1f}×")
-        print("| " + " | ".join(cells) + " |", flush=True)
+        point, ball = (
+            statistics.median(episode_seconds((obj,), LOCAL, repetitions, scale_to=0.15, probe_radius=r))
+            for r in (0.0, RADIUS)
+        )
+        print(f"| {obj} | {point:.2f} | {ball:.2f} | {ball / point:.1f}× |", flush=True)
 
 
 def main() -> None:

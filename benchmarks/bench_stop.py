@@ -181,10 +181,12 @@ def compare(out: Path, before: Path) -> None:
             )
 
 
-def episode_seconds(objects: tuple[str, ...], start: dict[str, Any], **settings: Any) -> list[float]:
-    """Seconds of each 30-touch episode, σ 1 mm, point probe, hypotheses: three runs of each
+def episode_seconds(
+    objects: tuple[str, ...], start: dict[str, Any], runs: int = 3, **settings: Any
+) -> list[float]:
+    """Seconds of each 30-touch episode, σ 1 mm, point probe, hypotheses: ``runs`` runs of each
     object, in this process after one warm-up episode (compiled code, caches). ``settings``
-    are further :class:`ExperimentConfig` fields (``scale_to``, ``hypotheses``)."""
+    are further :class:`ExperimentConfig` fields (``scale_to``, ``hypotheses``, ``probe_radius``)."""
     from activetouch.experiment.config import ExperimentConfig
     from activetouch.experiment.episode import run_episode
     from activetouch.experiment.sweep import _model_for
@@ -192,12 +194,12 @@ def episode_seconds(objects: tuple[str, ...], start: dict[str, Any], **settings:
     seconds: list[float] = []
     for obj in objects:
         config = ExperimentConfig(
-            object=obj, runs=3, noise=0.001, estimators=("hypotheses",), **start, **settings
+            object=obj, runs=runs, noise=0.001, estimators=("hypotheses",), **start, **settings
         )
         model = _model_for(config, obj)
         if not seconds:
             run_episode(model, config, config.policies[0], 0, "hypotheses")
-        for run in range(3):
+        for run in range(runs):
             begin = time.perf_counter()
             run_episode(model, config, config.policies[0], run, "hypotheses")
             seconds.append(time.perf_counter() - begin)

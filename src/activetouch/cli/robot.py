@@ -379,7 +379,7 @@ def _session(args: argparse.Namespace, criterion: str) -> tuple[Any, str, list[i
         source = f"{mm} per contact, from --noise"
     else:
         source = f"{mm} per contact, the default: {args.contacts} gives no noise column and --noise is unset"
-        if session.estimate is not None and getattr(args, "json", False):
+        if session.estimate is not None and args.json:
             # The table says it on its "noise" line; JSON has no such line.
             _note(args, f"{args.contacts} gives no noise: assumed {mm} per contact (pass --noise)")
     return session, source, [int(r) + 1 for r in np.flatnonzero(keep)]

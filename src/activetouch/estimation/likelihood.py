@@ -220,30 +220,8 @@ class Likelihood:
             origins, directions = raycast.rays_in_frames(
                 rot, u, self.centroid, self.ray_origins, self.ray_directions
             )
-            if self.probe_radius > 0 and self._miss_limit is None and len(self.ray_index) < k_all:
-                # The missed rays count only whether they would touch: the contacts' rays are
-                # swept in full, the others asked whether (touched), for the same objective.
-                k = len(self.ray_index)
-                o3, d3 = origins.reshape(count, k_all, 3), directions.reshape(count, k_all, 3)
-                swept = self.model.sweep(
-                    o3[:, :k].reshape(-1, 3), d3[:, :k].reshape(-1, 3), self.probe_radius
-                )
-                touched = self.model.touched(
-                    o3[:, k:].reshape(-1, 3), d3[:, k:].reshape(-1, 3), self.probe_radius
-                )
-                tri = np.concatenate(
-                    [swept.triangle.reshape(count, k), np.where(touched, 0, -1).reshape(count, k_all - k)],
-                    axis=1,
-                )
-                ball_lam = np.full((count, k_all), np.inf)
-                ball_lam[:, :k] = swept.distance.reshape(count, k)
-                ball_normal = np.full((count, k_all, 3), np.nan)
-                ball_normal[:, :k] = swept.normal.reshape(count, k, 3)
-            elif self.probe_radius > 0:
-                swept = self.model.sweep(origins, directions, self.probe_radius)
-                tri = swept.triangle.reshape(count, k_all)
-                ball_lam = swept.distance.reshape(count, k_all)
-                ball_normal = swept.normal.reshape(count, k_all, 3)
+            if self.probe_radius > 0:
+                tri, ball_lam, ball_normal = self._swept(origins, directions, count, k_all)
             else:
                 tri = self.model.first_triangles(origins, directions).reshape(count, k_all)
             if self._miss_limit is not None:
@@ -272,6 +250,32 @@ class Likelihood:
             extra_cost, extra_a, extra_b = support
             cost, a, b = cost + extra_cost, a + extra_a, b + extra_b
         return NormalEquations(cost, a, b, matches, outliers if want_outliers else None)
+
+    def _swept(
+        self, origins: FloatArray, directions: FloatArray, count: int, k_all: int
+    ) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
+        """The ball along every hypothesis's rays: the touched triangle (H, rays), the travel and the
+        normal. The contacts' rays are swept in full; a missed ray counts only whether it would
+        touch (:meth:`~activetouch.objects.model.ObjectModel.touched`), unless a table needs
+        its travel."""
+        k = len(self.ray_index)
+        o3, d3 = origins.reshape(count, k_all, 3), directions.reshape(count, k_all, 3)
+        tri = np.empty((count, k_all), dtype=np.int64)
+        lam = np.full((count, k_all), np.inf)
+        normal = np.full((count, k_all, 3), np.nan)
+        for start, stop in ((0, k), (k, k_all)):
+            if stop == start:
+                continue
+            o, d = o3[:, start:stop].reshape(-1, 3), d3[:, start:stop].reshape(-1, 3)
+            if start == k and self._miss_limit is None:
+                touched = self.model.touched(o, d, self.probe_radius)
+                tri[:, start:stop] = np.where(touched, 0, -1).reshape(count, stop - start)
+                continue
+            swept = self.model.sweep(o, d, self.probe_radius)
+            tri[:, start:stop] = swept.triangle.reshape(count, stop - start)
+            lam[:, start:stop] = swept.distance.reshape(count, stop - start)
+            normal[:, start:stop] = swept.normal.reshape(count, stop - start, 3)
+        return tri, lam, normal
 
     def _cut_at_table(
         self,
