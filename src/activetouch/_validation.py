@@ -187,6 +187,13 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
     return str(value)
 
 
+#: Names that were options once and are now given once, elsewhere: what to do instead.
+_GIVEN_ELSEWHERE = {
+    "probe_radius": "the fingertip's radius is given once, as the session's or the sweep's "
+    "probe_radius (--probe-radius)",
+}
+
+
 def build_options(cls: type[T], base: T | None, overrides: dict[str, Any], what: str) -> T:
     """A frozen options dataclass from an optional base and keyword overrides.
 
@@ -195,6 +202,9 @@ def build_options(cls: type[T], base: T | None, overrides: dict[str, Any], what:
     start = base if base is not None else cls()
     known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(overrides) - known)
+    for name in unknown:
+        if name in _GIVEN_ELSEWHERE:
+            raise InputError(f"{name} is not {what} option: {_GIVEN_ELSEWHERE[name]}")
     if unknown:
         raise InputError(
             f"unknown {what} option(s) {', '.join(unknown)}; known options: {', '.join(sorted(known))}"

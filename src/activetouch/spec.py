@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from ._validation import as_noise, as_positive, as_positive_int, check_probe_radius, check_seed
@@ -63,8 +63,8 @@ class SessionSpec:
         Seed of the proposals and of the estimator's draws.
     probe_radius : float
         The fingertip's radius, metres; 0 (default) is the ideal point probe. Above
-        0 every contact is the ball's centre at first contact along its ray
-        (:attr:`HypothesesOptions.probe_radius`, where the spec keeps it too).
+        0 every contact is the ball's centre at first contact along its ray, and the
+        estimator and the planner model the ball (the one place the radius is kept).
     default_noise : float
         Standard deviation (m) of a contact given without one.
     check_units : bool
@@ -140,17 +140,7 @@ class SessionSpec:
         if not isinstance(self.hypotheses_options, HypothesesOptions):
             raise InputError("hypotheses_options must be an activetouch.HypothesesOptions")
         radius = check_probe_radius(self.probe_radius)
-        given = self.hypotheses_options.probe_radius
-        if radius and given and radius != given:
-            raise InputError(
-                f"probe_radius is {radius:g} m but hypotheses_options.probe_radius is {given:g} m: give one"
-            )
-        radius = radius or given
         object.__setattr__(self, "probe_radius", radius)
-        if given != radius:
-            object.__setattr__(
-                self, "hypotheses_options", replace(self.hypotheses_options, probe_radius=radius)
-            )
         if radius and not estimator_info(self.estimator).modes:
             raise InputError(
                 f"probe_radius needs the hypotheses estimator (the {self.estimator!r} estimator models a "
@@ -198,10 +188,7 @@ class SessionSpec:
             "seed": self.seed,
             "default_noise": self.default_noise,
             "check_units": self.check_units,
-            # The radius is the sensor's, stated once, at the top.
-            "hypotheses_options": {
-                k: v for k, v in _fields(self.hypotheses_options).items() if k != "probe_radius"
-            },
+            "hypotheses_options": _fields(self.hypotheses_options),
             "tiqf_options": _fields(self.tiqf_options),
             "planner_options": dict(self.planner_options),
             "probe_radius": self.probe_radius,
@@ -231,6 +218,7 @@ class SessionSpec:
         if "mesh" not in data:
             raise InputError("a session spec needs mesh: an object name or a mesh file")
         values = dict(data)
+        _lift_probe_radius(values)
         initial = values.get("initial_pose")
         values["initial_pose"] = None if initial is None else Pose.from_dict(initial, "initial_pose")
         values["prior"] = prior_from_dict(values.get("prior"), values["initial_pose"])
@@ -243,6 +231,23 @@ class SessionSpec:
             return cls(**values)
         except TypeError as exc:
             raise InputError(f"a session spec: {exc}") from None
+
+
+def _lift_probe_radius(values: dict[str, Any]) -> None:
+    """Files of 0.8 and before could keep the radius among the hypotheses options: lift it out."""
+    options = values.get("hypotheses_options")
+    if not isinstance(options, Mapping) or "probe_radius" not in options:
+        return
+    options = dict(options)
+    inner = options.pop("probe_radius")
+    outer = values.get("probe_radius", 0.0)
+    if outer and inner and outer != inner:
+        raise InputError(
+            f"probe_radius is {outer!r} m but hypotheses_options.probe_radius is {inner!r} m: give one, "
+            "as probe_radius"
+        )
+    values["hypotheses_options"] = options
+    values["probe_radius"] = outer or inner
 
 
 #: The fields of a session spec, in order: the keys of its JSON form.

@@ -465,13 +465,15 @@ def test_a_missed_ray_on_a_table_ends_at_the_table() -> None:
     )
     without = at.make_touches(centres, origins, -normals, noise=0.0005)
     rot, u = truth.rotation[None], (truth.translation + truth.rotation @ box.centroid)[None]
-    options = at.HypothesesOptions(probe_radius=radius)
+    options = at.HypothesesOptions()
     resting = at.PosePrior.resting_on(table, [0.3, -0.2, 0.7], 0.1, model=box)
     floating = at.PosePrior.unknown_orientation([0.3, -0.2, 0.73], 0.1)
-    on_table = Likelihood(box, resting, touches, options).system(rot, u, True).cost[0]
-    assert on_table == pytest.approx(Likelihood(box, resting, without, options).system(rot, u, True).cost[0])
-    in_air = Likelihood(box, floating, touches, options).system(rot, u, True).cost[0]
-    bare = Likelihood(box, floating, without, options).system(rot, u, True).cost[0]
+    on_table = Likelihood(box, resting, touches, options, radius).system(rot, u, True).cost[0]
+    assert on_table == pytest.approx(
+        Likelihood(box, resting, without, options, radius).system(rot, u, True).cost[0]
+    )
+    in_air = Likelihood(box, floating, touches, options, radius).system(rot, u, True).cost[0]
+    bare = Likelihood(box, floating, without, options, radius).system(rot, u, True).cost[0]
     assert in_air == pytest.approx(bare + options.miss_penalty)
     cut = fit_test(box, touches, truth, probe_radius=radius, support_plane=table)
     assert cut.misses_inside == 0 and cut.max_miss_depth == 0.0

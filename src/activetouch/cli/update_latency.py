@@ -123,14 +123,12 @@ def dense_update_latency(
         Per count, the median and worst time (s) over ``repetitions``; the inputs and
         the machine.
     """
-    from ..estimation.bank_options import HypothesesOptions
     from ..estimation.hypotheses import HypothesisFilter
     from ..estimation.log import EvidenceLog
     from ..estimation.prior import PosePrior
     from ..planning.candidates import CandidateSampler
     from ..sensors import SimulatedSensor
 
-    options = HypothesesOptions(probe_radius=probe_radius)
     results: dict[str, Any] = {}
     warm = True  # one untimed update first: the compiled kernels' caches and the model's trees
     for count in counts:
@@ -145,7 +143,7 @@ def dense_update_latency(
                 log.add_contact(sensor.touch(o, d), None, o, d)
             prior = PosePrior.uniform(initial, math.radians(30), 0.05)
             for timed in (False, True) if warm else (True,):
-                bank = HypothesisFilter(model, prior, options=options, seed=rep)
+                bank = HypothesisFilter(model, prior, seed=rep, probe_radius=probe_radius)
                 fresh = EvidenceLog.from_dict(log.to_dict(), "benchmark")  # nothing validated yet
                 start = time.perf_counter()
                 bank.update(fresh.touches(noise))

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .._validation import as_positive, as_positive_int, build_options, check_probe_radius
+from .._validation import as_positive, as_positive_int, build_options
 from ..errors import InputError
 
 __all__ = ["HypothesesOptions"]
@@ -162,13 +162,6 @@ class HypothesesOptions:
         covariance with no variance about an axis of revolution, which is named free
         (``docs/symmetry.md``). Off, a symmetric part's confidence splits among its
         equivalents.
-    probe_radius : float
-        The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
-        contact is the first hit of its ray. Above 0 a contact is the centre of a
-        ball of this radius at first contact along its ray, and a hypothesis predicts
-        it by sweeping the ball along the ray (the ray against the mesh offset by the
-        radius, exact: :mod:`activetouch.objects.sphere_cast`); a missed ray means the
-        swept ball touched nothing. Not a tunable: the sensor's geometry.
     """
 
     initial_hypotheses: int = 64
@@ -213,7 +206,6 @@ class HypothesesOptions:
     recheck_threshold: float = 0.5
     recheck_growth: float = 1.5
     symmetry: bool = True
-    probe_radius: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -274,7 +266,6 @@ class HypothesesOptions:
             )
         if not 0.0 <= self.min_cos < 1.0:
             raise InputError(f"min_cos must be in [0, 1); received {self.min_cos!r}")
-        check_probe_radius(self.probe_radius)
 
     @classmethod
     def build(cls, options: HypothesesOptions | None = None, **overrides: Any) -> HypothesesOptions:

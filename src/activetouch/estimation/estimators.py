@@ -85,8 +85,9 @@ class BankEstimator:
         options: HypothesesOptions,
         default_noise: float,
         seed: int,
+        probe_radius: float = 0.0,
     ) -> None:
-        self.bank = HypothesisFilter(model, prior, options, seed=seed)
+        self.bank = HypothesisFilter(model, prior, options, seed=seed, probe_radius=probe_radius)
         self.default_noise = default_noise
 
     def update(self, log: EvidenceLog) -> PoseBelief | None:
@@ -139,7 +140,7 @@ ESTIMATOR_REGISTRY: dict[str, EstimatorInfo] = {
         global_search=False,
         modes=False,
         uses_misses=False,
-        build=lambda model, prior, tiqf, hypotheses, noise, seed: TIQFEstimator(
+        build=lambda model, prior, tiqf, hypotheses, noise, seed, radius: TIQFEstimator(
             model, prior.pose, tiqf, noise
         ),
     ),
@@ -150,8 +151,8 @@ ESTIMATOR_REGISTRY: dict[str, EstimatorInfo] = {
         global_search=True,
         modes=True,
         uses_misses=True,
-        build=lambda model, prior, tiqf, hypotheses, noise, seed: BankEstimator(
-            model, prior, hypotheses, noise, seed
+        build=lambda model, prior, tiqf, hypotheses, noise, seed, radius: BankEstimator(
+            model, prior, hypotheses, noise, seed, radius
         ),
     ),
 }
@@ -176,12 +177,17 @@ def make_estimator(
     hypotheses_options: HypothesesOptions,
     default_noise: float,
     seed: int,
+    probe_radius: float = 0.0,
 ) -> TIQFEstimator | BankEstimator:
-    """The adapter of estimator ``name`` (``"tiqf"`` or ``"hypotheses"``)."""
+    """The adapter of estimator ``name`` (``"tiqf"`` or ``"hypotheses"``).
+
+    ``probe_radius`` (m) is the fingertip's: only the ``hypotheses`` estimator models a
+    ball (the callers refuse a ball with ``tiqf``).
+    """
     info = estimator_info(name)
     if not prior.orientation_known and not info.global_search:
         raise InputError(f"an unknown orientation needs the hypotheses estimator ({name} starts from a pose)")
     estimator: TIQFEstimator | BankEstimator = info.build(
-        model, prior, tiqf_options, hypotheses_options, default_noise, seed
+        model, prior, tiqf_options, hypotheses_options, default_noise, seed, probe_radius
     )
     return estimator

@@ -18,9 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import _notices as notices
-from .._validation import (
-    check_seed,
-)
+from .._validation import check_probe_radius, check_seed
 from ..errors import InputError, NumericalError, RayFallbackWarning
 from ..geometry import so3
 from ..geometry.linalg import symmetrize
@@ -140,6 +138,13 @@ class HypothesisFilter:
         Seed of the prior draws. The draws of the update after ``n`` contacts and
         ``k`` misses use the stream ``(seed, n, k)``, so replaying the same
         evidence in the same order gives the same bank bit for bit.
+    probe_radius : float
+        The fingertip's radius, metres. 0 (the default) is the ideal point probe: a
+        contact is the first hit of its ray. Above 0 a contact is the centre of a
+        ball of this radius at first contact along its ray, and a hypothesis predicts
+        it by sweeping the ball along the ray (exact:
+        :mod:`activetouch.objects.sphere_cast`); a missed ray means the swept ball
+        touched nothing. The sensor's geometry, not an option.
 
     Notes
     -----
@@ -163,6 +168,7 @@ class HypothesisFilter:
         options: HypothesesOptions | None = None,
         *,
         seed: int = 0,
+        probe_radius: float = 0.0,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
@@ -172,6 +178,7 @@ class HypothesisFilter:
         self.prior = prior.bound(model)
         self.options = options if options is not None else HypothesesOptions()
         self.seed = check_seed(seed)
+        self.probe_radius = check_probe_radius(probe_radius)
         self._rot: FloatArray = np.zeros((0, 3, 3))
         self._u: FloatArray = np.zeros((0, 3))
         self._modes: tuple[FloatArray, FloatArray] = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
@@ -203,14 +210,14 @@ class HypothesisFilter:
                 stacklevel=2,
             )
         opts = self.options
-        like = Likelihood(self.model, self.prior, touches, opts)
+        like = Likelihood(self.model, self.prior, touches, opts, self.probe_radius)
         rng = np.random.default_rng([self.seed, len(touches), len(touches.miss_origins)])
         coarse = like
         if np.any(touches.noise < opts.coarse_noise):
             # Scaling Series' annealing: a precise sensor's narrow likelihood gives the
             # coarse stage no slope (every contact capped), so it scores with a wider one.
             floored = replace(touches, noise=np.maximum(touches.noise, opts.coarse_noise))
-            coarse = Likelihood(self.model, self.prior, floored, opts)
+            coarse = Likelihood(self.model, self.prior, floored, opts, self.probe_radius)
         if self.prior.orientation_known:
             rot, u = self._local_draws(like, rng)
             if coarse is not like and opts.anneal_iterations and len(u):
@@ -473,7 +480,7 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
     if n <= opts.prefit_contacts:
         return like
     index = np.unique(np.linspace(0, n - 1, opts.prefit_contacts).round().astype(np.int64))
-    return Likelihood(like.model, like.prior, _subset(data, index), like.opts)
+    return Likelihood(like.model, like.prior, _subset(data, index), like.opts, like.probe_radius)
 
 
 def _subset(data: Touches, index: NDArray[np.int64]) -> Touches:
@@ -497,6 +504,7 @@ def library_evidence(
     prior: Prior,
     touches: Touches,
     options: HypothesesOptions | None = None,
+    probe_radius: float = 0.0,
 ) -> FloatArray:
     """Each model's log evidence (nats) over its own modes *and* every other model's.
 
@@ -507,7 +515,8 @@ def library_evidence(
     groups them into modes (:func:`~activetouch.estimation.modes.find_modes`: a basin
     two banks found counts once) and sums their Laplace evidence. For near-twins that
     share a frame (an object and its copy with one feature changed) both are then
-    scored on the same basins, and only the touches tell them apart.
+    scored on the same basins, and only the touches tell them apart. ``probe_radius``
+    (m) is the fingertip's, as in :class:`HypothesisFilter`.
 
     Returns
     -------
@@ -520,7 +529,7 @@ def library_evidence(
     out = np.empty(len(models))
     for k, model in enumerate(models):
         bound = prior.bound(model)
-        like = Likelihood(model, bound, touches, opts)
+        like = Likelihood(model, bound, touches, opts, probe_radius)
         u0 = trans0 + rot0 @ like.centroid
         rot, u, lin, _ = _refine(like, rot0, u0, opts.iterations, use_rays=True)
         modes, _ = find_modes(
@@ -546,6 +555,7 @@ def estimate_pose(
     options: HypothesesOptions | None = None,
     *,
     seed: int = 0,
+    probe_radius: float = 0.0,
 ) -> PoseBelief:
     """Estimate the pose from all touches at once, with a fresh bank of hypotheses.
 
@@ -557,12 +567,14 @@ def estimate_pose(
     prior : Prior
     options : HypothesesOptions, optional
     seed : int
+    probe_radius : float
+        The fingertip's radius, metres (:class:`HypothesisFilter`).
 
     Returns
     -------
     PoseBelief
     """
-    return HypothesisFilter(model, prior, options, seed=seed).update(touches)
+    return HypothesisFilter(model, prior, options, seed=seed, probe_radius=probe_radius).update(touches)
 
 
 def _distinct_best(
@@ -641,7 +653,7 @@ def _belief(
         min_cos=opts.min_cos,
         alpha=opts.fit_alpha,
         max_distance_sd=opts.fit_max_distance_sd,
-        probe_radius=opts.probe_radius,
+        probe_radius=like.probe_radius,
         max_miss_depth_sd=opts.fit_max_miss_depth_sd,
         covariance=cov,
         centre=u[0],
@@ -701,7 +713,9 @@ def _objective(
     data = like.data
     true = outliers <= 0.5
     if not np.all(true):
-        like = Likelihood(like.model, like.prior, _subset(data, np.flatnonzero(true)), like.opts)
+        like = Likelihood(
+            like.model, like.prior, _subset(data, np.flatnonzero(true)), like.opts, like.probe_radius
+        )
         data = like.data
         cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
     dof = len(data) + 2 * int(np.count_nonzero(data.has_normal)) + (6 if like.prior.orientation_known else 0)

@@ -81,6 +81,7 @@ def contact_information(
     prior: Prior,
     options: object,
     normals: ContactNormals | None = None,
+    probe_radius: float = 0.0,
 ) -> FloatArray:
     """Information (6, 6) at ``pose``: the prior's plus the point-to-plane information of ``contacts``.
 
@@ -103,6 +104,8 @@ def contact_information(
     normals : ContactNormals, optional
         The contacts' measured normals: their information, ``κ (I - n nᵀ)`` in the
         rotation block with the nearest sample's normal, is added as the estimator adds it.
+    probe_radius : float
+        The fingertip's radius, metres: the contacts are a ball's centres.
     """
     n = len(contacts)
     nan = np.full((n, 3), np.nan)
@@ -114,7 +117,7 @@ def contact_information(
         normals=None if normals is None else normals.normals,
         normal_noise=None if normals is None else normals.noise,
     )
-    like = Likelihood(model, prior, touches, options)
+    like = Likelihood(model, prior, touches, options, probe_radius)
     rot = pose.rotation[None]
     u = (pose.translation + pose.rotation @ model.centroid)[None]
     info = like.system(rot, u, use_rays=False).a[0]

@@ -125,10 +125,15 @@ class Likelihood:
     prior : Prior
     data : Touches
     options : HypothesesOptions
-        ``min_cos``, ``miss_penalty``, ``cost_cap`` and ``probe_radius`` are read.
+        ``min_cos``, ``miss_penalty``, ``cost_cap``, ``soft_miss`` and ``outlier_rate`` are read.
+    probe_radius : float
+        The fingertip's radius, metres; 0 is the point probe (the sensor's geometry,
+        not an option of the estimator).
     """
 
-    def __init__(self, model: ObjectModel, prior: Prior, data: Touches, options: Any) -> None:
+    def __init__(
+        self, model: ObjectModel, prior: Prior, data: Touches, options: Any, probe_radius: float = 0.0
+    ) -> None:
         self.model = model
         self.prior = prior = prior.bound(model)
         self.data = data
@@ -178,7 +183,7 @@ class Likelihood:
             *box,
             prior.flat_information_root,
         )
-        self.probe_radius = float(options.probe_radius)
+        self.probe_radius = float(probe_radius)
         # On a table every ray ends where it comes down to it: a missed ray (a touch of the
         # table, say) says nothing of what lies beyond that point, under the table.
         self._miss_limit = (

@@ -214,13 +214,6 @@ def _floor(
     return floor_rms(cov, truth, model.centroid)
 
 
-def _hypotheses_options(config: ExperimentConfig) -> HypothesesOptions:
-    """The estimator's options: the sweep's, with the radius its contacts are given for."""
-    radius = config.estimator_probe_radius
-    extra: dict[str, Any] = {"probe_radius": radius} if radius > 0 else {}
-    return HypothesesOptions.build(None, **config.hypotheses, **extra)
-
-
 def _seed_int(config: ExperimentConfig, run: int) -> int:
     return int(_stream(config, run, Stream.BANK).integers(SEED_BOUND))
 
@@ -295,7 +288,9 @@ class _Episode:
         if config.normal_noise is not None:
             planner["normal_noise"] = config.normal_noise
         if config.estimator_probe_radius > 0:
-            planner["hypotheses_options"] = _hypotheses_options(config)
+            # The look-ahead's likelihood has the sweep's options only with a ball (the defaults
+            # otherwise, as the saved rows were written).
+            planner["hypotheses_options"] = HypothesesOptions.build(None, **config.hypotheses)
         if self.table is not None and config.table_prior:
             planner["support_plane"] = self.table
         planner.update(config.planner)
@@ -306,9 +301,10 @@ class _Episode:
             policy=policy,
             n_candidates=config.candidates,
             tiqf_options=TIQFOptions.build(**config.options),
-            hypotheses_options=_hypotheses_options(config),
+            hypotheses_options=HypothesesOptions.build(None, **config.hypotheses),
             default_noise=noise,
             seed=_seed_int(config, run),
+            probe_radius=config.estimator_probe_radius,
             planner=planner,
         )
         # The contacts (indices in the log) that stopped early on something else.

@@ -495,7 +495,9 @@ class GaussianModel(BeliefModel):
         counted as known (:data:`FREE_INFORMATION`): no touch can measure it, so the
         look-ahead gives no value to a touch for it, on a faceted mesh neither.
         """
-        info = contact_information(self.model, pose, contacts, self.noise, prior, self.options, normals)
+        info = contact_information(
+            self.model, pose, contacts, self.noise, prior, self.options, normals, self.probe_radius
+        )
         if self.options.symmetry and self.model.symmetry.continuous:
             v = free_directions(self.model.symmetry, pose.rotation[None])[0]
             info = info + FREE_INFORMATION * (v.T @ v)

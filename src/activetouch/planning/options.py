@@ -21,7 +21,8 @@ class PlannerOptions:
 
     Where candidates may come from is the :class:`~.candidates.CandidateSampler`'s
     (``margin``, ``forbidden_directions``, ``workspace``, ``max_draws``,
-    ``max_incidence_deg``, ``support_plane``), given to the planner as ``sampler=``.
+    ``max_incidence_deg``, ``support_plane``, ``probe_radius``), given to the planner
+    as ``sampler=``.
 
     Attributes
     ----------
@@ -93,4 +94,5 @@ SAMPLER_KEYWORDS = (
     "max_draws",
     "max_incidence_deg",
     "support_plane",
+    "probe_radius",
 )

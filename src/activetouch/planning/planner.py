@@ -78,11 +78,7 @@ class _Planner:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
         if sampler is None:
-            sampler = CandidateSampler(
-                model,
-                n_candidates,
-                probe_radius=options.hypotheses_options.probe_radius if options is not None else 0.0,
-            )
+            sampler = CandidateSampler(model, n_candidates)
         elif not isinstance(sampler, CandidateSampler) or sampler.model is not model:
             raise InputError("sampler must be an activetouch CandidateSampler of the planner's model")
         elif sampler.n_candidates != n_candidates:
@@ -94,13 +90,8 @@ class _Planner:
         self.options = options if options is not None else PlannerOptions()
         if not isinstance(self.options, PlannerOptions):
             raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
-        #: The fingertip's radius (m): the likelihood's, which the sampler must share.
-        self.probe_radius = float(self.options.hypotheses_options.probe_radius)
-        if sampler.probe_radius != self.probe_radius:
-            raise InputError(
-                f"the sampler's probe_radius ({sampler.probe_radius:g} m) is not the likelihood's "
-                f"({self.probe_radius:g} m, hypotheses_options.probe_radius)"
-            )
+        #: The fingertip's radius (m), the sampler's: its rays, hits and look-ahead are the ball's.
+        self.probe_radius = float(sampler.probe_radius)
         self.alpha = self.options.alpha
         self.noise = float(self.options.noise)
         #: The 6-D Gaussian: every planner's hit probabilities come from it.
@@ -420,9 +411,7 @@ def make_planner(
     if isinstance(sampling.get("support_plane"), dict):  # a session's JSON planner_options
         sampling["support_plane"] = SupportPlane.from_dict(sampling["support_plane"])
     options = PlannerOptions.build(None, **kwargs)
-    sampler = CandidateSampler(
-        model, n_candidates, probe_radius=options.hypotheses_options.probe_radius, **sampling
-    )
+    sampler = CandidateSampler(model, n_candidates, **sampling)
     if policy == "random":
         return RandomTouch(model, n_candidates, belief=belief, options=options, sampler=sampler)
     if policy not in CRITERIA and policy != MIXTURE_CRITERION:

@@ -159,6 +159,7 @@ class TouchSession:
             hypotheses_options=spec.hypotheses_options,
             default_noise=spec.default_noise,
             seed=spec.seed,
+            probe_radius=spec.probe_radius,
             planner=planning,
         )
         if evidence is not None:

@@ -69,6 +69,7 @@ class LibraryTracker:
             first.prior,
             log.touches(first.default_noise),
             options,
+            first.probe_radius,
         )
         belief = library_belief(
             self.names,

@@ -54,6 +54,8 @@ class Tracker:
         The s.d. (m) of a contact logged without one.
     seed : int
         The seed of the estimator's draws.
+    probe_radius : float
+        The fingertip's radius (m), the estimator's and the planner's; 0 is the point probe.
     planner : dict, optional
         Every other :func:`~activetouch.planning.planner.make_planner` keyword
         (``belief``, ``noise``, the sampler's, :class:`~activetouch.planning.planner.PlannerOptions` fields).
@@ -73,6 +75,7 @@ class Tracker:
         hypotheses_options: HypothesesOptions,
         default_noise: float,
         seed: int,
+        probe_radius: float = 0.0,
         planner: dict[str, Any] | None = None,
         log: EvidenceLog | None = None,
     ) -> None:
@@ -82,6 +85,7 @@ class Tracker:
         self.hypotheses_options = hypotheses_options
         self.default_noise = default_noise
         self.seed = seed
+        self.probe_radius = probe_radius
         self.info = estimator_info(estimator)
         self.log = log if log is not None else EvidenceLog()
         self.estimator = make_estimator(
@@ -92,8 +96,9 @@ class Tracker:
             hypotheses_options=hypotheses_options,
             default_noise=default_noise,
             seed=seed,
+            probe_radius=probe_radius,
         )
-        self._planning = {"tiqf_options": tiqf_options, **(planner or {})}
+        self._planning = {"tiqf_options": tiqf_options, "probe_radius": probe_radius, **(planner or {})}
         if not hypotheses_options.symmetry:
             # The planner plans up to the same symmetry as the estimator estimates.
             base = self._planning.get("hypotheses_options", HypothesesOptions())

@@ -74,7 +74,7 @@ def test_ball_kernel_against_reference(potato: at.ObjectModel, ball_scene: tuple
         miss_directions=np.array([[0.0, 0.0, -1.0]]),
     )
     prior = PosePrior(truth, 0.3, 0.05)
-    like = Likelihood(potato, prior, touches, HypothesesOptions(probe_radius=RADIUS))
+    like = Likelihood(potato, prior, touches, HypothesesOptions(), RADIUS)
     rng = np.random.default_rng(0)
     rot = so3.exp(rng.normal(scale=[[0.01], [0.1], [0.6]] * np.ones((3, 3)))) @ truth.rotation
     u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.004, size=(3, 3))
@@ -94,7 +94,7 @@ def test_ball_gradient_is_the_finite_difference_of_the_swept_cost(
     """``b = J^T r`` against finite differences of the cost, whose λ comes from the exact sweep."""
     truth, (centres, origins, directions) = ball_scene
     touches = make_touches(centres, origins, directions, noise=1.0)  # no contact capped
-    like = Likelihood(potato, PosePrior(truth, 0.3, 0.05), touches, HypothesesOptions(probe_radius=RADIUS))
+    like = Likelihood(potato, PosePrior(truth, 0.3, 0.05), touches, HypothesesOptions(), RADIUS)
     rot = so3.exp(np.array([[0.02, 0.01, -0.03]])) @ truth.rotation[None]
     u = truth.translation[None] + truth.rotation @ potato.centroid + [[0.002, -0.001, 0.001]]
     system = like.system(rot, u, True)
@@ -157,11 +157,10 @@ def test_session_with_the_ball_finds_the_pose_that_the_point_model_misses(potato
 def test_probe_radius_in_the_contract(potato: at.ObjectModel) -> None:
     pose = at.Pose.identity()
     spec = at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=0.005)
-    assert spec.hypotheses_options.probe_radius == 0.005
     data = spec.to_dict()
     assert data["probe_radius"] == 0.005 and "probe_radius" not in data["hypotheses_options"]
     assert at.SessionSpec.from_dict(data).to_dict() == data
-    # Given in the options only, it is the spec's radius too.
+    # A file of 0.8 that kept it in the options: lifted out, the same spec.
     inner = at.SessionSpec.from_dict(
         {"mesh": "potato", "initial_pose": pose.to_dict(), "hypotheses_options": {"probe_radius": 0.005}}
     )
@@ -176,12 +175,10 @@ def test_probe_radius_in_the_contract(potato: at.ObjectModel) -> None:
     with pytest.raises(InputError, match="hypotheses estimator"):
         at.SessionSpec(mesh="potato", initial_pose=pose, probe_radius=0.005, estimator="tiqf")
     with pytest.raises(InputError, match="give one"):
-        at.SessionSpec(
-            mesh="potato",
-            initial_pose=pose,
-            probe_radius=0.005,
-            hypotheses_options=HypothesesOptions(probe_radius=0.004),
-        )
+        at.SessionSpec.from_dict({**data, "hypotheses_options": {"probe_radius": 0.004}})
+    # Not an option of the estimator: the one-line error says where it goes.
+    with pytest.raises(InputError, match="given once, as the session's or the sweep's probe_radius"):
+        HypothesesOptions.build(probe_radius=0.005)
 
 
 def test_ball_candidates_start_clear_and_predict_the_ball(potato: at.ObjectModel) -> None:
@@ -269,8 +266,8 @@ def test_normal_term_against_reference_and_finite_differences(
     normals[3] = np.nan  # one contact without a normal
     touches = make_touches(contacts, origins, directions, noise=0.002, normals=normals, normal_noise=0.1)
     prior = PosePrior(truth, 0.3, 0.05)
-    options = HypothesesOptions(probe_radius=radius)
-    like = Likelihood(potato, prior, touches, options)
+    options = HypothesesOptions()
+    like = Likelihood(potato, prior, touches, options, radius)
     rng = np.random.default_rng(0)
     rot = so3.exp(rng.normal(scale=[[0.01], [0.05], [0.5]] * np.ones((3, 3)))) @ truth.rotation
     u = truth.translation + rot @ potato.centroid + rng.normal(scale=0.003, size=(3, 3))
@@ -279,7 +276,9 @@ def test_normal_term_against_reference_and_finite_differences(
     np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
     np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
-    without = Likelihood(potato, prior, make_touches(contacts, origins, directions, noise=0.002), options)
+    without = Likelihood(
+        potato, prior, make_touches(contacts, origins, directions, noise=0.002), options, radius
+    )
     assert np.all(compiled.cost > without.system(rot, u, use_rays).cost)
     # The gradient of the compiled cost, normals included (no contact capped at 1 m noise), on the
     # contacts whose ball touches a face: across an edge the touched triangle, and so its normal, jumps.
@@ -291,7 +290,7 @@ def test_normal_term_against_reference_and_finite_differences(
         )
         assert len(contacts) >= 3
     loose = make_touches(contacts, origins, directions, noise=1.0, normals=normals, normal_noise=1.0)
-    like = Likelihood(potato, prior, loose, options)
+    like = Likelihood(potato, prior, loose, options, radius)
     system = like.system(rot[:1], u[:1], use_rays)
     numeric = np.empty(6)
     h = 1e-7
@@ -358,9 +357,9 @@ def test_rank_three_look_ahead_and_floor_with_normals(potato: at.ObjectModel, ba
     prior = PosePrior(truth, 0.3, 0.05)
     sampler = CandidateSampler(potato, 20, probe_radius=RADIUS)
     cands = sampler.draw(truth, np.random.default_rng(7))
-    options = HypothesesOptions(probe_radius=RADIUS)
-    plain = GaussianModel(potato, 0.002, options).lookahead(truth, centres, prior, cands)
-    normal = GaussianModel(potato, 0.002, options, normal_noise=sd).lookahead(truth, centres, prior, cands)
+    options = HypothesesOptions()
+    plain = GaussianModel(potato, 0.002, options, probe_radius=RADIUS).lookahead(truth, centres, prior, cands)
+    normal = GaussianModel(potato, 0.002, options, sd, RADIUS).lookahead(truth, centres, prior, cands)
     # The posterior is the inverse of the information plus the ray's row and the normal's two.
     for b in (0, 7):
         n = cands.normals[b]
