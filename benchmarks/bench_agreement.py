@@ -25,6 +25,7 @@ from activetouch.estimation.log import EvidenceLog
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.episode import episode_poses
 from activetouch.planning.candidates import CandidateSampler
+from activetouch.planning.options import PlannerOptions
 from activetouch.planning.planner import NextBestTouch
 from activetouch.sensors import SimulatedSensor, random_touch
 
@@ -39,7 +40,9 @@ def main() -> None:
     args = parser.parse_args()
     model = at.ObjectModel.load("bunny")
     config = ExperimentConfig()
-    planners = {c: NextBestTouch(model, c, args.candidates, belief="6d") for c in CRITERIA}
+    planners = {
+        c: NextBestTouch(model, c, args.candidates, options=PlannerOptions(belief="6d")) for c in CRITERIA
+    }
     raw: dict[str, list[int]] = {c: [] for c in CRITERIA}
     final: dict[str, list[int]] = {c: [] for c in CRITERIA}
     for run in range(args.runs):

@@ -46,7 +46,7 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
                     **base,
                     "noise": sigma / 1000,
                     "false_contacts": float(share),
-                    "hypotheses": {"outlier_rate": float(rate)},
+                    "hypotheses_options": {"outlier_rate": float(rate)},
                 }
     table = {
         "objects": OBJECTS,

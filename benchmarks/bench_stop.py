@@ -75,7 +75,7 @@ def run(out: Path, only: list[str], workers: int, hypotheses: dict[str, Any]) ->
             scale_to=0.15,
             estimators=("hypotheses",),
             touches=settings.pop("touches", 30),
-            hypotheses=hypotheses,
+            hypotheses_options=hypotheses,
             **settings,
         )
         start = time.perf_counter()
@@ -186,7 +186,7 @@ def episode_seconds(
 ) -> list[float]:
     """Seconds of each 30-touch episode, σ 1 mm, point probe, hypotheses: ``runs`` runs of each
     object, in this process after one warm-up episode (compiled code, caches). ``settings``
-    are further :class:`ExperimentConfig` fields (``scale_to``, ``hypotheses``, ``probe_radius``)."""
+    are further :class:`ExperimentConfig` fields (``scale_to``, ``hypotheses_options``, ``probe_radius``)."""
     from activetouch.experiment.config import ExperimentConfig
     from activetouch.experiment.episode import run_episode
     from activetouch.experiment.sweep import _model_for

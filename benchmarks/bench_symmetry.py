@@ -74,7 +74,7 @@ def run(out: Path, only: list[str], workers: int, off: bool) -> None:
             continue
         folder = out / name
         config = ExperimentConfig(
-            estimators=("hypotheses",), touches=30, hypotheses=OFF if off else {}, **settings
+            estimators=("hypotheses",), touches=30, hypotheses_options=OFF if off else {}, **settings
         )
         start = time.perf_counter()
         report = run_experiment(config, folder, workers=workers, resume=(folder / "results.csv").exists())
@@ -251,7 +251,7 @@ def timing() -> None:
 
     for where, start in (("local", LOCAL), ("global", GLOBAL)):
         for label, hypotheses in (("without the group (0.7.0)", OFF), ("up to the group", {})):
-            seconds = episode_seconds(("cylinder", "box", "hex-prism"), start, hypotheses=hypotheses)
+            seconds = episode_seconds(("cylinder", "box", "hex-prism"), start, hypotheses_options=hypotheses)
             print(
                 f"{where}, {label}: median {statistics.median(seconds):.2f} s per episode over {len(seconds)}"
             )

@@ -52,8 +52,8 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
         "before": {
             **base,
             "objects": (*TWINS, "teapot"),
-            "hypotheses": {"max_twins": 0},
-            "planner": {"mode_candidates": 0},
+            "hypotheses_options": {"max_twins": 0},
+            "planner_options": {"mode_candidates": 0},
         },
         "others": {**base, "objects": ("bunny", "potato", "spot")},
         # mi with the twins but candidates at the estimate only: which change does what.
@@ -61,7 +61,7 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
             **base,
             "objects": TWINS,
             "policies": ("mi",),
-            "planner": {"mode_candidates": 0},
+            "planner_options": {"mode_candidates": 0},
         },
         # The teapot's mi at the defaults (mode_candidates 0 since 0.5.0's measurement).
         "teapot_mi": {**base, "objects": ("teapot",), "policies": ("mi",)},
@@ -73,7 +73,7 @@ def sweeps(runs: int) -> dict[str, dict[str, Any]]:
             "objects": ("bunny",),
             "policies": ("mi",),
             "init_rotation_deg": 30.0,
-            "planner": {"mode_candidates": 0},
+            "planner_options": {"mode_candidates": 0},
         },
     }
 

@@ -38,7 +38,7 @@ from .objects.model import ObjectModel
 from .objects.raycast import RayHits
 from .planning.candidates import Candidates, CandidateSampler
 from .planning.criteria import register_criterion
-from .planning.options import PlannerOptions
+from .planning.options import PlannerOptions, SamplerOptions
 from .planning.planner import NextBestTouch, RandomTouch, make_planner
 from .planning.proposal import Proposal
 from .sensors.simulated import SimulatedSensor
@@ -79,6 +79,7 @@ __all__ = [
     "RayHits",
     "RegistrationResult",
     "RestingPrior",
+    "SamplerOptions",
     "SessionSpec",
     "SimulatedSensor",
     "SupportPlane",

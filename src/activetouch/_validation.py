@@ -191,6 +191,10 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
 _GIVEN_ELSEWHERE = {
     "probe_radius": "the fingertip's radius is given once, as the session's or the sweep's "
     "probe_radius (--probe-radius)",
+    "noise": "the contact noise is the session's default_noise (--noise), or the sweep's noise",
+    "tiqf_options": "the planner looks ahead with the estimator's own tiqf_options",
+    "hypotheses_options": "the planner looks ahead with the estimator's own hypotheses_options",
+    "support_plane": "the table is the prior's (a resting prior, --table)",
 }
 
 
@@ -204,7 +208,7 @@ def build_options(cls: type[T], base: T | None, overrides: dict[str, Any], what:
     unknown = sorted(set(overrides) - known)
     for name in unknown:
         if name in _GIVEN_ELSEWHERE:
-            raise InputError(f"{name} is not {what} option: {_GIVEN_ELSEWHERE[name]}")
+            raise InputError(f"{name} is not a {what} option: {_GIVEN_ELSEWHERE[name]}")
     if unknown:
         raise InputError(
             f"unknown {what} option(s) {', '.join(unknown)}; known options: {', '.join(sorted(known))}"

@@ -28,6 +28,7 @@ from .estimation.estimators import ESTIMATORS, estimator_info
 from .estimation.prior import PosePrior, Prior
 from .estimation.tiqf import TIQFOptions
 from .geometry.pose import Pose
+from .planning.options import PlannerOptions
 from .planning.planner import DEFAULT_CRITERION, policy_names
 
 __all__ = ["SPEC_FIELDS", "SessionSpec", "prior_from_dict"]
@@ -75,9 +76,11 @@ class SessionSpec:
     tiqf_options : TIQFOptions
         Options of the ``tiqf`` estimator (and of the TIQF belief the paper's
         criteria score with it).
-    planner_options : mapping
-        Extra :class:`~activetouch.planning.planner.NextBestTouch` keyword arguments
-        (``forbidden_directions``, ``workspace``, ``max_incidence_deg``, ...).
+    planner_options : PlannerOptions
+        The planner's choices (:class:`~activetouch.planning.PlannerOptions`): what
+        it scores, how it weighs the candidates, and where they may come from
+        (``planner_options.sampler``: a workspace, forbidden directions, an incidence
+        limit). A mapping of its fields is taken too, the sampler's flat or nested.
     symmetry : str or mapping or None
         The part's symmetry group, declared: ``None`` or ``"detect"`` (detect it from
         the mesh), ``"none"``, a short form such as ``"revolution:z"`` or
@@ -98,7 +101,7 @@ class SessionSpec:
     check_units: bool = True
     hypotheses_options: HypothesesOptions = field(default_factory=HypothesesOptions)
     tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
-    planner_options: Mapping[str, Any] = field(default_factory=dict)
+    planner_options: PlannerOptions = field(default_factory=PlannerOptions)
     probe_radius: float = 0.0
     symmetry: str | Mapping[str, Any] | None = None
 
@@ -148,9 +151,14 @@ class SessionSpec:
             )
         if not isinstance(self.tiqf_options, TIQFOptions):
             raise InputError("tiqf_options must be an activetouch.TIQFOptions")
-        if not isinstance(self.planner_options, Mapping):
-            raise InputError("planner_options must be a mapping of NextBestTouch keyword arguments")
-        object.__setattr__(self, "planner_options", dict(self.planner_options))
+        if isinstance(self.planner_options, Mapping):
+            object.__setattr__(
+                self, "planner_options", _options(PlannerOptions, self.planner_options, "planner_options")
+            )
+        if not isinstance(self.planner_options, PlannerOptions):
+            raise InputError(
+                "planner_options must be an activetouch.PlannerOptions (or a mapping of its fields)"
+            )
         if self.symmetry == "detect":
             object.__setattr__(self, "symmetry", None)
         if self.symmetry is not None:
@@ -190,7 +198,7 @@ class SessionSpec:
             "check_units": self.check_units,
             "hypotheses_options": _fields(self.hypotheses_options),
             "tiqf_options": _fields(self.tiqf_options),
-            "planner_options": dict(self.planner_options),
+            "planner_options": self.planner_options.to_dict(),
             "probe_radius": self.probe_radius,
             "symmetry": self.symmetry,
         }
@@ -226,7 +234,7 @@ class SessionSpec:
             HypothesesOptions, values.get("hypotheses_options"), "hypotheses_options"
         )
         values["tiqf_options"] = _options(TIQFOptions, values.get("tiqf_options"), "tiqf_options")
-        values["planner_options"] = values.get("planner_options") or {}
+        values["planner_options"] = _options(PlannerOptions, values.get("planner_options"), "planner_options")
         try:
             return cls(**values)
         except TypeError as exc:

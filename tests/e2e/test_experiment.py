@@ -327,7 +327,7 @@ def test_bad_config() -> None:
     with pytest.raises(at.InputError, match="noise must be a non-negative number"):
         ExperimentConfig(noise=-1.0)
     with pytest.raises(at.InputError, match="unknown TIQF option"):
-        ExperimentConfig(options={"rh0": 1})
+        ExperimentConfig(tiqf_options={"rh0": 1})
 
 
 def test_scheduler_without_dask_names_the_extra(

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 from typing import Any
+
+from ..errors import InputError
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -60,3 +63,54 @@ def load_model(name_or_path: str, scale_to: float | None) -> Any:
     from ..objects.model import ObjectModel
 
     return ObjectModel.load(name_or_path, scale_to=scale_to)
+
+
+def option_pair(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE``, the value read as JSON (a bare word stays a string)."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return name.strip(), value
+
+
+#: The three groups of options, with one flag each, in every command that takes them.
+OPTION_FLAGS = (
+    ("--hypotheses-option", "any HypothesesOptions field (repeatable), e.g. keep=32"),
+    ("--tiqf-option", "any TIQFOptions field (repeatable), e.g. max_iterations=50"),
+    (
+        "--planner-option",
+        "any PlannerOptions field, or a SamplerOptions one (repeatable; values in JSON), e.g. "
+        "belief=tiqf, max_incidence_deg=60 or 'forbidden_directions=[[[0, 0, 1], 1.57]]'",
+    ),
+)
+
+
+def add_option_flags(parser: argparse.ArgumentParser) -> None:
+    """``--hypotheses-option``, ``--tiqf-option`` and ``--planner-option``, each ``NAME=VALUE``."""
+    for flag, text in OPTION_FLAGS:
+        parser.add_argument(
+            flag, type=option_pair, action="append", default=[], metavar="NAME=VALUE", help=text
+        )
+
+
+def given_options(pairs: list[tuple[str, Any]], flag: str, **shorthands: Any) -> dict[str, Any]:
+    """The ``NAME=VALUE`` pairs of ``flag`` as a dict, with the shorthand flags given (not ``None``).
+
+    A name given twice, in two pairs or in a pair and its shorthand, is an error.
+    """
+    out: dict[str, Any] = {}
+    for name, value in pairs:
+        if name in out:
+            raise InputError(f"{flag} {name} is given twice")
+        out[name] = value
+    for name, value in shorthands.items():
+        if value is None:
+            continue
+        if name in out:
+            raise InputError(f"{name} is given twice: by --{name.replace('_', '-')} and {flag} {name}=...")
+        out[name] = value
+    return out

@@ -161,7 +161,7 @@ def loop_decision(
             cands.contacts[k] - contacts[last], cands.model_points[k] - estimate.model_points[last]
         )[None]
         x, cov, _ = quaternion_filter.update_information(
-            estimate.quaternion, estimate.quaternion_covariance, h, planner.options.tiqf_options.rho
+            estimate.quaternion, estimate.quaternion_covariance, h, planner.tiqf_options.rho
         )
         value = float(
             score(
@@ -287,13 +287,16 @@ def decision_latency(
         and ``speedup`` (loop over batched).
     """
     from ..estimation.prior import PosePrior
+    from ..planning.options import PlannerOptions
 
     estimate, points = _situation(model, contacts, seed)
-    needs_prior = NextBestTouch(model, criterion, 1, belief=belief).scoring.needs_prior
+    needs_prior = NextBestTouch(
+        model, criterion, 1, options=PlannerOptions(belief=belief)
+    ).scoring.needs_prior
     prior = PosePrior(estimate.pose, 0.3, 0.03) if needs_prior else None
     results: dict[str, Any] = {}
     for count in candidate_counts:
-        planner = NextBestTouch(model, criterion, count, belief=belief)
+        planner = NextBestTouch(model, criterion, count, options=PlannerOptions(belief=belief))
         rng = np.random.default_rng(seed)
         planner.propose(estimate, points, rng, prior=prior)  # warm caches (ray intersector, trees)
         totals: list[float] = []

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import InputError
 from ..planning.planner import DEFAULT_CRITERION
 from ..spec import DEFAULT_NOISE
-from .common import EXIT_NO_FIT, EXIT_OK
+from .common import EXIT_NO_FIT, EXIT_OK, add_option_flags, given_options
 
 __all__ = ["add_parsers"]
 
@@ -59,18 +59,6 @@ _EXIT_CODES = (
     "exit status: 0 the estimate (and touch) printed; 2 bad input (one line says what); "
     "3 printed, but the touches fail the test of fit (wrong mesh, units or frame?)"
 )
-
-
-def _option(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE``, the value read as JSON (a bare word stays a string)."""
-    name, sep, raw = text.partition("=")
-    if not sep or not name.strip():
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw
-    return name.strip(), value
 
 
 def _box(text: str) -> list[float]:
@@ -231,14 +219,6 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--candidates", type=int, default=100, help="candidate rays to weigh (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the candidate rays and the draws")
     parser.add_argument(
-        "--hypotheses-option",
-        type=_option,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any HypothesesOptions field (repeatable), e.g. keep=32",
-    )
-    parser.add_argument(
         "--symmetry",
         default="detect",
         metavar="SPEC",
@@ -246,23 +226,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         "turn about AXIS: x, y, z or ax,ay,az), cylinder:AXIS (and a half turn across it), cyclic:N:AXIS, "
         "dihedral:N:AXIS, or a BOP models_info.json (FILE, or FILE:ID); the estimate is then up to it",
     )
-    parser.add_argument(
-        "--tiqf-option",
-        type=_option,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any TIQFOptions field (repeatable), e.g. max_iterations=50",
-    )
-    parser.add_argument(
-        "--planner-option",
-        type=_option,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="any planner keyword (repeatable; values in JSON), e.g. max_incidence_deg=60 or "
-        "'forbidden_directions=[[[0, 0, 1], 1.57]]'",
-    )
+    add_option_flags(parser)
 
 
 def _spec(args: argparse.Namespace, criterion: str) -> Any:
@@ -272,6 +236,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
     from ..estimation.prior import PosePrior, Prior
     from ..estimation.tiqf import TIQFOptions
     from ..files import read_pose, read_symmetry
+    from ..planning.options import PlannerOptions
     from ..spec import SessionSpec
 
     if args.table is not None and args.box is None:
@@ -299,7 +264,7 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
             math.radians(as_positive(args.prior_rotation_deg, "--prior-rotation-deg")),
             as_positive(args.prior_translation_m, "--prior-translation-m"),
         )
-    hypotheses = dict(args.hypotheses_option)
+    hypotheses = given_options(args.hypotheses_option, "--hypotheses-option")
     hypotheses.setdefault(
         "tolerance_rotation", math.radians(as_positive(args.tolerance_deg, "--tolerance-deg"))
     )
@@ -318,8 +283,8 @@ def _spec(args: argparse.Namespace, criterion: str) -> Any:
         # The command checks the file's contacts all at once, with a message naming the file.
         check_units=False,
         hypotheses_options=HypothesesOptions.build(None, **hypotheses),
-        tiqf_options=TIQFOptions.build(None, **dict(args.tiqf_option)),
-        planner_options=dict(args.planner_option),
+        tiqf_options=TIQFOptions.build(None, **given_options(args.tiqf_option, "--tiqf-option")),
+        planner_options=PlannerOptions.build(None, **given_options(args.planner_option, "--planner-option")),
         probe_radius=args.probe_radius,
         symmetry=read_symmetry(args.symmetry),
     )

@@ -17,7 +17,15 @@ from typing import Any
 
 from ..errors import InputError
 from .bench import BENCHMARK_OBJECTS
-from .common import EXIT_FAILED_EPISODES, EXIT_INTERRUPTED, EXIT_OK, comma_names, load_model
+from .common import (
+    EXIT_FAILED_EPISODES,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    add_option_flags,
+    comma_names,
+    given_options,
+    load_model,
+)
 
 __all__ = ["GLOBAL_PRESET", "add_parsers"]
 
@@ -113,11 +121,59 @@ def _apply_preset(args: argparse.Namespace, preset: dict[str, Any]) -> None:
             setattr(args, name, value)
 
 
+def sweep_config(args: argparse.Namespace) -> Any:
+    """The :class:`~activetouch.experiment.config.ExperimentConfig` that ``reproduce`` and
+    ``benchmark`` arguments describe (checked; nothing is loaded or run)."""
+    from ..estimation.bank_options import HypothesesOptions
+    from ..estimation.tiqf import TIQFOptions
+    from ..experiment.config import ExperimentConfig
+    from ..planning.options import PlannerOptions
+
+    objects = tuple(args.objects) if args.objects else ()
+    return ExperimentConfig(
+        object=args.object,
+        objects=objects,
+        scale_to=args.scale_to,
+        policies=args.policies,
+        estimators=args.estimators,
+        runs=args.runs,
+        touches=args.touches,
+        candidates=args.candidates,
+        noise=args.noise,
+        init_rotation_deg=args.init_rotation_deg,
+        init_translation_m=args.init_translation_m,
+        random_touches=args.random_touches,
+        seed=args.seed,
+        sensor=args.sensor,
+        probe_radius=args.probe_radius,
+        contact_point=args.contact_point,
+        normal_noise=None if args.normal_noise_deg is None else math.radians(args.normal_noise_deg),
+        false_contacts=args.false_contacts,
+        table=args.table,
+        table_half_extent=args.table_half_extent,
+        table_prior=not args.table_ignored,
+        stop_at=tuple(args.stop_at),
+        tiqf_options=TIQFOptions.build(None, **given_options(args.tiqf_option, "--tiqf-option")),
+        hypotheses_options=HypothesesOptions.build(
+            None,
+            **given_options(args.hypotheses_option, "--hypotheses-option", outlier_rate=args.outlier_rate),
+        ),
+        planner_options=PlannerOptions.build(
+            None,
+            **given_options(
+                args.planner_option,
+                "--planner-option",
+                alpha=args.alpha,
+                max_incidence_deg=args.max_incidence_deg,
+            ),
+        ),
+    )
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import os
     import time
 
-    from ..experiment.config import ExperimentConfig
     from ..experiment.sweep import run_experiment
     from ..planning.planner import policy_names
     from ..report.writer import write_report
@@ -135,34 +191,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         _apply_preset(args, GLOBAL_PRESET)
     if args.unknown_orientation:
         args.init_rotation_deg = 180.0
-    objects = tuple(args.objects) if args.objects else ()
-    config = ExperimentConfig(
-        object=args.object,
-        objects=objects,
-        scale_to=args.scale_to,
-        policies=args.policies,
-        estimators=args.estimators,
-        runs=args.runs,
-        touches=args.touches,
-        candidates=args.candidates,
-        noise=args.noise,
-        init_rotation_deg=args.init_rotation_deg,
-        init_translation_m=args.init_translation_m,
-        random_touches=args.random_touches,
-        seed=args.seed,
-        alpha=args.alpha,
-        max_incidence_deg=args.max_incidence_deg,
-        sensor=args.sensor,
-        probe_radius=args.probe_radius,
-        contact_point=args.contact_point,
-        normal_noise=None if args.normal_noise_deg is None else math.radians(args.normal_noise_deg),
-        false_contacts=args.false_contacts,
-        table=args.table,
-        table_half_extent=args.table_half_extent,
-        table_prior=not args.table_ignored,
-        stop_at=tuple(args.stop_at),
-        hypotheses={} if args.outlier_rate is None else {"outlier_rate": args.outlier_rate},
-    )
+    config = sweep_config(args)
     unknown = [p for p in config.policies if p not in policy_names()]
     if unknown:
         raise InputError(f"unknown policy {', '.join(unknown)}; known: {', '.join(policy_names())}")
@@ -266,6 +295,7 @@ def _add_sweep_arguments(
 ) -> None:
     """The options of a sweep; ``reproduce`` and ``benchmark`` differ only in the defaults given here."""
     from ..experiment.config import DEFAULT_ESTIMATORS, SENSORS
+    from ..planning.options import PlannerOptions
 
     d = _config_default
     runs = d("runs") if runs is None else runs
@@ -339,9 +369,15 @@ def _add_sweep_arguments(
         default=d("init_translation_m"),
         help=f"bound of the initial translation error per axis, metres (default {d('init_translation_m')})",
     )
-    rep.add_argument("--alpha", type=float, default=d("alpha"), help=f"Rényi order (default {d('alpha')})")
+    planner = PlannerOptions()
     rep.add_argument(
-        "--max-incidence-deg", type=float, default=None, help="drop candidates more oblique than this"
+        "--alpha", type=float, default=None, help=f"Rényi order (default {planner.alpha}; a planner option)"
+    )
+    rep.add_argument(
+        "--max-incidence-deg",
+        type=float,
+        default=None,
+        help="drop candidates more oblique than this (a planner option)",
     )
     rep.add_argument(
         "--sensor",
@@ -396,8 +432,9 @@ def _add_sweep_arguments(
         default=None,
         metavar="RATE",
         help="the estimator's prior share of false contacts, its outlier model (default: the "
-        "hypotheses estimator's default; 0 turns the model off)",
+        "hypotheses estimator's default; 0 turns the model off; a hypotheses option)",
     )
+    add_option_flags(rep)
     rep.add_argument(
         "--table",
         action="store_true",

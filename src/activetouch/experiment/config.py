@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,13 @@ __all__ = ["DEFAULT_ESTIMATORS", "DEFAULT_POLICIES", "ExperimentConfig", "object
 
 DEFAULT_POLICIES = ("kl", "renyi", "fisher", "bhattacharyya", "wasserstein", "random")
 DEFAULT_ESTIMATORS = ESTIMATORS
+
+#: The sweep's options, each a typed group with the same name as in a session spec.
+_OPTIONS: dict[str, Any] = {
+    "tiqf_options": TIQFOptions,
+    "hypotheses_options": HypothesesOptions,
+    "planner_options": PlannerOptions,
+}
 
 
 def object_name(spec: str) -> str:
@@ -70,8 +78,6 @@ class ExperimentConfig:
         Base seed of every random stream.
     random_touches : int
         Random touches before the policy takes over (TIQF needs 3 points).
-    alpha : float
-        Rényi order.
     max_misses : int
         Planned rays that may miss in a row before that touch is taken by the
         random policy instead (recorded in the ``fallback`` column); the
@@ -80,15 +86,19 @@ class ExperimentConfig:
     metric_points : int
         ADD and ADI average over this many vertices (a fixed seeded subset; the
         nearest-point search of ADI still uses every vertex); 0 for all.
-    max_incidence_deg : float or None
-        Passed to the planner (see :class:`~activetouch.planning.planner.NextBestTouch`).
-    options : dict
-        TIQF options (:class:`~activetouch.estimation.tiqf.TIQFOptions` fields).
-    hypotheses : dict
-        Hypothesis estimator options (:class:`~activetouch.estimation.hypotheses.HypothesesOptions` fields).
-    planner : dict
-        Planner options (:class:`~activetouch.planning.planner.PlannerOptions` fields
-        the sweep does not set itself: ``mode_candidates``, ``hit_shortlist``, ...).
+    tiqf_options : TIQFOptions
+        The ``tiqf`` estimator's options (and its look-ahead's), as in a session.
+    hypotheses_options : HypothesesOptions
+        The ``hypotheses`` estimator's options (and its look-ahead's likelihood's), as in
+        a session.
+    planner_options : PlannerOptions
+        The planner's choices, as in a session: ``belief`` (what the criteria score:
+        ``"auto"``, the TIQF 4x4 belief with the ``tiqf`` estimator, the paper's, and
+        the 6-D belief with ``hypotheses``; recorded per row in ``belief``), ``alpha``
+        (the Rényi order), the sampler's ``max_incidence_deg``, ``mode_candidates``...
+        Each of the three also takes a mapping of its fields (a JSON object). The
+        sweep gives the planner its noise, the radius and, with ``table_prior``, the
+        table; a ``normal_noise`` left ``None`` is the sensor's.
     symmetry : bool
         Errors (rotation, position, ADD, NEES) to the nearest symmetric equivalent
         of the true pose where the mesh maps onto itself
@@ -136,10 +146,6 @@ class ExperimentConfig:
         prior is :class:`~activetouch.estimation.prior.UnknownOrientationPrior`, the
         whole of SO(3) with the centroid in the box over the region, and rays may be
         proposed through the table.
-    belief : {"auto", "tiqf", "6d"}
-        What the criteria score (:class:`~activetouch.planning.planner.NextBestTouch`):
-        ``"auto"`` is the TIQF 4x4 belief with the ``tiqf`` estimator (the paper)
-        and the 6-D belief with ``hypotheses``. Recorded per row in ``belief``.
     stop_at : tuple of float
         The confidences at which the report reads where a robot would have stopped:
         the first touch of each run whose confidence reaches each one
@@ -161,14 +167,11 @@ class ExperimentConfig:
     init_translation_m: float = 0.05
     seed: int = 0
     random_touches: int = 3
-    alpha: float = 0.3
     max_misses: int = 10
     metric_points: int = 5000
-    max_incidence_deg: float | None = None
-    options: dict[str, Any] = field(default_factory=dict)
-    hypotheses: dict[str, Any] = field(default_factory=dict)
-    planner: dict[str, Any] = field(default_factory=dict)
-    belief: str = "auto"
+    tiqf_options: TIQFOptions = field(default_factory=TIQFOptions)
+    hypotheses_options: HypothesesOptions = field(default_factory=HypothesesOptions)
+    planner_options: PlannerOptions = field(default_factory=PlannerOptions)
     symmetry: bool = True
     sensor: str = "simulated"
     probe_radius: float = 0.0
@@ -181,8 +184,12 @@ class ExperimentConfig:
     stop_at: tuple[float, ...] = (0.9, 0.95, 0.99)
 
     def __post_init__(self) -> None:
-        if self.belief not in ("auto", "tiqf", "6d"):
-            raise InputError(f"belief must be 'auto', 'tiqf' or '6d'; received {self.belief!r}")
+        for name, cls in _OPTIONS.items():
+            value = getattr(self, name)
+            if isinstance(value, Mapping):
+                object.__setattr__(self, name, cls.build(None, **value))
+            elif not isinstance(value, cls):
+                raise InputError(f"{name} must be a {cls.__name__} or a mapping of its fields")
         if not self.policies:
             raise InputError("policies must name at least one policy")
         names = [object_name(o) for o in self.object_specs]
@@ -197,7 +204,6 @@ class ExperimentConfig:
         unknown = [e for e in self.estimators if e not in ESTIMATORS]
         if unknown:
             raise InputError(f"unknown estimator(s) {', '.join(unknown)}; known: {', '.join(ESTIMATORS)}")
-        HypothesesOptions.build(**self.hypotheses)
         if "mi" in self.policies and not all(estimator_info(e).modes for e in self.estimators):
             raise InputError(
                 "the mi policy plans on the modes of the hypotheses estimator: "
@@ -235,17 +241,11 @@ class ExperimentConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be a non-negative number; received {value!r}")
-        TIQFOptions.build(**self.options)
-        PlannerOptions.build(**self.planner)
         if self.sensor not in SENSORS:
             raise InputError(f"sensor must be one of {', '.join(SENSORS)}; received {self.sensor!r}")
         if self.contact_point not in ("centre", "front"):
             raise InputError(f"contact_point must be 'centre' or 'front'; received {self.contact_point!r}")
         radius = check_probe_radius(self.probe_radius)
-        if "probe_radius" in self.hypotheses:
-            raise InputError(
-                "the probe's radius is the sweep's probe_radius (--probe-radius), not a hypotheses option"
-            )
         if self.sensor == "bullet" and radius <= 0:
             raise InputError("the bullet sensor moves a ball: give probe_radius > 0 (--probe-radius 0.005)")
         if self.estimator_probe_radius > 0 and not all(estimator_info(e).modes for e in self.estimators):
@@ -286,6 +286,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (tuples as lists)."""
         data = asdict(self)
+        data["planner_options"] = self.planner_options.to_dict()
         data["policies"] = list(self.policies)
         data["estimators"] = list(self.estimators)
         data["objects"] = list(self.objects)

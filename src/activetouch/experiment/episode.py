@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 import zlib
+from dataclasses import replace
 from enum import IntEnum
 from typing import Any
 
@@ -25,10 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import ActiveTouchError
-from ..estimation.bank_options import HypothesesOptions
-from ..estimation.estimators import estimator_info
 from ..estimation.prior import PosePrior, Prior, RestingPrior
-from ..estimation.tiqf import TIQFOptions
 from ..geometry import so3
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
@@ -37,7 +35,6 @@ from ..objects.model import ObjectModel
 from ..objects.symmetry import SymmetryGroup
 from ..planning.candidates import CandidateSampler
 from ..planning.floor import cramer_rao, floor_rms
-from ..planning.planner import MIXTURE_CRITERION
 from ..planning.proposal import Proposal
 from ..report import metrics
 from ..report.replay import EpisodeReplay
@@ -276,43 +273,30 @@ class _Episode:
         self.truth, self.initial = episode_poses(config, run, model)
         noise = max(config.noise, MIN_NOISE)
         self.table = TABLE if config.table else None
-        planner: dict[str, Any] = {
-            "max_incidence_deg": config.max_incidence_deg,
-            "alpha": config.alpha,
-            # mi plans on the mixture of modes; the others on the sweep's belief or the estimator's own.
-            "belief": "mixture"
-            if policy == MIXTURE_CRITERION
-            else (config.belief if config.belief != "auto" else estimator_info(estimator).belief),
-            "noise": noise,
-        }
-        if config.normal_noise is not None:
-            planner["normal_noise"] = config.normal_noise
-        if config.estimator_probe_radius > 0:
-            # The look-ahead's likelihood has the sweep's options only with a ball (the defaults
-            # otherwise, as the saved rows were written).
-            planner["hypotheses_options"] = HypothesesOptions.build(None, **config.hypotheses)
-        if self.table is not None and config.table_prior:
-            planner["support_plane"] = self.table
-        planner.update(config.planner)
+        planner = config.planner_options
+        if planner.normal_noise is None and config.normal_noise is not None:
+            planner = replace(planner, normal_noise=config.normal_noise)  # the sensor's normals
+        # The tracker gives the planner the rest: the noise, the estimator's options, the radius,
+        # and the resting prior's table (with table_prior; without, rays may cross it).
         self.tracker = Tracker(
             model,
             episode_prior(model, config, self.truth, self.initial),
             estimator=estimator,
             policy=policy,
             n_candidates=config.candidates,
-            tiqf_options=TIQFOptions.build(**config.options),
-            hypotheses_options=HypothesesOptions.build(None, **config.hypotheses),
+            tiqf_options=config.tiqf_options,
+            hypotheses_options=config.hypotheses_options,
             default_noise=noise,
             seed=_seed_int(config, run),
             probe_radius=config.estimator_probe_radius,
-            planner=planner,
+            planner_options=planner,
         )
         # The contacts (indices in the log) that stopped early on something else.
         self.false_contacts: list[int] = []
         self.first = CandidateSampler(
             model,
             1,
-            max_incidence_deg=config.max_incidence_deg,
+            max_incidence_deg=config.planner_options.sampler.max_incidence_deg,
             support_plane=TABLE if config.table and config.table_prior else None,
         )
         # A contact this close to the table is the table's: logged as a miss of the object.

@@ -157,7 +157,6 @@ def _episode(
                 hypotheses_options=options,
                 default_noise=config.noise,
                 seed=config.seed + run,
-                planner={"belief": "6d", "noise": config.noise, "hypotheses_options": options},
                 log=log,
             )
             for m in models

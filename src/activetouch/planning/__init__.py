@@ -6,7 +6,7 @@ from .candidates import Candidates, CandidateSampler
 from .criteria import CRITERIA, get_criterion, register_criterion
 from .floor import cramer_rao, floor_rms
 from .library import LibraryPlanner
-from .options import PlannerOptions
+from .options import PlannerOptions, SamplerOptions
 from .planner import NextBestTouch, RandomTouch, make_planner
 from .proposal import Proposal
 
@@ -19,6 +19,7 @@ __all__ = [
     "PlannerOptions",
     "Proposal",
     "RandomTouch",
+    "SamplerOptions",
     "cramer_rao",
     "floor_rms",
     "get_criterion",

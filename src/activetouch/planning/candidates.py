@@ -26,7 +26,7 @@ from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
 
-__all__ = ["CandidateSampler", "Candidates", "box_rays", "candidates_at"]
+__all__ = ["CandidateSampler", "Candidates", "box_rays", "candidates_at", "check_cone", "check_workspace"]
 
 FloatArray = NDArray[np.float64]
 #: Rays drawn at most per wanted candidate before giving up (unless ``max_draws`` is given).
@@ -212,8 +212,8 @@ class CandidateSampler:
         self.margin = float(margin)
         if not (np.isfinite(self.margin) and self.margin >= 0):
             raise InputError(f"margin must be a non-negative number of metres; received {margin!r}")
-        self.forbidden = [_check_cone(axis, angle) for axis, angle in forbidden_directions]
-        self.workspace = None if workspace is None else _check_workspace(workspace)
+        self.forbidden = [check_cone(axis, angle) for axis, angle in forbidden_directions]
+        self.workspace = None if workspace is None else check_workspace(workspace)
         self.max_draws = None if max_draws is None else as_positive_int(max_draws, "max_draws")
         if max_incidence_deg is None:
             self._min_cos = -1.0
@@ -412,7 +412,8 @@ def _rotate(rot: FloatArray, v: FloatArray) -> FloatArray:
     return rot[:, :, 0] * v[:, None, 0] + rot[:, :, 1] * v[:, None, 1] + rot[:, :, 2] * v[:, None, 2]
 
 
-def _check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
+def check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
+    """A forbidden cone (unit axis, cosine of the half angle), checked; :class:`InputError` otherwise."""
     vector = as_float_array(axis, "forbidden direction axis")
     if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
         raise InputError(f"a forbidden direction axis must be a non-zero 3-vector; received {axis!r}")
@@ -426,7 +427,8 @@ def _check_cone(axis: Any, angle: float) -> tuple[FloatArray, float]:
     return vector / np.linalg.norm(vector), math.cos(half)
 
 
-def _check_workspace(workspace: tuple[Any, Any]) -> tuple[FloatArray, FloatArray]:
+def check_workspace(workspace: tuple[Any, Any]) -> tuple[FloatArray, FloatArray]:
+    """A workspace box (lo, hi), metres, checked; :class:`InputError` otherwise."""
     try:
         lo, hi = workspace
     except (TypeError, ValueError):

@@ -19,8 +19,10 @@ from numpy.typing import NDArray
 
 from .._validation import as_points
 from ..errors import InputError, PlanningError
+from ..estimation.bank_options import HypothesesOptions
 from ..estimation.information import ContactNormals
 from ..estimation.prior import Prior
+from ..estimation.tiqf import TIQFOptions
 from ..geometry.plane import SupportPlane
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
@@ -29,11 +31,13 @@ from .criteria import CRITERIA, get_criterion
 from .hits import HitRule, hit_probability, sampling_covariance
 from .mixture import MixtureModel
 from .models import BELIEFS, BeliefModel, Choice, Decision, GaussianModel, TIQFModel
-from .options import SAMPLER_KEYWORDS, PlannerOptions
+from .options import PlannerOptions, SamplerOptions
 from .proposal import PHASES, Proposal
 
 #: The criterion of the mixture belief: the mutual information of the outcome and the pose.
 MIXTURE_CRITERION = "mi"
+#: The look-ahead's contact noise s.d. (m) of a planner built without one.
+DEFAULT_LOOKAHEAD_NOISE = 0.005
 #: The criterion a session uses unless told otherwise, in Python, the CLI and the service.
 #: D-optimal: on the 6-D belief KL, Rényi and Bhattacharyya rank every candidate as it
 #: does (a rank-1 update; docs/planning.md), it has the cheapest closed form, and its
@@ -71,45 +75,79 @@ class _Planner:
         model: ObjectModel,
         n_candidates: int = 100,
         *,
-        belief: str = "tiqf",
         options: PlannerOptions | None = None,
         sampler: CandidateSampler | None = None,
+        noise: float = DEFAULT_LOOKAHEAD_NOISE,
+        tiqf_options: TIQFOptions | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
+        probe_radius: float = 0.0,
+        support_plane: SupportPlane | None = None,
     ) -> None:
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an activetouch.ObjectModel; received {type(model).__name__}")
+        self.options = options if options is not None else PlannerOptions()
+        if not isinstance(self.options, PlannerOptions):
+            raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
         if sampler is None:
-            sampler = CandidateSampler(model, n_candidates)
+            sampler = CandidateSampler(
+                model,
+                n_candidates,
+                probe_radius=probe_radius,
+                support_plane=support_plane,
+                **self.options.sampler.keywords(),
+            )
         elif not isinstance(sampler, CandidateSampler) or sampler.model is not model:
             raise InputError("sampler must be an activetouch CandidateSampler of the planner's model")
         elif sampler.n_candidates != n_candidates:
             raise InputError(
                 f"n_candidates is the sampler's ({sampler.n_candidates}); received {n_candidates}"
             )
+        elif self.options.sampler != SamplerOptions() or probe_radius or support_plane is not None:
+            raise InputError(
+                "the sampler is given: give where candidates come from in one place (the sampler, "
+                "or options.sampler with probe_radius and support_plane)"
+            )
+        if not (isinstance(noise, (int, float)) and np.isfinite(noise) and noise > 0):
+            raise InputError(f"noise must be a positive number of metres; received {noise!r}")
+        if tiqf_options is not None and not isinstance(tiqf_options, TIQFOptions):
+            raise InputError("tiqf_options must be an activetouch.TIQFOptions")
+        if hypotheses_options is not None and not isinstance(hypotheses_options, HypothesesOptions):
+            raise InputError("hypotheses_options must be an activetouch.HypothesesOptions")
         self.sampler = sampler
         self.model = model
-        self.options = options if options is not None else PlannerOptions()
-        if not isinstance(self.options, PlannerOptions):
-            raise InputError(f"options must be a PlannerOptions; received {type(self.options).__name__}")
         #: The fingertip's radius (m), the sampler's: its rays, hits and look-ahead are the ball's.
         self.probe_radius = float(sampler.probe_radius)
         self.alpha = self.options.alpha
-        self.noise = float(self.options.noise)
+        #: The contact noise s.d. (m) of the look-ahead.
+        self.noise = float(noise)
+        #: TIQF's options, of the TIQF look-ahead (as in the registration).
+        self.tiqf_options = tiqf_options if tiqf_options is not None else TIQFOptions()
+        #: The likelihood's options (``min_cos``, ``cost_cap``, ``symmetry``) of the 6-D
+        #: belief's information, as in the estimator.
+        self.hypotheses_options = (
+            hypotheses_options if hypotheses_options is not None else HypothesesOptions()
+        )
         #: The 6-D Gaussian: every planner's hit probabilities come from it.
         self.gaussian = GaussianModel(
-            model, self.noise, self.options.hypotheses_options, self.options.normal_noise, self.probe_radius
+            model, self.noise, self.hypotheses_options, self.options.normal_noise, self.probe_radius
         )
         self.hit_rule = HitRule(
             self.options.hit_samples, self.options.hit_shortlist, self.options.min_hit_probability
         )
+        belief = self.belief_name()
         #: What the criterion scores (:class:`~.models.BeliefModel`), and what that asks of the caller.
         self.scoring = self._model(belief)
         self.belief = belief
+
+    def belief_name(self) -> str:
+        """The belief the options name; ``"auto"`` without an estimator is TIQF's, the paper's."""
+        return "tiqf" if self.options.belief == "auto" else self.options.belief
 
     def _model(self, belief: str) -> BeliefModel:
         """The belief model of a name: ``"tiqf"``, ``"6d"`` or ``"mixture"``."""
         if belief == "tiqf":
             opts = self.options
-            return TIQFModel(self.model, opts.tiqf_options, opts.lookahead_iterations, opts.tangent)
+            return TIQFModel(self.model, self.tiqf_options, opts.lookahead_iterations, opts.tangent)
         if belief == "6d":
             return self.gaussian
         if belief == "mixture":
@@ -271,19 +309,26 @@ class NextBestTouch(_Planner):
         :func:`~activetouch.planning.criteria.register_criterion`), or ``"mi"``.
     n_candidates : int
         Valid candidate rays to evaluate per decision.
-    belief : {"tiqf", "6d"}
-        ``"tiqf"`` (the paper): the criterion compares TIQF 4x4 quaternion beliefs.
-        ``"6d"``: it compares Gaussian beliefs on the 6-D pose perturbation
-        (:class:`~.models.GaussianModel`), and the best ``hit_shortlist`` candidates
-        are weighed by their probability of touching the object
-        (:class:`~.hits.HitRule`). Needs the ``prior`` argument of :meth:`propose`.
-        ``"mi"`` always scores the mixture of modes.
     options : PlannerOptions, optional
-        How the candidates are weighed (Rényi order, look-ahead noise, the TIQF
-        look-ahead, the hit rule).
+        The planner's choices: what it scores (``belief``: ``"tiqf"``, the paper's
+        TIQF 4x4 quaternion beliefs, which ``"auto"`` means here; ``"6d"``, Gaussian
+        beliefs on the 6-D pose perturbation, :class:`~.models.GaussianModel`, whose
+        best ``hit_shortlist`` candidates are weighed by their probability of
+        touching the object, :class:`~.hits.HitRule`, and which needs the ``prior``
+        argument of :meth:`propose`; ``"mi"`` always scores the mixture of modes),
+        the Rényi order, the TIQF look-ahead, the hit rule, and where candidates come
+        from (``options.sampler``).
     sampler : CandidateSampler, optional
-        Where the candidates come from (default: ``CandidateSampler(model,
-        n_candidates)``, rays from the faces of the bounding box).
+        A sampler built already, instead of ``options.sampler``, ``probe_radius``
+        and ``support_plane``.
+    noise : float
+        Contact noise s.d. (m) of the look-ahead (a session's ``default_noise``).
+    tiqf_options, hypotheses_options : TIQFOptions, HypothesesOptions, optional
+        The estimator's options, which the look-ahead shares (defaults otherwise).
+    probe_radius : float
+        The fingertip's radius, metres (0: the point probe).
+    support_plane : SupportPlane, optional
+        The table: no ray is proposed through it.
 
     :func:`make_planner` builds a planner from flat keywords, as sessions and sweeps do.
     """
@@ -294,23 +339,35 @@ class NextBestTouch(_Planner):
         criterion: str = DEFAULT_CRITERION,
         n_candidates: int = 100,
         *,
-        belief: str = "tiqf",
         options: PlannerOptions | None = None,
         sampler: CandidateSampler | None = None,
+        noise: float = DEFAULT_LOOKAHEAD_NOISE,
+        tiqf_options: TIQFOptions | None = None,
+        hypotheses_options: HypothesesOptions | None = None,
+        probe_radius: float = 0.0,
+        support_plane: SupportPlane | None = None,
     ) -> None:
         if criterion == "random":
             raise InputError("the random policy is RandomTouch (or make_planner(model, 'random'))")
-        opts = options if options is not None else PlannerOptions()
-        if criterion == MIXTURE_CRITERION:
-            belief = "mixture"
-        else:
-            get_criterion(criterion, alpha=opts.alpha)  # an unknown name fails here
-            if belief == "mixture":
-                raise InputError(
-                    f"the mixture belief is scored by {MIXTURE_CRITERION!r}; received {criterion!r}"
-                )
         self.criterion = str(criterion)
-        super().__init__(model, n_candidates, belief=belief, options=opts, sampler=sampler)
+        if criterion != MIXTURE_CRITERION:
+            alpha = options.alpha if isinstance(options, PlannerOptions) else PlannerOptions().alpha
+            get_criterion(criterion, alpha=alpha)  # an unknown name fails here
+        super().__init__(
+            model,
+            n_candidates,
+            options=options,
+            sampler=sampler,
+            noise=noise,
+            tiqf_options=tiqf_options,
+            hypotheses_options=hypotheses_options,
+            probe_radius=probe_radius,
+            support_plane=support_plane,
+        )
+
+    def belief_name(self) -> str:
+        """``mi`` scores the mixture of modes whatever the options say."""
+        return "mixture" if self.criterion == MIXTURE_CRITERION else super().belief_name()
 
     def propose(
         self,
@@ -400,23 +457,26 @@ class RandomTouch(_Planner):
 def make_planner(
     model: ObjectModel, policy: str, n_candidates: int = 100, **kwargs: Any
 ) -> NextBestTouch | RandomTouch:
-    """A planner for a policy name (a criterion, ``"mi"`` or ``"random"``) from flat keywords.
+    """A planner for a policy name (a criterion, ``"mi"`` or ``"random"``).
 
-    ``belief``; the sampler's keywords (:data:`SAMPLER_KEYWORDS`); every other keyword
-    is a :class:`PlannerOptions` field. Sessions (``planner_options``) and sweeps build
-    their planners here.
+    ``options`` (:class:`PlannerOptions`), and the planner's context (:data:`CONTEXT`:
+    ``noise``, ``tiqf_options``, ``hypotheses_options``, ``probe_radius``,
+    ``support_plane``; see :class:`NextBestTouch`). Any other keyword is a field of
+    :class:`PlannerOptions` or of its :class:`SamplerOptions`, given flat
+    (``make_planner(model, "dopt", alpha=0.5, workspace=box)``). Sessions and sweeps
+    build their planners through the :class:`~activetouch.tracking.Tracker`, here.
     """
-    belief = kwargs.pop("belief", "tiqf")
-    sampling = {k: kwargs.pop(k) for k in SAMPLER_KEYWORDS if k in kwargs}
-    if isinstance(sampling.get("support_plane"), dict):  # a session's JSON planner_options
-        sampling["support_plane"] = SupportPlane.from_dict(sampling["support_plane"])
-    options = PlannerOptions.build(None, **kwargs)
-    sampler = CandidateSampler(model, n_candidates, **sampling)
+    context = {k: kwargs.pop(k) for k in CONTEXT if k in kwargs}
+    options = PlannerOptions.build(kwargs.pop("options", None), **kwargs)
     if policy == "random":
-        return RandomTouch(model, n_candidates, belief=belief, options=options, sampler=sampler)
+        return RandomTouch(model, n_candidates, options=options, **context)
     if policy not in CRITERIA and policy != MIXTURE_CRITERION:
         raise InputError(f"unknown policy {policy!r}; known: {', '.join(policy_names())}")
-    return NextBestTouch(model, policy, n_candidates, belief=belief, options=options, sampler=sampler)
+    return NextBestTouch(model, policy, n_candidates, options=options, **context)
+
+
+#: What a planner is given by its caller, not chosen in its options (:func:`make_planner`).
+CONTEXT = ("noise", "tiqf_options", "hypotheses_options", "probe_radius", "support_plane")
 
 
 def policy_names() -> list[str]:

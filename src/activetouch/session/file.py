@@ -23,12 +23,14 @@ from ..spec import SessionSpec
 __all__ = ["FORMAT", "VERSION", "read_one_object", "read_session_file", "write_json"]
 
 FORMAT = "activetouch-session"
-#: Version 6 (0.8.0) saves the symmetry group's use and declaration; version 5 (0.7.0)
+#: Version 7 (0.9.0) saves the planner's options typed (``planner_options`` with its
+#: ``sampler``) and the fingertip's radius at the top only; version 6 (0.8.0) the
+#: symmetry group's use and declaration; version 5 (0.7.0)
 #: the objective's test, the renewed search and the soft miss;
 #: version 4 (0.5.0) the twins; version 3 (0.4.0)
 #: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
 #: flat) still load.
-VERSION = 6
+VERSION = 7
 #: Options that came with versions 3 to 6 and change estimates or proposals, with the
 #: values that reproduce a file saved before them: it reloads with the estimate (and the
 #: proposal) it was saved with.
@@ -62,6 +64,12 @@ def read_session_file(file: Path) -> dict[str, Any]:
         raise InputError(f"{file}: not a readable session file ({exc})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(f"{file}: not an activetouch session (no 'format': '{FORMAT}')")
+    version = data.get("version", 2)
+    if isinstance(version, int) and version > VERSION:
+        raise InputError(
+            f"{file}: a session file of version {version}, from a newer activetouch (this one reads up "
+            f"to version {VERSION}): upgrade activetouch"
+        )
     return data
 
 

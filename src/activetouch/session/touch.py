@@ -11,27 +11,27 @@ from numpy.typing import NDArray
 from .._validation import check_threshold
 from ..errors import InputError
 from ..estimation.bank_options import HypothesesOptions
-from ..estimation.estimators import estimator_info
-from ..estimation.evidence import check_ray
 from ..estimation.hypotheses import PoseBelief
 from ..estimation.log import EvidenceLog
 from ..estimation.prior import Prior
 from ..estimation.tiqf import RegistrationResult, TIQFOptions
 from ..geometry.pose import Pose
 from ..objects.model import ObjectModel
+from ..planning.options import PlannerOptions
 from ..planning.planner import DEFAULT_CRITERION
 from ..planning.proposal import Proposal
 from ..spec import DEFAULT_NOISE, SessionSpec
 from ..tracking.tracker import Tracker
 from . import checks
 from .file import FORMAT, VERSION, read_one_object, read_session_file, write_json
+from .intake import EvidenceIntake
 
 __all__ = ["TouchSession"]
 
 FloatArray = NDArray[np.float64]
 
 
-class TouchSession:
+class TouchSession(EvidenceIntake):
     """State of one object being touched: contacts, estimate, next proposal.
 
     Every keyword but the last four is a field of the session contract,
@@ -57,10 +57,10 @@ class TouchSession:
     source : dict, optional
         How to reload the model (``{"mesh": path, "scale_to": value}``); stored by
         :meth:`save`. Default: the model's own :attr:`~ObjectModel.source`.
-    planner_options : dict, optional
-        Extra :func:`~activetouch.planning.planner.make_planner` keywords
-        (``forbidden_directions``, ``workspace``, ``max_incidence_deg``, ``belief``,
-        ``normal_noise`` ...).
+    planner_options : PlannerOptions or dict, optional
+        The planner's choices (:class:`~activetouch.planning.PlannerOptions`), or a
+        dict of its fields, the sampler's flat among them (``{"workspace": (lo, hi),
+        "max_incidence_deg": 70}``).
     """
 
     def __init__(
@@ -77,7 +77,7 @@ class TouchSession:
         default_noise: float = DEFAULT_NOISE,
         check_units: bool = True,
         tiqf_options: TIQFOptions | None = None,
-        planner_options: dict[str, Any] | None = None,
+        planner_options: PlannerOptions | dict[str, Any] | None = None,
         source: dict[str, Any] | None = None,
         evidence: EvidenceLog | None = None,
         tolerance: tuple[float, float] | None = None,
@@ -100,7 +100,9 @@ class TouchSession:
             check_units=check_units,
             hypotheses_options=options,
             tiqf_options=tiqf_options if tiqf_options is not None else TIQFOptions(),
-            planner_options=planner_options or {},
+            planner_options=PlannerOptions.build(None, **(planner_options or {}))
+            if not isinstance(planner_options, PlannerOptions)
+            else planner_options,
             probe_radius=probe_radius,
             symmetry=model.declared_symmetry,
         )
@@ -135,20 +137,10 @@ class TouchSession:
             # The spec's declaration, on a copy: a shared model (the service's) stays as it was.
             model = model.with_symmetry(spec.symmetry)
         initial_pose, prior = checks.session_prior(spec, model)
-        info = estimator_info(spec.estimator)
         self._spec = spec
         self.model = model
         self.initial_pose = initial_pose
         self.prior = prior
-        planning: dict[str, Any] = {
-            # The 6-D belief with the hypotheses estimator, TIQF's 4x4 with tiqf, unless told.
-            "belief": info.belief,
-            "noise": spec.default_noise,
-            "hypotheses_options": spec.hypotheses_options,
-        }
-        if prior.support_plane is not None:
-            planning["support_plane"] = prior.support_plane  # no ray through the table
-        planning.update(spec.planner_options)
         self.tracker = Tracker(
             model,
             prior,
@@ -160,7 +152,7 @@ class TouchSession:
             default_noise=spec.default_noise,
             seed=spec.seed,
             probe_radius=spec.probe_radius,
-            planner=planning,
+            planner_options=spec.planner_options,
         )
         if evidence is not None:
             self.tracker.replay(evidence)
@@ -175,7 +167,7 @@ class TouchSession:
     probe_radius = property(lambda self: self._spec.probe_radius)
     hypotheses_options = property(lambda self: self._spec.hypotheses_options)
     tiqf_options = property(lambda self: self._spec.tiqf_options)
-    planner_options = property(lambda self: dict(self._spec.planner_options))
+    planner_options = property(lambda self: self._spec.planner_options)
     planner = property(lambda self: self.tracker.planner)
 
     @property
@@ -260,90 +252,9 @@ class TouchSession:
         estimate = self.estimate
         return estimate.pose if estimate is not None else self.initial_pose
 
-    def add_contact(
-        self,
-        point: Any,
-        noise: float | None = None,
-        *,
-        origin: Any = None,
-        direction: Any = None,
-        normal: Any = None,
-        normal_noise: float | None = None,
+    def _take_contacts(
+        self, rows: list[checks.Contact], *, single: bool
     ) -> PoseBelief | RegistrationResult | None:
-        """Add one contact (3,), metres, optionally with its s.d. and executed ray; re-estimate.
-
-        Parameters
-        ----------
-        point : array-like, shape (3,)
-            The contact, world frame, metres.
-        noise : float, optional
-            Its standard deviation, metres (default ``default_noise``).
-        origin, direction : array-like, shape (3,), optional
-            The ray the robot executed (unit direction). The ``hypotheses``
-            estimator then uses the exact ray likelihood; without it the contact is
-            scored point-to-plane.
-        normal : array-like, shape (3,), optional
-            The measured contact normal (an F/T fingertip, a tactile skin): unit,
-            world frame, pointing **out of the object, towards the probe**. The
-            ``hypotheses`` estimator scores it with a von Mises-Fisher term
-            (``docs/estimators.md``); a contact without one scores as before.
-        normal_noise : float, optional
-            Its standard deviation, radians (default :data:`DEFAULT_NORMAL_NOISE`, 10°).
-
-        Returns the new estimate, or ``None`` while fewer than three (non-collinear)
-        contacts are known.
-        """
-        p, sigma, o, d = checks.checked_contact(
-            point, noise, origin, direction, default_noise=self.default_noise
-        )
-        n, n_sd = checks.checked_normal(normal, normal_noise, d, self.estimator)
-        return self._add([(p, sigma, o, d, n, n_sd)], single=True)
-
-    def add_contacts(
-        self,
-        points: Any,
-        noise: Any = None,
-        *,
-        origins: Any = None,
-        directions: Any = None,
-        normals: Any = None,
-        normal_noise: Any = None,
-    ) -> PoseBelief | RegistrationResult | None:
-        """Add many contacts at once (a tactile array, a sliding finger, a file) with one update.
-
-        Parameters
-        ----------
-        points : array-like, shape (n, 3)
-            The contacts, world frame, metres, in the order they came.
-        noise : float or sequence of shape (n,), optional
-            Their standard deviations, metres; ``None`` (for all, or per contact)
-            means ``default_noise``.
-        origins, directions : array-like, shape (n, 3), optional
-            The executed rays; a row of NaN marks a contact without its ray.
-        normals : array-like, shape (n, 3), optional
-            Measured outward normals (see :meth:`add_contact`); a row of NaN marks a
-            contact without one.
-        normal_noise : float or array-like, shape (n,), optional
-            Their standard deviations, radians (default 10°).
-
-        One update of the estimator for the whole batch, so the cost grows with the
-        contacts once, not once per contact; the bank's estimate can differ slightly
-        from that of the same contacts added one by one (its refinement is
-        incremental). A saved session replays the batch as one update.
-        """
-        rows = checks.checked_batch(
-            points,
-            noise,
-            origins,
-            directions,
-            normals,
-            normal_noise,
-            default_noise=self.default_noise,
-            estimator=self.estimator,
-        )
-        return self._add(rows, single=False)
-
-    def _add(self, rows: list[checks.Contact], *, single: bool) -> PoseBelief | RegistrationResult | None:
         """Log checked contacts with one update; those on a resting prior's table as misses."""
         table = checks.on_table(rows, self.prior, self.default_noise, self.probe_radius, single=single)
         if self.check_units and not np.all(table):
@@ -360,51 +271,15 @@ class TouchSession:
             self.tracker.update()
         return self.estimate
 
-    def add_miss(self, origin: Any, direction: Any) -> PoseBelief | RegistrationResult | None:
-        """Report that the ray ``(origin, direction)`` touched nothing; re-estimate.
-
-        The ``hypotheses`` estimator takes it as evidence against every pose at
-        which that ray would hit; with either estimator the next proposal differs.
-        """
-        o, d = check_ray(origin, direction, "the missed ray")
-        return self.tracker.add_miss(o, d)
-
-    def add_misses(self, origins: Any, directions: Any) -> PoseBelief | RegistrationResult | None:
-        """Report many rays (n, 3) that touched nothing, with one update."""
-        rays = checks.checked_misses(origins, directions)
+    def _take_misses(self, rays: list[tuple[Any, Any]]) -> PoseBelief | RegistrationResult | None:
         for ray in rays:
             self.tracker.log.add_miss(*ray)
         if rays and self.tracker.estimator.uses_misses:
             self.tracker.update()
         return self.estimate
 
-    def retract(self, index: int, kind: str = "contact") -> PoseBelief | RegistrationResult | None:
-        """Take back a contact (or, with ``kind="miss"``, a missed ray), as if it had never come.
-
-        Parameters
-        ----------
-        index : int
-            Its position among the session's contacts (or misses), 0-based, in the
-            order they came: after a retraction the later ones move up by one.
-        kind : {"contact", "miss"}
-
-        Returns
-        -------
-        The estimate of the session without it, bit for bit the same as a session
-        that never received it: the evidence is replayed without it, with the same
-        updates (the bank is incremental, so re-estimating from the rest at once
-        would settle elsewhere where the likelihood has several basins).
-        """
-        if kind not in ("contact", "miss"):
-            raise InputError(f"kind must be 'contact' or 'miss'; received {kind!r}")
-        count = len(self.contacts) if kind == "contact" else self.misses
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
-            held = f"{count} {'contacts' if kind == 'contact' else 'misses'}"
-            raise InputError(
-                f"no {kind} {index!r} to retract: the session holds {held}"
-                + (f", numbered 0 to {count - 1}" if count else "")
-            )
-        self._start(self.model, self.spec, self.tracker.log.without(kind, int(index)))
+    def _take_retraction(self, kind: str, index: int) -> PoseBelief | RegistrationResult | None:
+        self._start(self.model, self.spec, self.tracker.log.without(kind, index))
         return self.estimate
 
     def propose(self) -> Proposal:

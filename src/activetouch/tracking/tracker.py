@@ -9,7 +9,6 @@ planner (whose belief model turns the estimate into what it scores), the same pr
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -24,6 +23,7 @@ from ..estimation.prior import Prior
 from ..estimation.registration import RegistrationResult
 from ..estimation.tiqf import TIQFOptions
 from ..objects.model import ObjectModel
+from ..planning.options import PlannerOptions
 from ..planning.planner import NextBestTouch, RandomTouch, make_planner
 from ..planning.proposal import Proposal
 
@@ -49,16 +49,17 @@ class Tracker:
     n_candidates : int
         Candidate rays per proposal.
     tiqf_options, hypotheses_options : TIQFOptions, HypothesesOptions
-        The estimators' options (TIQF's also build the TIQF belief the planner may score).
+        The estimators' options; the planner's look-ahead shares them.
     default_noise : float
-        The s.d. (m) of a contact logged without one.
+        The s.d. (m) of a contact logged without one, and the look-ahead's.
     seed : int
         The seed of the estimator's draws.
     probe_radius : float
         The fingertip's radius (m), the estimator's and the planner's; 0 is the point probe.
-    planner : dict, optional
-        Every other :func:`~activetouch.planning.planner.make_planner` keyword
-        (``belief``, ``noise``, the sampler's, :class:`~activetouch.planning.planner.PlannerOptions` fields).
+    planner_options : PlannerOptions, optional
+        The planner's choices; its ``belief="auto"`` is the estimator's. What the planner
+        is given besides (the noise, the estimator's options, the radius, and the
+        prior's table, through which no ray is proposed) is the tracker's.
     log : EvidenceLog, optional
         The log to add to; a new one by default. Trackers of a library share one.
     """
@@ -76,7 +77,7 @@ class Tracker:
         default_noise: float,
         seed: int,
         probe_radius: float = 0.0,
-        planner: dict[str, Any] | None = None,
+        planner_options: PlannerOptions | None = None,
         log: EvidenceLog | None = None,
     ) -> None:
         self.model = model
@@ -98,11 +99,15 @@ class Tracker:
             seed=seed,
             probe_radius=probe_radius,
         )
-        self._planning = {"tiqf_options": tiqf_options, "probe_radius": probe_radius, **(planner or {})}
-        if not hypotheses_options.symmetry:
-            # The planner plans up to the same symmetry as the estimator estimates.
-            base = self._planning.get("hypotheses_options", HypothesesOptions())
-            self._planning["hypotheses_options"] = replace(base, symmetry=False)
+        # The planner looks ahead with the estimator's likelihood, up to the same symmetry.
+        self._planning: dict[str, Any] = {
+            "options": (planner_options or PlannerOptions()).resolved(self.info.belief),
+            "noise": default_noise,
+            "tiqf_options": tiqf_options,
+            "hypotheses_options": hypotheses_options,
+            "probe_radius": probe_radius,
+            "support_plane": prior.support_plane,
+        }
         self._n_candidates = n_candidates
         self.planner: NextBestTouch | RandomTouch = make_planner(
             model, policy, n_candidates, **self._planning

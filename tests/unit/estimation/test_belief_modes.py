@@ -28,6 +28,7 @@ from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.objects.symmetry import SymmetryGroup
 from activetouch.planning.hits import hit_probability
 from activetouch.planning.mixture import mixture_information
+from activetouch.planning.options import PlannerOptions
 from activetouch.planning.planner import NextBestTouch, make_planner
 from activetouch.sensors import SimulatedSensor
 from tests import reference
@@ -389,8 +390,8 @@ def test_mi_is_a_policy_and_needs_the_bank() -> None:
     assert make_planner(model, "mi", 10).belief == "mixture"
     with pytest.raises(at.InputError, match="hypotheses"):
         ExperimentConfig(object="potato", policies=("mi",), estimators=("tiqf", "hypotheses"))
-    with pytest.raises(at.InputError, match="scored by 'mi'"):
-        NextBestTouch(model, "kl", 10, belief="mixture")
+    with pytest.raises(at.InputError, match="mi scores the mixture of modes"):
+        NextBestTouch(model, "kl", 10, options=PlannerOptions(belief="mixture"))
 
 
 def test_the_packaged_confidence_draws_are_the_sobol_draws_bit_for_bit() -> None:

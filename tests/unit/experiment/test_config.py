@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+import activetouch as at
 from activetouch.errors import ActiveTouchError, InputError
 from activetouch.experiment.config import ExperimentConfig
 from activetouch.experiment.sweep import run_experiment
@@ -44,3 +45,64 @@ def test_a_sweep_resumes_with_other_stops_but_not_across_releases(tmp_path: Path
     (out / "config.json").write_text(json.dumps(saved))
     with pytest.raises(InputError, match=r"ran with activetouch 0\.6\.1"):
         run_experiment(SMALL, out, resume=True, progress=False)
+
+
+def test_the_options_are_typed_groups_with_a_sessions_names() -> None:
+    config = dataclasses.replace(
+        SMALL,
+        hypotheses_options={"keep": 32},
+        tiqf_options={"max_iterations": 50},
+        planner_options={"alpha": 0.5, "max_incidence_deg": 70},
+    )
+    assert (
+        isinstance(config.hypotheses_options, at.HypothesesOptions) and config.hypotheses_options.keep == 32
+    )
+    assert isinstance(config.tiqf_options, at.TIQFOptions) and config.tiqf_options.max_iterations == 50
+    assert config.planner_options == at.PlannerOptions.build(alpha=0.5, max_incidence_deg=70)
+    # The session contract takes the same three groups under the same names.
+    names = {f.name for f in dataclasses.fields(ExperimentConfig)}
+    assert {"tiqf_options", "hypotheses_options", "planner_options"} <= names
+    assert {"tiqf_options", "hypotheses_options", "planner_options"} <= set(
+        at.SessionSpec.__dataclass_fields__
+    )
+    # config.json holds them in full, as JSON gives them back: a resumed sweep compares equal.
+    data = config.to_dict()
+    assert json.loads(json.dumps(data)) == data
+    assert data["planner_options"]["sampler"]["max_incidence_deg"] == 70
+    assert data["hypotheses_options"]["keep"] == 32
+    with pytest.raises(InputError, match="probe_radius is not a hypotheses option"):
+        dataclasses.replace(SMALL, hypotheses_options={"probe_radius": 0.005})
+    with pytest.raises(InputError, match="unknown hypotheses option"):
+        dataclasses.replace(SMALL, hypotheses_options={"kep": 32})
+    with pytest.raises(InputError, match="planner_options must be a PlannerOptions"):
+        dataclasses.replace(SMALL, planner_options=3)
+
+
+def test_the_sweep_flags_fill_the_same_options() -> None:
+    from activetouch.cli import build_parser
+    from activetouch.cli.sweep import sweep_config
+
+    parser = build_parser()
+    args = parser.parse_args(
+        [
+            "reproduce",
+            "--hypotheses-option",
+            "keep=32",
+            "--planner-option",
+            "mode_candidates=40",
+            "--planner-option",
+            "workspace=[[-1, -1, -1], [1, 1, 1]]",
+            "--alpha",
+            "0.5",
+            "--outlier-rate",
+            "0",
+        ]
+    )
+    config = sweep_config(args)
+    assert config.hypotheses_options == at.HypothesesOptions(keep=32, outlier_rate=0.0)
+    assert config.planner_options == at.PlannerOptions.build(
+        mode_candidates=40, alpha=0.5, workspace=((-1, -1, -1), (1, 1, 1))
+    )
+    twice = parser.parse_args(["reproduce", "--planner-option", "alpha=0.4", "--alpha", "0.5"])
+    with pytest.raises(InputError, match="alpha is given twice: by --alpha and --planner-option alpha="):
+        sweep_config(twice)

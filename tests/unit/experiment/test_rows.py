@@ -48,8 +48,8 @@ CONFIGS = {
             touches=8,
             policies=("dopt", "mi"),
             estimators=("hypotheses",),
-            hypotheses=OFF,
-            planner=PLANNER_OFF,
+            hypotheses_options=OFF,
+            planner_options=PLANNER_OFF,
         ),
         "hypotheses",
     ),
@@ -66,8 +66,8 @@ CONFIGS = {
             init_rotation_deg=180.0,
             policies=("mi",),
             estimators=("hypotheses",),
-            hypotheses=OFF,
-            planner=PLANNER_OFF,
+            hypotheses_options=OFF,
+            planner_options=PLANNER_OFF,
         ),
         "hypotheses",
     ),
@@ -101,7 +101,7 @@ def test_the_same_seed_gives_the_rows_saved_before(potato: at.ObjectModel, name:
 def test_without_settling_the_rows_are_those_before_it(potato: at.ObjectModel, name: str) -> None:
     # Settling hypotheses is the one change of method since the first rows were saved.
     config, estimator = CONFIGS[name]
-    config = dataclasses.replace(config, hypotheses={**OFF, "patience": 0})
+    config = dataclasses.replace(config, hypotheses_options={**OFF, "patience": 0})
     rows = [r for policy in config.policies for r in run_episode(potato, config, policy, 0, estimator)]
     saved = _rows((ROWS / f"{name}_unsettled.csv").read_text())
     assert _rows(csv_block(rows, header=True)) == saved

@@ -34,7 +34,7 @@ def _estimate(pose: at.Pose) -> at.RegistrationResult:
 
 def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, prior = state
-    planner = NextBestTouch(potato, "dopt", 80, belief="6d", options=PlannerOptions(noise=0.003))
+    planner = NextBestTouch(potato, "dopt", 80, options=PlannerOptions(belief="6d"), noise=0.003)
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(2), prior=prior)
     info = planner.gaussian.information(pose, contacts, prior)
     cands = proposal.candidates
@@ -53,7 +53,7 @@ def test_batched_dopt_equals_a_per_candidate_loop(potato: at.ObjectModel, state:
 
 def test_information_6d_matches_the_point_to_plane_formula(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, prior = state
-    planner = NextBestTouch(potato, "dopt", 10, belief="6d", options=PlannerOptions(noise=0.003))
+    planner = NextBestTouch(potato, "dopt", 10, options=PlannerOptions(belief="6d"), noise=0.003)
     info = planner.gaussian.information(pose, contacts, prior)
     # Independent: exact closest points on the triangles and their normals.
     local = pose.inverse_apply(contacts)
@@ -81,7 +81,7 @@ def test_on_a_sphere_rotation_is_worthless_and_the_best_ray_is_the_analytic_argm
     pose = at.Pose.identity()
     # Translation uncertain mostly along x: the most informative touch pushes along x.
     prior = at.PosePrior(pose, covariance=np.diag([0.1, 0.1, 0.1, 0.05**2, 0.005**2, 0.005**2]))
-    planner = NextBestTouch(model, "dopt", 300, belief="6d", options=PlannerOptions(noise=0.002))
+    planner = NextBestTouch(model, "dopt", 300, options=PlannerOptions(belief="6d"), noise=0.002)
     contacts = np.array([[0.0, 0.0, 0.05]])
     proposal = planner.propose(_estimate(pose), contacts, np.random.default_rng(0), prior=prior)
     g = planner.gaussian.candidate_rows(pose, proposal.candidates)
@@ -102,7 +102,7 @@ def test_equal_mean_rank_one_criteria_rank_like_dopt(
     pose, contacts, prior = state
     scores = {}
     for name in (criterion, "dopt"):
-        planner = NextBestTouch(potato, name, 120, belief="6d", options=PlannerOptions(noise=0.003))
+        planner = NextBestTouch(potato, name, 120, options=PlannerOptions(belief="6d"), noise=0.003)
         scores[name] = planner.propose(
             _estimate(pose), contacts, np.random.default_rng(5), prior=prior
         ).scores
@@ -114,11 +114,11 @@ def test_equal_mean_rank_one_criteria_rank_like_dopt(
 
 def test_6d_belief_needs_the_prior(potato: at.ObjectModel, state: tuple) -> None:
     pose, contacts, _ = state
-    planner = NextBestTouch(potato, "kl", 10, belief="6d")
+    planner = NextBestTouch(potato, "kl", 10, options=PlannerOptions(belief="6d"))
     with pytest.raises(at.InputError, match="needs the pose prior"):
         planner.propose(_estimate(pose), contacts, np.random.default_rng(0))
     with pytest.raises(at.InputError, match="belief must be one of"):
-        NextBestTouch(potato, "kl", 10, belief="7d")
+        NextBestTouch(potato, "kl", 10, options=PlannerOptions(belief="7d"))
 
 
 def _ellipsoid() -> at.ObjectModel:

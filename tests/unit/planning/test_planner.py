@@ -144,7 +144,7 @@ def test_batched_lookahead_equals_a_loop_of_plain_updates(
 ) -> None:
     estimate, contacts = situation
     options = at.TIQFOptions(pairing=pairing)
-    planner = NextBestTouch(potato, criterion, n_candidates=60, options=PlannerOptions(tiqf_options=options))
+    planner = NextBestTouch(potato, criterion, n_candidates=60, tiqf_options=options)
     proposal = planner.propose(estimate, contacts, np.random.default_rng(1))
     cands = proposal.candidates
     partners = [len(contacts) - 1] if pairing == "consecutive" else list(range(len(contacts)))
@@ -284,4 +284,13 @@ def test_the_planner_takes_its_sampler_and_options(potato: at.ObjectModel, situa
     with pytest.raises(at.InputError, match="unknown planner option"):
         make_planner(potato, "dopt", nois=0.002)
     with pytest.raises(at.InputError, match="noise must be a positive"):
-        PlannerOptions(noise=-1.0)
+        NextBestTouch(potato, noise=-1.0)
+    # What the caller gives is not among the options: the error says where it goes.
+    with pytest.raises(
+        at.InputError, match="noise is not a planner option: the contact noise is the session's"
+    ):
+        PlannerOptions.build(noise=0.002)
+    with pytest.raises(at.InputError, match="give where candidates come from in one place"):
+        NextBestTouch(
+            potato, "kl", 40, sampler=sampler, options=PlannerOptions.build(workspace=((0, 0, 0), (1, 1, 1)))
+        )

@@ -54,7 +54,7 @@ def test_the_look_ahead_scores_a_can_s_touches_on_the_five_observable_directions
     origins, directions = _touches(can, pose, 6, 2)
     contacts = can.intersect(origins, directions, pose).locations
     prior = at.PosePrior(pose, math.radians(20.0), 0.02)
-    planner = NextBestTouch(can, "dopt", 120, belief="6d", options=PlannerOptions(noise=0.001))
+    planner = NextBestTouch(can, "dopt", 120, options=PlannerOptions(belief="6d"), noise=0.001)
     gaussian = planner.gaussian
     candidates = planner.sampler.aim(prior, np.random.default_rng(3))
     look = gaussian.lookahead(pose, contacts, prior, candidates)
@@ -64,8 +64,9 @@ def test_the_look_ahead_scores_a_can_s_touches_on_the_five_observable_directions
         can,
         "dopt",
         120,
-        belief="6d",
-        options=PlannerOptions(noise=0.001, hypotheses_options=HypothesesOptions(symmetry=False)),
+        options=PlannerOptions(belief="6d"),
+        noise=0.001,
+        hypotheses_options=HypothesesOptions(symmetry=False),
     ).gaussian
     info = plain.information(pose, contacts, prior)
     v = np.concatenate([pose.rotation @ can.symmetry.axis, np.zeros(3)])
@@ -75,7 +76,7 @@ def test_the_look_ahead_scores_a_can_s_touches_on_the_five_observable_directions
     gamma = np.einsum("bi,ij,bj->b", rows, cov, rows)
     np.testing.assert_allclose(look.gamma, gamma, rtol=1e-5)
     # A touch whose row is all spin is worth nothing.
-    spin_only = NextBestTouch(can, "dopt", 120, belief="6d", options=PlannerOptions(noise=0.001)).gaussian
+    spin_only = NextBestTouch(can, "dopt", 120, options=PlannerOptions(belief="6d"), noise=0.001).gaussian
     info_free = spin_only.information(pose, contacts, prior)
     g = 10.0 * v
     assert float(g @ np.linalg.solve(info_free, g)) < 1e-5

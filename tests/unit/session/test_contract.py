@@ -14,6 +14,7 @@ from activetouch.cli import main
 from activetouch.estimation.log import EvidenceLog
 from activetouch.geometry.quaternion import multiply
 from activetouch.sensors import SimulatedSensor
+from activetouch.session.file import VERSION
 from activetouch.spec import SPEC_FIELDS, SessionSpec
 from tests.helpers import saved_data
 from tests.loop import touch_until
@@ -134,7 +135,7 @@ def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: 
     again = at.TouchSession.load(session.save(tmp_path / "v6.json"), potato)
     saved = json.loads((tmp_path / "v6.json").read_text())
     options = saved["spec"]["hypotheses_options"]
-    assert saved["version"] == 6 and options["outlier_rate"] == 0.0 and options["max_twins"] == 0
+    assert saved["version"] == VERSION and options["outlier_rate"] == 0.0 and options["max_twins"] == 0
     assert not options["objective_test"] and not options["soft_miss"] and not options["symmetry"]
     assert options["recheck_draws"] == 0
     assert again.summary() == session.summary()
@@ -290,3 +291,38 @@ def test_a_version_3_session_file_reloads_without_twins(tmp_path: Path) -> None:
     (tmp_path / "v4.json").write_text(json.dumps(data))
     now = at.TouchSession.load(tmp_path / "v4.json", box)
     assert now.hypotheses_options.max_twins == at.HypothesesOptions().max_twins
+
+
+def test_the_planner_options_are_typed_and_old_files_flat_form_still_reads(
+    potato: at.ObjectModel, tmp_path: Path
+) -> None:
+    pose = at.Pose.identity()
+    box = [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
+    flat = {
+        "mesh": "potato",
+        "initial_pose": pose.to_dict(),
+        "planner_options": {"workspace": box, "alpha": 0.5},
+    }
+    spec = at.SessionSpec.from_dict(flat)
+    assert isinstance(spec.planner_options, at.PlannerOptions)
+    assert spec.planner_options.sampler.workspace == ((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+    # The JSON form nests the sampler's fields, and reads back to the same spec.
+    data = spec.to_dict()
+    assert data["planner_options"]["sampler"]["workspace"] == box
+    assert at.SessionSpec.from_dict(json.loads(json.dumps(data))).to_dict() == data
+    # A session saved with them plans inside the workspace after a reload.
+    session = at.TouchSession.from_spec(spec, potato)
+    session.save(tmp_path / "s.json")
+    back = at.TouchSession.load(tmp_path / "s.json", potato)
+    assert back.planner_options == spec.planner_options and back.planner.sampler.workspace is not None
+    # What the session gives the planner is refused there, with where it goes.
+    with pytest.raises(
+        at.InputError, match="noise is not a planner option: the contact noise is the session's"
+    ):
+        at.SessionSpec.from_dict({**flat, "planner_options": {"noise": 0.002}})
+    # A file from a newer release says so.
+    saved = json.loads((tmp_path / "s.json").read_text())
+    saved["version"] = 99
+    (tmp_path / "new.json").write_text(json.dumps(saved))
+    with pytest.raises(at.InputError, match="version 99, from a newer activetouch"):
+        at.TouchSession.load(tmp_path / "new.json", potato)
