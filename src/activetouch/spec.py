@@ -84,7 +84,7 @@ class SessionSpec:
     symmetry : str or mapping or None
         The part's symmetry group, declared: ``None`` or ``"detect"`` (detect it from
         the mesh), ``"none"``, a short form such as ``"revolution:z"`` or
-        ``"cylinder:z"`` (:data:`~activetouch.objects.symmetry.SHORT_FORMS`), or a BOP
+        ``"cylinder:z"`` (:data:`~activetouch.objects.declared_symmetry.SHORT_FORMS`), or a BOP
         ``models_info.json`` entry (``symmetries_discrete`` / ``symmetries_continuous``,
         millimetres). Checked against the mesh when the session starts; one mesh only.
     """

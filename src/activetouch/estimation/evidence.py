@@ -74,6 +74,20 @@ class Touches:
             return np.zeros(len(self), dtype=bool)
         return np.all(np.isfinite(self.normals), axis=1)
 
+    def subset(self, index: NDArray[np.int64]) -> Touches:
+        """The contacts ``index`` (with their rays, noise and normals), and every missed ray."""
+        normals, normal_sd = self.normals, self.normal_noise
+        return Touches(
+            self.contacts[index],
+            self.origins[index],
+            self.directions[index],
+            self.noise[index],
+            self.miss_origins,
+            self.miss_directions,
+            None if normals is None else normals[index],
+            None if normal_sd is None else normal_sd[index],
+        )
+
     def normal_terms(self) -> tuple[FloatArray, FloatArray]:
         """The normals (n, 3), zero rows where none, and their concentrations ``κ = 1 / s.d.²`` (n,).
 

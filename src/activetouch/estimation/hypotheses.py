@@ -12,7 +12,6 @@ every default are in ``docs/estimators.md``.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,23 +20,18 @@ from .. import _notices as notices
 from .._validation import check_probe_radius, check_seed
 from ..errors import InputError, NumericalError, RayFallbackWarning
 from ..geometry import so3
-from ..geometry.linalg import symmetrize
-from ..geometry.pose import Pose
-from ..geometry.quaternion import quaternion_from_matrix
 from ..objects.model import ObjectModel
 from ..objects.near_symmetry import NearSymmetries, near_symmetries, principal_turns
 from ..objects.symmetry import SymmetryGroup
-from . import bank_kernels, quaternion_filter
+from . import bank_kernels
+from .bank_belief import bank_belief, distinct_best
 from .bank_options import HypothesesOptions
 from .belief import PoseBelief, pose_with_covariance
 from .evidence import Touches
-from .fit import fit_test
 from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
-from .modes import Mode, confidence, find_modes
+from .modes import find_modes
 from .prior import Prior
-from .quaternion_filter import pseudo_measurement_matrix
-from .tiqf import RegistrationResult, TIQFOptions, pair_indices
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -45,7 +39,6 @@ BoolArray = NDArray[np.bool_]
 __all__ = [
     "HypothesisFilter",
     "PoseBelief",
-    "as_registration",
     "estimate_pose",
     "library_evidence",
     "pose_with_covariance",
@@ -59,9 +52,6 @@ __all__ = [
 INITIAL_DAMPING = 1e-3
 DAMPING_DOWN, DAMPING_UP = 3.0, 4.0
 MIN_DAMPING, MAX_DAMPING = 1e-9, 1e9
-#: A step (radians plus 100 times metres, so 1e-7 m counts as 1e-5 rad) below which the
-#: best hypothesis counts as converged.
-STEP_TOLERANCE = 1e-5
 
 
 def _refine(
@@ -309,11 +299,13 @@ class HypothesisFilter:
             reference=self.prior.pose.rotation,
             count_equivalents=not self.prior.orientation_known,
         )
-        keep = _distinct_best(rot, u, lin.cost, self.options, carried=reps)
+        keep = distinct_best(rot, u, lin.cost, self.options, carried=reps)
         self._rot, self._u = rot[keep], u[keep]
         self._modes = (rot[reps], u[reps])
         residual = float(like.surface_distance(rot[keep[:1]], u[keep[:1]])[0])
-        belief = _belief(rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options, self.group)
+        belief = bank_belief(
+            rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options, self.group
+        )
         return belief, keep, reps
 
     def _recheck_due(self, belief: PoseBelief, rot: FloatArray, u: FloatArray, contacts: int) -> bool:
@@ -480,22 +472,7 @@ def _prefit(like: Likelihood, opts: HypothesesOptions) -> Likelihood:
     if n <= opts.prefit_contacts:
         return like
     index = np.unique(np.linspace(0, n - 1, opts.prefit_contacts).round().astype(np.int64))
-    return Likelihood(like.model, like.prior, _subset(data, index), like.opts, like.probe_radius)
-
-
-def _subset(data: Touches, index: NDArray[np.int64]) -> Touches:
-    """The contacts ``index`` of ``data``, with every missed ray."""
-    normals, normal_sd = data.normals, data.normal_noise
-    return Touches(
-        data.contacts[index],
-        data.origins[index],
-        data.directions[index],
-        data.noise[index],
-        data.miss_origins,
-        data.miss_directions,
-        None if normals is None else normals[index],
-        None if normal_sd is None else normal_sd[index],
-    )
+    return Likelihood(like.model, like.prior, data.subset(index), like.opts, like.probe_radius)
 
 
 def library_evidence(
@@ -575,188 +552,3 @@ def estimate_pose(
     PoseBelief
     """
     return HypothesisFilter(model, prior, options, seed=seed, probe_radius=probe_radius).update(touches)
-
-
-def _distinct_best(
-    rot: FloatArray, u: FloatArray, cost: FloatArray, opts: HypothesesOptions, carried: list[int]
-) -> list[int]:
-    """Indices of the hypotheses to keep, best first: the ``carried`` ones (the modes'
-    best), then the best others up to ``keep``, skipping near-duplicates of better ones."""
-    order = np.argsort(cost, kind="stable")
-    # Every pair at once: tr(R_i R_j^T) is the dot product of the flattened matrices.
-    flat = rot.reshape(len(rot), 9)
-    angle = np.arccos(np.clip(0.5 * (flat @ flat.T - 1.0), -1.0, 1.0))
-    near = angle < opts.duplicate_rotation
-    # The modes' best hypotheses first (they are distinct by construction), then the others.
-    kept = list(carried)
-    budget = max(opts.keep, len(carried))
-    for i in order:
-        if len(kept) >= budget:
-            break
-        if int(i) in kept:
-            continue
-        # Only against the kept ones: near-duplicates of a better kept hypothesis are dropped.
-        close = np.flatnonzero(near[i, kept])
-        if len(close) and np.any(
-            np.linalg.norm(u[i] - u[[kept[k] for k in close]], axis=-1) < opts.duplicate_translation
-        ):
-            continue
-        kept.append(int(i))
-    rank = {int(i): r for r, i in enumerate(order)}
-    kept.sort(key=rank.__getitem__)
-    return kept
-
-
-def _belief(
-    rot: FloatArray,
-    u: FloatArray,
-    lin: NormalEquations,
-    keep: list[int],
-    step: FloatArray,
-    modes: list[Mode],
-    residual: float,
-    like: Likelihood,
-    opts: HypothesesOptions,
-    group: SymmetryGroup,
-) -> PoseBelief:
-    scores = lin.cost[keep]
-    info = lin.a[keep[0]]
-    cov: NDArray[Any]
-    if group.continuous:
-        # Singular about the axis of revolution: the estimate's mode has the other five
-        # directions' covariance already (its best hypothesis is this one).
-        cov = modes[0].covariance
-    else:
-        try:
-            cov = np.linalg.inv(symmetrize(info))
-        except np.linalg.LinAlgError:
-            raise NumericalError("the information at the estimate is singular") from None
-        cov = symmetrize(cov)
-    weights = np.exp(-(scores - scores[0]))
-    weights /= weights.sum()
-    quats = quaternion_from_matrix(rot)
-    centroid = like.centroid
-    trans = u - rot @ centroid
-    # The test of fit at the best hypothesis itself; the estimate reported is its
-    # equivalent by the modes' rule (the same pose up to the part's symmetry).
-    best = Pose(quats[0], trans[0])
-    estimate = best if group.is_trivial else modes[0].pose
-    outliers = np.zeros(len(like.data))
-    if opts.outlier_rate > 0:
-        found = like.system(rot[:1], u[:1], use_rays=True, want_outliers=True).outliers
-        assert found is not None  # asked for
-        outliers = found[0]
-    fit = fit_test(
-        like.model,
-        like.data,
-        best,
-        min_cos=opts.min_cos,
-        alpha=opts.fit_alpha,
-        max_distance_sd=opts.fit_max_distance_sd,
-        probe_radius=like.probe_radius,
-        max_miss_depth_sd=opts.fit_max_miss_depth_sd,
-        covariance=cov,
-        centre=u[0],
-        outlier_probabilities=outliers,
-        outlier_rate=opts.outlier_rate,
-        support_plane=like.prior.support_plane,
-        objective=_objective(like, rot[0], u[0], float(scores[0]), outliers) if opts.objective_test else None,
-    )
-    reported = tuple(m for k, m in enumerate(modes) if k == 0 or m.weight >= opts.min_mode_weight)
-    ambiguity = float(1.0 - modes[0].weight)
-    conf = (
-        confidence(
-            list(modes), estimate, centroid, opts.tolerance_rotation, opts.tolerance_translation, group=group
-        )
-        if fit.ok
-        else 0.0
-    )
-    return PoseBelief(
-        outlier_probabilities=outliers,
-        quaternion=quats[0] if group.is_trivial else estimate.quaternion,
-        translation=trans[0] if group.is_trivial else estimate.translation,
-        covariance=cov,
-        centroid=centroid,
-        hypothesis_quaternions=quats,
-        hypothesis_translations=trans,
-        scores=scores,
-        weights=weights,
-        ambiguity=ambiguity,
-        ambiguous=bool(ambiguity > 1.0 - opts.confidence_threshold),
-        residual=residual,
-        iterations=opts.iterations,
-        converged=bool(step[keep[0]] < STEP_TOLERANCE),
-        modes=reported,
-        confidence=conf,
-        fit=fit,
-        tolerance_rotation=opts.tolerance_rotation,
-        tolerance_translation=opts.tolerance_translation,
-        confident=bool(conf >= opts.confidence_threshold),
-        symmetry=group.to_dict(),
-        free_axes=group.free_axes(estimate.rotation),
-    )
-
-
-def _objective(
-    like: Likelihood, rot: FloatArray, u: FloatArray, cost: float, outliers: FloatArray
-) -> tuple[float, int]:
-    """The objective at one pose over the contacts not read as false, and its degrees of freedom.
-
-    ``cost`` is the objective there over every contact: the answer when none reads as false.
-
-    The contacts more likely false than not leave it (the test of fit counts them apart,
-    against the outlier rate); the rest keep their whole cost, a ray that misses the pose
-    included, with every missed ray and the prior. At the true pose twice this is about
-    χ² on one degree of freedom per contact, two more per measured normal and six for a
-    Gaussian prior (:func:`~activetouch.estimation.fit.fit_test`).
-    """
-    data = like.data
-    true = outliers <= 0.5
-    if not np.all(true):
-        like = Likelihood(
-            like.model, like.prior, _subset(data, np.flatnonzero(true)), like.opts, like.probe_radius
-        )
-        data = like.data
-        cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
-    dof = len(data) + 2 * int(np.count_nonzero(data.has_normal)) + (6 if like.prior.orientation_known else 0)
-    return cost, dof
-
-
-def as_registration(
-    model: ObjectModel, belief: PoseBelief, contacts: FloatArray, options: Any = None
-) -> RegistrationResult:
-    """The TIQF 4x4 belief at a :class:`PoseBelief`, for the paper's criteria.
-
-    The mean stays the bank's estimate; the covariance is one TIQF information
-    update from the registration prior with the contacts' correspondences at that
-    estimate (closest points, tangent-plane projected), so the planner's look-ahead
-    works exactly as it does after a TIQF registration.
-
-    Parameters
-    ----------
-    model : ObjectModel
-    belief : PoseBelief
-    contacts : ndarray, shape (n, 3)
-        The contacts the belief was estimated from, in acquisition order.
-    options : TIQFOptions, optional
-        Pairing, rho and the registration prior.
-    """
-    opts = options if options is not None else TIQFOptions()
-    pose = belief.pose
-    matched, _ = model.closest_points(pose.inverse_apply(contacts), method="plane")
-    i, j = pair_indices(len(contacts), opts)
-    h = pseudo_measurement_matrix(contacts[j] - contacts[i], matched[j] - matched[i])
-    _, cov, norm = quaternion_filter.update_information(
-        belief.quaternion, opts.prior_covariance * np.eye(4), h, opts.rho
-    )
-    if not np.isfinite(norm) or norm < quaternion_filter.MIN_STATE_NORM:
-        raise NumericalError("the TIQF belief at the hypothesis estimate collapsed; increase rho")
-    return RegistrationResult(
-        quaternion=belief.quaternion,
-        translation=belief.translation,
-        quaternion_covariance=cov,
-        iterations=belief.iterations,
-        converged=belief.converged,
-        residual=belief.residual,
-        model_points=matched,
-    )

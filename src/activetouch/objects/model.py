@@ -11,11 +11,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import _notices as notices
-from .._validation import as_float_array, as_points, as_positive, as_positive_int, check_probe_radius
+from .._validation import as_points, as_positive, as_positive_int, check_probe_radius
 from ..errors import InputError, MeshError, UnitsWarning
 from ..geometry.pose import Pose
-from . import grid, kdtree, raycast, shapes, sphere_cast, symmetry
+from . import ball_features, declared_symmetry, grid, kdtree, raycast, shapes, sphere_cast, symmetry
 from .data import NAMED_MESHES, SHIPPED_BUNNY, bunny_path, file_sha256, named_mesh_path
+from .mesh_arrays import check_faces, check_vertices, rescale
 from .raycast import RayHits
 
 __all__ = ["ObjectModel"]
@@ -76,8 +77,8 @@ class ObjectModel:
         sample_seed: int = 0,
         ray_backend: str = "auto",
     ) -> None:
-        self.vertices = _check_vertices(vertices)
-        self.faces = _check_faces(faces, self.vertices.shape[0])
+        self.vertices = check_vertices(vertices)
+        self.faces = check_faces(faces, self.vertices.shape[0])
         self.name = str(name)
         self.n_samples = as_positive_int(n_samples, "n_samples", minimum=100)
         self.sample_seed = int(sample_seed)
@@ -114,7 +115,7 @@ class ObjectModel:
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
         self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
-        self._ball_features: sphere_cast.BallFeatures | None = None
+        self._ball_features: ball_features.BallFeatures | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -179,7 +180,7 @@ class ObjectModel:
         kwargs.setdefault("name", file.stem)
         vertices = np.asarray(getattr(mesh, "vertices", ()), dtype=np.float64)
         if scale_to is not None:
-            vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
+            vertices = rescale(vertices, as_positive(scale_to, "scale_to"))
         model = cls(vertices, np.asarray(faces), **kwargs)
         model.source = {"mesh": str(file.resolve()), "scale_to": scale_to, "sha256": file_sha256(file)}
         return model
@@ -212,7 +213,7 @@ class ObjectModel:
         if key in shapes.BUILTIN:
             vertices, faces = shapes.BUILTIN[key]()
             if scale_to is not None:
-                vertices = _rescale(vertices, as_positive(scale_to, "scale_to"))
+                vertices = rescale(vertices, as_positive(scale_to, "scale_to"))
             kwargs.setdefault("name", key)
             model = cls(vertices, faces, **kwargs)
             model.source = {"mesh": key, "scale_to": scale_to}
@@ -234,7 +235,7 @@ class ObjectModel:
         if self._symmetry is None:
             with self._lock:
                 if self._symmetry is None:
-                    self._symmetry = symmetry.symmetry_from(self.declared_symmetry, self)
+                    self._symmetry = declared_symmetry.symmetry_from(self.declared_symmetry, self)
         return self._symmetry
 
     def with_symmetry(self, declared: Any) -> ObjectModel:
@@ -245,7 +246,7 @@ class ObjectModel:
         declared : str or mapping or None
             ``"detect"`` or ``None`` (detect), ``"none"``, a short form such as
             ``"revolution:z"`` or ``"cylinder:z"``
-            (:data:`~activetouch.objects.symmetry.SHORT_FORMS`), or a BOP
+            (:data:`~activetouch.objects.declared_symmetry.SHORT_FORMS`), or a BOP
             ``models_info.json`` entry (``symmetries_discrete``, 4x4 row-major with
             translations in mm; ``symmetries_continuous``, axis and offset in mm).
 
@@ -469,13 +470,13 @@ class ObjectModel:
             found.hit, _nan_rows(centres, found.hit), found.triangle, found.distance, found.normal @ rot.T
         )
 
-    def _features(self) -> sphere_cast.BallFeatures:
+    def _features(self) -> ball_features.BallFeatures:
         """The mesh's features for the swept ball, gathered on first use."""
         features = self._ball_features
         if features is None:
             with self._lock:
                 if self._ball_features is None:
-                    self._ball_features = sphere_cast.ball_features(self.vertices, self.faces)
+                    self._ball_features = ball_features.ball_features(self.vertices, self.faces)
                 features = self._ball_features
         return features
 
@@ -555,40 +556,6 @@ class ObjectModel:
 def _nan_rows(points: FloatArray, keep: NDArray[np.bool_]) -> FloatArray:
     """``points`` with the rows that are not kept set to NaN (a miss has no location)."""
     return np.where(keep[:, None], points, np.nan)
-
-
-def _check_vertices(vertices: Any) -> FloatArray:
-    v = as_float_array(vertices, "vertices")
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise MeshError(f"vertices must have shape (v, 3); received shape {v.shape}")
-    if v.shape[0] < 3:
-        raise MeshError(f"a mesh needs at least 3 vertices; received {v.shape[0]}")
-    if not np.all(np.isfinite(v)):
-        raise MeshError(f"vertices contain {int(np.sum(~np.isfinite(v)))} non-finite value(s) (NaN or inf)")
-    return v
-
-
-def _check_faces(faces: Any, n_vertices: int) -> NDArray[np.int64]:
-    f = np.asarray(faces)
-    if f.ndim != 2 or f.shape[0] == 0:
-        raise MeshError(f"faces must have shape (f, 3) with f >= 1; received shape {f.shape}")
-    if f.shape[1] != 3:
-        raise MeshError(
-            f"faces must be triangles, shape (f, 3); received polygons with {f.shape[1]} vertices "
-            "(triangulate the mesh first)"
-        )
-    if not np.issubdtype(f.dtype, np.integer):
-        raise MeshError(f"faces must hold integer vertex indices; received dtype {f.dtype}")
-    if f.min() < 0 or f.max() >= n_vertices:
-        raise MeshError(f"faces index vertices 0..{n_vertices - 1}; received indices {f.min()}..{f.max()}")
-    return f.astype(np.int64)
-
-
-def _rescale(vertices: FloatArray, longest_side: float) -> FloatArray:
-    extent = float(np.max(vertices.max(axis=0) - vertices.min(axis=0)))
-    if extent <= 0:
-        raise MeshError("cannot rescale a mesh whose bounding box has zero size")
-    return vertices * (longest_side / extent)
 
 
 def _sample_surface(

@@ -35,16 +35,13 @@ A **near-symmetry** (a flat, a notch, a hole: :mod:`.near_symmetry`) fails the
 test: the feature moves more than 1 % of the samples, so its turned pose stays an
 error and the estimator carries it as a twin.
 
-**Declared** (:func:`symmetry_from`). A user's group overrides detection: BOP's
-``models_info.json`` entry (``symmetries_discrete``: row-major 4x4 matrices,
-translations in mm; ``symmetries_continuous``: ``{"axis": [..], "offset": [..]}`` in
-mm), or a short form such as ``"revolution:z"`` (:data:`SHORT_FORMS`).
+**Declared** (:func:`~.declared_symmetry.symmetry_from`): a user's group overrides
+detection, BOP's ``models_info.json`` entry or a short form such as ``"revolution:z"``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -52,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import _notices as notices
-from ..errors import InputError, SymmetryWarning
+from ..errors import SymmetryWarning
 from ..geometry import so3
 from ..geometry.pose import Pose
 from ..geometry.quaternion import quaternion_from_matrix
@@ -75,12 +72,13 @@ class Surface(Protocol):
 
 __all__ = [
     "ORDERS",
-    "SHORT_FORMS",
     "SymmetryGroup",
+    "closure",
+    "contains",
     "detect_symmetry",
     "maps_onto_itself",
+    "perpendicular",
     "surface_moment",
-    "symmetry_from",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -107,19 +105,6 @@ FACE_ANGLE = math.radians(2.0)
 #: Elements of a discrete group at most (the icosahedron's rotations are 60, a prism's of
 #: order 8 16): beyond it the generators do not close.
 MAX_ORDER = 120
-#: A declared element may move the centroid by at most this share of the longest side
-#: (2 %, 3 mm at 0.15 m) before the declaration is refused as being in other units or frame.
-DECLARED_SHARE = 0.02
-#: The short forms of a declared group (``AXIS``: ``x``, ``y``, ``z`` or three numbers
-#: ``ax,ay,az`` in the model frame; every axis passes through the area centroid).
-SHORT_FORMS = {
-    "detect": "detect the group from the mesh (the default)",
-    "none": "no symmetry: every turned pose is an error",
-    "revolution:AXIS": "any turn about AXIS (a cone, a bottle)",
-    "cylinder:AXIS": "any turn about AXIS and a half turn across it (a can)",
-    "cyclic:N:AXIS": "the N turns by 2 pi / N about AXIS",
-    "dihedral:N:AXIS": "cyclic:N:AXIS and the half turns across AXIS, one of them about the next model axis",
-}
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +182,7 @@ class SymmetryGroup:
     def to_bop(self) -> dict[str, Any]:
         """BOP's ``models_info.json`` keys: row-major 4x4 matrices and axis offsets in millimetres.
 
-        The identity is left out, as BOP does; :func:`symmetry_from` reads this back.
+        The identity is left out, as BOP does; :func:`~.declared_symmetry.symmetry_from` reads this back.
         """
         out: dict[str, Any] = {}
         discrete = []
@@ -333,7 +318,7 @@ def detect_symmetry(model: Surface, tolerance: float | None = None) -> SymmetryG
                 SymmetryWarning,
                 stacklevel=2,
             )
-        across = [b for b in axes if abs(float(b @ axis)) < 0.02] + [_perpendicular(axis)]
+        across = [b for b in axes if abs(float(b @ axis)) < 0.02] + [perpendicular(axis)]
         # With every spin about the axis in the group, one half turn across it is all of them.
         flip = next((f for f in (so3.exp(math.pi * b) for b in across[:4]) if maps(f)), None)
         rot = np.eye(3)[None] if flip is None else np.stack([np.eye(3), flip])
@@ -342,7 +327,7 @@ def detect_symmetry(model: Surface, tolerance: float | None = None) -> SymmetryG
     for axis in axes:
         for order in ORDERS:
             rot = so3.exp((2.0 * math.pi / order) * axis)
-            if not _contains(group, rot) and maps(rot):
+            if not contains(group, rot) and maps(rot):
                 group = _grown(group, rot, maps)
     return SymmetryGroup(group, c - group @ c, source="detected")
 
@@ -395,7 +380,7 @@ def _face_directions(model: Surface) -> list[FloatArray]:
     return [f[1] for f in found]
 
 
-def _perpendicular(axis: FloatArray) -> FloatArray:
+def perpendicular(axis: FloatArray) -> FloatArray:
     """A unit vector perpendicular to ``axis``: across it from the model axis least aligned with it."""
     other = np.eye(3)[int(np.argmin(np.abs(axis)))]
     v = np.cross(axis, other)
@@ -441,12 +426,12 @@ def maps_onto_itself(model: Surface, points: FloatArray, rot: FloatArray, tolera
     return bool(np.quantile(distances, QUANTILE) < tolerance)
 
 
-def _contains(group: FloatArray, rot: FloatArray) -> bool:
+def contains(group: FloatArray, rot: FloatArray) -> bool:
     """Whether ``rot`` is within 1e-4 rad of an element of ``group`` (S, 3, 3)."""
     return bool(np.any(so3.angle(group @ rot.T) < 1e-4))
 
 
-def _closure(generators: list[FloatArray]) -> FloatArray | None:
+def closure(generators: list[FloatArray]) -> FloatArray | None:
     """All products of ``generators`` (a finite group of rotations), identity first.
 
     Elements within 1e-4 rad are one (a mesh's axes carry round-off); ``None`` past
@@ -456,7 +441,7 @@ def _closure(generators: list[FloatArray]) -> FloatArray | None:
     frontier = list(generators)
     while frontier:
         rot = frontier.pop()
-        if _contains(group, rot):
+        if contains(group, rot):
             continue
         if len(group) >= MAX_ORDER:
             return None
@@ -471,157 +456,9 @@ def _grown(group: FloatArray, generator: FloatArray, maps: Any) -> FloatArray:
     A turn that passes the test only nearly (an order-5 turn of a 16-sided prism) would
     compose with the true ones into turns that do not: then the group stays as it was.
     """
-    if _contains(group, generator):
+    if contains(group, generator):
         return group
-    grown = _closure([*group[1:], generator])
-    if grown is None or not all(maps(r) for r in grown if not _contains(group, r)):
+    grown = closure([*group[1:], generator])
+    if grown is None or not all(maps(r) for r in grown if not contains(group, r)):
         return group
     return grown
-
-
-# declaration ----------------------------------------------------------------------
-
-
-def symmetry_from(declared: Any, model: Surface) -> SymmetryGroup:
-    """The group a user declares, checked against the model.
-
-    Parameters
-    ----------
-    declared : str or mapping or None
-        ``None`` or ``"detect"``: :func:`detect_symmetry`. A short form
-        (:data:`SHORT_FORMS`), or a BOP ``models_info.json`` entry (a mapping with
-        ``symmetries_discrete`` and/or ``symmetries_continuous``; an entry with
-        neither declares no symmetry).
-    model : Surface
-
-    Raises
-    ------
-    InputError
-        A form not understood, a matrix that is no rotation, or an element that moves
-        the part's centroid by more than 2 % of its longest side (a declaration in
-        metres, or in another frame).
-    """
-    if declared is None or declared == "detect":
-        return detect_symmetry(model)
-    if isinstance(declared, str):
-        return _from_short_form(declared.strip(), model)
-    if isinstance(declared, Mapping):
-        return _from_bop(declared, model)
-    raise InputError(
-        f"a symmetry is declared as a short form ({', '.join(SHORT_FORMS)}) or a BOP models_info "
-        f"entry; received {type(declared).__name__}"
-    )
-
-
-def _declared_closure(generators: list[FloatArray]) -> FloatArray:
-    group = _closure(generators)
-    if group is None:
-        raise InputError(f"the declared rotations do not close into a group of at most {MAX_ORDER} elements")
-    return group
-
-
-def _axis_of(text: str) -> FloatArray:
-    named = {"x": 0, "y": 1, "z": 2}
-    if text in named:
-        return np.eye(3)[named[text]]
-    try:
-        axis = np.array([float(v) for v in text.split(",")])
-    except ValueError:
-        axis = np.zeros(0)
-    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
-        raise InputError(f"a symmetry axis is x, y, z or three numbers 'ax,ay,az'; received {text!r}")
-    return np.asarray(axis / np.linalg.norm(axis), dtype=np.float64)
-
-
-def _from_short_form(text: str, model: Surface) -> SymmetryGroup:
-    c = model.centroid
-    kind, _, rest = text.partition(":")
-    if kind == "none" and not rest:
-        return SymmetryGroup.trivial("declared")
-    if kind in ("revolution", "cylinder") and rest:
-        axis = _axis_of(rest)
-        rot = [np.eye(3)] + ([so3.exp(math.pi * _perpendicular(axis))] if kind == "cylinder" else [])
-        rotations = np.asarray(rot)
-        return SymmetryGroup(rotations, c - rotations @ c, axis, c.copy(), "declared")
-    if kind in ("cyclic", "dihedral"):
-        order, _, axis_text = rest.partition(":")
-        if not order.isdigit() or not 2 <= int(order) <= 60 or not axis_text:
-            raise InputError(
-                f"{kind} symmetry is written {kind}:N:AXIS with N from 2 to 60; received {text!r}"
-            )
-        axis = _axis_of(axis_text)
-        generators = [so3.exp((2.0 * math.pi / int(order)) * axis)]
-        if kind == "dihedral":
-            generators.append(so3.exp(math.pi * _perpendicular(axis)))
-        rotations = _declared_closure(generators)
-        return SymmetryGroup(rotations, c - rotations @ c, source="declared")
-    raise InputError(
-        f"unknown symmetry {text!r}; the short forms are {', '.join(SHORT_FORMS)} (or a BOP entry)"
-    )
-
-
-def _rotation_of(values: Any, what: str) -> tuple[FloatArray, FloatArray]:
-    """A BOP 4x4 (16 numbers, row-major; or 4 rows) as a rotation and an offset in metres."""
-    try:
-        matrix = np.asarray(values, dtype=np.float64).reshape(4, 4)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be 16 numbers (a row-major 4x4 matrix); received {values!r}") from None
-    if not np.all(np.isfinite(matrix)):
-        raise InputError(f"{what} holds a non-finite number")
-    rot = matrix[:3, :3]
-    # BOP files round their matrices: orthonormalised, but a matrix far from a rotation is refused.
-    u, _, vt = np.linalg.svd(rot)
-    nearest = u @ vt
-    if np.linalg.det(nearest) < 0 or np.max(np.abs(nearest - rot)) > 1e-3:
-        raise InputError(f"{what} is no rotation (its 3x3 block is not orthonormal with determinant 1)")
-    return nearest, matrix[:3, 3] / 1000.0
-
-
-def _from_bop(entry: Mapping[str, Any], model: Surface) -> SymmetryGroup:
-    known = {"symmetries_discrete", "symmetries_continuous"}
-    c = model.centroid
-    allowed = DECLARED_SHARE * float(np.max(model.extents))
-    discrete = entry.get("symmetries_discrete", []) or []
-    continuous = entry.get("symmetries_continuous", []) or []
-    if not isinstance(discrete, list) or not isinstance(continuous, list):
-        raise InputError(f"{sorted(known)} are lists in BOP's models_info format")
-    rotations, offsets = [np.eye(3)], [np.zeros(3)]
-    for i, values in enumerate(discrete):
-        rot, off = _rotation_of(values, f"symmetries_discrete[{i}]")
-        moved = float(np.linalg.norm(rot @ c + off - c))
-        if moved > allowed:
-            raise InputError(
-                f"symmetries_discrete[{i}] moves the part's centroid by {1000 * moved:.1f} mm: a symmetry "
-                "keeps it in place (translations are in millimetres, in the model's frame)"
-            )
-        if not _contains(np.asarray(rotations), rot):
-            rotations.append(rot)
-            offsets.append(off)
-    axis = point = None
-    if len(continuous) > 1:
-        raise InputError("more than one continuous axis (a sphere) is not supported; declare one")
-    if continuous:
-        item = continuous[0]
-        if not isinstance(item, Mapping) or "axis" not in item:
-            raise InputError('symmetries_continuous[0] is {"axis": [ax, ay, az], "offset": [x, y, z] in mm}')
-        axis = _axis_of(",".join(str(float(v)) for v in np.ravel(item["axis"])))
-        try:
-            point = np.asarray(item.get("offset", [0.0, 0.0, 0.0]), dtype=np.float64).reshape(3) / 1000.0
-        except (TypeError, ValueError):
-            raise InputError("symmetries_continuous[0].offset is three numbers, millimetres") from None
-        off_axis = float(np.linalg.norm(c - point - float((c - point) @ axis) * axis))
-        if off_axis > allowed:
-            raise InputError(
-                f"the declared axis passes {1000 * off_axis:.1f} mm from the part's centroid: an axis "
-                "of revolution passes through it (its offset is in millimetres, model frame)"
-            )
-        for i, rot in enumerate(rotations[1:], start=1):
-            if abs(abs(float(axis @ rot @ axis)) - 1.0) > 1e-3:
-                raise InputError(
-                    f"symmetries_discrete[{i - 1}] does not map the continuous axis onto itself; "
-                    "with an axis, list only the half turns across it"
-                )
-    rot_all = _declared_closure(rotations[1:])
-    # The offsets that keep the centroid exactly (the declared ones do within the check above),
-    # also for the products the closure adds.
-    return SymmetryGroup(rot_all, c - rot_all @ c, axis, None if point is None else point, "declared")

@@ -33,12 +33,12 @@ from ..errors import InputError, NumericalError
 from ..estimation import quaternion_filter
 from ..estimation.bank_options import HypothesesOptions
 from ..estimation.belief import PoseBelief
-from ..estimation.hypotheses import as_registration
 from ..estimation.information import ContactNormals, contact_information, information_rows
 from ..estimation.modes import free_directions
 from ..estimation.prior import Prior
 from ..estimation.quaternion_filter import pseudo_measurement_matrix
 from ..estimation.tiqf import RegistrationResult, TIQFOptions, register_to_model
+from ..estimation.tiqf_belief import as_registration
 from ..geometry.linalg import symmetrize
 from ..geometry.pose import Pose
 from ..geometry.quaternion import align_sign
@@ -271,7 +271,7 @@ class TIQFModel(BeliefModel):
 
     def prepare(self, estimate: Any, contacts: FloatArray) -> Any:
         """A bank's :class:`PoseBelief` as TIQF's belief at its pose
-        (:func:`~activetouch.estimation.hypotheses.as_registration`); TIQF's own as it is."""
+        (:func:`~activetouch.estimation.tiqf_belief.as_registration`); TIQF's own as it is."""
         if not isinstance(estimate, PoseBelief):
             return estimate
         cached = self._prepared

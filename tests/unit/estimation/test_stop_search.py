@@ -9,10 +9,11 @@ import pytest
 from scipy.stats import chi2
 
 import activetouch as at
+from activetouch.estimation.bank_belief import objective_without_false
 from activetouch.estimation.bank_options import HypothesesOptions
 from activetouch.estimation.evidence import make_touches
 from activetouch.estimation.fit import fit_test, residuals
-from activetouch.estimation.hypotheses import HypothesisFilter, _objective
+from activetouch.estimation.hypotheses import HypothesisFilter
 from activetouch.estimation.likelihood import Likelihood
 from activetouch.estimation.prior import PosePrior
 from activetouch.geometry import so3
@@ -25,7 +26,9 @@ EXACT = HypothesesOptions(outlier_rate=0.0)
 
 def _objective_at(like: Likelihood, rot: np.ndarray, u: np.ndarray, outliers: np.ndarray) -> tuple:
     """The estimator's objective test statistic at one pose, its whole cost computed first."""
-    return _objective(like, rot, u, float(like.system(rot[None], u[None], use_rays=True).cost[0]), outliers)
+    return objective_without_false(
+        like, rot, u, float(like.system(rot[None], u[None], use_rays=True).cost[0]), outliers
+    )
 
 
 def _centre(pose: at.Pose, model: at.ObjectModel) -> np.ndarray:

@@ -7,7 +7,8 @@ import pytest
 import trimesh
 
 import activetouch as at
-from activetouch.objects.sphere_cast import EDGE, FACE, VERTEX, ball_features, sphere_cast
+from activetouch.objects.ball_features import ball_features
+from activetouch.objects.sphere_cast import EDGE, FACE, VERTEX, sphere_cast
 
 from ...reference import ball_everywhere
 

@@ -15,8 +15,9 @@ from activetouch.geometry import so3
 from activetouch.geometry.quaternion import quaternion_from_matrix
 from activetouch.geometry.sampling import uniform_rotations
 from activetouch.objects import symmetry
+from activetouch.objects.declared_symmetry import symmetry_from
 from activetouch.objects.shapes import BUILTIN, SYMMETRIC
-from activetouch.objects.symmetry import SymmetryGroup, detect_symmetry, symmetry_from
+from activetouch.objects.symmetry import SymmetryGroup, detect_symmetry
 from activetouch.report import metrics
 
 
