@@ -147,8 +147,8 @@ def speed(repeats: int) -> None:
     one = HypothesisFilter(potato, local, seed=0)
     one.update(make_touches(c[:12], o[:12], d[:12], noise=0.002))
     all13 = make_touches(c, o, d, noise=0.002)
-    out.append(("update, 1 mode (potato, local)", median_time(lambda: copy.deepcopy(one).update(all13))))
-    belief1 = copy.deepcopy(one).update(all13)
+    out.append(("update, 1 mode (potato, local)", median_time(lambda: copy.copy(one).update(all13))))
+    belief1 = copy.copy(one).update(all13)
     mi = make_planner(potato, "mi", 100, belief="6d", noise=0.002)
     out.append(
         (
@@ -168,7 +168,7 @@ def speed(repeats: int) -> None:
     out.append(
         (
             f"update, {len(belief4.modes)} modes (notched box, twins)",
-            median_time(lambda: copy.deepcopy(four).update(all21)),
+            median_time(lambda: copy.copy(four).update(all21)),
         )
     )
     for extra in (0, 100):
@@ -191,10 +191,10 @@ def speed(repeats: int) -> None:
     out.append(
         (
             "update, 8 objects (one bank each)",
-            median_time(lambda: [copy.deepcopy(b).update(all13) for b in banks]),
+            median_time(lambda: [copy.copy(b).update(all13) for b in banks]),
         )
     )
-    beliefs = tuple(copy.deepcopy(b).update(all13) for b in banks)
+    beliefs = tuple(copy.copy(b).update(all13) for b in banks)
     out.append(
         (
             "the objects' evidence over every bank's modes (8 objects)",
