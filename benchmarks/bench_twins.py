@@ -115,6 +115,7 @@ def speed(repeats: int) -> None:
     from activetouch.experiment.identify import IdentifyConfig, library_models
     from activetouch.planning.library import LibraryPlanner
     from activetouch.planning.planner import make_planner
+    from activetouch.tracking.library import RULED_OUT
 
     def median_time(work: Any) -> float:
         times = []
@@ -205,6 +206,19 @@ def speed(repeats: int) -> None:
         tuple(m.name for m in models),
         beliefs,
         log_evidence=library_evidence(models, list(beliefs), local, all13),
+    )
+    # As a library updates them: the banks of the objects it all but rules out renew their
+    # search only as the contacts grow (HypothesisFilter.update's ruled_out).
+    ruled_out = [bool(p < RULED_OUT) for p in library.probabilities]
+    out.append(
+        (
+            f"update, 8 objects, {sum(ruled_out)} ruled out (as a library updates them)",
+            median_time(
+                lambda: [
+                    copy.copy(b).update(all13, ruled_out=r) for b, r in zip(banks, ruled_out, strict=True)
+                ]
+            ),
+        )
     )
     planners = [make_planner(m, "mi", 100, belief="6d", noise=0.002) for m in models]
     lp = LibraryPlanner(planners)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -123,15 +124,45 @@ def test_a_session_tells_the_potato_from_the_others(potato: at.ObjectModel, crys
     assert belief.confidence == pytest.approx(belief.probability * belief.estimate.confidence)
     summary = library.summary()
     assert summary["estimate"]["object"] == "potato" and len(summary["estimate"]["objects"]) == 3
-    # Each object's bank is the session it would be alone: the same touches, the same estimate.
-    alone = at.TouchSession(crystal, INITIAL, prior=prior, criterion="dopt", seed=3)
+    # The others are ruled out: their banks renew their search only as the contacts grow.
+    assert [s.tracker.ruled_out for s in library.sessions][:2] == [False, True]
+    # The object never ruled out has the bank it would have alone: the same touches, the same estimate.
+    alone = at.TouchSession(potato, INITIAL, prior=prior, criterion="dopt", seed=3)
     log = library.sessions[0].evidence  # replayed into a lone session
     for kind, values in log.events():
         if kind == "c":
             alone.add_contact(values[0], values[1], origin=values[2], direction=values[3])
         else:
             alone.add_miss(*values)
-    assert alone.estimate.to_dict() == library.sessions[1].estimate.to_dict()
+    assert alone.estimate.to_dict() == library.sessions[0].estimate.to_dict()
+
+
+def test_an_object_ruled_out_renews_its_search_only_as_the_contacts_grow(
+    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The notched box touched where the potato is fits badly, so its bank's renewed search is
+    due whenever its best pose moves; ruled out, only once the contacts have grown 1.5-fold."""
+    box = at.ObjectModel.load("notched-box", scale_to=0.12)
+    touches = _touches(potato, 16)
+    prior = at.PosePrior(INITIAL, 0.2, 0.02)
+    searched: list[int] = []
+    original = HypothesisFilter._renewed_draws
+
+    def counted(self: HypothesisFilter, like: object, coarse: object, seen: object, *rest: object) -> object:
+        searched.append(len(seen))  # type: ignore[arg-type]
+        return original(self, like, coarse, seen, *rest)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(HypothesisFilter, "_renewed_draws", counted)
+    at_counts = {}
+    for ruled_out in (False, True):
+        searched.clear()
+        bank = HypothesisFilter(box, prior, seed=0)
+        for n in range(3, 17):
+            bank.update(touches.subset(np.arange(n)), ruled_out=ruled_out)
+        at_counts[ruled_out] = list(searched)
+    free, held = at_counts[False], at_counts[True]
+    assert len(free) > len(held) >= 2, (free, held)
+    assert all(b >= 1.5 * a for a, b in itertools.pairwise(held)), held
 
 
 def test_mi_aims_at_the_feature_that_tells_near_twins_apart(potato: at.ObjectModel) -> None:

@@ -56,8 +56,9 @@ class TIQFEstimator:
     def __init__(self, model: ObjectModel, initial: Pose, options: TIQFOptions, default_noise: float) -> None:
         self.model, self.initial, self.options, self.default_noise = model, initial, options, default_noise
 
-    def update(self, log: EvidenceLog) -> RegistrationResult | None:
-        """Register all contacts (``None`` for fewer than three, or collinear ones)."""
+    def update(self, log: EvidenceLog, *, ruled_out: bool = False) -> RegistrationResult | None:
+        """Register all contacts (``None`` for fewer than three, or collinear ones); TIQF has
+        no search to renew, so ``ruled_out`` changes nothing."""
         if len(log.contacts) < 3:
             return None
         try:
@@ -90,8 +91,9 @@ class BankEstimator:
         self.bank = HypothesisFilter(model, prior, options, seed=seed, probe_radius=probe_radius)
         self.default_noise = default_noise
 
-    def update(self, log: EvidenceLog) -> PoseBelief | None:
-        """Update the bank (``None`` for fewer than three, or collinear, contacts)."""
+    def update(self, log: EvidenceLog, *, ruled_out: bool = False) -> PoseBelief | None:
+        """Update the bank (``None`` for fewer than three, or collinear, contacts); ``ruled_out``
+        as in :meth:`HypothesisFilter.update`."""
         contacts = log.contacts
         if len(contacts) < 3:
             return None
@@ -99,7 +101,7 @@ class BankEstimator:
             check_observable(contacts, "contacts")
         except ObservabilityError:
             return None
-        return self.bank.update(log.touches(self.default_noise))
+        return self.bank.update(log.touches(self.default_noise), ruled_out=ruled_out)
 
 
 @dataclass(frozen=True)

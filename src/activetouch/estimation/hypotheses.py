@@ -186,8 +186,16 @@ class HypothesisFilter:
         """The latest estimate, or ``None`` before the first update."""
         return self._result
 
-    def update(self, touches: Touches) -> PoseBelief:
-        """Re-estimate from all the evidence so far (contacts with rays, missed rays)."""
+    def update(self, touches: Touches, *, ruled_out: bool = False) -> PoseBelief:
+        """Re-estimate from all the evidence so far (contacts with rays, missed rays).
+
+        ``ruled_out``: the bank's object is all but ruled out by others that explain the
+        touches far better (a library's, :class:`~activetouch.tracking.LibraryTracker`).
+        Its renewed search then waits for the contacts to grow ``recheck_growth``-fold
+        since the last one, however far its best pose moves: the search of a part that
+        does not fit would otherwise run at nearly every update, and the 512 draws cost
+        some 15 ordinary updates. Its evidence still counts every bank's modes.
+        """
         if len(touches) == 0:
             raise InputError("the hypothesis estimator needs at least one contact")
         if not self._warned and not np.all(touches.has_ray):
@@ -254,7 +262,7 @@ class HypothesisFilter:
         )
         max_modes = opts.max_modes * (1 + len(twins))
         belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
-        if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches)):
+        if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches), ruled_out):
             # The renewed search (docs/stop.md): before the estimate says it is sure,
             # independent draws and the best mode's turns look for a basin the bank
             # missed. One that scores better takes over; one close behind shares the mass.
@@ -308,10 +316,13 @@ class HypothesisFilter:
         )
         return belief, keep, reps
 
-    def _recheck_due(self, belief: PoseBelief, rot: FloatArray, u: FloatArray, contacts: int) -> bool:
+    def _recheck_due(
+        self, belief: PoseBelief, rot: FloatArray, u: FloatArray, contacts: int, ruled_out: bool
+    ) -> bool:
         """Whether this update renews the search: the estimate would say it is sure (or its
         objective says a better pose exists), and the search has not tried from this pose
-        yet, or not since the contacts grew ``recheck_growth``-fold."""
+        yet (unless the object is ruled out), or not since the contacts grew
+        ``recheck_growth``-fold."""
         opts = self.options
         # The objective's test failing says the same louder: a better basin exists.
         unfound = belief.fit.objective_p_value < opts.fit_alpha
@@ -326,7 +337,7 @@ class HypothesisFilter:
             if self.group.is_trivial
             else self.group.angle(rot[None], checked_rot)[0]
         )
-        moved = (
+        moved = not ruled_out and (
             turned > opts.tolerance_rotation
             or float(np.linalg.norm(u - checked_u)) > opts.tolerance_translation
         )

@@ -40,6 +40,7 @@ __all__ = [
     "checked_contact",
     "checked_misses",
     "checked_normal",
+    "checked_retraction",
     "on_table",
     "session_prior",
     "with_tolerance",
@@ -300,3 +301,18 @@ def session_prior(spec: SessionSpec, model: ObjectModel) -> tuple[Pose, Prior]:
         raise InputError("the prior's pose must be the session's initial_pose")
     prior = prior.bound(model)  # a resting prior's stable poses are the model's
     return initial_pose, prior
+
+
+def checked_retraction(index: Any, kind: Any, contacts: int, misses: int) -> int:
+    """The index of a contact (``kind="contact"``) or a miss to take back, checked against how many
+    the session holds; :class:`InputError` naming the range otherwise."""
+    if kind not in ("contact", "miss"):
+        raise InputError(f"kind must be 'contact' or 'miss'; received {kind!r}")
+    count = contacts if kind == "contact" else misses
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
+        held = f"{count} {'contacts' if kind == 'contact' else 'misses'}"
+        raise InputError(
+            f"no {kind} {index!r} to retract: the session holds {held}"
+            + (f", numbered 0 to {count - 1}" if count else "")
+        )
+    return int(index)

@@ -10,9 +10,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from ..errors import InputError
 from ..estimation.evidence import check_ray
 from . import checks
 
@@ -145,16 +142,9 @@ class EvidenceIntake:
         updates (the bank is incremental, so re-estimating from the rest at once
         would settle elsewhere where the likelihood has several basins).
         """
-        if kind not in ("contact", "miss"):
-            raise InputError(f"kind must be 'contact' or 'miss'; received {kind!r}")
-        count = len(self.contacts) if kind == "contact" else self.misses
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < count:
-            held = f"{count} {'contacts' if kind == 'contact' else 'misses'}"
-            raise InputError(
-                f"no {kind} {index!r} to retract: the session holds {held}"
-                + (f", numbered 0 to {count - 1}" if count else "")
-            )
-        return self._take_retraction(kind, int(index))
+        return self._take_retraction(
+            kind, checks.checked_retraction(index, kind, len(self.contacts), self.misses)
+        )
 
     def _take_contacts(self, rows: list[checks.Contact], *, single: bool) -> Any:
         """Log checked contacts with one update, and return the estimate."""

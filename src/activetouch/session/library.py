@@ -19,6 +19,7 @@ from ..objects.model import ObjectModel
 from ..planning.proposal import Proposal
 from ..spec import SessionSpec
 from ..tracking.library import LibraryTracker
+from . import checks
 from .file import FORMAT, VERSION, read_session_file, write_json
 from .touch import TouchSession
 
@@ -151,18 +152,14 @@ class LibrarySession:
         """Call ``method`` on every object's session; the first validates, and a later refusal
         (a contact far from that object's mesh) leaves every session as it was."""
         before = [copy.deepcopy(s.evidence.to_dict()) for s in self.sessions]  # to_dict shares its lists
+        self._tracker().rule_out()  # as a simulated identification does, at the same updates
         for k, session in enumerate(self.sessions):
             try:
                 getattr(session, method)(*args, **kwargs)
             except InputError:
-                self.sessions = tuple(
-                    TouchSession.from_spec(
-                        s.spec, s.model, evidence=EvidenceLog.from_dict(saved, "the library")
-                    )
-                    if j < k
-                    else s
-                    for j, (s, saved) in enumerate(zip(self.sessions, before, strict=True))
-                )
+                # The sessions that took it take it back: the library as it was, replayed in step.
+                if k:
+                    self._replay(EvidenceLog.from_dict(before[0], "the library"))
                 raise
         return self.estimate
 
@@ -183,8 +180,15 @@ class LibrarySession:
         return self._each("add_misses", origins, directions)
 
     def retract(self, index: int, kind: str = "contact") -> LibraryBelief | None:
-        """:meth:`TouchSession.retract` for every object."""
-        return self._each("retract", index, kind)
+        """:meth:`TouchSession.retract` for every object: the library replays the rest in step."""
+        first = self.sessions[0]
+        index = checks.checked_retraction(index, kind, len(first.contacts), first.misses)
+        return self._replay(first.evidence.without(kind, index))
+
+    def _replay(self, evidence: EvidenceLog) -> LibraryBelief | None:
+        """Every object's session anew, taking ``evidence`` in step (:meth:`LibraryTracker.replay`)."""
+        self.sessions = tuple(TouchSession.from_spec(s.spec, s.model) for s in self.sessions)
+        return self._tracker().replay(evidence)
 
     def propose(self) -> Proposal:
         """The next touch on the belief over (object, pose); a random ray before the first estimate."""
@@ -219,10 +223,7 @@ class LibrarySession:
         if models is None:
             models = [ObjectModel.load(s["mesh"], scale_to=s.get("scale_to")) for s in sources]
         session = cls.from_spec(spec, models)
-        evidence = EvidenceLog.from_dict(data, str(file))
-        session.sessions = tuple(
-            TouchSession.from_spec(s.spec, s.model, evidence=evidence) for s in session.sessions
-        )
+        cls._replay(session, EvidenceLog.from_dict(data, str(file)))
         return session
 
 

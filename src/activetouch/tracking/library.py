@@ -10,12 +10,18 @@ from ..errors import InputError
 from ..estimation.belief import PoseBelief
 from ..estimation.hypotheses import library_evidence
 from ..estimation.library import LibraryBelief, library_belief
+from ..estimation.log import EvidenceLog
 from ..planning.library import LibraryPlanner
 from ..planning.models import TIQFModel
 from ..planning.proposal import Proposal
 from .tracker import Tracker
 
-__all__ = ["LibraryTracker"]
+__all__ = ["RULED_OUT", "LibraryTracker"]
+
+#: An object whose probability is below this is all but ruled out: its bank's renewed
+#: search waits for the contacts to grow. One in a million: it can still come back, as the
+#: other objects' modes are refitted to it at every update.
+RULED_OUT = 1e-6
 
 
 class LibraryTracker:
@@ -43,9 +49,33 @@ class LibraryTracker:
     def update(self) -> LibraryBelief | None:
         """Update every tracker once on the shared log (marked once), and return the belief."""
         first = self.trackers[0]
+        self.rule_out()
         for tracker in self.trackers:
-            tracker.estimate = tracker.estimator.update(first.log)
+            tracker.estimate = tracker.estimator.update(first.log, ruled_out=tracker.ruled_out)
         first.log.mark_update()
+        return self.belief
+
+    def rule_out(self) -> None:
+        """Mark the objects that the belief of the trackers' estimates all but rules out
+        (probability below :data:`RULED_OUT`): their next update renews its search only as
+        the contacts grow (:meth:`HypothesisFilter.update
+        <activetouch.estimation.hypotheses.HypothesisFilter.update>`). Before an estimate, none."""
+        belief = self.belief
+        for k, tracker in enumerate(self.trackers):
+            tracker.ruled_out = belief is not None and bool(belief.probabilities[k] < RULED_OUT)
+
+    def replay(self, evidence: EvidenceLog) -> LibraryBelief | None:
+        """Take a library's evidence in its order into every tracker's own log, updating all of
+        them where it was updated, each object ruled out as it was then: a saved or retracted
+        library session is the one that took its evidence live."""
+        marks = set(evidence.updates)
+        for count, (kind, values) in enumerate(evidence.events(), start=1):
+            for tracker in self.trackers:
+                (tracker.log.add_contact if kind == "c" else tracker.log.add_miss)(*values)
+            if count in marks or count == len(evidence):
+                self.rule_out()
+                for tracker in self.trackers:
+                    tracker.update()
         return self.belief
 
     @property

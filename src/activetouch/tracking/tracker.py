@@ -114,6 +114,9 @@ class Tracker:
         )
         self._fallback: NextBestTouch | RandomTouch | None = None
         self.estimate: Estimate = None
+        #: Set by a library whose other objects explain the touches far better: the next
+        #: update renews its search only as the contacts grow (the bank's ``ruled_out``).
+        self.ruled_out = False
 
     @property
     def belief(self) -> PoseBelief | None:
@@ -140,7 +143,7 @@ class Tracker:
 
     def update(self) -> Estimate:
         """Estimate from all the evidence in the log, and mark the update in it."""
-        self.estimate = self.estimator.update(self.log)
+        self.estimate = self.estimator.update(self.log, ruled_out=self.ruled_out)
         self.log.mark_update()
         return self.estimate
 
