@@ -41,25 +41,29 @@ def distinct_best(
     """Indices of the hypotheses to keep, best first: the ``carried`` ones (the modes'
     best), then the best others up to ``keep``, skipping near-duplicates of better ones."""
     order = np.argsort(cost, kind="stable")
-    # Every pair at once: tr(R_i R_j^T) is the dot product of the flattened matrices.
+    # tr(R_i R_j^T) is the dot product of the flattened matrices. Each hypothesis kept marks its
+    # near-duplicates at once, so the candidates are each looked at once, however many a
+    # renewed search's 600-odd hypotheses crowd into one basin.
     flat = rot.reshape(len(rot), 9)
-    angle = np.arccos(np.clip(0.5 * (flat @ flat.T - 1.0), -1.0, 1.0))
-    near = angle < opts.duplicate_rotation
+    duplicate = np.zeros(len(rot), dtype=bool)
+    kept: list[int] = []
+
+    def keep(k: int) -> None:
+        kept.append(k)
+        angle = np.arccos(np.clip(0.5 * (flat @ flat[k] - 1.0), -1.0, 1.0))
+        near = np.linalg.norm(u - u[k], axis=-1) < opts.duplicate_translation
+        duplicate[:] |= (angle < opts.duplicate_rotation) & near
+
     # The modes' best hypotheses first (they are distinct by construction), then the others.
-    kept = list(carried)
+    for k in carried:
+        keep(int(k))
     budget = max(opts.keep, len(carried))
     for i in order:
         if len(kept) >= budget:
             break
-        if int(i) in kept:
-            continue
-        # Only against the kept ones: near-duplicates of a better kept hypothesis are dropped.
-        close = np.flatnonzero(near[i, kept])
-        if len(close) and np.any(
-            np.linalg.norm(u[i] - u[[kept[k] for k in close]], axis=-1) < opts.duplicate_translation
-        ):
-            continue
-        kept.append(int(i))
+        # Near-duplicates of a better kept hypothesis are dropped.
+        if int(i) not in kept and not duplicate[i]:
+            keep(int(i))
     rank = {int(i): r for r, i in enumerate(order)}
     kept.sort(key=rank.__getitem__)
     return kept
