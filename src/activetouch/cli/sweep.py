@@ -261,6 +261,22 @@ def _identify(args: argparse.Namespace) -> int:
     _apply_preset(args, IDENTIFY_PRESET)
     if args.resume:
         raise InputError("--identify sweeps do not resume: run them into a new --out")
+    given = [
+        flag
+        for flag, value in (
+            ("--hypotheses-option", args.hypotheses_option),
+            ("--tiqf-option", args.tiqf_option),
+            ("--planner-option", args.planner_option),
+            ("--alpha", args.alpha),
+            ("--max-incidence-deg", args.max_incidence_deg),
+            ("--outlier-rate", args.outlier_rate),
+        )
+        if value not in (None, [])
+    ]
+    if given:
+        raise InputError(
+            f"--identify runs the estimator's and planner's defaults: leave out {', '.join(given)}"
+        )
     config = IdentifyConfig(
         objects=tuple(args.objects) if args.objects else DEFAULT_LIBRARY,
         policies=tuple(args.policies),

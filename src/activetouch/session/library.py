@@ -151,7 +151,8 @@ class LibrarySession:
     def _each(self, method: str, *args: Any, **kwargs: Any) -> LibraryBelief | None:
         """Call ``method`` on every object's session; the first validates, and a later refusal
         (a contact far from that object's mesh) leaves every session as it was."""
-        before = [copy.deepcopy(s.evidence.to_dict()) for s in self.sessions]  # to_dict shares its lists
+        # Every session holds the same evidence: the first's, copied, is the library's (to_dict shares lists).
+        before = copy.deepcopy(self.sessions[0].evidence.to_dict())
         self._tracker().rule_out()  # as a simulated identification does, at the same updates
         for k, session in enumerate(self.sessions):
             try:
@@ -159,7 +160,7 @@ class LibrarySession:
             except InputError:
                 # The sessions that took it take it back: the library as it was, replayed in step.
                 if k:
-                    self._replay(EvidenceLog.from_dict(before[0], "the library"))
+                    self._replay(EvidenceLog.from_dict(before, "the library"))
                 raise
         return self.estimate
 

@@ -106,3 +106,15 @@ def test_the_sweep_flags_fill_the_same_options() -> None:
     twice = parser.parse_args(["reproduce", "--planner-option", "alpha=0.4", "--alpha", "0.5"])
     with pytest.raises(InputError, match="alpha is given twice: by --alpha and --planner-option alpha="):
         sweep_config(twice)
+
+
+def test_identify_refuses_the_option_flags_it_would_ignore(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from activetouch.cli import main
+
+    argv = ["reproduce", "--identify", "--out", str(tmp_path / "ident"), "--planner-option", "alpha=0.5"]
+    assert main([*argv, "--outlier-rate", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "leave out --planner-option, --outlier-rate" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "ident").exists()
