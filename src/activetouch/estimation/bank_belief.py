@@ -10,6 +10,7 @@ symmetry.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from .fit import fit_test
 from .likelihood import Likelihood, NormalEquations
 from .modes import Mode, confidence
 
-__all__ = ["STEP_TOLERANCE", "bank_belief", "distinct_best", "objective_without_false"]
+__all__ = ["STEP_TOLERANCE", "bank_belief", "distinct_best", "objective_without_false", "with_confidence"]
 
 FloatArray = NDArray[np.float64]
 
@@ -187,3 +188,17 @@ def objective_without_false(
         cost = float(like.system(rot[None], u[None], use_rays=True).cost[0])
     dof = len(data) + 2 * int(np.count_nonzero(data.has_normal)) + (6 if like.prior.orientation_known else 0)
     return cost, dof
+
+
+def with_confidence(
+    belief: PoseBelief, modes: list[Mode], centroid: FloatArray, opts: HypothesesOptions, group: SymmetryGroup
+) -> PoseBelief:
+    """``belief`` with its confidence counted over ``modes`` instead (the same modes, their
+    covariances widened by the slice check), if its test of fit passed; never higher."""
+    if not belief.fit.ok:
+        return belief
+    conf = confidence(
+        modes, belief.pose, centroid, opts.tolerance_rotation, opts.tolerance_translation, group=group
+    )
+    conf = min(conf, belief.confidence)
+    return replace(belief, confidence=conf, confident=bool(conf >= opts.confidence_threshold))

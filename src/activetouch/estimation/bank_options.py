@@ -154,6 +154,18 @@ class HypothesesOptions:
         The factor by which the contacts must grow before a confirmed pose is searched again;
         1 searches at every update from ``recheck_threshold`` on: surer at the stop, at
         about six times the time (``docs/stop.md``).
+    slice_search : bool
+        The slice check's search (``docs/stop.md``): when an update's confidence reaches
+        ``recheck_threshold``, the objective is evaluated along each principal direction
+        of the modes' covariances out to twice the tolerance, and the points where it is
+        flatter than the Laplace Gaussian promised (beyond 2 s.d. and less than 2 nats up,
+        or below the mode) are refined with the bank: a valley the mode's refinement never
+        followed, or a basin at the tolerance's edge.
+    slice_confidence : bool
+        The slice check's confidence: each of those directions' standard deviation is
+        widened until the Gaussian puts as much of the line's mass beyond the tolerance as
+        the objective's slice does, and the confidence is counted with the widened
+        covariances (never above the Laplace one; the reported covariance is unchanged).
     symmetry : bool
         Whether poses equal up to the model's symmetry group
         (:attr:`ObjectModel.symmetry <activetouch.objects.model.ObjectModel.symmetry>`,
@@ -205,6 +217,8 @@ class HypothesesOptions:
     recheck_draws: int = 512
     recheck_threshold: float = 0.5
     recheck_growth: float = 1.5
+    slice_search: bool = True
+    slice_confidence: bool = True
     symmetry: bool = True
 
     def __post_init__(self) -> None:

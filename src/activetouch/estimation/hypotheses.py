@@ -24,14 +24,15 @@ from ..objects.model import ObjectModel
 from ..objects.near_symmetry import NearSymmetries, near_symmetries, principal_turns
 from ..objects.symmetry import SymmetryGroup
 from . import bank_kernels
-from .bank_belief import bank_belief, distinct_best
+from .bank_belief import bank_belief, distinct_best, with_confidence
 from .bank_options import HypothesesOptions
 from .belief import PoseBelief, pose_with_covariance
 from .evidence import Touches
 from .library import modes_log_evidence
 from .likelihood import Likelihood, NormalEquations, lm_proposal
-from .modes import find_modes
+from .modes import Mode, find_modes
 from .prior import Prior
+from .slices import probe_slices
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -52,6 +53,8 @@ __all__ = [
 INITIAL_DAMPING = 1e-3
 DAMPING_DOWN, DAMPING_UP = 3.0, 4.0
 MIN_DAMPING, MAX_DAMPING = 1e-9, 1e9
+#: The modes' weight from which the slice check probes one besides the estimate's.
+SLICE_MIN_WEIGHT = 0.01
 
 
 def _refine(
@@ -172,6 +175,7 @@ class HypothesisFilter:
         self._rot: FloatArray = np.zeros((0, 3, 3))
         self._u: FloatArray = np.zeros((0, 3))
         self._modes: tuple[FloatArray, FloatArray] = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
+        self._last_modes: list[Mode] = []
         self._coarse_done = False
         self._twins: NearSymmetries | None = None
         self._result: PoseBelief | None = None
@@ -281,8 +285,55 @@ class HypothesisFilter:
             lin = like.system(rot, u, use_rays=True)
             belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
             self._checked = (rot[keep[0]], u[keep[0]], len(touches))
+        if (opts.slice_search or opts.slice_confidence) and belief.confidence >= opts.recheck_threshold:
+            belief = self._sliced(like, belief, rot[keep], u[keep], step[keep], max_modes)
         self._result = belief
         return belief
+
+    def _sliced(
+        self,
+        like: Likelihood,
+        belief: PoseBelief,
+        rot: FloatArray,
+        u: FloatArray,
+        step: FloatArray,
+        max_modes: int,
+    ) -> PoseBelief:
+        """The slice check (docs/stop.md) of a belief about to say it is sure: the objective
+        along each principal direction of the modes' covariances, out to twice the tolerance.
+        Where it is flatter than the Gaussian promised, the search starts there too
+        (``slice_search``); the confidence counts each direction's mass beyond the tolerance
+        as the slice puts it (``slice_confidence``)."""
+        opts = self.options
+        tol = (opts.tolerance_rotation, opts.tolerance_translation)
+        modes = self._last_modes
+        slices = probe_slices(like, [modes[k] for k in _weighty(modes)], *tol)
+        if opts.slice_search:
+            seed_rot, seed_u = slices.seeds()
+            if len(seed_u):
+                seed_rot, seed_u, _, seed_step = _refine(
+                    like,
+                    seed_rot,
+                    seed_u,
+                    opts.iterations,
+                    use_rays=True,
+                    patience=opts.patience,
+                    settle_nats=opts.settle_nats,
+                )
+                rot, u = np.concatenate([rot, seed_rot]), np.concatenate([u, seed_u])
+                step = np.concatenate([step, seed_step])
+                lin = like.system(rot, u, use_rays=True)
+                belief, _, _ = self._settle(like, rot, u, lin, step, max_modes)
+                modes = self._last_modes
+                if not opts.slice_confidence or belief.confidence < opts.recheck_threshold:
+                    return belief
+                slices = probe_slices(like, [modes[k] for k in _weighty(modes)], *tol)
+        if not opts.slice_confidence:
+            return belief
+        wide = list(modes)
+        for k, cov in zip(_weighty(modes), slices.widened(), strict=True):
+            wide[k] = replace(modes[k], covariance=cov)
+        return with_confidence(belief, wide, like.centroid, opts, self.group)
 
     def _settle(
         self,
@@ -314,6 +365,7 @@ class HypothesisFilter:
         belief = bank_belief(
             rot[keep], u[keep], lin, keep, step, modes, residual, like, self.options, self.group
         )
+        self._last_modes = modes
         return belief, keep, reps
 
     def _recheck_due(
@@ -449,6 +501,11 @@ class HypothesisFilter:
                 )
             rot, u = np.concatenate([rot, near_rot]), np.concatenate([u, near_u])
         return rot, u
+
+
+def _weighty(modes: list[Mode]) -> list[int]:
+    """The modes whose slices the check probes: the estimate's, and any of weight 1 % or more."""
+    return [k for k, m in enumerate(modes) if k == 0 or m.weight >= SLICE_MIN_WEIGHT]
 
 
 def _near_modes(
