@@ -154,6 +154,12 @@ class HypothesesOptions:
         The factor by which the contacts must grow before a confirmed pose is searched again;
         1 searches at every update from ``recheck_threshold`` on: surer at the stop, at
         about six times the time (``docs/stop.md``).
+    recheck_surer : float
+        The factor by which the error probability the estimate states (1 - confidence)
+        must fall since the search last confirmed it before it searches again, whether
+        the pose moved or not: from 0.5 the default 5 searches again at 0.9, 0.98 and
+        0.996 (not beyond 0.999), so a robot that stops at 0.9 or 0.99 acts on a searched
+        estimate. 0 turns it off.
     slice_search : bool
         The slice check's search (``docs/stop.md``): when an update's confidence reaches
         ``recheck_threshold``, the objective is evaluated along each principal direction
@@ -217,6 +223,7 @@ class HypothesesOptions:
     recheck_draws: int = 512
     recheck_threshold: float = 0.5
     recheck_growth: float = 1.5
+    recheck_surer: float = 5.0
     slice_search: bool = True
     slice_confidence: bool = True
     symmetry: bool = True
@@ -265,6 +272,8 @@ class HypothesesOptions:
             "twin_tolerance",
         ):
             as_positive(getattr(self, name), name)
+        if self.recheck_surer != 0.0 and not self.recheck_surer > 1.0:
+            raise InputError(f"recheck_surer must be 0 (off) or above 1; received {self.recheck_surer!r}")
         if not 0.0 < self.recheck_threshold <= 1.0:
             raise InputError(f"recheck_threshold must be in (0, 1]; received {self.recheck_threshold!r}")
         if not self.recheck_growth >= 1.0:

@@ -53,6 +53,9 @@ __all__ = [
 INITIAL_DAMPING = 1e-3
 DAMPING_DOWN, DAMPING_UP = 3.0, 4.0
 MIN_DAMPING, MAX_DAMPING = 1e-9, 1e9
+#: The error probability (1 - confidence) below which the renewed search no longer runs
+#: for the estimate being surer (``recheck_surer``).
+SUREST_ERROR = 1e-3
 #: The modes' weight from which the slice check probes one besides the estimate's.
 SLICE_MIN_WEIGHT = 0.01
 
@@ -180,8 +183,10 @@ class HypothesisFilter:
         self._twins: NearSymmetries | None = None
         self._result: PoseBelief | None = None
         self._warned = False
-        # The renewed search: the best mode it last confirmed, and the contacts then.
+        # The renewed search: the best mode it last confirmed, and the contacts then; and
+        # the error probability (1 - confidence) the update reported then.
         self._checked: tuple[FloatArray, FloatArray, int] | None = None
+        self._checked_error = 1.0
         # Poses equal up to the part's symmetry are one (found once per model).
         self.group = model.symmetry if self.options.symmetry else SymmetryGroup.trivial(source="off")
 
@@ -266,7 +271,8 @@ class HypothesisFilter:
         )
         max_modes = opts.max_modes * (1 + len(twins))
         belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
-        if self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches), ruled_out):
+        checked = self._recheck_due(belief, rot[keep[0]], u[keep[0]], len(touches), ruled_out)
+        if checked:
             # The renewed search (docs/stop.md): before the estimate says it is sure,
             # independent draws and the best mode's turns look for a basin the bank
             # missed. One that scores better takes over; one close behind shares the mass.
@@ -287,6 +293,8 @@ class HypothesisFilter:
             self._checked = (rot[keep[0]], u[keep[0]], len(touches))
         if (opts.slice_search or opts.slice_confidence) and belief.confidence >= opts.recheck_threshold:
             belief = self._sliced(like, belief, rot[keep], u[keep], step[keep], max_modes)
+        if checked:
+            self._checked_error = 1.0 - belief.confidence
         self._result = belief
         return belief
 
@@ -374,7 +382,8 @@ class HypothesisFilter:
         """Whether this update renews the search: the estimate would say it is sure (or its
         objective says a better pose exists), and the search has not tried from this pose
         yet (unless the object is ruled out), or not since the contacts grew
-        ``recheck_growth``-fold."""
+        ``recheck_growth``-fold, or since the error probability it states fell
+        ``recheck_surer``-fold."""
         opts = self.options
         # The objective's test failing says the same louder: a better basin exists.
         unfound = belief.fit.objective_p_value < opts.fit_alpha
@@ -393,7 +402,16 @@ class HypothesisFilter:
             turned > opts.tolerance_rotation
             or float(np.linalg.norm(u - checked_u)) > opts.tolerance_translation
         )
-        return bool(moved or contacts >= opts.recheck_growth * checked_contacts)
+        # Each first crossing of a surer level is searched for what it would leave out:
+        # 0.5, then 0.9, 0.98, 0.996 with the default fivefold, and no more once a check
+        # has stated an error below SUREST_ERROR (no robot's threshold is that high).
+        error = 1.0 - belief.confidence
+        surer = (
+            opts.recheck_surer > 0
+            and self._checked_error >= SUREST_ERROR
+            and error * opts.recheck_surer <= self._checked_error
+        )
+        return bool(moved or surer or contacts >= opts.recheck_growth * checked_contacts)
 
     def _renewed_draws(
         self, like: Likelihood, coarse: Likelihood, touches: Touches, mode_rot: FloatArray, mode_u: FloatArray
