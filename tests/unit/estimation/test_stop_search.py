@@ -145,7 +145,7 @@ def test_the_renewed_search_runs_at_the_crossing_and_again_only_when_the_contact
     truth = pose_from_rotvec([0.3, 0.1, -0.2], [0.0, 0.0, 0.1])
     contacts, origins, directions, _ = touch_randomly(potato, truth, 24, 0.001, seed=8)
     prior = PosePrior.uniform(truth, math.radians(10.0), 0.01)
-    bank = HypothesisFilter(potato, prior, HypothesesOptions(), seed=3)
+    bank = HypothesisFilter(potato, prior, HypothesesOptions(recheck_surer=0.0), seed=3)
     calls: list[int] = []
     original = HypothesisFilter._renewed_draws
 
@@ -171,6 +171,49 @@ def test_the_renewed_search_runs_at_the_crossing_and_again_only_when_the_contact
         expected.append(k)
         k = expected[-1]
     assert calls == expected
+
+
+def test_the_renewed_search_runs_again_each_time_the_stated_error_falls_fivefold(
+    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    truth = pose_from_rotvec([0.3, 0.1, -0.2], [0.0, 0.0, 0.1])
+    contacts, origins, directions, _ = touch_randomly(potato, truth, 24, 0.001, seed=8)
+    prior = PosePrior.uniform(truth, math.radians(10.0), 0.01)
+    bank = HypothesisFilter(potato, prior, HypothesesOptions(), seed=3)
+    decided: list[tuple[float, bool]] = []
+    original = HypothesisFilter._recheck_due
+
+    def recorded(self, belief, rot, u, contacts, ruled_out):  # type: ignore[no-untyped-def]
+        due = original(self, belief, rot, u, contacts, ruled_out)
+        decided.append((belief.confidence, due))
+        return due
+
+    monkeypatch.setattr(HypothesisFilter, "_recheck_due", recorded)
+    reported, poses = [], []
+    for n in range(4, 25):
+        belief = bank.update(make_touches(contacts[:n], origins[:n], directions[:n], noise=0.001))
+        reported.append(belief.confidence)
+        poses.append(belief.pose)
+    # The rule, replayed from what each update saw before its search and what it reported
+    # after: at 0.5 first, then when the contacts grow by half or the stated error falls
+    # fivefold, until a search has stated an error below 1e-3 (the potato's pose holds).
+    assert max(so3.angle(p.rotation @ truth.rotation.T) for p in poses[-10:]) < math.radians(2.0)
+    last_n, last_error, expected = None, 1.0, []
+    for k, (seen, _) in enumerate(decided):
+        n = k + 4
+        if seen < 0.5:
+            due = False
+        elif last_n is None:
+            due = True
+        else:
+            surer = last_error >= 1e-3 and 5.0 * (1.0 - seen) <= last_error
+            due = surer or n >= 1.5 * last_n
+        expected.append(due)
+        if due:
+            last_n, last_error = n, 1.0 - reported[k]
+    assert [due for _, due in decided] == expected
+    # More often than the contacts' growth alone would search.
+    assert sum(expected) > 4
 
 
 def test_off_the_renewed_search_and_the_objective_test_leave_the_bank(potato: at.ObjectModel) -> None:

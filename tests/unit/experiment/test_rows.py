@@ -31,13 +31,15 @@ from tests.helpers import saved_data
 ROWS = saved_data("rows")
 #: The options that came after the rows were saved, off: the outlier model (0.4.0 turned it
 #: on), the twins and mi's candidates at every mode (0.5.0), the objective's test, the
-#: renewed search and the soft miss (0.7.0).
+#: renewed search and the soft miss (0.7.0), the slice check (0.10.0).
 OFF = {
     "outlier_rate": 0.0,
     "max_twins": 0,
     "objective_test": False,
     "recheck_draws": 0,
     "soft_miss": False,
+    "slice_search": False,
+    "slice_confidence": False,
 }
 PLANNER_OFF = {"mode_candidates": 0}
 CONFIGS = {
