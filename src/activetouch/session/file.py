@@ -20,24 +20,26 @@ from ..files import pose_from_dict
 from ..objects.model import ObjectModel
 from ..spec import SessionSpec
 
-__all__ = ["FORMAT", "VERSION", "read_one_object", "read_session_file", "write_json"]
+__all__ = ["FORMAT", "VERSION", "read_one_object", "read_session_file", "upgraded_spec", "write_json"]
 
 FORMAT = "activetouch-session"
-#: Version 7 (0.9.0) saves the planner's options typed (``planner_options`` with its
+#: Version 8 (0.10.0) saves the slice check and the renewed search's fivefold schedule;
+#: version 7 (0.9.0) saves the planner's options typed (``planner_options`` with its
 #: ``sampler``) and the fingertip's radius at the top only; version 6 (0.8.0) the
 #: symmetry group's use and declaration; version 5 (0.7.0)
 #: the objective's test, the renewed search and the soft miss;
 #: version 4 (0.5.0) the twins; version 3 (0.4.0)
 #: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
 #: flat) still load.
-VERSION = 7
-#: Options that came with versions 3 to 6 and change estimates or proposals, with the
+VERSION = 8
+#: Options that came with versions 3 to 8 and change estimates or proposals, with the
 #: values that reproduce a file saved before them: it reloads with the estimate (and the
 #: proposal) it was saved with.
 _BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
 _BEFORE_VERSION_4 = {"max_twins": 0}
 _BEFORE_VERSION_5 = {"objective_test": False, "recheck_draws": 0, "soft_miss": False}
 _BEFORE_VERSION_6 = {"symmetry": False}
+_BEFORE_VERSION_8 = {"slice_search": False, "slice_confidence": False, "recheck_surer": 0.0}
 
 
 def write_json(file: Path, data: dict[str, Any]) -> Path:
@@ -73,6 +75,25 @@ def read_session_file(file: Path) -> dict[str, Any]:
     return data
 
 
+def upgraded_spec(data: dict[str, Any]) -> dict[str, Any]:
+    """A version-2-or-later file's spec fields, with the options that reproduce what it was
+    saved with: each option that came after its version, off."""
+    fields = dict(data["spec"])
+    version = data.get("version", 2)
+    if version < VERSION:
+        earlier = {**_BEFORE_VERSION_3} if version < 3 else {}
+        for since, before in (
+            (4, _BEFORE_VERSION_4),
+            (5, _BEFORE_VERSION_5),
+            (6, _BEFORE_VERSION_6),
+            (8, _BEFORE_VERSION_8),
+        ):
+            if version < since:
+                earlier.update(before)
+        fields["hypotheses_options"] = {**earlier, **(fields.get("hypotheses_options") or {})}
+    return fields
+
+
 def read_one_object(
     data: dict[str, Any], file: Path, model: ObjectModel | None
 ) -> tuple[SessionSpec, ObjectModel, dict[str, Any], EvidenceLog]:
@@ -83,19 +104,7 @@ def read_one_object(
     """
     source = {k: v for k, v in data["model"].items() if k in ("mesh", "scale_to", "sha256")}
     if "spec" in data:
-        fields = dict(data["spec"])
-        version = data.get("version", 2)
-        if version < 6:
-            earlier = {**_BEFORE_VERSION_3} if version < 3 else {}
-            if version < 4:
-                earlier.update(_BEFORE_VERSION_4)
-            if version < 5:
-                earlier.update(_BEFORE_VERSION_5)
-            fields["hypotheses_options"] = {
-                **earlier,
-                **_BEFORE_VERSION_6,
-                **(fields.get("hypotheses_options") or {}),
-            }
+        fields = upgraded_spec(data)
         spec = SessionSpec.from_dict(fields)
     else:
         spec = _spec_of_version_1(data, file)
@@ -139,6 +148,7 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
                 **_BEFORE_VERSION_4,
                 **_BEFORE_VERSION_5,
                 **_BEFORE_VERSION_6,
+                **_BEFORE_VERSION_8,
                 **_known(HypothesesOptions, data.get("hypotheses_options", {})),
             }
         ),

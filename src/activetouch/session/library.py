@@ -20,7 +20,7 @@ from ..planning.proposal import Proposal
 from ..spec import SessionSpec
 from ..tracking.library import LibraryTracker
 from . import checks
-from .file import FORMAT, VERSION, read_session_file, write_json
+from .file import FORMAT, VERSION, read_session_file, upgraded_spec, write_json
 from .touch import TouchSession
 
 __all__ = ["LibrarySession"]
@@ -219,7 +219,7 @@ class LibrarySession:
         data = read_session_file(file)
         if "models" not in data:
             raise InputError(f"{file}: a session of one object; load it with TouchSession.load")
-        spec = SessionSpec.from_dict(data["spec"])
+        spec = SessionSpec.from_dict(upgraded_spec(data))
         sources = data["models"]
         if models is None:
             models = [ObjectModel.load(s["mesh"], scale_to=s.get("scale_to")) for s in sources]

@@ -131,13 +131,14 @@ def test_a_version_1_session_file_still_loads(potato: at.ObjectModel, tmp_path: 
     assert session.propose().origin.tolist() == expected["next_origin"]
     # Saved again, it is a version-6 file with the same state: the options it was saved with
     # (the outlier model, the anneal, the twins, the objective's test, the renewed search, the
-    # soft miss and the symmetry group off) are written out.
+    # soft miss, the symmetry group and the slice check off) are written out.
     again = at.TouchSession.load(session.save(tmp_path / "v6.json"), potato)
     saved = json.loads((tmp_path / "v6.json").read_text())
     options = saved["spec"]["hypotheses_options"]
     assert saved["version"] == VERSION and options["outlier_rate"] == 0.0 and options["max_twins"] == 0
     assert not options["objective_test"] and not options["soft_miss"] and not options["symmetry"]
     assert options["recheck_draws"] == 0
+    assert not options["slice_search"] and not options["slice_confidence"] and options["recheck_surer"] == 0
     assert again.summary() == session.summary()
 
 
@@ -326,3 +327,39 @@ def test_the_planner_options_are_typed_and_old_files_flat_form_still_reads(
     (tmp_path / "new.json").write_text(json.dumps(saved))
     with pytest.raises(at.InputError, match="version 99, from a newer activetouch"):
         at.TouchSession.load(tmp_path / "new.json", potato)
+
+
+def test_a_version_7_file_reloads_without_the_slice_check(
+    potato: at.ObjectModel, crystal: at.ObjectModel, tmp_path: Path
+) -> None:
+    """Files from 0.9 know no slice check and no fivefold renewed search: both stay off for
+    them, a library's as a single object's."""
+    truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+    initial = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+    prior = at.PosePrior(initial, 0.2, 0.02)
+    old = at.HypothesesOptions(slice_search=False, slice_confidence=False, recheck_surer=0.0)
+    sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(4))
+    single = at.TouchSession(potato, initial, prior=prior, hypotheses_options=old, seed=1)
+    library = at.LibrarySession([potato, crystal], initial, prior=prior, hypotheses_options=old, seed=1)
+    for session in (single, library):
+        for _ in range(10):
+            touch = session.propose()
+            contact = sensor.touch(touch.origin, touch.direction)
+            if contact is None:
+                session.add_miss(touch.origin, touch.direction)
+            else:
+                session.add_contact(contact, 0.002, origin=touch.origin, direction=touch.direction)
+        data = session.to_dict()
+        assert data["version"] == VERSION == 8
+        data["version"] = 7
+        for name in ("slice_search", "slice_confidence", "recheck_surer"):
+            del data["spec"]["hypotheses_options"][name]
+        file = tmp_path / f"{type(session).__name__}.json"
+        file.write_text(json.dumps(data))
+        loader = at.LibrarySession if session is library else at.TouchSession
+        back = loader.load(file, [potato, crystal] if session is library else potato)
+        assert back.summary() == session.summary()
+        data["version"] = 8
+        file.write_text(json.dumps(data))
+        now = loader.load(file, [potato, crystal] if session is library else potato)
+        assert now.spec.hypotheses_options.slice_search and now.spec.hypotheses_options.recheck_surer == 5.0
