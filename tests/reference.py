@@ -86,9 +86,13 @@ def _rays(like: Likelihood, rot: FloatArray, trans: FloatArray, u: FloatArray) -
     d = like.ray_directions[:k]
     cos = np.einsum("hki,ki->hk", normal, d)
     usable = hit_t & (np.abs(cos) >= opts.min_cos)
+    # A ball touching at the origin predicts its contact there at any angle, with no slope.
+    at_start = hit_t & (lam == 0.0) if like.probe_radius > 0 else np.zeros_like(hit_t)
+    usable |= at_start
     point = like.ray_origins[None, :k] + lam[..., None] * d
-    safe_cos = np.where(usable, cos, 1.0)
+    safe_cos = np.where(usable & ~at_start, cos, 1.0)
     g = np.stack([information_rows(point[h], normal[h], u[h]) for h in range(count)]) / safe_cos[..., None]
+    g = np.where(at_start[..., None], 0.0, g)
     # The normal term's prediction is the touched triangle's normal, for either probe.
     face = np.matmul(face_normals[tri], np.swapaxes(rot, 1, 2))
     return miss_penalty.astype(np.float64), like.lam_obs - lam, -g, usable, ~hit_t, face

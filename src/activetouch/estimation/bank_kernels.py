@@ -166,7 +166,9 @@ def bank_objective(
     of the ball's centre to first contact and ``ball_normal`` (H, rays, 3) the
     offset surface's unit normal there (object frame), from
     :meth:`~activetouch.objects.model.ObjectModel.sweep`; the contact is the
-    centre, so the point-to-plane residual is the centre's offset less the radius.
+    centre, so the point-to-plane residual is the centre's offset less the radius. A
+    ball that touches at the ray's origin (travel 0) predicts its contact there at any
+    angle, with no slope: that travel is used as it is.
     A point probe passes empty arrays and computes its hit from the triangle.
 
     The outlier mixture (``evidence.outlier_scale > 0``): a contact that lies before
@@ -220,7 +222,15 @@ def bank_objective(
             j = ray_of[i]
             if use_rays and j >= 0:
                 f = tri[h, j]
-                if f >= 0 and radius > 0.0:
+                if f >= 0 and radius > 0.0 and ball_lam[h, j] == 0.0:
+                    # The ball already touches at the ray's origin: every pose that keeps it
+                    # touching there predicts a contact at the origin, however deep, so the
+                    # travel is exact and flat (no slope), whatever the angle of the normal.
+                    usable = True
+                    r = lam_obs[j]
+                    for x in range(6):
+                        jac[x] = 0.0
+                elif f >= 0 and radius > 0.0:
                     # The ball: the offset surface's plane at the centre, whose travel is known.
                     bn = ball_normal[h, j]
                     n0, n1, n2 = rotate(r_mat, bn[0], bn[1], bn[2])

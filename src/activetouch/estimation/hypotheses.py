@@ -201,9 +201,11 @@ class HypothesisFilter:
         ``ruled_out``: the bank's object is all but ruled out by others that explain the
         touches far better (a library's, :class:`~activetouch.tracking.LibraryTracker`).
         Its renewed search then waits for the contacts to grow ``recheck_growth``-fold
-        since the last one, however far its best pose moves: the search of a part that
-        does not fit would otherwise run at nearly every update, and the 512 draws cost
-        some 15 ordinary updates. Its evidence still counts every bank's modes.
+        since the last one, however far its best pose moves or however sure it grows: the
+        search of a part that does not fit would otherwise run at nearly every update, and
+        the 512 draws cost some 15 ordinary updates. It skips the slice check (its
+        confidence weighs nothing in the library's). Its evidence still counts every
+        bank's modes.
         """
         if len(touches) == 0:
             raise InputError("the hypothesis estimator needs at least one contact")
@@ -291,7 +293,9 @@ class HypothesisFilter:
             lin = like.system(rot, u, use_rays=True)
             belief, keep, reps = self._settle(like, rot, u, lin, step, max_modes)
             self._checked = (rot[keep[0]], u[keep[0]], len(touches))
-        if (opts.slice_search or opts.slice_confidence) and belief.confidence >= opts.recheck_threshold:
+        # An object all but ruled out weighs nothing in its library's confidence: no check.
+        sliced = opts.slice_search or opts.slice_confidence
+        if sliced and not ruled_out and belief.confidence >= opts.recheck_threshold:
             belief = self._sliced(like, belief, rot[keep], u[keep], step[keep], max_modes)
         if checked:
             self._checked_error = 1.0 - belief.confidence
@@ -407,7 +411,8 @@ class HypothesisFilter:
         # has stated an error below SUREST_ERROR (no robot's threshold is that high).
         error = 1.0 - belief.confidence
         surer = (
-            opts.recheck_surer > 0
+            not ruled_out
+            and opts.recheck_surer > 0
             and self._checked_error >= SUREST_ERROR
             and error * opts.recheck_surer <= self._checked_error
         )

@@ -437,3 +437,52 @@ def test_contacts_file_with_normals(potato: at.ObjectModel, ball_scene: tuple, t
     bad.write_text("x,y,z,nx,ny\n0,0,0,1,0\n")
     with pytest.raises(InputError, match="all three of nx, ny, nz"):
         read_contact_normals(bad)
+
+
+def test_a_ball_touching_at_its_start_predicts_the_origin_at_any_angle(
+    potato: at.ObjectModel, ball_scene: tuple
+) -> None:
+    # Rays that start with the ball already in contact (its centre 2-4 mm off the surface,
+    # within the radius), at angles down to grazing: the sweep's travel is 0, and the
+    # contact, reported at the origin, costs ½ (λ_obs / σ)² at every pose that keeps the
+    # ball touching there, with no slope (it was scored point-to-plane where the angle
+    # grazed: a penalty for how deep the start lay).
+    truth, (centres, origins, directions) = ball_scene
+    rng = np.random.default_rng(3)
+    pick = rng.choice(len(potato.surface_points), 4, replace=False)
+    p = truth.apply(potato.surface_points[pick])
+    n = potato.surface_normals[pick] @ truth.rotation.T
+    start = p + n * np.array([0.002, 0.003, 0.004, 0.0035])[:, None]
+    tangent = np.cross(n, rng.normal(size=(4, 3)))
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    tilt = np.radians([10.0, 45.0, 80.0, 88.0])[:, None]
+    d = -np.cos(tilt) * n + np.sin(tilt) * tangent
+    lam_obs = np.array([0.0003, -0.0002, 0.0001, 0.0])
+    touches = make_touches(
+        np.concatenate([centres, start + lam_obs[:, None] * d]),
+        np.concatenate([origins, start]),
+        np.concatenate([directions, d]),
+        noise=0.002,
+    )
+    centre = truth.translation + truth.rotation @ potato.centroid
+    # Inside an unknown orientation's box the prior costs nothing: the contacts alone.
+    prior = PosePrior.unknown_orientation(centre, 0.05)
+    exact = HypothesesOptions(outlier_rate=0.0)
+    like = Likelihood(potato, prior, touches, exact, RADIUS)
+    rot = np.stack([truth.rotation, so3.exp(np.array([0.0, 0.0, 0.004])) @ truth.rotation])
+    u = np.stack([centre, centre + 0.0005])
+    moved_o, moved_d = raycast.rays_in_frames(rot, u, potato.centroid, like.ray_origins, like.ray_directions)
+    assert np.all(potato.sweep(moved_o, moved_d, RADIUS).distance.reshape(2, -1)[:, -4:] == 0.0)
+    compiled = like.system(rot, u, True)
+    expected = reference.normal_equations(reference.evaluate(like, rot, u, True))
+    np.testing.assert_allclose(compiled.cost, expected.cost, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(compiled.a, expected.a, rtol=1e-8, atol=1e-6)
+    np.testing.assert_allclose(compiled.b, expected.b, rtol=1e-8, atol=1e-6)
+    # The four starts alone: the closed form at both poses, and no information (the
+    # prior's own regularising rows are all there is: one start alone gives the same).
+    starts = np.arange(len(centres), len(centres) + 4)
+    system = Likelihood(potato, prior, touches.subset(starts), exact, RADIUS).system(rot, u, True)
+    np.testing.assert_allclose(system.cost, 0.5 * np.sum((lam_obs / 0.002) ** 2), rtol=1e-9)
+    one = Likelihood(potato, prior, touches.subset(starts[-1:]), exact, RADIUS).system(rot, u, True)
+    np.testing.assert_array_equal(system.a, one.a)
+    np.testing.assert_array_equal(system.b, one.b)
