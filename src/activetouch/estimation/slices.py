@@ -104,13 +104,16 @@ def widened_sd(grid: FloatArray, rise: FloatArray, sd: FloatArray, reach: FloatA
     def gaussian(s: FloatArray) -> FloatArray:
         return _outer_share(grid, 0.5 * (grid / s[:, None]) ** 2, inner)
 
+    wider = seen > gaussian(sd)
+    if not np.any(wider):
+        return sd  # the usual case where the basin is quadratic: no bisection
     # Bisection on log s: the Gaussian's share outside grows with s.
     lo, hi = np.zeros(len(sd)), np.full(len(sd), np.log(MAX_WIDENING))
     for _ in range(40):
         m = 0.5 * (lo + hi)
         below = gaussian(sd * np.exp(m)) < seen
         lo, hi = np.where(below, m, lo), np.where(below, hi, m)
-    return np.asarray(np.where(seen > gaussian(sd), sd * np.exp(hi), sd))
+    return np.asarray(np.where(wider, sd * np.exp(hi), sd))
 
 
 @dataclass(frozen=True)
