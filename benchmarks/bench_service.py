@@ -1,6 +1,6 @@
 """Load on loopback: concurrent clients driving touch sessions through ``activetouch serve``.
 
-``python benchmarks/bench_service.py [--clients 16] [--touches 30] [--object bunny]``
+``python benchmarks/bench_service.py [--clients 16] [--touches 30] [--object bunny] [--workers N]``
 
 Starts a server on a free 127.0.0.1 port, runs ``clients`` threads that each create a
 session and take ``touches`` simulated touches (next-touch, then a contact or a miss),
@@ -31,12 +31,12 @@ TRUTH = at.Pose.from_euler("xyz", [20, -10, 35], [0.3, 0.1, 0.05], degrees=True)
 INITIAL = at.Pose.from_euler("xyz", [5, 0, 25], [0.31, 0.09, 0.06], degrees=True)
 
 
-def start_server() -> tuple[subprocess.Popen[bytes], str]:
+def start_server(*extra: str) -> tuple[subprocess.Popen[bytes], str]:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     state = tempfile.mkdtemp(prefix="activetouch-bench-")
-    argv = [sys.executable, "-m", "activetouch", "serve", "--port", str(port), "--state-dir", state]
+    argv = [sys.executable, "-m", "activetouch", "serve", "--port", str(port), "--state-dir", state, *extra]
     server = subprocess.Popen(argv)
     url = f"http://127.0.0.1:{port}"
     for _ in range(1200):
@@ -64,6 +64,7 @@ def main() -> None:
     parser.add_argument("--touches", type=int, default=30)
     parser.add_argument("--object", default="bunny")
     parser.add_argument("--budget", type=float, default=600.0, help="seconds before the load stops itself")
+    parser.add_argument("--workers", type=int, default=None, help="the server's --workers (default its own)")
     args = parser.parse_args()
     model = at.ObjectModel.load(args.object)
     pose = {"translation": INITIAL.translation.tolist(), "quaternion": INITIAL.quaternion.tolist()}
@@ -74,7 +75,8 @@ def main() -> None:
     evidence: dict[int, list[tuple[str, dict[str, Any]]]] = {}
     deadline = time.monotonic() + args.budget
     lock = threading.Lock()
-    server, url = start_server()
+    extra = () if args.workers is None else ("--workers", str(args.workers))
+    server, url = start_server(*extra)
 
     def client(k: int) -> None:
         robot = SimulatedSensor(model, TRUTH, 0.002, np.random.default_rng(k))

@@ -228,9 +228,14 @@ def test_pose_with_covariance_against_finite_differences(potato: at.ObjectModel)
     assert math.isclose(message["pose"]["position"]["x"], float(belief.translation[0]))
 
 
-def test_concurrent_sessions_all_answer(server: Server) -> None:
+@pytest.mark.parametrize("workers", [None, 1])
+def test_concurrent_sessions_all_answer(tmp_path: Path, workers: int | None) -> None:
+    """Four clients at once, with the default workers and with one: each request waits its turn
+    and every one is answered (none holds a worker while it waits for a session another holds)."""
     import threading
 
+    extra = () if workers is None else ("--workers", str(workers))
+    server = Server(tmp_path / "state", *extra).start()
     model = at.ObjectModel.load("potato")
     statuses: list[int] = []
 
@@ -245,13 +250,17 @@ def test_concurrent_sessions_all_answer(server: Server) -> None:
                 statuses.append(200)
 
     threads = [threading.Thread(target=client, args=(k,)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=300)
-    assert statuses.count(201) == 4 and statuses.count(200) == 20
-    health = httpx.get(f"{server.url}/v1/health", timeout=10).json()
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=300)
+        assert statuses.count(201) == 4 and statuses.count(200) == 20
+        health = httpx.get(f"{server.url}/v1/health", timeout=10).json()
+    finally:
+        server.stop()
     assert health["sessions"] == 4 and health["meshes"] == 1  # the mesh loaded once
+    assert health["workers"] == (os.cpu_count() if workers is None else workers)
 
 
 def _unknown_orientation_spec(mesh: str, model: at.ObjectModel) -> dict:
@@ -363,6 +372,8 @@ def test_the_session_cap_and_idle_sessions_that_reopen_from_their_logs(tmp_path:
     assert len(SessionStore(tmp_path, limits=ServiceLimits(max_sessions=2))) == 2
     with pytest.raises(at.InputError, match="--max-sessions"):
         ServiceLimits(max_sessions=0)
+    with pytest.raises(at.InputError, match="--workers must be a positive integer; received 0"):
+        ServiceLimits(workers=0)
 
 
 def test_serve_prints_one_line_with_its_url_when_ready(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ __all__ = ["add_parser"]
 
 def add_parser(sub: Any) -> None:
     """Add ``serve`` to the subcommands."""
-    from ..service import IDLE_TIMEOUT_S, MAX_SESSIONS, READ_TIMEOUT_S
+    from ..service import IDLE_TIMEOUT_S, MAX_SESSIONS, READ_TIMEOUT_S, WORKERS
 
     srv = sub.add_parser(
         "serve",
@@ -50,6 +50,13 @@ def add_parser(sub: Any) -> None:
         default=READ_TIMEOUT_S,
         help=f"seconds a request body may take to arrive (default {READ_TIMEOUT_S:g}); slower ones get 408",
     )
+    srv.add_argument(
+        "--workers",
+        type=int,
+        default=WORKERS,
+        help=f"requests that compute at once (default {WORKERS}: the cores); the others wait their "
+        "turn in order",
+    )
     srv.set_defaults(run=_cmd_serve)
 
 
@@ -63,7 +70,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         None if args.data_dir is None else Path(args.data_dir),
         None if args.token_file is None else Path(args.token_file),
         limits=ServiceLimits(
-            max_sessions=args.max_sessions, idle_timeout_s=args.idle_timeout, read_timeout_s=args.read_timeout
+            max_sessions=args.max_sessions,
+            idle_timeout_s=args.idle_timeout,
+            read_timeout_s=args.read_timeout,
+            workers=args.workers,
         ),
     )
     return EXIT_OK

@@ -31,12 +31,21 @@ Needs the ``serve`` extra (FastAPI and uvicorn): ``pip install "activetouch[serv
 
 from ..estimation.belief import pose_with_covariance
 from .app import check_bind, create_app, serve
-from .store import IDLE_TIMEOUT_S, MAX_SESSIONS, READ_TIMEOUT_S, ServiceError, ServiceLimits, SessionStore
+from .store import (
+    IDLE_TIMEOUT_S,
+    MAX_SESSIONS,
+    READ_TIMEOUT_S,
+    WORKERS,
+    ServiceError,
+    ServiceLimits,
+    SessionStore,
+)
 
 __all__ = [
     "IDLE_TIMEOUT_S",
     "MAX_SESSIONS",
     "READ_TIMEOUT_S",
+    "WORKERS",
     "ServiceError",
     "ServiceLimits",
     "SessionStore",

@@ -34,6 +34,16 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
 
     app = FastAPI(title="activetouch", version=__version__)
     limits = store.limits
+    limiter: list[Any] = []  # made on the event loop, at the first request that computes
+
+    async def off_loop(fn: Any, *args: Any) -> Any:
+        """CPU-bound work in a worker thread, off the event loop (the kernels release the GIL),
+        at most ``limits.workers`` at once and the rest in their order of arrival."""
+        import anyio.to_thread
+
+        if not limiter:
+            limiter.append(anyio.CapacityLimiter(limits.workers))
+        return await anyio.to_thread.run_sync(fn, *args, limiter=limiter[0])
 
     def fail(status: int, message: str) -> Any:
         # A refused request whose body may still be arriving (408, 413) ends its connection.
@@ -100,31 +110,32 @@ def create_app(store: SessionStore, token: str | None = None) -> Any:
             "sessions": len(store),
             "sessions_on_disk": store.on_disk,
             "max_sessions": limits.max_sessions,
+            "workers": limits.workers,
             "meshes": store.meshes,
         }
 
     @app.post("/v1/sessions", status_code=201)
     async def create(request: Request) -> dict[str, Any]:
         spec = await body_of(request)
-        sid = await _off_loop(store.create, spec)
+        sid = await off_loop(store.create, spec)
         entry = store.entry(sid)
         return {"id": sid, **entry.session.summary(), **({"warnings": entry.notes} if entry.notes else {})}
 
     @app.post("/v1/sessions/{sid}/contacts")
     async def contact(sid: str, request: Request) -> dict[str, Any]:
-        return await _off_loop(store.add, sid, "contact", await body_of(request))
+        return await off_loop(store.add, sid, "contact", await body_of(request))
 
     @app.post("/v1/sessions/{sid}/misses")
     async def miss(sid: str, request: Request) -> dict[str, Any]:
-        return await _off_loop(store.add, sid, "miss", await body_of(request))
+        return await off_loop(store.add, sid, "miss", await body_of(request))
 
     @app.delete("/v1/sessions/{sid}/contacts/{index}")
     async def retract_contact(sid: str, index: str) -> dict[str, Any]:
-        return await _off_loop(store.retract, sid, "contact", index)
+        return await off_loop(store.retract, sid, "contact", index)
 
     @app.delete("/v1/sessions/{sid}/misses/{index}")
     async def retract_miss(sid: str, index: str) -> dict[str, Any]:
-        return await _off_loop(store.retract, sid, "miss", index)
+        return await off_loop(store.retract, sid, "miss", index)
 
     @app.get("/v1/sessions/{sid}/estimate")
     def estimate(sid: str, stop_at: str | None = None) -> dict[str, Any]:
@@ -202,13 +213,6 @@ def _display(model: ObjectModel) -> dict[str, Any]:
 
 def _refuse_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number the service accepts")
-
-
-async def _off_loop(fn: Any, *args: Any) -> Any:
-    """CPU-bound work in the thread pool, off the event loop (the kernels release the GIL)."""
-    from starlette.concurrency import run_in_threadpool
-
-    return await run_in_threadpool(fn, *args)
 
 
 def check_bind(host: str, token: str | None) -> None:

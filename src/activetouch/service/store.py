@@ -21,7 +21,7 @@ from ..planning.proposal import Proposal
 from ..session import LibrarySession, TouchSession, open_session
 from ..spec import SessionSpec
 
-__all__ = ["Entry", "ServiceError", "ServiceLimits", "SessionStore"]
+__all__ = ["WORKERS", "Entry", "ServiceError", "ServiceLimits", "SessionStore"]
 
 #: Largest request body, bytes: a contact with its ray is about 150, so a batch of about 7,000.
 MAX_BODY = 1024 * 1024
@@ -29,6 +29,8 @@ MAX_BODY = 1024 * 1024
 MAX_SESSIONS = 256
 IDLE_TIMEOUT_S = 3600.0
 READ_TIMEOUT_S = 10.0
+#: Requests computed at once, by default: one per core (docs/service.md, "Under load").
+WORKERS = os.cpu_count() or 1
 #: A session id: 32 hex digits (uuid4), which also keeps a request from naming a path.
 _SESSION_ID = re.compile(r"[0-9a-f]{32}")
 #: How often the live view asks for the scene again, milliseconds.
@@ -62,20 +64,24 @@ class ServiceLimits:
         connection is closed.
     max_body : int
         Largest request body, bytes (413 beyond).
+    workers : int
+        Requests that compute at once (an update, a session's creation); the others wait
+        their turn in order. Far more than the cores would share them among all the
+        requests at once, so that a long one (a renewed search) takes as many times longer
+        as there are requests.
     """
 
     max_sessions: int = MAX_SESSIONS
     idle_timeout_s: float = IDLE_TIMEOUT_S
     read_timeout_s: float = READ_TIMEOUT_S
     max_body: int = MAX_BODY
+    workers: int = WORKERS
 
     def __post_init__(self) -> None:
-        if (
-            isinstance(self.max_sessions, bool)
-            or not isinstance(self.max_sessions, int)
-            or self.max_sessions < 1
-        ):
-            raise InputError(f"--max-sessions must be a positive integer; received {self.max_sessions!r}")
+        for name, flag in (("max_sessions", "--max-sessions"), ("workers", "--workers")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"{flag} must be a positive integer; received {value!r}")
         for name, flag in (("idle_timeout_s", "--idle-timeout"), ("read_timeout_s", "--read-timeout")):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
