@@ -17,6 +17,11 @@ within ±50 mm, mi, dopt and random, 30 touches, the ``hypotheses`` estimator:
   candidates at every mode and at the estimate only.
 
 ``python benchmarks/bench_twins.py table OUT`` prints the tables of ``docs/twins.md``.
+
+``python benchmarks/bench_twins.py library [--runs 8]`` times a library's update against one
+object's on the same evidence: the touches of ``reproduce --identify``'s ``mi`` runs
+(8 objects, the truth ``run % 8``), replayed update by update into the library's trackers
+and into a tracker of the true object alone, in the same run.
 Needs the reference meshes (``ACTIVETOUCH_DATA_DIR``) for spot and the teapot.
 """
 
@@ -236,6 +241,81 @@ def speed(repeats: int) -> None:
         print(f"| {name} | {seconds:.3f} | {ratio:.1f}x |")
 
 
+def library_speed(runs: int) -> None:
+    """Seconds of each update of the 8-object library and of the true object alone, on the
+    evidence of ``reproduce --identify``'s ``mi`` runs 0..runs-1, at the same updates."""
+    import statistics
+
+    from activetouch.estimation.log import EvidenceLog
+    from activetouch.experiment import identify
+    from activetouch.tracking import LibraryTracker, Tracker
+
+    config = identify.IdentifyConfig()
+    models = identify.library_models(config)
+    made: list[Any] = []
+    real = identify.LibraryTracker
+
+    def keep(*args: Any, **kwargs: Any) -> Any:
+        made.append(real(*args, **kwargs))
+        return made[-1]
+
+    identify.LibraryTracker = keep  # type: ignore[misc]  # to read each episode's trackers and log
+    library_s: list[float] = []
+    alone_s: list[float] = []
+    print("| run | truth | updates | library median s | alone median s | ratio |")
+    print("|---|---|---|---|---|---|")
+    try:
+        for run in range(runs):
+            made.clear()
+            identify._episode(models, config, "mi", run)
+            evidence = made[0].trackers[0].log
+            spec = made[0].trackers
+            truth = run % len(models)
+
+            def tracker(k: int, log: EvidenceLog, spec: Any = spec) -> Tracker:
+                t = spec[k]
+                return Tracker(
+                    t.model,
+                    t.prior,
+                    estimator="hypotheses",
+                    policy="mi",
+                    n_candidates=config.candidates,
+                    tiqf_options=t.tiqf_options,
+                    hypotheses_options=t.hypotheses_options,
+                    default_noise=t.default_noise,
+                    seed=t.seed,
+                    log=log,
+                )
+
+            shared = EvidenceLog()
+            library = LibraryTracker([tracker(k, shared) for k in range(len(models))], made[0].names)
+            alone = tracker(truth, EvidenceLog())
+            marks = set(evidence.updates)
+            mine: list[float] = []
+            its: list[float] = []
+            for count, (kind, values) in enumerate(evidence.events(), start=1):
+                for log in (shared, alone.log):
+                    (log.add_contact if kind == "c" else log.add_miss)(*values)
+                if count in marks:
+                    begin = time.perf_counter()
+                    library.update()
+                    mine.append(time.perf_counter() - begin)
+                    begin = time.perf_counter()
+                    alone.update()
+                    its.append(time.perf_counter() - begin)
+            library_s += mine
+            alone_s += its
+            a, b = statistics.median(mine), statistics.median(its)
+            name = models[truth].name
+            print(f"| {run} | {name} | {len(mine)} | {a:.3f} | {b:.3f} | {a / b:.1f}× |", flush=True)
+    finally:
+        identify.LibraryTracker = real  # type: ignore[misc]
+    a, b = statistics.median(library_s), statistics.median(alone_s)
+    print(f"| all | | {len(library_s)} | {a:.3f} | {b:.3f} | {a / b:.1f}× |")
+    total, alone_total = sum(library_s), sum(alone_s)
+    print(f"totals: library {total:.1f} s, alone {alone_total:.1f} s, {total / alone_total:.1f}×")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -250,11 +330,15 @@ def main() -> None:
     show.add_argument("out", type=Path)
     fast = sub.add_parser("speed")
     fast.add_argument("--repeats", type=int, default=5)
+    lib = sub.add_parser("library")
+    lib.add_argument("--runs", type=int, default=8)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.runs, args.workers, args.only)
     elif args.command == "speed":
         speed(args.repeats)
+    elif args.command == "library":
+        library_speed(args.runs)
     else:
         table(args.out)
 

@@ -165,6 +165,42 @@ def test_an_object_ruled_out_renews_its_search_only_as_the_contacts_grow(
     assert all(b >= 1.5 * a for a, b in itertools.pairwise(held)), held
 
 
+def test_an_object_ruled_out_keeps_its_bank_until_the_contacts_grow(
+    potato: at.ObjectModel, crystal: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Touched where the potato is, the crystal is ruled out: its bank (and its estimate) is left
+    as it is until the contacts have grown 1.5-fold since it last updated (at 12 and 18 of
+    20), while the potato's
+    updates at every contact and the crystal's evidence is still counted at every update."""
+    updates: dict[str, list[tuple[int, bool]]] = {"potato": [], "crystal": []}
+    original = HypothesisFilter.update
+
+    def counted(self: HypothesisFilter, touches: object, *, ruled_out: bool = False) -> object:
+        updates[self.model.name].append((len(touches), ruled_out))  # type: ignore[arg-type]
+        return original(self, touches, ruled_out=ruled_out)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(HypothesisFilter, "update", counted)
+    prior = at.PosePrior(INITIAL, 0.2, 0.02)
+    library = at.LibrarySession([potato, crystal], INITIAL, prior=prior, criterion="dopt", seed=3)
+    sensor = SimulatedSensor(potato, TRUTH, NOISE, np.random.default_rng(0))
+    seen: list[tuple[int, object, float]] = []
+    for n in range(4, 21):
+        touch_until(library, sensor, n, NOISE)
+        belief = library.estimate
+        assert belief is not None
+        seen.append((n, library.sessions[1].estimate, float(belief.probabilities[1])))
+    assert [n for n, _ in updates["potato"]] == list(range(3, 21))
+    held = [n for n, ruled_out in updates["crystal"] if ruled_out]
+    assert len(held) >= 2 and len(updates["crystal"]) < len(updates["potato"]), updates["crystal"]
+    last = [n for n, _ in updates["crystal"]]
+    assert all(b >= 1.5 * a for a, b in itertools.pairwise(last[last.index(held[0]) - 1 :])), last
+    # Between its updates the crystal's estimate is the same object; its probability moves.
+    frozen = [(a, b) for a, b in itertools.pairwise(seen) if b[0] not in last]
+    assert frozen and all(b[1] is a[1] for a, b in frozen)
+    assert len({p for _, _, p in seen}) > len(last), seen
+    assert all(p < 1e-6 for n, _, p in seen if n >= held[0])
+
+
 def test_mi_aims_at_the_feature_that_tells_near_twins_apart(potato: at.ObjectModel) -> None:
     top = float(potato.vertices[:, 2].max())
     v, f = clipped(potato.vertices, potato.faces, 0.012)

@@ -172,6 +172,11 @@ class HypothesesOptions:
         widened until the Gaussian puts as much of the line's mass beyond the tolerance as
         the objective's slice does, and the confidence is counted with the widened
         covariances (never above the Laplace one; the reported covariance is unchanged).
+    hold_ruled_out : bool
+        In a library, whether the bank of an object all but ruled out (probability below
+        one in a million) is left as it is until the contacts have grown
+        ``recheck_growth``-fold since it last updated (``docs/twins.md``); its evidence is
+        computed at every update either way. Off, it updates at every contact.
     symmetry : bool
         Whether poses equal up to the model's symmetry group
         (:attr:`ObjectModel.symmetry <activetouch.objects.model.ObjectModel.symmetry>`,
@@ -226,6 +231,7 @@ class HypothesesOptions:
     recheck_surer: float = 5.0
     slice_search: bool = True
     slice_confidence: bool = True
+    hold_ruled_out: bool = True
     symmetry: bool = True
 
     def __post_init__(self) -> None:

@@ -23,7 +23,8 @@ from ..spec import SessionSpec
 __all__ = ["FORMAT", "VERSION", "read_one_object", "read_session_file", "upgraded_spec", "write_json"]
 
 FORMAT = "activetouch-session"
-#: Version 8 (0.10.0) saves the slice check and the renewed search's fivefold schedule;
+#: Version 9 (0.10.1) saves whether a library holds the banks of objects all but ruled
+#: out; version 8 (0.10.0) the slice check and the renewed search's fivefold schedule;
 #: version 7 (0.9.0) saves the planner's options typed (``planner_options`` with its
 #: ``sampler``) and the fingertip's radius at the top only; version 6 (0.8.0) the
 #: symmetry group's use and declaration; version 5 (0.7.0)
@@ -31,8 +32,8 @@ FORMAT = "activetouch-session"
 #: version 4 (0.5.0) the twins; version 3 (0.4.0)
 #: the outlier model and the anneal; version 2 holds the spec; version 1 files (the fields
 #: flat) still load.
-VERSION = 8
-#: Options that came with versions 3 to 8 and change estimates or proposals, with the
+VERSION = 9
+#: Options that came with versions 3 to 9 and change estimates or proposals, with the
 #: values that reproduce a file saved before them: it reloads with the estimate (and the
 #: proposal) it was saved with.
 _BEFORE_VERSION_3 = {"outlier_rate": 0.0, "anneal_iterations": 0}
@@ -40,6 +41,7 @@ _BEFORE_VERSION_4 = {"max_twins": 0}
 _BEFORE_VERSION_5 = {"objective_test": False, "recheck_draws": 0, "soft_miss": False}
 _BEFORE_VERSION_6 = {"symmetry": False}
 _BEFORE_VERSION_8 = {"slice_search": False, "slice_confidence": False, "recheck_surer": 0.0}
+_BEFORE_VERSION_9 = {"hold_ruled_out": False}
 
 
 def write_json(file: Path, data: dict[str, Any]) -> Path:
@@ -87,6 +89,7 @@ def upgraded_spec(data: dict[str, Any]) -> dict[str, Any]:
             (5, _BEFORE_VERSION_5),
             (6, _BEFORE_VERSION_6),
             (8, _BEFORE_VERSION_8),
+            (9, _BEFORE_VERSION_9),
         ):
             if version < since:
                 earlier.update(before)
@@ -149,6 +152,7 @@ def _spec_of_version_1(data: dict[str, Any], file: Path) -> SessionSpec:
                 **_BEFORE_VERSION_5,
                 **_BEFORE_VERSION_6,
                 **_BEFORE_VERSION_8,
+                **_BEFORE_VERSION_9,
                 **_known(HypothesesOptions, data.get("hypotheses_options", {})),
             }
         ),

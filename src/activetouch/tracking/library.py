@@ -18,9 +18,9 @@ from .tracker import Tracker
 
 __all__ = ["RULED_OUT", "LibraryTracker"]
 
-#: An object whose probability is below this is all but ruled out: its bank's renewed
-#: search waits for the contacts to grow. One in a million: it can still come back, as the
-#: other objects' modes are refitted to it at every update.
+#: An object whose probability is below this is all but ruled out: its bank waits for the
+#: contacts to grow. One in a million: it can still come back, as every bank's modes are
+#: refitted to it at every update.
 RULED_OUT = 1e-6
 
 
@@ -51,15 +51,14 @@ class LibraryTracker:
         first = self.trackers[0]
         self.rule_out()
         for tracker in self.trackers:
-            tracker.estimate = tracker.estimator.update(first.log, ruled_out=tracker.ruled_out)
+            tracker.refresh()
         first.log.mark_update()
         return self.belief
 
     def rule_out(self) -> None:
         """Mark the objects that the belief of the trackers' estimates all but rules out
-        (probability below :data:`RULED_OUT`): their next update renews its search only as
-        the contacts grow (:meth:`HypothesisFilter.update
-        <activetouch.estimation.hypotheses.HypothesisFilter.update>`). Before an estimate, none."""
+        (probability below :data:`RULED_OUT`): their banks wait for the contacts to grow
+        (:meth:`Tracker.refresh`). Before an estimate, none."""
         belief = self.belief
         for k, tracker in enumerate(self.trackers):
             tracker.ruled_out = belief is not None and bool(belief.probabilities[k] < RULED_OUT)
@@ -76,6 +75,9 @@ class LibraryTracker:
                 self.rule_out()
                 for tracker in self.trackers:
                     tracker.update()
+                # The belief on the evidence of this update, as a live library answers with it:
+                # the next update rules out by it, not by a belief on the evidence since.
+                _ = self.belief
         return self.belief
 
     @property

@@ -114,9 +114,11 @@ class Tracker:
         )
         self._fallback: NextBestTouch | RandomTouch | None = None
         self.estimate: Estimate = None
-        #: Set by a library whose other objects explain the touches far better: the next
-        #: update renews its search only as the contacts grow (the bank's ``ruled_out``).
+        #: Set by a library whose other objects explain the touches far better: the bank is
+        #: left as it is until the contacts grow (:meth:`refresh`).
         self.ruled_out = False
+        #: The contacts at the bank's last update.
+        self._updated_at = 0
 
     @property
     def belief(self) -> PoseBelief | None:
@@ -142,9 +144,27 @@ class Tracker:
         return belief is not None and belief.confidence >= limit
 
     def update(self) -> Estimate:
-        """Estimate from all the evidence in the log, and mark the update in it."""
-        self.estimate = self.estimator.update(self.log, ruled_out=self.ruled_out)
+        """Estimate from all the evidence in the log (:meth:`refresh`), and mark the update in it."""
+        self.refresh()
         self.log.mark_update()
+        return self.estimate
+
+    def refresh(self) -> Estimate:
+        """Estimate from all the evidence in the log, unless the object is all but ruled out.
+
+        A library's object that others explain far better (:attr:`ruled_out`) keeps its
+        estimate until the contacts have grown ``recheck_growth``-fold since its bank last
+        updated (``hold_ruled_out``); it then updates, renewing its search. Its evidence in
+        the library is still computed at every update, over every bank's modes refitted to
+        it (:func:`~activetouch.estimation.hypotheses.library_evidence`), so it can come back.
+        """
+        contacts = len(self.log.contacts)
+        opts = self.hypotheses_options
+        held = opts.hold_ruled_out and self.ruled_out and self.estimate is not None
+        if held and contacts < opts.recheck_growth * self._updated_at:
+            return self.estimate
+        self.estimate = self.estimator.update(self.log, ruled_out=self.ruled_out)
+        self._updated_at = contacts
         return self.estimate
 
     def add_contact(self, *values: Any) -> Estimate:

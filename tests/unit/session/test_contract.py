@@ -337,7 +337,9 @@ def test_a_version_7_file_reloads_without_the_slice_check(
     truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
     initial = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
     prior = at.PosePrior(initial, 0.2, 0.02)
-    old = at.HypothesesOptions(slice_search=False, slice_confidence=False, recheck_surer=0.0)
+    old = at.HypothesesOptions(
+        slice_search=False, slice_confidence=False, recheck_surer=0.0, hold_ruled_out=False
+    )
     sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(4))
     single = at.TouchSession(potato, initial, prior=prior, hypotheses_options=old, seed=1)
     library = at.LibrarySession([potato, crystal], initial, prior=prior, hypotheses_options=old, seed=1)
@@ -350,9 +352,9 @@ def test_a_version_7_file_reloads_without_the_slice_check(
             else:
                 session.add_contact(contact, 0.002, origin=touch.origin, direction=touch.direction)
         data = session.to_dict()
-        assert data["version"] == VERSION == 8
+        assert data["version"] == VERSION == 9
         data["version"] = 7
-        for name in ("slice_search", "slice_confidence", "recheck_surer"):
+        for name in ("slice_search", "slice_confidence", "recheck_surer", "hold_ruled_out"):
             del data["spec"]["hypotheses_options"][name]
         file = tmp_path / f"{type(session).__name__}.json"
         file.write_text(json.dumps(data))
@@ -363,3 +365,39 @@ def test_a_version_7_file_reloads_without_the_slice_check(
         file.write_text(json.dumps(data))
         now = loader.load(file, [potato, crystal] if session is library else potato)
         assert now.spec.hypotheses_options.slice_search and now.spec.hypotheses_options.recheck_surer == 5.0
+        assert not now.spec.hypotheses_options.hold_ruled_out
+
+
+def test_a_version_8_library_file_reloads_with_every_bank_updated(
+    potato: at.ObjectModel, crystal: at.ObjectModel, tmp_path: Path
+) -> None:
+    """A library saved by 0.10.0 updated the bank of an object all but ruled out at every
+    contact: it reloads so; the same file as version 9 holds that bank, and its estimate moves."""
+    truth = at.Pose.from_rotvec([0.35, -0.15, 0.12], [0.01, -0.005, 0.104])
+    initial = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
+    prior = at.PosePrior(initial, 0.2, 0.02)
+    old = at.HypothesesOptions(hold_ruled_out=False)
+    library = at.LibrarySession(
+        [potato, crystal], initial, prior=prior, criterion="dopt", hypotheses_options=old, seed=3
+    )
+    sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(0))
+    while len(library.contacts) < 14:
+        touch = library.propose()
+        contact = sensor.touch(touch.origin, touch.direction)
+        if contact is None:
+            library.add_miss(touch.origin, touch.direction)
+        else:
+            library.add_contact(contact, 0.002, origin=touch.origin, direction=touch.direction)
+    assert library.sessions[1].tracker.ruled_out  # the crystal, touched where the potato is
+    data = library.to_dict()
+    data["version"] = 8
+    del data["spec"]["hypotheses_options"]["hold_ruled_out"]
+    file = tmp_path / "library.json"
+    file.write_text(json.dumps(data))
+    back = at.LibrarySession.load(file, [potato, crystal])
+    assert back.summary() == library.summary()
+    data["version"] = 9
+    file.write_text(json.dumps(data))
+    now = at.LibrarySession.load(file, [potato, crystal])
+    assert now.spec.hypotheses_options.hold_ruled_out
+    assert now.sessions[1].estimate.to_dict() != library.sessions[1].estimate.to_dict()
