@@ -6,6 +6,7 @@ user can fix the call without reading the source.
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields, replace
 from typing import Any, TypeVar
 
@@ -45,7 +46,10 @@ def as_float_array(value: Any, name: str) -> FloatArray:
 
 def check_finite(arr: FloatArray, name: str) -> None:
     """Raise :class:`InputError` if ``arr`` holds NaN or infinity."""
-    if not np.all(np.isfinite(arr)):
+    # A pose's few numbers are checked in Python: NumPy's reductions cost microseconds each.
+    small = arr.size <= 16
+    finite = all(map(math.isfinite, arr.ravel().tolist())) if small else bool(np.all(np.isfinite(arr)))
+    if not finite:
         bad = np.argwhere(~np.isfinite(arr))
         first = tuple(int(i) for i in bad[0])
         raise InputError(

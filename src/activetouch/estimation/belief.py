@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -115,9 +116,9 @@ class PoseBelief:
         """The contacts (0-based, in the order they came) more likely false than not."""
         return [int(i) for i in np.flatnonzero(self.outlier_probabilities > 0.5)]
 
-    @property
+    @cached_property
     def pose(self) -> Pose:
-        """The best hypothesis as a :class:`Pose`."""
+        """The best hypothesis as a :class:`Pose` (made once: a planner's decision reads it several times)."""
         return Pose(self.quaternion, self.translation)
 
     @property

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -58,9 +59,9 @@ class RegistrationResult:
         """Estimated rotation matrix, shape (3, 3)."""
         return matrix_from_quaternion(self.quaternion)
 
-    @property
+    @cached_property
     def pose(self) -> Pose:
-        """The estimate as a :class:`Pose`."""
+        """The estimate as a :class:`Pose` (made once: a planner's decision reads it several times)."""
         return Pose(self.quaternion, self.translation)
 
     @property
