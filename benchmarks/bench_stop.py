@@ -1,6 +1,6 @@
 """The stop rule: is a robot that stops at the first confident estimate as right as it is told?
 
-``python benchmarks/bench_stop.py run OUT [--only NAME ...] [--hypotheses JSON]`` runs
+``python benchmarks/bench_stop.py run OUT [--only NAME ...] [--hypotheses JSON] [--runs N]`` runs
 paired sweeps (one folder each, the same seed: run ``r`` of every sweep has the same
 true pose, initial error and first rays), hypotheses only, at 0.15 m:
 
@@ -63,7 +63,9 @@ def sweeps() -> dict[str, dict[str, Any]]:
     return out
 
 
-def run(out: Path, only: list[str], workers: int, hypotheses: dict[str, Any]) -> None:
+def run(
+    out: Path, only: list[str], workers: int, hypotheses: dict[str, Any], runs: int | None = None
+) -> None:
     from activetouch.experiment.config import ExperimentConfig
     from activetouch.experiment.sweep import run_experiment
 
@@ -71,6 +73,8 @@ def run(out: Path, only: list[str], workers: int, hypotheses: dict[str, Any]) ->
         if only and name not in only:
             continue
         folder = out / name
+        if runs is not None:
+            settings["runs"] = runs  # runs 0..r-1 of a sweep are the same whatever their number
         config = ExperimentConfig(
             scale_to=0.15,
             estimators=("hypotheses",),
@@ -228,6 +232,7 @@ def main() -> None:
     r.add_argument("--only", nargs="*", default=[])
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--hypotheses", type=json.loads, default={})
+    r.add_argument("--runs", type=int, default=None, help="runs per object instead of each sweep's own")
     t = sub.add_parser("table")
     t.add_argument("out", type=Path)
     t.add_argument("other", type=Path, nargs="?")
@@ -237,7 +242,7 @@ def main() -> None:
     c.add_argument("before", type=Path)
     args = parser.parse_args()
     if args.command == "run":
-        run(args.out, args.only, args.workers, args.hypotheses)
+        run(args.out, args.only, args.workers, args.hypotheses, args.runs)
     elif args.command == "time":
         timing()
     elif args.command == "compare":
