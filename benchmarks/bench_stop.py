@@ -20,7 +20,9 @@ gives the estimator without the renewed search at the crossing).
 ``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables per
 object from those folders, and with a second folder the paired counts;
 ``python benchmarks/bench_stop.py compare OUT BEFORE`` the one-row-per-sweep table of
-``docs/stop.md``; ``python benchmarks/bench_stop.py time`` the median seconds per episode.
+``docs/stop.md``; ``python benchmarks/bench_stop.py time`` the median seconds per episode;
+``python benchmarks/bench_stop.py replicate OBJECT RUN TOUCHES NOISE`` the NEES of one
+episode's rays touched again with fresh noise (is a fixed set of rays calibrated?).
 Needs the ``physics`` extra for the ball's sweeps.
 """
 
@@ -222,6 +224,52 @@ def timing() -> None:
         print(f"{where}: median {statistics.median(seconds):.3f} s per episode over {len(seconds)}")
 
 
+def replicate(obj: str, run: int, touches: int, noise: float, draws: int) -> None:
+    """The NEES of a fixed set of rays: the first ``touches`` contacts' rays of a local dopt
+    episode (``run``), touched again at the truth with fresh noise ``draws`` times, each
+    refined from the truth; with a calibrated Gaussian, χ²₆ (above 12.59 in 5 %)."""
+    import dataclasses
+
+    import numpy as np
+
+    import activetouch as at
+    from activetouch.estimation.evidence import make_touches
+    from activetouch.estimation.hypotheses import _refine
+    from activetouch.estimation.likelihood import Likelihood
+    from activetouch.experiment.config import ExperimentConfig
+    from activetouch.experiment.episode import episode_poses, episode_tracker
+    from activetouch.geometry import so3
+
+    config = ExperimentConfig(
+        objects=(obj,), scale_to=0.15, estimators=("hypotheses",), policies=("dopt",),
+        runs=run + 1, touches=touches, noise=noise,
+    )  # fmt: skip
+    model = at.ObjectModel.load(obj, scale_to=0.15)
+    tracker = episode_tracker(model, config, "dopt", run, "hypotheses")
+    truth, _ = episode_poses(config, run, model)
+    seen = tracker.log.touches(noise)
+    bank = tracker.estimator.bank
+    hits = model.cast(seen.origins, seen.directions, truth)
+    rng = np.random.default_rng(0)
+    nees = []
+    for _ in range(draws):
+        contacts = hits.locations + rng.normal(scale=noise, size=hits.locations.shape)
+        again = make_touches(contacts, seen.origins, seen.directions, noise=noise)
+        misses = {"miss_origins": seen.miss_origins, "miss_directions": seen.miss_directions}
+        again = dataclasses.replace(again, **misses)
+        like = Likelihood(model, bank.prior, again, bank.options, 0.0)
+        u_truth = truth.translation + truth.rotation @ like.centroid
+        rot, u, lin, _ = _refine(like, truth.rotation[None], u_truth[None], 60, use_rays=True)
+        error = np.concatenate([so3.log(truth.rotation @ rot[0].T), u_truth - u[0]])
+        nees.append(float(error @ lin.a[0] @ error))
+    values = np.array(nees)
+    print(
+        f"{obj} run {run}, {touches} touches, σ {noise * 1e3:g} mm, {draws} draws: NEES median "
+        f"{np.median(values):.2f} (χ²₆ 5.35); above 12.59 {np.mean(values > 12.59):.3f} (0.05), "
+        f"above 16.81 {np.mean(values > 16.81):.3f} (0.01)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -240,6 +288,12 @@ def main() -> None:
     c = sub.add_parser("compare")
     c.add_argument("out", type=Path)
     c.add_argument("before", type=Path)
+    rep = sub.add_parser("replicate")
+    rep.add_argument("object")
+    rep.add_argument("run", type=int)
+    rep.add_argument("touches", type=int)
+    rep.add_argument("noise", type=float, help="metres")
+    rep.add_argument("--draws", type=int, default=200)
     args = parser.parse_args()
     if args.command == "run":
         run(args.out, args.only, args.workers, args.hypotheses, args.runs)
@@ -247,6 +301,8 @@ def main() -> None:
         timing()
     elif args.command == "compare":
         compare(args.out, args.before)
+    elif args.command == "replicate":
+        replicate(args.object, args.run, args.touches, args.noise, args.draws)
     else:
         table(args.out, args.other)
 
