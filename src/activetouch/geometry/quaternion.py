@@ -65,11 +65,9 @@ def check_quaternion(q: Any, name: str = "quaternion", *, unit: bool = True) -> 
     check_finite(arr, name)
     if unit:
         norm = np.linalg.norm(arr, axis=-1, keepdims=True)
-        if norm.size == 1:
-            # One quaternion (a pose's): its norm checked as a number, the same division below.
-            value = float(norm.flat[0])
-            if value >= 1e-12 and 0.9 <= value <= 1.1:
-                return arr / norm
+        # One quaternion (a pose's): its norm checked as a number, the same division below.
+        if norm.size == 1 and 0.9 <= float(norm.flat[0]) <= 1.1:
+            return arr / norm
         if np.any(norm < 1e-12):
             raise InputError(f"{name} must be non-zero to represent a rotation; received {arr!r}")
         far = (norm < 0.9) | (norm > 1.1)

@@ -139,13 +139,18 @@ def test_principal_turns_are_half_and_quarter_turns_about_orthogonal_axes(potato
     np.testing.assert_allclose(np.abs(axes @ axes.T), np.eye(3), atol=1e-9)
 
 
-def test_the_renewed_search_runs_at_the_crossing_and_again_only_when_the_contacts_grow(
-    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _easy_potato(potato: at.ObjectModel, options: HypothesesOptions) -> tuple:
+    """24 random contacts on the potato at σ 1 mm and a bank from a ±10° prior about the truth."""
     truth = pose_from_rotvec([0.3, 0.1, -0.2], [0.0, 0.0, 0.1])
     contacts, origins, directions, _ = touch_randomly(potato, truth, 24, 0.001, seed=8)
     prior = PosePrior.uniform(truth, math.radians(10.0), 0.01)
-    bank = HypothesisFilter(potato, prior, HypothesesOptions(recheck_surer=0.0), seed=3)
+    return truth, contacts, origins, directions, HypothesisFilter(potato, prior, options, seed=3)
+
+
+def test_the_renewed_search_runs_at_the_crossing_and_again_only_when_the_contacts_grow(
+    potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _, contacts, origins, directions, bank = _easy_potato(potato, HypothesesOptions(recheck_surer=0.0))
     calls: list[int] = []
     original = HypothesisFilter._renewed_draws
 
@@ -176,10 +181,7 @@ def test_the_renewed_search_runs_at_the_crossing_and_again_only_when_the_contact
 def test_the_renewed_search_runs_again_each_time_the_stated_error_falls_fivefold(
     potato: at.ObjectModel, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    truth = pose_from_rotvec([0.3, 0.1, -0.2], [0.0, 0.0, 0.1])
-    contacts, origins, directions, _ = touch_randomly(potato, truth, 24, 0.001, seed=8)
-    prior = PosePrior.uniform(truth, math.radians(10.0), 0.01)
-    bank = HypothesisFilter(potato, prior, HypothesesOptions(), seed=3)
+    truth, contacts, origins, directions, bank = _easy_potato(potato, HypothesesOptions())
     decided: list[tuple[float, bool]] = []
     original = HypothesisFilter._recheck_due
 

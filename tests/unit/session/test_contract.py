@@ -17,7 +17,7 @@ from activetouch.sensors import SimulatedSensor
 from activetouch.session.file import VERSION
 from activetouch.spec import SPEC_FIELDS, SessionSpec
 from tests.helpers import saved_data
-from tests.loop import touch_until
+from tests.loop import touch_once, touch_until
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 INITIAL = at.Pose.from_rotvec([0.3, -0.2, 0.1], [0.0, 0.0, 0.1])
@@ -345,12 +345,7 @@ def test_a_version_7_file_reloads_without_the_slice_check(
     library = at.LibrarySession([potato, crystal], initial, prior=prior, hypotheses_options=old, seed=1)
     for session in (single, library):
         for _ in range(10):
-            touch = session.propose()
-            contact = sensor.touch(touch.origin, touch.direction)
-            if contact is None:
-                session.add_miss(touch.origin, touch.direction)
-            else:
-                session.add_contact(contact, 0.002, origin=touch.origin, direction=touch.direction)
+            touch_once(session, sensor, 0.002)
         data = session.to_dict()
         assert data["version"] == VERSION == 9
         data["version"] = 7
@@ -381,13 +376,7 @@ def test_a_version_8_library_file_reloads_with_every_bank_updated(
         [potato, crystal], initial, prior=prior, criterion="dopt", hypotheses_options=old, seed=3
     )
     sensor = SimulatedSensor(potato, truth, 0.002, np.random.default_rng(0))
-    while len(library.contacts) < 14:
-        touch = library.propose()
-        contact = sensor.touch(touch.origin, touch.direction)
-        if contact is None:
-            library.add_miss(touch.origin, touch.direction)
-        else:
-            library.add_contact(contact, 0.002, origin=touch.origin, direction=touch.direction)
+    touch_until(library, sensor, 14, 0.002)
     assert library.sessions[1].tracker.ruled_out  # the crystal, touched where the potato is
     data = library.to_dict()
     data["version"] = 8
