@@ -45,6 +45,8 @@ def update_latency(
         from ..errors import InputError
 
         raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
+    # The searches as a session that has run a while has them (ObjectModel.point_tree).
+    model.prepare_search()
     bank_times, tiqf_times = [], []
     rays: list[int] = []
     calls: list[int] = []
@@ -190,6 +192,7 @@ def global_update_latency(
         from ..errors import InputError
 
         raise InputError(f"repetitions must be an integer >= 1; received {repetitions!r}")
+    model.prepare_search()
     last = max(contacts)
     times: dict[str, dict[int, list[float]]] = {k: {n: [] for n in contacts} for k in ("global", "local")}
     worst = {"global": 0.0, "local": 0.0}

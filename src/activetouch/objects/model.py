@@ -27,6 +27,8 @@ log = logging.getLogger(__name__)
 #: The bunny the package ships (decimated; no download) and the full-resolution scan.
 SHIPPED_BUNNY_NAME = "bunny"
 FULL_BUNNY_NAME = "stanford-bunny"
+# The point tree's use at which it gains its Delaunay graph (ObjectModel.point_tree).
+LINK_AFTER = 150
 
 
 class ObjectModel:
@@ -110,6 +112,9 @@ class ObjectModel:
 
     def _reset_caches(self) -> None:
         self._point_tree: kdtree.PointTree | None = None
+        # Its own lock: the symmetry's detection searches the tree under the model's.
+        self._tree_lock = threading.Lock()
+        self._tree_uses = 0
         self._vertex_search: tuple[grid.PointGrid, kdtree.PointTree] | None = None
         self._mesh: Any = None
         self._ray_cache: tuple[Any, FloatArray, FloatArray] | None = None
@@ -128,12 +133,15 @@ class ObjectModel:
             "_ball_features",
         ):
             state[key] = None
+        state["_tree_uses"] = 0
         del state["_lock"]
+        del state["_tree_lock"]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
+        self._tree_lock = threading.Lock()
 
     def __repr__(self) -> str:
         return (
@@ -318,10 +326,34 @@ class ObjectModel:
 
     @property
     def point_tree(self) -> kdtree.PointTree:
-        """Flat k-d tree over :attr:`surface_points` for the compiled search (built on first use)."""
-        if self._point_tree is None:
-            self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
-        return self._point_tree
+        """Flat k-d tree over :attr:`surface_points` for the compiled search (built on first use).
+
+        On its ``LINK_AFTER``-th use the tree gains the sample's Delaunay graph
+        (:func:`~activetouch.objects.kdtree.with_links`): the same answers, searches
+        from a guess about twice as fast. The graph takes about a second to build, as
+        long as some 150 estimator updates save, so a model that is used only briefly
+        never pays for it; :meth:`prepare_search` builds it at once.
+        """
+        with self._tree_lock:
+            if self._point_tree is None:
+                self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
+            self._tree_uses += 1
+            if self._tree_uses == LINK_AFTER:
+                self._point_tree = kdtree.with_links(self._point_tree)
+            return self._point_tree
+
+    def prepare_search(self) -> None:
+        """Build the search structures now: the k-d tree and its Delaunay graph (about 1 s).
+
+        A long-lived user (a service, a benchmark) pays the graph up front instead of
+        at the :attr:`point_tree`'s ``LINK_AFTER``-th use; no answer changes.
+        """
+        with self._tree_lock:
+            if self._point_tree is None:
+                self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
+            if self._tree_uses < LINK_AFTER:
+                self._point_tree = kdtree.with_links(self._point_tree)
+                self._tree_uses = LINK_AFTER
 
     def plane_offsets(self, points: FloatArray) -> FloatArray:
         """Signed distances (m) of object-frame points ``(n, 3)`` to their nearest sample's tangent plane.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -27,17 +29,52 @@ def test_tree_search_is_exact(bunny: at.ObjectModel, rng: np.random.Generator) -
     assert np.array_equal(index2, index)
 
 
-def test_tree_ties_go_to_the_lowest_index_with_any_guess() -> None:
+@pytest.mark.parametrize("links", [False, True])
+def test_tree_ties_go_to_the_lowest_index_with_any_guess(links: bool) -> None:
     rng = np.random.default_rng(3)
     # A grid queried at cell centres: every query is equidistant from 8 points.
     grid = np.stack(np.meshgrid(*[np.arange(12.0)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
     tree = kdtree.build_tree(grid, np.zeros_like(grid), leaf_size=8)
+    if links:
+        tree = kdtree.with_links(tree)
+        assert len(tree.link_start) == len(grid) + 1
     queries = grid[rng.choice(len(grid), 500)] + 0.5
     full, _ = kdtree.nearest(queries, tree, np.full(len(queries), -1))
     for guess in (full, np.zeros(len(queries), dtype=np.int64), rng.integers(0, len(grid), len(queries))):
         assert np.array_equal(kdtree.nearest(queries, tree, guess)[0], full)
     ties = np.sum((tree.points[None] - queries[:20, None]) ** 2, axis=-1)
     assert np.array_equal(full[:20], [int(np.flatnonzero(t == t.min()).min()) for t in ties])
+
+
+@pytest.mark.parametrize("shape", ["bunny", "box", "cylinder", "holed-plate"])
+def test_the_walk_on_the_delaunay_graph_answers_as_the_tree(shape: str, rng: np.random.Generator) -> None:
+    model = at.ObjectModel.load(shape)
+    plain = kdtree.build_tree(model.surface_points, model.surface_normals)
+    linked = kdtree.with_links(plain)
+    assert len(linked.link_start) == len(plain.points) + 1  # flat faces and circles triangulate too
+    # Queries on the surface, near it and far off; guesses none, a nearby match, and anywhere.
+    n = 20_000
+    scale = rng.choice([0.0, 0.0005, 0.005, 0.02, 0.2], size=(n, 1))
+    queries = plain.points[rng.integers(0, len(plain.points), n)] + rng.normal(size=(n, 3)) * scale
+    near = kdtree.nearest(queries + rng.normal(scale=0.002, size=queries.shape), plain, np.full(n, -1))[0]
+    for guess in (np.full(n, -1), near, rng.integers(0, len(plain.points), n)):
+        index, dist2 = kdtree.nearest(queries, linked, guess)
+        expected_index, expected_dist2 = kdtree.nearest(queries, plain, guess)
+        assert np.array_equal(index, expected_index)
+        assert np.array_equal(dist2, expected_dist2)
+
+
+def test_a_model_links_its_tree_after_its_uses_and_a_copy_starts_over() -> None:
+    from activetouch.objects import model as model_module
+
+    model = at.ObjectModel.load("potato")
+    for _ in range(model_module.LINK_AFTER - 1):
+        assert len(model.point_tree.link_start) == 0
+    assert len(model.point_tree.link_start) == len(model.surface_points) + 1
+    again = pickle.loads(pickle.dumps(model))
+    assert len(again.point_tree.link_start) == 0
+    again.prepare_search()
+    assert np.array_equal(again.point_tree.links, model.point_tree.links)
 
 
 def test_inv4_matches_numpy(rng: np.random.Generator) -> None:
