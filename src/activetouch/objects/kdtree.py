@@ -124,7 +124,20 @@ def with_links(tree: PointTree) -> PointTree:
     triangulate (all on a plane, or two at one place) keep the tree search alone.
     """
     start, link = _delaunay_links(tree.points)
-    return tree._replace(link_start=start, links=link, link_points=np.ascontiguousarray(tree.points[link]))
+    return PointTree(
+        tree.lo,
+        tree.hi,
+        tree.left,
+        tree.right,
+        tree.start,
+        tree.stop,
+        tree.order,
+        tree.points,
+        tree.normals,
+        start,
+        link,
+        np.ascontiguousarray(tree.points[link]),
+    )
 
 
 # A neighbour this close to the walk's end (relative, squared distances) hands the query to
