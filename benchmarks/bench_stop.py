@@ -1,7 +1,7 @@
 """The stop rule: is a robot that stops at the first confident estimate as right as it is told?
 
-``python benchmarks/bench_stop.py run OUT [--only NAME ...] [--hypotheses JSON] [--runs N]`` runs
-paired sweeps (one folder each, the same seed: run ``r`` of every sweep has the same
+``python benchmarks/bench_stop.py run OUT [--only NAME ...] [--hypotheses JSON] [--planner JSON]
+[--runs N]`` runs paired sweeps (one folder each, the same seed: run ``r`` of every sweep has the same
 true pose, initial error and first rays), hypotheses only, at 0.15 m:
 
 - ``point-local``, ``point-global``: the project's point probe, σ 1 mm, 30 runs;
@@ -15,7 +15,8 @@ true pose, initial error and first rays), hypotheses only, at 0.15 m:
 Local runs use dopt from ±30° / ±50 mm, global ones mi from no orientation. The objects
 are the bunny and the built-in shapes (near-twins, flats, a thin plate). ``--hypotheses``
 passes :class:`~activetouch.HypothesesOptions` fields to every sweep (``'{"recheck": 0}'``
-gives the estimator without the renewed search at the crossing).
+gives the estimator without the renewed search at the crossing), ``--planner`` the
+planner's (``'{"edge_margin": 2}'``).
 
 ``python benchmarks/bench_stop.py table OUT [OTHER]`` prints the stop-rule tables per
 object from those folders, and with a second folder the paired counts;
@@ -66,8 +67,14 @@ def sweeps() -> dict[str, dict[str, Any]]:
 
 
 def run(
-    out: Path, only: list[str], workers: int, hypotheses: dict[str, Any], runs: int | None = None
+    out: Path,
+    only: list[str],
+    workers: int,
+    hypotheses: dict[str, Any],
+    runs: int | None = None,
+    planner: dict[str, Any] | None = None,
 ) -> None:
+    from activetouch import PlannerOptions
     from activetouch.experiment.config import ExperimentConfig
     from activetouch.experiment.sweep import run_experiment
 
@@ -82,6 +89,7 @@ def run(
             estimators=("hypotheses",),
             touches=settings.pop("touches", 30),
             hypotheses_options=hypotheses,
+            planner_options=PlannerOptions.build(**(planner or {})),
             **settings,
         )
         start = time.perf_counter()
@@ -280,6 +288,7 @@ def main() -> None:
     r.add_argument("--only", nargs="*", default=[])
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--hypotheses", type=json.loads, default={})
+    r.add_argument("--planner", type=json.loads, default={})
     r.add_argument("--runs", type=int, default=None, help="runs per object instead of each sweep's own")
     t = sub.add_parser("table")
     t.add_argument("out", type=Path)
@@ -296,7 +305,7 @@ def main() -> None:
     rep.add_argument("--draws", type=int, default=200)
     args = parser.parse_args()
     if args.command == "run":
-        run(args.out, args.only, args.workers, args.hypotheses, args.runs)
+        run(args.out, args.only, args.workers, args.hypotheses, args.runs, args.planner)
     elif args.command == "time":
         timing()
     elif args.command == "compare":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,10 @@ SHIPPED_BUNNY_NAME = "bunny"
 FULL_BUNNY_NAME = "stanford-bunny"
 # The point tree's use at which it gains its Delaunay graph (ObjectModel.point_tree).
 LINK_AFTER = 150
+#: An edge (ObjectModel.edge_distances): the surface turns by more than this many degrees,
+#: looked for this far (m) from each sample.
+EDGE_ANGLE_DEG = 20.0
+EDGE_REACH = 0.02
 
 
 class ObjectModel:
@@ -121,6 +126,7 @@ class ObjectModel:
         self._lock = threading.Lock()
         self._face_origins: FloatArray | None = None
         self._ball_features: ball_features.BallFeatures | None = None
+        self._edge_distances: FloatArray | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -131,6 +137,7 @@ class ObjectModel:
             "_ray_cache",
             "_face_origins",
             "_ball_features",
+            "_edge_distances",
         ):
             state[key] = None
         state["_tree_uses"] = 0
@@ -354,6 +361,42 @@ class ObjectModel:
             if self._tree_uses < LINK_AFTER:
                 self._point_tree = kdtree.with_links(self._point_tree)
                 self._tree_uses = LINK_AFTER
+
+    @property
+    def edge_distances(self) -> FloatArray:
+        """Each surface sample's distance (m) to the nearest edge, shape (n_samples,).
+
+        An edge is where the surface turns: the distance is to the nearest sample whose
+        normal is more than ``EDGE_ANGLE_DEG`` from this one's, up to ``EDGE_REACH``
+        (farther: ``inf``). Computed on first use (about a second for 20,000 samples).
+        """
+        if self._edge_distances is None:
+            from scipy.spatial import cKDTree
+
+            pts, nrm = self.surface_points, self.surface_normals
+            pairs = cKDTree(pts).query_pairs(EDGE_REACH, output_type="ndarray")
+            turn = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) < math.cos(
+                math.radians(EDGE_ANGLE_DEG)
+            )
+            i, j = pairs[turn, 0], pairs[turn, 1]
+            gap = np.linalg.norm(pts[i] - pts[j], axis=1)
+            edge = np.full(len(pts), np.inf)
+            np.minimum.at(edge, i, gap)
+            np.minimum.at(edge, j, gap)
+            self._edge_distances = edge
+        return self._edge_distances
+
+    def edge_distance(self, points: FloatArray) -> FloatArray:
+        """Distance (m) from object-frame surface points ``(n, 3)`` to the nearest edge, shape (n,).
+
+        Read at each point's nearest surface sample (:attr:`edge_distances`), so exact to
+        the sample's spacing.
+        """
+        tree = self.point_tree
+        index, _ = kdtree.nearest(
+            np.ascontiguousarray(points, dtype=np.float64), tree, np.full(len(points), -1, dtype=np.int64)
+        )
+        return self.edge_distances[tree.order[index]]
 
     def plane_offsets(self, points: FloatArray) -> FloatArray:
         """Signed distances (m) of object-frame points ``(n, 3)`` to their nearest sample's tangent plane.

@@ -351,11 +351,13 @@ class CandidateSampler:
         timings: dict[str, float] | None = None,
         *,
         count: int | None = None,
+        edge_margin: float = 0.0,
     ) -> Candidates:
         """Draw rays until ``count`` (default ``n_candidates``) hit the mesh at ``pose`` and obey the limits.
 
         ``timings`` (if given) accumulates the seconds of the ``sampling`` and
-        ``raycast`` phases.
+        ``raycast`` phases. ``edge_margin`` > 0 (m): then only the candidates whose
+        contact at ``pose`` lies that far from an edge (:func:`away_from_edges`).
 
         Raises
         ------
@@ -399,7 +401,39 @@ class CandidateSampler:
             ),
         )
         o, d, s, n = (_joined([p[k] for p in parts], wanted) for k in range(4))
-        return Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
+        found = Candidates(o, d, s, pose.inverse_apply(s), n, drawn)
+        return found if edge_margin <= 0.0 else away_from_edges(self.model, found, edge_margin)
+
+
+#: The share of the candidates that :func:`away_from_edges` keeps at least.
+MIN_KEPT_SHARE = 0.2
+
+
+def away_from_edges(model: ObjectModel, candidates: Candidates, margin: float) -> Candidates:
+    """The candidates whose predicted contact lies at least ``margin`` (m) from an edge.
+
+    At least ``MIN_KEPT_SHARE`` of them are kept, the farthest from an edge, so that a
+    part that is all edges at this margin still has a choice. Why: a contact closer to
+    an edge than the noise may belong to either face, and the Gaussian at the estimate
+    is built on the face its ray hits there (docs/planning.md).
+    """
+    distance = model.edge_distance(candidates.model_points)
+    keep = distance >= margin
+    least = max(1, math.ceil(MIN_KEPT_SHARE * len(candidates)))
+    if keep.sum() < least:
+        keep = np.zeros(len(candidates), dtype=bool)
+        keep[np.argsort(-distance, kind="stable")[:least]] = True
+    if keep.all():
+        return candidates
+    rows = np.flatnonzero(keep)
+    return Candidates(
+        candidates.origins[rows],
+        candidates.directions[rows],
+        candidates.contacts[rows],
+        candidates.model_points[rows],
+        candidates.normals[rows],
+        candidates.drawn,
+    )
 
 
 def _joined(parts: list[FloatArray], wanted: int) -> FloatArray:

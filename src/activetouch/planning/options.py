@@ -135,6 +135,13 @@ class PlannerOptions:
         ``1 + mode_candidates / n_candidates`` times as much. 0 (the default): only
         at the estimate (why: ``docs/twins.md``). A library of objects draws at the
         other objects' poses by its own count (:class:`~.library.LibraryPlanner`).
+    edge_margin : float
+        With the point probe, only candidates whose contact at the estimate lies this
+        many contact-noise s.d. from an edge (where the surface turns by more than 20°)
+        are scored, and at least a fifth of them, the farthest from one. 0 (default):
+        every candidate. A contact closer to an edge than the noise may belong to
+        either face, and dopt seeks such contacts: 2 made the σ 2 mm stops at 0.9 right
+        in 92 % of 180 runs instead of 88 % (``docs/planning.md``).
     sampler : SamplerOptions
         Where the candidates may come from.
     """
@@ -148,6 +155,7 @@ class PlannerOptions:
     min_hit_probability: float | None = 0.7
     normal_noise: float | None = None
     mode_candidates: int = 0
+    edge_margin: float = 0.0
     sampler: SamplerOptions = field(default_factory=SamplerOptions)
 
     def __post_init__(self) -> None:
@@ -159,6 +167,14 @@ class PlannerOptions:
         if isinstance(self.alpha, bool) or not isinstance(self.alpha, (int, float)) or not self.alpha > 0:
             raise InputError(f"alpha, the Rényi order, must be a positive number; received {self.alpha!r}")
         as_positive_int(self.mode_candidates, "mode_candidates", minimum=0)
+        if (
+            isinstance(self.edge_margin, bool)
+            or not isinstance(self.edge_margin, (int, float))
+            or not 0.0 <= self.edge_margin <= 100.0
+        ):
+            raise InputError(
+                f"edge_margin is in contact-noise s.d., a number in [0, 100]; received {self.edge_margin!r}"
+            )
         as_positive_int(self.lookahead_iterations, "lookahead_iterations", minimum=0)
         if self.normal_noise is not None and not (
             isinstance(self.normal_noise, (int, float)) and 0 < self.normal_noise <= math.pi

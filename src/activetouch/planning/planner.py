@@ -120,6 +120,9 @@ class _Planner:
         self.alpha = self.options.alpha
         #: The contact noise s.d. (m) of the look-ahead.
         self.noise = float(noise)
+        #: How far (m) a candidate's contact must lie from an edge (``options.edge_margin``
+        #: noise s.d.; the point probe only: a ball rounds the edges by its radius).
+        self.edge_margin = self.options.edge_margin * self.noise if self.probe_radius == 0.0 else 0.0
         #: TIQF's options, of the TIQF look-ahead (as in the registration).
         self.tiqf_options = tiqf_options if tiqf_options is not None else TIQFOptions()
         #: The likelihood's options (``min_cos``, ``cost_cap``, ``symmetry``) of the 6-D
@@ -165,7 +168,7 @@ class _Planner:
         self, pose: Pose, rng: np.random.Generator, timings: dict[str, float] | None = None
     ) -> Candidates:
         """Draw rays until ``n_candidates`` hit the mesh at ``pose`` and obey the constraints."""
-        return self.sampler.draw(pose, rng, timings)
+        return self.sampler.draw(pose, rng, timings, edge_margin=self.edge_margin)
 
     def prepared(
         self, estimate: Any, contacts: Any, rng: np.random.Generator, prior: Prior | None
@@ -274,7 +277,7 @@ class _Planner:
         parts = [cands]
         for pose in poses:
             try:
-                drawn = self.sampler.draw(pose, rng, timings, count=each)
+                drawn = self.sampler.draw(pose, rng, timings, count=each, edge_margin=self.edge_margin)
             except PlanningError:
                 continue
             at_estimate = candidates_at(self.model, estimate_pose, drawn, self.probe_radius)
@@ -408,7 +411,7 @@ class NextBestTouch(_Planner):
         """
         estimate, points = self.prepared(estimate, contacts, rng, prior)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
-        cands = self.sampler.draw(estimate.pose, rng, timings)
+        cands = self.sampler.draw(estimate.pose, rng, timings, edge_margin=self.edge_margin)
         cands = self.with_candidates_at(
             estimate.pose, cands, self.scoring.other_poses(estimate), rng, timings
         )
@@ -440,7 +443,7 @@ class RandomTouch(_Planner):
         """A uniformly random candidate (the same arguments as :meth:`NextBestTouch.propose`)."""
         estimate, points = self.prepared(estimate, contacts, rng, prior)
         timings: dict[str, float] = {name: 0.0 for name in PHASES}
-        cands = self.sampler.draw(estimate.pose, rng, timings)
+        cands = self.sampler.draw(estimate.pose, rng, timings, edge_margin=self.edge_margin)
         decision = self.decision(estimate, points, prior, cands, normals, compare, timings)
         compared = self.scoring.compare_choices(decision)
         index = int(rng.integers(len(cands)))

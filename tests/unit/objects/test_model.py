@@ -330,3 +330,26 @@ def test_grid_distances_are_the_trees_on_awkward_point_sets(shape: str, rng: np.
     tree = kdtree.build_tree(points, np.zeros_like(points))
     expected = kdtree.nearest(queries, tree, np.full(len(queries), -1))[1]
     assert np.array_equal(grid.nearest_distance2(queries, grid.build_grid(points), tree), expected)
+
+
+def test_edge_distances_are_the_brute_force_ones_and_a_box_faces_own() -> None:
+    from activetouch.objects import model as model_module
+    from activetouch.objects import shapes
+
+    vertices, faces = shapes.box(0.1)
+    box = at.ObjectModel(vertices, faces, name="box", n_samples=3000)
+    pts, nrm = box.surface_points, box.surface_normals
+    # Every pair, by NumPy: the nearest sample within reach whose normal turns more than 20°.
+    gap = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    turn = nrm @ nrm.T < np.cos(np.radians(model_module.EDGE_ANGLE_DEG))
+    brute = np.where(turn & (gap <= model_module.EDGE_REACH), gap, np.inf).min(axis=1)
+    assert np.array_equal(box.edge_distances, brute)
+    # On the box's big face (z = +0.0125) every sample of another face lies beyond the
+    # face's rim, so the edge is at least the rim's distance away, and a sample spacing
+    # (2.7 mm here) more at the median.
+    top = np.flatnonzero(np.isclose(pts[:, 2], 0.0125) & (nrm[:, 2] > 0.99))
+    rim = np.minimum(0.05 - np.abs(pts[top, 0]), 0.0325 - np.abs(pts[top, 1]))
+    near = rim < 0.015
+    assert np.all(box.edge_distances[top][near] >= rim[near] - 1e-12)
+    assert np.median(box.edge_distances[top][near] - rim[near]) < 0.0027
+    assert np.allclose(box.edge_distance(pts[top]), box.edge_distances[top])

@@ -294,3 +294,42 @@ def test_the_planner_takes_its_sampler_and_options(potato: at.ObjectModel, situa
         NextBestTouch(
             potato, "kl", 40, sampler=sampler, options=PlannerOptions.build(workspace=((0, 0, 0), (1, 1, 1)))
         )
+
+
+def test_an_edge_margin_keeps_the_candidates_away_from_edges(rng: np.random.Generator) -> None:
+    from activetouch.planning.candidates import MIN_KEPT_SHARE, CandidateSampler, away_from_edges
+
+    box = at.ObjectModel.load("box", scale_to=0.15)
+    sampler = CandidateSampler(box, 400)
+    pose = at.Pose.identity()
+    every = sampler.draw(pose, np.random.default_rng(1))
+    kept = sampler.draw(pose, np.random.default_rng(1), edge_margin=0.004)
+    distance = box.edge_distance(every.model_points)
+    far = distance >= 0.004
+    assert 0 < far.sum() < len(every)  # some were near an edge
+    assert np.array_equal(kept.origins, every.origins[far])
+    # A margin no candidate meets (on a 3 cm box every point is within 8 mm of an edge)
+    # keeps the farthest fifth.
+    small = at.ObjectModel.load("box", scale_to=0.03)
+    drawn = CandidateSampler(small, 400).draw(pose, np.random.default_rng(1))
+    few = away_from_edges(small, drawn, 0.015)
+    assert len(few) == int(np.ceil(MIN_KEPT_SHARE * len(drawn)))
+    all_distances = small.edge_distance(drawn.model_points)
+    assert np.isfinite(all_distances).all() and all_distances.max() < 0.015
+    assert small.edge_distance(few.model_points).min() >= np.sort(all_distances)[-len(few)]
+    # The planner's margin is in the contact noise's s.d., and only for the point probe.
+    options = PlannerOptions(edge_margin=2.0)
+    planner = NextBestTouch(box, "dopt", 50, options=options, noise=0.002)
+    assert planner.edge_margin == pytest.approx(0.004)
+    assert NextBestTouch(box, "dopt", 50, options=options, noise=0.002, probe_radius=0.005).edge_margin == 0.0
+    contacts = box.surface_points[rng.choice(len(box.surface_points), 8, replace=False)]
+    estimate = at.register_to_model(box, contacts, pose)
+    proposal = planner.propose(estimate, contacts, np.random.default_rng(2))
+    assert box.edge_distance(proposal.candidates.model_points).min() >= 0.004
+    assert box.edge_distance(estimate.pose.inverse_apply(proposal.predicted_contact[None]))[0] >= 0.004
+
+
+@pytest.mark.parametrize("bad", [-1.0, True, "2", 1000.0])
+def test_an_edge_margin_is_a_number_of_noise_sds(bad: object) -> None:
+    with pytest.raises(at.InputError, match="edge_margin"):
+        PlannerOptions(edge_margin=bad)  # type: ignore[arg-type]
