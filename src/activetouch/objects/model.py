@@ -34,6 +34,7 @@ LINK_AFTER = 150
 #: looked for this far (m) from each sample.
 EDGE_ANGLE_DEG = 20.0
 EDGE_REACH = 0.02
+EDGE_NEIGHBOURS = 300
 
 
 class ObjectModel:
@@ -367,14 +368,14 @@ class ObjectModel:
         """Each surface sample's distance (m) to the nearest edge, shape (n_samples,).
 
         An edge is where the surface turns: the distance is to the nearest sample whose
-        normal is more than ``EDGE_ANGLE_DEG`` from this one's, up to ``EDGE_REACH``
+        normal is more than ``EDGE_ANGLE_DEG`` from this one's, up to :attr:`edge_reach`
         (farther: ``inf``). Computed on first use (about a second for 20,000 samples).
         """
         if self._edge_distances is None:
             from scipy.spatial import cKDTree
 
             pts, nrm = self.surface_points, self.surface_normals
-            pairs = cKDTree(pts).query_pairs(EDGE_REACH, output_type="ndarray")
+            pairs = cKDTree(pts).query_pairs(self.edge_reach, output_type="ndarray")
             turn = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) < math.cos(
                 math.radians(EDGE_ANGLE_DEG)
             )
@@ -385,6 +386,14 @@ class ObjectModel:
             np.minimum.at(edge, j, gap)
             self._edge_distances = edge
         return self._edge_distances
+
+    @property
+    def edge_reach(self) -> float:
+        """How far (m) :attr:`edge_distances` looks: ``EDGE_REACH``, or on a small part the
+        radius that holds about ``EDGE_NEIGHBOURS`` samples, so that the pairs stay few
+        (16-18 mm on the built-in parts at 0.15 m, 3 mm on a 3 cm box)."""
+        density = len(self.surface_points) / self.area
+        return float(min(EDGE_REACH, math.sqrt(EDGE_NEIGHBOURS / (math.pi * density))))
 
     def edge_distance(self, points: FloatArray) -> FloatArray:
         """Distance (m) from object-frame surface points ``(n, 3)`` to the nearest edge, shape (n,).

@@ -342,7 +342,7 @@ def test_edge_distances_are_the_brute_force_ones_and_a_box_faces_own() -> None:
     # Every pair, by NumPy: the nearest sample within reach whose normal turns more than 20°.
     gap = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     turn = nrm @ nrm.T < np.cos(np.radians(model_module.EDGE_ANGLE_DEG))
-    brute = np.where(turn & (gap <= model_module.EDGE_REACH), gap, np.inf).min(axis=1)
+    brute = np.where(turn & (gap <= box.edge_reach), gap, np.inf).min(axis=1)
     assert np.array_equal(box.edge_distances, brute)
     # On the box's big face (z = +0.0125) every sample of another face lies beyond the
     # face's rim, so the edge is at least the rim's distance away, and a sample spacing

@@ -297,7 +297,7 @@ def test_the_planner_takes_its_sampler_and_options(potato: at.ObjectModel, situa
 
 
 def test_an_edge_margin_keeps_the_candidates_away_from_edges(rng: np.random.Generator) -> None:
-    from activetouch.planning.candidates import MIN_KEPT_SHARE, CandidateSampler, away_from_edges
+    from activetouch.planning.candidates import MIN_KEPT_SHARE, Candidates, CandidateSampler, away_from_edges
 
     box = at.ObjectModel.load("box", scale_to=0.15)
     sampler = CandidateSampler(box, 400)
@@ -308,15 +308,19 @@ def test_an_edge_margin_keeps_the_candidates_away_from_edges(rng: np.random.Gene
     far = distance >= 0.004
     assert 0 < far.sum() < len(every)  # some were near an edge
     assert np.array_equal(kept.origins, every.origins[far])
-    # A margin no candidate meets (on a 3 cm box every point is within 8 mm of an edge)
-    # keeps the farthest fifth.
-    small = at.ObjectModel.load("box", scale_to=0.03)
-    drawn = CandidateSampler(small, 400).draw(pose, np.random.default_rng(1))
-    few = away_from_edges(small, drawn, 0.015)
-    assert len(few) == int(np.ceil(MIN_KEPT_SHARE * len(drawn)))
-    all_distances = small.edge_distance(drawn.model_points)
-    assert np.isfinite(all_distances).all() and all_distances.max() < 0.015
-    assert small.edge_distance(few.model_points).min() >= np.sort(all_distances)[-len(few)]
+    # A margin no candidate meets keeps the farthest fifth: the candidates within the
+    # edge distances' reach, and a margin beyond the farthest of them.
+    near = np.flatnonzero(np.isfinite(distance))
+    within = Candidates(
+        *(
+            a[near]
+            for a in (every.origins, every.directions, every.contacts, every.model_points, every.normals)
+        ),
+        every.drawn,
+    )
+    few = away_from_edges(box, within, float(distance[near].max()) + 1e-6)
+    assert len(few) == int(np.ceil(MIN_KEPT_SHARE * len(within)))
+    assert box.edge_distance(few.model_points).min() >= np.sort(distance[near])[-len(few)]
     # The planner's margin is in the contact noise's s.d., and only for the point probe.
     options = PlannerOptions(edge_margin=2.0)
     planner = NextBestTouch(box, "dopt", 50, options=options, noise=0.002)
