@@ -140,10 +140,9 @@ class PlannerOptions:
         many contact-noise s.d. from an edge (where the surface turns by more than 20°)
         are scored, and at least a fifth of them, the farthest from one. 0 (default):
         every candidate. A contact closer to an edge than the noise may belong to
-        either face, and dopt seeks such contacts: 2 made the σ 2 mm stops at 0.9 right
-        in 92 % of 180 runs instead of 88 %, but at σ 5 mm (a 10 mm margin) the
-        estimates are confident half as often, so it is off by default
-        (``docs/planning.md``).
+        either face, and dopt seeks such contacts: 1 made the σ 2 mm stops at 0.9 right
+        in 92 % of 180 runs instead of 88 %, at no cost measured elsewhere but a lower
+        confident share at σ 5 mm (``docs/planning.md``).
     sampler : SamplerOptions
         Where the candidates may come from.
     """
