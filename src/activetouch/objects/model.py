@@ -343,12 +343,17 @@ class ObjectModel:
         never pays for it; :meth:`prepare_search` builds it at once.
         """
         with self._tree_lock:
-            if self._point_tree is None:
-                self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
+            tree = self._built_tree()
             self._tree_uses += 1
             if self._tree_uses == LINK_AFTER:
-                self._point_tree = kdtree.with_links(self._point_tree)
-            return self._point_tree
+                self._point_tree = tree = kdtree.with_links(tree)
+            return tree
+
+    def _built_tree(self) -> kdtree.PointTree:
+        """The point tree, built if it is not yet (the caller holds ``_tree_lock``)."""
+        if self._point_tree is None:
+            self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
+        return self._point_tree
 
     def prepare_search(self) -> None:
         """Build the search structures now: the k-d tree and its Delaunay graph (about 1 s).
@@ -357,10 +362,9 @@ class ObjectModel:
         at the :attr:`point_tree`'s ``LINK_AFTER``-th use; no answer changes.
         """
         with self._tree_lock:
-            if self._point_tree is None:
-                self._point_tree = kdtree.build_tree(self.surface_points, self.surface_normals)
+            tree = self._built_tree()
             if self._tree_uses < LINK_AFTER:
-                self._point_tree = kdtree.with_links(self._point_tree)
+                self._point_tree = kdtree.with_links(tree)
                 self._tree_uses = LINK_AFTER
 
     @property
